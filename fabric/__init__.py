@@ -1,0 +1,25 @@
+"""granular-fabric: kinematics and fabric of granular materials.
+
+Contact snapshots of DEM simulations as labelled xarray datasets over time x contact;
+the relative motion of every contact decomposed into rigid motion, translational
+deformation (indentation, sliding) and rotational deformation (three types of
+rolling, and twisting) exactly as Kuhn & Bagi (2005) define them; lazily over dask.
+"""
+
+from . import kinematics, schema
+from .accessor import FabricAccessor
+from .checks import ContractError, FabricWarning, validate
+from .decompose import ALL_MOTIONS, decompose
+
+__version__ = "0.1.0.dev0"
+
+__all__ = [
+    "decompose",
+    "validate",
+    "ContractError",
+    "FabricWarning",
+    "ALL_MOTIONS",
+    "kinematics",
+    "schema",
+    "FabricAccessor",
+]

@@ -1,0 +1,29 @@
+"""The ``ds.fabric`` accessor: each method delegates to the public function of the same name."""
+
+from __future__ import annotations
+
+import xarray as xr
+
+from . import checks
+from .decompose import decompose as _decompose
+
+
+@xr.register_dataset_accessor("fabric")
+class FabricAccessor:
+    """Granular-fabric methods on a contact dataset (``ds.fabric.decompose()``, ...)."""
+
+    def __init__(self, ds: xr.Dataset):
+        self._ds = ds  # cheap: xarray caches one accessor per object
+
+    def decompose(self, motions=None, **kwargs) -> xr.Dataset:
+        """Kuhn & Bagi (2005) contact motions; see :func:`fabric.decompose` (eq. 24-46)."""
+        return _decompose(self._ds, motions, **kwargs)
+
+    def validate(self, variables=None, **kwargs) -> None:
+        """Check against the data contract; see :func:`fabric.validate`."""
+        return checks.validate(self._ds, variables, **kwargs)
+
+    @property
+    def planar(self) -> bool:
+        """True for a 2D scene (``i`` = x, y)."""
+        return checks.is_planar(self._ds)

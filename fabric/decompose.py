@@ -1,0 +1,258 @@
+"""``fabric.decompose``: the Kuhn & Bagi (2005) contact motions over labelled, chunked data.
+
+A thin wrapper: it checks the dataset against the contract, picks the inputs the
+requested motions need, and maps one kernel call per chunk with
+``xarray.apply_ufunc(..., dask="parallelized")``, so dask input stays lazy and keeps
+its chunking over ``time`` and ``contact``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+import xarray as xr
+
+from . import kinematics as kin
+from .checks import ContractError, count_nan_in_active, is_lazy, is_planar, normal_problem, validate
+from .kinematics.fused import decompose_spheres
+from .schema import MOTIONS
+
+ALL_MOTIONS = tuple(MOTIONS)
+
+_KINEMATIC = ("velocity_p", "spin_p", "arm_p", "velocity_q", "spin_q", "arm_q")
+#: The inputs each motion needs (before geometry).
+NEEDS = {
+    "rigid_velocity": _KINEMATIC,
+    "rigid_spin": _KINEMATIC,
+    "deformation": _KINEMATIC,
+    "normal_deformation": _KINEMATIC + ("normal",),
+    "sliding": _KINEMATIC + ("normal",),
+    "rolling_1": ("spin_p", "spin_q", "normal"),
+    "twisting": ("spin_p", "spin_q", "normal"),
+    "rolling_2": _KINEMATIC,
+    "rolling_3": _KINEMATIC + ("normal",),
+}
+_VECTOR_INPUTS = {"normal", "arm_p", "arm_q", "velocity_p", "velocity_q", "spin_p", "spin_q"}
+
+
+def _resolve_motions(motions, planar: bool) -> tuple[str, ...]:
+    if motions is None:
+        return tuple(m for m in ALL_MOTIONS if not (planar and m == "twisting"))
+    if isinstance(motions, str):
+        motions = [motions]
+    motions = tuple(dict.fromkeys(motions))
+    unknown = [m for m in motions if m not in MOTIONS]
+    if unknown:
+        raise ValueError(f"unknown motions {unknown}; choose from {list(ALL_MOTIONS)}")
+    if planar and "twisting" in motions:
+        raise ValueError("'twisting' does not exist in a 2D scene (the relative spin is tangential)")
+    return motions
+
+
+def _geometry(ds: xr.Dataset, geometry: str) -> str:
+    has_radius = {"radius_p", "radius_q"} <= set(ds.data_vars)
+    has_curvature = {"curvature_p", "curvature_q"} <= set(ds.data_vars)
+    if geometry == "auto":
+        if has_radius:
+            return "spheres"
+        if has_curvature:
+            return "curvature"
+        raise ContractError(
+            "rolling_3 needs the surface curvature: variables 'radius_p' and 'radius_q' "
+            "(spheres, disks; inf for a wall) or 'curvature_p' and 'curvature_q' (dims "
+            "(time, contact, i, j)); neither pair is in the dataset"
+        )
+    if geometry not in ("spheres", "curvature"):
+        raise ValueError(f"geometry must be 'auto', 'spheres' or 'curvature', not {geometry!r}")
+    return geometry
+
+
+def _numpy_chunk(inputs: dict, motions: tuple[str, ...], geometry: str, normalize: bool) -> dict:
+    """Reference path: the numpy kernels, computing only what ``motions`` need."""
+    out: dict = {}
+    wanted = set(motions)
+    g = inputs.get
+    if "normal" in inputs and normalize:
+        n = inputs["normal"]
+        inputs = {**inputs, "normal": n / np.sqrt(kin.vectors.dot(n, n))[..., None]}
+        g = inputs.get
+    kinematic = [g(k) for k in _KINEMATIC]
+    if wanted & {"rigid_velocity", "rigid_spin"}:
+        out["rigid_velocity"], out["rigid_spin"] = kin.rigid_motion(*kinematic)
+    if wanted & {"deformation", "normal_deformation", "sliding", "rolling_3"}:
+        out["deformation"] = kin.deformation(*kinematic)
+        if wanted & {"normal_deformation", "sliding", "rolling_3"}:
+            out["normal_deformation"], out["sliding"] = kin.split_deformation(out["deformation"], g("normal"))
+    if wanted & {"rolling_1", "rolling_3"}:
+        out["rolling_1"] = kin.rolling_1(g("spin_p"), g("spin_q"), g("normal"))
+    if "twisting" in wanted:
+        out["twisting"] = kin.twisting(g("spin_p"), g("spin_q"), g("normal"))
+    if "rolling_2" in wanted:
+        out["rolling_2"] = kin.rolling_2(*kinematic)
+    if "rolling_3" in wanted:
+        if geometry == "spheres":
+            out["rolling_3"] = kin.rolling_3_spheres(
+                out["rolling_1"], out["sliding"], g("normal"), g("radius_p"), g("radius_q")
+            )
+        else:
+            out["rolling_3"] = kin.rolling_3(
+                out["rolling_1"], out["sliding"], g("normal"), g("curvature_p"), g("curvature_q")
+            )
+    return out
+
+
+def _effective_radii(radius_p, radius_q, overlap):
+    """Radii of the two spheres that touch at the point dividing the centre distance
+    ``L = R^p + R^q - overlap`` in the ratio R^p : R^q: ``R L / (R^p + R^q)``, written as
+    ``R (1 - overlap / (R^p + R^q))`` so that a wall (``R^q = inf``) keeps ``R^p``."""
+    shrink = 1.0 - overlap / (radius_p + radius_q)
+    return radius_p * shrink, radius_q * shrink
+
+
+def decompose(
+    ds: xr.Dataset,
+    motions: Iterable[str] | str | None = None,
+    *,
+    engine: str = "auto",
+    geometry: str = "auto",
+    normalize: bool = False,
+    effective_radii: bool | None = None,
+    dtype=None,
+) -> xr.Dataset:
+    """Decompose each contact's relative motion (Kuhn & Bagi 2005).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Contact data per the contract (``fabric.schema``): ``normal``, ``arm_p``,
+        ``arm_q``, ``velocity_p``, ``velocity_q``, ``spin_p``, ``spin_q`` and, for
+        ``rolling_3``, ``radius_p``/``radius_q`` or ``curvature_p``/``curvature_q``.
+        numpy- or dask-backed; 3D (``i = x, y, z``) or 2D (``i = x, y``, scalar spins).
+    motions : list of str, optional
+        Which motions to compute (default all): ``rigid_velocity``, ``rigid_spin``
+        (eq. 24), ``deformation`` (eq. 29-31), ``normal_deformation``, ``sliding``
+        (eq. 45), ``rolling_1`` (eq. 33), ``twisting`` (eq. 34, 3D), ``rolling_2``
+        (eq. 43), ``rolling_3`` (eq. 44). Only these, and the inputs they need, are
+        computed and read.
+    engine : {"auto", "numba", "numpy"}
+        ``numba``: one fused compiled pass per chunk (spheres and disks).
+        ``numpy``: the reference kernels. ``auto``: numba unless the geometry is a
+        general curvature tensor.
+    geometry : {"auto", "spheres", "curvature"}
+        Surface curvature for Type 3 rolling: from the radii (spheres, disks), or from
+        curvature tensors. ``auto`` takes the radii when present.
+    normalize : bool
+        Renormalize the contact normals before use (default: a clear error if any
+        normal is not of unit length). The dataset's own ``normal`` is not changed.
+    effective_radii : bool, optional
+        For spheres with an ``overlap`` variable, use for the curvature the radii of
+        the two spheres that touch at the point dividing the centre distance in the
+        ratio R^p : R^q, ``R (R^p + R^q - overlap) / (R^p + R^q)``: with arms to that
+        point, Type 3 rolling is then exact contact kinematics (see the README).
+        Default: True when ``overlap`` is present.
+    dtype : dtype, optional
+        Computation and output dtype. Default: the common type of the inputs (float32
+        input stays float32; any float64 input makes the result float64).
+
+    Returns
+    -------
+    xarray.Dataset
+        ``ds`` with the motions added as variables (units, long_name and the paper's
+        equation in ``reference``). Lazy if ``ds`` is dask-backed.
+
+    Notes
+    -----
+    The rigid motion depends on the unit of length (``G = l.l + 4`` in eq. 24 adds a
+    squared length to a pure number); the objective motions do not.
+
+    Examples
+    --------
+    >>> out = fabric.decompose(ds, motions=["sliding", "rolling_3"])   # doctest: +SKIP
+    >>> out = ds.fabric.decompose()                                    # doctest: +SKIP
+    """
+    planar = is_planar(ds)
+    motions = _resolve_motions(motions, planar)
+    needed = sorted({name for m in motions for name in NEEDS[m]})
+    geom = None
+    if "rolling_3" in motions:
+        geom = _geometry(ds, geometry)
+        needed += ["radius_p", "radius_q"] if geom == "spheres" else ["curvature_p", "curvature_q"]
+    validate(ds, needed, values=False if normalize else None)
+    lazy = is_lazy(ds)
+    if not lazy:
+        count_nan_in_active(ds, needed)
+
+    if engine == "auto":
+        engine = "numpy" if geom == "curvature" else "numba"
+    if engine not in ("numba", "numpy"):
+        raise ValueError(f"engine must be 'auto', 'numba' or 'numpy', not {engine!r}")
+    if engine == "numba" and geom == "curvature":
+        raise ValueError("the numba engine handles spheres and disks; use engine='numpy' for curvature tensors")
+
+    radius_note = None
+    if geom == "spheres":
+        if effective_radii is None:
+            effective_radii = "overlap" in ds
+        if effective_radii:
+            if "overlap" not in ds:
+                raise ContractError("effective_radii=True needs the variable 'overlap' (time, contact)")
+            needed += ["overlap"]
+            radius_note = "effective radii R (R^p + R^q - overlap) / (R^p + R^q) from 'overlap'"
+        else:
+            radius_note = "radii radius_p, radius_q as given"
+
+    arrays = [ds[name] for name in needed]
+    if dtype is None:
+        dtype = np.result_type(*(a.dtype for a in arrays))
+    dtype = np.dtype(dtype)
+    core = {name: (["i", "j"] if name.startswith("curvature") else ["i"] if name in _VECTOR_INPUTS else [])
+            for name in needed}
+    if planar:
+        core["spin_p"] = core["spin_q"] = [] if "spin_p" in core else None
+    core = {k: v for k, v in core.items() if v is not None}
+    out_core = [MOTIONS[m].dims_for(planar)[2:] for m in motions]
+    check_normals = lazy and not normalize and "normal" in needed
+
+    def chunk(*values):
+        inputs = {name: np.asarray(v, dtype=dtype) for name, v in zip(needed, values)}
+        if check_normals:
+            problem = normal_problem(inputs["normal"])
+            if problem:
+                raise ContractError(problem)
+        if "overlap" in inputs:
+            inputs["radius_p"], inputs["radius_q"] = _effective_radii(
+                inputs["radius_p"], inputs["radius_q"], inputs.pop("overlap")
+            )
+        with np.errstate(all="ignore"):
+            if engine == "numba":
+                result = decompose_spheres(inputs, motions, normalize=normalize, parallel=not lazy, dtype=dtype)
+            else:
+                result = _numpy_chunk(inputs, motions, geom, normalize)
+        arrays_out = tuple(np.asarray(result[m], dtype=dtype) for m in motions)
+        return arrays_out if len(arrays_out) > 1 else arrays_out[0]
+
+    if lazy:
+        # Core dims must be single chunks; chunking over time and contact is kept.
+        arrays = [a.chunk({d: -1 for d in core[n] if d in a.dims}) if a.chunks else a
+                  for a, n in zip(arrays, needed)]
+    results = xr.apply_ufunc(
+        chunk,
+        *arrays,
+        input_core_dims=[core[n] for n in needed],
+        output_core_dims=[list(c) for c in out_core],
+        dask="parallelized",
+        output_dtypes=[dtype] * len(motions),
+        keep_attrs=False,
+    )
+    if len(motions) == 1:
+        results = (results,)
+    new = {}
+    for name, result in zip(motions, results):
+        attrs = MOTIONS[name].attrs()
+        if name.startswith("rigid"):
+            attrs["note"] = "depends on the unit of length (G = l.l + 4, eq. 24)"
+        if name == "rolling_3" and radius_note:
+            attrs["curvature"] = radius_note
+        new[name] = result.assign_attrs(attrs)
+    return ds.assign(new)

@@ -1,0 +1,43 @@
+"""Pure-array kernels of the Kuhn & Bagi (2005) contact-motion decomposition.
+
+Arrays in, arrays out: the vector component is on the last axis (3 in 3D, 2 in the
+plane, where spins are scalar z rates), any leading shape broadcasts, and nothing here
+knows of xarray or dask. ``fabric.decompose`` maps these over labelled, chunked data.
+
+Closed-form kernels (exact, vectorised; no per-contact inversion):
+
+========================  ===========================  ==========
+kernel                    motion                       paper
+========================  ===========================  ==========
+``rigid_motion``          rigid translation, rotation  eq. 24/26
+``deformation``           translational deformation    eq. 29-30
+``split_deformation``     indentation and sliding      eq. 45
+``rolling_1``             Type 1 rolling               eq. 33
+``twisting``              twisting (3D)                eq. 34
+``rolling_2``             Type 2 rolling (3 scalars)   eq. 43
+``rolling_3_spheres``     Type 3 rolling, spheres      eq. 44
+``rolling_3``             Type 3 rolling, any shape    eq. 44
+========================  ===========================  ==========
+
+The matrix form ([T] and the [A(.)] blocks) is in :mod:`fabric.kinematics.matrices`.
+"""
+
+from . import matrices
+from .deformation import deformation, split_deformation
+from .rigid import rigid_motion
+from .rolling_2 import rolling_2
+from .rolling_3 import rolling_3, rolling_3_spheres, tangent_pinv
+from .rotation import rolling_1, twisting
+
+__all__ = [
+    "matrices",
+    "rigid_motion",
+    "deformation",
+    "split_deformation",
+    "rolling_1",
+    "twisting",
+    "rolling_2",
+    "rolling_3",
+    "rolling_3_spheres",
+    "tangent_pinv",
+]

@@ -1,0 +1,62 @@
+"""Small vector helpers for arrays with the component on the last axis.
+
+Every function here takes plain arrays of shape ``(..., 3)`` (3D) or ``(..., 2)``
+(2D, vectors in the x-y plane) and broadcasts over the leading axes. In 2D a
+rotation rate is a scalar (the z component), shape ``(...)``.
+
+Written out by components rather than with :func:`numpy.cross`, which builds the
+full 3-vector through several temporaries and is several times slower on large
+arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Inner product over the last axis: ``(..., d), (..., d) -> (...)``."""
+    out = a[..., 0] * b[..., 0]
+    for k in range(1, a.shape[-1]):
+        out = out + a[..., k] * b[..., k]
+    return out
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of 3-vectors: ``(..., 3), (..., 3) -> (..., 3)``."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
+def spin_cross(spin: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``w x r`` for any dimension.
+
+    3D: ``spin`` is ``(..., 3)``. 2D: ``spin`` is the scalar z rate ``(...)`` and
+    ``w e_z x r = w (-r_y, r_x)``.
+    """
+    if r.shape[-1] == 3:
+        return cross(spin, r)
+    return np.stack((-spin * r[..., 1], spin * r[..., 0]), axis=-1)
+
+
+def cross_z(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """z component of ``a x b`` for in-plane vectors: ``(..., 2), (..., 2) -> (...)``."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def tangential(vector: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split ``vector`` into its normal component and its tangential part.
+
+    Returns ``(vector . n, vector - (vector . n) n)`` for a unit ``normal``.
+    """
+    along = dot(vector, normal)
+    return along, vector - along[..., None] * normal
+
+
+def is_planar(arm: np.ndarray) -> bool:
+    """True for 2D data (two components on the last axis), False for 3D; else error."""
+    d = arm.shape[-1]
+    if d not in (2, 3):
+        raise ValueError(f"vectors must have 2 or 3 components on the last axis, got {d}")
+    return d == 2

@@ -1,0 +1,129 @@
+"""The data contract: every variable's name, dims, units, long_name and paper reference.
+
+This table is the single source of the names used across the package (readers,
+``fabric.decompose``, the analyses, the archive). ``fabric.validate`` checks a dataset
+against it. Dims are given for 3D scenes; in the plane (``i = ("x", "y")``) rotation
+rates are scalar z rates (their ``i`` dim is dropped) and twisting does not exist.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+PAPER = "Kuhn and Bagi (2005)"
+
+#: Component labels of the vector dims in 3D and 2D scenes.
+COMPONENTS_3D = ("x", "y", "z")
+COMPONENTS_2D = ("x", "y")
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One entry of the contract.
+
+    ``dims`` holds the 3D dims; ``planar`` says what happens in 2D: ``"same"`` (the
+    same dims, two components), ``"scalar"`` (a z rate: the ``i`` dim is dropped) or
+    ``"absent"`` (the quantity does not exist in the plane).
+    """
+
+    name: str
+    dims: tuple[str, ...]
+    units: str
+    long_name: str
+    reference: str = ""
+    planar: str = "same"
+
+    def dims_for(self, planar: bool) -> tuple[str, ...] | None:
+        """Expected dims in a 3D (``planar=False``) or 2D scene; None if absent there."""
+        if not planar or self.planar == "same":
+            return self.dims
+        if self.planar == "scalar":
+            return tuple(d for d in self.dims if d != "i")
+        return None
+
+    def attrs(self) -> dict[str, str]:
+        """CF-style attributes for a DataArray holding this variable."""
+        out = {"units": self.units, "long_name": self.long_name}
+        if self.reference:
+            out["reference"] = self.reference
+        return out
+
+
+_TC, _TCI, _TCIJ = ("time", "contact"), ("time", "contact", "i"), ("time", "contact", "i", "j")
+
+
+def _v(*args, **kw) -> Variable:
+    return Variable(*args, **kw)
+
+
+#: Inputs of the decomposition (contact variables).
+INPUTS = {
+    v.name: v
+    for v in (
+        _v("normal", _TCI, "1", "unit contact normal, outward from p"),
+        _v("arm_p", _TCI, "m", "arm r^p from the reference point of p to the contact point"),
+        _v("arm_q", _TCI, "m", "arm r^q from the reference point of q to the contact point"),
+        _v("velocity_p", _TCI, "m s-1", "velocity v^p of the reference point of p"),
+        _v("velocity_q", _TCI, "m s-1", "velocity v^q of the reference point of q"),
+        _v("spin_p", _TCI, "rad s-1", "angular velocity w^p of p", planar="scalar"),
+        _v("spin_q", _TCI, "rad s-1", "angular velocity w^q of q", planar="scalar"),
+        _v("radius_p", _TC, "m", "radius of p (sphere or disk) at the contact"),
+        _v("radius_q", _TC, "m", "radius of q (sphere or disk) at the contact; inf for a flat wall"),
+        _v("curvature_p", _TCIJ, "m-1", "curvature tensor of the surface of p at the contact"),
+        _v("curvature_q", _TCIJ, "m-1", "curvature tensor of the surface of q at the contact"),
+    )
+}
+
+#: Optional contact variables, where the source has them.
+OPTIONAL = {
+    v.name: v
+    for v in (
+        _v("active", _TC, "1", "contact exists in this snapshot"),
+        _v("contact_point", _TCI, "m", "position of the contact point"),
+        _v("overlap", _TC, "m", "overlap of the two spheres, R^p + R^q - |x^q - x^p|"),
+        _v("force_normal", _TCI, "N", "normal contact force on q"),
+        _v("force_tangential", _TCI, "N", "tangential contact force on q"),
+    )
+}
+
+#: Outputs of ``fabric.decompose``; names fixed by the contract.
+MOTIONS = {
+    v.name: v
+    for v in (
+        _v("rigid_velocity", _TCI, "m s-1", "rigid translation of the pair at the contact point",
+           f"{PAPER}, eq. 24 and 26, rows 1-3"),
+        _v("rigid_spin", _TCI, "rad s-1", "rigid rotation rate of the pair",
+           f"{PAPER}, eq. 24 and 26, rows 4-6", planar="scalar"),
+        _v("deformation", _TCI, "m s-1", "translational contact deformation rate v^def",
+           f"{PAPER}, eq. 29-31"),
+        _v("normal_deformation", _TC, "m s-1", "normal deformation rate v^def . n (positive: separating)",
+           f"{PAPER}, eq. 29-31 and 45"),
+        _v("sliding", _TCI, "m s-1", "sliding rate, tangential part of v^def", f"{PAPER}, eq. 45"),
+        _v("rolling_1", _TCI, "rad s-1", "Type 1 rolling rate", f"{PAPER}, eq. 33", planar="scalar"),
+        _v("twisting", _TC, "rad s-1", "twisting rate", f"{PAPER}, eq. 34", planar="absent"),
+        _v("rolling_2", _TCI, "m s-1",
+           "Type 2 rolling rate, one scalar per global axis (not a vector)", f"{PAPER}, eq. 38-43"),
+        _v("rolling_3", _TCI, "m s-1", "Type 3 rolling rate", f"{PAPER}, eq. 44-46"),
+    )
+}
+
+#: Particle variables, from which ``fabric.contacts.gather`` derives the inputs.
+PARTICLES = {
+    v.name: v
+    for v in (
+        _v("position", ("time", "particle", "i"), "m", "particle reference point position"),
+        _v("velocity", ("time", "particle", "i"), "m s-1", "particle velocity"),
+        _v("spin", ("time", "particle", "i"), "rad s-1", "particle angular velocity", planar="scalar"),
+        _v("radius", ("time", "particle"), "m", "particle radius"),
+    )
+}
+
+VARIABLES: dict[str, Variable] = {**INPUTS, **OPTIONAL, **MOTIONS, **PARTICLES}
+
+
+def variable(name: str) -> Variable:
+    """The contract entry for ``name``; KeyError naming the known variables otherwise."""
+    try:
+        return VARIABLES[name]
+    except KeyError:
+        raise KeyError(f"{name!r} is not in the data contract; known: {sorted(VARIABLES)}") from None

@@ -1,0 +1,31 @@
+"""Test helpers (after xarray's and flox's ``raise_if_dask_computes``)."""
+
+from __future__ import annotations
+
+import contextlib
+
+import dask
+
+
+class _CountingScheduler:
+    """A dask scheduler that counts (and optionally forbids) computations."""
+
+    def __init__(self, max_computes: int = 0):
+        self.total_computes = 0
+        self.max_computes = max_computes
+
+    def __call__(self, dsk, keys, **kwargs):
+        self.total_computes += 1
+        if self.total_computes > self.max_computes:
+            raise RuntimeError(
+                f"Too many computes. Total: {self.total_computes} > max: {self.max_computes}."
+            )
+        return dask.get(dsk, keys, **kwargs)
+
+
+@contextlib.contextmanager
+def raise_if_dask_computes(max_computes: int = 0):
+    """Fail if anything inside computes a dask graph more than ``max_computes`` times."""
+    scheduler = _CountingScheduler(max_computes)
+    with dask.config.set(scheduler=scheduler):
+        yield scheduler
