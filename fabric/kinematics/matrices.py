@@ -52,7 +52,7 @@ def motion_vector(velocity_p, spin_p, velocity_q, spin_q):
     """Stack the particle motions into ``[v^p; w^p; v^q; w^q]`` (eq. 2-3), ``(..., 12)`` or ``(..., 6)``."""
     if velocity_p.shape[-1] == 2:
         spin_p, spin_q = spin_p[..., None], spin_q[..., None]
-    parts = np.broadcast_arrays(velocity_p, spin_p, velocity_q, spin_q)
+    parts = [np.asarray(p) for p in (velocity_p, spin_p, velocity_q, spin_q)]
     shape = np.broadcast_shapes(*(p.shape[:-1] for p in parts))
     return np.concatenate([np.broadcast_to(p, shape + p.shape[-1:]) for p in parts], axis=-1)
 
@@ -140,8 +140,10 @@ def rolling_2_matrix(arm_p, arm_q):
 
     d, _ = _sizes(arm_p)
     branch = arm_p - arm_q
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = np.where(_others(branch * branch) > 0, 0.5 / _others(branch * branch), np.nan)
+    perp_length2 = _others(branch * branch)
+    with np.errstate(all="ignore"):  # a subnormal il^2 overflows: that row does not exist either
+        inv = 0.5 / perp_length2
+    inv = np.where((perp_length2 > 0) & np.isfinite(inv), inv, np.nan)
     lever_p = _others(arm_p * branch) * inv  # (r^p . il) / (2 il^2), A.21-A.23
     lever_q = _others(arm_q * branch) * inv
     # (w x l)_i = -(W(l) w)_i

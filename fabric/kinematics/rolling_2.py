@@ -61,6 +61,6 @@ def rolling_2(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
     numerator = arm_p_proj * (spin_cross(spin_p, branch) - relative_velocity) + arm_q_proj * (
         spin_cross(spin_q, branch) - relative_velocity
     )
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(all="ignore"):
         out = numerator / (2.0 * perp_length2)
     return np.where(perp_length2 > 0, out, np.nan)
