@@ -254,5 +254,6 @@ def decompose(
             attrs["note"] = "depends on the unit of length (G = l.l + 4, eq. 24)"
         if name == "rolling_3" and radius_note:
             attrs["curvature"] = radius_note
-        new[name] = result.assign_attrs(attrs)
+        # A bare Variable: the dataset's own coordinates (and their attrs) stay as they are.
+        new[name] = xr.Variable(result.dims, result.data, attrs)
     return ds.assign(new)

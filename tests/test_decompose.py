@@ -1,0 +1,249 @@
+"""``fabric.decompose``: the labelled, dask-parallel wrapper."""
+
+import warnings
+
+import dask
+import dask.array as da
+import numpy as np
+import pytest
+import xarray as xr
+
+import fabric
+from fabric import kinematics as kin
+from fabric.synthetic import random_contacts
+
+from . import raise_if_dask_computes
+
+
+@pytest.fixture(params=[False, True], ids=["3d", "2d"])
+def ds(request):
+    return random_contacts(6, 40, planar=request.param, seed=4)
+
+
+def expected_motions(ds):
+    planar = ds.sizes["i"] == 2
+    return [m for m in fabric.ALL_MOTIONS if not (planar and m == "twisting")]
+
+
+def test_adds_every_motion_with_metadata(ds):
+    out = fabric.decompose(ds)
+    planar = ds.sizes["i"] == 2
+    for name in expected_motions(ds):
+        spec = fabric.schema.MOTIONS[name]
+        assert out[name].dims == spec.dims_for(planar), name
+        assert out[name].attrs["units"] == spec.units
+        assert "Kuhn and Bagi (2005)" in out[name].attrs["reference"]
+        assert out[name].dtype == np.float64
+    assert ("twisting" in out) is not planar
+    # the input is kept as it was
+    xr.testing.assert_identical(out[list(ds.data_vars)], ds)
+
+
+def test_values_equal_the_kernels(ds):
+    out = fabric.decompose(ds, engine="numpy")
+    v = {k: ds[k].values for k in ds.data_vars}
+    d = kin.deformation(v["velocity_p"], v["spin_p"], v["arm_p"], v["velocity_q"], v["spin_q"], v["arm_q"])
+    np.testing.assert_array_equal(out["deformation"].values, d)
+    r1 = kin.rolling_1(v["spin_p"], v["spin_q"], v["normal"])
+    np.testing.assert_array_equal(out["rolling_1"].values, r1)
+
+
+def test_numba_engine_equals_numpy_reference(ds):
+    a = fabric.decompose(ds, engine="numpy")
+    b = fabric.decompose(ds, engine="numba")
+    for name in expected_motions(ds):
+        scale = float(np.abs(a[name]).max())
+        np.testing.assert_allclose(b[name], a[name], rtol=0, atol=1e-13 * scale, err_msg=name)
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_dask_is_lazy_keeps_chunks_and_equals_eager(ds, engine):
+    chunked = ds.chunk({"time": 2, "contact": 16})
+    with raise_if_dask_computes():
+        out = fabric.decompose(chunked, engine=engine)
+    eager = fabric.decompose(ds, engine=engine)
+    for name in expected_motions(ds):
+        assert isinstance(out[name].data, da.Array), name
+        assert out[name].chunks[:2] == ((2, 2, 2), (16, 16, 8)), name
+    computed = out.compute()
+    for name in expected_motions(ds):
+        np.testing.assert_array_equal(computed[name].values, eager[name].values, err_msg=name)
+
+
+def test_dask_threads_scheduler_many_chunks():
+    ds = random_contacts(8, 300, seed=1).chunk({"time": 1, "contact": 50})
+    with dask.config.set(scheduler="threads", num_workers=2):
+        out = fabric.decompose(ds).compute()
+    ref = fabric.decompose(ds.compute(), engine="numpy")
+    for name in fabric.ALL_MOTIONS:
+        scale = float(np.abs(ref[name]).max())
+        np.testing.assert_allclose(out[name], ref[name], rtol=0, atol=1e-13 * scale)
+
+
+def test_only_requested_motions_and_their_inputs(ds):
+    out = fabric.decompose(ds, motions=["rolling_1"])
+    assert set(out.data_vars) - set(ds.data_vars) == {"rolling_1"}
+    # rolling_1 needs only the spins and the normal: the rest may be absent
+    slim = ds[["spin_p", "spin_q", "normal"]]
+    out2 = fabric.decompose(slim, motions="rolling_1")
+    xr.testing.assert_identical(out2["rolling_1"], out["rolling_1"])
+    # a subset computed alone equals the same motion from the full decomposition
+    full = fabric.decompose(ds)
+    sub = fabric.decompose(ds, motions=["rolling_3", "sliding"])
+    for name in ("rolling_3", "sliding"):
+        xr.testing.assert_allclose(sub[name], full[name], rtol=1e-14)
+
+
+def test_accessor(ds):
+    xr.testing.assert_identical(ds.fabric.decompose(["sliding"]), fabric.decompose(ds, ["sliding"]))
+    assert ds.fabric.planar == (ds.sizes["i"] == 2)
+    assert "eq." in type(ds.fabric).decompose.__doc__
+
+
+def test_float32_stays_float32_and_mixed_promotes():
+    ds32 = random_contacts(2, 30, seed=2, dtype="float32")
+    out = fabric.decompose(ds32)
+    assert all(out[m].dtype == np.float32 for m in fabric.ALL_MOTIONS)
+    ref = fabric.decompose(ds32.map(lambda a: a.astype("float64") if a.dtype.kind == "f" else a))
+    for m in ("sliding", "rolling_3", "twisting"):
+        scale = float(np.abs(ref[m]).max())
+        np.testing.assert_allclose(out[m], ref[m], rtol=0, atol=1e-5 * scale)
+    mixed = ds32.assign(velocity_p=ds32["velocity_p"].astype("float64"))
+    assert fabric.decompose(mixed, ["sliding"])["sliding"].dtype == np.float64
+    assert fabric.decompose(ds32, ["sliding"], dtype="float64")["sliding"].dtype == np.float64
+
+
+def test_single_snapshot_without_time_dim():
+    ds = random_contacts(1, 20, seed=3).isel(time=0)
+    out = fabric.decompose(ds)
+    assert out["rolling_3"].dims == ("contact", "i")
+
+
+def test_general_curvature_path_equals_sphere_path():
+    ds = random_contacts(2, 25, seed=9)
+    from fabric.kinematics.matrices import sphere_curvature
+
+    n = ds["normal"].values
+    curved = ds.drop_vars(["radius_p", "radius_q"]).assign(
+        curvature_p=(("time", "contact", "i", "j"), sphere_curvature(n, ds["radius_p"].values)),
+        curvature_q=(("time", "contact", "i", "j"), sphere_curvature(n, ds["radius_q"].values)),
+    )
+    a = fabric.decompose(ds, ["rolling_3"])["rolling_3"]
+    b = fabric.decompose(curved, ["rolling_3"])["rolling_3"]
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-13 * float(np.abs(a).max()))
+    lazy = fabric.decompose(curved.chunk({"time": 1}), ["rolling_3"])["rolling_3"]
+    assert isinstance(lazy.data, da.Array)
+    np.testing.assert_array_equal(lazy.values, b.values)
+
+
+def test_inactive_contacts_stay_nan_without_warnings():
+    ds = random_contacts(3, 30, seed=5)
+    active = np.ones((3, 30), bool)
+    active[:, ::3] = False
+    ds["active"] = (("time", "contact"), active)
+    for name in ds.data_vars:
+        if name != "active":
+            ds[name] = ds[name].where(ds["active"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = fabric.decompose(ds)
+        out_lazy = fabric.decompose(ds.chunk({"time": 1})).compute()
+    for m in fabric.ALL_MOTIONS:
+        assert out[m].where(~ds["active"]).isnull().all(), m
+        assert out[m].where(ds["active"]).notnull().any(), m
+        xr.testing.assert_allclose(out_lazy[m], out[m])
+
+
+# --- bad input -------------------------------------------------------------------
+
+
+def test_missing_variable_names_it(ds):
+    with pytest.raises(fabric.ContractError, match=r"(?s)missing variable 'arm_q'.*missing variable 'spin_p'"):
+        fabric.decompose(ds.drop_vars(["arm_q", "spin_p"]))
+
+
+def test_wrong_dims_names_expected_and_found():
+    ds = random_contacts(2, 10)
+    bad = ds.assign(radius_p=ds["radius_p"].rename(contact="particle"))
+    with pytest.raises(fabric.ContractError, match=r"'radius_p' has dims \('time', 'particle'\); expected \('time', 'contact'\)"):
+        fabric.validate(bad)
+    with pytest.raises(fabric.ContractError, match="radius_p"):
+        fabric.decompose(bad)
+
+
+def test_missing_curvature_for_rolling_3():
+    ds = random_contacts(2, 10).drop_vars(["radius_p", "radius_q"])
+    with pytest.raises(fabric.ContractError, match="rolling_3 needs the surface curvature"):
+        fabric.decompose(ds)
+    assert "sliding" in fabric.decompose(ds, ["sliding"])  # the rest is fine
+
+
+def test_vector_dim_of_wrong_size():
+    ds = random_contacts(2, 10).pad(i=(0, 1))
+    with pytest.raises(fabric.ContractError, match="dim 'i' has 4 components"):
+        fabric.decompose(ds)
+
+
+def test_non_unit_normals_error_and_normalize(ds):
+    bad = ds.assign(normal=2.0 * ds["normal"])
+    with pytest.raises(fabric.ContractError, match=r"'normal': 240 of 240 vectors are not unit length.*normalize=True"):
+        fabric.decompose(bad)
+    fixed = fabric.decompose(bad, normalize=True)
+    ref = fabric.decompose(ds)
+    for m in ("sliding", "rolling_1", "rolling_3"):
+        xr.testing.assert_allclose(fixed[m], ref[m], rtol=1e-13)
+    xr.testing.assert_identical(fixed["normal"], bad["normal"])  # the user's data is unchanged
+    fixed_np = fabric.decompose(bad, normalize=True, engine="numpy")
+    xr.testing.assert_allclose(fixed_np["rolling_3"], ref["rolling_3"], rtol=1e-13)
+
+
+def test_non_unit_normals_on_dask_error_at_compute(ds):
+    bad = ds.assign(normal=1.01 * ds["normal"]).chunk({"time": 3})
+    out = fabric.decompose(bad)  # lazy: nothing is checked that needs values
+    with pytest.raises(fabric.ContractError, match="not unit length"):
+        out.compute()
+    with pytest.raises(fabric.ContractError, match="not unit length"):
+        fabric.validate(bad, values=True)
+
+
+def test_integer_dtype_is_a_clear_error():
+    ds = random_contacts(2, 10)
+    bad = ds.assign(velocity_p=(ds["velocity_p"] * 1e3).astype(int))
+    with pytest.raises(fabric.ContractError, match=r"'velocity_p' has dtype int64; expected floating point"):
+        fabric.decompose(bad)
+
+
+def test_non_positive_radius_is_an_error():
+    ds = random_contacts(2, 10)
+    bad = ds.assign(radius_q=ds["radius_q"].where(ds["contact"] != 3, 0.0))
+    with pytest.raises(fabric.ContractError, match=r"'radius_q': 2 radii are not positive"):
+        fabric.decompose(bad)
+
+
+def test_nan_in_active_contacts_propagates_and_is_counted():
+    ds = random_contacts(2, 10)
+    v = ds["velocity_p"].values.copy()
+    v[0, 3, 1] = np.nan
+    v[1, 7, :] = np.nan
+    bad = ds.assign(velocity_p=(ds["velocity_p"].dims, v))
+    with pytest.warns(fabric.FabricWarning, match=r"NaN in active contacts.*velocity_p: 2"):
+        out = fabric.decompose(bad)
+    assert np.isnan(out["sliding"].values[0, 3]).all()
+    assert np.isnan(out["rigid_velocity"].values[1, 7]).all()
+    assert np.isfinite(out["sliding"].values[0, 4]).all()
+
+
+def test_twisting_in_2d_and_unknown_motion():
+    ds2 = random_contacts(2, 10, planar=True)
+    with pytest.raises(ValueError, match="'twisting' does not exist in a 2D scene"):
+        fabric.decompose(ds2, ["twisting"])
+    with pytest.raises(ValueError, match=r"unknown motions \['rolling'\]"):
+        fabric.decompose(ds2, ["rolling"])
+    with pytest.raises(ValueError, match="engine must be"):
+        fabric.decompose(ds2, engine="fortran")
+
+
+def test_wrong_component_labels():
+    ds = random_contacts(2, 10).assign_coords(i=["a", "b", "c"])
+    with pytest.raises(fabric.ContractError, match=r"coordinate 'i' is \('a', 'b', 'c'\)"):
+        fabric.validate(ds)
