@@ -1,0 +1,134 @@
+"""Particle states gathered onto contacts: arms, normals, periodic images.
+
+``gather`` turns a dataset of particle variables (``position``, ``velocity``, ``spin``,
+``radius`` over ``time x particle``) and a contact topology (coordinates ``p``, ``q``,
+``active``, and the periodic ``image`` of q) into the contact variables that
+``fabric.decompose`` needs (``normal``, ``arm_p``, ``arm_q``, ``velocity_p``, ...).
+It is written with xarray indexing only, so it stays lazy on dask input.
+
+Periodic images. The image of q that touches p sits at ``x^q + H k``, where the columns
+of the cell matrix ``H`` (variable ``cell``, dims ``time, i, j``: component i of base
+vector j) span the periodic cell and ``k`` (``image``, integers) counts cells. In a
+deforming cell (Lees-Edwards shear, YADE's ``velGrad``, LAMMPS ``fix deform ... remap v``)
+that image moves with ``v^q + (dH/dt) k``: the particle's velocity plus the cell's affine
+velocity at the image shift. Without that term a contact across the boundary gets a
+relative velocity of the order of the cell rate times the cell size, often tens of
+times its real value. ``dH/dt`` is the variable ``cell_rate``; where it is absent the
+cell is taken as fixed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from .schema import INPUTS, OPTIONAL
+
+
+def _matvec(matrix: xr.DataArray, vector: xr.DataArray) -> xr.DataArray:
+    """``M @ v`` over the labelled dims: ``matrix (..., i, j)``, ``vector (..., i)`` -> ``(..., i)``."""
+    return xr.dot(matrix, vector.rename(i="j"), dim="j")
+
+
+def particle_index(ds: xr.Dataset, ids: xr.DataArray) -> xr.DataArray:
+    """Positions along ``particle`` of the particle ids in ``ids``; KeyError naming unknown ids."""
+    known = ds["particle"].values
+    order = np.argsort(known)
+    where = np.searchsorted(known, ids.values, sorter=order)
+    where = np.clip(where, 0, len(known) - 1)
+    found = order[where]
+    bad = known[found] != ids.values
+    if bad.any():
+        raise KeyError(f"contacts name particle ids that are not in the particle data: {sorted(set(ids.values[bad].tolist()))[:20]}")
+    return xr.DataArray(found, dims=ids.dims)
+
+
+def gather(ds: xr.Dataset, *, arms: str = "spheres") -> xr.Dataset:
+    """Derive the contact variables of the data contract from particle variables.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Particle variables ``position``, ``velocity``, ``spin``, ``radius`` (dims
+        ``time, particle[, i]``); coordinates ``p``, ``q`` on ``contact`` (particle ids,
+        p < q); ``active`` (time, contact); optionally ``image`` (time, contact, i:
+        cells to add to q's position, float with NaN where inactive), ``cell`` and
+        ``cell_rate`` (time, i, j), and ``contact_point`` (time, contact, i).
+    arms : {"spheres", "contact_point"}
+        ``spheres``: the contact point divides the centre distance L in the ratio
+        R^p : R^q, so ``arm_p = R^p L / (R^p + R^q) n`` and ``arm_q = arm_p - l``:
+        with the ``overlap`` this is exact contact kinematics for Type 3 rolling (the
+        README's section on overlapping spheres). ``contact_point``: arms to the
+        engine's own contact point (``contact_point``), taken to the image nearest p.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``ds`` with ``normal`` (from p's centre to q's image), ``arm_p``, ``arm_q``,
+        ``velocity_p``, ``velocity_q`` (q's image velocity), ``spin_p``, ``spin_q``,
+        ``radius_p``, ``radius_q`` and ``overlap`` (``R^p + R^q - L``), NaN where inactive.
+    """
+    if arms not in ("spheres", "contact_point"):
+        raise ValueError(f"arms must be 'spheres' or 'contact_point', not {arms!r}")
+    missing = [v for v in ("position", "velocity", "spin", "radius") if v not in ds]
+    if missing or "p" not in ds.coords or "q" not in ds.coords:
+        raise ValueError(
+            f"gather needs particle variables position, velocity, spin, radius and contact "
+            f"coordinates p, q; missing: {missing + [c for c in ('p', 'q') if c not in ds.coords]}"
+        )
+    index_p = particle_index(ds, ds["p"])
+    index_q = particle_index(ds, ds["q"])
+    active = ds["active"] if "active" in ds else True
+
+    def on(name, index):
+        out = ds[name].isel(particle=index).drop_vars(["particle"], errors="ignore")
+        return out.where(active)
+
+    position_p, position_q = on("position", index_p), on("position", index_q)
+    velocity_q = on("velocity", index_q)
+    if "image" in ds:
+        image = ds["image"].fillna(0.0)
+        if "cell" not in ds:
+            raise ValueError("variable 'image' needs the cell matrix 'cell' (time, i, j)")
+        position_q = position_q + _matvec(ds["cell"], image)
+        if "cell_rate" in ds:
+            velocity_q = velocity_q + _matvec(ds["cell_rate"], image)
+    branch = position_q - position_p
+    length = np.sqrt((branch**2).sum("i", skipna=False))
+    normal = branch / length
+    radius_p, radius_q = on("radius", index_p), on("radius", index_q)
+    overlap = radius_p + radius_q - length
+    if arms == "spheres":
+        arm_p = (radius_p * length / (radius_p + radius_q)) * normal
+    else:
+        if "contact_point" not in ds:
+            raise ValueError("arms='contact_point' needs the variable 'contact_point'")
+        arm_p = ds["contact_point"] - position_p
+        if "cell" in ds and "periodic" in ds:
+            # the engine may have wrapped the contact point: take the image nearest p
+            fractional = xr.dot(xr.apply_ufunc(np.linalg.inv, ds["cell"], input_core_dims=[["i", "j"]],
+                                               output_core_dims=[["i", "j"]]), arm_p.rename(i="j"), dim="j")
+            shift = np.round(fractional).where(ds["periodic"], 0.0)
+            arm_p = arm_p - _matvec(ds["cell"], shift)
+    arm_q = arm_p - branch
+    out = {
+        "normal": normal,
+        "arm_p": arm_p,
+        "arm_q": arm_q,
+        "velocity_p": on("velocity", index_p),
+        "velocity_q": velocity_q,
+        "spin_p": on("spin", index_p),
+        "spin_q": on("spin", index_q),
+        "radius_p": radius_p,
+        "radius_q": radius_q,
+        "overlap": overlap,
+    }
+    specs = {**INPUTS, **OPTIONAL}
+    for name, value in out.items():
+        dims = [d for d in ("time", "contact", "i") if d in value.dims]
+        out[name] = value.transpose(*dims).assign_attrs(specs[name].attrs())
+    out["arm_p"].attrs["contact_point"] = (
+        "point dividing the centre distance in the ratio R^p : R^q" if arms == "spheres"
+        else "the engine's contact point"
+    )
+    return ds.assign(out)

@@ -1,0 +1,232 @@
+"""Any engine's output through pandas: ``from_frames``, and the frame layout every reader uses.
+
+The readers of ``fabric.io`` parse an engine's files into three long-format pandas
+frames and hand them to :func:`from_frames`, which builds the labelled dataset. A user
+with another engine (PFC, in-house codes) builds the same frames.
+
+Particles (one row per particle and snapshot)
+    ``time`` [s]; ``id`` (int); ``x, y, z`` [m]; ``vx, vy, vz`` [m s-1]; ``wx, wy, wz``
+    [rad s-1]; ``radius`` [m]. In 2D: ``x, y``, ``vx, vy`` and ``wz`` only. Optional:
+    ``step`` (int). Other columns are ignored.
+Contacts (one row per touching pair and snapshot)
+    ``time``; ``id1``, ``id2`` (particle ids, in any order). Optional:
+    ``image_x, image_y, image_z`` (ints: id2's image touching id1 is at
+    ``x[id2] + H @ image``, as YADE's ``cellDist``); or ``branch_x, ...`` (the engine's
+    vector from id1 to the touching image of id2, from which the image is deduced);
+    ``contact_point_x, ...`` [m]; ``force_normal_x, ...`` and ``force_tangential_x, ...``
+    [N], the force that id1 exerts **on id2** (a reader converts its engine's sign).
+    Without image or branch columns the minimum image is used in periodic directions.
+Box (one row per snapshot; optional: no box means no periodicity)
+    ``time``; ``origin_x, ...`` (lower corner) [m]; ``cell_xx, cell_xy, ...``: entry
+    ``cell_ab`` is component a of base vector b (the columns of H span the cell) [m];
+    ``periodic_x, ...`` (bool); optional ``cell_rate_xx, ...``, dH/dt [m s-1]. Without
+    ``cell_rate`` columns the cell rate is taken from the box history by differences
+    (exact for a constant-rate ``fix deform`` or ``velGrad``) and the dataset's attribute
+    ``cell_rate_source`` says so.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from .. import contacts as _contacts
+from ..schema import COMPONENTS_2D, COMPONENTS_3D, PARTICLES
+
+
+class FrameError(ValueError):
+    """A frame handed to ``from_frames`` is missing columns or holds inconsistent rows."""
+
+
+def _require(frame: pd.DataFrame, columns, what: str, source: str):
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise FrameError(
+            f"{source}: the {what} lack the columns {missing}; found {list(frame.columns)}"
+        )
+
+
+def _vector(frame, stem, axes):
+    return frame[[f"{stem}{a}" for a in axes]].to_numpy(dtype=np.float64)
+
+
+def _has(frame, stem, axes):
+    return all(f"{stem}{a}" in frame.columns for a in axes)
+
+
+def from_frames(
+    particles: pd.DataFrame,
+    contacts: pd.DataFrame,
+    box: pd.DataFrame | None = None,
+    *,
+    planar: bool | None = None,
+    arms: str = "spheres",
+    attrs: dict | None = None,
+    source: str = "frames",
+) -> xr.Dataset:
+    """Build the labelled time x contact dataset from long-format frames.
+
+    Parameters
+    ----------
+    particles, contacts, box : pandas.DataFrame
+        As laid out in this module's docstring.
+    planar : bool, optional
+        A 2D scene (default: when the particles have no ``z`` column).
+    arms : {"spheres", "contact_point"}
+        How the arms are built (see :func:`fabric.contacts.gather`).
+    attrs : dict, optional
+        Attributes of the dataset (engine, version, units...).
+    source : str
+        Named in error messages (a reader passes its file pattern).
+
+    Returns
+    -------
+    xarray.Dataset
+        Particle variables (``time, particle[, i]``), the contact variables of the
+        contract (``time, contact[, i]``) with coordinates ``p < q``, ``active``, the
+        periodic ``image`` of q, and the box (``cell``, ``cell_rate``, ``origin``,
+        ``periodic``) where given. Passes ``fabric.validate``.
+
+    Raises
+    ------
+    FrameError
+        Missing columns (named, with the columns found), duplicate rows, contacts at
+        times without particle data, unknown particle ids, NaN or inf in a contact's
+        geometry.
+    """
+    if planar is None:
+        planar = "z" not in particles.columns
+    axes = COMPONENTS_2D if planar else COMPONENTS_3D
+    spin_axes = ("z",) if planar else COMPONENTS_3D
+    required = ["time", "id", *axes, *(f"v{a}" for a in axes), *(f"w{a}" for a in spin_axes), "radius"]
+    _require(particles, required, "particles", source)
+    _require(contacts, ["time", "id1", "id2"], "contacts", source)
+
+    times = np.unique(particles["time"].to_numpy(dtype=np.float64))
+    ids = np.unique(particles["id"].to_numpy())
+    t_index = np.searchsorted(times, particles["time"].to_numpy(dtype=np.float64))
+    p_index = np.searchsorted(ids, particles["id"].to_numpy())
+    flat = t_index * len(ids) + p_index
+    if len(np.unique(flat)) != len(flat):
+        dup = particles[pd.Series(flat).duplicated().to_numpy()].iloc[0]
+        raise FrameError(f"{source}: particle {dup['id']} appears twice at time {dup['time']}")
+
+    def grid(values):
+        out = np.full((len(times), len(ids)) + values.shape[1:], np.nan)
+        out[t_index, p_index] = values
+        return out
+
+    spin = _vector(particles, "w", spin_axes)
+    data = {
+        "position": grid(_vector(particles, "", axes)),
+        "velocity": grid(_vector(particles, "v", axes)),
+        "spin": grid(spin[:, 0] if planar else spin),
+        "radius": grid(particles["radius"].to_numpy(dtype=np.float64)),
+    }
+    ds = xr.Dataset(
+        {k: (PARTICLES[k].dims_for(planar), v, PARTICLES[k].attrs()) for k, v in data.items()},
+        coords={"time": ("time", times, {"units": "s", "long_name": "time"}), "particle": ids, "i": list(axes)},
+    )
+    if "step" in particles.columns:
+        steps = particles.groupby("time")["step"].first().reindex(times).to_numpy()
+        ds = ds.assign_coords(step=("time", steps.astype(np.int64)))
+
+    # Contacts: order each pair so that p < q, then one column per unordered pair.
+    c_time = contacts["time"].to_numpy(dtype=np.float64)
+    ct_index = np.searchsorted(times, c_time)
+    ct_index = np.clip(ct_index, 0, len(times) - 1)
+    unknown_t = times[ct_index] != c_time
+    if unknown_t.any():
+        raise FrameError(f"{source}: contacts at times without particle data: {np.unique(c_time[unknown_t])[:10].tolist()}")
+    id1, id2 = contacts["id1"].to_numpy(), contacts["id2"].to_numpy()
+    for name, col in (("id1", id1), ("id2", id2)):
+        bad = ~np.isin(col, ids)
+        if bad.any():
+            raise FrameError(
+                f"{source}: contacts name particle ids absent from the particle data "
+                f"({name}): {sorted(set(col[bad].tolist()))[:20]}"
+            )
+    swap = id1 > id2
+    p, q = np.where(swap, id2, id1), np.where(swap, id1, id2)
+    if (p == q).any():
+        raise FrameError(f"{source}: a contact of particle {p[p == q][0]} with itself")
+    pairs, column = np.unique(np.stack([p, q], axis=1), axis=0, return_inverse=True)
+    column = column.reshape(-1)
+    cell_key = ct_index * len(pairs) + column
+    if len(np.unique(cell_key)) != len(cell_key):
+        k = pd.Series(cell_key).duplicated().to_numpy().nonzero()[0][0]
+        raise FrameError(f"{source}: duplicate contact rows for the pair ({p[k]}, {q[k]}) at time {c_time[k]}")
+    sign = np.where(swap, -1.0, 1.0)[:, None]
+
+    def contact_grid(values):
+        out = np.full((len(times), len(pairs)) + values.shape[1:], np.nan)
+        out[ct_index, column] = values
+        return out
+
+    active = np.zeros((len(times), len(pairs)), bool)
+    active[ct_index, column] = True
+    ds = ds.assign_coords(p=("contact", pairs[:, 0]), q=("contact", pairs[:, 1]))
+    ds["active"] = (("time", "contact"), active, {"long_name": "contact exists in this snapshot"})
+
+    periodic = None
+    if box is not None:
+        ds, periodic = _add_box(ds, box, axes, source)
+    if periodic is not None and periodic.any():
+        if _has(contacts, "image_", axes):
+            image = _vector(contacts, "image_", axes) * sign
+        else:
+            x1 = ds["position"].values[ct_index, np.searchsorted(ids, p)]
+            x2 = ds["position"].values[ct_index, np.searchsorted(ids, q)]
+            cell = ds["cell"].values[ct_index]
+            gap = x2 - x1
+            if _has(contacts, "branch_", axes):
+                target = _vector(contacts, "branch_", axes) * sign
+            else:
+                target = np.zeros_like(gap)  # minimum image
+            image = np.linalg.solve(cell, (target - gap)[..., None])[..., 0]
+            image = np.where(periodic, np.round(image), 0.0)
+        ds["image"] = (("time", "contact", "i"), contact_grid(image),
+                       {"long_name": "cells added to q's position to reach the image touching p", "units": "1"})
+    for stem, flip in (("contact_point_", False), ("force_normal_", True), ("force_tangential_", True)):
+        if _has(contacts, stem, axes):
+            values = _vector(contacts, stem, axes)
+            if flip:  # force on id2 -> force on q
+                values = values * sign
+            ds[stem[:-1]] = (("time", "contact", "i"), contact_grid(values))
+    ds = _contacts.gather(ds, arms=arms)
+    bad = (ds["active"] & ds["normal"].isnull().any("i")).values
+    if bad.any():
+        t, c = np.argwhere(bad)[0]
+        raise FrameError(
+            f"{source}: {int(bad.sum())} active contacts have NaN or inf geometry (first: pair "
+            f"({int(ds.p[c])}, {int(ds.q[c])}) at time {float(ds.time[t])}): check the particle data"
+        )
+    ds.attrs.update(attrs or {})
+    return ds
+
+
+def _add_box(ds, box, axes, source):
+    _require(box, ["time", *(f"cell_{a}{b}" for a in axes for b in axes)], "box", source)
+    box = box.drop_duplicates("time").set_index("time").reindex(ds["time"].values)
+    if box.isnull().any().any():
+        missing = box.index[box.isnull().any(axis=1)].tolist()
+        raise FrameError(f"{source}: no box for the times {missing[:10]}")
+    cell = np.stack([[box[f"cell_{a}{b}"].to_numpy(dtype=float) for b in axes] for a in axes]).transpose(2, 0, 1)
+    ds["cell"] = (("time", "i", "j"), cell, {"units": "m", "long_name": "periodic cell: component i of base vector j"})
+    ds = ds.assign_coords(j=list(axes))
+    if _has(box, "origin_", axes):
+        ds["origin"] = (("time", "i"), _vector(box, "origin_", axes), {"units": "m", "long_name": "lower corner of the cell"})
+    periodic = np.array([bool(box[f"periodic_{a}"].iloc[0]) if f"periodic_{a}" in box else False for a in axes])
+    ds["periodic"] = ("i", periodic, {"long_name": "periodic in this direction"})
+    if _has(box, "cell_rate_", [f"{a}{b}" for a in axes for b in axes]):
+        rate = np.stack([[box[f"cell_rate_{a}{b}"].to_numpy(dtype=float) for b in axes] for a in axes]).transpose(2, 0, 1)
+        ds.attrs["cell_rate_source"] = "given with the box"
+    elif len(ds["time"]) > 1:
+        rate = np.gradient(cell, ds["time"].values, axis=0)
+        ds.attrs["cell_rate_source"] = "differences of the box history (exact for a constant rate)"
+    else:
+        rate = np.zeros_like(cell)
+        ds.attrs["cell_rate_source"] = "one snapshot: the cell is taken as fixed"
+    ds["cell_rate"] = (("time", "i", "j"), rate, {"units": "m s-1", "long_name": "rate of change of the cell matrix"})
+    return ds, periodic

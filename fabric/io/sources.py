@@ -1,0 +1,30 @@
+"""Resolving a user's file argument (a path, a glob pattern or a list) into files."""
+
+from __future__ import annotations
+
+import glob
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+
+def expand(paths: str | os.PathLike | Iterable[str | os.PathLike], what: str = "files") -> list[Path]:
+    """Files named by a path, a glob pattern, or a list of either; sorted by name.
+
+    Raises FileNotFoundError naming the pattern when nothing matches.
+    """
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    out: list[Path] = []
+    for item in paths:
+        text = os.fspath(item)
+        matches = sorted(glob.glob(text)) if glob.has_magic(text) else [text]
+        if not matches:
+            raise FileNotFoundError(f"no {what} match {text!r}")
+        for m in matches:
+            if not os.path.isfile(m):
+                raise FileNotFoundError(f"{what}: {m!r} is not a file")
+            out.append(Path(m))
+    if not out:
+        raise FileNotFoundError(f"no {what} given")
+    return out

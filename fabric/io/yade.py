@@ -1,0 +1,164 @@
+"""YADE snapshots written by ``fabric/io/yade_recorder.py`` (run inside YADE's own Python).
+
+Each snapshot is one ``.npz`` file with the bodies, the real interactions and the
+periodic cell; ``read_yade`` loads a series of them into the labelled dataset. The
+recorder's docstring lists every key and YADE's conventions; the ones this reader relies
+on: ``normal`` points from id1 to id2's image, id2's image is at
+``pos[id2] + hSize @ cellDist`` and moves with ``vel[id2] + velGrad @ (hSize @ cellDist)``,
+and the stored forces act on id2.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+import zipfile
+from collections.abc import Iterable
+
+import numpy as np
+import pandas as pd
+
+from ..checks import FabricWarning
+from .frames import from_frames
+from .sources import expand
+
+AXES = ("x", "y", "z")
+_REQUIRED = ("time", "iter", "id", "pos", "vel", "angVel", "radius", "kind", "id1", "id2", "cellDist", "hSize", "velGrad", "periodic")
+
+
+def _load(path) -> dict:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as err:
+        raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}") from None
+    missing = [k for k in _REQUIRED if k not in data]
+    if missing:
+        raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {sorted(data)}")
+    return data
+
+
+def _columns(prefix, values):
+    return {f"{prefix}{a}": values[:, k] for k, a in enumerate(AXES)}
+
+
+def read_yade(
+    paths: str | os.PathLike | Iterable,
+    *,
+    arms: str = "spheres",
+    strict: bool = False,
+) -> "xarray.Dataset":  # noqa: F821
+    """Load a series of YADE recorder snapshots.
+
+    Parameters
+    ----------
+    paths : str, path, or list
+        A snapshot file, a glob pattern (e.g. ``"out/snap_*.npz"``) or a list; ordered by
+        simulation time whatever the names.
+    arms : {"spheres", "contact_point"}
+        Arms to the ratio point of the centre distance (default; exact for Type 3 rolling
+        with the overlap) or to YADE's ``contactPoint`` (mid-overlap).
+    strict : bool
+        Error instead of a warning on an unreadable (e.g. half-written) snapshot.
+
+    Returns
+    -------
+    xarray.Dataset
+        Per ``fabric.io.from_frames``; in addition ``force_normal`` and
+        ``force_tangential`` (on q), ``yade_incident_velocity`` (YADE's exact relative
+        velocity at its contact point, q minus p), ``yade_fabric_tensor`` (time, i, j:
+        ``utils.fabricTensor()``), ``yade_stress`` (``utils.getStress()``, negative in
+        compression) where the snapshots have them. Units are the scene's (SI).
+
+    Raises
+    ------
+    ValueError
+        A file that is not a recorder snapshot (with its name); interactions with bodies
+        that are not spheres (walls and facets are not supported yet by this reader).
+    """
+    files = expand(paths, "YADE snapshots")
+    snapshots, skipped = [], []
+    for f in files:
+        try:
+            snapshots.append((f, _load(f)))
+        except ValueError as err:
+            if strict or len(files) == 1:
+                raise
+            skipped.append(str(err))
+    if skipped:
+        warnings.warn(f"skipped {len(skipped)} unreadable snapshot(s): {skipped}", FabricWarning, stacklevel=2)
+    if not snapshots:
+        raise ValueError(f"no readable YADE snapshots in {paths!r}")
+    snapshots.sort(key=lambda s: float(s[1]["time"]))
+
+    particles, contacts, boxes, extras = [], [], [], []
+    for f, d in snapshots:
+        t = float(d["time"])
+        spheres = d["kind"] == 0
+        ids = d["id"]
+        particles.append(pd.DataFrame({
+            "time": t, "step": int(d["iter"]), "id": ids[spheres],
+            **_columns("", d["pos"][spheres]), **_columns("v", d["vel"][spheres]),
+            **_columns("w", d["angVel"][spheres]), "radius": d["radius"][spheres],
+        }))
+        sphere_ids = set(ids[spheres].tolist())
+        other = [i for i in np.concatenate([d["id1"], d["id2"]]).tolist() if i not in sphere_ids]
+        if other:
+            raise ValueError(
+                f"{f}: interactions with bodies that are not spheres (ids {sorted(set(other))[:10]}); "
+                "walls and facets are not supported by read_yade yet"
+            )
+        rows = {"time": t, "id1": d["id1"], "id2": d["id2"], **_columns("image_", d["cellDist"])}
+        if "contactPoint" in d:
+            rows.update(_columns("contact_point_", d["contactPoint"]))
+        if "normalForce" in d:
+            rows.update(_columns("force_normal_", d["normalForce"]))
+            rows.update(_columns("force_tangential_", d["shearForce"]))
+        contacts.append(pd.DataFrame(rows))
+        h, rate = d["hSize"], d["velGrad"] @ d["hSize"]
+        box = {"time": t, **{f"origin_{a}": 0.0 for a in AXES}}
+        for r, a in enumerate(AXES):
+            box[f"periodic_{a}"] = bool(d["periodic"])
+            for c, b in enumerate(AXES):
+                box[f"cell_{a}{b}"] = h[r, c]
+                box[f"cell_rate_{a}{b}"] = rate[r, c]  # dH/dt = velGrad H, exact
+        boxes.append(box)
+        extras.append(d)
+    ds = from_frames(
+        pd.concat(particles, ignore_index=True),
+        pd.concat(contacts, ignore_index=True),
+        pd.DataFrame(boxes),
+        arms=arms,
+        source=str(paths),
+        attrs={
+            "source": "YADE",
+            "engine": "YADE",
+            "engine_version": str(extras[0].get("yadeVersion", "unknown")),
+            "cell_rate_source": "YADE's O.cell.velGrad @ O.cell.hSize in each snapshot",
+            "files": f"{len(files)} snapshots from {paths}",
+        },
+    )
+    ds.attrs["cell_rate_source"] = "YADE's O.cell.velGrad @ O.cell.hSize in each snapshot"
+    _add_engine_variables(ds, extras)
+    return ds
+
+
+def _add_engine_variables(ds, snapshots):
+    """YADE's own per-contact and per-snapshot results, kept for comparison."""
+    if all("fabricTensor" in d for d in snapshots):
+        ds["yade_fabric_tensor"] = (("time", "i", "j"), np.stack([d["fabricTensor"] for d in snapshots]),
+                                    {"long_name": "YADE utils.fabricTensor(): raw (1/N_c) sum n n", "units": "1"})
+    if all("stress" in d for d in snapshots):
+        ds["yade_stress"] = (("time", "i", "j"), np.stack([d["stress"] for d in snapshots]),
+                             {"long_name": "YADE utils.getStress() (negative in compression)", "units": "Pa"})
+    if all("incidentVel" in d for d in snapshots):
+        values = np.full(ds["normal"].shape, np.nan)
+        pairs = {(int(p), int(q)): c for c, (p, q) in enumerate(zip(ds["p"].values, ds["q"].values))}
+        for t, d in enumerate(snapshots):
+            for k, (a, b) in enumerate(zip(d["id1"], d["id2"])):
+                sign = 1.0 if a < b else -1.0
+                values[t, pairs[(min(a, b), max(a, b))]] = sign * d["incidentVel"][k]
+        ds["yade_incident_velocity"] = (("time", "contact", "i"), values, {
+            "units": "m s-1",
+            "long_name": "YADE's velocity of q's material relative to p's at YADE's contact point",
+        })
