@@ -10,11 +10,21 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+import dask.array
 import numpy as np
 import xarray as xr
 
 from . import kinematics as kin
-from .checks import ContractError, count_nan_in_active, is_lazy, is_planar, normal_problem, validate
+from .checks import (
+    NORMAL_TOLERANCE,
+    ContractError,
+    count_nan_in_active,
+    is_lazy,
+    is_planar,
+    normal_problem,
+    validate,
+)
+from .blockwise import map_blocks_multi
 from .kinematics.fused import decompose_spheres
 from .schema import MOTIONS
 
@@ -110,6 +120,11 @@ def _effective_radii(radius_p, radius_q, overlap):
     return radius_p * shrink, radius_q * shrink
 
 
+def _single_chunk(array: xr.DataArray, dims) -> xr.DataArray:
+    split = [d for d in dims if array.chunks and len(array.chunksizes.get(d, (0,))) > 1]
+    return array.chunk({d: -1 for d in split}) if split else array
+
+
 def decompose(
     ds: xr.Dataset,
     motions: Iterable[str] | str | None = None,
@@ -178,10 +193,10 @@ def decompose(
     if "rolling_3" in motions:
         geom = _geometry(ds, geometry)
         needed += ["radius_p", "radius_q"] if geom == "spheres" else ["curvature_p", "curvature_q"]
-    validate(ds, needed, values=False if normalize else None)
+    # Structure now; values (unit normals, NaN in active contacts) in the kernels' own
+    # pass over the data, so that checking costs no extra pass and a lazy input stays lazy.
+    validate(ds, needed, values=False)
     lazy = is_lazy(ds)
-    if not lazy:
-        count_nan_in_active(ds, needed)
 
     if engine == "auto":
         engine = "numpy" if geom == "curvature" else "numba"
@@ -202,9 +217,18 @@ def decompose(
         else:
             radius_note = "radii radius_p, radius_q as given"
 
+    for name in ("radius_p", "radius_q"):
+        if name in needed and not lazy:
+            radius = ds[name].values
+            bad = int((~np.isnan(radius) & ~(radius > 0)).sum())
+            if bad:
+                raise ContractError(f"variable {name!r}: {bad} radii are not positive (use inf for a flat wall)")
+    with_active = "active" in ds
+    if with_active:
+        needed += ["active"]
     arrays = [ds[name] for name in needed]
     if dtype is None:
-        dtype = np.result_type(*(a.dtype for a in arrays))
+        dtype = np.result_type(*(a.dtype for a in arrays if a.name != "active"))
     dtype = np.dtype(dtype)
     core = {name: (["i", "j"] if name.startswith("curvature") else ["i"] if name in _VECTOR_INPUTS else [])
             for name in needed}
@@ -212,41 +236,64 @@ def decompose(
         core["spin_p"] = core["spin_q"] = [] if "spin_p" in core else None
     core = {k: v for k, v in core.items() if v is not None}
     out_core = [MOTIONS[m].dims_for(planar)[2:] for m in motions]
-    check_normals = lazy and not normalize and "normal" in needed
+    check_normals = not normalize and "normal" in needed
+    tolerance = NORMAL_TOLERANCE.get(np.dtype(ds["normal"].dtype), 1e-6) if check_normals else np.inf
+    nan_counts = []
 
     def chunk(*values):
-        inputs = {name: np.asarray(v, dtype=dtype) for name, v in zip(needed, values)}
-        if check_normals:
-            problem = normal_problem(inputs["normal"])
-            if problem:
-                raise ContractError(problem)
+        inputs = {name: np.asarray(v, dtype=dtype) for name, v in zip(needed, values) if name != "active"}
+        active = np.asarray(values[-1]) if with_active else None
         if "overlap" in inputs:
             inputs["radius_p"], inputs["radius_q"] = _effective_radii(
                 inputs["radius_p"], inputs["radius_q"], inputs.pop("overlap")
             )
         with np.errstate(all="ignore"):
             if engine == "numba":
-                result = decompose_spheres(inputs, motions, normalize=normalize, parallel=not lazy, dtype=dtype)
+                result, (bad_normals, nan_active) = decompose_spheres(
+                    inputs, motions, normalize=normalize, parallel=not lazy, dtype=dtype,
+                    active=active, tolerance=tolerance,
+                )
             else:
+                bad_normals = check_normals and normal_problem(inputs["normal"]) is not None
+                nan_active = 0
                 result = _numpy_chunk(inputs, motions, geom, normalize)
+        if bad_normals:
+            raise ContractError(normal_problem(inputs["normal"]))
+        nan_counts.append(nan_active)
         arrays_out = tuple(np.asarray(result[m], dtype=dtype) for m in motions)
         return arrays_out if len(arrays_out) > 1 else arrays_out[0]
 
     if lazy:
         # Core dims must be single chunks; chunking over time and contact is kept.
-        arrays = [a.chunk({d: -1 for d in core[n] if d in a.dims}) if a.chunks else a
-                  for a, n in zip(arrays, needed)]
+        # (rechunk only where needed: even a no-op rechunk copies every block)
+        arrays = [_single_chunk(a, core[n]) for a, n in zip(arrays, needed)]
+    d = ds.sizes["i"]
+    core_shapes = [(d,) * len(c) for c in out_core]
+
+    def labelled(*values):
+        if any(isinstance(v, dask.array.Array) for v in values):
+            lazy_out = map_blocks_multi(chunk_tuple, values, [len(core[n]) for n in needed], core_shapes, dtype)
+            return tuple(lazy_out) if len(lazy_out) > 1 else lazy_out[0]
+        return chunk(*values)
+
+    def chunk_tuple(*values):
+        result = chunk(*values)
+        return result if isinstance(result, tuple) else (result,)
+
     results = xr.apply_ufunc(
-        chunk,
+        labelled,
         *arrays,
         input_core_dims=[core[n] for n in needed],
         output_core_dims=[list(c) for c in out_core],
-        dask="parallelized",
-        output_dtypes=[dtype] * len(motions),
+        dask="allowed",
         keep_attrs=False,
     )
     if len(motions) == 1:
         results = (results,)
+    # The kernel counted NaN in active contacts in its own pass; only when there are some
+    # does a second pass name the variables that hold them.
+    if not lazy and with_active and (engine == "numpy" or sum(nan_counts)):
+        count_nan_in_active(ds, needed)
     new = {}
     for name, result in zip(motions, results):
         attrs = MOTIONS[name].attrs()

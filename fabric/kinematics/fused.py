@@ -42,10 +42,23 @@ def _make_3d(flags, normalize, parallel):
     need_def = f_def or f_nd or f_sl or f_r3
     need_spin = f_r1 or f_tw or f_r3
 
-    def kernel(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q,
+    def kernel(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
                o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+        bad_normals = 0
+        nan_active = 0
         for c in numba.prange(normal.shape[0]):
             nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
+            # Value checks in the same pass: |n|^2 - 1 ~ 2 (|n| - 1); NaN anywhere in an
+            # active contact's inputs makes the probe NaN.
+            if abs(nx * nx + ny * ny + nz * nz - 1.0) > 2.0 * tolerance:
+                bad_normals += 1
+            if active[c]:
+                probe = (nx + ny + nz + arm_p[c, 0] + arm_p[c, 1] + arm_p[c, 2] + arm_q[c, 0] + arm_q[c, 1]
+                         + arm_q[c, 2] + vel_p[c, 0] + vel_p[c, 1] + vel_p[c, 2] + vel_q[c, 0] + vel_q[c, 1]
+                         + vel_q[c, 2] + spin_p[c, 0] + spin_p[c, 1] + spin_p[c, 2] + spin_q[c, 0]
+                         + spin_q[c, 1] + spin_q[c, 2] + rad_p[c] + rad_q[c])
+                if probe != probe:
+                    nan_active += 1
             if normalize:
                 norm = math.sqrt(nx * nx + ny * ny + nz * nz)
                 nx, ny, nz = nx / norm, ny / norm, nz / norm
@@ -59,12 +72,12 @@ def _make_3d(flags, normalize, parallel):
             dvx, dvy, dvz = vqx - vpx, vqy - vpy, vqz - vpz
             if f_rigid_v or f_rigid_s:
                 sx, sy, sz = px + qx, py + qy, pz + qz
-                g = lx * lx + ly * ly + lz * lz + 4.0
+                inv_g = 1.0 / (lx * lx + ly * ly + lz * lz + 4.0)  # one division, three products
                 wx, wy, wz = ax + bx, ay + by, az + bz
                 half_lw = 0.5 * (lx * wx + ly * wy + lz * wz)
-                rsx = (2.0 * wx + half_lw * lx + (ly * dvz - lz * dvy)) / g
-                rsy = (2.0 * wy + half_lw * ly + (lz * dvx - lx * dvz)) / g
-                rsz = (2.0 * wz + half_lw * lz + (lx * dvy - ly * dvx)) / g
+                rsx = (2.0 * wx + half_lw * lx + (ly * dvz - lz * dvy)) * inv_g
+                rsy = (2.0 * wy + half_lw * ly + (lz * dvx - lx * dvz)) * inv_g
+                rsz = (2.0 * wz + half_lw * lz + (lx * dvy - ly * dvx)) * inv_g
                 if f_rigid_s:
                     o_rs[c, 0], o_rs[c, 1], o_rs[c, 2] = rsx, rsy, rsz
                 if f_rigid_v:
@@ -93,15 +106,11 @@ def _make_3d(flags, normalize, parallel):
                 if f_r1:
                     o_r1[c, 0], o_r1[c, 1], o_r1[c, 2] = r1x, r1y, r1z
                 if f_r3:
-                    kp = 1.0 / rad_p[c]
-                    kq = 1.0 / rad_q[c]
-                    total = kp + kq
-                    inv = 1.0 / total if total > 0 else math.nan
-                    spread = 0.5 * (kq - kp)
+                    inv, inv_spread = _sphere_factors(rad_p[c], rad_q[c])
                     # (v_roll1 x n + (k^q - k^p) v_t / 2) / (k^p + k^q), eq. 44
-                    o_r3[c, 0] = inv * ((r1y * nz - r1z * ny) + spread * slx)
-                    o_r3[c, 1] = inv * ((r1z * nx - r1x * nz) + spread * sly)
-                    o_r3[c, 2] = inv * ((r1x * ny - r1y * nx) + spread * slz)
+                    o_r3[c, 0] = inv * (r1y * nz - r1z * ny) + inv_spread * slx
+                    o_r3[c, 1] = inv * (r1z * nx - r1x * nz) + inv_spread * sly
+                    o_r3[c, 2] = inv * (r1x * ny - r1y * nx) + inv_spread * slz
             if f_r2:
                 # (w x l) for each particle, and per-axis projections on the plane normal to e_i
                 apx, apy, apz = ay * lz - az * ly, az * lx - ax * lz, ax * ly - ay * lx
@@ -114,6 +123,8 @@ def _make_3d(flags, normalize, parallel):
                 o_r2[c, 2] = _type2(xx + yy, ppx + ppy, qqx + qqy, apz, aqz, dvz)
 
 
+        return bad_normals, nan_active
+
     return numba.njit(parallel=parallel, **_JIT)(kernel)
 
 
@@ -122,10 +133,19 @@ def _make_2d(flags, normalize, parallel):
     f_rigid_v, f_rigid_s, f_def, f_nd, f_sl, f_r1, _, f_r2, f_r3 = flags
     need_def = f_def or f_nd or f_sl or f_r3
 
-    def kernel(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q,
+    def kernel(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
                o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+        bad_normals = 0
+        nan_active = 0
         for c in numba.prange(normal.shape[0]):
             nx, ny = normal[c, 0], normal[c, 1]
+            if abs(nx * nx + ny * ny - 1.0) > 2.0 * tolerance:
+                bad_normals += 1
+            if active[c]:
+                probe = (nx + ny + arm_p[c, 0] + arm_p[c, 1] + arm_q[c, 0] + arm_q[c, 1] + vel_p[c, 0]
+                         + vel_p[c, 1] + vel_q[c, 0] + vel_q[c, 1] + spin_p[c] + spin_q[c] + rad_p[c] + rad_q[c])
+                if probe != probe:
+                    nan_active += 1
             if normalize:
                 norm = math.sqrt(nx * nx + ny * ny)
                 nx, ny = nx / norm, ny / norm
@@ -160,20 +180,31 @@ def _make_2d(flags, normalize, parallel):
             if f_r1:
                 o_r1[c] = r1
             if f_r3:
-                kp = 1.0 / rad_p[c]
-                kq = 1.0 / rad_q[c]
-                total = kp + kq
-                inv = 1.0 / total if total > 0 else math.nan
-                spread = 0.5 * (kq - kp)
-                o_r3[c, 0] = inv * (-r1 * ny + spread * slx)
-                o_r3[c, 1] = inv * (r1 * nx + spread * sly)
+                inv, inv_spread = _sphere_factors(rad_p[c], rad_q[c])
+                o_r3[c, 0] = inv * (-r1 * ny) + inv_spread * slx
+                o_r3[c, 1] = inv * (r1 * nx) + inv_spread * sly
             if f_r2:
                 # w e_z x l = w (-l_y, l_x)
                 o_r2[c, 0] = _type2(ly * ly, py * ly, qy * ly, -a * ly, -b * ly, dvx)
                 o_r2[c, 1] = _type2(lx * lx, px * lx, qx * lx, a * lx, b * lx, dvy)
 
 
+        return bad_normals, nan_active
+
     return numba.njit(parallel=parallel, **_JIT)(kernel)
+
+
+def _sphere_factors_py(radius_p, radius_q):
+    """``1 / (k^p + k^q)`` and ``(k^q - k^p) / (2 (k^p + k^q))`` for curvatures ``k = 1/R``:
+    with one division, ``R^p R^q / (R^p + R^q)`` and ``(R^p - R^q) / (2 (R^p + R^q))``; a
+    flat wall (``R = inf``) takes the curvature form, two flat faces give NaN."""
+    if radius_p < math.inf and radius_q < math.inf:
+        h = 1.0 / (radius_p + radius_q)
+        return radius_p * radius_q * h, 0.5 * (radius_p - radius_q) * h
+    kp, kq = 1.0 / radius_p, 1.0 / radius_q
+    total = kp + kq
+    inv = 1.0 / total if total > 0 else math.nan
+    return inv, 0.5 * (kq - kp) * inv
 
 
 def _type2_py(perp2, lever_p, lever_q, turn_p, turn_q, dv):
@@ -188,6 +219,7 @@ def _type2_py(perp2, lever_p, lever_q, turn_p, turn_q, dv):
 #: about 1.3x faster); no other fast-math flag, so NaN and inf keep their meaning.
 _JIT = dict(nogil=True, error_model="numpy", fastmath={"contract"})
 _type2 = numba.njit(inline="always", **_JIT)(_type2_py)
+_sphere_factors = numba.njit(inline="always", **_JIT)(_sphere_factors_py)
 
 
 @functools.lru_cache(maxsize=None)
@@ -197,7 +229,8 @@ def kernel(d: int, flags: tuple, normalize: bool, parallel: bool):
     return (_make_3d if d == 3 else _make_2d)(flags, normalize, parallel)
 
 
-def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, dtype=np.float64):
+def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, dtype=np.float64,
+                      active=None, tolerance=np.inf):
     """Run the fused kernel on sphere/disk data.
 
     Parameters
@@ -214,11 +247,18 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
         Use numba's threads (off inside dask tasks, which are already parallel).
     dtype : dtype
         Of the outputs (and of the dummies for inputs left out).
+    active : array of bool, optional
+        Where contacts exist (broadcast to the inputs); NaN inputs there are counted.
+    tolerance : float
+        Largest accepted | |n| - 1 |; normals beyond it are counted (inf: no check).
 
     Returns
     -------
-    dict of str to array
+    motions : dict of str to array
         The requested motions, shaped like the broadcast inputs.
+    counts : tuple of int
+        ``(bad_normals, nan_in_active)``: normals off unit length by more than
+        ``tolerance`` (NaN normals are not counted), and active contacts with NaN inputs.
     """
     d = next(v.shape[-1] for k, v in inputs.items() if k in ("normal", "arm_p", "velocity_p"))
     vector_names = {"normal", "arm_p", "arm_q", "velocity_p", "velocity_q"}
@@ -247,5 +287,10 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
         scalar = name in ("normal_deformation", "twisting") or (d == 2 and name in ("rigid_spin", "rolling_1"))
         shape = (size,) if scalar else (size, d)
         outs.append(np.empty(shape if name in wanted else (1,) * len(shape), dtype))
-    kernel(d, flags, bool(normalize), bool(parallel))(*args, *outs)
-    return {name: out.reshape(lead + out.shape[1:]) for name, out in zip(OUTPUTS, outs) if name in wanted}
+    if active is None:
+        mask = np.broadcast_to(np.zeros(1, bool), (size,))
+    else:
+        mask = np.ascontiguousarray(np.broadcast_to(active, lead)).reshape(size)
+    counts = kernel(d, flags, bool(normalize), bool(parallel))(*args, mask, float(tolerance), *outs)
+    result = {name: out.reshape(lead + out.shape[1:]) for name, out in zip(OUTPUTS, outs) if name in wanted}
+    return result, tuple(int(c) for c in counts)

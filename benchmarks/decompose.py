@@ -1,0 +1,117 @@
+"""Throughput of the full decomposition against the machine's streaming bound.
+
+Run: ``python benchmarks/decompose.py [--contacts 10000000]``. Everything is measured in
+this one process, side by side, since the machines are shared and noisy:
+
+* the streaming bound: bytes each contact must read (23 float64 inputs: normal, two
+  arms, two velocities, two spins, two radii) and write (23 float64 outputs: every
+  motion) divided by the all-core copy bandwidth;
+* the fused numba kernel alone (outputs already paged in);
+* ``fabric.decompose`` end to end on a numpy-backed dataset (allocates its outputs);
+* ``fabric.decompose`` on a dask-chunked dataset, computed with the threaded scheduler;
+* the numpy reference kernels (``engine="numpy"``);
+* the matrix form: the [A(.)] blocks built per contact and applied with einsum.
+
+Writes ``benchmarks/results/decompose.json`` and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import dask
+import numpy as np
+
+import fabric
+from fabric.kinematics import fused, matrices
+from fabric.synthetic import random_contacts
+
+from _bandwidth import best_time, copy_bandwidth
+
+INPUTS = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
+BYTES_PER_CONTACT = (7 * 3 + 2) * 8 + (7 * 3 + 2) * 8  # read + write, float64
+
+
+def matrix_form(ds):
+    """Every motion by the matrix form: build the blocks, stack, apply with einsum."""
+    v = {k: ds[k].values for k in INPUTS}
+    n = v["normal"]
+    kp = matrices.sphere_curvature(n, v["radius_p"])
+    kq = matrices.sphere_curvature(n, v["radius_q"])
+    a = np.concatenate(
+        [
+            matrices.rigid_matrix(v["arm_p"], v["arm_q"]),
+            matrices.deformation_matrix(v["arm_p"], v["arm_q"]),
+            matrices.rolling_1_matrix(n),
+            matrices.twisting_matrix(n),
+            matrices.rolling_2_matrix(v["arm_p"], v["arm_q"]),
+            matrices.rolling_3_matrix(v["arm_p"], v["arm_q"], n, kp, kq),
+        ],
+        axis=-2,
+    )
+    m = matrices.motion_vector(v["velocity_p"], v["spin_p"], v["velocity_q"], v["spin_q"])
+    return np.einsum("...ij,...j->...i", a, m)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--contacts", type=int, default=10_000_000)
+    parser.add_argument("--chunk", type=int, default=500_000, help="contacts per dask chunk")
+    args = parser.parse_args(argv)
+    n = args.contacts
+    n_time = 10
+    ds = random_contacts(n_time, n // n_time, seed=0)
+    motions = fabric.ALL_MOTIONS
+    results = {"contacts": n, "cores": os.cpu_count(), "machine": platform.processor() or platform.machine()}
+
+    bandwidth = copy_bandwidth()
+    bound = bandwidth / BYTES_PER_CONTACT
+    results["copy_bandwidth_GBps"] = bandwidth / 1e9
+    results["bytes_per_contact"] = BYTES_PER_CONTACT
+    results["bound_contacts_per_s"] = bound
+
+    # The fused kernel alone, outputs preallocated and paged in.
+    flat = {k: np.ascontiguousarray(ds[k].values.reshape((n,) + ds[k].shape[2:])) for k in INPUTS}
+    kernel = fused.kernel(3, (True,) * 9, False, True)
+    outs = [np.zeros((n,) if name in ("normal_deformation", "twisting") else (n, 3)) for name in fused.OUTPUTS]
+    rate = {}
+    no_mask = np.broadcast_to(np.zeros(1, bool), (n,))
+    rate["fused kernel (outputs paged in)"] = n / best_time(
+        lambda: kernel(*(flat[k] for k in INPUTS), no_mask, np.inf, *outs)
+    )
+    rate["decompose, numpy-backed (numba)"] = n / best_time(lambda: fabric.decompose(ds, motions), repeats=2)
+    chunked = ds.chunk({"time": 1, "contact": min(args.chunk, n // n_time)})
+    with dask.config.set(scheduler="threads"):
+        rate["decompose, dask-chunked (numba)"] = n / best_time(
+            lambda: fabric.decompose(chunked, motions).compute(), repeats=2
+        )
+
+    # The slow paths on a sample (their throughput does not depend on the size).
+    sample = ds.isel(time=slice(0, 1), contact=slice(0, min(n // n_time, 200_000)))
+    n_sample = sample.sizes["contact"]
+    rate["decompose, numpy reference"] = n_sample / best_time(
+        lambda: fabric.decompose(sample, motions, engine="numpy"), repeats=2
+    )
+    rate["matrix form (einsum)"] = n_sample / best_time(lambda: matrix_form(sample), repeats=1)
+
+    results["contacts_per_s"] = rate
+    results["fraction_of_bound"] = {k: v / bound for k, v in rate.items()}
+    results["speedup_vs_matrix_form"] = {k: v / rate["matrix form (einsum)"] for k, v in rate.items()}
+    print(f"copy bandwidth (all cores): {bandwidth / 1e9:.1f} GB/s; {BYTES_PER_CONTACT} B per contact; "
+          f"streaming bound {bound / 1e6:.1f} M contacts/s")
+    print(f"{'path':40s} {'M contacts/s':>12s} {'of bound':>9s} {'x matrix':>9s}")
+    for k, v in rate.items():
+        print(f"{k:40s} {v / 1e6:12.2f} {v / bound:9.1%} {v / rate['matrix form (einsum)']:9.1f}")
+    out = Path(__file__).parent / "results" / "decompose.json"
+    results["date"] = time.strftime("%Y-%m-%d %H:%M")
+    out.write_text(json.dumps(results, indent=2))
+    return results
+
+
+if __name__ == "__main__":
+    main()
