@@ -6,15 +6,18 @@ deformation (indentation, sliding) and rotational deformation (three types of
 rolling, and twisting) exactly as Kuhn & Bagi (2005) define them; lazily over dask.
 """
 
-from . import kinematics, schema
+from . import io, kinematics, schema
 from .accessor import FabricAccessor
 from .checks import ContractError, FabricWarning, validate
 from .decompose import ALL_MOTIONS, decompose
+from .io import open_archive
 
 __version__ = "0.1.0.dev0"
 
 __all__ = [
     "decompose",
+    "open_archive",
+    "io",
     "validate",
     "ContractError",
     "FabricWarning",

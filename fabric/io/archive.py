@@ -1,0 +1,790 @@
+"""The streaming netCDF archive: ``to_archive`` writes, ``open_archive`` reads lazily.
+
+An archive is one netCDF4 (HDF5) file holding a contact history in the data contract
+(DESIGN.md): contact variables on ``(time, contact[, i[, j]])``,
+particle variables on ``(time, particle[, i])``, per-snapshot variables on ``(time, ...)``,
+the contact identity ``p``, ``q`` on ``contact``, and static variables.
+
+Layout
+------
+* ``time`` and ``contact`` are unlimited netCDF dimensions: snapshots are appended along
+  ``time``; a pair first seen in a later snapshot gets a new column at the end of
+  ``contact``. Incoming contacts are matched to columns by ``(p, q)``, so a pair that
+  separates and touches again keeps its column. Columns are never reordered or removed.
+  Where a column did not exist yet, or the pair is absent from a snapshot, the file's fill
+  value reads back: NaN for floats, False for ``active`` (and any bool), the netCDF default
+  fill (e.g. -2147483647 for int32) for integer contact variables.
+* Every other dimension (``particle``, ``i``, ``j``, ...) is fixed by the first snapshot;
+  an append must bring the same sizes, and the same values for static variables such as
+  the ``particle`` and ``i`` coordinates.
+* Numeric variables are stored with zlib + shuffle, chunked ``(T, C, whole trailing dims)``
+  (``(T, P, ...)`` for particles): see :data:`DEFAULT_CHUNKS` for the choice and its reasons.
+* bool is stored as int8 with the attribute ``dtype = "bool"`` (xarray's convention).
+
+Crash safety
+------------
+A new archive is written to a temporary file in the target directory, flushed, fsynced
+and atomically renamed over ``path``. An append copies the archive to a temporary file,
+appends there, and renames the copy over the original (copy-on-write). HDF5 has no
+journal: a process killed while the library holds dirty metadata (B-trees, heaps, the
+superblock) can leave a file that no longer opens, and an in-file commit marker lives in
+that same metadata, so it cannot protect the file. Copy-on-write costs one file copy per
+``to_archive(mode="a")`` call (not per snapshot; the kernel's ``copy_file_range`` does it,
+a reflink on XFS/btrfs); stream many snapshots per call. A killed writer leaves a
+``.<name>.fabric-tmp-<pid>`` file beside the archive; the next ``to_archive`` on that path
+removes those whose process is gone.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import re
+import shutil
+import sys
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import netCDF4
+import numpy as np
+import xarray as xr
+
+from ..schema import VARIABLES
+
+__all__ = ["to_archive", "open_archive", "ArchiveError", "DEFAULT_CHUNKS", "FORMAT_VERSION"]
+
+#: Global attribute marking a fabric archive, and its format version.
+FORMAT_ATTR = "fabric_archive_format"
+FORMAT_VERSION = 1
+CONVENTIONS = "CF-1.10"
+
+#: Default chunk lengths along ``time``, ``contact`` and ``particle``.
+#:
+#: A chunk of a 3-vector float64 variable is 16 x 256 x 3 x 8 B = 96 KiB uncompressed.
+#: Reading one snapshot decompresses 16 snapshots' worth of data; reading the series of
+#: one contact decompresses 256 contacts' worth. ``benchmarks/archive.py`` (400 snapshots
+#: x 5000 contacts, 370 MB) measured this against (32, 512), (64, 128), snapshot-shaped
+#: (1, all contacts), series-shaped (all times, 32) and contiguous layouts: of the
+#: compressed layouts it has the best geometric mean over a snapshot read (110 ms; 1.5x
+#: faster than (32, 512), 15x faster than series-shaped) and the series of 100 contacts
+#: (227 ms consecutive, 9x faster than snapshot-shaped; 2.1 s scattered). ``time`` is also
+#: the write buffer: the writer holds 16 snapshots in memory and writes each chunk once,
+#: whole, so no chunk is recompressed.
+DEFAULT_CHUNKS: dict[str, int] = {"time": 16, "contact": 256, "particle": 256}
+
+_INTERNAL_ATTRS = (FORMAT_ATTR,)
+_TMP = re.compile(r"^\.(?P<name>.+)\.fabric-tmp-(?P<pid>\d+)$")
+
+
+class ArchiveError(ValueError):
+    """A file is not a fabric archive, or data do not fit the archive they go into."""
+
+
+# ---------------------------------------------------------------------------------------
+# Writing
+# ---------------------------------------------------------------------------------------
+
+
+def to_archive(
+    source: xr.Dataset | Iterable[xr.Dataset],
+    path: str | os.PathLike,
+    *,
+    mode: str = "w",
+    chunks: Mapping[str, int] | None = None,
+    complevel: int = 4,
+    attrs: Mapping[str, Any] | None = None,
+    progress: bool = False,
+) -> Path:
+    """Write (or append) a contact history to a chunked, compressed netCDF4 archive.
+
+    Parameters
+    ----------
+    source : xarray.Dataset or iterable of xarray.Dataset
+        A history following the data contract (numpy- or dask-backed; written one time
+        block of ``chunks["time"]`` snapshots at a time, so a dask history is never loaded
+        whole), or snapshots, each with a length-1 ``time`` dim or a scalar ``time``
+        coordinate, consumed one at a time. Snapshots may carry different contacts: they
+        are matched to the archive's columns by ``(p, q)``.
+    path : str or path-like
+        The archive file. Its directory must exist.
+    mode : {"w", "a"}
+        ``"w"`` writes a new archive (replacing an existing file atomically). ``"a"``
+        appends snapshots (creating the archive if ``path`` does not exist). Appended
+        times must be later than the archive's last time, except that snapshots whose
+        time is already in the archive are skipped: after an interruption, append again
+        from any snapshot up to the first one not yet archived.
+    chunks : mapping, optional
+        Chunk lengths for ``time``, ``contact``, ``particle`` (defaults
+        :data:`DEFAULT_CHUNKS`; other dims are one chunk). Ignored on append: the
+        archive keeps its own.
+    complevel : int
+        zlib level 1-9 with the shuffle filter, 0 for no compression.
+    attrs : mapping, optional
+        Global attributes to add (or override) on top of the dataset's own.
+    progress : bool
+        Print a line to stderr after each written time block.
+
+    Returns
+    -------
+    pathlib.Path
+        The archive's path.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the directory of ``path`` does not exist.
+    ArchiveError
+        If appended data do not match the archive (variables, dims, dtypes, static values),
+        if times are not increasing, or if ``path`` (on append) is not a fabric archive.
+
+    Notes
+    -----
+    Global attributes: all the dataset's attrs, ``Conventions = "CF-1.10"``, a ``history``
+    line per call (UTC timestamp, what wrote it), and ``source`` from the attrs ``engine``
+    and ``engine_version`` when the dataset has no ``source``. Variables get ``units`` and
+    ``long_name`` from :mod:`fabric.schema` where they lack them.
+    Memory: one time block (``chunks["time"]`` snapshots) of every variable.
+    Crash safety: write to a temporary file, then atomic rename; appends are copy-on-write
+    (see the module docstring for why not an in-file commit marker).
+
+    Examples
+    --------
+    >>> import tempfile, fabric.synthetic, fabric.io.archive as archive
+    >>> ds = fabric.synthetic.random_contacts(n_time=3, n_contact=5)
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = archive.to_archive(ds, f"{d}/history.nc")
+    ...     archive.open_archive(path).sizes["contact"]
+    5
+    """
+    if mode not in ("w", "a"):
+        raise ValueError(f"mode must be 'w' or 'a', not {mode!r}")
+    if not 0 <= complevel <= 9:
+        raise ValueError(f"complevel must be 0-9, not {complevel}")
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"cannot write archive {path}: directory {path.parent} does not exist")
+    _remove_stale_temporaries(path)
+    tmp = path.parent / f".{path.name}.fabric-tmp-{os.getpid()}"
+    appending = mode == "a" and path.exists()
+    try:
+        if appending:
+            # Only the copy is opened with netCDF4 directly: opening and closing a file that
+            # xarray also holds open (a live open_archive) crashes netCDF-C 4.10/HDF5 2.2.
+            shutil.copyfile(path, tmp)
+            nc = _open_netcdf(tmp, "a", shown_as=path)
+        else:
+            nc = netCDF4.Dataset(tmp, "w", format="NETCDF4")
+        with nc:
+            nc.set_auto_maskandscale(False)  # we write raw values and our own fill
+            writer = _Writer(nc, appending, chunks, complevel, attrs, progress)
+            writer.consume(source)
+            written = writer.finish(mode)
+        if written == 0 and appending:
+            tmp.unlink()  # nothing new: leave the archive untouched
+            return path
+        _commit(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _commit(tmp: Path, path: Path) -> None:
+    """Make ``tmp`` durable, then atomically replace ``path`` with it."""
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)  # the rename itself survives a power cut
+    finally:
+        os.close(dir_fd)
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    """Delete temporaries of ``path`` left by writers that no longer run."""
+    for tmp in path.parent.glob(f".{path.name}.fabric-tmp-*"):
+        match = _TMP.match(tmp.name)
+        if match and match["name"] == path.name and not _pid_alive(int(match["pid"])):
+            tmp.unlink(missing_ok=True)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _version() -> str:
+    try:
+        return metadata.version("granular-fabric")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+        return "unknown"
+
+
+# ---------------------------------------------------------------------------------------
+# The layout: what the archive holds, from the first snapshot or from the file
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Var:
+    """One archived variable: dims and dtype (bool, not the int8 on disk)."""
+
+    name: str
+    dims: tuple[str, ...]
+    dtype: np.dtype
+
+    @property
+    def timed(self) -> bool:
+        return "time" in self.dims
+
+    @property
+    def per_contact(self) -> bool:
+        return "contact" in self.dims
+
+
+@dataclass
+class _Layout:
+    variables: dict[str, _Var] = field(default_factory=dict)
+    coords: set[str] = field(default_factory=set)
+
+    @classmethod
+    def from_dataset(cls, ds: xr.Dataset) -> _Layout:
+        layout = cls({n: _Var(n, v.dims, v.dtype) for n, v in ds.variables.items()}, set(ds.coords))
+        for var in layout.variables.values():
+            _check_storable(var)
+        return layout
+
+    @classmethod
+    def from_netcdf(cls, nc: netCDF4.Dataset) -> _Layout:
+        variables = {}
+        for name, v in nc.variables.items():
+            dtype = np.dtype(bool) if _is_bool(v) else np.dtype("U" if v.dtype is str else v.dtype)
+            variables[name] = _Var(name, v.dimensions, dtype)
+        coords = set(nc.dimensions) & set(nc.variables)
+        for v in nc.variables.values():
+            coords.update(getattr(v, "coordinates", "").split())
+        coords.update(getattr(nc, "coordinates", "").split())
+        return cls(variables, coords)
+
+
+def _is_bool(v: netCDF4.Variable) -> bool:
+    return "dtype" in v.ncattrs() and v.getncattr("dtype") == "bool"
+
+
+def _check_storable(var: _Var) -> None:
+    kind = var.dtype.kind
+    if kind in "mM":
+        raise ArchiveError(
+            f"variable {var.name!r} has dtype {var.dtype}; the archive stores time as numbers "
+            "in seconds (the data contract): convert it first"
+        )
+    if kind not in "biufUO" or var.dtype.itemsize == 2 and kind == "f":
+        raise ArchiveError(f"variable {var.name!r} has dtype {var.dtype}, which netCDF4 cannot store")
+    if kind in "UO" and (var.timed or var.per_contact):
+        raise ArchiveError(f"variable {var.name!r}: strings are only stored for static variables")
+    order = [d for d in var.dims if d in ("time", "contact")]
+    if tuple(order) != var.dims[: len(order)] or order == ["contact", "time"]:
+        raise ArchiveError(
+            f"variable {var.name!r} has dims {var.dims}; the archive stores time first, then "
+            "contact (the data contract's order): transpose it first"
+        )
+
+
+# ---------------------------------------------------------------------------------------
+# Snapshots and time blocks
+# ---------------------------------------------------------------------------------------
+
+
+def _as_block(snapshot: xr.Dataset, layout: _Layout | None) -> xr.Dataset:
+    """A snapshot with a ``time`` dim: given one, or built from a scalar ``time`` coord.
+
+    Without a ``time`` dim, the variables that get one are those the archive holds on
+    ``time`` or, for a new archive, the data variables and the 0-d coordinates.
+    """
+    if not isinstance(snapshot, xr.Dataset):
+        raise TypeError(f"snapshots must be xarray Datasets, not {type(snapshot).__name__}")
+    if "time" in snapshot.dims:
+        return snapshot
+    if "time" not in snapshot.variables or snapshot["time"].ndim != 0:
+        raise ArchiveError("a snapshot without a 'time' dim needs a scalar 'time' coordinate")
+
+    def timed(name: str, v: xr.Variable) -> bool:
+        if layout is not None and name in layout.variables:
+            return layout.variables[name].timed
+        return name == "time" or name in snapshot.data_vars or v.ndim == 0
+
+    variables = {
+        n: v.set_dims(("time",) + v.dims) if timed(n, v) else v for n, v in snapshot.variables.items()
+    }
+    return xr.Dataset(variables, attrs=snapshot.attrs).set_coords(
+        [c for c in snapshot.coords if c in variables]
+    )
+
+
+def _blocks(source, writer: _Writer) -> Iterator[xr.Dataset]:
+    """Time blocks of the source, each computed (numpy-backed), sized to fill a chunk."""
+    if isinstance(source, xr.Dataset):
+        if "time" not in source.dims:
+            yield _as_block(source, writer.layout).compute()
+            return
+        start, n = 0, source.sizes["time"]
+        while start < n:
+            stop = min(n, start + writer.room())
+            yield source.isel(time=slice(start, stop)).compute()
+            start = stop
+    else:
+        for snapshot in source:
+            yield _as_block(snapshot, writer.layout).compute()
+
+
+class _ContactIndex:
+    """Column of each archived pair, looked up by ``(p, q)`` without Python loops."""
+
+    _dtype = np.dtype([("p", "i8"), ("q", "i8")])
+
+    def __init__(self, p: np.ndarray, q: np.ndarray):
+        keys = self._keys(p, q)
+        self._order = np.argsort(keys, kind="stable")
+        self._sorted = keys[self._order]
+        self.size = len(keys)
+
+    @classmethod
+    def _keys(cls, p, q) -> np.ndarray:
+        keys = np.empty(len(p), cls._dtype)
+        keys["p"], keys["q"] = p, q
+        return keys
+
+    def columns(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Columns of the pairs, new pairs numbered after the existing ones; new-pair mask."""
+        keys = self._keys(p, q)
+        if len(np.unique(keys)) != len(keys):
+            raise ArchiveError("a snapshot lists the same (p, q) pair twice")
+        found = np.zeros(len(keys), bool)
+        cols = np.empty(len(keys), np.int64)
+        if self.size:
+            pos_c = np.minimum(np.searchsorted(self._sorted, keys), self.size - 1)
+            found = self._sorted[pos_c] == keys
+        if found.any():
+            cols[found] = self._order[pos_c[found]]
+        new = ~found
+        cols[new] = self.size + np.arange(new.sum())
+        return cols, new
+
+    def add(self, p: np.ndarray, q: np.ndarray) -> None:
+        """Register new pairs (in column order, after the existing ones)."""
+        keys = np.concatenate([self._sorted, self._keys(p, q)])
+        order = np.concatenate([self._order, self.size + np.arange(len(p))])
+        sort = np.argsort(keys, kind="stable")
+        self._sorted, self._order, self.size = keys[sort], order[sort], len(keys)
+
+
+# ---------------------------------------------------------------------------------------
+# The writer
+# ---------------------------------------------------------------------------------------
+
+
+class _Writer:
+    """Buffers incoming time blocks and writes whole chunk rows of the netCDF file."""
+
+    def __init__(self, nc, appending, chunks, complevel, attrs, progress):
+        self.nc, self.appending, self.complevel = nc, appending, complevel
+        self.chunk = {**DEFAULT_CHUNKS, **(chunks or {})}
+        self.attrs, self.progress = dict(attrs or {}), progress
+        self.layout: _Layout | None = None
+        self.buffer: list[tuple[np.ndarray, np.ndarray | None, xr.Dataset]] = []
+        self.n_buffered = self.written = 0
+        self.last_in = None  # last incoming time, skipped or not
+        self.static: dict[str, np.ndarray] = {}  # archived static values, read once
+        if appending:
+            self._load_existing()
+
+    # -- state ----------------------------------------------------------------------
+    def _load_existing(self) -> None:
+        nc = self.nc
+        self.layout = _Layout.from_netcdf(nc)
+        self.n_time = len(nc.dimensions["time"])
+        self.times = np.asarray(nc["time"][:])
+        self.chunk["time"] = _chunk_of(nc, "time") or self.chunk["time"]
+        self.contacts = None
+        if "contact" in nc.dimensions:
+            self.contacts = _ContactIndex(np.asarray(nc["p"][:]), np.asarray(nc["q"][:]))
+
+    def room(self) -> int:
+        """Snapshots that fit before the next time-chunk boundary."""
+        if self.layout is None:
+            return self.chunk["time"]
+        return self.chunk["time"] - (self.n_time + self.n_buffered) % self.chunk["time"]
+
+    # -- driving --------------------------------------------------------------------
+    def consume(self, source) -> None:
+        for k, block in enumerate(_blocks(source, self)):
+            if self.layout is None:
+                self._create(block)
+            elif k == 0:
+                self._merge_attrs(block.attrs)
+            block = self._new_times(block)
+            while block.sizes["time"]:
+                take = min(self.room(), block.sizes["time"])
+                self._buffer(block.isel(time=slice(0, take)))
+                block = block.isel(time=slice(take, None))
+                if self.room() == self.chunk["time"]:
+                    self._flush()
+
+    def finish(self, mode: str) -> int:
+        self._flush()
+        if self.layout is None:
+            raise ArchiveError("no snapshots to write: the source is empty")
+        if self.written:
+            line = (
+                f"{_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds')}: "
+                f"granular-fabric {_version()} fabric.io.to_archive(mode={mode!r}) wrote "
+                f"{self.written} snapshots"
+            )
+            old = getattr(self.nc, "history", "")
+            self.nc.history = f"{old}\n{line}" if old else line
+        return self.written
+
+    # -- creating -------------------------------------------------------------------
+    def _create(self, block: xr.Dataset) -> None:
+        if "time" not in block.variables:
+            raise ArchiveError("the source has a 'time' dim but no 'time' coordinate")
+        layout = _Layout.from_dataset(block)
+        _check_contact_identity(block)
+        nc = self.nc
+        for dim, size in block.sizes.items():
+            nc.createDimension(dim, None if dim in ("time", "contact") else size)
+        n_contact = block.sizes.get("contact", 0)
+        # Few contacts: do not pad every chunk to 512 columns of fill.
+        self.chunk["contact"] = min(self.chunk["contact"], max(16, 1 << max(n_contact - 1, 0).bit_length()))
+        referenced = set()
+        for name in _ordered(block):
+            referenced |= self._create_variable(name, block.variables[name], layout)
+        self._global_attrs(block.attrs, sorted(layout.coords - referenced - set(block.dims)))
+        for name, var in layout.variables.items():
+            if not var.timed and not var.per_contact:
+                _put(nc[name], (), block.variables[name].values, var.dtype)
+        self.layout, self.n_time, self.times = layout, 0, np.empty(0)
+        self.contacts = _ContactIndex(np.empty(0), np.empty(0)) if "contact" in block.dims else None
+
+    def _create_variable(self, name: str, v: xr.Variable, layout: _Layout) -> set[str]:
+        """Defines one netCDF variable; returns the coordinates its attributes name."""
+        nc, dtype = self.nc, v.dtype
+        if dtype.kind in "UO":
+            out = nc.createVariable(name, str, v.dims)
+        elif not v.dims:  # scalars cannot be chunked or compressed
+            out = nc.createVariable(name, "i1" if dtype == bool else dtype, (), fill_value=_fill(dtype))
+        else:
+            disk = np.dtype("i1") if dtype == bool else dtype
+            chunks = tuple(self._chunk_len(d, v.sizes[d]) for d in v.dims) or None
+            out = nc.createVariable(
+                name, disk, v.dims, zlib=self.complevel > 0, complevel=self.complevel or None,
+                shuffle=self.complevel > 0, chunksizes=chunks, fill_value=_fill(dtype),
+            )
+        attrs = {**_schema_attrs(name), **v.attrs}
+        if dtype == bool:
+            attrs["dtype"] = "bool"
+        coords = []
+        if name not in layout.coords:  # CF: data variables list their auxiliary coordinates
+            dims = set(v.dims)
+            coords = sorted(c for c in layout.coords - dims if set(layout.variables[c].dims) <= dims)
+            if coords:
+                attrs["coordinates"] = " ".join(coords)
+        _set_attrs(out, attrs, name)
+        return set(coords)
+
+    def _chunk_len(self, dim: str, size: int) -> int:
+        if dim in ("time", "contact"):
+            return self.chunk[dim]
+        if dim in self.chunk:
+            return max(1, min(self.chunk[dim], size))
+        return max(size, 1)
+
+    def _global_attrs(self, ds_attrs: Mapping, orphans: list[str]) -> None:
+        attrs = {**ds_attrs, **self.attrs}
+        if "source" not in attrs and "engine" in attrs:
+            attrs["source"] = " ".join(str(attrs[k]) for k in ("engine", "engine_version") if k in attrs)
+        attrs["Conventions"] = CONVENTIONS
+        attrs[FORMAT_ATTR] = FORMAT_VERSION
+        if orphans:  # coordinates no data variable names: xarray's global convention
+            attrs["coordinates"] = " ".join(orphans)
+        _set_attrs(self.nc, attrs, None)
+
+    def _merge_attrs(self, ds_attrs: Mapping) -> None:
+        """On append: the ``attrs`` argument overrides; the data only add missing keys."""
+        have = set(self.nc.ncattrs())
+        _set_attrs(self.nc, {k: v for k, v in ds_attrs.items() if k not in have}, None)
+        _set_attrs(self.nc, self.attrs, None)
+
+    # -- appending ------------------------------------------------------------------
+    def _new_times(self, block: xr.Dataset) -> xr.Dataset:
+        """Checks the block against the archive; drops snapshots already archived."""
+        _check_matches(block, self.layout, self.nc, self.static)
+        t = np.asarray(block["time"].values)
+        seen = t if self.last_in is None else np.concatenate([[self.last_in], t])
+        if np.any(np.diff(seen) <= 0):
+            raise ArchiveError(f"snapshot times must increase; got {seen.tolist()}")
+        self.last_in = t[-1] if len(t) else self.last_in
+        present = np.isin(t, self.times)
+        if len(self.times) and np.any(~present & (t < self.times[-1])):
+            first = t[~present & (t < self.times[-1])][0]
+            raise ArchiveError(
+                f"snapshot time {first} is earlier than the archive's last time {self.times[-1]} "
+                "and not in the archive: appended times must be later"
+            )
+        return block.isel(time=np.flatnonzero(~present)) if present.any() else block
+
+    def _buffer(self, block: xr.Dataset) -> None:
+        cols = None
+        if self.contacts is not None:
+            p, q = block["p"].values, block["q"].values
+            cols, new = self.contacts.columns(p, q)
+            if new.any():
+                start = self.contacts.size
+                self.contacts.add(p[new], q[new])
+                for name, var in self.layout.variables.items():
+                    if var.per_contact and not var.timed:
+                        values = block.variables[name].values[new]
+                        _put(self.nc[name], (slice(start, start + len(values)),), values, var.dtype)
+        self.buffer.append((np.asarray(block["time"].values), cols, block))
+        self.n_buffered += block.sizes["time"]
+
+    def _flush(self) -> None:
+        if not self.buffer:
+            return
+        t0, t1 = self.n_time, self.n_time + self.n_buffered
+        n_col = self.contacts.size if self.contacts is not None else 0
+        for name, var in self.layout.variables.items():
+            if not var.timed:
+                continue
+            parts = [blk.variables[name].values for _, _, blk in self.buffer]
+            if var.per_contact:
+                values = self._scatter(parts, [c for _, c, _ in self.buffer], var, n_col)
+                region = (slice(t0, t1), slice(0, n_col))
+            else:
+                values = np.concatenate(parts)
+                region = (slice(t0, t1),)
+            _put(self.nc[name], region, values, var.dtype)
+        self.times = np.concatenate([self.times, *[t for t, _, _ in self.buffer]])
+        self.n_time, self.written = t1, self.written + self.n_buffered
+        self.buffer, self.n_buffered = [], 0
+        if self.progress:
+            print(f"fabric.to_archive: {self.n_time} snapshots, {n_col} contacts", file=sys.stderr)
+
+    @staticmethod
+    def _scatter(parts, cols, var: _Var, n_col: int) -> np.ndarray:
+        """Block values placed in their archive columns; fill where a pair is absent."""
+        n_t = sum(len(p) for p in parts)
+        out = np.full((n_t, n_col) + parts[0].shape[2:], _fill(var.dtype, raw=True), var.dtype)
+        row = 0
+        for values, c in zip(parts, cols):
+            out[row : row + len(values), c] = values
+            row += len(values)
+        return out
+
+
+def _ordered(ds: xr.Dataset) -> list[str]:
+    """Coordinates first, then data variables: a stable, readable file order."""
+    return [n for n in ds.coords if n in ds.variables] + list(ds.data_vars)
+
+
+def _put(target: netCDF4.Variable, region: tuple, values: np.ndarray, dtype: np.dtype) -> None:
+    if dtype == bool:
+        values = values.astype("i1")
+    elif dtype.kind in "UO":
+        values = np.asarray(values, dtype=object)
+    target[region if region else slice(None)] = values
+
+
+def _fill(dtype: np.dtype, raw: bool = False):
+    """The fill value: NaN for floats, False (0) for bool, netCDF's default for ints."""
+    if dtype.kind == "f":
+        return dtype.type(np.nan)
+    if dtype == bool:
+        return False if raw else np.int8(0)
+    if dtype.kind in "iu":
+        return netCDF4.default_fillvals[dtype.str[1:]] if raw else None
+    return None
+
+
+def _schema_attrs(name: str) -> dict[str, str]:
+    spec = VARIABLES.get(name)
+    if spec is None:
+        return {}
+    return {"units": spec.units, "long_name": spec.long_name}
+
+
+def _storable_attr(value) -> bool:
+    """netCDF attributes: strings, numbers, 1-D numeric arrays (not bools: no such type)."""
+    if isinstance(value, str):
+        return True
+    array = np.asarray(value) if isinstance(value, (int, float, np.number, list, tuple, np.ndarray)) else None
+    return array is not None and array.ndim <= 1 and array.dtype.kind in "iuf" and array.size > 0
+
+
+def _set_attrs(target, attrs: Mapping, name: str | None) -> None:
+    for key, value in attrs.items():
+        if not _storable_attr(value):
+            where = f"variable {name!r}" if name else "the dataset"
+            raise ArchiveError(
+                f"attribute {key!r} of {where} is {value!r} ({type(value).__name__}); netCDF "
+                "attributes hold strings, numbers and numeric arrays"
+            )
+        target.setncattr(key, value)
+
+
+def _check_contact_identity(block: xr.Dataset) -> None:
+    if "contact" in block.dims and not {"p", "q"} <= set(block.variables):
+        raise ArchiveError("contacts need their identity: coordinates 'p' and 'q' on dim 'contact'")
+
+
+def _check_matches(block: xr.Dataset, layout: _Layout, nc: netCDF4.Dataset, static: dict) -> None:
+    """Clear error if a block's variables, dims, sizes, dtypes or static values differ."""
+    _check_contact_identity(block)
+    missing = sorted(set(layout.variables) - set(block.variables))
+    extra = sorted(set(block.variables) - set(layout.variables))
+    if missing:
+        raise ArchiveError(f"variable {missing[0]!r} is in the archive but missing from the appended data")
+    if extra:
+        raise ArchiveError(
+            f"variable {extra[0]!r} of the appended data is not in the archive "
+            f"(the archive holds {sorted(layout.variables)})"
+        )
+    for name, var in layout.variables.items():
+        found = block.variables[name]
+        if found.dims != var.dims:
+            raise ArchiveError(f"variable {name!r}: expected dims {var.dims}, found {found.dims}")
+        if found.dtype != var.dtype and not (var.dtype.kind == found.dtype.kind == "U"):
+            raise ArchiveError(f"variable {name!r}: expected dtype {var.dtype}, found {found.dtype}")
+    for dim, size in block.sizes.items():
+        if dim not in ("time", "contact") and len(nc.dimensions[dim]) != size:
+            raise ArchiveError(f"dim {dim!r}: expected size {len(nc.dimensions[dim])}, found {size}")
+    for name, var in layout.variables.items():
+        if not var.timed and not var.per_contact:
+            if name not in static:
+                static[name] = np.asarray(nc[name][:])
+            stored, found = static[name], np.asarray(block.variables[name].values)
+            if var.dtype.kind == "U":
+                stored, found = stored.astype(str), found.astype(str)
+            if not np.array_equal(stored.astype(var.dtype), found, equal_nan=var.dtype.kind == "f"):
+                raise ArchiveError(
+                    f"static variable {name!r} differs from the archive's: expected "
+                    f"{stored.tolist()}, found {found.tolist()}"
+                )
+
+
+# ---------------------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------------------
+
+
+def open_archive(path: str | os.PathLike, chunks: Mapping[str, int] | None = None) -> xr.Dataset:
+    """Open a fabric archive lazily, as a dask-backed dataset in the data contract.
+
+    Parameters
+    ----------
+    path : str or path-like
+        An archive written by :func:`to_archive`.
+    chunks : mapping, optional
+        Dask chunk lengths per dim; dims not given take the file's own chunking along
+        ``time``, ``contact`` and ``particle`` and are whole otherwise (``i``, ``j``).
+
+    Returns
+    -------
+    xarray.Dataset
+        The history, nothing computed: values, dtypes (bool ``active``, int ``p``, ``q``),
+        coordinates and attributes as written, NaN where a contact is inactive. It keeps
+        the file open until ``.close()``; ``encoding`` holds the file's chunking and fill
+        values, and ``encoding["fabric_archive_format"]`` the format version.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+    ArchiveError
+        If ``path`` is not a netCDF4 file written by :func:`to_archive`.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no archive at {path}")
+    try:
+        # No masking: floats hold NaN already, and masking would turn bool and int
+        # variables into floats. Times are plain seconds: no decoding either.
+        ds = xr.open_dataset(
+            path, engine="netcdf4", mask_and_scale=False, decode_times=False, decode_timedelta=False
+        )
+    except OSError as err:
+        raise ArchiveError(f"{path} is not a fabric archive: {_EXPECTED}; netCDF4 says: {err}") from None
+    try:
+        _require_format(ds.attrs, path)
+    except ArchiveError:
+        ds.close()
+        raise
+    for var in ds.variables.values():
+        if "_FillValue" in var.attrs:
+            var.encoding["_FillValue"] = var.attrs.pop("_FillValue")
+    for key in _INTERNAL_ATTRS:
+        ds.encoding[key] = ds.attrs.pop(key)
+    return ds.chunk({**_file_chunks(ds), **(chunks or {})})
+
+
+_EXPECTED = (
+    f"expected a netCDF4 file written by fabric.io.to_archive "
+    f"(global attribute {FORMAT_ATTR} = {FORMAT_VERSION})"
+)
+
+
+def _require_format(attrs: Mapping, path: Path) -> None:
+    """ArchiveError unless the global attributes mark a fabric archive this code reads."""
+    version = attrs.get(FORMAT_ATTR)
+    if version is None:
+        raise ArchiveError(f"{path} is not a fabric archive: {_EXPECTED}; found global attributes {list(attrs)}")
+    if int(version) > FORMAT_VERSION:
+        raise ArchiveError(f"{path} has archive format {version}; this fabric reads format {FORMAT_VERSION}")
+
+
+def _open_netcdf(file: Path, mode: str, shown_as: Path) -> netCDF4.Dataset:
+    """netCDF4 handle on a fabric archive; errors name ``shown_as`` (the user's path)."""
+    try:
+        nc = netCDF4.Dataset(file, mode)
+    except OSError as err:
+        raise ArchiveError(f"{shown_as} is not a fabric archive: {_EXPECTED}; netCDF4 says: {err}") from None
+    try:
+        _require_format({k: nc.getncattr(k) for k in nc.ncattrs()}, shown_as)
+    except ArchiveError:
+        nc.close()
+        raise
+    return nc
+
+
+def _file_chunks(ds: xr.Dataset) -> dict[str, int]:
+    """Each dim's chunk length in the file (from the data variables); -1 (whole) otherwise."""
+    chunks = {dim: -1 for dim in ds.dims}
+    for var in sorted(ds.variables.values(), key=lambda v: -v.ndim):  # multi-dim vars first
+        for dim, length in zip(var.dims, var.encoding.get("chunksizes") or ()):
+            if chunks[dim] == -1 and dim in ("time", "contact", "particle"):
+                chunks[dim] = length
+    return chunks
+
+
+def _chunk_of(nc: netCDF4.Dataset, dim: str) -> int | None:
+    """The chunk length along ``dim`` of the first chunked multi-dim variable using it."""
+    fallback = None
+    for v in nc.variables.values():
+        if dim in v.dimensions and v.dtype is not str:
+            chunking = v.chunking()
+            if chunking == "contiguous":
+                continue
+            length = chunking[v.dimensions.index(dim)]
+            if len(v.dimensions) > 1:
+                return length
+            fallback = fallback or length
+    return fallback

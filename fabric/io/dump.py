@@ -1,0 +1,771 @@
+"""A fast parser of LAMMPS-style text dumps (``dump custom`` and ``dump local``).
+
+LAMMPS, LIGGGHTS and their forks write snapshots as text blocks::
+
+    ITEM: UNITS                      (optional, first snapshot only: dump_modify units yes)
+    si
+    ITEM: TIME                       (optional: dump_modify time yes)
+    0.08
+    ITEM: TIMESTEP
+    160
+    ITEM: NUMBER OF ATOMS            (dump local: NUMBER OF ENTRIES)
+    150
+    ITEM: BOX BOUNDS pp pp pp        (triclinic: "xy xz yz pp pp pp"; general: "abc origin pp pp pp")
+    xlo xhi                          (triclinic: xlo_bound xhi_bound xy)
+    ylo yhi                          (triclinic: ylo_bound yhi_bound xz)
+    zlo zhi                          (triclinic: zlo_bound zhi_bound yz)
+    ITEM: ATOMS id type x y z ...    (dump local: ENTRIES c_1[1] c_1[2] ...)
+    <one line per atom or entry>
+
+:func:`read_dump` reads one file or many (a path, a glob pattern or a list; plain,
+gzip, bzip2 or xz, told apart by their first bytes, not by the name), one or many
+snapshots per file, and returns a :class:`Dump`: one table of every row with the
+header's column names, and one table of snapshots (step, time, box), sorted by
+TIMESTEP whatever the file names. The headers are found with ``bytes.find``; the
+numeric bodies of all snapshots with the same columns are joined and parsed in one
+pass of a numba kernel (exact, as Python's ``float``, for up to 15 significant
+digits; ``pyarrow.csv`` or ``pandas.read_csv``'s C engine otherwise), never line by
+line in Python.
+
+Triclinic boxes. A restricted triclinic box has edge vectors a = (lx, 0, 0),
+b = (xy, ly, 0), c = (xz, yz, lz) from the origin (xlo, ylo, zlo); the dump writes the
+bounding box of that parallelepiped (LAMMPS manual, "Triclinic (non-orthogonal)
+simulation boxes")::
+
+    xlo_bound = xlo + min(0, xy, xz, xy + xz)      xhi_bound = xhi + max(0, xy, xz, xy + xz)
+    ylo_bound = ylo + min(0, yz)                   yhi_bound = yhi + max(0, yz)
+
+which :func:`box_from_bounds` inverts into the cell matrix ``H`` (columns a, b, c) and
+the origin.
+"""
+
+from __future__ import annotations
+
+import bz2
+import io
+import lzma
+import os
+import warnings
+import zlib
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ..checks import FabricWarning
+from .sources import expand
+
+import numba as _numba
+
+try:  # optional fallback for numbers the numba kernel leaves to others (e.g. %.17g)
+    import pyarrow as _pa
+    import pyarrow.csv as _pacsv
+except ImportError:  # pragma: no cover - exercised where pyarrow is absent
+    _pa = _pacsv = None
+
+AXES = ("x", "y", "z")
+
+
+class DumpError(ValueError):
+    """A dump file is unreadable, truncated (with ``strict=True``) or inconsistent."""
+
+
+class DumpWarning(FabricWarning):
+    """A dump was read with losses (e.g. an incomplete last snapshot was dropped)."""
+
+
+@dataclass
+class Snapshot:
+    """Header of one snapshot: where it is and what it says."""
+
+    file: int  # index into Dump.files
+    line: int  # 1-based line of its ITEM: TIMESTEP
+    step: int
+    count: int  # NUMBER OF ATOMS / ENTRIES
+    kind: str  # "ATOMS" or "ENTRIES"
+    columns: tuple[str, ...]
+    box: tuple | None  # (origin (3,), H (3, 3), periodic (3,), flags str)
+    time: float = np.nan
+    units: str | None = None
+    body: tuple[int, int] = (0, 0)  # byte range of the numeric body in its file's text
+    body_line: int = 0  # 1-based line of the first body row
+
+
+@dataclass
+class Dump:
+    """The rows and snapshot headers of one or many dump files.
+
+    Attributes
+    ----------
+    rows : pandas.DataFrame
+        One row per atom (``dump custom``) or entry (``dump local``) and snapshot, in
+        snapshot order; the header's column names (float64) plus ``step`` (int64).
+    snapshots : pandas.DataFrame
+        One row per snapshot, sorted by step: ``step``, ``time`` (``ITEM: TIME`` or NaN),
+        ``count``, ``file``, ``line``, ``origin_x..z`` [length units of the run],
+        ``cell_ab`` (component a of edge vector b), ``periodic_x..z``, ``boundary``
+        (the flags as written, e.g. ``"pp pp fs"``), ``triclinic``.
+    files : list of str
+        The files read, in the order given (``snapshots.file`` indexes it).
+    kind : {"ATOMS", "ENTRIES"}
+        ``dump custom`` (atoms) or ``dump local`` (entries).
+    units : str or None
+        The ``ITEM: UNITS`` style (e.g. ``"si"``) where written.
+    """
+
+    rows: pd.DataFrame
+    snapshots: pd.DataFrame
+    files: list[str]
+    kind: str
+    units: str | None = None
+    _headers: list[Snapshot] = field(default_factory=list, repr=False)
+    _offsets: np.ndarray | None = field(default=None, repr=False)
+
+    def where(self, row: int) -> str:
+        """``"file:line"`` of the row with position ``row`` in :attr:`rows`."""
+        k = int(np.searchsorted(self._offsets, row, side="right") - 1)
+        head = self._headers[k]
+        return f"{self.files[head.file]}:{head.body_line + row - self._offsets[k]}"
+
+    def snapshot_index(self) -> np.ndarray:
+        """For every row, the position of its snapshot in :attr:`snapshots`."""
+        return np.repeat(np.arange(len(self._headers)), np.diff(self._offsets))
+
+
+# ----------------------------------------------------------------------------- files
+
+
+_MAGIC = ((b"\x1f\x8b", "gzip"), (b"BZh", "bz2"), (b"\xfd7zXZ\x00", "xz"))
+
+
+def read_text(path: str | os.PathLike) -> tuple[bytes, str, bool]:
+    """The (decompressed) bytes of a file, its compression, and whether the stream ended early.
+
+    Compression is told by the magic bytes (gzip ``1f 8b``, bzip2 ``BZh``, xz
+    ``fd 37 7a 58 5a 00``), not by the name. A truncated compressed stream yields what
+    could be decompressed and ``True``.
+    """
+    with open(path, "rb") as f:
+        raw = f.read()
+    kind = next((name for magic, name in _MAGIC if raw.startswith(magic)), "plain")
+    if kind == "plain":
+        return raw, kind, False
+    if kind == "gzip":
+        return _gunzip(raw)
+    opener = bz2.BZ2Decompressor if kind == "bz2" else lzma.LZMADecompressor
+    parts, rest = [], raw
+    while rest:  # concatenated streams, as gzip allows
+        d = opener()
+        try:
+            parts.append(d.decompress(rest))
+        except (OSError, EOFError, lzma.LZMAError):
+            return b"".join(parts), kind, True
+        if not d.eof:
+            return b"".join(parts), kind, True
+        rest = d.unused_data
+    return b"".join(parts), kind, False
+
+
+def _gunzip(raw: bytes) -> tuple[bytes, str, bool]:
+    parts, rest = [], raw
+    while rest[:2] == b"\x1f\x8b":  # members of a concatenated gzip file
+        d = zlib.decompressobj(wbits=31)
+        try:
+            parts.append(d.decompress(rest))
+        except zlib.error:
+            return b"".join(parts), "gzip", True
+        if not d.eof:
+            return b"".join(parts), "gzip", True
+        rest = d.unused_data
+    return b"".join(parts), "gzip", False
+
+
+def _check_text(data: bytes, path: str) -> None:
+    """Clear errors for files that are not text dumps at all."""
+    if not data[:4096].strip() and not data.strip():
+        raise DumpError(f"{path}: the file is empty")
+    if data.startswith(b"PK\x03\x04"):
+        raise DumpError(
+            f"{path}: a zip archive (a NumPy .npz such as YADE recorder output? read those with "
+            "fabric.io.read_yade), not a LAMMPS-style text dump"
+        )
+    if b"\x00" in data[:4096]:
+        raise DumpError(
+            f"{path}: a binary file, not a LAMMPS-style text dump (LAMMPS binary dumps can be "
+            "converted with its tools/binary2txt)"
+        )
+    first = data[: data.find(b"\n") if b"\n" in data else 80].decode("ascii", "replace").strip()
+    if not first.startswith("ITEM:"):
+        raise DumpError(
+            f"{path}:1: not a LAMMPS-style text dump: expected 'ITEM: TIMESTEP' "
+            f"(or 'ITEM: UNITS' / 'ITEM: TIME'), found {first[:80]!r}"
+        )
+
+
+# ----------------------------------------------------------------------------- headers
+
+
+def box_from_bounds(header: str, lines: list[list[float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """Origin, cell matrix and periodicity from an ``ITEM: BOX BOUNDS`` block.
+
+    Parameters
+    ----------
+    header : str
+        What follows ``ITEM: BOX BOUNDS``: the boundary flags (``"pp pp pp"``), after
+        ``"xy xz yz"`` for a restricted triclinic box or ``"abc origin"`` for a general one.
+    lines : list of three lists of float
+        The three lines below it.
+
+    Returns
+    -------
+    origin : (3,) ndarray
+        Lower corner (xlo, ylo, zlo).
+    cell : (3, 3) ndarray
+        ``H``: column b is edge vector b (a = (lx, 0, 0), b = (xy, ly, 0), c = (xz, yz, lz)).
+    periodic : (3,) bool ndarray
+        ``p`` flags (both faces periodic).
+    flags : str
+        The boundary flags as written.
+    """
+    tokens = header.split()
+    general = tokens[:2] == ["abc", "origin"]
+    triclinic = tokens[:3] == ["xy", "xz", "yz"]
+    flags = tokens[2:] if general else tokens[3:] if triclinic else tokens
+    periodic = np.array([f.startswith("p") for f in flags[:3]] + [False] * (3 - len(flags[:3])))
+    b = np.asarray(lines, dtype=np.float64)
+    if general:  # rows: a, b, c edge vectors then one origin component each
+        return b[:, 3].copy(), b[:, :3].T.copy(), periodic, " ".join(flags)
+    lo, hi = b[:, 0].copy(), b[:, 1].copy()
+    xy = xz = yz = 0.0
+    if triclinic:
+        xy, xz, yz = b[0, 2], b[1, 2], b[2, 2]
+        lo[0] -= min(0.0, xy, xz, xy + xz)
+        hi[0] -= max(0.0, xy, xz, xy + xz)
+        lo[1] -= min(0.0, yz)
+        hi[1] -= max(0.0, yz)
+    length = hi - lo
+    cell = np.array([[length[0], xy, xz], [0.0, length[1], yz], [0.0, 0.0, length[2]]])
+    return lo, cell, periodic, " ".join(flags)
+
+
+def _line(data: bytes, pos: int) -> tuple[str, int]:
+    end = data.find(b"\n", pos)
+    if end < 0:
+        end = len(data)
+    return data[pos:end].decode("ascii", "replace").strip(), end + 1
+
+
+class _Truncated(Exception):
+    """The text ends inside a snapshot."""
+
+
+def scan(data: bytes, path: str, file_index: int = 0) -> tuple[list[Snapshot], dict | None]:
+    """Headers of every complete snapshot in one file's text.
+
+    Returns the snapshots and, if the text ends inside one, a dict describing the
+    incomplete snapshot (``step``, ``line``, ``lines`` found beyond its last complete
+    snapshot). Corruption in the middle of the file raises :class:`DumpError` naming the line.
+    """
+    out: list[Snapshot] = []
+    pos, line_no, n = 0, 1, len(data)
+    array = np.frombuffer(data, dtype=np.uint8)
+    units, time = None, np.nan
+    last_good_pos, last_good_line = 0, 1
+    head: dict = {}
+    try:
+        while pos < n:
+            text, nxt = _line(data, pos)
+            if nxt > n:  # a last line without its newline: cut short
+                raise _Truncated
+            if not text:  # blank line between snapshots
+                pos, line_no = nxt, line_no + 1
+                continue
+            if not text.startswith("ITEM:"):
+                raise DumpError(f"{path}:{line_no}: expected an 'ITEM:' line, found {text[:80]!r}")
+            item = text[5:].strip()
+            if item == "UNITS":
+                units, pos = _value(data, nxt, n, str, path, line_no + 1)
+                line_no += 2
+            elif item == "TIME":
+                time, pos = _value(data, nxt, n, float, path, line_no + 1)
+                line_no += 2
+            elif item == "TIMESTEP":
+                step, pos = _value(data, nxt, n, int, path, line_no + 1)
+                head = {"line": line_no, "step": step, "time": time, "units": units}
+                line_no += 2
+            elif item.startswith("NUMBER OF "):
+                head["count"], pos = _value(data, nxt, n, int, path, line_no + 1)
+                line_no += 2
+            elif item.startswith("BOX BOUNDS"):
+                rows, pos = [], nxt
+                for k in range(3):
+                    value, pos = _line(data, pos)
+                    if pos > n or not value:
+                        raise _Truncated
+                    try:
+                        rows.append([float(v) for v in value.split()])
+                    except ValueError:
+                        raise DumpError(f"{path}:{line_no + 1 + k}: box bounds are not numbers: {value!r}") from None
+                head["box"] = box_from_bounds(item[len("BOX BOUNDS"):], rows)
+                line_no += 4
+            elif item.startswith(("ATOMS", "ENTRIES")):
+                kind = "ATOMS" if item.startswith("ATOMS") else "ENTRIES"
+                if "step" not in head or "count" not in head:
+                    raise DumpError(f"{path}:{line_no}: 'ITEM: {kind}' before 'ITEM: TIMESTEP' and 'ITEM: NUMBER OF {kind}'")
+                names = tuple(item[len(kind):].split())
+                start = nxt
+                end, lines = _skip_lines(array, start, head["count"])
+                if lines != head["count"]:
+                    if end < n:  # the next ITEM came early: corrupt inside the file, not cut short
+                        raise DumpError(
+                            f"{path}:{line_no}: snapshot at step {head['step']} declares {head['count']} "
+                            f"{kind.lower()} but has {lines} lines before the next ITEM"
+                        )
+                    raise _Truncated
+                out.append(Snapshot(
+                    file=file_index, line=head["line"], step=head["step"], count=head["count"], kind=kind,
+                    columns=names, box=head.get("box"), time=head["time"], units=head["units"],
+                    body=(start, end), body_line=line_no + 1,
+                ))
+                line_no += 1 + lines
+                pos = end
+                last_good_pos, last_good_line = pos, line_no
+                head, time = {}, np.nan
+            else:
+                raise DumpError(f"{path}:{line_no}: unknown header 'ITEM: {item[:60]}'")
+    except _Truncated:
+        tail = data.count(b"\n", last_good_pos) + (0 if data.endswith(b"\n") else 1)
+        return out, {"step": head.get("step"), "line": last_good_line, "lines": tail}
+    if head:  # headers without a body at the end of the file
+        return out, {"step": head.get("step"), "line": last_good_line, "lines": data.count(b"\n", last_good_pos)}
+    return out, None
+
+
+def _value(data, pos, n, kind, path="", line_no=0):
+    text, nxt = _line(data, pos)
+    if not text or nxt > n:  # missing, or a last line without its newline: cut short
+        raise _Truncated
+    try:
+        return kind(text.split()[0]) if kind is not str else text, nxt
+    except ValueError:
+        raise DumpError(f"{path}:{line_no}: expected {kind.__name__} value, found {text[:40]!r}") from None
+
+
+# ----------------------------------------------------------------------------- bodies
+
+
+def parse_numbers(buffers, names: list[str], nrows: int, where=None) -> dict[str, np.ndarray]:
+    """Parse whitespace-separated numeric rows into float64 columns.
+
+    A numba kernel (:func:`_parse_block`) reads the bodies in place, in one pass, and
+    exactly (as Python's ``float``) for the usual dump formats; where too many tokens
+    fall outside its fast path (e.g. 17-digit ``%.17g`` output), ``pyarrow.csv`` or
+    pandas's C engine parse the joined bodies instead.
+
+    Parameters
+    ----------
+    buffers : list of (bytes, starts, ends)
+        A file's text and the byte ranges of its bodies (rows separated by ``\\n``).
+    names : list of str
+        One name per column.
+    nrows : int
+        Rows in all (the snapshots' NUMBER OF ATOMS / ENTRIES).
+    where : callable, optional
+        ``where(row) -> "file:line"`` for error messages.
+
+    Returns
+    -------
+    dict of str to (nrows,) float64 ndarray
+    """
+    out = np.empty((len(names), nrows))
+    row = 0
+    for text, starts, ends in buffers:
+        data = np.frombuffer(text, dtype=np.uint8)
+        slow = np.empty((max(64, nrows // 20), 4), dtype=np.int64)
+        first = row
+        row, nslow, bad = _parse_block(data, np.asarray(starts, np.int64), np.asarray(ends, np.int64), row,
+                                       len(names), _POW10, out, slow)
+        if bad >= 0:
+            _locate(b"".join(text[s:e] for s, e in zip(starts, ends)), names,
+                    where and (lambda r, first=first: where(first + r)))
+        if nslow < 0:  # mostly tokens beyond the fast path: let a general parser have it all
+            return _parse_other(b"".join(t[s:e] for t, ss, ee in buffers for s, e in zip(ss, ee)), names, where)
+        for r, col, start, end in slow[:nslow]:
+            token = text[start:end]
+            try:
+                out[col, r] = float(token)
+            except ValueError:
+                loc = where(int(r)) if where else f"row {r + 1}"
+                raise DumpError(f"{loc}: column {names[col]!r} holds {token.decode('ascii', 'replace')!r}, "
+                                "not a number") from None
+    if row != nrows:
+        raise DumpError(f"{where(0) if where else 'rows'}: parsed {row} rows where the headers declare {nrows}")
+    return {name: out[k] for k, name in enumerate(names)}
+
+
+@_numba.njit(cache=True, nogil=True)
+def _skip_lines(buf, start, count):
+    """Position after ``count`` lines from ``start``; stops early at EOF or at a line
+    starting with ``I`` (an ``ITEM:``). Returns (position, lines skipped)."""
+    i = start
+    n = buf.size
+    k = 0
+    while k < count and i < n:
+        if buf[i] == 73:  # 'I': the next header came early
+            return i, k
+        while i < n and buf[i] != 10:
+            i += 1
+        if i < n:
+            k += 1
+            i += 1
+    return i, k
+
+
+def _parse_other(buf, names, where):
+    first = bytes(buf[: bytes(buf[:65536]).find(b"\n") + 1 or len(buf)])
+    trailing = first.endswith(b" \n") or first.endswith(b" ")
+    regular = not (b"  " in first or first.startswith(b" ") or b"\t" in first or b"\r" in first)
+    if _pacsv is not None and regular:
+        try:
+            return _parse_arrow(buf, names, trailing)
+        except (_pa.ArrowInvalid, _pa.ArrowTypeError):
+            pass  # irregular rows somewhere: find them or fall back to pandas
+    return _parse_pandas(buf, names, where)
+
+
+_POW10 = np.array([10.0**k for k in range(23)])
+
+
+
+@_numba.njit(cache=True, nogil=True)
+def _parse_block(buf, starts, ends, row, ncols, pow10, out, slow):
+    """Parse rows of ncols whitespace-separated numbers into out[col, row] (float64).
+
+    Exact (correctly rounded) for tokens of <= 15 significant digits and decimal
+    exponents within +-22 (Clinger's fast path); other tokens (nan, inf, long or odd
+    ones) are listed in ``slow`` (row, col, start, end) for Python's float().
+    ``buf[starts[k]:ends[k]]`` are the bodies; rows go to ``out[:, row:]``.
+    Returns (next row, number of slow tokens or -1 if ``slow`` is full, first
+    malformed row or -1).
+    """
+    nslow = 0
+    col = 0
+    for k in range(starts.size):
+        i = starts[k]
+        n = ends[k]
+        while i < n:
+            c = buf[i]
+            if c == 32 or c == 9 or c == 13:
+                i += 1
+                continue
+            if c == 10:
+                if col != 0:
+                    if col != ncols:
+                        return row, nslow, row
+                    row += 1
+                    col = 0
+                i += 1
+                continue
+            # a token
+            start = i
+            neg = False
+            if c == 45 or c == 43:
+                neg = c == 45
+                i += 1
+            mant = 0
+            digits = 0
+            exp10 = 0
+            ok = True
+            seen = False
+            while i < n and 48 <= buf[i] <= 57:
+                if digits > 0 or buf[i] != 48:
+                    digits += 1
+                mant = mant * 10 + (buf[i] - 48)
+                seen = True
+                i += 1
+            if i < n and buf[i] == 46:
+                i += 1
+                while i < n and 48 <= buf[i] <= 57:
+                    if digits > 0 or buf[i] != 48:
+                        digits += 1
+                    mant = mant * 10 + (buf[i] - 48)
+                    exp10 -= 1
+                    seen = True
+                    i += 1
+            if seen and i < n and (buf[i] == 101 or buf[i] == 69):
+                i += 1
+                eneg = False
+                if i < n and (buf[i] == 45 or buf[i] == 43):
+                    eneg = buf[i] == 45
+                    i += 1
+                e = 0
+                edig = 0
+                while i < n and 48 <= buf[i] <= 57:
+                    e = e * 10 + (buf[i] - 48)
+                    edig += 1
+                    i += 1
+                if edig == 0 or edig > 4:
+                    ok = False
+                exp10 += -e if eneg else e
+            if not seen or digits > 15:
+                ok = False
+            if i < n and not (buf[i] == 32 or buf[i] == 10 or buf[i] == 9 or buf[i] == 13):
+                ok = False
+                while i < n and not (buf[i] == 32 or buf[i] == 10 or buf[i] == 9 or buf[i] == 13):
+                    i += 1
+            if col >= ncols or row >= out.shape[1]:
+                return row, nslow, row
+            if ok and mant == 0:
+                v = 0.0
+            elif ok and -22 <= exp10 <= 22:
+                v = float(mant)
+                v = v * pow10[exp10] if exp10 >= 0 else v / pow10[-exp10]
+            else:
+                ok = False
+                v = np.nan
+            if not ok:
+                if nslow >= slow.shape[0]:
+                    return row, -1, -1
+                slow[nslow, 0] = row
+                slow[nslow, 1] = col
+                slow[nslow, 2] = start
+                slow[nslow, 3] = i
+                nslow += 1
+            out[col, row] = -v if neg else v
+            col += 1
+    if col != 0:
+        if col != ncols:
+            return row, nslow, row
+        row += 1
+    return row, nslow, -1
+
+
+def _parse_arrow(buf, names, trailing):
+    cols = list(names) + (["_trailing_"] if trailing else [])
+    table = _pacsv.read_csv(
+        _pa.py_buffer(buf),
+        read_options=_pacsv.ReadOptions(column_names=cols, block_size=1 << 24),
+        parse_options=_pacsv.ParseOptions(delimiter=" ", quote_char=False, double_quote=False),
+        convert_options=_pacsv.ConvertOptions(
+            column_types={c: _pa.float64() for c in names},
+            include_columns=list(names),
+            strings_can_be_null=False,
+            quoted_strings_can_be_null=False,
+        ),
+    )
+    return {c: table.column(c).to_numpy() for c in names}
+
+
+def _parse_pandas(buf, names, where):
+    extra = ["_extra1_", "_extra2_"]
+    try:
+        frame = pd.read_csv(
+            io.BytesIO(bytes(buf)), sep=r"\s+", header=None, names=list(names) + extra,
+            dtype=np.float64, engine="c", na_filter=True, skip_blank_lines=True,
+        )
+    except ValueError:
+        frame = None
+    if frame is not None and len(frame) == bytes(buf).count(b"\n") + (not bytes(buf).endswith(b"\n")):
+        ragged = frame[extra].notna().any(axis=1) | frame[list(names)].isna().any(axis=1)
+        if not ragged.any():
+            return {c: frame[c].to_numpy() for c in names}
+    _locate(buf, names, where)  # raises with file:line where the rows are malformed
+    if frame is None:
+        raise DumpError(f"{where(0) if where else 'rows'}: the rows could not be parsed as numbers")
+    return {c: frame[c].to_numpy() for c in names}  # only literal nan: kept
+
+
+def _locate(buf, names, where):
+    """Find the first malformed row (slow, Python: on the error path only) and raise."""
+    for row, raw in enumerate(bytes(buf).split(b"\n")):
+        if not raw.strip():
+            continue
+        tokens = raw.split()
+        loc = where(row) if where else f"row {row + 1}"
+        if len(tokens) != len(names):
+            raise DumpError(
+                f"{loc}: {len(tokens)} values where the header names {len(names)} columns "
+                f"({' '.join(names[:8])}{' ...' if len(names) > 8 else ''})"
+            )
+        for name, tok in zip(names, tokens):
+            try:
+                float(tok)
+            except ValueError:
+                raise DumpError(f"{loc}: column {name!r} holds {tok.decode('ascii', 'replace')!r}, not a number") from None
+
+
+# ----------------------------------------------------------------------------- read
+
+
+def _unique_names(names: tuple[str, ...], count: int) -> list[str]:
+    if not names:  # very old dumps: no column names in the header
+        names = tuple(f"col{k + 1}" for k in range(count))
+    out, seen = [], {}
+    for name in names:
+        seen[name] = seen.get(name, 0) + 1
+        out.append(name if seen[name] == 1 else f"{name}.{seen[name] - 1}")
+    return out
+
+
+def read_dump(
+    source: str | os.PathLike | Iterable[str | os.PathLike],
+    *,
+    strict: bool = False,
+    kind: str | None = None,
+) -> Dump:
+    """Read LAMMPS-style text dumps into one table of rows and one of snapshots.
+
+    Parameters
+    ----------
+    source : str, path, or list of them
+        A file, a glob pattern (``"post/atoms_*.dump*"``) or a list; plain or
+        compressed (gzip, bzip2, xz: told by the magic bytes); one or many snapshots
+        per file. Snapshots are sorted by TIMESTEP, not by file name.
+    strict : bool
+        Raise :class:`DumpError` on an incomplete last snapshot or a repeated step
+        instead of dropping it with a :class:`DumpWarning`.
+    kind : {"ATOMS", "ENTRIES"}, optional
+        Require ``dump custom`` (atoms) or ``dump local`` (entries) files.
+
+    Returns
+    -------
+    Dump
+
+    Raises
+    ------
+    DumpError
+        Empty, binary, zip (``.npz``) or CSV files; corrupt headers; rows with the
+        wrong number of values or non-numbers (naming file and line); mixed kinds.
+    FileNotFoundError
+        Nothing matches ``source``.
+    """
+    files = [str(p) for p in expand(source, "dump files")]
+    texts, headers = [], []
+    for index, path in enumerate(files):
+        data, compression, cut = read_text(path)
+        _check_text(data, path)
+        snaps, tail = scan(data, path, index)
+        if tail is not None or cut:
+            _report_truncation(path, tail, cut, compression, strict, bool(snaps))
+        texts.append(data)
+        headers.extend(snaps)
+    if not headers:
+        raise DumpError(f"{source}: no complete snapshot in {len(files)} file(s)")
+    kinds = sorted({h.kind for h in headers})
+    if len(kinds) > 1 or (kind is not None and kinds != [kind]):
+        what = {"ATOMS": "dump custom/atom (ITEM: ATOMS)", "ENTRIES": "dump local (ITEM: ENTRIES)"}
+        found = [f"{files[h.file]} is {what[h.kind]}" for h in headers if kind is None or h.kind != kind][:2]
+        need = f"{what[kind]} files" if kind else "files of one kind"
+        raise DumpError(f"expected {need}: {'; '.join(found)}")
+    headers = _sorted_unique(headers, files, strict)
+    rows, offsets = _bodies(headers, texts, files)
+    units = next((h.units for h in headers if h.units), None)
+    return Dump(rows=rows, snapshots=_snapshot_table(headers, files), files=files, kind=kinds[0],
+                units=units, _headers=headers, _offsets=offsets)
+
+
+def _report_truncation(path, tail, cut, compression, strict, any_complete):
+    stream = f" (the {compression} stream is truncated)" if cut else ""
+    if tail is None:
+        msg = f"{path}: the {compression} stream is truncated after its last complete snapshot"
+    else:
+        at = f"step {tail['step']}" if tail["step"] is not None else "an unnamed step"
+        msg = (f"{path}:{tail['line']}: the last snapshot ({at}) is incomplete{stream}; dropped "
+               f"{tail['lines']} lines from line {tail['line']} on")
+    if strict or not any_complete:
+        raise DumpError(msg)
+    warnings.warn(msg + " and kept the complete snapshots (strict=True makes this an error)",
+                  DumpWarning, stacklevel=4)
+
+
+def _sorted_unique(headers, files, strict):
+    headers = sorted(headers, key=lambda h: h.step)  # stable: file order breaks ties
+    out = [headers[0]]
+    for h in headers[1:]:
+        if h.step == out[-1].step:
+            msg = (f"step {h.step} appears twice: {files[out[-1].file]}:{out[-1].line} and "
+                   f"{files[h.file]}:{h.line}")
+            if strict:
+                raise DumpError(msg)
+            warnings.warn(msg + "; kept the first", DumpWarning, stacklevel=4)
+            continue
+        out.append(h)
+    return out
+
+
+def _bodies(headers, texts, files):
+    """Parse the bodies, one pyarrow call per set of column names; rows in snapshot order."""
+    offsets = np.concatenate([[0], np.cumsum([h.count for h in headers])])
+    groups: dict[tuple, list[int]] = {}
+    for k, h in enumerate(headers):
+        groups.setdefault(h.columns, []).append(k)
+    frames = []
+    for columns, members in groups.items():
+        names = _unique_names(columns, _count_tokens(texts[headers[members[0]].file], headers[members[0]].body))
+        local = np.concatenate([[0], np.cumsum([headers[k].count for k in members])])
+        by_file: dict[int, list[int]] = {}
+        for j, k in enumerate(members):
+            by_file.setdefault(headers[k].file, []).append(j)
+        # rows in snapshot (step) order: parse file by file into their places
+        order = [j for f in by_file.values() for j in f]
+
+        def where(row, members=members, local=local, order=order):
+            placed = np.concatenate([[0], np.cumsum([headers[members[j]].count for j in order])])
+            i = int(np.searchsorted(placed, row, side="right") - 1)
+            h = headers[members[order[i]]]
+            return f"{files[h.file]}:{h.body_line + row - placed[i]}"
+
+        buffers = [(texts[f], [headers[members[j]].body[0] for j in js], [headers[members[j]].body[1] for j in js])
+                   for f, js in by_file.items()]
+        values = parse_numbers(buffers, names, int(local[-1]), where)
+        if order != sorted(order):  # files named out of step order
+            placed = np.concatenate([np.arange(local[j], local[j + 1]) for j in order])
+            inverse = np.empty_like(placed)
+            inverse[placed] = np.arange(len(placed))
+            values = {k: v[inverse] for k, v in values.items()}
+        frame = pd.DataFrame(values, copy=False)
+        frame["step"] = np.repeat(np.array([headers[k].step for k in members], dtype=np.int64),
+                                  [headers[k].count for k in members])
+        frames.append((members, frame))
+    if len(frames) == 1:
+        return frames[0][1], offsets
+    # Different columns in different snapshots: union of columns, rows back in snapshot order.
+    order = np.concatenate([np.concatenate([np.arange(offsets[k], offsets[k + 1]) for k in m]) for m, _ in frames])
+    rows = pd.concat([f for _, f in frames], ignore_index=True)
+    return rows.iloc[np.argsort(order, kind="stable")].reset_index(drop=True), offsets
+
+
+def _count_tokens(data: bytes, body: tuple[int, int]) -> int:
+    end = data.find(b"\n", body[0], body[1])
+    return len(data[body[0]: end if end >= 0 else body[1]].split())
+
+
+def _snapshot_table(headers, files) -> pd.DataFrame:
+    table = {
+        "step": np.array([h.step for h in headers], dtype=np.int64),
+        "time": np.array([h.time for h in headers], dtype=np.float64),
+        "count": np.array([h.count for h in headers], dtype=np.int64),
+        "file": [files[h.file] for h in headers],
+        "line": np.array([h.line for h in headers], dtype=np.int64),
+    }
+    has_box = all(h.box is not None for h in headers)
+    if has_box:
+        origin = np.stack([h.box[0] for h in headers])
+        cell = np.stack([h.box[1] for h in headers])
+        periodic = np.stack([h.box[2] for h in headers])
+        for r, a in enumerate(AXES):
+            table[f"origin_{a}"] = origin[:, r]
+        for r, a in enumerate(AXES):
+            for c, b in enumerate(AXES):
+                table[f"cell_{a}{b}"] = cell[:, r, c]
+        for r, a in enumerate(AXES):
+            table[f"periodic_{a}"] = periodic[:, r]
+        table["boundary"] = [h.box[3] for h in headers]
+        table["triclinic"] = np.abs(cell[:, [0, 0, 1], [1, 2, 2]]).max(axis=1) > 0
+    return pd.DataFrame(table)
+
+
+def cells(snapshots: pd.DataFrame) -> np.ndarray:
+    """The cell matrices ``H`` (n_snapshots, 3, 3) of a :attr:`Dump.snapshots` table."""
+    return np.stack([[snapshots[f"cell_{a}{b}"].to_numpy() for b in AXES] for a in AXES]).transpose(2, 0, 1)

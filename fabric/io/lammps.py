@@ -1,0 +1,649 @@
+"""LAMMPS and LIGGGHTS output: ``read_lammps`` and ``read_liggghts``.
+
+Both read a ``dump custom`` of the particles and a ``dump local`` of the contacts
+(parsed by :mod:`fabric.io.dump`) and build the dataset with
+:func:`fabric.io.frames.from_frames`.
+
+Particle columns are taken by their header names: ``id``; positions ``x y z`` (or
+``xu yu zu``, or scaled ``xs ys zs`` / ``xsu ysu zsu``); ``vx vy vz``;
+``omegax omegay omegaz``; ``radius`` (or ``diameter``).
+
+Contact columns. A ``dump local`` header names only the compute's columns
+(``c_pl[1] c_pl[2] ...``); their meaning is what the input script asked for:
+
+* LAMMPS: the keywords of ``compute pair/local`` (``dist eng force fx fy fz p1 ... pN``)
+  and of ``compute property/local`` (``patom1 patom2``), one per dumped column in
+  the dump's order (``columns=`` a list), or a mapping from header names to keywords.
+  The meaning of ``p1 ... pN`` depends on the pair style (``pair_extra=``); the default,
+  :data:`GRANULAR_EXTRA`, is ``pair_style granular`` in LAMMPS 20220106: ``p1-p3``
+  tangential force on i, ``p4`` its magnitude, ``p5-p7`` rolling "force", ``p8`` its
+  magnitude, ``p9`` twisting torque, ``p10-p12`` = x_i - x_j with the right periodic
+  image. ``fx fy fz`` are the normal force on i.
+* LIGGGHTS: ``compute pair/gran/local`` writes its groups in a FIXED order whatever the
+  order of the keywords (LIGGGHTS-PUBLIC 3.x ``src/compute_pair_gran_local.cpp``,
+  ``post_force_pp``; widths in ``init_cpgl``); see :data:`LIGGGHTS_GROUPS`. Positions
+  are wrapped into the box; ``v_j`` is the velocity of j's touching image; forces and
+  torques act on i; ``delta`` and ``contactPoint`` use j's image.
+
+Signs. Both engines report forces on the first particle (i = id1); ``from_frames``
+wants the force on id2, so they are negated. The branch vector from id1 to id2's
+touching image is ``-(p10, p11, p12)`` (LAMMPS) or the minimum image of the dumped
+``x_j - x_i`` (LIGGGHTS).
+
+Box rate. The dumps do not carry it: ``from_frames`` derives it from the box history
+unless ``cell_rate=`` (dH/dt) or ``erate=`` (the ``fix deform ... erate`` rates) is
+given; ``attrs["cell_rate_source"]`` says which. LAMMPS's ``erate`` is an engineering
+rate: L(t) = L0 (1 + erate (t - t0)), so dL/dt = erate L0 with L0 the box at the start
+of the run that defined the fix (``erate_start``), not erate L(t).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from .dump import AXES, Dump, DumpError, DumpWarning, cells, read_dump
+from .frames import from_frames
+
+Source = "str | os.PathLike | Iterable[str | os.PathLike]"
+
+#: Default ``columns=`` of :func:`read_lammps`: ``compute property/local patom1 patom2``
+#: then ``compute pair/local dist force fx fy fz p1 ... p12`` (the fixture's dump).
+LAMMPS_COLUMNS = ("patom1", "patom2", "dist", "force", "fx", "fy", "fz", *(f"p{k}" for k in range(1, 13)))
+
+#: ``p1 ... p12`` of ``compute pair/local`` for ``pair_style granular`` (LAMMPS 20220106,
+#: verified on the fixture): meaning -> internal name.
+GRANULAR_EXTRA = {
+    "p1": "ft_i_x", "p2": "ft_i_y", "p3": "ft_i_z", "p4": "ft_magnitude",
+    "p5": "froll_i_x", "p6": "froll_i_y", "p7": "froll_i_z", "p8": "froll_magnitude",
+    "p9": "twist_magnitude", "p10": "xij_x", "p11": "xij_y", "p12": "xij_z",
+}
+
+_PAIR_LOCAL = {"dist": "dist", "eng": "energy", "force": "fn_magnitude",
+               "fx": "fn_i_x", "fy": "fn_i_y", "fz": "fn_i_z"}
+_PROPERTY_LOCAL = {"patom1": "id1", "patom2": "id2", "ptype1": "type1", "ptype2": "type2"}
+
+#: ``compute pair/gran/local`` groups in the order LIGGGHTS writes them, with their widths
+#: and the names given here to their columns (``history``: the pair style's width).
+LIGGGHTS_GROUPS = (
+    ("pos", ("xi_x", "xi_y", "xi_z", "xj_x", "xj_y", "xj_z")),
+    ("vel", ("vi_x", "vi_y", "vi_z", "vj_x", "vj_y", "vj_z")),
+    ("id", ("id1", "id2", "periodic_flag")),
+    ("force", ("f_i_x", "f_i_y", "f_i_z")),
+    ("force_normal", ("fn_i_x", "fn_i_y", "fn_i_z")),
+    ("force_tangential", ("ft_i_x", "ft_i_y", "ft_i_z")),
+    ("torque", ("tq_i_x", "tq_i_y", "tq_i_z")),
+    ("torque_normal", ("tqn_i_x", "tqn_i_y", "tqn_i_z")),
+    ("torque_tangential", ("tqt_i_x", "tqt_i_y", "tqt_i_z")),
+    ("history", None),
+    ("contactArea", ("contact_area",)),
+    ("delta", ("delta",)),
+    ("contactPoint", ("cp_x", "cp_y", "cp_z")),
+    ("ms_id", ("ms_id1", "ms_id2")),
+    ("heatFlux", ("heat_flux",)),  # LIGGGHTS writes it into the last column
+)
+
+#: Default ``keywords=`` of :func:`read_liggghts` (the fixture's compute).
+LIGGGHTS_KEYWORDS = ("pos", "vel", "id", "force", "torque", "delta", "contactPoint")
+#: What ``compute pair/gran/local`` stores when given no keywords.
+LIGGGHTS_NO_KEYWORDS = ("pos", "vel", "id", "force", "torque", "history", "contactArea")
+
+
+# ----------------------------------------------------------------------------- public
+
+
+def read_lammps(
+    atoms: Source,
+    contacts: Source,
+    *,
+    columns: Sequence[str] | Mapping[str, str] | None = None,
+    pair_extra: Mapping[str, str] | None = None,
+    dt: float | None = None,
+    time_origin: float = 0.0,
+    time: Sequence[float] | Callable | None = None,
+    cell_rate=None,
+    erate: Mapping[str, float] | Sequence[float] | None = None,
+    erate_start: int | None = None,
+    planar: bool = False,
+    arms: str = "spheres",
+    strict: bool = False,
+    version: str | None = None,
+    log: str | os.PathLike | None = None,
+) -> xr.Dataset:
+    """Load a LAMMPS granular run from a ``dump custom`` and a ``dump local``.
+
+    Parameters
+    ----------
+    atoms : str, path or list
+        ``dump custom`` file(s): a path, a glob pattern or a list; plain or compressed;
+        one or many snapshots per file. Needs ``id``, positions, ``vx vy vz``,
+        ``omegax omegay omegaz`` and ``radius`` or ``diameter``, in any order.
+    contacts : str, path or list
+        ``dump local`` file(s) of ``compute property/local patom1 patom2`` and
+        ``compute pair/local`` (same rows; use ``cutoff radius`` for touching pairs).
+    columns : sequence of str, or mapping, optional
+        The keyword of every dumped column, in the dump's order (e.g.
+        ``["patom1", "patom2", "dist", "force", "fx", "fy", "fz", "p1", ..., "p12"]``,
+        the default :data:`LAMMPS_COLUMNS`), or a mapping from header names to keywords
+        (``{"c_prl[1]": "patom1", "c_prl[2]": "patom2", "c_pl[15]": "p10", ...}``).
+        Unmapped columns are ignored; ``patom1`` and ``patom2`` are required.
+    pair_extra : mapping, optional
+        Meaning of ``p1 ... pN`` for the pair style (default :data:`GRANULAR_EXTRA`).
+        Names understood: ``ft_i_x/y/z`` (tangential force on i [N]), ``xij_x/y/z``
+        (x_i - x_j with the right image [m]).
+    dt : float, optional
+        Timestep [s]: ``time = time_origin + step * dt``. Without it, ``ITEM: TIME``
+        (``dump_modify time yes``) is used.
+    time_origin : float
+        Time at step 0 [s] (e.g. after ``reset_timestep 0``).
+    time : sequence of float or callable, optional
+        Explicit times [s], one per snapshot in step order, or ``f(step) -> time``.
+    cell_rate : array_like, optional
+        dH/dt [m s-1], (3, 3) constant or (n_snapshots, 3, 3).
+    erate : mapping or sequence, optional
+        ``fix deform`` engineering rates [s-1]: ``{"x": 2.5, "y": 2.5, "z": -5.0}`` (or
+        ``(ex, ey, ez)``); tilts ``"xy"``, ``"xz"``, ``"yz"`` are rates relative to the
+        perpendicular length, as LAMMPS defines them.
+    erate_start : int, optional
+        The step at which the run of that ``fix deform`` started (its L0); default the
+        first snapshot.
+    planar : bool
+        A 2D run (``dimension 2``): keep x, y and the z spin only.
+    arms : {"spheres", "contact_point"}
+        Passed to :func:`fabric.contacts.gather`.
+    strict : bool
+        Errors instead of warnings on incomplete last snapshots and on steps present in
+        only one of the two dumps.
+    version, log : optional
+        The LAMMPS version for ``attrs``, or a ``log.lammps`` (plain or gzip) whose first
+        line names it.
+
+    Returns
+    -------
+    xarray.Dataset
+        Per :func:`fabric.io.from_frames`, with ``force_normal`` and ``force_tangential``
+        (on q) where the dump has them; ``attrs``: ``engine``, ``engine_version``,
+        ``source_atoms``, ``source_contacts``, ``units_style``, ``time_source``,
+        ``cell_rate_source``, ``contact_columns``.
+
+    Raises
+    ------
+    DumpError
+        Unreadable or inconsistent input, naming the file and the line or column.
+    """
+    atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
+    local = read_dump(contacts, strict=strict, kind="ENTRIES")
+    mapping = _lammps_mapping(local, columns, pair_extra)
+    table = pd.DataFrame({name: local.rows[col].to_numpy() for col, name in mapping.items()})
+    table["step"] = local.rows["step"].to_numpy()
+    _require_contact(table, local, ("id1", "id2"), "compute property/local patom1 patom2", mapping)
+    _check_finite(table, local, {n: f"{c} ({n})" for c, n in mapping.items() if n.startswith(_USED)})
+    if _has(table, "xij_"):
+        table = table.assign(**{f"branch_{a}": -table[f"xij_{a}"] for a in AXES})  # id1 -> id2
+    if _has(table, "fn_i_"):
+        table = table.assign(**{f"force_normal_{a}": -table[f"fn_i_{a}"] for a in AXES})  # on id2
+    if _has(table, "ft_i_"):
+        table = table.assign(**{f"force_tangential_{a}": -table[f"ft_i_{a}"] for a in AXES})
+    described = ", ".join(f"{c}={n}" for c, n in mapping.items())
+    particles = _particle_frame(atom_dump, planar)
+    return _assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
+                     time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
+                     erate_start=erate_start, planar=planar, arms=arms, strict=strict,
+                     described=described)
+
+
+def read_liggghts(
+    atoms: Source,
+    contacts: Source,
+    *,
+    keywords: Sequence[str] = LIGGGHTS_KEYWORDS,
+    dt: float | None = None,
+    time_origin: float = 0.0,
+    time: Sequence[float] | Callable | None = None,
+    cell_rate=None,
+    erate: Mapping[str, float] | Sequence[float] | None = None,
+    erate_start: int | None = None,
+    arms: str = "spheres",
+    strict: bool = False,
+    version: str | None = None,
+    log: str | os.PathLike | None = None,
+) -> xr.Dataset:
+    """Load a LIGGGHTS run from a ``dump custom`` and a ``dump local`` of ``pair/gran/local``.
+
+    Parameters
+    ----------
+    atoms : str, path or list
+        ``dump custom`` file(s), as for :func:`read_lammps`.
+    contacts : str, path or list
+        ``dump local`` file(s) of ``compute pair/gran/local``.
+    keywords : sequence of str
+        The compute's keywords, in any order (LIGGGHTS writes its groups in the fixed
+        order of :data:`LIGGGHTS_GROUPS`). Default :data:`LIGGGHTS_KEYWORDS`
+        (``pos vel id force torque delta contactPoint``: 25 columns); an empty sequence
+        means the compute's own default :data:`LIGGGHTS_NO_KEYWORDS`. ``id`` is
+        required. The width of ``history`` is what the other groups leave.
+    dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, version, log
+        As for :func:`read_lammps`.
+
+    Returns
+    -------
+    xarray.Dataset
+        Per :func:`fabric.io.from_frames`; ``contact_point`` from ``contactPoint``;
+        ``force_normal`` and ``force_tangential`` on q (from ``force_normal`` and
+        ``force_tangential``, or ``force`` split along the branch vector).
+    """
+    local = read_dump(contacts, strict=strict, kind="ENTRIES")
+    atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
+    names = _liggghts_names(local, keywords)
+    table = pd.DataFrame({name: local.rows[col].to_numpy() for col, name in zip(local.rows.columns, names) if name})
+    table["step"] = local.rows["step"].to_numpy()
+    _check_finite(table, local, {n: f"{c} ({n})" for c, n in zip(local.rows.columns, names) if n and n.startswith(_USED)})
+    particles = _particle_frame(atom_dump, planar=False)
+    table = table.assign(**_branch_from_atoms(table, particles, atom_dump))
+    if _has(table, "cp_"):
+        table = table.assign(**{f"contact_point_{a}": table[f"cp_{a}"] for a in AXES})
+    table = table.assign(**_liggghts_forces(table))
+    described = f"compute pair/gran/local {' '.join(keywords)}: " + " ".join(n for n in names if n)
+    return _assemble(atom_dump, local, table, particles, engine="LIGGGHTS", version=version, log=log, dt=dt,
+                     time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
+                     erate_start=erate_start, planar=False, arms=arms, strict=strict,
+                     described=described)
+
+
+# ----------------------------------------------------------------------------- columns
+
+
+def _has(table, stem):
+    return all(f"{stem}{a}" in table for a in AXES)
+
+
+def _lammps_mapping(local: Dump, columns, pair_extra) -> dict[str, str]:
+    """Header name -> internal name for a LAMMPS dump local."""
+    header = [c for c in local.rows.columns if c != "step"]
+    extra = GRANULAR_EXTRA if pair_extra is None else dict(pair_extra)
+    if columns is None:
+        columns = LAMMPS_COLUMNS
+    if isinstance(columns, Mapping):
+        unknown = [c for c in columns if c not in header]
+        if unknown:
+            raise DumpError(f"{local.files[0]}: columns= names header columns {unknown} that the dump "
+                            f"does not have; its columns are {header}")
+        pairs = list(columns.items())
+    else:
+        columns = list(columns)
+        if len(columns) != len(header):
+            raise DumpError(
+                f"{local.files[0]}: the dump has {len(header)} columns ({' '.join(header)}) but columns= "
+                f"gives {len(columns)} keywords ({' '.join(map(str, columns))}); give one keyword per "
+                "dumped column, or a mapping {header name: keyword}"
+            )
+        pairs = list(zip(header, columns))
+    out = {}
+    for col, key in pairs:
+        if key is None or key == "skip":
+            continue
+        if key in _PROPERTY_LOCAL:
+            out[col] = _PROPERTY_LOCAL[key]
+        elif key in _PAIR_LOCAL:
+            out[col] = _PAIR_LOCAL[key]
+        elif key.startswith("p") and key[1:].isdigit():
+            if key in extra:
+                out[col] = extra[key]
+        else:
+            raise DumpError(
+                f"unknown contact keyword {key!r} for column {col!r}; expected compute pair/local "
+                f"keywords {sorted(_PAIR_LOCAL)} or p1..pN, or compute property/local {sorted(_PROPERTY_LOCAL)}"
+            )
+    return out
+
+
+def _liggghts_names(local: Dump, keywords) -> list[str | None]:
+    """Internal name of every column of a pair/gran/local dump (None: not used)."""
+    keywords = list(keywords) or list(LIGGGHTS_NO_KEYWORDS)
+    known = [g for g, _ in LIGGGHTS_GROUPS]
+    unknown = [k for k in keywords if k not in known]
+    if unknown:
+        raise DumpError(f"unknown compute pair/gran/local keywords {unknown}; LIGGGHTS knows {known}")
+    if "id" not in keywords:
+        raise DumpError("read_liggghts needs the 'id' keyword of compute pair/gran/local (the particle ids)")
+    header = [c for c in local.rows.columns if c != "step"]
+    fixed = sum(len(w) for g, w in LIGGGHTS_GROUPS if g in keywords and w is not None)
+    history = len(header) - fixed if "history" in keywords else 0
+    if history < 0 or (history == 0 and "history" not in keywords and fixed != len(header)) or (
+            "history" in keywords and history == 0):
+        widths = ", ".join(f"{g} {len(w) if w else 'n'}" for g, w in LIGGGHTS_GROUPS if g in keywords)
+        raise DumpError(
+            f"{local.files[0]}: the dump has {len(header)} columns but compute pair/gran/local "
+            f"{' '.join(keywords)} writes {fixed}{' + history' if 'history' in keywords else ''} (in its fixed "
+            f"order: {widths}); "
+            "check keywords="
+        )
+    names: list[str | None] = []
+    for group, widths in LIGGGHTS_GROUPS:
+        if group in keywords:
+            names += list(widths) if widths else [f"history_{k + 1}" for k in range(history)]
+    return names
+
+
+def _minimum_image(d: np.ndarray, cell: np.ndarray, periodic: np.ndarray) -> np.ndarray:
+    """``d - H round(H^-1 d)`` in periodic directions; ``d (N, 3)``, ``cell (N, 3, 3)``."""
+    frac = np.linalg.solve(cell, d[..., None])[..., 0]
+    shift = np.where(periodic, np.round(frac), 0.0)
+    return d - np.einsum("nij,nj->ni", cell, shift)
+
+
+def _branch_from_atoms(table, particles, atom_dump: Dump):
+    """Minimum-image branch from id1 to id2 with the atoms dump's positions and box.
+
+    The atoms dump rather than the pair columns: the pair positions are wrapped into a box
+    that the dump writes to 6 digits only, which would tilt the normal by ~1e-6 rad.
+    Unknown ids get NaN here and are reported, with their file and line, by ``_assemble``.
+    """
+    steps, ids = particles["step"].to_numpy(), particles["id"].to_numpy()
+    width = int(max(ids.max(), table["id1"].max(), table["id2"].max())) + 1
+    key = steps * width + ids
+    order = np.argsort(key)
+    xyz = particles[list(AXES)].to_numpy()
+
+    def position(name):
+        k = table["step"].to_numpy() * width + table[name].to_numpy()
+        at = order[np.clip(np.searchsorted(key, k, sorter=order), 0, len(order) - 1)]
+        return np.where((key[at] == k)[:, None], xyz[at], np.nan)
+
+    snaps = atom_dump.snapshots.set_index("step")
+    where = np.clip(np.searchsorted(snaps.index.to_numpy(), table["step"].to_numpy()), 0, len(snaps) - 1)
+    cell = cells(atom_dump.snapshots)[where]
+    periodic = atom_dump.snapshots[[f"periodic_{a}" for a in AXES]].to_numpy(bool)[where]
+    d = position("id2") - position("id1")
+    d = _minimum_image(np.nan_to_num(d), cell, periodic) + 0 * d  # NaN stays NaN
+    return {f"branch_{a}": d[:, k] for k, a in enumerate(AXES)}
+
+
+def _liggghts_forces(table):
+    """Forces on id2 (LIGGGHTS writes them on id1); ``force`` alone is split along the branch."""
+    out = {}
+    if _has(table, "fn_i_"):
+        out.update({f"force_normal_{a}": -table[f"fn_i_{a}"] for a in AXES})
+    if _has(table, "ft_i_"):
+        out.update({f"force_tangential_{a}": -table[f"ft_i_{a}"] for a in AXES})
+    if _has(table, "f_i_") and _has(table, "branch_") and not out:
+        f = -table[[f"f_i_{a}" for a in AXES]].to_numpy()
+        n = table[[f"branch_{a}" for a in AXES]].to_numpy()
+        n = n / np.linalg.norm(n, axis=1, keepdims=True)
+        fn = np.sum(f * n, axis=1, keepdims=True) * n
+        out.update({f"force_normal_{a}": fn[:, k] for k, a in enumerate(AXES)})
+        out.update({f"force_tangential_{a}": (f - fn)[:, k] for k, a in enumerate(AXES)})
+    return out
+
+
+#: Internal contact names whose values the dataset uses (checked for NaN and inf).
+_USED = ("id1", "id2", "xij_", "fn_i_", "ft_i_", "f_i_", "cp_")
+
+
+def _require_contact(table, local, names, what, mapping):
+    missing = [n for n in names if n not in table]
+    if missing:
+        raise DumpError(f"{local.files[0]}: no column is mapped to {missing} ({what}); the mapping is "
+                        f"{mapping}, the dump's columns {[c for c in local.rows.columns if c != 'step']}")
+
+
+# ----------------------------------------------------------------------------- particles
+
+
+_POSITIONS = (("x", "y", "z"), ("xu", "yu", "zu"), ("xs", "ys", "zs"), ("xsu", "ysu", "zsu"))
+
+
+def _particle_frame(dump: Dump, planar: bool) -> pd.DataFrame:
+    rows = dump.rows
+    found = [c for c in rows.columns if c != "step"]
+    missing = []
+    pos = next((p for p in _POSITIONS if all(c in rows for c in p)), None)
+    if pos is None:
+        missing.append("positions (x y z, xu yu zu, xs ys zs or xsu ysu zsu)")
+    for group in (("id",), ("vx", "vy", "vz"), ("omegax", "omegay", "omegaz")):
+        missing += [c for c in group if c not in rows]
+    if "radius" not in rows and "diameter" not in rows:
+        missing.append("radius (or diameter)")
+    if missing:
+        raise DumpError(f"{dump.files[0]}: the atoms dump lacks the columns {missing}; found {found}")
+    xyz = rows[list(pos)].to_numpy()
+    if pos[0].startswith("xs"):  # scaled: x = origin + H s
+        snap = dump.snapshot_index()
+        origin = dump.snapshots[[f"origin_{a}" for a in AXES]].to_numpy()[snap]
+        xyz = origin + np.einsum("nij,nj->ni", cells(dump.snapshots)[snap], xyz)
+    radius = rows["radius"].to_numpy() if "radius" in rows else 0.5 * rows["diameter"].to_numpy()
+    frame = {"step": rows["step"].to_numpy(), "id": rows["id"].to_numpy()}
+    used = {"id": "id", **{a: c for a, c in zip(AXES, pos)}, "radius": "radius" if "radius" in rows else "diameter"}
+    axes = AXES[:2] if planar else AXES
+    frame.update({a: xyz[:, k] for k, a in enumerate(axes)})
+    frame.update({f"v{a}": rows[f"v{a}"].to_numpy() for a in axes})
+    for a in (("z",) if planar else AXES):
+        frame[f"w{a}"] = rows[f"omega{a}"].to_numpy()
+        used[f"w{a}"] = f"omega{a}"
+    used.update({f"v{a}": f"v{a}" for a in axes})
+    frame["radius"] = radius
+    out = pd.DataFrame(frame)
+    _check_finite(out, dump, {k: v for k, v in used.items() if k in out})
+    _check_ids(out, dump, ("id",))
+    return out
+
+
+def _check_finite(frame, dump: Dump, columns: Mapping[str, str]):
+    """NaN or inf in a used column: error naming file, line and header column."""
+    values = frame[list(columns)].to_numpy(dtype=np.float64)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        name = list(columns.values())[col]
+        raise DumpError(f"{dump.where(int(row))}: column {name!r} holds {values[row, col]} "
+                        f"({int(bad.any(axis=1).sum())} rows with NaN or inf in the columns used)")
+
+
+def _check_ids(frame, dump, names):
+    for name in names:
+        v = frame[name].to_numpy()
+        bad = v != np.round(v)
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise DumpError(f"{dump.where(row)}: particle id column holds {v[row]}, not an integer")
+        frame[name] = v.astype(np.int64)
+
+
+# ----------------------------------------------------------------------------- assembly
+
+
+def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, time_origin, time, cell_rate,
+              erate, erate_start, planar, arms, strict, described):
+    _check_ids(table, local, ("id1", "id2"))
+    steps = _common_steps(atom_dump, local, strict)
+    keep_a = np.isin(particles["step"].to_numpy(), steps)
+    keep_c = np.isin(table["step"].to_numpy(), steps)
+    _check_contact_ids(particles[keep_a], table, keep_c, local)
+    _check_duplicates(table, keep_c, local)
+    _check_boxes(atom_dump, local, steps)
+    snaps = atom_dump.snapshots.set_index("step").loc[steps].reset_index()
+    times, time_source = _times(snaps, dt, time_origin, time, atom_dump)
+    to_time = dict(zip(steps.tolist(), times.tolist()))
+    particles = particles[keep_a].assign(time=lambda f: f["step"].map(to_time))
+    contacts = table[keep_c].assign(time=lambda f: f["step"].map(to_time))
+    box, rate_source = _box_frame(snaps, times, cell_rate=cell_rate, erate=erate, erate_start=erate_start,
+                                  dt=dt, time_origin=time_origin, to_time=to_time)
+    units = atom_dump.units or local.units
+    attrs = {
+        "engine": engine,
+        "engine_version": version or _version(log) or "unknown",
+        "source_atoms": _describe(atom_dump.files),
+        "source_contacts": _describe(local.files),
+        "units_style": units or "not written (dump_modify units yes); SI assumed",
+        "time_source": time_source,
+        "contact_columns": described,
+        "force_convention": f"{engine} writes forces on id1 (i); stored negated: the force on id2, then on q",
+    }
+    if rate_source:
+        attrs["cell_rate_source"] = rate_source
+    if units and units != "si":
+        attrs["units"] = f"LAMMPS units style {units!r}, not SI"
+    return from_frames(particles, contacts, box, planar=planar, arms=arms, attrs=attrs,
+                       source=f"{_describe(atom_dump.files)} + {_describe(local.files)}")
+
+
+def _describe(files):
+    return ", ".join(files) if len(files) <= 4 else f"{files[0]} ... {files[-1]} ({len(files)} files)"
+
+
+def _version(log):
+    if log is None:
+        return None
+    from .dump import read_text
+
+    data, _, _ = read_text(log)
+    first = data[: data.find(b"\n")].decode("ascii", "replace").strip()
+    return first or None
+
+
+def _common_steps(atom_dump, local, strict):
+    a = atom_dump.snapshots["step"].to_numpy()
+    c = local.snapshots["step"].to_numpy()
+    common = np.intersect1d(a, c)
+    only_a, only_c = np.setdiff1d(a, c), np.setdiff1d(c, a)
+    if len(common) == 0:
+        raise DumpError(f"no step is in both the atoms ({_describe(atom_dump.files)}: steps {a[:5].tolist()}...) "
+                        f"and the contacts ({_describe(local.files)}: steps {c[:5].tolist()}...)")
+    if len(only_a) or len(only_c):
+        msg = "; ".join(
+            f"steps {s[:10].tolist()} are only in the {what} ({_describe(files)})"
+            for s, what, files in ((only_a, "atoms", atom_dump.files), (only_c, "contacts", local.files)) if len(s)
+        )
+        if strict:
+            raise DumpError(msg)
+        warnings.warn(msg + "; dropped them", DumpWarning, stacklevel=4)
+    return common
+
+
+def _check_contact_ids(particles, table, keep, local):
+    steps = particles["step"].to_numpy()
+    width = int(max(particles["id"].max(), table["id1"].max(), table["id2"].max())) + 1
+    known = np.sort(steps * width + particles["id"].to_numpy())
+    for name in ("id1", "id2"):
+        key = table["step"].to_numpy() * width + table[name].to_numpy()
+        at = np.clip(np.searchsorted(known, key), 0, len(known) - 1)
+        bad = keep & (known[at] != key)
+        if bad.any():
+            row = int(np.argmax(bad))
+            ids = sorted(set(table[name].to_numpy()[bad].tolist()))
+            raise DumpError(
+                f"{local.where(row)}: contacts name particle ids that the atoms dump does not have at "
+                f"their step: {ids[:20]}{' ...' if len(ids) > 20 else ''} ({int(bad.sum())} rows; first at step "
+                f"{int(table['step'].iloc[row])})"
+            )
+
+
+def _check_duplicates(table, keep, local):
+    a, b = table["id1"].to_numpy(), table["id2"].to_numpy()
+    key = pd.DataFrame({"s": table["step"].to_numpy(), "p": np.minimum(a, b), "q": np.maximum(a, b)})
+    dup = key.duplicated(keep=False).to_numpy() & keep
+    if dup.any():
+        rows = np.flatnonzero(dup)
+        first = key.iloc[rows[0]]
+        same = rows[(key.iloc[rows] == first).all(axis=1).to_numpy()]
+        raise DumpError(
+            f"duplicate contact rows for the pair ({first.p}, {first.q}) at step {first.s}: "
+            f"{' and '.join(local.where(int(r)) for r in same[:3])} ({len(rows)} duplicated rows in all)"
+        )
+
+
+def _check_boxes(atom_dump, local, steps):
+    """The two dumps must agree on the box at each common step (to the dumps' precision)."""
+    cols = [f"origin_{a}" for a in AXES] + [f"cell_{a}{b}" for a in AXES for b in AXES]
+    if not all(c in local.snapshots for c in cols) or not all(c in atom_dump.snapshots for c in cols):
+        return
+    a = atom_dump.snapshots.set_index("step").loc[steps, cols].to_numpy()
+    c = local.snapshots.set_index("step").loc[steps, cols].to_numpy()
+    scale = np.abs(a[:, 3:]).max(axis=1, keepdims=True)
+    bad = np.abs(a - c) > 1e-5 * scale  # LIGGGHTS writes 6 significant digits
+    if bad.any():
+        k, j = np.argwhere(bad)[0]
+        s = int(steps[k])
+        la = atom_dump.snapshots.set_index("step").loc[s]
+        lc = local.snapshots.set_index("step").loc[s]
+        raise DumpError(
+            f"the boxes disagree at step {s}: {cols[j]} = {a[k, j]!r} in {la['file']}:{la['line']} but "
+            f"{c[k, j]!r} in {lc['file']}:{lc['line']}: are these dumps of the same run?"
+        )
+
+
+def _times(snaps, dt, time_origin, time, dump):
+    steps = snaps["step"].to_numpy()
+    if time is not None:
+        values = np.array([time(int(s)) for s in steps] if callable(time) else time, dtype=np.float64)
+        if values.shape != steps.shape:
+            raise ValueError(f"time= gives {values.size} times for {steps.size} snapshots (steps {steps[:5].tolist()}...)")
+        return values, "given by the user (time=)"
+    if dt is not None:
+        return time_origin + steps * float(dt), f"time_origin + step * dt (dt = {dt!r} s, time_origin = {time_origin!r} s)"
+    written = snaps["time"].to_numpy()
+    if np.isfinite(written).all():
+        return written, "ITEM: TIME of the atoms dump"
+    raise DumpError(
+        f"{dump.files[0]}: the dump has no ITEM: TIME (dump_modify time yes); give the timestep dt= "
+        "(and time_origin= for the time at step 0) or time="
+    )
+
+
+def _box_frame(snaps, times, *, cell_rate, erate, erate_start, dt, time_origin, to_time):
+    cols = [f"cell_{a}{b}" for a in AXES for b in AXES]
+    if not all(c in snaps for c in cols):
+        return None, None
+    box = snaps[[f"origin_{a}" for a in AXES] + cols + [f"periodic_{a}" for a in AXES]].copy()
+    box.insert(0, "time", times)
+    cell = cells(snaps)
+    if cell_rate is not None and erate is not None:
+        raise ValueError("give cell_rate= or erate=, not both")
+    if cell_rate is not None:
+        rate = np.broadcast_to(np.asarray(cell_rate, dtype=np.float64), cell.shape)
+        source = "given by the user (cell_rate=)"
+    elif erate is not None:
+        rate, source = _erate_rate(erate, erate_start, snaps, cell, times, dt, time_origin, to_time)
+    else:
+        return box, None  # from_frames derives it from the box history and says so
+    for r, a in enumerate(AXES):
+        for c, b in enumerate(AXES):
+            box[f"cell_rate_{a}{b}"] = rate[:, r, c]
+    return box, source
+
+
+_ERATE = {"x": (0, 0, 0), "y": (1, 1, 1), "z": (2, 2, 2), "xy": (0, 1, 1), "xz": (0, 2, 2), "yz": (1, 2, 2)}
+
+
+def _erate_rate(erate, erate_start, snaps, cell, times, dt, time_origin, to_time):
+    """dH/dt of ``fix deform ... erate``: entry (r, c) = erate * L0 of the reference length."""
+    if not isinstance(erate, Mapping):
+        erate = dict(zip(("x", "y", "z"), erate))
+    unknown = [k for k in erate if k not in _ERATE]
+    if unknown:
+        raise ValueError(f"erate keys {unknown} are not fix deform dimensions {list(_ERATE)}")
+    steps = snaps["step"].to_numpy()
+    start = int(steps[0]) if erate_start is None else int(erate_start)
+    if start in to_time:
+        t0 = to_time[start]
+    elif dt is not None:
+        t0 = time_origin + start * dt
+    else:
+        raise DumpError(f"erate_start={start} is not a dumped step; give dt= to place it in time")
+    # L0 from the first snapshot: L(t) = L0 (1 + e (t - t0)) for the stretched lengths
+    lengths = np.diagonal(cell[0]).copy()
+    for axis, k in (("x", 0), ("y", 1), ("z", 2)):
+        if axis in erate:
+            lengths[k] /= 1.0 + erate[axis] * (times[0] - t0)
+    rate = np.zeros_like(cell)
+    for key, value in erate.items():
+        r, c, ref = _ERATE[key]
+        rate[:, r, c] = value * lengths[ref]
+    rates = ", ".join(f"{k} {v:g}" for k, v in erate.items())
+    return rate, (f"fix deform erate ({rates} s-1, engineering: dL/dt = erate L0 with L0 the box at step "
+                  f"{start}); given by the user (erate=)")
