@@ -43,7 +43,8 @@ def branch_conditioning(c):
     """Largest amplification 1 / sin(angle to an axis) that Type 2 rolling suffers (inf on an axis)."""
     branch = c["arm_p"] - c["arm_q"]
     perp = _others(branch * branch).min()
-    return np.sqrt(branch @ branch / perp) if perp > 0 else np.inf
+    with np.errstate(over="ignore"):  # a subnormal perp: as good as on the axis
+        return np.sqrt(branch @ branch / perp) if perp > 0 else np.inf
 
 
 def assert_close_rolling_2(a, b, c):
@@ -231,6 +232,10 @@ def test_ranks_table_1(d):
             assert rank(np.vstack([a_r1, a_tw])) == 3
             # deformation, Type 1 rolling and twisting span all six objective motions
             assert rank(np.vstack([a_def, a_r1, a_tw])) == 6
+            # erratum 6: Type 3 is a combination of Type 1 and the deformation, so it never
+            # completes them; twisting completes deformation and Type 3
+            assert rank(np.vstack([a_def, a_r1, a_r3])) == 5
+            assert rank(np.vstack([a_def, a_r3, a_tw])) == 6
 
 
 @pytest.mark.parametrize("d", [3, 2])

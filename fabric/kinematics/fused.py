@@ -81,9 +81,15 @@ def _make_3d(flags, normalize, parallel):
                 if f_rigid_s:
                     o_rs[c, 0], o_rs[c, 1], o_rs[c, 2] = rsx, rsy, rsz
                 if f_rigid_v:
-                    o_rv[c, 0] = 0.5 * (vpx + vqx) + 0.5 * (rsy * sz - rsz * sy)
-                    o_rv[c, 1] = 0.5 * (vpy + vqy) + 0.5 * (rsz * sx - rsx * sz)
-                    o_rv[c, 2] = 0.5 * (vpz + vqz) + 0.5 * (rsx * sy - rsy * sx)
+                    # w_rigid x s term by term (see fabric.kinematics.rigid)
+                    tx, ty, tz = ly * dvz - lz * dvy, lz * dvx - lx * dvz, lx * dvy - ly * dvx
+                    lsx, lsy, lsz = ly * sz - lz * sy, lz * sx - lx * sz, lx * sy - ly * sx
+                    o_rv[c, 0] = 0.5 * (vpx + vqx) + 0.5 * inv_g * (
+                        2.0 * (wy * sz - wz * sy) + half_lw * lsx + (ty * sz - tz * sy))
+                    o_rv[c, 1] = 0.5 * (vpy + vqy) + 0.5 * inv_g * (
+                        2.0 * (wz * sx - wx * sz) + half_lw * lsy + (tz * sx - tx * sz))
+                    o_rv[c, 2] = 0.5 * (vpz + vqz) + 0.5 * inv_g * (
+                        2.0 * (wx * sy - wy * sx) + half_lw * lsz + (tx * sy - ty * sx))
             if need_def:
                 # v_def = (v^q + w^q x r^q) - (v^p + w^p x r^p), eq. 30
                 ddx = (vqx + (by * qz - bz * qy)) - (vpx + (ay * pz - az * py))

@@ -9,7 +9,11 @@ with ``[T]`` of eq. 10 (``fabric.kinematics.matrices.observer_matrix``). Solving
     w_rigid = ( 2 (w^p + w^q) + l (l . (w^p + w^q)) / 2 + l x (v^q - v^p) ) / G
     v_rigid = (v^p + v^q) / 2 + (w_rigid x s) / 2
 
-``v_rigid`` is the rigid velocity at the contact point. Nothing is inverted per contact.
+``v_rigid`` is the rigid velocity at the contact point. Nothing is inverted per contact;
+``w_rigid x s`` is expanded term by term, so that for spheres (s parallel to l) no large
+part of ``w_rigid`` along l is multiplied by |s|. Against 40-digit arithmetic the relative
+error stays within the problem's own conditioning, about eps |l| (4e-16 at |l| = 1e3, where
+the normal equations lose 2e-12; tests/test_precision.py).
 
 Units. ``G`` adds a squared length to the pure number 4: ``[T]^T [T]`` mixes rows of
 velocities with rows of rotation rates, so the least-squares weighting, and with it
@@ -61,11 +65,13 @@ def rigid_motion(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
     if is_planar(arm_p):
         # In the plane l has no z component, so (l l^T / 2) adds nothing to the z spin.
         rigid_spin = (2.0 * spin_sum + cross_z(branch, relative_velocity)) / g
-    else:
-        rigid_spin = (
-            2.0 * spin_sum
-            + 0.5 * dot(branch, spin_sum)[..., None] * branch
-            + cross(branch, relative_velocity)
-        ) / g[..., None]
-    rigid_velocity = 0.5 * (velocity_p + velocity_q) + 0.5 * spin_cross(rigid_spin, centre_sum)
+        rigid_velocity = 0.5 * (velocity_p + velocity_q) + 0.5 * spin_cross(rigid_spin, centre_sum)
+        return rigid_velocity, rigid_spin
+    along = 0.5 * dot(branch, spin_sum)[..., None]
+    turn = cross(branch, relative_velocity)
+    rigid_spin = (2.0 * spin_sum + along * branch + turn) / g[..., None]
+    # w_rigid x s term by term: for spheres s is parallel to l, and the large part of
+    # w_rigid along l would otherwise leave rounding of order eps |l| in w x s.
+    lever = 2.0 * cross(spin_sum, centre_sum) + along * cross(branch, centre_sum) + cross(turn, centre_sum)
+    rigid_velocity = 0.5 * (velocity_p + velocity_q) + 0.5 * lever / g[..., None]
     return rigid_velocity, rigid_spin
