@@ -134,6 +134,7 @@ def decompose(
     normalize: bool = False,
     effective_radii: bool | None = None,
     dtype=None,
+    diagnostics: bool = False,
 ) -> xr.Dataset:
     """Decompose each contact's relative motion (Kuhn & Bagi 2005).
 
@@ -169,6 +170,13 @@ def decompose(
     dtype : dtype, optional
         Computation and output dtype. Default: the common type of the inputs (float32
         input stays float32; any float64 input makes the result float64).
+    diagnostics : bool
+        Also add per-contact relative condition numbers of the requested motions
+        (``fabric.kinematics.conditioning``): ``condition_deformation``,
+        ``condition_rolling_1``, ``condition_rolling_2``, ``condition_rolling_3``. Times
+        the data's relative precision (1e-16 in float64, 6e-8 in float32, 1e-9 for a
+        ``%.9g`` dump) they give the relative error to expect, so that unreliable
+        contacts can be masked: ``out.sliding.where(out.condition_deformation * 1e-9 < 1e-3)``.
 
     Returns
     -------
@@ -303,4 +311,60 @@ def decompose(
             attrs["curvature"] = radius_note
         # A bare Variable: the dataset's own coordinates (and their attrs) stay as they are.
         new[name] = xr.Variable(result.dims, result.data, attrs)
+    if diagnostics:
+        new.update(_diagnostics(ds, motions, geom, dtype))
     return ds.assign(new)
+
+
+_DIAGNOSTICS = {
+    "condition_deformation": (
+        {"deformation", "normal_deformation", "sliding", "rolling_3"}, _KINEMATIC,
+        "relative condition number of the deformation rate (cancellation of the two material velocities)"),
+    "condition_rolling_1": (
+        {"rolling_1", "twisting", "rolling_3"}, ("spin_p", "spin_q"),
+        "relative condition number of the relative spin (Type 1 rolling, twisting)"),
+    "condition_rolling_2": (
+        {"rolling_2"}, _KINEMATIC,
+        "relative condition number of Type 2 rolling (grows as 1/sin^2 of the angle of l to an axis)"),
+}
+
+
+def _diagnostics(ds, motions, geom, dtype) -> dict:
+    """Per-contact conditioning of the requested motions (numpy kernels, lazy on dask)."""
+    from .kinematics import conditioning as cond
+
+    planar = is_planar(ds)
+    functions = {
+        "condition_deformation": cond.deformation_condition,
+        "condition_rolling_1": cond.relative_spin_condition,
+        "condition_rolling_2": cond.rolling_2_condition,
+    }
+    out = {}
+
+    def core_of(name):
+        if name.startswith("curvature"):
+            return ["i", "j"]
+        if name.startswith("spin") and planar:
+            return []
+        return ["i"] if name in _VECTOR_INPUTS else []
+
+    def apply(func, names):
+        arrays = [ds[n].astype(dtype) for n in names]
+        with np.errstate(all="ignore"):
+            return xr.apply_ufunc(func, *arrays, input_core_dims=[core_of(n) for n in names],
+                                  dask="parallelized", output_dtypes=[dtype])
+
+    for name, (uses, names, long_name) in _DIAGNOSTICS.items():
+        if uses & set(motions):
+            result = apply(functions[name], names)
+            out[name] = xr.Variable(result.dims, result.data, {"units": "1", "long_name": long_name})
+    if "rolling_3" in motions:
+        if geom == "spheres":
+            result = apply(lambda n, rp, rq: cond.rolling_3_condition(n, radius_p=rp, radius_q=rq),
+                           ["normal", "radius_p", "radius_q"])
+        else:
+            result = apply(lambda n, kp, kq: cond.rolling_3_condition(n, kp, kq),
+                           ["normal", "curvature_p", "curvature_q"])
+        out["condition_rolling_3"] = xr.Variable(result.dims, result.data, {
+            "units": "1", "long_name": "condition number of K^p + K^q on the tangent plane (inf: Type 3 undefined)"})
+    return out
