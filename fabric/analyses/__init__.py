@@ -1,0 +1,55 @@
+"""Analyses of decomposed contact histories: lazy over dask, reducing over ``contact``
+where ``active``, in 2D and 3D.
+
+- :mod:`~fabric.analyses.rolling_sliding`: predominantly rolling versus sliding contacts
+  (``classify``, ``fractions``, ``ratio_distribution``); the module is callable:
+  ``rolling_sliding(out, rolling="rolling_3")`` is ``fractions``;
+- :mod:`~fabric.analyses.directions`: rolling-direction statistics;
+- :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination.
+"""
+
+from .directions import (
+    angle_to,
+    azimuth,
+    circular_histogram,
+    circular_mean,
+    orientation_tensor,
+    principal_axes,
+    rolling_direction,
+    spherical_histogram,
+    velocity_gradient,
+    von_mises_fit,
+)
+from . import directions, rolling_sliding, tensors
+from .rolling_sliding import (
+    CLASSES,
+    characteristic_rate,
+    classify,
+    effective_radius,
+    fractions,
+    motion_magnitudes,
+    orientation_groups,
+    particle_pair_groups,
+    ratio_distribution,
+)
+from .tensors import (
+    anisotropy,
+    anisotropy_coefficients,
+    coordination_number,
+    deviator,
+    fabric_tensor,
+    kanatani_second_kind,
+    mechanical_coordination_number,
+    normalize_fabric,
+    principal_values,
+)
+
+__all__ = [
+    "rolling_sliding", "fractions", "classify", "ratio_distribution", "motion_magnitudes",
+    "characteristic_rate", "effective_radius", "orientation_groups", "particle_pair_groups", "CLASSES",
+    "rolling_direction", "angle_to", "velocity_gradient", "principal_axes", "azimuth",
+    "circular_histogram", "circular_mean", "von_mises_fit", "orientation_tensor", "spherical_histogram",
+    "fabric_tensor", "deviator", "normalize_fabric", "anisotropy", "kanatani_second_kind",
+    "principal_values", "anisotropy_coefficients", "coordination_number",
+    "mechanical_coordination_number", "directions", "tensors",
+]

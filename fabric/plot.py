@@ -1,0 +1,369 @@
+"""Plots: rose diagrams, Lambert equal-area projections, time series.
+
+matplotlib is imported inside each function, so ``import fabric`` does not need it
+(install the ``plots`` extra). Every function takes an optional ``ax`` and returns the
+Axes it drew on (``ax.figure`` is the Figure); data are computed (dask input is computed
+once per plot).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+__all__ = [
+    "anisotropy_timeseries",
+    "fractions_timeseries",
+    "lambert",
+    "ratio_timeseries",
+    "rose",
+    "rose_normals",
+    "rose_rolling",
+]
+
+_COLOURS = {"rolling": "tab:orange", "sliding": "tab:blue", "quiescent": "0.75"}
+
+
+def _pyplot():
+    try:
+        import matplotlib.pyplot as plt
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ImportError("fabric.plot needs matplotlib: pip install 'granular-fabric[plots]'") from err
+    return plt
+
+
+def _axes(ax, polar: bool = False, figsize=(5, 5)):
+    plt = _pyplot()
+    if ax is None:
+        fig = plt.figure(figsize=figsize)
+        ax = fig.add_subplot(projection="polar" if polar else None)
+    elif polar and getattr(ax, "name", "") != "polar":
+        raise ValueError("this plot needs a polar Axes: plt.subplot(projection='polar')")
+    return ax
+
+
+def _select_time(data: xr.DataArray, time):
+    if time is None or "time" not in data.dims:
+        return data
+    if isinstance(time, int | np.integer):
+        return data.isel(time=[int(time)])
+    if isinstance(time, slice):
+        return data.sel(time=time)
+    return data.sel(time=np.atleast_1d(time), method="nearest")
+
+
+def rose(
+    data: xr.DataArray,
+    *,
+    ax=None,
+    bins: int = 36,
+    axial: bool = False,
+    weights: xr.DataArray | None = None,
+    plane: tuple[str, str] = ("x", "y"),
+    time=None,
+    title: str | None = None,
+    color: str = "tab:blue",
+    **bar_kwargs,
+):
+    """Rose diagram (circular histogram) of angles or of vectors' azimuths.
+
+    Parameters
+    ----------
+    data : (time, contact) angles [rad] or (time, contact, i) vectors
+        All selected snapshots are pooled.
+    ax : polar matplotlib Axes, optional
+    bins : int
+        Sectors over the full circle.
+    axial : bool
+        Axial data (e.g. contact normals): a centrally symmetric rose.
+    weights : DataArray, optional
+    plane : (str, str)
+        Plane of the azimuth for 3D vectors (angle from the first axis to the second).
+    time : int, float, slice or sequence, optional
+        Snapshots to pool (an int is a position, floats are times); default all.
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        Polar Axes with one bar per sector; the bar height is the fraction of the
+        (weighted) directions in the sector.
+    """
+    from .analyses.directions import circular_histogram
+
+    ax = _axes(ax, polar=True)
+    data = _select_time(data, time)
+    w = None if weights is None else _select_time(weights, time)
+    counts = circular_histogram(data, bins, axial=axial, weights=w, plane=plane, normalize=False)
+    if "time" in counts.dims:
+        counts = counts.sum("time")
+    counts = counts.compute()
+    total = float(counts.sum())
+    frac = counts.values / total if total > 0 else np.zeros(bins)
+    width = 2 * np.pi / bins
+    ax.bar(counts["angle"].values, frac, width=width, bottom=0.0, color=color,
+           edgecolor="k", linewidth=0.4, align="center", **bar_kwargs)
+    ax.set_theta_zero_location("E")
+    ax.set_theta_direction(1)
+    ax.set_rlabel_position(100)
+    ax.set_xlabel(f"azimuth from {plane[0]} toward {plane[1]}")
+    ax.set_ylim(0, max(frac.max(), 1e-12) * 1.05)
+    if title is not None:
+        ax.set_title(title)
+    return ax
+
+
+def rose_normals(ds: xr.Dataset, **kwargs):
+    """Rose of the contact normals (axial) of active contacts; see :func:`rose`."""
+    n = ds["normal"]
+    if "active" in ds:
+        n = n.where(ds["active"])
+    kwargs.setdefault("title", "contact normals")
+    kwargs.setdefault("axial", True)
+    return rose(n, **kwargs)
+
+
+def rose_rolling(out: xr.Dataset, rolling: str = "rolling_3", **kwargs):
+    """Rose of the rolling directions (directed); see :func:`rose` and
+    :func:`fabric.analyses.directions.rolling_direction`."""
+    from .analyses.directions import rolling_direction
+
+    kwargs.setdefault("title", f"{rolling.replace('_', ' ')} directions")
+    kwargs.setdefault("color", "tab:orange")
+    return rose(rolling_direction(out, rolling), **kwargs)
+
+
+_VIEWS = {"z": ("x", "y", "z"), "x": ("y", "z", "x"), "y": ("z", "x", "y")}
+
+
+def lambert(
+    vectors: xr.DataArray,
+    *,
+    ax=None,
+    axial: bool = True,
+    view: str = "z",
+    n_polar: int = 6,
+    n_azimuth: int = 18,
+    time=None,
+    weights: xr.DataArray | None = None,
+    points: bool = False,
+    cmap: str = "viridis",
+    title: str | None = None,
+    colorbar: bool = True,
+):
+    """Lambert azimuthal equal-area projection of 3D directions.
+
+    Looking down the ``view`` axis: a direction at polar angle ``theta`` from it and
+    azimuth ``phi`` is drawn at radius ``r = 2 sin(theta / 2)`` (equal areas on the
+    sphere are equal areas on the map). Axial data are folded into the upper hemisphere
+    (the disk ``r <= sqrt 2``); directed data fill the disk ``r <= 2`` (the far
+    hemisphere outside the dashed equator circle ``r = sqrt 2``).
+
+    The density is the spherical histogram on the equal-area grid of
+    :func:`fabric.analyses.directions.spherical_histogram` (equal steps of
+    ``cos theta`` and ``phi``), so the map's cells are of equal area too; it is shown
+    as a multiple of the uniform density (1 = isotropic).
+
+    Parameters
+    ----------
+    vectors : (time, contact, i) xarray.DataArray, 3D
+    ax : polar matplotlib Axes, optional
+    axial : bool
+    view : {"z", "x", "y"}
+        Axis at the centre of the map; the azimuth is measured from the next axis
+        cyclically (view "z": from x toward y).
+    n_polar, n_azimuth : int
+        Grid of the density.
+    time, weights
+        As in :func:`rose`.
+    points : bool
+        Also scatter the individual directions.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        Polar Axes holding one ``QuadMesh`` (the density) and, with ``points``, one
+        ``PathCollection``.
+    """
+    from .analyses.directions import spherical_histogram
+
+    if vectors.sizes.get("i") != 3:
+        raise ValueError("lambert needs 3D vectors (i = x, y, z); use rose in 2D")
+    ax = _axes(ax, polar=True)
+    order = _VIEWS[view]
+    v = _select_time(vectors, time)
+    rotated = v.sel(i=list(order)).assign_coords(i=["x", "y", "z"])
+    w = None if weights is None else _select_time(weights, time)
+    counts = spherical_histogram(rotated, n_polar, n_azimuth, axial=axial, weights=w, normalize=False)
+    if "time" in counts.dims:
+        counts = counts.sum("time")
+    counts = counts.compute()
+    total = float(counts.sum())
+    density = counts.values * (n_polar * n_azimuth) / total if total > 0 else np.zeros(counts.shape)
+    ze = np.append(counts["cos_theta_lower"].values, counts["cos_theta_upper"].values[-1])
+    pe = np.append(counts["phi_lower"].values, counts["phi_upper"].values[-1])
+    r_edges = np.sqrt(np.clip(2.0 * (1.0 - ze), 0, None))  # 2 sin(theta/2)
+    # cos_theta increases outward-in; flip so the radius increases
+    mesh = ax.pcolormesh(pe, r_edges[::-1], density[::-1], cmap=cmap, shading="flat")
+    rmax = np.sqrt(2.0) if axial else 2.0
+    if not axial:
+        th = np.linspace(0, 2 * np.pi, 200)
+        ax.plot(th, np.full_like(th, np.sqrt(2.0)), "w--", lw=0.8)
+    if points:
+        d = rotated.stack(_n=[x for x in rotated.dims if x != "i"]).transpose("_n", "i").values
+        d = d[np.isfinite(d).all(axis=1)]
+        d = d / np.linalg.norm(d, axis=1, keepdims=True)
+        if axial:
+            d = d * np.where(d[:, 2:3] < 0, -1.0, 1.0)
+        theta = np.arccos(np.clip(d[:, 2], -1, 1))
+        ax.scatter(np.arctan2(d[:, 1], d[:, 0]), 2 * np.sin(theta / 2), s=2, c="w", alpha=0.6, lw=0)
+    ax.set_ylim(0, rmax)
+    ax.set_yticklabels([])
+    ax.grid(False)
+    ax.set_theta_zero_location("E")
+    ax.set_xlabel(f"centre: {order[2]}; azimuth from {order[0]} toward {order[1]}")
+    if colorbar:
+        ax.figure.colorbar(mesh, ax=ax, shrink=0.7, pad=0.1, label="density / uniform")
+    if title is not None:
+        ax.set_title(title)
+    return ax
+
+
+def _x_values(data: xr.DataArray, x: str | None):
+    if x is None:
+        return data["time"].values, "time [s]"
+    coord = data[x]
+    units = coord.attrs.get("units", "")
+    label = coord.attrs.get("long_name", x)
+    return coord.values, f"{label} [{units}]" if units else label
+
+
+def fractions_timeseries(
+    fractions: xr.DataArray,
+    *,
+    ax=None,
+    x: str | None = None,
+    stacked: bool = True,
+    title: str | None = None,
+):
+    """Fractions of rolling, sliding and quiescent contacts over time.
+
+    Parameters
+    ----------
+    fractions : (time, motion) xarray.DataArray
+        Output of :func:`fabric.analyses.rolling_sliding.fractions` (without ``by``).
+    ax : matplotlib Axes, optional
+    x : str, optional
+        Coordinate along ``time`` for the horizontal axis (e.g. a shear strain); default
+        ``time``.
+    stacked : bool
+        A stacked area plot (the classes sum to 1) or one line per class.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        y limits (0, 1); one artist per class, labelled with the class name.
+    """
+    ax = _axes(ax, figsize=(6, 3.5))
+    f = fractions.compute()
+    xs, xlabel = _x_values(f, x)
+    motions = [str(m) for m in f["motion"].values]
+    ys = [f.sel(motion=m).values for m in motions]
+    colours = [_COLOURS.get(m, None) for m in motions]
+    if stacked:
+        ax.stackplot(xs, np.nan_to_num(ys), labels=motions, colors=colours, alpha=0.9)
+    else:
+        for m, y, c in zip(motions, ys, colours):
+            ax.plot(xs, y, label=m, color=c, marker=".")
+    ax.set_ylim(0, 1)
+    ax.set_xlim(xs[0], xs[-1]) if len(xs) > 1 else None
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of contacts")
+    ax.legend(loc="upper right", fontsize="small")
+    ax.set_title(title if title is not None else fractions.attrs.get("over", ""))
+    return ax
+
+
+def anisotropy_timeseries(
+    tensor: xr.DataArray,
+    *,
+    ax=None,
+    x: str | None = None,
+    title: str | None = None,
+    label: str = "",
+):
+    """Principal values of an orientation (fabric) tensor over time, and its anisotropy.
+
+    Parameters
+    ----------
+    tensor : (time, i, j) xarray.DataArray
+        E.g. :func:`fabric.analyses.directions.orientation_tensor` or a fabric tensor.
+    ax : matplotlib Axes, optional
+    x : str, optional
+        Coordinate for the horizontal axis (default ``time``).
+    label : str
+        Prefix of the legend entries.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        One line per principal value (largest first) and a dashed line for the
+        anisotropy ``a = lambda_1 - lambda_d`` (largest minus smallest).
+    """
+    from .analyses.directions import principal_axes
+
+    ax = _axes(ax, figsize=(6, 3.5))
+    lam = principal_axes(tensor)["eigenvalue"].compute()
+    xs, xlabel = _x_values(lam, x)
+    for k in lam["principal"].values:
+        ax.plot(xs, lam.sel(principal=k).values, marker=".", label=f"{label}$\\lambda_{k}$")
+    ax.plot(xs, (lam.isel(principal=0) - lam.isel(principal=-1)).values, "k--",
+            label=f"{label}anisotropy $\\lambda_1 - \\lambda_{lam.sizes['principal']}$")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("principal value")
+    ax.legend(fontsize="small", ncol=2)
+    if title is not None:
+        ax.set_title(title)
+    return ax
+
+
+def ratio_timeseries(
+    distribution: xr.DataArray,
+    *,
+    ax=None,
+    x: str | None = None,
+    cmap: str = "magma",
+    title: str | None = None,
+    colorbar: bool = True,
+):
+    """The distribution of ``|rolling| / |sliding|`` over time, as a colour map.
+
+    Parameters
+    ----------
+    distribution : (time, ratio) xarray.DataArray
+        Output of :func:`fabric.analyses.rolling_sliding.ratio_distribution`.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        One ``QuadMesh`` (time x ratio, log ratio axis) and a line at ratio 1.
+    """
+    ax = _axes(ax, figsize=(6, 3.5))
+    d = distribution.compute()
+    xs, xlabel = _x_values(d, x)
+    edges = np.append(d["ratio_lower"].values, d["ratio_upper"].values[-1])
+    if len(xs) > 1:
+        mid = 0.5 * (xs[1:] + xs[:-1])
+        xe = np.concatenate([[xs[0] - (mid[0] - xs[0])], mid, [xs[-1] + (xs[-1] - mid[-1])]])
+    else:
+        xe = np.array([xs[0] - 0.5, xs[0] + 0.5])
+    mesh = ax.pcolormesh(xe, edges, d.transpose("ratio", "time").values, cmap=cmap, shading="flat")
+    ax.set_yscale("log")
+    ax.axhline(1.0, color="w", lw=0.8, ls="--")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("|rolling| / |sliding|")
+    if colorbar:
+        ax.figure.colorbar(mesh, ax=ax, label="fraction of contacts")
+    if title is not None:
+        ax.set_title(title)
+    return ax
