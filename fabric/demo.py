@@ -1,8 +1,10 @@
 """``fabric demo``: the whole pipeline on the embedded sample, written to ``./fabric-demo/``.
 
 Loads the embedded YADE simple-shear history (``fabric.data``), decomposes every contact's
-motion (Kuhn & Bagi 2005), keeps the result as a chunked, compressed netCDF archive and
-writes a short text summary.
+motion (Kuhn & Bagi 2005), keeps the result as a chunked, compressed netCDF archive,
+computes the fractions of predominantly rolling and sliding contacts (instantaneous and
+over increments), the rolling directions and the fabric's evolution, and writes PNG
+figures and a short text summary.
 """
 
 from __future__ import annotations
@@ -12,36 +14,88 @@ import time
 from pathlib import Path
 
 import numpy as np
+import xarray as xr
+
+STEPS = 6
 
 
-def _step(message: str):
-    print(f"[fabric demo] {message}", file=sys.stderr, flush=True)
+def _step(k: int, message: str):
+    bar = "#" * k + "." * (STEPS - k)
+    print(f"[fabric demo] [{bar}] {message}", file=sys.stderr, flush=True)
+
+
+def shear_strain(ds: xr.Dataset) -> xr.DataArray:
+    """Simple-shear strain of the periodic cell since the first snapshot (x driven by y)."""
+    cell = ds["cell"]
+    gamma = (cell.sel(i="x", j="y") - cell.sel(i="x", j="y").isel(time=0)) / cell.sel(i="y", j="y")
+    return gamma.drop_vars([c for c in gamma.coords if c not in ("time",)]).assign_attrs(
+        units="1", long_name="shear strain of the cell")
 
 
 def run(out: str | Path = "fabric-demo") -> Path:
-    """Run the demo; returns the output folder (``history.nc``, ``summary.txt``)."""
+    """Run the demo; returns the output folder."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     import fabric
+    from fabric import plot
+    from fabric.analyses import directions, rolling_sliding, tensors
     from fabric.data import load_sample
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    _step("1/3 loading the embedded YADE sample (periodic simple shear, 150 spheres)")
+    _step(0, "loading the embedded YADE sample (periodic simple shear, 150 spheres)")
     ds = load_sample()
-    _step(f"2/3 decomposing {int(ds['active'].sum())} contact-snapshots into rigid motion, "
-          "deformation, sliding, three rollings and twisting")
+    ds = ds.assign_coords(shear_strain=shear_strain(ds))
+    _step(1, f"decomposing {int(ds['active'].sum())} contact-snapshots (Kuhn & Bagi 2005)")
     motions = fabric.decompose(ds)
-    _step("3/3 writing the netCDF archive and the summary")
-    archive = fabric.io.to_archive(motions, out / "history.nc", mode="w")
-    summary = summarize(motions)
+    _step(2, "writing the netCDF archive")
+    fabric.io.to_archive(motions, out / "history.nc", mode="w")
+    _step(3, "rolling versus sliding, rolling directions, fabric")
+    instantaneous = rolling_sliding.fractions(motions, rolling="rolling_3")
+    increments = rolling_sliding.fractions(motions, rolling="rolling_3", increments=True)
+    normal_fabric = tensors.fabric_tensor(motions, kind="normal")
+    anisotropy = tensors.anisotropy(normal_fabric)
+    rolling_dirs = directions.rolling_direction(motions, "rolling_3")
+    rolling_fabric = directions.orientation_tensor(rolling_dirs.where(motions["active"]))
+    results = xr.Dataset({
+        "fraction": instantaneous.reset_coords(drop=True),
+        # increments are labelled by interval midpoints: their own dim
+        "fraction_over_increments": increments.reset_coords(drop=True).rename(time="interval"),
+        "normal_fabric": normal_fabric.reset_coords(drop=True),
+        "anisotropy": anisotropy.reset_coords(drop=True),
+        "rolling_direction_tensor": rolling_fabric.reset_coords(drop=True),
+    })
+    results.to_netcdf(out / "analyses.nc")
+    _step(4, "drawing the figures")
+    figures = {}
+    ax = plot.fractions_timeseries(instantaneous, x="shear_strain", title="instantaneous rates (rolling_3 vs sliding)")
+    figures["fractions.png"] = ax.figure
+    ax = plot.fractions_timeseries(increments, title="over snapshot increments")
+    figures["fractions_increments.png"] = ax.figure
+    ax = plot.rose_normals(motions, time=-1, axial=True, title=f"contact normals, shear strain {float(ds.shear_strain[-1]):.3f}")
+    figures["rose_normals.png"] = ax.figure
+    ax = plot.anisotropy_timeseries(normal_fabric, x="shear_strain", title="contact-normal fabric <n n>")
+    figures["fabric.png"] = ax.figure
+    ax = plot.lambert(rolling_dirs.where(motions["active"]), axial=False, title="directions of Type 3 rolling (all snapshots)")
+    figures["rolling_directions.png"] = ax.figure
+    for name, fig in figures.items():
+        fig.savefig(out / name, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+    _step(5, "summary")
+    summary = summarize(motions, instantaneous, anisotropy, ds["shear_strain"])
     (out / "summary.txt").write_text(summary)
     print(summary)
-    _step(f"done in {time.perf_counter() - start:.1f} s: {archive} and {out / 'summary.txt'}")
+    _step(6, f"done in {time.perf_counter() - start:.1f} s: {out}/ (history.nc, analyses.nc, "
+             f"summary.txt, {', '.join(figures)})")
     return out
 
 
-def summarize(out) -> str:
-    """A few lines on the decomposed history: sizes, and typical rates of each motion."""
+def summarize(out, fractions=None, anisotropy=None, strain=None) -> str:
+    """A few lines on the decomposed history: sizes, typical rates, fractions, fabric."""
     active = out["active"]
     lines = [
         f"granular-fabric demo: {out.attrs.get('engine', 'unknown engine')} "
@@ -58,6 +112,17 @@ def summarize(out) -> str:
         magnitude = np.abs(value) if "i" not in value.dims else np.sqrt((value**2).sum("i", skipna=False))
         median = float(magnitude.where(active).median())
         lines.append(f"  {name:20s} {median:.3e} {value.attrs.get('units', '')}   ({value.attrs.get('reference', '')})")
+    if fractions is not None:
+        rolling = fractions.sel(motion="rolling").values
+        lines.append(
+            f"predominantly rolling (rolling_3 vs sliding): {rolling[0]:.2f} at the start, "
+            f"{np.nanmean(rolling[len(rolling) // 2:]):.2f} on average over the second half"
+        )
+    if anisotropy is not None:
+        a = anisotropy.values
+        at = f" (shear strain {float(strain[-1]):.3f})" if strain is not None else ""
+        lines.append(f"contact-normal anisotropy {anisotropy.attrs.get('long_name', '')}: "
+                     f"{a[0]:.3f} -> {a[-1]:.3f}{at}")
     return "\n".join(lines) + "\n"
 
 

@@ -1,0 +1,37 @@
+"""``fabric demo`` and the ``fabric`` command, end to end on the embedded sample."""
+
+import subprocess
+import sys
+
+import numpy as np
+import xarray as xr
+
+import fabric
+from fabric.cli import main
+
+
+def test_demo_writes_archive_analyses_figures_and_summary(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
+    out = tmp_path / "demo"
+    for name in ("history.nc", "analyses.nc", "summary.txt", "fractions.png", "fractions_increments.png",
+                 "rose_normals.png", "fabric.png", "rolling_directions.png"):
+        assert (out / name).stat().st_size > 1000 or name == "summary.txt", name
+    for png in out.glob("*.png"):
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    archived = fabric.open_archive(out / "history.nc")
+    expected = fabric.decompose(fabric.data.load_sample())
+    np.testing.assert_array_equal(archived["rolling_3"].values, expected["rolling_3"].values)
+    analyses = xr.open_dataset(out / "analyses.nc")
+    np.testing.assert_allclose(analyses["fraction"].sum("motion"), 1.0)
+    summary = (out / "summary.txt").read_text()
+    assert "YADE" in summary and "predominantly rolling" in summary
+    captured = capsys.readouterr()
+    assert "[fabric demo] [######] done" in captured.err  # the progress lines
+    assert "predominantly rolling" in captured.out
+
+
+def test_console_script_help_and_version():
+    result = subprocess.run([sys.executable, "-m", "fabric.cli", "--version"], capture_output=True, text=True)
+    assert result.returncode == 0 and "granular-fabric" in result.stdout
+    result = subprocess.run([sys.executable, "-m", "fabric.cli"], capture_output=True, text=True)
+    assert result.returncode == 2 and "demo" in result.stdout
