@@ -7,14 +7,16 @@ Every reader returns a labelled dataset that passes ``fabric.validate``:
   contact files (plain or gzip, glob patterns, one or many snapshots per file);
 - ``from_frames``: any other engine through pandas frames.
 
-``to_archive`` / ``open_archive`` keep a history as one chunked, compressed netCDF file
-that opens lazily.
+``iter_yade``, ``iter_lammps``, ``iter_liggghts`` yield the same in blocks of snapshots
+(bounded memory); ``to_archive`` / ``open_archive`` keep a history as one chunked,
+compressed netCDF file that opens lazily; ``fabric convert`` (``fabric.io.convert``) does
+both from the command line.
 """
 
 from .archive import ArchiveError, open_archive, to_archive
 from .frames import FrameError, from_frames
-from .lammps import read_lammps, read_liggghts
-from .yade import read_yade
+from .lammps import iter_lammps, iter_liggghts, read_lammps, read_liggghts
+from .yade import iter_yade, read_yade
 
 __all__ = [
     "from_frames",
@@ -22,6 +24,9 @@ __all__ = [
     "read_yade",
     "read_lammps",
     "read_liggghts",
+    "iter_yade",
+    "iter_lammps",
+    "iter_liggghts",
     "to_archive",
     "open_archive",
     "ArchiveError",

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -49,6 +49,7 @@ import xarray as xr
 
 from .dump import AXES, Dump, DumpError, DumpWarning, cells, read_dump
 from .frames import from_frames
+from .sources import expand
 
 Source = "str | os.PathLike | Iterable[str | os.PathLike]"
 
@@ -178,6 +179,15 @@ def read_lammps(
     """
     atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
     local = read_dump(contacts, strict=strict, kind="ENTRIES")
+    table, particles, described = _lammps_frames(atom_dump, local, columns, pair_extra, planar)
+    return _assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
+                     time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
+                     erate_start=erate_start, planar=planar, arms=arms, strict=strict,
+                     described=described)
+
+
+def _lammps_frames(atom_dump: Dump, local: Dump, columns, pair_extra, planar):
+    """The contact table, the particle frame and the column description of a LAMMPS run."""
     mapping = _lammps_mapping(local, columns, pair_extra)
     table = pd.DataFrame({name: local.rows[col].to_numpy() for col, name in mapping.items()})
     table["step"] = local.rows["step"].to_numpy()
@@ -190,11 +200,7 @@ def read_lammps(
     if _has(table, "ft_i_"):
         table = table.assign(**{f"force_tangential_{a}": -table[f"ft_i_{a}"] for a in AXES})
     described = ", ".join(f"{c}={n}" for c, n in mapping.items())
-    particles = _particle_frame(atom_dump, planar)
-    return _assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
-                     time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
-                     erate_start=erate_start, planar=planar, arms=arms, strict=strict,
-                     described=described)
+    return table, _particle_frame(atom_dump, planar), described
 
 
 def read_liggghts(
@@ -239,6 +245,15 @@ def read_liggghts(
     """
     local = read_dump(contacts, strict=strict, kind="ENTRIES")
     atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
+    table, particles, described = _liggghts_frames(atom_dump, local, keywords)
+    return _assemble(atom_dump, local, table, particles, engine="LIGGGHTS", version=version, log=log, dt=dt,
+                     time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
+                     erate_start=erate_start, planar=False, arms=arms, strict=strict,
+                     described=described)
+
+
+def _liggghts_frames(atom_dump: Dump, local: Dump, keywords):
+    """The contact table, the particle frame and the column description of a LIGGGHTS run."""
     names = _liggghts_names(local, keywords)
     table = pd.DataFrame({name: local.rows[col].to_numpy() for col, name in zip(local.rows.columns, names) if name})
     table["step"] = local.rows["step"].to_numpy()
@@ -249,10 +264,7 @@ def read_liggghts(
         table = table.assign(**{f"contact_point_{a}": table[f"cp_{a}"] for a in AXES})
     table = table.assign(**_liggghts_forces(table))
     described = f"compute pair/gran/local {' '.join(keywords)}: " + " ".join(n for n in names if n)
-    return _assemble(atom_dump, local, table, particles, engine="LIGGGHTS", version=version, log=log, dt=dt,
-                     time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
-                     erate_start=erate_start, planar=False, arms=arms, strict=strict,
-                     described=described)
+    return table, particles, described
 
 
 # ----------------------------------------------------------------------------- columns
@@ -647,3 +659,305 @@ def _erate_rate(erate, erate_start, snaps, cell, times, dt, time_origin, to_time
     rates = ", ".join(f"{k} {v:g}" for k, v in erate.items())
     return rate, (f"fix deform erate ({rates} s-1, engineering: dL/dt = erate L0 with L0 the box at step "
                   f"{start}); given by the user (erate=)")
+
+
+# ----------------------------------------------------------------------------- streaming
+
+
+def iter_lammps(
+    atoms: Source,
+    contacts: Source,
+    *,
+    block: int = 64,
+    start_step: int | None = None,
+    on_file: Callable[[str, int], None] | None = None,
+    columns: Sequence[str] | Mapping[str, str] | None = None,
+    pair_extra: Mapping[str, str] | None = None,
+    dt: float | None = None,
+    time_origin: float = 0.0,
+    time: Callable | None = None,
+    cell_rate=None,
+    erate: Mapping[str, float] | Sequence[float] | None = None,
+    erate_start: int | None = None,
+    planar: bool = False,
+    arms: str = "spheres",
+    strict: bool = False,
+    version: str | None = None,
+    log: str | os.PathLike | None = None,
+) -> Iterator[xr.Dataset]:
+    """Read a LAMMPS run block by block: :func:`read_lammps` in bounded memory.
+
+    Parameters
+    ----------
+    atoms, contacts : str, path or list
+        As for :func:`read_lammps`. Each file must hold consecutive snapshots (one or
+        many): files are ordered by their first ``TIMESTEP`` and read a few at a time.
+    block : int
+        Snapshots per yielded dataset (a file holding more is split after parsing).
+    start_step : int, optional
+        Skip the files that only hold earlier steps (resuming a conversion); the first
+        block may still hold some earlier steps of a file that straddles it.
+    on_file : callable, optional
+        ``on_file(path, n_bytes)`` after each file is parsed (progress reporting).
+    columns, pair_extra, dt, time_origin, cell_rate, erate, erate_start, planar, arms, strict, version, log
+        As for :func:`read_lammps`, except that ``cell_rate`` must be one constant
+        (3, 3) matrix and ``erate=`` needs ``dt=``.
+    time : callable, optional
+        ``f(step) -> time`` [s] (a sequence cannot be split into blocks).
+
+    Yields
+    ------
+    xarray.Dataset
+        Consecutive time blocks of what :func:`read_lammps` returns, each holding the
+        contacts active in it (``p``, ``q`` identify them across blocks), with the
+        attributes of the whole series.
+
+    Notes
+    -----
+    Memory is bounded by a block (and the largest file). Where the cell rate comes from
+    differences of the box history, each block is read with one neighbour snapshot on
+    either side, so the central differences equal those of the one-shot reader.
+    """
+    options = {"columns": columns, "pair_extra": pair_extra, "planar": planar}
+    yield from _iter_dumps("LAMMPS", _lammps_frames, options, atoms, contacts, block=block, start_step=start_step,
+                           on_file=on_file, dt=dt, time_origin=time_origin, time=time, cell_rate=cell_rate,
+                           erate=erate, erate_start=erate_start, planar=planar, arms=arms, strict=strict,
+                           version=version, log=log)
+
+
+def iter_liggghts(
+    atoms: Source,
+    contacts: Source,
+    *,
+    block: int = 64,
+    start_step: int | None = None,
+    on_file: Callable[[str, int], None] | None = None,
+    keywords: Sequence[str] = LIGGGHTS_KEYWORDS,
+    dt: float | None = None,
+    time_origin: float = 0.0,
+    time: Callable | None = None,
+    cell_rate=None,
+    erate: Mapping[str, float] | Sequence[float] | None = None,
+    erate_start: int | None = None,
+    arms: str = "spheres",
+    strict: bool = False,
+    version: str | None = None,
+    log: str | os.PathLike | None = None,
+) -> Iterator[xr.Dataset]:
+    """Read a LIGGGHTS run block by block: :func:`read_liggghts` in bounded memory.
+
+    Parameters and yields as for :func:`iter_lammps`; ``keywords`` as for
+    :func:`read_liggghts`.
+    """
+    options = {"keywords": keywords}
+    yield from _iter_dumps("LIGGGHTS", _liggghts_frames, options, atoms, contacts, block=block,
+                           start_step=start_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,
+                           cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=False, arms=arms,
+                           strict=strict, version=version, log=log)
+
+
+def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_step, on_file, dt, time_origin,
+                time, cell_rate, erate, erate_start, planar, arms, strict, version, log):
+    if block < 1:
+        raise ValueError(f"block must be at least 1 snapshot, not {block}")
+    if time is not None and not callable(time):
+        raise ValueError("reading in blocks, time= must be a callable f(step) -> time, not a sequence")
+    if cell_rate is not None and np.shape(cell_rate) != (3, 3):
+        raise ValueError(f"reading in blocks, cell_rate= must be one constant (3, 3) matrix, not shape "
+                         f"{np.shape(cell_rate)}")
+    if erate is not None and dt is None:
+        raise ValueError("reading in blocks, erate= needs dt= (to place erate_start in time)")
+    atom_series = _Series(atoms, "ATOMS", "atoms", strict, on_file)
+    local_series = _Series(contacts, "ENTRIES", "contacts", strict, on_file)
+    if dt is None and time is None and not atom_series.has_time:
+        raise DumpError(f"{atom_series.files[0]}: the dump has no ITEM: TIME (dump_modify time yes); give the "
+                        "timestep dt= (fabric convert --dt) and time_origin= (--time-origin) for the time at step 0")
+    attrs = {"source_atoms": _describe(atom_series.files), "source_contacts": _describe(local_series.files)}
+    if erate is not None:
+        # L0 from the series' first snapshot, as the one-shot reader does; then the (constant)
+        # rate is passed as cell_rate: a later block's box (LIGGGHTS: 6 digits) would shift it.
+        snaps = atom_series.first_snapshot()
+        times, _ = _times(snaps, dt, time_origin, time, None)
+        start = int(snaps["step"].iloc[0]) if erate_start is None else int(erate_start)
+        rate, attrs["cell_rate_source"] = _erate_rate(erate, start, snaps, cells(snaps), times, dt, time_origin,
+                                                      dict(zip(snaps["step"].tolist(), times.tolist())))
+        cell_rate, erate = rate[0], None
+    halo = 1 if cell_rate is None else 0  # central differences of the box need the neighbours
+    found = False
+    for atom_dump, core in atom_series.windows(block, halo, start_step):
+        lo, hi = int(atom_dump.snapshots["step"].iloc[0]), int(atom_dump.snapshots["step"].iloc[-1])
+        local = local_series.read(lo, hi)
+        if local is None:
+            msg = f"steps {core[:10].tolist()} are only in the atoms ({_describe(atom_series.files)}); dropped them"
+            if strict:
+                raise DumpError(msg)
+            warnings.warn(msg, DumpWarning, stacklevel=3)
+            continue
+        found = True
+        table, particles, described = frames(atom_dump, local, **frame_options)
+        ds = _assemble(atom_dump, local, table, particles, engine=engine, version=version, log=log, dt=dt,
+                       time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
+                       erate_start=erate_start, planar=planar, arms=arms, strict=strict, described=described)
+        ds = ds.isel(time=np.flatnonzero(np.isin(ds["step"].values, core)))
+        if ds.sizes["time"] == 0:
+            continue
+        if "contact" in ds.dims:  # pairs seen only in the neighbour snapshots belong to other blocks
+            ds = ds.isel(contact=np.flatnonzero(ds["active"].values.any(axis=0)))
+        ds.attrs.update(attrs)
+        yield ds
+    if not found:
+        raise DumpError(f"no step is in both the atoms ({_describe(atom_series.files)}) and the contacts "
+                        f"({_describe(local_series.files)})")
+
+
+def _first_header(path: str, limit: int = 1 << 20) -> tuple[int, bool]:
+    """``(first TIMESTEP, has ITEM: TIME)`` of a dump, from its first bytes only."""
+    from .dump import _MAGIC, _check_text
+
+    with open(path, "rb") as f:
+        head = f.read(4)
+        kind = next((name for magic, name in _MAGIC if head.startswith(magic[:4])), "plain")
+        f.seek(0)
+        if kind == "plain":
+            text = f.read(limit)
+        else:
+            import bz2
+            import lzma
+            import zlib
+
+            d = {"gzip": lambda: zlib.decompressobj(wbits=31), "bz2": bz2.BZ2Decompressor,
+                 "xz": lzma.LZMADecompressor}[kind]()
+            text = b""
+            while len(text) < 4096:
+                raw = f.read(1 << 16)
+                if not raw:
+                    break
+                try:
+                    text += d.decompress(raw)
+                except (OSError, EOFError, lzma.LZMAError, zlib.error):
+                    break
+    _check_text(text, path)
+    at = text.find(b"ITEM: TIMESTEP")
+    line = text[at:].split(b"\n", 2)[1:2] if at >= 0 else []
+    try:
+        step = int(line[0])
+    except (IndexError, ValueError):
+        raise DumpError(f"{path}: no 'ITEM: TIMESTEP' with a step in its first {len(text)} bytes") from None
+    return step, b"ITEM: TIME\n" in text[:at]
+
+
+class _Series:
+    """The files of one dump series in step order, parsed unit by unit and cached briefly.
+
+    A unit is the files sharing a first step (read together: ``read_dump`` resolves
+    their repeated steps); unit ``u`` must hold steps in ``[firsts[u], firsts[u + 1])``.
+    """
+
+    def __init__(self, source, kind: str, what: str, strict: bool, on_file):
+        self.files = [str(p) for p in expand(source, f"{what} dump files")]
+        self.what, self.kind, self.strict, self.on_file = what, kind, strict, on_file
+        heads = [_first_header(f) for f in self.files]
+        self.has_time = heads[0][1]
+        units: dict[int, list[str]] = {}
+        for f, (step, _) in sorted(zip(self.files, heads), key=lambda fh: fh[1][0]):  # stable: name order
+            units.setdefault(step, []).append(f)
+        self.firsts = np.array(sorted(units), dtype=np.int64)
+        self.units = [units[s] for s in self.firsts.tolist()]
+        self.cache: dict[int, Dump] = {}
+
+    def first_snapshot(self):
+        """The snapshot table row of the series' first step."""
+        return self._unit(0).snapshots.iloc[:1].reset_index(drop=True)
+
+    def _end(self, u):
+        return int(self.firsts[u + 1]) if u + 1 < len(self.units) else None
+
+    def _unit(self, u: int) -> Dump:
+        if u not in self.cache:
+            dump = read_dump(self.units[u], strict=self.strict, kind=self.kind)
+            steps, end = dump.snapshots["step"].to_numpy(), self._end(u)
+            bad = (steps < self.firsts[u]) | (steps >= end if end is not None else False)
+            if bad.any():
+                where = dump.snapshots[bad].iloc[0]
+                raise DumpError(
+                    f"{where['file']}:{where['line']}: step {int(where['step'])} is outside the steps "
+                    f"[{int(self.firsts[u])}, {end}) between this file's first step and the next file's: reading "
+                    "in blocks needs every file to hold consecutive steps; read such a series whole "
+                    "(read_lammps / read_liggghts, then to_archive)"
+                )
+            if self.on_file is not None:
+                for f in self.units[u]:
+                    self.on_file(f, os.path.getsize(f))
+            self.cache[u] = dump
+        return self.cache[u]
+
+    def _evict(self, before: int) -> None:
+        """Forget units holding only steps earlier than ``before``."""
+        for u in [u for u in self.cache if self._end(u) is not None and self._end(u) <= before]:
+            del self.cache[u]
+
+    def read(self, lo: int, hi: int) -> Dump | None:
+        """The snapshots with steps in ``[lo, hi]``, or None if there is none."""
+        u0 = max(int(np.searchsorted(self.firsts, lo, side="right")) - 1, 0)
+        u1 = int(np.searchsorted(self.firsts, hi, side="right"))
+        self._evict(lo)
+        dumps = [self._unit(u) for u in range(u0, u1)]
+        return _subset(_concat(dumps), lo, hi) if dumps else None
+
+    def windows(self, block: int, halo: int, start_step: int | None):
+        """``(dump, core steps)``: blocks of ``block`` steps, with ``halo`` neighbours each side."""
+        u = 0 if start_step is None else max(int(np.searchsorted(self.firsts, start_step, side="right")) - 1, 0)
+        per_unit = 1.0  # snapshots per unit, learnt as files are read
+        while u < len(self.units):
+            n = max(1, int(block // per_unit))
+            stop = min(u + n, len(self.units))
+            lo, hi = int(self.firsts[u]), self._end(stop - 1)
+            window = self.read(int(self.firsts[max(u - halo, 0)]),
+                               np.iinfo(np.int64).max if stop + halo >= len(self.units)
+                               else self._end(stop + halo - 1) - 1)
+            u = stop
+            if window is None:
+                continue
+            steps = window.snapshots["step"].to_numpy()
+            in_core = (steps >= lo) & (steps < hi if hi is not None else True)
+            core = np.flatnonzero(in_core)
+            per_unit = max(1.0, len(core) / n) if len(core) else per_unit
+            for k in range(0, len(core), block):
+                part = core[k:k + block]
+                first, last = max(part[0] - halo, 0), min(part[-1] + halo, len(steps) - 1)
+                yield _subset(window, int(steps[first]), int(steps[last])), steps[part]
+
+
+def _concat(dumps: list[Dump]) -> Dump:
+    """One :class:`Dump` of several, in the given (step) order."""
+    if len(dumps) == 1:
+        return dumps[0]
+    import dataclasses
+
+    files, headers = [], []
+    for d in dumps:
+        headers += [dataclasses.replace(h, file=h.file + len(files)) for h in d._headers]
+        files += d.files
+    return Dump(
+        rows=pd.concat([d.rows for d in dumps], ignore_index=True),
+        snapshots=pd.concat([d.snapshots for d in dumps], ignore_index=True),
+        files=files, kind=dumps[0].kind, units=next((d.units for d in dumps if d.units), None),
+        _headers=headers, _offsets=np.concatenate([[0], np.cumsum([h.count for h in headers])]),
+    )
+
+
+def _subset(dump: Dump, lo: int, hi: int) -> Dump | None:
+    """The snapshots of ``dump`` with steps in ``[lo, hi]`` (None if there is none)."""
+    steps = dump.snapshots["step"].to_numpy()
+    k0, k1 = int(np.searchsorted(steps, lo, side="left")), int(np.searchsorted(steps, hi, side="right"))
+    if k0 == 0 and k1 == len(steps):
+        return dump
+    if k1 <= k0:
+        return None
+    r0, r1 = int(dump._offsets[k0]), int(dump._offsets[k1])
+    return Dump(
+        rows=dump.rows.iloc[r0:r1].reset_index(drop=True),
+        snapshots=dump.snapshots.iloc[k0:k1].reset_index(drop=True),
+        files=dump.files, kind=dump.kind, units=dump.units,
+        _headers=dump._headers[k0:k1], _offsets=dump._offsets[k0:k1 + 1] - r0,
+    )

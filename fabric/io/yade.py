@@ -162,3 +162,69 @@ def _add_engine_variables(ds, snapshots):
             "units": "m s-1",
             "long_name": "YADE's velocity of q's material relative to p's at YADE's contact point",
         })
+
+
+def iter_yade(
+    paths: str | os.PathLike | Iterable,
+    *,
+    block: int = 64,
+    skip_times: Iterable[float] | None = None,
+    on_file=None,
+    arms: str = "spheres",
+    strict: bool = False,
+):
+    """Read YADE recorder snapshots block by block: :func:`read_yade` in bounded memory.
+
+    Parameters
+    ----------
+    paths, arms, strict
+        As for :func:`read_yade`.
+    block : int
+        Snapshots per yielded dataset.
+    skip_times : iterable of float, optional
+        Snapshot times [s] not to read (those already archived, when resuming).
+    on_file : callable, optional
+        ``on_file(path, n_bytes)`` after each snapshot is read (progress reporting).
+
+    Yields
+    ------
+    xarray.Dataset
+        Consecutive time blocks of what :func:`read_yade` returns, each holding the
+        contacts active in it, with the attributes of the whole series.
+
+    Notes
+    -----
+    Only the ``time`` entry of every file is read up front (to order the series); each
+    block is then read whole. Every quantity is per snapshot (YADE stores the cell rate),
+    so the blocks equal the one-shot reader's slices exactly.
+    """
+    if block < 1:
+        raise ValueError(f"block must be at least 1 snapshot, not {block}")
+    files = expand(paths, "YADE snapshots")
+    timed, skipped = [], []
+    for f in files:
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                timed.append((float(z["time"]), f))
+        except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as err:
+            if strict or len(files) == 1:
+                _load(f)  # raises the one-shot reader's error
+                raise ValueError(f"{f}: not a YADE snapshot written by fabric's recorder (.npz): {err}") from None
+            skipped.append(f"{f}: not a YADE snapshot written by fabric's recorder (.npz): {err}")
+    if skipped:
+        warnings.warn(f"skipped {len(skipped)} unreadable snapshot(s): {skipped}", FabricWarning, stacklevel=2)
+    if not timed:
+        raise ValueError(f"no readable YADE snapshots in {paths!r}")
+    timed.sort(key=lambda tf: tf[0])
+    if skip_times is not None:
+        done = np.asarray(list(skip_times), dtype=np.float64)
+        timed = [(t, f) for t, f in timed if not np.isin(t, done)]
+    attrs = {"files": f"{len(files)} snapshots from {paths}"}
+    for k in range(0, len(timed), block):
+        group = [f for _, f in timed[k:k + block]]
+        ds = read_yade(group, arms=arms, strict=strict)
+        if on_file is not None:
+            for f in group:
+                on_file(str(f), os.path.getsize(f))
+        ds.attrs.update(attrs)
+        yield ds

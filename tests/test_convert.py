@@ -1,0 +1,252 @@
+"""``fabric.io.convert`` and ``fabric convert``: block-by-block conversion into one archive.
+
+Every archive written in blocks is compared with the one-shot path (``read_*`` then
+``to_archive``) on the real fixtures (``fixtures/README.md``).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import fabric.io.convert as convert_module
+from fabric.cli import main
+from fabric.io import open_archive, read_lammps, read_liggghts, read_yade, to_archive
+from fabric.io.convert import convert
+
+DATA = Path(__file__).parent / "data"
+LMP, LIG, YADE = DATA / "lammps", DATA / "liggghts", DATA / "yade" / "dense"
+TIME = {"dt": 2e-6, "time_origin": 0.08}  # fixtures/README.md
+ERATE = {"x": 2.5, "y": 2.5, "z": -5.0}
+
+CASES = {
+    "lammps": ("lammps", str(LMP / "series/atoms_*.dump.gz"), str(LMP / "series/pairs_*.dump.gz"), TIME),
+    "liggghts-erate": ("liggghts", str(LIG / "series/atoms_*.dump.gz"), str(LIG / "series/pairs_*.dump.gz"),
+                       {**TIME, "erate": ERATE}),
+    "liggghts-one-file": ("liggghts", str(LIG / "atoms_all.dump.gz"), str(LIG / "pairs_all.dump.gz"), TIME),
+    "yade": ("yade", str(YADE / "*.npz"), None, {}),
+}
+READERS = {"lammps": read_lammps, "liggghts": read_liggghts, "yade": read_yade}
+#: recomputed from box differences: central differences over a block's window round differently
+ROUNDED = ("cell_rate", "velocity_q")
+
+
+def _one_shot(case, tmp_path) -> Path:
+    engine, atoms, contacts, options = CASES[case]
+    ds = READERS[engine](atoms, **options) if engine == "yade" else READERS[engine](atoms, contacts, **options)
+    return to_archive(ds, tmp_path / f"one-shot-{case}.nc")
+
+
+@pytest.fixture(scope="module")
+def one_shot(tmp_path_factory):
+    d = tmp_path_factory.mktemp("one-shot")
+    return {case: _load(_one_shot(case, d)) for case in CASES}
+
+
+def _load(path) -> xr.Dataset:
+    """The archive in memory, contacts sorted by (p, q), without the history line."""
+    with open_archive(path) as ds:
+        ds = ds.load()
+    ds.attrs.pop("history")
+    return ds.isel(contact=np.lexsort((ds["q"].values, ds["p"].values)))
+
+
+def _assert_same(path, expected: xr.Dataset, gradient: bool) -> None:
+    got = _load(path)
+    if gradient:
+        xr.testing.assert_allclose(got[list(ROUNDED)], expected[list(ROUNDED)], rtol=1e-9, atol=1e-13)
+        got, expected = got.drop_vars(ROUNDED), expected.drop_vars(ROUNDED)
+    xr.testing.assert_identical(got, expected)
+
+
+def _convert(case, out, **kw):
+    engine, atoms, contacts, options = CASES[case]
+    return convert(engine, atoms, contacts, out, **{"progress": False, **options, **kw})
+
+
+# ----------------------------------------------------------------------------- equality
+
+
+@pytest.mark.parametrize(("case", "block"), [
+    ("lammps", 1), ("lammps", 7), ("lammps", 64),
+    ("liggghts-erate", 4),
+    ("liggghts-one-file", 1), ("liggghts-one-file", 3),
+    ("yade", 10),
+])
+def test_equals_one_shot(case, block, one_shot, tmp_path):
+    out = _convert(case, tmp_path / "blocks.nc", block=block, checkpoint=5)
+    _assert_same(out, one_shot[case], gradient=case == "lammps" or case == "liggghts-one-file")
+
+
+def test_contacts_appear_and_disappear(tmp_path, one_shot):
+    """Small blocks: pairs come and go, and keep their column when they return."""
+    ds = _load(_convert("lammps", tmp_path / "a.nc", block=3))
+    active = ds["active"].values
+    assert (~active.all(axis=0)).sum() > 20  # pairs missing from some snapshots
+    returning = (np.diff(active.astype(int), axis=0) == 1).any(axis=0) & active[0]
+    assert returning.any()  # a pair that separates and touches again: one column
+    assert ds.sizes["contact"] == one_shot["lammps"].sizes["contact"]
+
+
+# ----------------------------------------------------------------------------- append and resume
+
+
+def test_append_a_longer_series(tmp_path, one_shot):
+    engine, atoms, contacts, options = CASES["lammps"]
+    files = sorted((LMP / "series").glob("atoms_*.dump.gz"), key=lambda f: int(f.name.split("_")[1].split(".")[0]))
+    out = tmp_path / "grow.nc"
+    convert(engine, [str(f) for f in files[:11]], contacts, out, progress=False, block=4, **options)
+    assert open_archive(out).sizes["time"] == 11
+    convert(engine, atoms, contacts, out, mode="a", progress=False, block=4, **options)
+    expected = one_shot["lammps"].copy()
+    expected.attrs["source_atoms"] = open_archive(out).attrs["source_atoms"]  # the first call's files
+    _assert_same(out, expected, gradient=True)
+
+
+@pytest.mark.parametrize("case", ["lammps", "yade"])
+def test_resume_after_interruption(case, tmp_path, one_shot, monkeypatch):
+    out = tmp_path / "resumed.nc"
+    engine = CASES[case][0]
+    reader = convert_module.ENGINES[engine]
+
+    def interrupted(*args, **kwargs):
+        for k, ds in enumerate(reader(*args, **kwargs)):
+            if k == 3:
+                raise KeyboardInterrupt
+            yield ds
+
+    monkeypatch.setitem(convert_module.ENGINES, engine, interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        _convert(case, out, block=3, checkpoint=6)
+    assert open_archive(out).sizes["time"] == 6  # the checkpoint after 6 snapshots survives
+    monkeypatch.setitem(convert_module.ENGINES, engine, reader)
+    parsed = []
+    real = convert_module._Progress.update
+    monkeypatch.setattr(convert_module._Progress, "update", lambda self, n: (parsed.append(n), real(self, n)))
+    _convert(case, out, block=3, checkpoint=6, mode="a")
+    _assert_same(out, one_shot[case], gradient=case == "lammps")
+    n_files = len(list(Path(CASES[case][1]).parent.glob(Path(CASES[case][1]).name)))
+    assert len(parsed) < (2 if case == "lammps" else 1) * n_files  # archived files are not parsed again
+
+
+def test_append_twice_changes_nothing(tmp_path):
+    out = _convert("yade", tmp_path / "y.nc", block=16)
+    before = out.read_bytes()
+    _convert("yade", out, mode="a")
+    assert out.read_bytes() == before
+
+
+# ----------------------------------------------------------------------------- the command
+
+
+def _cli(case, out, *extra):
+    engine, atoms, contacts, options = CASES[case]
+    argv = ["convert", engine]
+    argv += ["--snapshots", atoms] if engine == "yade" else ["--atoms", atoms, "--contacts", contacts]
+    if "dt" in options:
+        argv += ["--dt", str(options["dt"]), "--time-origin", str(options["time_origin"])]
+    if "erate" in options:
+        argv += ["--erate", ",".join(f"{k}={v}" for k, v in options["erate"].items())]
+    return argv + ["-o", str(out), *extra]
+
+
+@pytest.mark.parametrize("case", ["lammps", "liggghts-erate", "yade"])
+def test_cli_end_to_end(case, tmp_path, one_shot, capsys):
+    assert main(_cli(case, tmp_path / "cli.nc", "--block", "5")) == 0
+    _assert_same(tmp_path / "cli.nc", one_shot[case], gradient=case == "lammps")
+    err = capsys.readouterr().err
+    assert "fabric convert" in err and "100%" in err  # the bar reached the end
+    assert f"{one_shot[case].sizes['time']} new snapshots" in err
+
+
+def test_cli_plain_progress_without_tqdm(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(convert_module, "_tqdm", None)
+    assert main(_cli("yade", tmp_path / "plain.nc")) == 0
+    err = capsys.readouterr().err
+    assert "MB (100%), 64 snapshots" in err
+
+
+def test_cli_no_progress(tmp_path, capsys):
+    assert main(_cli("yade", tmp_path / "quiet.nc", "--no-progress")) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_cli_append_resumes(tmp_path, capsys, one_shot):
+    out = tmp_path / "again.nc"
+    assert main(_cli("lammps", out, "--no-progress")) == 0
+    assert main(_cli("lammps", out, "--append")) == 0
+    assert "0 new snapshots" in capsys.readouterr().err
+    _assert_same(out, one_shot["lammps"], gradient=True)
+
+
+def test_console_script(tmp_path, one_shot):
+    script = Path(sys.executable).parent / "fabric"
+    argv = [str(script) if script.exists() else sys.executable, *([] if script.exists() else ["-m", "fabric.cli"])]
+    run = subprocess.run(argv + _cli("yade", tmp_path / "script.nc", "--block", "16"),
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == 0, run.stderr
+    assert "64 new snapshots" in run.stderr
+    _assert_same(tmp_path / "script.nc", one_shot["yade"], gradient=False)
+
+
+# ----------------------------------------------------------------------------- errors
+
+
+def test_error_no_files_match(tmp_path, capsys):
+    argv = ["convert", "lammps", "--atoms", str(tmp_path / "nothing_*.dump"), "--contacts",
+            CASES["lammps"][2], "--dt", "2e-6", "-o", str(tmp_path / "x.nc")]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "no atoms dump files match" in err and "nothing_*.dump" in err
+    with pytest.raises(FileNotFoundError, match="no contacts dump files match .*nope"):
+        convert("lammps", CASES["lammps"][1], str(tmp_path / "nope*"), tmp_path / "x.nc", dt=2e-6)
+    with pytest.raises(FileNotFoundError, match="no YADE snapshots match"):
+        convert("yade", str(tmp_path / "*.npz"), out=tmp_path / "x.nc")
+    assert not (tmp_path / "x.nc").exists()
+
+
+def test_error_unknown_engine(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["convert", "mercury", "--atoms", "a", "-o", str(tmp_path / "x.nc")])
+    assert exit_.value.code == 2
+    assert "invalid choice: 'mercury'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="unknown engine 'mercury'; expected one of lammps, liggghts, yade"):
+        convert("mercury", "a", "b", tmp_path / "x.nc")
+
+
+def test_error_output_directory_missing(tmp_path, capsys):
+    out = tmp_path / "no-such-dir" / "x.nc"
+    assert main(_cli("yade", out)) == 1
+    assert f"directory {out.parent} does not exist" in capsys.readouterr().err
+
+
+def test_error_missing_dt(tmp_path, capsys):
+    argv = _cli("lammps", tmp_path / "x.nc")
+    k = argv.index("--dt")
+    del argv[k:k + 4]  # no --dt, no --time-origin
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "no ITEM: TIME" in err and "--dt" in err and "dt=" not in err
+    assert not (tmp_path / "x.nc").exists()
+
+
+def test_error_arguments():
+    with pytest.raises(ValueError, match="convert lammps needs contacts="):
+        convert("lammps", CASES["lammps"][1], None, "x.nc", dt=2e-6)
+    with pytest.raises(ValueError, match="YADE snapshots hold the contacts"):
+        convert("yade", CASES["yade"][1], CASES["lammps"][2], "x.nc")
+    with pytest.raises(ValueError, match="block must be at least 1"):
+        convert("yade", CASES["yade"][1], out="x.nc", block=0)
+    with pytest.raises(ValueError, match="time= must be a callable"):
+        convert("lammps", CASES["lammps"][1], CASES["lammps"][2], "x.nc", time=[0.0, 1.0], progress=False)
+
+
+def test_error_append_other_engine(tmp_path):
+    out = _convert("yade", tmp_path / "y.nc", block=64)
+    with pytest.raises(ValueError, match="archive"):
+        _convert("lammps", out, mode="a")
