@@ -14,6 +14,7 @@ import sys
 COMMANDS = {
     "demo": "fabric.demo",
     "convert": "fabric.io.convert",
+    "decompose": "fabric.pipeline",  # registers "decompose" and "summarize"
 }
 
 
@@ -26,11 +27,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"granular-fabric {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, module in COMMANDS.items():
+    for module in dict.fromkeys(COMMANDS.values()):
         try:
             importlib.import_module(module).register(sub)
         except ModuleNotFoundError as err:
-            if err.name != module:
+            if err.name != module:  # a module not written yet is skipped; a broken one is not
                 raise
     return parser
 
