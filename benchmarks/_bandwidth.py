@@ -41,3 +41,28 @@ def best_time(func, repeats: int = 3) -> float:
         func()
         best = min(best, time.perf_counter() - start)
     return best
+
+
+@numba.njit(parallel=True, nogil=True)
+def _same_streams(a, b, c, d, e, f, g, h, k, o1, o2, o3, o4, o5, o6, o7, o8, o9):
+    for i in numba.prange(a.shape[0]):
+        for j in range(3):
+            o1[i, j] = a[i, j] + b[i, j]
+            o2[i, j] = b[i, j] + c[i, j]
+            o3[i, j] = c[i, j] + d[i, j]
+            o4[i, j] = d[i, j] + e[i, j]
+            o5[i, j] = e[i, j] + f[i, j]
+            o6[i, j] = f[i, j] + g[i, j]
+            o7[i, j] = g[i, j] + a[i, j]
+        o8[i] = h[i] * k[i]
+        o9[i] = h[i] + k[i]
+
+
+def same_streams_rate(inputs, outputs, repeats: int = 3) -> float:
+    """Items per second of a trivial kernel reading and writing the same arrays as the
+    decomposition (7 vectors and 2 scalars in, 7 vectors and 2 scalars out): the ceiling
+    that this many concurrent memory streams leave, below the two-stream copy."""
+    n = inputs[0].shape[0]
+    vec_out = [o for o in outputs if o.ndim == 2][:7]
+    sca_out = [o for o in outputs if o.ndim == 1][:2]
+    return n / best_time(lambda: _same_streams(*inputs, *vec_out, *sca_out), repeats)

@@ -6,6 +6,8 @@ this one process, side by side, since the machines are shared and noisy:
 * the streaming bound: bytes each contact must read (23 float64 inputs: normal, two
   arms, two velocities, two spins, two radii) and write (23 float64 outputs: every
   motion) divided by the all-core copy bandwidth;
+* a trivial kernel with the same 18 memory streams (7 vectors and 2 scalars in and out):
+  the ceiling that many concurrent streams leave, below the two-stream copy;
 * the fused numba kernel alone (outputs already paged in);
 * ``fabric.decompose`` end to end on a numpy-backed dataset (allocates its outputs);
 * ``fabric.decompose`` on a dask-chunked dataset, computed with the threaded scheduler;
@@ -31,7 +33,7 @@ import fabric
 from fabric.kinematics import fused, matrices
 from fabric.synthetic import random_contacts
 
-from _bandwidth import best_time, copy_bandwidth
+from _bandwidth import best_time, copy_bandwidth, same_streams_rate
 
 INPUTS = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
 BYTES_PER_CONTACT = (7 * 3 + 2) * 8 + (7 * 3 + 2) * 8  # read + write, float64
@@ -80,6 +82,8 @@ def main(argv=None):
     kernel = fused.kernel(3, (True,) * 9, False, True)
     outs = [np.zeros((n,) if name in ("normal_deformation", "twisting") else (n, 3)) for name in fused.OUTPUTS]
     rate = {}
+    ordered = [flat[k] for k in INPUTS]
+    rate["same 18 streams, trivial kernel"] = same_streams_rate(ordered, outs)
     no_mask = np.broadcast_to(np.zeros(1, bool), (n,))
     rate["fused kernel (outputs paged in)"] = n / best_time(
         lambda: kernel(*(flat[k] for k in INPUTS), no_mask, np.inf, *outs)
@@ -101,12 +105,15 @@ def main(argv=None):
 
     results["contacts_per_s"] = rate
     results["fraction_of_bound"] = {k: v / bound for k, v in rate.items()}
+    results["fraction_of_same_stream_ceiling"] = {
+        k: v / rate["same 18 streams, trivial kernel"] for k, v in rate.items()}
     results["speedup_vs_matrix_form"] = {k: v / rate["matrix form (einsum)"] for k, v in rate.items()}
     print(f"copy bandwidth (all cores): {bandwidth / 1e9:.1f} GB/s; {BYTES_PER_CONTACT} B per contact; "
           f"streaming bound {bound / 1e6:.1f} M contacts/s")
-    print(f"{'path':40s} {'M contacts/s':>12s} {'of bound':>9s} {'x matrix':>9s}")
+    ceiling = rate["same 18 streams, trivial kernel"]
+    print(f"{'path':40s} {'M contacts/s':>12s} {'of bound':>9s} {'of ceiling':>10s} {'x matrix':>9s}")
     for k, v in rate.items():
-        print(f"{k:40s} {v / 1e6:12.2f} {v / bound:9.1%} {v / rate['matrix form (einsum)']:9.1f}")
+        print(f"{k:40s} {v / 1e6:12.2f} {v / bound:9.1%} {v / ceiling:10.1%} {v / rate['matrix form (einsum)']:9.1f}")
     out = Path(__file__).parent / "results" / "decompose.json"
     results["date"] = time.strftime("%Y-%m-%d %H:%M")
     out.write_text(json.dumps(results, indent=2))
