@@ -189,6 +189,17 @@ def decompose(
     The rigid motion depends on the unit of length (``G = l.l + 4`` in eq. 24 adds a
     squared length to a pure number); the objective motions do not.
 
+    Checks. The dataset's structure (names, dims, dtypes) is checked at once. Values are
+    checked in the kernel's own pass over the data: normals off unit length raise
+    ``ContractError`` (for dask input, when that chunk is computed), and NaN in active
+    contacts is counted in a ``FabricWarning`` (numpy input; on dask input counting would
+    need a pass of its own: ``fabric.validate(ds, values=True)`` does it on request).
+
+    Dtypes. float32 input stays float32 (the fused kernels accumulate in float64 and
+    store float32); mixing float32 and float64 promotes to float64, since the float32
+    parts limit the precision anyway and numpy's rules would do the same; ``dtype=``
+    overrides. Integer input is an error, not promoted: it is almost always a mistake.
+
     Examples
     --------
     >>> out = fabric.decompose(ds, motions=["sliding", "rolling_3"])   # doctest: +SKIP
