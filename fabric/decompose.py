@@ -195,10 +195,10 @@ def decompose(
     contacts is counted in a ``FabricWarning`` (numpy input; on dask input counting would
     need a pass of its own: ``fabric.validate(ds, values=True)`` does it on request).
 
-    Dtypes. float32 input stays float32 (the fused kernels accumulate in float64 and
-    store float32); mixing float32 and float64 promotes to float64, since the float32
-    parts limit the precision anyway and numpy's rules would do the same; ``dtype=``
-    overrides. Integer input is an error, not promoted: it is almost always a mistake.
+    Dtypes. float32 input stays float32, computed and stored in float32 (relative errors
+    about 1e-6: benchmarks/results/speed_accuracy.md) for half the memory traffic;
+    mixing float32 and float64 promotes to float64, as numpy does, since promoting loses
+    nothing; ``dtype=`` overrides. Integer input is an error, not promoted: it is almost always a mistake.
 
     Examples
     --------
