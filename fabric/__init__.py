@@ -10,12 +10,14 @@ from . import analyses, io, kinematics, schema
 from .accessor import FabricAccessor
 from .checks import ContractError, FabricWarning, validate
 from .decompose import ALL_MOTIONS, decompose
+from .engine_motions import engine_motions
 from .io import open_archive
 
 __version__ = "0.1.0.dev0"
 
 __all__ = [
     "decompose",
+    "engine_motions",
     "open_archive",
     "io",
     "analyses",

@@ -19,6 +19,12 @@ class FabricAccessor:
         """Kuhn & Bagi (2005) contact motions; see :func:`fabric.decompose` (eq. 24-46)."""
         return _decompose(self._ds, motions, **kwargs)
 
+    def engine_motions(self, engines=("lammps", "mercurydpm", "liggghts", "yade"), **kwargs) -> xr.Dataset:
+        """The engines' own rolling definitions beside Kuhn & Bagi's; see :func:`fabric.engine_motions`."""
+        from .engine_motions import engine_motions
+
+        return engine_motions(self._ds, engines, **kwargs)
+
     def validate(self, variables=None, **kwargs) -> None:
         """Check against the data contract; see :func:`fabric.validate`."""
         return checks.validate(self._ds, variables, **kwargs)
