@@ -6,7 +6,7 @@ deformation (indentation, sliding) and rotational deformation (three types of
 rolling, and twisting) exactly as Kuhn & Bagi (2005) define them; lazily over dask.
 """
 
-from . import analyses, io, kinematics, schema
+from . import analyses, data, io, kinematics, schema
 from .accessor import FabricAccessor
 from .checks import ContractError, FabricWarning, validate
 from .decompose import ALL_MOTIONS, decompose
