@@ -15,6 +15,20 @@ velocity at the image shift. Without that term a contact across the boundary get
 relative velocity of the order of the cell rate times the cell size, often tens of
 times its real value. ``dH/dt`` is the variable ``cell_rate``; where it is absent the
 cell is taken as fixed.
+
+Walls. A contact whose coordinate ``q_is_wall`` is True is between the particle p and
+a flat wall (plane, facet, mesh face) with id ``-1 - q``: q is never a particle id.
+Its state comes from the contact variables ``wall_point`` (the wall's reference point),
+``wall_normal`` (the wall's unit normal at the contact, toward p), ``wall_velocity`` and
+``wall_spin`` (the wall's rigid motion). Then ``normal = -wall_normal``; ``radius_q =
+inf`` (zero curvature); ``overlap = R^p - d`` with ``d`` the distance from p's centre to
+the plane; ``arm_p = R^p n`` (``arms="spheres"``: the limit of the ratio point for
+R^q -> inf; the effective radius ``fabric.decompose`` uses stays R^p) or to the engine's
+contact point; ``arm_q = x^p + arm_p - wall_point``; ``velocity_q = wall_velocity``
+(the velocity of the reference point), ``spin_q = wall_spin``. Motions that use only
+the material velocities at the contact point (deformation, sliding, rolling 1 and 3,
+twisting) do not depend on the choice of the reference point; ``rigid_*`` and
+``rolling_2``, which use the arms themselves, do.
 """
 
 from __future__ import annotations
@@ -76,8 +90,15 @@ def gather(ds: xr.Dataset, *, arms: str = "spheres") -> xr.Dataset:
             f"gather needs particle variables position, velocity, spin, radius and contact "
             f"coordinates p, q; missing: {missing + [c for c in ('p', 'q') if c not in ds.coords]}"
         )
+    wall = ds["q_is_wall"] if "q_is_wall" in ds.coords else None
+    if wall is not None and not bool(wall.any()):
+        wall = None
+    if wall is not None:
+        missing = [v for v in ("wall_point", "wall_normal") if v not in ds]
+        if missing:
+            raise ValueError(f"contacts with walls (q_is_wall) need the variables {missing}")
     index_p = particle_index(ds, ds["p"])
-    index_q = particle_index(ds, ds["q"])
+    index_q = particle_index(ds, ds["q"] if wall is None else ds["q"].where(~wall, ds["p"]))
     active = ds["active"] if "active" in ds else True
 
     def on(name, index):
@@ -98,13 +119,32 @@ def gather(ds: xr.Dataset, *, arms: str = "spheres") -> xr.Dataset:
     normal = branch / length
     radius_p, radius_q = on("radius", index_p), on("radius", index_q)
     overlap = radius_p + radius_q - length
+    spin_q = on("spin", index_q)
+    if wall is not None:
+        # the wall's reference point plays q's centre; the plane, not the centre distance, gives the overlap
+        wall_normal = ds["wall_normal"].where(active)
+        branch = xr.where(wall, ds["wall_point"].where(active), position_q) - position_p
+        normal = xr.where(wall, -wall_normal, normal)
+        distance = -(branch * wall_normal).sum("i", skipna=False)
+        overlap = xr.where(wall, radius_p - distance, overlap)
+        radius_q = xr.where(wall, np.inf, radius_q).where(active)
+        if "wall_velocity" in ds:
+            velocity_q = xr.where(wall, ds["wall_velocity"], velocity_q).where(active)
+        else:
+            velocity_q = xr.where(wall, 0.0, velocity_q).where(active)
+        if "wall_spin" in ds:
+            spin_q = xr.where(wall, ds["wall_spin"], spin_q).where(active)
+        else:
+            spin_q = xr.where(wall, 0.0, spin_q).where(active)
     if arms == "spheres":
         arm_p = (radius_p * length / (radius_p + radius_q)) * normal
+        if wall is not None:
+            arm_p = xr.where(wall, radius_p * normal, arm_p)
     else:
         if "contact_point" not in ds:
             raise ValueError("arms='contact_point' needs the variable 'contact_point'")
         arm_p = ds["contact_point"] - position_p
-        if "cell" in ds and "periodic" in ds:
+        if "cell" in ds and "periodic" in ds and bool(ds["periodic"].any()):
             # the engine may have wrapped the contact point: take the image nearest p
             fractional = xr.dot(xr.apply_ufunc(np.linalg.inv, ds["cell"], input_core_dims=[["i", "j"]],
                                                output_core_dims=[["i", "j"]]), arm_p.rename(i="j"), dim="j")
@@ -118,7 +158,7 @@ def gather(ds: xr.Dataset, *, arms: str = "spheres") -> xr.Dataset:
         "velocity_p": on("velocity", index_p),
         "velocity_q": velocity_q,
         "spin_p": on("spin", index_p),
-        "spin_q": on("spin", index_q),
+        "spin_q": spin_q,
         "radius_p": radius_p,
         "radius_q": radius_q,
         "overlap": overlap,

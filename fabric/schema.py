@@ -86,6 +86,20 @@ OPTIONAL = {
     )
 }
 
+#: State of the wall q on contacts with walls (coordinate ``q_is_wall`` True, wall id
+#: ``-1 - q``), written by ``fabric.io.from_frames`` and read by ``fabric.contacts.gather``.
+#: NaN on particle-particle contacts, so they are not in :data:`VARIABLES` (whose NaN
+#: in active contacts ``fabric.validate`` counts).
+WALLS = {
+    v.name: v
+    for v in (
+        _v("wall_point", _TCI, "m", "reference point of the wall q (arm_q is measured from it)"),
+        _v("wall_normal", _TCI, "1", "unit normal of the flat wall q at the contact, toward p"),
+        _v("wall_velocity", _TCI, "m s-1", "velocity of the wall q at its reference point"),
+        _v("wall_spin", _TCI, "rad s-1", "angular velocity of the wall q", planar="scalar"),
+    )
+}
+
 #: Outputs of ``fabric.decompose``; names fixed by the contract.
 MOTIONS = {
     v.name: v

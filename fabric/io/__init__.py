@@ -5,6 +5,8 @@ Every reader returns a labelled dataset that passes ``fabric.validate``:
 - ``read_yade``: snapshots written inside YADE by ``fabric/io/yade_recorder.py``;
 - ``read_lammps``, ``read_liggghts``: ``dump custom`` particle files with ``dump local``
   contact files (plain or gzip, glob patterns, one or many snapshots per file);
+- ``read_mercury``: MercuryDPM ``.data`` with ``.fstat`` (format-tested: MercuryDPM does
+  not install here, so there is no real MercuryDPM output among the fixtures);
 - ``from_frames``: any other engine through pandas frames.
 
 ``iter_yade``, ``iter_lammps``, ``iter_liggghts`` yield the same in blocks of snapshots
@@ -15,6 +17,7 @@ both from the command line.
 
 from .archive import ArchiveError, open_archive, to_archive
 from .frames import FrameError, from_frames
+from .mercury import MercuryError, read_mercury
 from .lammps import iter_lammps, iter_liggghts, read_lammps, read_liggghts
 from .yade import iter_yade, read_yade
 
@@ -24,6 +27,8 @@ __all__ = [
     "read_yade",
     "read_lammps",
     "read_liggghts",
+    "read_mercury",
+    "MercuryError",
     "iter_yade",
     "iter_lammps",
     "iter_liggghts",

@@ -16,6 +16,20 @@ Contacts (one row per touching pair and snapshot)
     ``contact_point_x, ...`` [m]; ``force_normal_x, ...`` and ``force_tangential_x, ...``
     [N], the force that id1 exerts **on id2** (a reader converts its engine's sign).
     Without image or branch columns the minimum image is used in periodic directions.
+    Walls: a row whose optional bool column ``id2_is_wall`` is True names in ``id2`` a
+    WALL (a plane, a facet, a mesh: any flat boundary), not a particle; wall ids are
+    their own namespace (ints >= 0, e.g. YADE body ids, a LIGGGHTS mesh index,
+    MercuryDPM's wall index) and ``id1`` is the particle. Such a row may carry the
+    wall's state at the contact: ``wall_point_x, ...`` (a point of the wall: the
+    reference point its arm is measured from) [m], ``wall_normal_x, ...`` (the
+    wall surface's unit normal at the contact), ``wall_vx, ...`` (velocity of the
+    reference point) [m s-1], ``wall_wx, ...`` (2D: ``wall_wz``) [rad s-1]; what a row
+    lacks is taken from the walls frame. Forces are the force on id2 (the wall).
+Walls (optional: one row per wall and snapshot, or per wall with no ``time`` for fixed walls)
+    ``id`` (wall id); ``x, y, z`` (reference point on the wall) [m]; ``nx, ny, nz``
+    (unit normal of the plane); optional ``vx, vy, vz``, ``wx, wy, wz`` (default 0: at
+    rest) and ``kind`` (str: "plane", "facet", "mesh", ...). Walls are two-sided: at each
+    contact the normal is turned toward the particle.
 Box (one row per snapshot; optional: no box means no periodicity)
     ``time``; ``origin_x, ...`` (lower corner) [m]; ``cell_xx, cell_xy, ...``: entry
     ``cell_ab`` is component a of base vector b (the columns of H span the cell) [m];
@@ -32,7 +46,7 @@ import pandas as pd
 import xarray as xr
 
 from .. import contacts as _contacts
-from ..schema import COMPONENTS_2D, COMPONENTS_3D, PARTICLES
+from ..schema import COMPONENTS_2D, COMPONENTS_3D, PARTICLES, WALLS
 
 
 class FrameError(ValueError):
@@ -64,6 +78,8 @@ def from_frames(
     arms: str = "spheres",
     attrs: dict | None = None,
     source: str = "frames",
+    walls: pd.DataFrame | None = None,
+    wall_policy: str = "keep",
 ) -> xr.Dataset:
     """Build the labelled time x contact dataset from long-format frames.
 
@@ -79,12 +95,23 @@ def from_frames(
         Attributes of the dataset (engine, version, units...).
     source : str
         Named in error messages (a reader passes its file pattern).
+    walls : pandas.DataFrame, optional
+        The walls frame (module docstring): the state of the walls that contact rows
+        with ``id2_is_wall`` name, where the rows do not carry it themselves.
+    wall_policy : {"keep", "drop"}
+        ``keep`` (default): contacts with walls are contacts of their own, with
+        ``q = -1 - wall id`` (negative, so never a particle id; coordinate
+        ``q_is_wall`` True), a flat surface (``radius_q = inf``), ``arm_q`` from the
+        wall's reference point, ``velocity_q``/``spin_q`` the wall's motion, and the
+        per-contact ``wall_point``, ``wall_normal``, ``wall_velocity``, ``wall_spin``.
+        ``drop``: the wall rows are removed (``attrs["wall_contacts"]`` says how many).
 
     Returns
     -------
     xarray.Dataset
         Particle variables (``time, particle[, i]``), the contact variables of the
-        contract (``time, contact[, i]``) with coordinates ``p < q``, ``active``, the
+        contract (``time, contact[, i]``) with coordinates ``p < q`` (for a wall contact
+        p is the particle and ``q = -1 - wall id``, ``q_is_wall``), ``active``, the
         periodic ``image`` of q, and the box (``cell``, ``cell_rate``, ``origin``,
         ``periodic``) where given. Passes ``fabric.validate``.
 
@@ -132,6 +159,21 @@ def from_frames(
         steps = particles.groupby("time")["step"].first().reindex(times).to_numpy()
         ds = ds.assign_coords(step=("time", steps.astype(np.int64)))
 
+    if wall_policy not in ("keep", "drop"):
+        raise ValueError(f"walls must be 'keep' or 'drop', not {wall_policy!r}")
+    is_wall = (contacts["id2_is_wall"].eq(True).to_numpy() if "id2_is_wall" in contacts.columns  # NaN: no wall
+               else np.zeros(len(contacts), bool))
+    wall_note = None
+    if is_wall.any() and wall_policy == "drop":
+        wall_note = f"dropped {int(is_wall.sum())} contact rows with walls (walls='drop')"
+        contacts = contacts[~is_wall].reset_index(drop=True)
+        is_wall = np.zeros(len(contacts), bool)
+    elif is_wall.any() and (ids < 0).any():
+        raise FrameError(
+            f"{source}: particle ids {ids[ids < 0][:10].tolist()} are negative: wall contacts are kept as "
+            "q = -1 - wall id (negative), which needs particle ids >= 0; renumber the particles or drop "
+            "the walls (walls='drop')")
+
     # Contacts: order each pair so that p < q, then one column per unordered pair.
     c_time = contacts["time"].to_numpy(dtype=np.float64)
     ct_index = np.searchsorted(times, c_time)
@@ -140,16 +182,22 @@ def from_frames(
     if unknown_t.any():
         raise FrameError(f"{source}: contacts at times without particle data: {np.unique(c_time[unknown_t])[:10].tolist()}")
     id1, id2 = contacts["id1"].to_numpy(), contacts["id2"].to_numpy()
-    for name, col in (("id1", id1), ("id2", id2)):
-        bad = ~np.isin(col, ids)
+    for name, col, rows in (("id1", id1, slice(None)), ("id2", id2, ~is_wall)):
+        bad = ~np.isin(col[rows], ids)
         if bad.any():
             raise FrameError(
                 f"{source}: contacts name particle ids absent from the particle data "
-                f"({name}): {sorted(set(col[bad].tolist()))[:20]}"
+                f"({name}): {sorted(set(col[rows][bad].tolist()))[:20]}"
             )
-    swap = id1 > id2
+    if is_wall.any():
+        wall_ids = id2[is_wall]
+        if (wall_ids < 0).any() or (wall_ids != np.round(wall_ids)).any():
+            raise FrameError(f"{source}: wall ids must be integers >= 0 (their own namespace); found "
+                             f"{sorted(set(wall_ids[wall_ids < 0].tolist()))[:10]}")
+    swap = (id1 > id2) & ~is_wall
     p, q = np.where(swap, id2, id1), np.where(swap, id1, id2)
-    if (p == q).any():
+    q = np.where(is_wall, -1 - id2, q).astype(p.dtype if np.issubdtype(p.dtype, np.integer) else np.int64)
+    if ((p == q) & ~is_wall).any():
         raise FrameError(f"{source}: a contact of particle {p[p == q][0]} with itself")
     pairs, column = np.unique(np.stack([p, q], axis=1), axis=0, return_inverse=True)
     column = column.reshape(-1)
@@ -168,6 +216,12 @@ def from_frames(
     active[ct_index, column] = True
     ds = ds.assign_coords(p=("contact", pairs[:, 0]), q=("contact", pairs[:, 1]))
     ds["active"] = (("time", "contact"), active, {"long_name": "contact exists in this snapshot"})
+    if is_wall.any():
+        column_is_wall = np.zeros(len(pairs), bool)
+        column_is_wall[column[is_wall]] = True
+        ds = ds.assign_coords(q_is_wall=("contact", column_is_wall, {
+            "long_name": "q is a wall (flat boundary), not a particle: its id is -1 - q"}))
+        ds = _add_walls(ds, contacts, is_wall, walls, ct_index, column, axes, spin_axes, planar, source)
 
     periodic = None
     if box is not None:
@@ -175,9 +229,11 @@ def from_frames(
     if periodic is not None and periodic.any():
         if _has(contacts, "image_", axes):
             image = _vector(contacts, "image_", axes) * sign
+            image[is_wall] = 0.0
         else:
             x1 = ds["position"].values[ct_index, np.searchsorted(ids, p)]
-            x2 = ds["position"].values[ct_index, np.searchsorted(ids, q)]
+            x2 = ds["position"].values[ct_index, np.clip(np.searchsorted(ids, np.where(is_wall, p, q)), 0,
+                                                         len(ids) - 1)]
             cell = ds["cell"].values[ct_index]
             gap = x2 - x1
             if _has(contacts, "branch_", axes):
@@ -186,6 +242,7 @@ def from_frames(
                 target = np.zeros_like(gap)  # minimum image
             image = np.linalg.solve(cell, (target - gap)[..., None])[..., 0]
             image = np.where(periodic, np.round(image), 0.0)
+            image[is_wall] = 0.0  # a wall has no periodic image: it is met where it is
         ds["image"] = (("time", "contact", "i"), contact_grid(image),
                        {"long_name": "cells added to q's position to reach the image touching p", "units": "1"})
     for stem, flip in (("contact_point_", False), ("force_normal_", True), ("force_tangential_", True)):
@@ -203,6 +260,70 @@ def from_frames(
             f"({int(ds.p[c])}, {int(ds.q[c])}) at time {float(ds.time[t])}): check the particle data"
         )
     ds.attrs.update(attrs or {})
+    if wall_note:
+        ds.attrs["wall_contacts"] = wall_note
+    elif is_wall.any():
+        ds.attrs["wall_contacts"] = (f"{int(ds['q_is_wall'].sum())} contacts with walls kept: q = -1 - wall id "
+                                     "(q_is_wall), flat surface radius_q = inf, the wall's motion")
+    return ds
+
+
+_WALL_STATE = (("wall_point_", "", "wall_point"), ("wall_normal_", "n", "wall_normal"),
+               ("wall_v", "v", "wall_velocity"), ("wall_w", "w", "wall_spin"))
+
+
+def _add_walls(ds, contacts, is_wall, walls, ct_index, column, axes, spin_axes, planar, source):
+    """Per-contact wall state (``wall_point``, ``wall_normal``, ``wall_velocity``, ``wall_spin``)."""
+    rows = contacts[is_wall]
+    n = len(rows)
+    looked_up = None
+    if walls is not None:
+        _require(walls, ["id", *axes, *(f"n{a}" for a in axes)], "walls", source)
+        key = ["time", "id"] if "time" in walls.columns else ["id"]
+        if walls.duplicated(key).any():
+            raise FrameError(f"{source}: the walls frame has duplicate rows for {key}")
+        want = rows[["time", "id2"]].rename(columns={"id2": "id"})[key].reset_index(drop=True)
+        looked_up = want.merge(walls, on=key, how="left", validate="many_to_one")
+        missing = looked_up[list(axes)].isnull().any(axis=1).to_numpy()
+        if missing.any():
+            k = int(np.flatnonzero(missing)[0])
+            raise FrameError(f"{source}: a contact names wall {int(want['id'].iloc[k])} that the walls frame "
+                             f"does not have (time {float(rows['time'].iloc[k])})")
+    values = {}
+    for stem, wall_stem, name in _WALL_STATE:
+        comp = spin_axes if name == "wall_spin" else axes
+        if _has(rows, stem, comp):
+            v = _vector(rows, stem, comp)
+        elif looked_up is not None and _has(looked_up, wall_stem, comp):
+            v = _vector(looked_up, wall_stem, comp)
+        elif name in ("wall_velocity", "wall_spin"):
+            v = np.zeros((n, len(comp)))  # a wall at rest
+        else:
+            raise FrameError(
+                f"{source}: contacts with walls need the wall's {name.replace('wall_', '')}: columns "
+                f"{[stem + a for a in comp]} in the contact rows, or a walls frame with "
+                f"{[wall_stem + a for a in comp] if wall_stem else list(comp)}")
+        values[name] = v
+    normal = values["wall_normal"]
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    if not (np.isfinite(length) & (length > 0)).all():
+        raise FrameError(f"{source}: wall normals of zero length or not finite")
+    normal = normal / length
+    # two-sided: turn the normal toward the particle
+    x_p = ds["position"].values[ct_index[is_wall], np.searchsorted(ds["particle"].values, rows["id1"].to_numpy())]
+    side = np.sum((x_p - values["wall_point"]) * normal, axis=1, keepdims=True)
+    values["wall_normal"] = np.where(side < 0, -normal, normal)
+    t_index, c_index = ct_index[is_wall], column[is_wall]
+    for name, v in values.items():
+        out = np.full((len(ds["time"]), ds.sizes["contact"], v.shape[1]), np.nan)
+        out[t_index, c_index] = v
+        if planar and name == "wall_spin":
+            ds[name] = (("time", "contact"), out[..., 0], WALLS[name].attrs())
+        else:
+            ds[name] = (("time", "contact", "i"), out, WALLS[name].attrs())
+    if looked_up is not None and "kind" in looked_up:
+        kinds = dict(zip(rows["id2"].to_numpy().tolist(), looked_up["kind"].astype(str).tolist()))
+        ds.attrs["wall_kinds"] = ", ".join(f"{k}: {v}" for k, v in sorted(kinds.items()))
     return ds
 
 

@@ -30,6 +30,20 @@ wants the force on id2, so they are negated. The branch vector from id1 to id2's
 touching image is ``-(p10, p11, p12)`` (LAMMPS) or the minimum image of the dumped
 ``x_j - x_i`` (LIGGGHTS).
 
+Walls (LIGGGHTS). ``compute wall/gran/local`` (mesh walls only in LIGGGHTS 3.8: a
+primitive ``fix wall/gran ... plane`` is not reported) writes the same groups in the
+same fixed order with other meanings (LIGGGHTS-PUBLIC ``compute_pair_gran_local.cpp``,
+``add_wall_1``/``add_wall_2``; verified on ``tests/data/liggghts/walls``): ``pos`` =
+contact point then particle position, ``vel`` = the wall's velocity at the contact
+point then the particle's, ``id`` = mesh index (in ``fix wall/gran ... meshes``),
+triangle id, particle id; ``force``/``torque`` act on the particle; ``delta`` =
+radius - distance to the mesh; ``contactPoint`` is written as zeros. ``read_liggghts
+(..., wall_contacts=...)`` keeps these contacts (``walls="keep"``) with the wall id
+= mesh index, the wall's reference point = the contact point, its normal from the
+contact point to the particle, its velocity the dumped one and its spin 0 (LIGGGHTS
+does not dump a mesh's rotation: exact for translating meshes). LAMMPS's
+``compute pair/local`` never lists wall contacts.
+
 Box rate. The dumps do not carry it: ``from_frames`` derives it from the box history
 unless ``cell_rate=`` (dH/dt) or ``erate=`` (the ``fix deform ... erate`` rates) is
 given; ``attrs["cell_rate_source"]`` says which. LAMMPS's ``erate`` is an engineering
@@ -89,6 +103,15 @@ LIGGGHTS_GROUPS = (
     ("heatFlux", ("heat_flux",)),  # LIGGGHTS writes it into the last column
 )
 
+#: Names of the ``compute wall/gran/local`` columns whose meaning differs from
+#: :data:`LIGGGHTS_GROUPS` (the other groups: same names, same meaning on the particle).
+LIGGGHTS_WALL_GROUPS = {
+    "pos": ("wcp_x", "wcp_y", "wcp_z", "xi_x", "xi_y", "xi_z"),
+    "vel": ("vw_x", "vw_y", "vw_z", "vi_x", "vi_y", "vi_z"),
+    "id": ("wall_id", "triangle_id", "id1"),
+    "contactPoint": (None, None, None),  # written as zeros for walls
+}
+
 #: Default ``keywords=`` of :func:`read_liggghts` (the fixture's compute).
 LIGGGHTS_KEYWORDS = ("pos", "vel", "id", "force", "torque", "delta", "contactPoint")
 #: What ``compute pair/gran/local`` stores when given no keywords.
@@ -115,6 +138,7 @@ def read_lammps(
     strict: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
+    walls: str = "keep",
 ) -> xr.Dataset:
     """Load a LAMMPS granular run from a ``dump custom`` and a ``dump local``.
 
@@ -163,6 +187,9 @@ def read_lammps(
     version, log : optional
         The LAMMPS version for ``attrs``, or a ``log.lammps`` (plain or gzip) whose first
         line names it.
+    walls : {"keep", "drop"}
+        For the readers' common signature: ``compute pair/local`` lists particle pairs
+        only (``fix wall/gran`` contacts are not in it), so there is nothing to keep or drop.
 
     Returns
     -------
@@ -179,6 +206,8 @@ def read_lammps(
     """
     atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
     local = read_dump(contacts, strict=strict, kind="ENTRIES")
+    if walls not in ("keep", "drop"):
+        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
     table, particles, described = _lammps_frames(atom_dump, local, columns, pair_extra, planar)
     return _assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
                      time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
@@ -218,6 +247,9 @@ def read_liggghts(
     strict: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
+    wall_contacts: Source | None = None,
+    wall_keywords: Sequence[str] | None = None,
+    walls: str = "keep",
 ) -> xr.Dataset:
     """Load a LIGGGHTS run from a ``dump custom`` and a ``dump local`` of ``pair/gran/local``.
 
@@ -235,6 +267,14 @@ def read_liggghts(
         required. The width of ``history`` is what the other groups leave.
     dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, version, log
         As for :func:`read_lammps`.
+    wall_contacts : str, path or list, optional
+        ``dump local`` file(s) of ``compute wall/gran/local`` (particle-mesh contacts,
+        same steps as ``contacts``); see the module docstring.
+    wall_keywords : sequence of str, optional
+        That compute's keywords (default: ``keywords``); ``pos`` and ``id`` required.
+    walls : {"keep", "drop"}
+        Keep the wall contacts as contacts with a flat wall (default: ``q = -1 - mesh
+        index``, coordinate ``q_is_wall``, ``radius_q = inf``) or drop them.
 
     Returns
     -------
@@ -246,10 +286,17 @@ def read_liggghts(
     local = read_dump(contacts, strict=strict, kind="ENTRIES")
     atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
     table, particles, described = _liggghts_frames(atom_dump, local, keywords)
+    if walls not in ("keep", "drop"):
+        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
+    wall_table = None
+    if wall_contacts is not None:
+        wall_local = read_dump(wall_contacts, strict=strict, kind="ENTRIES")
+        wall_table = _liggghts_wall_frames(wall_local, keywords if wall_keywords is None else wall_keywords)
+        described += f"; walls: compute wall/gran/local from {_describe(wall_local.files)}"
     return _assemble(atom_dump, local, table, particles, engine="LIGGGHTS", version=version, log=log, dt=dt,
                      time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
                      erate_start=erate_start, planar=False, arms=arms, strict=strict,
-                     described=described)
+                     described=described, wall_table=wall_table, walls=walls)
 
 
 def _liggghts_frames(atom_dump: Dump, local: Dump, keywords):
@@ -265,6 +312,57 @@ def _liggghts_frames(atom_dump: Dump, local: Dump, keywords):
     table = table.assign(**_liggghts_forces(table))
     described = f"compute pair/gran/local {' '.join(keywords)}: " + " ".join(n for n in names if n)
     return table, particles, described
+
+
+def _liggghts_wall_frames(wall_local: Dump, keywords):
+    """Contact rows (``id2_is_wall``) of a ``compute wall/gran/local`` dump."""
+    keywords = list(keywords) or list(LIGGGHTS_NO_KEYWORDS)
+    if "pos" not in keywords or "id" not in keywords:
+        raise DumpError(f"{wall_local.files[0]}: reading wall contacts needs the 'pos' and 'id' keywords of "
+                        "compute wall/gran/local (contact point, particle position, mesh and particle ids)")
+    names = _liggghts_names(wall_local, keywords)
+    renamed, k = [], 0
+    for group, widths in LIGGGHTS_GROUPS:
+        if group not in keywords:
+            continue
+        width = len(widths) if widths else len(names) - sum(
+            len(w) for g, w in LIGGGHTS_GROUPS if g in keywords and w is not None)
+        renamed += list(LIGGGHTS_WALL_GROUPS.get(group, names[k:k + width]))
+        k += width
+    cols = [c for c in wall_local.rows.columns if c != "step"]
+    table = pd.DataFrame({n: wall_local.rows[c].to_numpy() for c, n in zip(cols, renamed) if n})
+    table["step"] = wall_local.rows["step"].to_numpy()
+    _check_finite(table, wall_local, {n: f"{c} ({n})" for c, n in zip(cols, renamed) if n})
+    _check_ids(table, wall_local, ("id1", "wall_id"))
+    dup = table.duplicated(["step", "id1", "wall_id"], keep=False).to_numpy()
+    if dup.any():
+        r = np.flatnonzero(dup)
+        raise DumpError(f"{wall_local.where(int(r[0]))}: particle {int(table['id1'].iloc[r[0]])} touches mesh "
+                        f"{int(table['wall_id'].iloc[r[0]])} twice at step {int(table['step'].iloc[r[0]])} "
+                        f"(triangles {table['triangle_id'].iloc[r[:2]].astype(int).tolist()}): one contact per "
+                        "particle and mesh is expected")
+    cp = table[[f"wcp_{a}" for a in AXES]].to_numpy()
+    xi = table[[f"xi_{a}" for a in AXES]].to_numpy()
+    n = xi - cp
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)  # the wall's normal at the contact, toward the particle
+    out = {"step": table["step"].to_numpy(), "id1": table["id1"].to_numpy(), "id2": table["wall_id"].to_numpy(),
+           "id2_is_wall": True, "liggghts_triangle": table["triangle_id"].to_numpy()}
+    out.update({f"wall_point_{a}": cp[:, j] for j, a in enumerate(AXES)})
+    out.update({f"contact_point_{a}": cp[:, j] for j, a in enumerate(AXES)})
+    out.update({f"wall_normal_{a}": n[:, j] for j, a in enumerate(AXES)})
+    if _has(table, "vw_"):
+        out.update({f"wall_v{a}": table[f"vw_{a}"].to_numpy() for a in AXES})
+    out.update({f"wall_w{a}": 0.0 for a in AXES})
+    if _has(table, "f_i_"):
+        f = -table[[f"f_i_{a}" for a in AXES]].to_numpy()  # on the wall (id2)
+        fn = np.sum(f * -n, axis=1, keepdims=True) * -n
+        out.update({f"force_normal_{a}": fn[:, j] for j, a in enumerate(AXES)})
+        out.update({f"force_tangential_{a}": (f - fn)[:, j] for j, a in enumerate(AXES)})
+    if "delta" in table:
+        out["liggghts_delta"] = table["delta"].to_numpy()
+    frame = pd.DataFrame(out)
+    frame.attrs["dump"] = wall_local
+    return frame
 
 
 # ----------------------------------------------------------------------------- columns
@@ -470,7 +568,7 @@ def _check_ids(frame, dump, names):
 
 
 def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, time_origin, time, cell_rate,
-              erate, erate_start, planar, arms, strict, described):
+              erate, erate_start, planar, arms, strict, described, wall_table=None, walls="keep"):
     _check_ids(table, local, ("id1", "id2"))
     steps = _common_steps(atom_dump, local, strict)
     keep_a = np.isin(particles["step"].to_numpy(), steps)
@@ -483,6 +581,9 @@ def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, t
     to_time = dict(zip(steps.tolist(), times.tolist()))
     particles = particles[keep_a].assign(time=lambda f: f["step"].map(to_time))
     contacts = table[keep_c].assign(time=lambda f: f["step"].map(to_time))
+    if wall_table is not None:
+        contacts = pd.concat([contacts, _wall_rows(wall_table, particles, steps, to_time, strict)],
+                             ignore_index=True)
     box, rate_source = _box_frame(snaps, times, cell_rate=cell_rate, erate=erate, erate_start=erate_start,
                                   dt=dt, time_origin=time_origin, to_time=to_time)
     units = atom_dump.units or local.units
@@ -501,7 +602,30 @@ def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, t
     if units and units != "si":
         attrs["units"] = f"LAMMPS units style {units!r}, not SI"
     return from_frames(particles, contacts, box, planar=planar, arms=arms, attrs=attrs,
-                       source=f"{_describe(atom_dump.files)} + {_describe(local.files)}")
+                       source=f"{_describe(atom_dump.files)} + {_describe(local.files)}", wall_policy=walls)
+
+
+def _wall_rows(wall_table, particles, steps, to_time, strict):
+    """Wall contact rows at the common steps, their particle ids checked against the atoms."""
+    dump = wall_table.attrs["dump"]
+    s = wall_table["step"].to_numpy()
+    missing = np.setdiff1d(steps, s)
+    keep = np.isin(s, steps)
+    if (~keep).any() or len(missing):
+        msg = (f"wall contacts ({_describe(dump.files)}): steps {np.unique(s[~keep])[:10].tolist()} are not in both "
+               f"other dumps" if (~keep).any() else "")
+        if strict and msg:
+            raise DumpError(msg)
+        if msg:
+            warnings.warn(msg + "; dropped them", DumpWarning, stacklevel=5)
+    rows = wall_table[keep]
+    known = set(zip(particles["step"].tolist(), particles["id"].tolist()))
+    bad = [k for k, key in enumerate(zip(rows["step"].tolist(), rows["id1"].tolist())) if key not in known]
+    if bad:
+        r = int(np.flatnonzero(keep)[bad[0]])
+        raise DumpError(f"{dump.where(r)}: wall contacts name particle ids that the atoms dump does not have at "
+                        f"their step: {sorted({int(rows['id1'].iloc[k]) for k in bad})[:20]}")
+    return rows.assign(time=lambda f: f["step"].map(to_time))
 
 
 def _describe(files):

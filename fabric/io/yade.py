@@ -6,6 +6,14 @@ recorder's docstring lists every key and YADE's conventions; the ones this reade
 on: ``normal`` points from id1 to id2's image, id2's image is at
 ``pos[id2] + hSize @ cellDist`` and moves with ``vel[id2] + velGrad @ (hSize @ cellDist)``,
 and the stored forces act on id2.
+
+Walls. Interactions of a sphere with a facet, a wall (``utils.wall``) or a box are kept
+(``walls="keep"``, the default) as contacts with a flat surface: ``q = -1 - body id``
+(coordinate ``q_is_wall``), ``radius_q = inf``, the wall's reference point its body
+``pos`` (a facet's centroid, a wall's position), its normal YADE's ``geom.normal``
+turned toward the sphere (YADE orders such an interaction wall first: the normal points
+from the wall to the sphere), its motion the body's ``vel`` and ``angVel``. They need
+the recorder's ``fields="full"`` (the normals). ``walls="drop"`` removes them.
 """
 
 from __future__ import annotations
@@ -23,6 +31,9 @@ from .frames import from_frames
 from .sources import expand
 
 AXES = ("x", "y", "z")
+#: Recorder body kinds: names, and the codes read as flat walls (facet, wall, box).
+BODY_KINDS = ("sphere", "facet", "wall", "box", "clump", "other", "none")
+_WALL_KINDS = (1, 2, 3)
 _REQUIRED = ("time", "iter", "id", "pos", "vel", "angVel", "radius", "kind", "id1", "id2", "cellDist", "hSize", "velGrad", "periodic")
 
 
@@ -47,6 +58,7 @@ def read_yade(
     *,
     arms: str = "spheres",
     strict: bool = False,
+    walls: str = "keep",
 ) -> "xarray.Dataset":  # noqa: F821
     """Load a series of YADE recorder snapshots.
 
@@ -60,6 +72,9 @@ def read_yade(
         with the overlap) or to YADE's ``contactPoint`` (mid-overlap).
     strict : bool
         Error instead of a warning on an unreadable (e.g. half-written) snapshot.
+    walls : {"keep", "drop"}
+        Contacts with facets, walls and boxes: kept as contacts with a flat wall
+        (default; see the module docstring) or dropped (explicitly).
 
     Returns
     -------
@@ -74,7 +89,7 @@ def read_yade(
     ------
     ValueError
         A file that is not a recorder snapshot (with its name); interactions with bodies
-        that are not spheres (walls and facets are not supported yet by this reader).
+        that are neither spheres nor walls (clumps, other shapes), or between two walls.
     """
     files = expand(paths, "YADE snapshots")
     snapshots, skipped = [], []
@@ -91,7 +106,10 @@ def read_yade(
         raise ValueError(f"no readable YADE snapshots in {paths!r}")
     snapshots.sort(key=lambda s: float(s[1]["time"]))
 
+    if walls not in ("keep", "drop"):
+        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
     particles, contacts, boxes, extras = [], [], [], []
+    wall_kinds = {}
     for f, d in snapshots:
         t = float(d["time"])
         spheres = d["kind"] == 0
@@ -101,19 +119,41 @@ def read_yade(
             **_columns("", d["pos"][spheres]), **_columns("v", d["vel"][spheres]),
             **_columns("w", d["angVel"][spheres]), "radius": d["radius"][spheres],
         }))
-        sphere_ids = set(ids[spheres].tolist())
-        other = [i for i in np.concatenate([d["id1"], d["id2"]]).tolist() if i not in sphere_ids]
-        if other:
+        kind = dict(zip(ids.tolist(), d["kind"].tolist()))
+        k1 = np.array([kind.get(i, 6) for i in d["id1"].tolist()], dtype=int)
+        k2 = np.array([kind.get(i, 6) for i in d["id2"].tolist()], dtype=int)
+        wall1, wall2 = np.isin(k1, _WALL_KINDS), np.isin(k2, _WALL_KINDS)
+        bad = ~(((k1 == 0) | wall1) & ((k2 == 0) | wall2)) | (wall1 & wall2)
+        if bad.any():
+            odd = sorted({int(i) for i, k in zip(np.r_[d["id1"][bad], d["id2"][bad]], np.r_[k1[bad], k2[bad]])
+                          if k not in (0,)})
             raise ValueError(
-                f"{f}: interactions with bodies that are not spheres (ids {sorted(set(other))[:10]}); "
-                "walls and facets are not supported by read_yade yet"
-            )
-        rows = {"time": t, "id1": d["id1"], "id2": d["id2"], **_columns("image_", d["cellDist"])}
+                f"{f}: interactions with bodies that are neither spheres nor walls/facets/boxes, or between two "
+                f"walls (ids {odd[:10]}, kinds {sorted({BODY_KINDS[k] for k in np.r_[k1[bad], k2[bad]]})})")
+        on_wall = wall1 | wall2
+        if on_wall.any() and walls == "keep" and "normal" not in d:
+            raise ValueError(f"{f}: contacts with walls need the interaction normals (record with "
+                             "fields='full'), or drop them with walls='drop'")
+        sphere_first = ~wall1  # our id1 is the sphere; id2 the other sphere or the wall
+        a = np.where(sphere_first, d["id1"], d["id2"])
+        b = np.where(sphere_first, d["id2"], d["id1"])
+        flip = np.where(sphere_first, 1.0, -1.0)[:, None]  # YADE's id2 -> our id2
+        rows = {"time": t, "id1": a, "id2": b, "id2_is_wall": on_wall, **_columns("image_", d["cellDist"])}
+        if on_wall.any() and "normal" in d:
+            at = np.searchsorted(ids, b)  # ids are in body order
+            at = np.clip(at, 0, len(ids) - 1)
+            # YADE's normal points from its id1 to its id2: from the wall to the sphere when the wall is id1
+            rows.update(_columns("wall_normal_", np.where(wall1[:, None], d["normal"], -d["normal"])))
+            rows.update(_columns("wall_point_", d["pos"][at]))
+            rows.update(_columns("wall_v", d["vel"][at]))
+            rows.update(_columns("wall_w", d["angVel"][at]))
+            for i in b[on_wall].tolist():
+                wall_kinds[int(i)] = BODY_KINDS[kind[int(i)]]
         if "contactPoint" in d:
             rows.update(_columns("contact_point_", d["contactPoint"]))
         if "normalForce" in d:
-            rows.update(_columns("force_normal_", d["normalForce"]))
-            rows.update(_columns("force_tangential_", d["shearForce"]))
+            rows.update(_columns("force_normal_", flip * d["normalForce"]))
+            rows.update(_columns("force_tangential_", flip * d["shearForce"]))
         contacts.append(pd.DataFrame(rows))
         h, rate = d["hSize"], d["velGrad"] @ d["hSize"]
         box = {"time": t, **{f"origin_{a}": 0.0 for a in AXES}}
@@ -130,6 +170,7 @@ def read_yade(
         pd.DataFrame(boxes),
         arms=arms,
         source=str(paths),
+        wall_policy=walls,
         attrs={
             "source": "YADE",
             "engine": "YADE",
@@ -139,6 +180,8 @@ def read_yade(
         },
     )
     ds.attrs["cell_rate_source"] = "YADE's O.cell.velGrad @ O.cell.hSize in each snapshot"
+    if wall_kinds and walls == "keep":
+        ds.attrs["wall_kinds"] = ", ".join(f"{k}: {v}" for k, v in sorted(wall_kinds.items()))
     _add_engine_variables(ds, extras)
     return ds
 
@@ -155,9 +198,15 @@ def _add_engine_variables(ds, snapshots):
         values = np.full(ds["normal"].shape, np.nan)
         pairs = {(int(p), int(q)): c for c, (p, q) in enumerate(zip(ds["p"].values, ds["q"].values))}
         for t, d in enumerate(snapshots):
-            for k, (a, b) in enumerate(zip(d["id1"], d["id2"])):
-                sign = 1.0 if a < b else -1.0
-                values[t, pairs[(min(a, b), max(a, b))]] = sign * d["incidentVel"][k]
+            kind = dict(zip(d["id"].tolist(), d["kind"].tolist()))
+            for k, (a, b) in enumerate(zip(d["id1"].tolist(), d["id2"].tolist())):
+                if kind[a] in _WALL_KINDS or kind[b] in _WALL_KINDS:  # (sphere, -1 - wall)
+                    key = (b, -1 - a) if kind[a] in _WALL_KINDS else (a, -1 - b)
+                    sign = 1.0 if key[0] == a else -1.0
+                else:
+                    key, sign = (min(a, b), max(a, b)), (1.0 if a < b else -1.0)
+                if key in pairs:  # wall contacts are absent with walls="drop"
+                    values[t, pairs[key]] = sign * d["incidentVel"][k]
         ds["yade_incident_velocity"] = (("time", "contact", "i"), values, {
             "units": "m s-1",
             "long_name": "YADE's velocity of q's material relative to p's at YADE's contact point",
@@ -172,12 +221,13 @@ def iter_yade(
     on_file=None,
     arms: str = "spheres",
     strict: bool = False,
+    walls: str = "keep",
 ):
     """Read YADE recorder snapshots block by block: :func:`read_yade` in bounded memory.
 
     Parameters
     ----------
-    paths, arms, strict
+    paths, arms, strict, walls
         As for :func:`read_yade`.
     block : int
         Snapshots per yielded dataset.
@@ -222,7 +272,7 @@ def iter_yade(
     attrs = {"files": f"{len(files)} snapshots from {paths}"}
     for k in range(0, len(timed), block):
         group = [f for _, f in timed[k:k + block]]
-        ds = read_yade(group, arms=arms, strict=strict)
+        ds = read_yade(group, arms=arms, strict=strict, walls=walls)
         if on_file is not None:
             for f in group:
                 on_file(str(f), os.path.getsize(f))
