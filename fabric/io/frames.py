@@ -46,7 +46,7 @@ import pandas as pd
 import xarray as xr
 
 from .. import contacts as _contacts
-from ..schema import COMPONENTS_2D, COMPONENTS_3D, PARTICLES, WALLS
+from ..schema import COMPONENTS_2D, COMPONENTS_3D, OPTIONAL, PARTICLES, WALLS
 
 
 class FrameError(ValueError):
@@ -215,7 +215,7 @@ def from_frames(
     active = np.zeros((len(times), len(pairs)), bool)
     active[ct_index, column] = True
     ds = ds.assign_coords(p=("contact", pairs[:, 0]), q=("contact", pairs[:, 1]))
-    ds["active"] = (("time", "contact"), active, {"long_name": "contact exists in this snapshot"})
+    ds["active"] = (("time", "contact"), active, OPTIONAL["active"].attrs())
     if is_wall.any():
         column_is_wall = np.zeros(len(pairs), bool)
         column_is_wall[column[is_wall]] = True
@@ -250,7 +250,7 @@ def from_frames(
             values = _vector(contacts, stem, axes)
             if flip:  # force on id2 -> force on q
                 values = values * sign
-            ds[stem[:-1]] = (("time", "contact", "i"), contact_grid(values))
+            ds[stem[:-1]] = (("time", "contact", "i"), contact_grid(values), OPTIONAL[stem[:-1]].attrs())
     ds = _contacts.gather(ds, arms=arms)
     bad = (ds["active"] & ds["normal"].isnull().any("i")).values
     if bad.any():
