@@ -178,3 +178,29 @@ def test_decompose_diagnostics_flag_the_unreliable_contacts():
     np.testing.assert_array_equal(lazy["condition_rolling_2"].values, out["condition_rolling_2"].values)
     only = fabric.decompose(ds, ["rolling_1"], diagnostics=True)
     assert "condition_rolling_1" in only and "condition_deformation" not in only
+
+
+@pytest.mark.parametrize("offset", [1e3, 1e4, 1e5, 1e6])
+def test_float32_positions_far_from_the_origin(offset):
+    """Two touching unit spheres 'offset' radii from the origin, positions stored in float32:
+    the gathered normal loses eps32 * |x| / |l|, as the branch condition number says; the
+    decomposition itself only sees the (relative) arms, so moving the origin changes
+    nothing once the arms are given."""
+    rng = np.random.default_rng(int(np.log10(offset)))
+    errors, predicted = [], []
+    for _ in range(20):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        centre = offset * rng.normal(size=3) / np.sqrt(3)
+        xp, xq = centre, centre + 2.0 * n
+        stored_p, stored_q = xp.astype(np.float32), xq.astype(np.float32)
+        branch = stored_q.astype(np.float64) - stored_p.astype(np.float64)
+        got = branch / np.linalg.norm(branch)
+        errors.append(np.linalg.norm(got - n))
+        predicted.append(np.finfo(np.float32).eps * cond.branch_condition(xp, xq))
+    errors, predicted = np.array(errors), np.array(predicted)
+    assert np.all(errors <= predicted)  # the estimate bounds the loss ...
+    assert np.median(errors) >= 0.05 * np.median(predicted)  # ... and it is real
+    # in float32 itself the difference of neighbours is exact (Sterbenz): no extra loss
+    np.testing.assert_array_equal((stored_q - stored_p).astype(np.float64), branch)
+

@@ -23,7 +23,13 @@ Where the methods fail, and why:
   that is amplified;
 * Type 3 rolling inverts ``K^p + K^q`` on the tangent plane: its condition number (1 for
   spheres, whatever the radius ratio; infinite for two flat faces or parallel cylinders);
-* the rigid motion is conditioned like ``1 + |l|`` in the unit of length (``G = l.l + 4``).
+* the rigid motion is conditioned like ``1 + |l|`` in the unit of length (``G = l.l + 4``);
+* the branch vector (and with it the normal and the arms) gathered from absolute
+  positions: ``(|x^p| + |x^q|) / |x^q - x^p|``. The subtraction itself is exact for
+  neighbours (Sterbenz), but positions stored far from the origin have already lost
+  ``eps |x|``: float32 coordinates 1e6 radii from the origin leave the normal about one
+  digit. The decomposition never sees absolute positions (only arms), so it is
+  unaffected; the loss happens when the positions are stored.
 """
 
 from __future__ import annotations
@@ -77,3 +83,10 @@ def rolling_3_condition(normal, curvature_p=None, curvature_q=None, radius_p=Non
             total = 1.0 / np.asarray(radius_p) + 1.0 / np.asarray(radius_q)
         return np.where(total > 0, 1.0, np.inf) + 0.0 * normal[..., 0]
     return tangent_pinv(curvature_p + curvature_q, normal)[1]
+
+
+def branch_condition(position_p, position_q):
+    """``(|x^p| + |x^q|) / |x^q - x^p|``: how much the storage precision of absolute positions
+    is amplified in the branch vector, the normal and the arms gathered from them."""
+    with np.errstate(all="ignore"):
+        return (_norm(position_p) + _norm(position_q)) / _norm(position_q - position_p)
