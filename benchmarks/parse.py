@@ -13,7 +13,9 @@ and times, in the same run, our parser (headers, boxes and all columns) against
 ``pandas.read_csv(engine="c")`` on the same bytes: for the single snapshot the whole
 file with ``skiprows=9``; for the many-snapshot files pandas is given the bodies alone
 (headers stripped beforehand, not timed), so pandas does strictly less work. MB/s are
-of the file size on disk (uncompressed text).
+of the file size on disk (uncompressed text). pandas.read_csv runs in one thread;
+fabric is timed both in one thread (``threads=1``) and with ``os.cpu_count()``
+threads (its numba kernel releases the GIL), and both ratios are printed.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import gzip
 import io
+import os
 import sys
 import tempfile
 import time
@@ -93,16 +96,21 @@ def main(argv=None):
     print(f"pandas {pd.__version__}; fabric: numba kernel (fallback {'pyarrow.csv' if _pacsv else 'pandas'})")
     with tempfile.TemporaryDirectory() as tmp:
         files = build(Path(tmp), args.mb)
-        print(f"{'file':<10}{'MB':>8}{'fabric MB/s':>14}{'pandas MB/s':>14}{'ratio':>8}")
+        n = os.cpu_count() or 1
+        print(f"pandas: 1 thread; fabric: 1 thread and {n} threads (os.cpu_count())")
+        print(f"{'file':<10}{'MB':>8}{'fabric 1t MB/s':>16}{f'fabric {n}t MB/s':>16}{'pandas MB/s':>14}"
+              f"{'ratio 1t':>10}{f'ratio {n}t':>10}")
         for name, (path, body) in files.items():
             mb = path.stat().st_size / 1e6
-            ours = _best(lambda: read_dump(path), args.repeat)
+            one = _best(lambda: read_dump(path, threads=1), args.repeat)
+            ours = _best(lambda: read_dump(path, threads=n), args.repeat)
             if body is None:
                 theirs = _best(lambda: pd.read_csv(path, sep=" ", header=None, skiprows=9, engine="c"), args.repeat)
             else:
                 data = body.read_bytes()  # bodies only: pandas cannot split snapshots itself
                 theirs = _best(lambda: pd.read_csv(io.BytesIO(data), sep=" ", header=None, engine="c"), args.repeat)
-            print(f"{name:<10}{mb:>8.0f}{mb / ours:>14.0f}{mb / theirs:>14.0f}{theirs / ours:>8.2f}")
+            print(f"{name:<10}{mb:>8.0f}{mb / one:>16.0f}{mb / ours:>16.0f}{mb / theirs:>14.0f}"
+                  f"{theirs / one:>10.2f}{theirs / ours:>10.2f}")
 
 
 if __name__ == "__main__":

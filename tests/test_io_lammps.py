@@ -427,3 +427,18 @@ def test_long_numbers_and_irregular_spacing_fall_back_exactly(tmp_path):
     dump = read_dump(tmp_path / "long.dump")
     np.testing.assert_array_equal(dump.rows[["x", "y", "z"]].to_numpy(), values)
     assert dump.snapshots["periodic_x"].tolist() == [False]
+
+
+def test_threads_give_identical_rows(monkeypatch):
+    """Bodies split across threads (also inside one snapshot) parse bit for bit as in one pass."""
+    import fabric.io.dump as dump
+
+    files = sorted((Path(__file__).parent / "data" / "lammps" / "series").glob("atoms_*.dump.gz"))
+    one = read_dump(files, threads=1)
+    monkeypatch.setattr(dump, "_MIN_TASK_ROWS", 7)  # many small stretches, cut mid-snapshot
+    for threads in (2, 3, 8):
+        many = read_dump(files, threads=threads)
+        assert list(many.rows.columns) == list(one.rows.columns)
+        for c in one.rows:
+            assert many.rows[c].to_numpy().tobytes() == one.rows[c].to_numpy().tobytes()
+        pd.testing.assert_frame_equal(many.snapshots, one.snapshots)

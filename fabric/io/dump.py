@@ -355,7 +355,8 @@ def _value(data, pos, n, kind, path="", line_no=0):
 # ----------------------------------------------------------------------------- bodies
 
 
-def parse_numbers(buffers, names: list[str], nrows: int, where=None) -> dict[str, np.ndarray]:
+def parse_numbers(buffers, names: list[str], nrows: int, where=None, threads: int | None = None,
+                  counts=None) -> dict[str, np.ndarray]:
     """Parse whitespace-separated numeric rows into float64 columns.
 
     A numba kernel (:func:`_parse_block`) reads the bodies in place, in one pass, and
@@ -373,12 +374,24 @@ def parse_numbers(buffers, names: list[str], nrows: int, where=None) -> dict[str
         Rows in all (the snapshots' NUMBER OF ATOMS / ENTRIES).
     where : callable, optional
         ``where(row) -> "file:line"`` for error messages.
+    threads : int, optional
+        Threads parsing independent stretches of rows at once (the kernel releases the
+        GIL); ``os.cpu_count()`` by default, 1 for one pass in this thread. The result
+        is the same whatever the number; on any malformed row the serial path runs
+        again so that errors are those of the one-thread pass.
+    counts : list of lists of int, optional
+        Rows of each body (NUMBER OF ATOMS / ENTRIES), per buffer: where to split them.
 
     Returns
     -------
     dict of str to (nrows,) float64 ndarray
     """
     out = np.empty((len(names), nrows))
+    workers = (os.cpu_count() or 1) if threads is None else max(1, int(threads))
+    if workers > 1 and counts is not None and nrows >= 2 * _MIN_TASK_ROWS:
+        done = _parse_threaded(buffers, counts, names, nrows, where, out, workers)
+        if done is not None:
+            return done
     row = 0
     for text, starts, ends in buffers:
         data = np.frombuffer(text, dtype=np.uint8)
@@ -404,18 +417,114 @@ def parse_numbers(buffers, names: list[str], nrows: int, where=None) -> dict[str
     return {name: out[k] for k, name in enumerate(names)}
 
 
+_MIN_TASK_ROWS = 20000  # rows below which a stretch is not worth a thread of its own
+
+
+def _split(array, starts, ends, counts, pieces):
+    """Cut one buffer's bodies into ``pieces`` stretches of about equal rows at line
+    starts: lists of (starts, ends, first row, rows)."""
+    total = int(sum(counts))
+    cum = np.concatenate([[0], np.cumsum(counts)])
+    cuts = [total * j // pieces for j in range(pieces + 1)]
+    where = []  # (body index, byte position) of each cut
+    for r in cuts:
+        k = min(int(np.searchsorted(cum, r, side="right") - 1), len(counts) - 1)
+        if r >= total:
+            where.append((len(counts) - 1, int(ends[-1])))
+            continue
+        pos, got = _skip_lines(array, int(starts[k]), r - int(cum[k]))
+        if got != r - cum[k]:
+            return None
+        where.append((k, int(pos)))
+    out = []
+    for j in range(pieces):
+        (k0, p0), (k1, p1) = where[j], where[j + 1]
+        ss = [p0] + [int(starts[k]) for k in range(k0 + 1, k1 + 1)]
+        ee = [int(ends[k]) for k in range(k0, k1)] + [p1]
+        out.append((np.asarray(ss, np.int64), np.asarray(ee, np.int64), cuts[j], cuts[j + 1] - cuts[j]))
+    return out
+
+
+def _parse_threaded(buffers, counts_of, names, nrows, where, out, workers):
+    """:func:`parse_numbers` over stretches of rows in a thread pool, or None where the
+    one-thread pass must decide (a malformed row, too many slow tokens in a stretch,
+    bodies whose rows are not their lines)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    tasks = []  # (buffer index, data, starts, ends, first row, rows)
+    row = 0
+    for b, ((text, starts, ends), counts) in enumerate(zip(buffers, counts_of)):
+        data = np.frombuffer(text, dtype=np.uint8)
+        total = int(sum(counts))
+        pieces = max(1, min(workers, total // _MIN_TASK_ROWS))
+        parts = _split(data, starts, ends, counts, pieces) if pieces > 1 else \
+            [(np.asarray(starts, np.int64), np.asarray(ends, np.int64), 0, total)]
+        if parts is None:
+            return None
+        tasks.extend((b, data, ss, ee, row + r0, rows) for ss, ee, r0, rows in parts)
+        row += total
+    if row != nrows:
+        return None
+
+    def run(task):
+        b, data, ss, ee, r0, rows = task
+        slow = np.empty((max(64, rows // 20), 4), dtype=np.int64)
+        got, nslow, bad = _parse_block(data, ss, ee, 0, len(names), _POW10, out[:, r0:r0 + rows], slow)
+        return got == rows and bad < 0 and nslow >= 0, slow[:max(nslow, 0)], r0
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        results = list(pool.map(run, tasks))
+    if not all(ok for ok, _, _ in results):
+        return None
+    # the one-thread pass, file by file: too many slow tokens -> a general parser for all
+    for b, (text, starts, ends) in enumerate(buffers):
+        mine = [(slow, r0) for (ok, slow, r0), t in zip(results, tasks) if t[0] == b]
+        if sum(len(slow) for slow, _ in mine) > max(64, nrows // 20):
+            return _parse_other(b"".join(t[s:e] for t, ss, ee in buffers for s, e in zip(ss, ee)), names, where)
+        for slow, r0 in mine:
+            for r, col, start, end in slow:
+                token = text[start:end]
+                r = int(r) + r0
+                try:
+                    out[col, r] = float(token)
+                except ValueError:
+                    loc = where(r) if where else f"row {r + 1}"
+                    raise DumpError(f"{loc}: column {names[col]!r} holds {token.decode('ascii', 'replace')!r}, "
+                                    "not a number") from None
+    return {name: out[k] for k, name in enumerate(names)}
+
+
 @_numba.njit(cache=True, nogil=True)
 def _skip_lines(buf, start, count):
     """Position after ``count`` lines from ``start``; stops early at EOF or at a line
-    starting with ``I`` (an ``ITEM:``). Returns (position, lines skipped)."""
+    starting with ``I`` (an ``ITEM:``). Returns (position, lines skipped).
+
+    Newlines are searched eight bytes at a time (a SWAR zero-byte test on 64-bit words,
+    read through ``words``, a uint64 view of the 8-aligned prefix of ``buf``); only the
+    word holding a newline is looked at byte by byte."""
     i = start
     n = buf.size
+    nw = n // 8
+    words = buf[: nw * 8].view(np.uint64)
+    ones = np.uint64(0x0101010101010101)
+    highs = np.uint64(0x8080808080808080)
+    nl = np.uint64(0x0A0A0A0A0A0A0A0A)
     k = 0
     while k < count and i < n:
         if buf[i] == 73:  # 'I': the next header came early
             return i, k
-        while i < n and buf[i] != 10:
+        while i < n and (i & 7) != 0 and buf[i] != 10:
             i += 1
+        if i < n and buf[i] != 10:
+            w = i >> 3
+            while w < nw:
+                x = words[w] ^ nl
+                if ((x - ones) & ~x & highs) != 0:
+                    break
+                w += 1
+            i = w * 8
+            while i < n and buf[i] != 10:
+                i += 1
         if i < n:
             k += 1
             i += 1
@@ -613,6 +722,7 @@ def read_dump(
     *,
     strict: bool = False,
     kind: str | None = None,
+    threads: int | None = None,
 ) -> Dump:
     """Read LAMMPS-style text dumps into one table of rows and one of snapshots.
 
@@ -627,6 +737,9 @@ def read_dump(
         instead of dropping it with a :class:`DumpWarning`.
     kind : {"ATOMS", "ENTRIES"}, optional
         Require ``dump custom`` (atoms) or ``dump local`` (entries) files.
+    threads : int, optional
+        Threads parsing the numeric bodies (``os.cpu_count()`` by default; 1: one
+        pass in the calling thread). The result does not depend on it.
 
     Returns
     -------
@@ -659,7 +772,7 @@ def read_dump(
         need = f"{what[kind]} files" if kind else "files of one kind"
         raise DumpError(f"expected {need}: {'; '.join(found)}")
     headers = _sorted_unique(headers, files, strict)
-    rows, offsets = _bodies(headers, texts, files)
+    rows, offsets = _bodies(headers, texts, files, threads)
     units = next((h.units for h in headers if h.units), None)
     return Dump(rows=rows, snapshots=_snapshot_table(headers, files), files=files, kind=kinds[0],
                 units=units, _headers=headers, _offsets=offsets)
@@ -694,7 +807,7 @@ def _sorted_unique(headers, files, strict):
     return out
 
 
-def _bodies(headers, texts, files):
+def _bodies(headers, texts, files, threads=None):
     """Parse the bodies, one pyarrow call per set of column names; rows in snapshot order."""
     offsets = np.concatenate([[0], np.cumsum([h.count for h in headers])])
     groups: dict[tuple, list[int]] = {}
@@ -718,7 +831,8 @@ def _bodies(headers, texts, files):
 
         buffers = [(texts[f], [headers[members[j]].body[0] for j in js], [headers[members[j]].body[1] for j in js])
                    for f, js in by_file.items()]
-        values = parse_numbers(buffers, names, int(local[-1]), where)
+        counts = [[headers[members[j]].count for j in js] for js in by_file.values()]
+        values = parse_numbers(buffers, names, int(local[-1]), where, threads=threads, counts=counts)
         if order != sorted(order):  # files named out of step order
             placed = np.concatenate([np.arange(local[j], local[j + 1]) for j in order])
             inverse = np.empty_like(placed)
