@@ -1,0 +1,810 @@
+"""Out-of-core pipelines over long archived histories, in bounded memory.
+
+``decompose_archive`` and ``summarize`` run ``open_archive -> decompose -> classify ->
+reduce`` over an archive of any length, on the local threaded (or process) scheduler or
+on a ``dask.distributed`` cluster, and stream their results into a new file:
+
+* the input is opened lazily with chunks from :func:`choose_chunks`: whole multiples of
+  the file's own chunks (so every dask task reads whole HDF5 chunks, decompressed once)
+  sized so that one task stays within a memory budget; the ``contact`` dim is never one
+  chunk (a snapshot of 10^5 contacts is not read at once), and nothing is loaded to
+  choose;
+* the output goes through :func:`fabric.io.to_archive` with a dask source: it computes
+  one time block at a time (the dask time chunk is that block, so no chunk is computed
+  twice) and writes it, so neither the inputs nor the results of the history sit in
+  memory; peak memory is set by the chunk sizes and the snapshot size, not by the
+  number of snapshots;
+* crash safety is to_archive's: the file is written to a temporary beside ``out`` and
+  renamed over it only when complete. A failed computation (a worker lost beyond dask's
+  retries, an error in a task, Ctrl-C) leaves ``out`` as it was, or absent.
+
+Memory, in numbers: per task about ``memory_budget`` (inputs, outputs, decompression
+buffers); one task per thread (per worker thread on a cluster); plus, in the process that
+writes, one output time block (``time`` file chunk x all contacts of the outputs) and its
+copy while it is written. ``benchmarks/pipeline.py`` measures it flat against archive
+size (``benchmarks/results/pipeline.md``).
+
+Command line::
+
+    fabric decompose history.nc -o motions.nc --motions sliding rolling_3
+    fabric summarize motions.nc -o summary.nc --histograms
+    fabric summarize history.nc -o summary.nc --scheduler tcp://10.0.0.5:8786
+
+See ``docs/cluster.md`` for a SLURM cluster through dask-jobqueue.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import os
+import sys
+import time as _time
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+
+import dask
+import numpy as np
+import xarray as xr
+from dask.diagnostics import ProgressBar
+from dask.utils import format_bytes, parse_bytes
+
+from .decompose import ALL_MOTIONS, NEEDS
+from .io.archive import DEFAULT_CHUNKS, open_archive, to_archive
+from .schema import MOTIONS
+
+__all__ = [
+    "DEFAULT_BUDGET",
+    "choose_chunks",
+    "decompose_archive",
+    "summarize",
+    "summary_dataset",
+    "register",
+]
+
+#: Default memory budget of one task.
+DEFAULT_BUDGET = "256MiB"
+
+#: Bytes a task holds per byte of the (time, contact) data it reads and writes: the HDF5
+#: decompression buffer of each chunk read, and the kernel's temporaries. Measured with
+#: ``tests/test_pipeline.py::test_task_memory_within_budget`` (about 1.3-1.6).
+OVERHEAD = 2.0
+
+#: Bytes per (time, contact) cell of each motion (float64).
+_MOTION_BYTES = {m: 8 * (3 if "i" in MOTIONS[m].dims_for(False)[2:] else 1) for m in ALL_MOTIONS}
+
+#: Variables kept beside the motions in a decomposed archive (where the input has them):
+#: what ``summarize`` and the fabric tensors need without going back to the input.
+DEFAULT_KEEP = ("active", "normal", "radius_p", "radius_q", "force_normal")
+
+
+# ---------------------------------------------------------------------------------------
+# Chunk choice
+# ---------------------------------------------------------------------------------------
+
+
+def _layout(ds_or_path) -> tuple[dict[str, int], dict[str, int], dict[str, int]]:
+    """Sizes, file chunk lengths along time/contact, and bytes per (time, contact) cell of
+    each contact variable, from metadata only."""
+    if isinstance(ds_or_path, xr.Dataset):
+        ds, close = ds_or_path, False
+    else:
+        # xarray's lazy open reads the header only; netCDF4 directly could collide with
+        # a live xarray handle on the same file (see fabric.io.archive).
+        ds = xr.open_dataset(ds_or_path, engine="netcdf4", mask_and_scale=False, decode_times=False,
+                             decode_timedelta=False)
+        close = True
+    try:
+        sizes = dict(ds.sizes)
+        file_chunks = {}
+        cells = {}
+        for name, var in ds.variables.items():
+            if var.dims[:2] != ("time", "contact"):
+                continue
+            cells[name] = var.dtype.itemsize * int(np.prod([sizes[d] for d in var.dims[2:]], dtype=np.int64))
+            for dim, length in zip(var.dims, var.encoding.get("chunksizes") or ()):
+                file_chunks.setdefault(dim, int(length))
+        for dim in ("time", "contact"):
+            file_chunks.setdefault(dim, DEFAULT_CHUNKS[dim])
+    finally:
+        if close:
+            ds.close()
+    return sizes, file_chunks, cells
+
+
+def _layout_cells(ds: xr.Dataset, names) -> dict[str, int]:
+    """Bytes per (time, contact) cell of the named variables."""
+    return {n: ds[n].dtype.itemsize * int(np.prod([ds.sizes[d] for d in ds[n].dims[2:]], dtype=np.int64))
+            for n in names}
+
+
+def _as_bytes(budget) -> int:
+    value = parse_bytes(budget) if isinstance(budget, str) else int(budget)
+    if value <= 0:
+        raise ValueError(f"memory budget must be positive, not {budget!r}")
+    return value
+
+
+def choose_chunks(
+    ds_or_path: xr.Dataset | str | os.PathLike,
+    memory_budget: str | int = DEFAULT_BUDGET,
+    *,
+    variables: Iterable[str] | None = None,
+    extra_bytes_per_cell: int = 0,
+    time: int | None = None,
+    contact: int | None = None,
+    overhead: float = OVERHEAD,
+) -> dict[str, int]:
+    """Dask chunk lengths along ``time`` and ``contact`` for one task within a memory budget.
+
+    Parameters
+    ----------
+    ds_or_path : xarray.Dataset or path
+        An archive (only its header is read) or a dataset (lazy or not; its ``encoding``
+        gives the file's chunking, else :data:`fabric.io.archive.DEFAULT_CHUNKS`).
+    memory_budget : str or int
+        Bytes one task may hold, e.g. ``"256MiB"``, ``"1GB"`` or an int.
+    variables : iterable of str, optional
+        The ``(time, contact, ...)`` variables a task reads (default: all of them).
+    extra_bytes_per_cell : int
+        Bytes a task writes per (time, contact) cell (e.g. 8 per scalar motion, 24 per
+        vector motion).
+    time, contact : int, optional
+        Override either length (taken as given).
+    overhead : float
+        Bytes held per byte read or written (decompression buffers, temporaries).
+
+    Returns
+    -------
+    dict
+        ``{"time": T, "contact": C}``: multiples of the file's chunk lengths (or the whole
+        dim where it is shorter than one file chunk) with
+        ``overhead * T * C * bytes_per_cell <= memory_budget``. ``contact`` is grown first,
+        up to half the contact dim (at least two chunks whenever the dim spans more than
+        one file chunk), then ``time``.
+
+    Raises
+    ------
+    ValueError
+        If even one file chunk does not fit the budget.
+
+    Examples
+    --------
+    >>> import tempfile, fabric.data, fabric.io
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = fabric.io.to_archive(fabric.data.load_sample(), f"{d}/h.nc")
+    ...     choose_chunks(path, "64MiB")
+    {'time': 32, 'contact': 256}
+    """
+    budget = _as_bytes(memory_budget)
+    sizes, file_chunks, cells = _layout(ds_or_path)
+    if variables is not None:
+        variables = list(variables)
+        missing = [v for v in variables if v not in cells]
+        if missing:
+            raise KeyError(f"variables {missing} are not (time, contact) variables of the archive")
+        cells = {v: cells[v] for v in variables}
+    per_cell = overhead * (sum(cells.values()) + extra_bytes_per_cell)
+    n_t, n_c = sizes.get("time", 1), sizes.get("contact", 1)
+    ft, fc = min(file_chunks["time"], max(n_t, 1)), min(file_chunks["contact"], max(n_c, 1))
+    chosen = {}
+    t = time if time is not None else ft
+    if contact is not None:
+        c = contact
+    else:
+        # at most half the dim: never one chunk over all contacts when there are several
+        most = max(1, math.ceil(n_c / fc) // 2)
+        fit = int(budget // max(per_cell * t * fc, 1))
+        if fit < 1:
+            raise ValueError(
+                f"memory budget {format_bytes(budget)} is below one file chunk: {t} snapshots x {fc} "
+                f"contacts x {per_cell:.0f} B = {format_bytes(int(per_cell * t * fc))}; raise it"
+            )
+        c = fc * min(most, fit)
+    if time is None:
+        fit_t = int(budget // max(per_cell * c * ft, 1))
+        t = ft * max(1, min(math.ceil(n_t / ft), fit_t))
+    chosen["time"], chosen["contact"] = int(t), int(c)
+    for dim, length in chosen.items():
+        if length < 1:
+            raise ValueError(f"chunk length along {dim!r} must be positive, not {length}")
+    return chosen
+
+
+# ---------------------------------------------------------------------------------------
+# Schedulers and progress
+# ---------------------------------------------------------------------------------------
+
+
+class _BlockProgress(ProgressBar):
+    """dask's ProgressBar over a run of ``n`` block computations: one bar, not ``n``."""
+
+    def __init__(self, n_blocks: int, label: str, out=None):
+        super().__init__(out=out or sys.stderr, width=30)
+        self.n_blocks, self.label, self.done = max(n_blocks, 1), label, 0
+        self.t0 = None
+
+    def _start(self, dsk):
+        super()._start(dsk)
+        if self.t0 is None:
+            self.t0 = self._start_time
+        self._start_time = self.t0  # elapsed time of the whole run
+
+    def _draw_bar(self, frac, elapsed):
+        from dask.utils import format_time
+
+        total = min(1.0, (self.done + frac) / self.n_blocks)
+        bar = "#" * int(self._width * total)
+        msg = (f"\r[{bar:<{self._width}}] | {int(100 * total):3d}% | {self.label}: block "
+               f"{min(self.done + 1, self.n_blocks)}/{self.n_blocks} | {format_time(elapsed)}")
+        with contextlib.suppress(ValueError):
+            self._file.write(msg)
+            self._file.flush()
+
+    def _finish(self, dsk, state, errored):
+        self._running = False
+        self._timer.join()
+        from timeit import default_timer
+
+        if not errored:
+            self.done += 1
+        self._draw_bar(0.0, default_timer() - self.t0)
+        if errored or self.done >= self.n_blocks:
+            self._file.write("\n")
+            self._file.flush()
+
+
+def _is_address(scheduler) -> bool:
+    return isinstance(scheduler, str) and ("://" in scheduler or ":" in scheduler)
+
+
+@contextlib.contextmanager
+def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
+    """Run the enclosed computations on ``scheduler``; yields the distributed Client or None.
+
+    ``None``/``"threads"``, ``"processes"``, ``"synchronous"``: dask's local schedulers,
+    with a progress bar. A scheduler address or a ``distributed.Client``: that cluster
+    (a Client made here is closed on exit; the cluster is left running); its dashboard
+    link is printed, and one line per written block.
+    """
+    local = {None: "threads", "threads": "threads", "threading": "threads",
+             "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
+    if scheduler in local:
+        bar = _BlockProgress(n_blocks, label) if progress else contextlib.nullcontext()
+        with dask.config.set(scheduler=local[scheduler]), bar:
+            yield None
+        return
+    try:
+        import distributed
+    except ImportError as err:  # pragma: no cover - distributed is a test dependency
+        raise ImportError("a scheduler address needs dask.distributed: pip install distributed") from err
+    if isinstance(scheduler, distributed.Client):
+        client, own = scheduler, False
+    elif _is_address(scheduler):
+        client, own = distributed.Client(scheduler, set_as_default=False), True
+    else:
+        raise ValueError(
+            f"scheduler must be 'threads', 'processes', 'synchronous', a scheduler address "
+            f"(tcp://host:port) or a distributed.Client, not {scheduler!r}"
+        )
+    try:
+        if progress:
+            n_workers = len(client.scheduler_info().get("workers", {}))
+            print(f"{label}: dask.distributed scheduler {client.scheduler.address} ({n_workers} workers); "
+                  f"dashboard: {client.dashboard_link}", file=sys.stderr, flush=True)
+        with dask.config.set(scheduler=client):
+            yield client
+    finally:
+        if own:
+            client.close()
+
+
+def _release_memory() -> None:
+    """Give the heap freed by a block back to the OS (glibc keeps it per thread arena
+    otherwise, and the resident size creeps up block after block)."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            import ctypes
+
+            ctypes.CDLL("libc.so.6").malloc_trim(0)
+
+
+def _computed_blocks(lazy: xr.Dataset, length: int, client, bar=None):
+    """Time blocks of ``lazy``, computed one after another (a whole number of dask time
+    chunks each, so no chunk is computed twice). On a cluster the next block is computed
+    while this process writes the current one; a failure cancels it and propagates."""
+    n = lazy.sizes.get("time", 0)
+    starts = list(range(0, n, length))
+
+    def piece(start):
+        return lazy.isel(time=slice(start, min(n, start + length)))
+
+    if client is None:
+        for start in starts:
+            block = piece(start).compute()
+            _release_memory()
+            yield block
+        return
+    pending = client.compute(piece(starts[0])) if starts else None
+    try:
+        for k in range(len(starts)):
+            current = pending
+            pending = client.compute(piece(starts[k + 1])) if k + 1 < len(starts) else None
+            block = current.result()
+            del current
+            if bar is not None:
+                bar(k + 1, len(starts))
+            yield block
+            del block
+            _release_memory()
+    finally:
+        if pending is not None:
+            pending.cancel()
+
+
+#: HDF5 chunk cache per variable while a pipeline runs (netCDF-C's default: 64 MiB).
+CHUNK_CACHE = 4 << 20
+
+
+def _set_chunk_cache(size: int) -> None:
+    import netCDF4
+
+    netCDF4.set_chunk_cache(size, 1009, netCDF4.get_chunk_cache()[2])
+
+
+@contextlib.contextmanager
+def _small_chunk_cache(size: int = CHUNK_CACHE):
+    """A small HDF5 chunk cache for files opened meanwhile in this process.
+
+    The writer writes whole chunks, each once, and the dask tasks read whole chunks: a
+    cache buys little, while netCDF-C's default (64 MiB *per variable*, for every
+    variable of the input and of the output) measured 0.7 GB of resident memory on an
+    archive of 10^5 contacts per snapshot. It applies to files opened meanwhile.
+    """
+    import netCDF4
+
+    old = netCDF4.get_chunk_cache()
+    netCDF4.set_chunk_cache(size, 1009, old[2])
+    try:
+        yield
+    finally:
+        netCDF4.set_chunk_cache(*old)
+
+
+def _write(lazy: xr.Dataset, out, length: int, client, progress: bool, label: str, **kwargs) -> Path:
+    """Stream ``lazy`` to the archive ``out`` in time blocks of ``length`` snapshots."""
+    start = _time.perf_counter()
+
+    def bar(k, n):
+        print(f"{label}: block {k}/{n} computed ({_time.perf_counter() - start:.1f} s)",
+              file=sys.stderr, flush=True)
+
+    if client is not None:
+        client.run(_set_chunk_cache, CHUNK_CACHE)  # the workers read the input
+    blocks = _computed_blocks(lazy, length, client, bar if progress and client is not None else None)
+    with _small_chunk_cache():
+        return to_archive(blocks, out, chunks={"time": length, **kwargs.pop("chunks", {})}, **kwargs)
+
+
+def _parallelism(client) -> int:
+    if client is not None:
+        return max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values()))
+    return max(1, dask.config.get("num_workers", None) or os.cpu_count() or 1)
+
+
+# ---------------------------------------------------------------------------------------
+# Decomposition
+# ---------------------------------------------------------------------------------------
+
+
+def _resolve(motions) -> tuple[str, ...]:
+    if motions is None:
+        return ALL_MOTIONS
+    if isinstance(motions, str):
+        motions = [m.strip() for m in motions.split(",") if m.strip()]
+    motions = tuple(dict.fromkeys(motions))
+    unknown = [m for m in motions if m not in MOTIONS]
+    if unknown:
+        raise ValueError(f"unknown motions {unknown}; choose from {list(ALL_MOTIONS)}")
+    return motions
+
+
+def _inputs_of(ds: xr.Dataset, motions: Sequence[str]) -> list[str]:
+    """The (time, contact) variables the decomposition of ``motions`` reads."""
+    names = {n for m in motions for n in NEEDS[m]}
+    if "rolling_3" in motions:
+        names |= {"radius_p", "radius_q", "overlap"} if "radius_p" in ds else {"curvature_p", "curvature_q"}
+    names |= {"active"}
+    return [n for n in ds.data_vars if n in names]
+
+
+def _decomposed(ds: xr.Dataset, motions: Sequence[str], **decompose_kwargs) -> xr.Dataset:
+    """``ds`` with ``motions`` added: those already in it (a decomposed archive) kept."""
+    from .decompose import decompose
+
+    planar = ds.sizes.get("i", 3) == 2
+    missing = [m for m in motions if m not in ds and not (planar and m == "twisting")]
+    if not missing:
+        return ds
+    return decompose(ds, missing, **decompose_kwargs)
+
+
+def _contact_coords(ds: xr.Dataset) -> list[str]:
+    return [c for c in ds.coords if set(ds[c].dims) <= {"time", "contact", "i", "j"}]
+
+
+def decompose_archive(
+    archive: str | os.PathLike,
+    out: str | os.PathLike,
+    motions: Iterable[str] | str | None = None,
+    *,
+    keep: Iterable[str] = DEFAULT_KEEP,
+    memory_budget: str | int = DEFAULT_BUDGET,
+    chunks: Mapping[str, int] | None = None,
+    scheduler=None,
+    progress: bool = True,
+    complevel: int = 4,
+    **decompose_kwargs,
+) -> Path:
+    """Decompose every contact of an archived history into a new archive, streaming.
+
+    Parameters
+    ----------
+    archive : path
+        A fabric archive (:func:`fabric.io.to_archive`) with the inputs of
+        :func:`fabric.decompose`.
+    out : path
+        The new archive of the motions; replaced atomically when complete (a failed run
+        leaves it as it was).
+    motions : list of str or str, optional
+        Motions to compute (default all; a comma-separated string is accepted).
+    keep : iterable of str
+        Input variables copied beside the motions where present (default ``active``,
+        ``normal``, the radii and ``force_normal``: what the analyses need).
+    memory_budget : str or int
+        Memory of one task (:func:`choose_chunks`).
+    chunks : mapping, optional
+        Override the dask ``contact`` length (``time`` is always the file's time chunk:
+        the block ``to_archive`` writes at once, so no chunk is computed twice).
+    scheduler : str or distributed.Client, optional
+        ``"threads"`` (default), ``"processes"``, ``"synchronous"``, a dask.distributed
+        scheduler address (``tcp://host:port``) or a ``distributed.Client``.
+    progress : bool
+        A progress bar (local schedulers) or the dashboard link and a line per block.
+    complevel : int
+        zlib level of the output (0-9).
+    **decompose_kwargs
+        Passed to :func:`fabric.decompose` (``normalize``, ``engine``, ``dtype``, ...).
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``.
+
+    Notes
+    -----
+    Memory: one task per thread at about ``memory_budget``, plus in this process one
+    output time block (all contacts x the output variables) and the copy ``to_archive``
+    writes from. The block is the file's time chunk, halved until it fits
+    ``memory_budget`` (snapshots of ~10^5 contacts: 8 instead of 16); it is also the
+    output's time chunk and the dask time chunk. It does not grow with the number of
+    snapshots.
+    """
+    motions = _resolve(motions)
+    with _small_chunk_cache():
+        return _decompose_archive(archive, out, motions, keep, memory_budget, chunks, scheduler, progress,
+                                  complevel, decompose_kwargs)
+
+
+def _decompose_archive(archive, out, motions, keep, memory_budget, chunks, scheduler, progress, complevel,
+                       decompose_kwargs) -> Path:
+    sizes, file_chunks, _ = _layout(archive)
+    header = open_archive(archive)  # lazy: to know the variables and their sizes
+    try:
+        reads = _inputs_of(header, motions)
+        keep = [k for k in keep if k in header.data_vars and k not in motions]
+        extra = sum(_MOTION_BYTES[m] for m in motions)
+        t = min(file_chunks["time"], max(sizes.get("time", 1), 1))
+        # The writer holds one output time block of every contact (and a copy of it while
+        # it is written): halve the block (a divisor of the file's time chunk, so the
+        # HDF5 chunks still align) until it fits the budget too.
+        out_cell = extra + sum(_layout_cells(header, keep).values())
+        while t > 1 and t % 2 == 0 and t * sizes.get("contact", 0) * out_cell > _as_bytes(memory_budget):
+            t //= 2
+        chosen = choose_chunks(archive, memory_budget, variables=sorted(set(reads) | set(keep)),
+                               extra_bytes_per_cell=extra, time=t, contact=(chunks or {}).get("contact"))
+    finally:
+        header.close()
+    ds = open_archive(archive, chunks=chosen)
+    try:
+        result = _decomposed(ds, motions, **decompose_kwargs)
+        wanted = [*keep, *(m for m in motions if m in result)]
+        result = result[wanted]
+        result = result.drop_vars([c for c in result.coords if c not in _contact_coords(result)])
+        result.attrs = {**ds.attrs, "fabric_pipeline": f"decompose_archive of {Path(archive).name}: "
+                        f"{', '.join(m for m in motions if m in result)}"}
+        n_blocks = math.ceil(sizes.get("time", 0) / t) if t else 0
+        with _scheduler(scheduler, progress, n_blocks, "fabric decompose") as client:
+            _write(result, out, t, client, progress, "fabric decompose",
+                   chunks={"contact": file_chunks["contact"]}, complevel=complevel)
+    finally:
+        ds.close()
+    return Path(out)
+
+
+# ---------------------------------------------------------------------------------------
+# Summary
+# ---------------------------------------------------------------------------------------
+
+
+def _magnitude(v: xr.DataArray, name: str) -> xr.DataArray:
+    if "i" not in v.dims:
+        return abs(v)
+    if name == "rolling_2":  # three scalars, not a vector: the finite ones (as rolling_sliding)
+        return np.sqrt((v * v).sum("i", skipna=True))
+    return np.sqrt((v * v).sum("i", skipna=False))
+
+
+def summary_dataset(
+    ds: xr.Dataset,
+    motions: Iterable[str] | str | None = None,
+    *,
+    rolling: str = "rolling_3",
+    fabric: bool = True,
+    histograms: bool = False,
+    bins: Sequence[float] | None = None,
+    **classify_kwargs,
+) -> xr.Dataset:
+    """The per-snapshot summary of a contact history, lazily on dask input.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Contacts (decomposed or not: motions already present are used, the others are
+        computed with :func:`fabric.decompose`).
+    motions : list of str or str, optional
+        Motions whose mean magnitude over the active contacts is reported (default
+        ``sliding`` and ``rolling``); ``sliding`` and ``rolling`` are always computed.
+    rolling : {"rolling_3", "rolling_1", "rolling_2"}
+        Rolling measure compared with sliding (:func:`fabric.analyses.rolling_sliding.classify`).
+    fabric : bool
+        Add the contact-normal fabric tensor ``<n n>`` (needs ``normal``).
+    histograms : bool
+        Add the distribution of ``|rolling| / |sliding|`` (``ratio_fraction``).
+    bins : sequence of float, optional
+        Its bin edges (default ``logspace(-3, 3, 25)``).
+    **classify_kwargs
+        ``threshold``, ``relative_to``, ``ratio``, ... (:func:`~fabric.analyses.rolling_sliding.classify`).
+
+    Returns
+    -------
+    xarray.Dataset
+        Over ``time``: ``fraction (time, motion)`` of rolling, sliding and quiescent
+        contacts with ``n_classified``; ``fabric_normal (time, i, j)`` with
+        ``n_contacts``; ``mean_<motion>`` for each motion; ``ratio_fraction (time,
+        ratio)`` with ``histograms``. Reductions over ``contact`` are sums of per-block
+        partial results, so no task needs a whole snapshot, except the median sliding rate
+        of the default threshold, which gathers one float per contact of a time chunk.
+    """
+    from .analyses import rolling_sliding, tensors
+
+    shown = _resolve(motions) if motions is not None else ("sliding", rolling)
+    needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
+    dec = _decomposed(ds, needed)
+    active = dec["active"].astype(bool) if "active" in dec else rolling_sliding._active(dec)
+    res = xr.Dataset()
+    frac = rolling_sliding.fractions(dec, rolling=rolling, **classify_kwargs)
+    res["fraction"] = frac.reset_coords("count", drop=True)
+    res["n_classified"] = frac["count"].reset_coords(drop=True).assign_attrs(
+        units="1", long_name="number of classified contacts")
+    if fabric and "normal" in dec:
+        F = tensors.fabric_tensor(dec, "normal")
+        res["fabric_normal"] = F.reset_coords("n_contacts", drop=True)
+        res["n_contacts"] = F["n_contacts"].reset_coords(drop=True)
+    count = active.sum("contact")
+    for m in shown:
+        if m not in dec:
+            continue  # twisting in 2D
+        mag = _magnitude(dec[m], m).where(active)
+        mean = mag.sum("contact") / count.where(count > 0)
+        units = dec[m].attrs.get("units", "")
+        res[f"mean_{m}"] = mean.assign_attrs(units=units, long_name=f"mean |{m}| over the active contacts",
+                                             reference=dec[m].attrs.get("reference", ""))
+    if histograms:
+        dist = rolling_sliding.ratio_distribution(dec, rolling, bins=bins, **classify_kwargs)
+        res["ratio_fraction"] = dist
+    res = res.drop_vars([c for c in res.coords if "contact" in res[c].dims])
+    res.attrs = {
+        "title": "granular-fabric summary of a contact history",
+        "rolling": rolling,
+        "motions": ", ".join(shown),
+        **{k: str(v) for k, v in classify_kwargs.items()},
+        **{k: v for k, v in ds.attrs.items() if k in ("source", "engine", "engine_version")},
+    }
+    return res
+
+
+def summarize(
+    archive: str | os.PathLike,
+    out: str | os.PathLike,
+    motions: Iterable[str] | str | None = None,
+    *,
+    rolling: str = "rolling_3",
+    fabric: bool = True,
+    histograms: bool = False,
+    bins: Sequence[float] | None = None,
+    memory_budget: str | int = DEFAULT_BUDGET,
+    chunks: Mapping[str, int] | None = None,
+    scheduler=None,
+    progress: bool = True,
+    **classify_kwargs,
+) -> Path:
+    """Summarize an archived history over time into a netCDF file, streaming.
+
+    Opens ``archive`` lazily, decomposes what is not decomposed yet, classifies every
+    contact (rolling, sliding, quiescent), reduces over the contacts per snapshot and
+    writes the result time block by time block (:func:`summary_dataset` for what is in
+    it).
+
+    Parameters
+    ----------
+    archive : path
+        A fabric archive: contacts with the inputs of :func:`fabric.decompose`, or the
+        output of :func:`decompose_archive`.
+    out : path
+        The summary (a fabric archive over ``time``: ``fabric.open_archive`` reads it);
+        replaced atomically when complete.
+    motions, rolling, fabric, histograms, bins, **classify_kwargs
+        See :func:`summary_dataset`.
+    memory_budget : str or int
+        Memory of one task (:func:`choose_chunks`).
+    chunks : mapping, optional
+        Override the dask chunk lengths (``time``, ``contact``).
+    scheduler : str or distributed.Client, optional
+        As in :func:`decompose_archive`.
+    progress : bool
+        As in :func:`decompose_archive`.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``.
+
+    Notes
+    -----
+    The output is written in blocks of a few dask time chunks (as many as there are
+    threads), so the summary of a history too long for memory is never held whole.
+    """
+    with _small_chunk_cache():
+        return _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks,
+                          scheduler, progress, classify_kwargs)
+
+
+def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks, scheduler,
+               progress, classify_kwargs) -> Path:
+    sizes, file_chunks, _ = _layout(archive)
+    header = open_archive(archive)
+    try:
+        shown = _resolve(motions) if motions is not None else ("sliding", rolling)
+        needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
+        present = [m for m in needed if m in header]
+        reads = sorted(set(_inputs_of(header, [m for m in needed if m not in present])) | set(present)
+                       | ({"normal", "active"} & set(header.data_vars))
+                       | ({"radius_p", "radius_q"} & set(header.data_vars) if rolling == "rolling_1" else set()))
+        extra = sum(_MOTION_BYTES[m] for m in needed if m not in present)
+        chosen = choose_chunks(archive, memory_budget, variables=reads, extra_bytes_per_cell=extra,
+                               **dict(chunks or {}))
+    finally:
+        header.close()
+    ds = open_archive(archive, chunks=chosen)
+    try:
+        keep_vars = [v for v in ds.data_vars if "contact" in ds[v].dims and v in reads]
+        res = summary_dataset(ds[keep_vars], motions, rolling=rolling, fabric=fabric, histograms=histograms,
+                              bins=bins, **classify_kwargs)
+        res.attrs["fabric_pipeline"] = f"summarize of {Path(archive).name}"
+        n_t = sizes.get("time", 0)
+        with _scheduler(scheduler, False, 1, "") as probe:
+            k = _parallelism(probe)
+        # a whole number of dask time chunks per written block: no chunk computed twice
+        block = chosen["time"] * max(1, min(k, math.ceil(n_t / chosen["time"]) if n_t else 1))
+        n_blocks = math.ceil(n_t / block) if n_t else 0
+        with _scheduler(scheduler, progress, n_blocks, "fabric summarize") as client:
+            _write(res, out, block, client, progress, "fabric summarize")
+    finally:
+        ds.close()
+    return Path(out)
+
+
+# ---------------------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------------------
+
+
+def _motion_list(values: list[str] | None) -> list[str] | None:
+    if not values:
+        return None
+    return [m.strip() for v in values for m in v.split(",") if m.strip()]
+
+
+def _chunk_arg(text: str) -> dict[str, int]:
+    out = {}
+    for item in text.split(","):
+        key, _, value = item.partition("=")
+        if key.strip() not in ("time", "contact") or not value.strip().isdigit():
+            raise argparse.ArgumentTypeError(f"expected time=N,contact=N, got {text!r}")
+        out[key.strip()] = int(value)
+    return out
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("archive", metavar="ARCHIVE", help="a fabric archive (fabric convert, fabric.io.to_archive)")
+    p.add_argument("-o", "--out", required=True, metavar="OUT.nc", help="output file (replaced atomically when complete)")
+    p.add_argument("--motions", nargs="+", metavar="MOTION",
+                   help=f"motions (space- or comma-separated) out of {', '.join(ALL_MOTIONS)}")
+    p.add_argument("--scheduler", default="threads", metavar="ADDRESS|threads|processes",
+                   help="dask scheduler: threads (default), processes, synchronous, or a dask.distributed "
+                        "scheduler address such as tcp://10.0.0.5:8786")
+    p.add_argument("--memory-budget", default=DEFAULT_BUDGET, metavar="BYTES",
+                   help=f"memory of one dask task, e.g. 256MiB, 2GB (default {DEFAULT_BUDGET})")
+    p.add_argument("--chunks", type=_chunk_arg, metavar="time=N,contact=N", help="override the dask chunks")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress output")
+
+
+def _run(func, args, **kwargs) -> int:
+    start = _time.perf_counter()
+    try:
+        path = func(args.archive, args.out, _motion_list(args.motions), memory_budget=args.memory_budget,
+                    chunks=args.chunks, scheduler=args.scheduler, progress=args.progress, **kwargs)
+    except (OSError, ValueError, KeyError) as err:
+        print(f"fabric {args.command}: error: {err}", file=sys.stderr)
+        return 1
+    except Exception as err:  # a lost worker, a failed task: the output is left as it was
+        print(f"fabric {args.command}: failed ({type(err).__name__}: {err}); {args.out} was not written",
+              file=sys.stderr)
+        return 1
+    if args.progress:
+        print(f"fabric {args.command}: wrote {path} in {_time.perf_counter() - start:.1f} s", file=sys.stderr)
+    return 0
+
+
+def _run_decompose(args) -> int:
+    return _run(decompose_archive, args, complevel=args.complevel,
+                **({"normalize": True} if args.normalize else {}))
+
+
+def _run_summarize(args) -> int:
+    kwargs = {"rolling": args.rolling, "histograms": args.histograms, "threshold": args.threshold}
+    if args.relative_to is not None:
+        kwargs["relative_to"] = None if args.relative_to == "none" else args.relative_to
+    if args.increments:
+        kwargs["increments"] = True
+    return _run(summarize, args, **kwargs)
+
+
+def register(subparsers) -> None:
+    """Add ``fabric decompose`` and ``fabric summarize`` to the ``fabric`` command."""
+    p = subparsers.add_parser(
+        "decompose", help="decompose an archive's contact motions into a new archive (out of core)",
+        description="Decompose every contact of an archived history (Kuhn & Bagi 2005) into a new "
+                    "archive, chunk by chunk in bounded memory, locally or on a dask.distributed cluster.",
+    )
+    _common(p)
+    p.add_argument("--complevel", type=int, default=4, help="zlib level of the output, 0-9 (default 4)")
+    p.add_argument("--normalize", action="store_true", help="renormalize the contact normals")
+    p.set_defaults(func=_run_decompose)
+    s = subparsers.add_parser(
+        "summarize", help="fractions, fabric tensor and motion magnitudes over time (out of core)",
+        description="Classify every contact (rolling, sliding, quiescent) and reduce over the contacts "
+                    "per snapshot: fractions, the contact-normal fabric tensor, mean motion magnitudes "
+                    "and optionally the rolling/sliding ratio histogram, streamed to a netCDF file.",
+    )
+    _common(s)
+    s.add_argument("--rolling", default="rolling_3", choices=("rolling_1", "rolling_2", "rolling_3"),
+                   help="rolling measure compared with sliding (default rolling_3)")
+    s.add_argument("--threshold", type=float, default=0.1, help="quiescence threshold (default 0.1)")
+    s.add_argument("--relative-to", choices=("median_sliding", "median_motion", "strain_rate", "none"),
+                   help="what the threshold is relative to (default median_sliding; none: absolute, m s-1)")
+    s.add_argument("--increments", action="store_true", help="classify increments between snapshots")
+    s.add_argument("--histograms", action="store_true", help="add the |rolling|/|sliding| distribution")
+    s.set_defaults(func=_run_summarize)

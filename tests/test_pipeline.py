@@ -1,0 +1,335 @@
+"""Out-of-core pipelines (fabric.pipeline): same results as in memory, lazy, bounded memory,
+on the threaded scheduler and on a dask.distributed cluster, and crash safety when a
+worker (or the client) is killed mid-run. Real netCDF files, real schedulers."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import dask
+import numpy as np
+import pytest
+import xarray as xr
+
+import fabric
+from fabric import pipeline
+from fabric.analyses import rolling_sliding, tensors
+from fabric.data import load_sample
+from fabric.io import open_archive, to_archive
+from fabric.synthetic import random_contacts
+
+distributed = pytest.importorskip("distributed")
+
+FABRIC = [sys.executable, "-m", "fabric.cli"]
+
+
+def _forbid_compute(*args, **kwargs):
+    raise AssertionError("something was computed")
+
+
+def _history(n_time: int, n_contact: int, block: int = 16, seed: int = 0):
+    """A synthetic history (random touching spheres) in 16-snapshot blocks, ~10 % inactive."""
+    for start in range(0, n_time, block):
+        n = min(block, n_time - start)
+        ds = random_contacts(n, n_contact, seed=seed + start, overlap_fraction=0.01)
+        ds = ds.assign_coords(time=("time", 1e-3 * np.arange(start, start + n), {"units": "s"}))
+        rng = np.random.default_rng(seed + start)
+        active = rng.random((n, n_contact)) > 0.1
+        for name, var in ds.data_vars.items():
+            if var.dims[:2] == ("time", "contact") and var.dtype.kind == "f":
+                mask = active if var.ndim == 2 else active[..., None]
+                ds[name] = var.where(mask)
+        ds["active"] = (("time", "contact"), active)
+        yield ds
+
+
+@pytest.fixture(scope="module")
+def sample():
+    return load_sample()
+
+
+@pytest.fixture(scope="module")
+def sample_archive(tmp_path_factory, sample):
+    return to_archive(sample, tmp_path_factory.mktemp("sample") / "history.nc")
+
+
+@pytest.fixture(scope="module")
+def big_archive(tmp_path_factory):
+    """64 snapshots x 4096 contacts (~50 MB raw): many tasks, a run of a few seconds."""
+    return to_archive(_history(64, 4096), tmp_path_factory.mktemp("big") / "big.nc")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=":0",
+                                  processes=True) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def big_reference(big_archive, tmp_path_factory):
+    """All motions of ``big_archive``, decomposed on the threaded scheduler."""
+    return pipeline.decompose_archive(big_archive, tmp_path_factory.mktemp("ref") / "reference.nc",
+                                      memory_budget="16MiB", progress=False)
+
+
+def _equal(a: xr.Dataset, b: xr.Dataset, names=None) -> None:
+    for name in names or a.data_vars:
+        np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+
+
+# ------------------------------------------------------------------------ chunk choice
+def test_choose_chunks_multiples_of_the_file_and_within_budget(big_archive):
+    lazy = open_archive(big_archive)
+    cells = {n: v.dtype.itemsize * int(np.prod(v.shape[2:])) for n, v in lazy.data_vars.items()
+             if v.dims[:2] == ("time", "contact")}
+    file_t, file_c = 16, 256
+    with dask.config.set(scheduler=_forbid_compute):  # metadata only: nothing is read
+        for budget in ("4MiB", "16MiB", "64MiB", 1 << 30):
+            for source in (big_archive, lazy):
+                ch = pipeline.choose_chunks(source, budget)
+                assert ch["time"] % file_t == 0 and ch["contact"] % file_c == 0, ch
+                assert ch["contact"] <= 4096 // 2  # never one chunk over all contacts
+                used = pipeline.OVERHEAD * ch["time"] * ch["contact"] * sum(cells.values())
+                assert used <= dask.utils.parse_bytes(budget) if isinstance(budget, str) else budget
+        big = pipeline.choose_chunks(big_archive, "1GiB")
+        assert big == {"time": 64, "contact": 2048}  # contact capped at half; time grown to the whole
+        only = pipeline.choose_chunks(big_archive, "4MiB", variables=["normal", "active"])
+        assert only["contact"] * only["time"] > pipeline.choose_chunks(big_archive, "4MiB")["contact"] * 16
+        assert pipeline.choose_chunks(big_archive, "4MiB", time=8, contact=100) == {"time": 8, "contact": 100}
+    with pytest.raises(ValueError, match="below one file chunk"):
+        pipeline.choose_chunks(big_archive, "1MiB")
+
+
+def test_task_memory_within_budget(big_archive):
+    """The decomposition task of one chosen chunk, measured: its allocations stay within the
+    budget (so OVERHEAD is not optimistic)."""
+    import tracemalloc
+
+    budget = 16 << 20
+    motions = list(fabric.ALL_MOTIONS)
+    ch = pipeline.choose_chunks(big_archive, budget, variables=pipeline._inputs_of(open_archive(big_archive), motions),
+                                extra_bytes_per_cell=sum(pipeline._MOTION_BYTES.values()), time=16)
+    ds = open_archive(big_archive, chunks=ch)
+    dec = fabric.decompose(ds, motions)[motions].isel(time=slice(0, ch["time"]), contact=slice(0, ch["contact"]))
+    dec.load(scheduler="synchronous")  # compile outside the measurement
+    tracemalloc.start()
+    dec = fabric.decompose(ds, motions)[motions].isel(time=slice(0, ch["time"]), contact=slice(0, ch["contact"]))
+    dec.load(scheduler="synchronous")
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak <= budget, (peak, budget, ch)
+
+
+# ------------------------------------------------------------------------ results
+def test_summarize_equals_the_eager_computation(sample, sample_archive, tmp_path):
+    out = pipeline.summarize(sample_archive, tmp_path / "summary.nc", motions=list(fabric.ALL_MOTIONS),
+                             histograms=True, chunks={"time": 16, "contact": 256}, progress=False)
+    got = open_archive(out).load()
+    dec = fabric.decompose(sample)  # in memory
+    frac = rolling_sliding.fractions(dec, rolling="rolling_3")
+    np.testing.assert_array_equal(got["fraction"].values, frac.values)
+    np.testing.assert_array_equal(got["n_classified"].values, frac["count"].values)
+    F = tensors.fabric_tensor(dec, "normal")
+    np.testing.assert_allclose(got["fabric_normal"].values, F.values, rtol=1e-13, atol=1e-15)
+    np.testing.assert_array_equal(got["n_contacts"].values, F["n_contacts"].values)
+    dist = rolling_sliding.ratio_distribution(dec, "rolling_3")
+    np.testing.assert_allclose(got["ratio_fraction"].values, dist.values, rtol=1e-13)
+    active = dec["active"]
+    for m in fabric.ALL_MOTIONS:
+        v = dec[m]
+        mag = np.sqrt((v**2).sum("i", skipna=m == "rolling_2")) if "i" in v.dims else abs(v)
+        mean = mag.where(active).sum("contact") / active.sum("contact")
+        np.testing.assert_allclose(got[f"mean_{m}"].values, mean.values, rtol=1e-13, err_msg=m)
+    np.testing.assert_array_equal(got["time"].values, sample["time"].values)
+    np.testing.assert_array_equal(got["step"].values, sample["step"].values)
+    assert got.attrs["rolling"] == "rolling_3" and got["fraction"].attrs["units"] == "1"
+
+
+def test_decompose_archive_equals_eager_and_summarize_reads_it(sample, sample_archive, tmp_path):
+    motions = ["sliding", "rolling_3", "twisting"]
+    out = pipeline.decompose_archive(sample_archive, tmp_path / "motions.nc", motions, memory_budget="4MiB",
+                                     progress=False)
+    got = open_archive(out)
+    eager = fabric.decompose(sample, motions)
+    _equal(got.load(), eager, motions + ["active", "normal", "radius_p", "radius_q", "force_normal"])
+    assert set(got.data_vars) == set(motions) | {"active", "normal", "radius_p", "radius_q", "force_normal"}
+    assert got["sliding"].encoding["chunksizes"] == (16, 256, 3)  # the input's chunking
+    # summarize on the decomposed archive uses its motions as they are: the same summary
+    a = open_archive(pipeline.summarize(out, tmp_path / "a.nc", progress=False)).load()
+    b = open_archive(pipeline.summarize(sample_archive, tmp_path / "b.nc", progress=False)).load()
+    _equal(a, b)
+
+
+def test_lazy_until_written(sample_archive):
+    ds = open_archive(sample_archive, chunks=pipeline.choose_chunks(sample_archive))
+    with dask.config.set(scheduler=_forbid_compute):
+        res = pipeline.summary_dataset(ds, list(fabric.ALL_MOTIONS), histograms=True)
+    assert all(isinstance(v.data, dask.array.Array) for v in res.data_vars.values())
+    assert res["fraction"].dims == ("time", "motion") and res["fabric_normal"].dims == ("time", "i", "j")
+
+
+def test_failure_leaves_the_previous_file(sample_archive, tmp_path):
+    out = tmp_path / "out.nc"
+    out.write_bytes(b"previous")
+    with pytest.raises(ValueError, match="unknown motions"):
+        pipeline.decompose_archive(sample_archive, out, ["spinning"], progress=False)
+    with pytest.raises(fabric.ContractError):  # fails inside a task, mid-run
+        ds = load_sample()
+        ds["normal"] = ds["normal"] * 1.5
+        bad = to_archive(ds, tmp_path / "bad.nc")
+        pipeline.decompose_archive(bad, out, progress=False)
+    assert out.read_bytes() == b"previous"
+    assert not list(tmp_path.glob(".out.nc.fabric-tmp-*"))
+
+
+# ------------------------------------------------------------------------ bounded memory
+def test_peak_memory_depends_on_the_chunks_not_the_history(tmp_path):
+    """192 snapshots x 2048 contacts (~80 MB in, ~90 MB out, 10x the budget): decompose
+    all motions and summarize with an 8 MiB budget; the peak RSS of the process
+    (ru_maxrss) grows by little over that of the same run on a history half as long
+    (measured: 416 MiB after 96 snapshots, 432 after 192, 444 after 384: allocator
+    creep, not the history; 8 MiB tasks, a 7 MiB writer block).
+
+    The process is started through ``sh`` (which forks it): Linux keeps ``ru_maxrss``
+    across exec, so a child exec'd straight from pytest would start with pytest's."""
+    big = to_archive(_history(192, 2048, seed=7), tmp_path / "long.nc")
+    small = to_archive(_history(96, 2048, seed=3), tmp_path / "short.nc")
+    script = textwrap.dedent(f"""
+        import json, resource
+        from fabric import pipeline
+        def peak(): return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+        for a in ({str(small)!r}, {str(big)!r}):
+            if a == {str(big)!r}:
+                base = peak()
+            pipeline.decompose_archive(a, a + ".motions.nc", memory_budget="8MiB", progress=False)
+            pipeline.summarize(a + ".motions.nc", a + ".summary.nc", motions=None, memory_budget="8MiB",
+                               histograms=True, progress=False)
+        print(json.dumps({{"base": base, "peak": peak()}}))
+    """)
+    proc = subprocess.run(["/bin/sh", "-c", '"$0" -c "$1"; exit $?', sys.executable, script],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    rss = json.loads(proc.stdout.strip().splitlines()[-1])
+    growth = rss["peak"] - rss["base"]
+    data = big.stat().st_size + Path(str(big) + ".motions.nc").stat().st_size
+    print(f"peak RSS {rss['peak'] / 2**20:.0f} MiB, growth {growth / 2**20:.0f} MiB; archives {data / 2**20:.0f} MiB")
+    assert growth < 40 << 20, growth
+    out = open_archive(str(big) + ".motions.nc")
+    assert out.sizes == {"time": 192, "contact": 2048, "i": 3}
+
+
+# ------------------------------------------------------------------------ distributed
+def test_cluster_gives_the_same_results_as_threads(big_archive, big_reference, cluster, tmp_path):
+    address = cluster.scheduler_address
+    assert address.startswith("tcp://127.0.0.1:")
+    shutil.copyfile(big_reference, tmp_path / "t.motions.nc")
+    pipeline.decompose_archive(big_archive, tmp_path / "c.motions.nc", memory_budget="32MiB", scheduler=address)
+    for where in ("threads", address):
+        tag = "t" if where == "threads" else "c"
+        pipeline.summarize(tmp_path / f"{tag}.motions.nc", tmp_path / f"{tag}.summary.nc", histograms=True,
+                           motions=list(fabric.ALL_MOTIONS), scheduler=where, progress=False)
+    _equal(open_archive(tmp_path / "t.motions.nc").load(), open_archive(tmp_path / "c.motions.nc").load())
+    _equal(open_archive(tmp_path / "t.summary.nc").load(), open_archive(tmp_path / "c.summary.nc").load())
+
+
+def _kill_a_worker_mid_run(cluster, proc, client):
+    """SIGKILL one worker process while it has tasks; True if it was killed mid-run."""
+    pids = client.run(os.getpid)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and proc.poll() is None:
+        busy = [w for w, tasks in client.processing().items() if tasks and w in pids]
+        if busy:
+            os.kill(pids[busy[0]], signal.SIGKILL)
+            return True
+        time.sleep(0.01)
+    return False
+
+
+@pytest.mark.parametrize("allowed_failures", [3, 0], ids=["retried", "fails-cleanly"])
+def test_killed_worker_never_leaves_a_partial_file(big_archive, big_reference, tmp_path, allowed_failures):
+    reference = big_reference
+    previous = to_archive(load_sample(), tmp_path / "previous.nc")
+    out = tmp_path / "out.nc"
+    shutil.copyfile(previous, out)
+    with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures}):
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=":0",
+                                      processes=True) as cluster, distributed.Client(cluster) as client:
+            proc = subprocess.Popen(FABRIC + ["decompose", str(big_archive), "-o", str(out), "--memory-budget",
+                                              "16MiB", "--scheduler", cluster.scheduler_address],
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            killed = _kill_a_worker_mid_run(cluster, proc, client)
+            _, err = proc.communicate(timeout=120)
+    assert killed, "the run ended before a worker could be killed"
+    if proc.returncode == 0:  # dask recomputed what the lost worker held
+        _equal(open_archive(out).load(), open_archive(reference).load())
+    else:
+        assert "was not written" in err, err
+        assert out.read_bytes() == previous.read_bytes()
+    assert not list(tmp_path.glob(".out.nc.fabric-tmp-*"))
+    if allowed_failures == 3:
+        assert proc.returncode == 0, err
+    print(f"allowed-failures={allowed_failures}: rc={proc.returncode}; {err.strip().splitlines()[-1]}")
+
+
+def test_killed_client_leaves_the_previous_file(big_archive, tmp_path):
+    out = tmp_path / "out.nc"
+    previous = to_archive(load_sample(), tmp_path / "previous.nc")
+    shutil.copyfile(previous, out)
+    proc = subprocess.Popen(FABRIC + ["decompose", str(big_archive), "-o", str(out), "--memory-budget", "4MiB",
+                                      "--no-progress"])
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob(".out.nc.fabric-tmp-*")) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert out.read_bytes() == previous.read_bytes()
+    # the next run removes the dead writer's temporary and completes
+    pipeline.decompose_archive(big_archive, out, ["sliding"], progress=False)
+    assert set(open_archive(out).data_vars) >= {"sliding", "active"}
+    assert not list(tmp_path.glob(".out.nc.fabric-tmp-*"))
+
+
+# ------------------------------------------------------------------------ CLI
+def test_cli_end_to_end_on_a_cluster(sample, sample_archive, cluster, tmp_path):
+    motions = tmp_path / "motions.nc"
+    summary = tmp_path / "summary.nc"
+    run = subprocess.run(FABRIC + ["decompose", str(sample_archive), "-o", str(motions), "--motions", "sliding,rolling_3",
+                                   "rolling_1", "--scheduler", cluster.scheduler_address, "--memory-budget", "4MiB"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "dashboard" in run.stderr and "block 2/2" in run.stderr
+    run = subprocess.run(FABRIC + ["summarize", str(motions), "-o", str(summary), "--histograms", "--rolling",
+                                   "rolling_1", "--threshold", "0.2"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "100%" in run.stderr  # dask's progress bar on the threaded scheduler
+    got = open_archive(summary).load()
+    dec = fabric.decompose(sample, ["sliding", "rolling_1"])
+    frac = rolling_sliding.fractions(dec, rolling="rolling_1", threshold=0.2)
+    np.testing.assert_array_equal(got["fraction"].values, frac.values)
+    assert "ratio_fraction" in got
+    bad = subprocess.run(FABRIC + ["summarize", str(tmp_path / "missing.nc"), "-o", str(summary)],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 1 and "missing.nc" in bad.stderr
+    assert summary.exists()
+
+
+def test_cli_registers_both_commands():
+    from fabric.cli import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(["summarize", "a.nc", "-o", "b.nc", "--scheduler", "processes", "--chunks",
+                              "time=32,contact=512"])
+    assert args.chunks == {"time": 32, "contact": 512} and args.scheduler == "processes"
+    args = parser.parse_args(["decompose", "a.nc", "-o", "b.nc", "--motions", "sliding", "rolling_3"])
+    assert args.func is not None and args.motions == ["sliding", "rolling_3"]
