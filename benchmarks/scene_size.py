@@ -71,6 +71,11 @@ def main(n_contact=1_000_000):
         ("motions=['sliding']", ds3, {"motions": ["sliding"]}, "all nine motions", ds3, {}),
         ("float32 kept", ds3.map(lambda a: a.astype("float32") if a.dtype.kind == "f" else a), {}, "float64", ds3, {}),
     ]
+    # One pass of everything first: the first allocations of a fresh process page memory in
+    # from the host (slow on a VM) and would otherwise penalise whichever case runs first.
+    for _, ds_a, kw_a, _, ds_b, kw_b in cases:
+        fabric.decompose(ds_a, **kw_a)
+        fabric.decompose(ds_b, **kw_b)
     print(f"{'lean':32s} {'ms':>8s} {'MB':>8s}   {'against':28s} {'ms':>8s} {'MB':>8s}   time saved  memory saved")
     for name_a, ds_a, kw_a, name_b, ds_b, kw_b in cases:
         ta, ma = measure(ds_a, **kw_a)
