@@ -36,6 +36,7 @@ See ``docs/cluster.md`` for a SLURM cluster through dask-jobqueue.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import contextlib
 import math
 import os
@@ -272,8 +273,19 @@ def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
              "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
     if scheduler in local:
         bar = _BlockProgress(n_blocks, label) if progress else contextlib.nullcontext()
-        with dask.config.set(scheduler=local[scheduler]), bar:
-            yield None
+        if local[scheduler] != "threads":
+            with dask.config.set(scheduler=local[scheduler]), bar:
+                yield None
+            return
+        # A pool of our own, shut down (waiting) before the caller closes its files: when a
+        # task fails, dask raises at once while the other threads may still be reading the
+        # archive, and closing an HDF5 file under them crashes the process.
+        pool = concurrent.futures.ThreadPoolExecutor(os.cpu_count() or 1)
+        try:
+            with dask.config.set(scheduler="threads", pool=pool), bar:
+                yield None
+        finally:
+            pool.shutdown(wait=True)
         return
     try:
         import distributed

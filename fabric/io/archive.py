@@ -37,6 +37,7 @@ removes those whose process is gone.
 
 from __future__ import annotations
 
+import concurrent.futures
 import datetime as _dt
 import os
 import re
@@ -48,9 +49,12 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import dask
+import dask.threaded
 import netCDF4
 import numpy as np
 import xarray as xr
+from dask.base import get_scheduler
 
 from ..schema import VARIABLES
 
@@ -330,20 +334,35 @@ def _as_block(snapshot: xr.Dataset, layout: _Layout | None) -> xr.Dataset:
     )
 
 
+def _compute(block: xr.Dataset) -> xr.Dataset:
+    """``block.compute()``; on dask's threaded scheduler through a pool of our own that is
+    shut down, waiting, before an error propagates. When a task fails, dask raises at once
+    while other threads may still be reading netCDF files; closing our file under them
+    would enter HDF5 from two threads at once, which crashes the process."""
+    if get_scheduler(collections=[block]) is not dask.threaded.get:
+        return block.compute()
+    pool = concurrent.futures.ThreadPoolExecutor(os.cpu_count() or 1)
+    try:
+        with dask.config.set(pool=pool):
+            return block.compute()
+    finally:
+        pool.shutdown(wait=True)
+
+
 def _blocks(source, writer: _Writer) -> Iterator[xr.Dataset]:
     """Time blocks of the source, each computed (numpy-backed), sized to fill a chunk."""
     if isinstance(source, xr.Dataset):
         if "time" not in source.dims:
-            yield _as_block(source, writer.layout).compute()
+            yield _compute(_as_block(source, writer.layout))
             return
         start, n = 0, source.sizes["time"]
         while start < n:
             stop = min(n, start + writer.room())
-            yield source.isel(time=slice(start, stop)).compute()
+            yield _compute(source.isel(time=slice(start, stop)))
             start = stop
     else:
         for snapshot in source:
-            yield _as_block(snapshot, writer.layout).compute()
+            yield _compute(_as_block(snapshot, writer.layout))
 
 
 class _ContactIndex:
