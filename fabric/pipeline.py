@@ -36,7 +36,6 @@ See ``docs/cluster.md`` for a SLURM cluster through dask-jobqueue.
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import contextlib
 import math
 import os
@@ -52,7 +51,7 @@ from dask.diagnostics import ProgressBar
 from dask.utils import format_bytes, parse_bytes
 
 from .decompose import ALL_MOTIONS, NEEDS
-from .io.archive import DEFAULT_CHUNKS, open_archive, to_archive
+from .io.archive import DEFAULT_CHUNKS, compute_waiting, open_archive, to_archive
 from .schema import MOTIONS
 
 __all__ = [
@@ -273,19 +272,8 @@ def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
              "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
     if scheduler in local:
         bar = _BlockProgress(n_blocks, label) if progress else contextlib.nullcontext()
-        if local[scheduler] != "threads":
-            with dask.config.set(scheduler=local[scheduler]), bar:
-                yield None
-            return
-        # A pool of our own, shut down (waiting) before the caller closes its files: when a
-        # task fails, dask raises at once while the other threads may still be reading the
-        # archive, and closing an HDF5 file under them crashes the process.
-        pool = concurrent.futures.ThreadPoolExecutor(os.cpu_count() or 1)
-        try:
-            with dask.config.set(scheduler="threads", pool=pool), bar:
-                yield None
-        finally:
-            pool.shutdown(wait=True)
+        with dask.config.set(scheduler=local[scheduler]), bar:
+            yield None
         return
     try:
         import distributed
@@ -334,7 +322,7 @@ def _computed_blocks(lazy: xr.Dataset, length: int, client, bar=None):
 
     if client is None:
         for start in starts:
-            block = piece(start).compute()
+            block = compute_waiting(piece(start))  # waits for every task before an error propagates
             _release_memory()
             yield block
         return

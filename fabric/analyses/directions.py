@@ -45,7 +45,8 @@ import numpy as np
 import xarray as xr
 
 from ..kinematics.vectors import spin_cross
-from .rolling_sliding import _active, _norm, _plain_coords, _require, _safe_divide, binned_sum
+from ._reduce import safe_divide
+from .rolling_sliding import _active, _norm, _plain_coords, _require, binned_sum
 
 __all__ = [
     "angle_to",
@@ -302,7 +303,7 @@ def circular_histogram(
     if axial:
         counts = 0.5 * (counts + binned_sum(code_of(theta + np.pi), w, bins, "angle"))
     if normalize:
-        counts = _safe_divide(counts, counts.sum("angle"))
+        counts = safe_divide(counts, counts.sum("angle"))
     lower = -np.pi + width * np.arange(bins)
     counts = counts.assign_coords(
         angle=("angle", lower + 0.5 * width, {"units": "rad", "long_name": "sector centre"}),
@@ -350,8 +351,8 @@ def circular_mean(
     w = xr.ones_like(theta) if weights is None else weights.where(ok, 0.0)
     w = w.where(ok, 0.0)
     total = w.sum(dim)
-    c = _safe_divide((w * np.cos(m * theta)).sum(dim), total)
-    s = _safe_divide((w * np.sin(m * theta)).sum(dim), total)
+    c = safe_divide((w * np.cos(m * theta)).sum(dim), total)
+    s = safe_divide((w * np.sin(m * theta)).sum(dim), total)
     r = np.sqrt(c * c + s * s)
     mean = np.arctan2(s, c) / m
     return xr.Dataset({
@@ -469,7 +470,7 @@ def orientation_tensor(
     w = ok.astype(float) if weights is None else weights.where(ok, 0.0)
     dj = d.rename(i="j")
     total = w.sum(dim)
-    t = _safe_divide((w * d * dj).sum(dim), total)
+    t = safe_divide((w * d * dj).sum(dim), total)
     t = t.transpose(*[x for x in t.dims if x not in ("i", "j")], "i", "j")
     t.name = "orientation_tensor"
     return t.assign_attrs(units="1", long_name="orientation tensor <d d>", reference="Kanatani (1984)")
@@ -521,7 +522,7 @@ def spherical_histogram(
     code = xr.where(z.notnull() & phi.notnull(), cz * n_azimuth + cp, -1).astype(np.int64)
     counts = binned_sum(code, weights, n_polar * n_azimuth, "_cell")
     if normalize:
-        counts = _safe_divide(counts, counts.sum("_cell"))
+        counts = safe_divide(counts, counts.sum("_cell"))
     dims = counts.dims[:-1] + ("cos_theta", "phi")
     counts = xr.DataArray(counts.data.reshape(counts.shape[:-1] + (n_polar, n_azimuth)), dims=dims,
                           coords=_plain_coords(counts, "_cell"))

@@ -55,12 +55,13 @@ from __future__ import annotations
 
 import sys
 import types
-
 from collections.abc import Sequence
 
 import dask.array
 import numpy as np
 import xarray as xr
+
+from ._reduce import safe_divide
 
 __all__ = [
     "CLASSES",
@@ -110,11 +111,6 @@ def _norm(v: xr.DataArray) -> xr.DataArray:
 
 def _plain_coords(a: xr.DataArray, drop_dim: str = "contact") -> dict:
     return {k: c for k, c in a.coords.items() if drop_dim not in c.dims and "i" not in c.dims}
-
-
-def _safe_divide(num, den):
-    """``num / den`` with NaN (no warning) where ``den`` is zero."""
-    return num / den.where(den != 0)
 
 
 def _bincount_block(codes, weights, nbins):
@@ -637,7 +633,7 @@ def fractions(
             sums.data.reshape(shape), dims=sums.dims[:-1] + ("motion", gname), coords=sums.coords
         ).assign_coords({gname: labels})
     total = sums.sum("motion")
-    frac = _safe_divide(sums, total).assign_coords(motion=list(CLASSES))
+    frac = safe_divide(sums, total).assign_coords(motion=list(CLASSES))
     frac = frac.assign_coords(count=total.assign_attrs(long_name="total weight of classified contacts"))
     frac.name = "fraction"
     frac.attrs = {
@@ -698,7 +694,7 @@ def ratio_distribution(
     w = _weights(out, weights, code)
     counts = binned_sum(code, w, nb, "ratio")
     total = counts.sum("ratio")
-    dist = _safe_divide(counts, total)
+    dist = safe_divide(counts, total)
     centres = np.sqrt(edges[:-1] * edges[1:]) if edges[0] > 0 else 0.5 * (edges[:-1] + edges[1:])
     dist = dist.assign_coords(ratio=("ratio", centres, {"long_name": "|rolling| / |sliding|", "units": "1"}),
                               ratio_lower=("ratio", edges[:-1]), ratio_upper=("ratio", edges[1:]))

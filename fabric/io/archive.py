@@ -334,7 +334,7 @@ def _as_block(snapshot: xr.Dataset, layout: _Layout | None) -> xr.Dataset:
     )
 
 
-def _compute(block: xr.Dataset) -> xr.Dataset:
+def compute_waiting(block: xr.Dataset) -> xr.Dataset:
     """``block.compute()``; on dask's threaded scheduler through a pool of our own that is
     shut down, waiting, before an error propagates. When a task fails, dask raises at once
     while other threads may still be reading netCDF files; closing our file under them
@@ -353,16 +353,16 @@ def _blocks(source, writer: _Writer) -> Iterator[xr.Dataset]:
     """Time blocks of the source, each computed (numpy-backed), sized to fill a chunk."""
     if isinstance(source, xr.Dataset):
         if "time" not in source.dims:
-            yield _compute(_as_block(source, writer.layout))
+            yield compute_waiting(_as_block(source, writer.layout))
             return
         start, n = 0, source.sizes["time"]
         while start < n:
             stop = min(n, start + writer.room())
-            yield _compute(source.isel(time=slice(start, stop)))
+            yield compute_waiting(source.isel(time=slice(start, stop)))
             start = stop
     else:
         for snapshot in source:
-            yield _compute(_as_block(snapshot, writer.layout))
+            yield compute_waiting(_as_block(snapshot, writer.layout))
 
 
 class _ContactIndex:
