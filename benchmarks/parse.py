@@ -11,8 +11,8 @@ snapshots (tests/data/lammps/series/atoms_*.dump.gz, pairs_*.dump.gz):
 
 and times, in the same run, our parser (headers, boxes and all columns) against
 ``pandas.read_csv(engine="c")`` on the same bytes: for the single snapshot the whole
-file with ``skiprows=9``; for the many-snapshot files pandas is given the bodies alone
-(headers stripped beforehand, not timed), so pandas does strictly less work. MB/s are
+file with ``skiprows=9``; for the many-snapshot files pandas is given a file of the
+bodies alone (headers stripped beforehand, not timed), so pandas does strictly less work. MB/s are
 of the file size on disk (uncompressed text). pandas.read_csv runs in one thread;
 fabric is timed both in one thread (``threads=1``) and with ``os.cpu_count()``
 threads (its numba kernel releases the GIL), and both ratios are printed.
@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import gzip
-import io
 import os
 import sys
 import tempfile
@@ -106,9 +105,8 @@ def main(argv=None):
             ours = _best(lambda: read_dump(path, threads=n), args.repeat)
             if body is None:
                 theirs = _best(lambda: pd.read_csv(path, sep=" ", header=None, skiprows=9, engine="c"), args.repeat)
-            else:
-                data = body.read_bytes()  # bodies only: pandas cannot split snapshots itself
-                theirs = _best(lambda: pd.read_csv(io.BytesIO(data), sep=" ", header=None, engine="c"), args.repeat)
+            else:  # the bodies alone, from a file of their own: pandas cannot split snapshots itself
+                theirs = _best(lambda: pd.read_csv(body, sep=" ", header=None, engine="c"), args.repeat)
             print(f"{name:<10}{mb:>8.0f}{mb / one:>16.0f}{mb / ours:>16.0f}{mb / theirs:>14.0f}"
                   f"{theirs / one:>10.2f}{theirs / ours:>10.2f}")
 

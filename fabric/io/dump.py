@@ -44,19 +44,22 @@ from __future__ import annotations
 import bz2
 import io
 import lzma
+import mmap
 import os
 import warnings
 import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+import numba as _numba
 import numpy as np
 import pandas as pd
+from llvmlite import ir as _ir
+from numba import types as _types
+from numba.extending import intrinsic as _intrinsic
 
 from ..checks import FabricWarning
 from .sources import expand
-
-import numba as _numba
 
 try:  # optional fallback for numbers the numba kernel leaves to others (e.g. %.17g)
     import pyarrow as _pa
@@ -145,10 +148,20 @@ def read_text(path: str | os.PathLike) -> tuple[bytes, str, bool]:
     Compression is told by the magic bytes (gzip ``1f 8b``, bzip2 ``BZh``, xz
     ``fd 37 7a 58 5a 00``), not by the name. A truncated compressed stream yields what
     could be decompressed and ``True``.
+
+    Plain files of ``_MAP_BYTES`` or more are memory-mapped (read-only) rather than
+    read: the parser then reads the page cache in place, without a copy into fresh,
+    page-faulting memory (about 0.5 s per GB here). The map supports what the parser
+    needs of ``bytes`` (``find``, slicing, the buffer protocol); it closes when the last
+    reference goes.
     """
     with open(path, "rb") as f:
-        raw = f.read()
-    kind = next((name for magic, name in _MAGIC if raw.startswith(magic)), "plain")
+        head = f.read(8)
+        kind = next((name for magic, name in _MAGIC if head.startswith(magic)), "plain")
+        size = os.fstat(f.fileno()).st_size
+        if kind == "plain" and size >= max(_MAP_BYTES, 1):  # (an empty file cannot be mapped)
+            return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ), kind, False
+        raw = head + f.read()
     if kind == "plain":
         return raw, kind, False
     if kind == "gzip":
@@ -167,6 +180,9 @@ def read_text(path: str | os.PathLike) -> tuple[bytes, str, bool]:
     return b"".join(parts), kind, False
 
 
+_MAP_BYTES = 1 << 24  # plain files from 16 MB on are mapped, not read
+
+
 def _gunzip(raw: bytes) -> tuple[bytes, str, bool]:
     parts, rest = [], raw
     while rest[:2] == b"\x1f\x8b":  # members of a concatenated gzip file
@@ -183,9 +199,9 @@ def _gunzip(raw: bytes) -> tuple[bytes, str, bool]:
 
 def _check_text(data: bytes, path: str) -> None:
     """Clear errors for files that are not text dumps at all."""
-    if not data[:4096].strip() and not data.strip():
+    if not data[:4096].strip() and not bytes(data).strip():
         raise DumpError(f"{path}: the file is empty")
-    if data.startswith(b"PK\x03\x04"):
+    if data[:4] == b"PK\x03\x04":
         raise DumpError(
             f"{path}: a zip archive (a NumPy .npz such as YADE recorder output? read those with "
             "fabric.io.read_yade), not a LAMMPS-style text dump"
@@ -195,7 +211,7 @@ def _check_text(data: bytes, path: str) -> None:
             f"{path}: a binary file, not a LAMMPS-style text dump (LAMMPS binary dumps can be "
             "converted with its tools/binary2txt)"
         )
-    first = data[: data.find(b"\n") if b"\n" in data else 80].decode("ascii", "replace").strip()
+    first = data[: data.find(b"\n") if data.find(b"\n") >= 0 else 80].decode("ascii", "replace").strip()
     if not first.startswith("ITEM:"):
         raise DumpError(
             f"{path}:1: not a LAMMPS-style text dump: expected 'ITEM: TIMESTEP' "
@@ -249,6 +265,32 @@ def box_from_bounds(header: str, lines: list[list[float]]) -> tuple[np.ndarray, 
     return lo, cell, periodic, " ".join(flags)
 
 
+def _boxes_from_bounds(header: str, bounds: np.ndarray):
+    """:func:`box_from_bounds` for many snapshots with the same flags: ``bounds``
+    (snapshots, 3, 2 or 3 or 4). Returns origins (n, 3), cells (n, 3, 3), periodic (3,), flags."""
+    tokens = header.split()
+    general = tokens[:2] == ["abc", "origin"]
+    triclinic = tokens[:3] == ["xy", "xz", "yz"]
+    flags = tokens[2:] if general else tokens[3:] if triclinic else tokens
+    periodic = np.array([f.startswith("p") for f in flags[:3]] + [False] * (3 - len(flags[:3])))
+    b = np.asarray(bounds, dtype=np.float64)
+    if general:
+        return b[:, :, 3].copy(), b[:, :, :3].transpose(0, 2, 1).copy(), periodic, " ".join(flags)
+    lo, hi = b[:, :, 0].copy(), b[:, :, 1].copy()
+    zero = np.zeros(len(b))
+    xy, xz, yz = (b[:, 0, 2], b[:, 1, 2], b[:, 2, 2]) if triclinic else (zero, zero, zero)
+    if triclinic:
+        lo[:, 0] -= np.minimum.reduce([zero, xy, xz, xy + xz])
+        hi[:, 0] -= np.maximum.reduce([zero, xy, xz, xy + xz])
+        lo[:, 1] -= np.minimum(zero, yz)
+        hi[:, 1] -= np.maximum(zero, yz)
+    length = hi - lo
+    cell = np.zeros((len(b), 3, 3))
+    cell[:, 0, 0], cell[:, 1, 1], cell[:, 2, 2] = length[:, 0], length[:, 1], length[:, 2]
+    cell[:, 0, 1], cell[:, 0, 2], cell[:, 1, 2] = xy, xz, yz
+    return lo, cell, periodic, " ".join(flags)
+
+
 def _line(data: bytes, pos: int) -> tuple[str, int]:
     end = data.find(b"\n", pos)
     if end < 0:
@@ -271,6 +313,7 @@ def scan(data: bytes, path: str, file_index: int = 0) -> tuple[list[Snapshot], d
     pos, line_no, n = 0, 1, len(data)
     array = np.frombuffer(data, dtype=np.uint8)
     units, time = None, np.nan
+    head_start = 0
     last_good_pos, last_good_line = 0, 1
     head: dict = {}
     try:
@@ -288,9 +331,12 @@ def scan(data: bytes, path: str, file_index: int = 0) -> tuple[list[Snapshot], d
                 units, pos = _value(data, nxt, n, str, path, line_no + 1)
                 line_no += 2
             elif item == "TIME":
+                head_start = pos
                 time, pos = _value(data, nxt, n, float, path, line_no + 1)
                 line_no += 2
             elif item == "TIMESTEP":
+                if np.isnan(time):
+                    head_start = pos
                 step, pos = _value(data, nxt, n, int, path, line_no + 1)
                 head = {"line": line_no, "step": step, "time": time, "units": units}
                 line_no += 2
@@ -332,14 +378,160 @@ def scan(data: bytes, path: str, file_index: int = 0) -> tuple[list[Snapshot], d
                 pos = end
                 last_good_pos, last_good_line = pos, line_no
                 head, time = {}, np.nan
+                if _RUNS:  # the snapshots that follow with the same header lines: one kernel call
+                    more, pos, line_no = _scan_run(data, array, head_start, out[-1], pos, line_no)
+                    out.extend(more)
+                    last_good_pos, last_good_line = pos, line_no
             else:
                 raise DumpError(f"{path}:{line_no}: unknown header 'ITEM: {item[:60]}'")
     except _Truncated:
-        tail = data.count(b"\n", last_good_pos) + (0 if data.endswith(b"\n") else 1)
+        tail = bytes(data[last_good_pos:]).count(b"\n") + (0 if data[-1:] == b"\n" else 1)
         return out, {"step": head.get("step"), "line": last_good_line, "lines": tail}
     if head:  # headers without a body at the end of the file
-        return out, {"step": head.get("step"), "line": last_good_line, "lines": data.count(b"\n", last_good_pos)}
+        return out, {"step": head.get("step"), "line": last_good_line, "lines": bytes(data[last_good_pos:]).count(b"\n")}
     return out, None
+
+
+_RUNS = True  # find runs of like headers with _run_kernel (False: line by line only)
+
+# Header lines of a run: fixed text, or the value of TIMESTEP / NUMBER OF / TIME / BOX BOUNDS
+_FIXED, _STEP, _COUNT, _TIME, _BOX = 0, 1, 2, 3, 4
+
+
+def _scan_run(data, array, head_start, first: Snapshot, pos: int, line_no: int):
+    """The snapshots after ``first`` whose header lines repeat its own but for the values
+    (step, count, time, box): found by one call of :func:`_run_kernel` instead of a Python
+    pass per snapshot (files of thousands of small snapshots spent most of their time
+    there). Stops before the first snapshot that differs, is cut short or malformed: the
+    line-by-line scan takes it from there, with its errors.
+
+    Returns (snapshots, position, line number) after the last one found.
+    """
+    header = bytes(data[head_start:first.body[0]])
+    lines = header.split(b"\n")[:-1]
+    kinds, follow = [], None
+    for text in lines:
+        if follow:
+            kinds.append(follow.pop(0))
+            continue
+        if not text.startswith(b"ITEM: "):
+            return [], pos, line_no
+        kinds.append(_FIXED)
+        item = text[6:].strip()
+        follow = ([_TIME] if item == b"TIME" else [_STEP] if item == b"TIMESTEP" else
+                  [_COUNT] if item.startswith(b"NUMBER OF ") else [_BOX] * 3 if item.startswith(b"BOX BOUNDS") else [])
+    if follow or kinds.count(_STEP) != 1 or kinds.count(_COUNT) != 1 or any(b"\r" in t for t in lines):
+        return [], pos, line_no
+    template = np.frombuffer(b"".join(lines) or b" ", np.uint8)
+    lengths = np.array([len(t) for t in lines], np.int64)
+    capacity = max(16, (len(data) - pos) // max(1, len(header) + first.count * 2))
+    found, stop, values, spans = _run_kernel(array, pos, template, lengths, np.array(kinds, np.int64), capacity)
+    if found == 0:
+        return [], pos, line_no
+    values, spans = values[:found], spans[:found]
+    # floats of TIME and BOX BOUNDS lines: Python's float, all of the run at once
+    where = [k for k, kind in enumerate(kinds) if kind in (_TIME, _BOX)]
+    texts = b" ".join(bytes(data[a:b]) for row in spans[:, where] for a, b in row).split()
+    numbers = np.array(texts, dtype=np.float64) if texts else np.empty(0)
+    time_at = kinds.index(_TIME) if _TIME in kinds else None
+    box_rows = [k for k, kind in enumerate(kinds) if kind == _BOX]
+    per = [len(bytes(data[a:b]).split()) for a, b in spans[0, where]]
+    if numbers.size != found * sum(per):
+        return [], pos, line_no
+    numbers = numbers.reshape(found, sum(per))
+    offsets = np.concatenate([[0], np.cumsum(per)])
+    times = numbers[:, offsets[where.index(time_at)]] if time_at is not None else np.full(found, np.nan)
+    if box_rows:
+        flags = lines[box_rows[0] - 1][len(b"ITEM: BOX BOUNDS"):].decode("ascii")
+        columns = [numbers[:, offsets[where.index(k)]:offsets[where.index(k) + 1]] for k in box_rows]
+        if len({c.shape[1] for c in columns}) != 1:
+            return [], pos, line_no
+        origin, cell, periodic, flags = _boxes_from_bounds(flags, np.stack(columns, axis=1))
+    step_line = kinds.index(_STEP) - 1  # the ITEM: TIMESTEP line
+    out = []
+    for j in range(found):
+        _, step, count, body_start, body_end = values[j]
+        out.append(Snapshot(
+            file=first.file, line=line_no + step_line, step=int(step), count=int(count), kind=first.kind,
+            columns=first.columns, box=(origin[j], cell[j], periodic, flags) if box_rows else None,
+            time=float(times[j]), units=first.units, body=(int(body_start), int(body_end)),
+            body_line=line_no + len(lines),
+        ))
+        line_no += len(lines) + int(count)
+    return out, int(stop), line_no
+
+
+@_numba.njit(cache=True, nogil=True)
+def _run_kernel(buf, pos, template, lengths, kinds, capacity):
+    """Snapshots from ``pos`` whose header lines are the template's (fixed lines equal
+    byte for byte; STEP and COUNT lines non-negative integers; TIME and BOX lines any
+    text, parsed later) and whose bodies hold COUNT lines. Returns (found, position
+    after the last, (found, 5) int64: header start, step, count, body start, body end,
+    (found, lines, 2) int64 byte spans of every header line)."""
+    n = buf.size
+    values = np.empty((capacity, 5), np.int64)
+    spans = np.empty((capacity, lengths.size, 2), np.int64)
+    found = 0
+    while found < capacity and pos < n:
+        p = pos
+        at = 0
+        step = -1
+        count = -1
+        good = True
+        for k in range(lengths.size):
+            e = p
+            while e < n and buf[e] != 10:
+                e += 1
+            if e >= n:
+                good = False
+                break
+            spans[found, k, 0] = p
+            spans[found, k, 1] = e
+            kind = kinds[k]
+            if kind == 0:
+                if e - p != lengths[k]:
+                    good = False
+                    break
+                for j in range(lengths[k]):
+                    if buf[p + j] != template[at + j]:
+                        good = False
+                        break
+                if not good:
+                    break
+            elif kind == 1 or kind == 2:
+                value = 0
+                digits = 0
+                j = p
+                while j < e and buf[j] == 32:
+                    j += 1
+                while j < e and 48 <= buf[j] <= 57 and digits < 18:
+                    value = value * 10 + (buf[j] - 48)
+                    digits += 1
+                    j += 1
+                while j < e and buf[j] == 32:
+                    j += 1
+                if digits == 0 or j != e:
+                    good = False
+                    break
+                if kind == 1:
+                    step = value
+                else:
+                    count = value
+            at += lengths[k]
+            p = e + 1
+        if not good:
+            break
+        end, lines = _skip_lines(buf, p, count)
+        if lines != count:
+            break
+        values[found, 0] = pos
+        values[found, 1] = step
+        values[found, 2] = count
+        values[found, 3] = p
+        values[found, 4] = end
+        found += 1
+        pos = end
+    return found, pos, values, spans
 
 
 def _value(data, pos, n, kind, path="", line_no=0):
@@ -547,12 +739,28 @@ _POW10 = np.array([10.0**k for k in range(23)])
 
 
 
-@_numba.njit(cache=True, nogil=True)
+@_intrinsic
+def _byte(typingctx, buf, i):
+    """``buf[i]`` as int64 without numba's negative-index wraparound (``0 <= i <
+    buf.size`` is the caller's duty): it costs three instructions a byte in the
+    parser's inner loops (about 30 % of its time)."""
+    sig = _types.int64(buf, _types.int64)
+
+    def codegen(context, builder, signature, args):
+        array = context.make_array(signature.args[0])(context, builder, args[0])
+        pointer = builder.gep(array.data, [args[1]], inbounds=True)
+        return builder.zext(builder.load(pointer), _ir.IntType(64))
+
+    return sig, codegen
+
+
+@_numba.njit(cache=True, nogil=True, error_model="numpy")
 def _parse_block(buf, starts, ends, row, ncols, pow10, out, slow):
     """Parse rows of ncols whitespace-separated numbers into out[col, row] (float64).
 
     Exact (correctly rounded) for tokens of <= 15 significant digits and decimal
-    exponents within +-22 (Clinger's fast path); other tokens (nan, inf, long or odd
+    exponents within +-22 (Clinger's fast path: an exact integer mantissa times or
+    over an exact power of ten, one rounding); other tokens (nan, inf, long or odd
     ones) are listed in ``slow`` (row, col, start, end) for Python's float().
     ``buf[starts[k]:ends[k]]`` are the bodies; rows go to ``out[:, row:]``.
     Returns (next row, number of slow tokens or -1 if ``slow`` is full, first
@@ -560,11 +768,12 @@ def _parse_block(buf, starts, ends, row, ncols, pow10, out, slow):
     """
     nslow = 0
     col = 0
+    nrows = out.shape[1]
     for k in range(starts.size):
         i = starts[k]
         n = ends[k]
         while i < n:
-            c = buf[i]
+            c = _byte(buf, i)
             if c == 32 or c == 9 or c == 13:
                 i += 1
                 continue
@@ -576,60 +785,64 @@ def _parse_block(buf, starts, ends, row, ncols, pow10, out, slow):
                     col = 0
                 i += 1
                 continue
-            # a token
+            # a token: sign, digits, '.', digits, exponent; d is the next byte - '0'
             start = i
-            neg = False
-            if c == 45 or c == 43:
-                neg = c == 45
-                i += 1
+            neg = c == 45
+            signed = (c == 45) | (c == 43)
+            i += signed
             mant = 0
-            digits = 0
+            digits = 0  # significant digits: from the first non-zero one
+            d = _byte(buf, i) - 48 if i < n else -1
+            while 0 <= d <= 9:
+                mant = mant * 10 + d
+                digits += mant != 0
+                i += 1
+                d = _byte(buf, i) - 48 if i < n else -1
+            seen = i > start + signed
             exp10 = 0
-            ok = True
-            seen = False
-            while i < n and 48 <= buf[i] <= 57:
-                if digits > 0 or buf[i] != 48:
-                    digits += 1
-                mant = mant * 10 + (buf[i] - 48)
-                seen = True
+            if d == -2:  # '.'
                 i += 1
-            if i < n and buf[i] == 46:
-                i += 1
-                while i < n and 48 <= buf[i] <= 57:
-                    if digits > 0 or buf[i] != 48:
-                        digits += 1
-                    mant = mant * 10 + (buf[i] - 48)
-                    exp10 -= 1
-                    seen = True
+                fraction = i
+                d = _byte(buf, i) - 48 if i < n else -1
+                while 0 <= d <= 9:
+                    mant = mant * 10 + d
+                    digits += mant != 0
                     i += 1
-            if seen and i < n and (buf[i] == 101 or buf[i] == 69):
+                    d = _byte(buf, i) - 48 if i < n else -1
+                exp10 = fraction - i
+                seen = seen or i > fraction
+            ok = seen and digits <= 15
+            if seen and (d == 53 or d == 21):  # 'e' or 'E'
                 i += 1
                 eneg = False
-                if i < n and (buf[i] == 45 or buf[i] == 43):
-                    eneg = buf[i] == 45
-                    i += 1
+                if i < n:
+                    s = _byte(buf, i)
+                    eneg = s == 45
+                    i += (s == 45) | (s == 43)
                 e = 0
-                edig = 0
-                while i < n and 48 <= buf[i] <= 57:
-                    e = e * 10 + (buf[i] - 48)
-                    edig += 1
+                first = i
+                d = _byte(buf, i) - 48 if i < n else -1
+                while 0 <= d <= 9:
+                    e = e * 10 + d
                     i += 1
-                if edig == 0 or edig > 4:
+                    d = _byte(buf, i) - 48 if i < n else -1
+                if i == first or i - first > 4:
                     ok = False
                 exp10 += -e if eneg else e
-            if not seen or digits > 15:
+            if i < n and not (d == -16 or d == -38 or d == -39 or d == -35):  # not ' ' '\n' '\t' '\r'
                 ok = False
-            if i < n and not (buf[i] == 32 or buf[i] == 10 or buf[i] == 9 or buf[i] == 13):
-                ok = False
-                while i < n and not (buf[i] == 32 or buf[i] == 10 or buf[i] == 9 or buf[i] == 13):
+                while i < n:
+                    c = _byte(buf, i)
+                    if c == 32 or c == 10 or c == 9 or c == 13:
+                        break
                     i += 1
-            if col >= ncols or row >= out.shape[1]:
+            if col >= ncols or row >= nrows:
                 return row, nslow, row
-            if ok and mant == 0:
-                v = 0.0
-            elif ok and -22 <= exp10 <= 22:
+            if ok and -22 <= exp10 <= 22:
                 v = float(mant)
                 v = v * pow10[exp10] if exp10 >= 0 else v / pow10[-exp10]
+            elif ok and mant == 0:
+                v = 0.0
             else:
                 ok = False
                 v = np.nan
