@@ -1,13 +1,17 @@
 """Parsing throughput of ``fabric.io.dump.read_dump`` against ``pandas.read_csv`` (C engine).
 
-Run:  python benchmarks/parse.py [--mb 200] [--repeat 3]
+Run:  python benchmarks/parse.py [--mb 200] [--repeat 5]   (writes benchmarks/results/parse.md)
 
 Builds, in a temporary directory, large dumps by replicating the committed fixture
 snapshots (tests/data/lammps/series/atoms_*.dump.gz, pairs_*.dump.gz):
 
 * ``atoms.dump``: many ``dump custom`` snapshots in one file (real headers);
 * ``pairs.dump``: many ``dump local`` snapshots in one file;
-* ``one.dump``: a single huge snapshot (atoms rows repeated under one header).
+* ``one.dump``: a single huge snapshot (atoms rows repeated under one header);
+* ``atoms.dump.gz``: the first, gzip-compressed (pandas reads the bodies, gzipped too);
+* ``files``: one snapshot per file, the usual ``dump ... atoms_*.dump`` output, a quarter
+  of the size (pandas: one ``read_csv(skiprows=9)`` per file, then ``concat``), plain and
+  gzipped (``atoms_*.dump.gz``, as LIGGGHTS users often write them).
 
 and times, in the same run, our parser (headers, boxes and all columns) against
 ``pandas.read_csv(engine="c")`` on the same bytes: for the single snapshot the whole
@@ -78,37 +82,89 @@ def build(directory: Path, megabytes: float) -> dict[str, tuple[Path, Path | Non
     return out
 
 
-def _best(fn, repeat):
-    times = []
+def build_files(directory: Path, megabytes: float) -> list[Path]:
+    """One snapshot per file (``dump ... atoms_*.dump``, the usual LAMMPS output): the
+    fixture's 30 snapshots renumbered until ``megabytes`` of text."""
+    directory.mkdir()
+    snaps, out, size, step = _snapshots("atoms"), [], 0, 0
+    while size < megabytes * 1e6:
+        for text in snaps:
+            path = directory / f"atoms_{step}.dump"
+            path.write_text(_renumber(text, step))
+            out.append(path)
+            size += len(text)
+            step += 160
+    return out
+
+
+def _interleaved(contenders: dict, repeat: int) -> dict[str, float]:
+    """Best time of each contender over ``repeat`` rounds, the contenders taking turns
+    within each round (a noisy phase of a shared machine then hits all of them)."""
+    best = dict.fromkeys(contenders, float("inf"))
     for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+        for name, fn in contenders.items():
+            t = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t)
+    return best
+
+
+def _pandas_files(files):
+    return pd.concat([pd.read_csv(f, sep=" ", header=None, skiprows=9, engine="c") for f in files],
+                     ignore_index=True)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mb", type=float, default=200.0, help="size of each dump [MB]")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "parse.md")
     args = ap.parse_args(argv)
-    print(f"pandas {pd.__version__}; fabric: numba kernel (fallback {'pyarrow.csv' if _pacsv else 'pandas'})")
+    n = os.cpu_count() or 1
+    lines = [f"pandas {pd.__version__}; fabric: numba kernel (fallback {'pyarrow.csv' if _pacsv else 'pandas'})",
+             f"pandas: 1 thread; fabric: 1 thread and {n} threads (os.cpu_count()); best of {args.repeat} "
+             "rounds, the three taking turns in each round", "",
+             f"| file | MB | fabric 1t MB/s | fabric {n}t MB/s | pandas MB/s | ratio 1t | ratio {n}t |",
+             "|---|---|---|---|---|---|---|"]
+    print("\n".join(lines))
     with tempfile.TemporaryDirectory() as tmp:
         files = build(Path(tmp), args.mb)
-        n = os.cpu_count() or 1
-        print(f"pandas: 1 thread; fabric: 1 thread and {n} threads (os.cpu_count())")
-        print(f"{'file':<10}{'MB':>8}{'fabric 1t MB/s':>16}{f'fabric {n}t MB/s':>16}{'pandas MB/s':>14}"
-              f"{'ratio 1t':>10}{f'ratio {n}t':>10}")
+        cases = {}
         for name, (path, body) in files.items():
             mb = path.stat().st_size / 1e6
-            one = _best(lambda: read_dump(path, threads=1), args.repeat)
-            ours = _best(lambda: read_dump(path, threads=n), args.repeat)
             if body is None:
-                theirs = _best(lambda: pd.read_csv(path, sep=" ", header=None, skiprows=9, engine="c"), args.repeat)
+                theirs = (lambda path=path: pd.read_csv(path, sep=" ", header=None, skiprows=9, engine="c"))
             else:  # the bodies alone, from a file of their own: pandas cannot split snapshots itself
-                theirs = _best(lambda: pd.read_csv(body, sep=" ", header=None, engine="c"), args.repeat)
-            print(f"{name:<10}{mb:>8.0f}{mb / one:>16.0f}{mb / ours:>16.0f}{mb / theirs:>14.0f}"
-                  f"{theirs / one:>10.2f}{theirs / ours:>10.2f}")
+                theirs = (lambda body=body: pd.read_csv(body, sep=" ", header=None, engine="c"))
+            cases[name] = (mb, lambda t=None, path=path: read_dump(path, threads=t), theirs)
+        gz = Path(tmp) / "atoms.dump.gz"  # the same text, gzip level 6 (both decompress it)
+        gzb = Path(tmp) / "atoms.body.gz"
+        for src, dst in ((files["atoms"][0], gz), (files["atoms"][1], gzb)):
+            with open(src, "rb") as f, gzip.open(dst, "wb", compresslevel=6) as g:
+                g.write(f.read())
+        cases["atoms.gz"] = (files["atoms"][0].stat().st_size / 1e6, lambda t=None: read_dump(gz, threads=t),
+                             lambda: pd.read_csv(gzb, sep=" ", header=None, engine="c"))
+        many = build_files(Path(tmp) / "files", args.mb / 4)
+        mb = sum(f.stat().st_size for f in many) / 1e6
+        cases[f"{len(many)} files"] = (mb, lambda t=None: read_dump(many, threads=t), lambda: _pandas_files(many))
+        zipped = []
+        for f in many:
+            zipped.append(f.with_suffix(".dump.gz"))
+            with gzip.open(zipped[-1], "wb", compresslevel=6) as g:
+                g.write(f.read_bytes())
+        cases[f"{len(many)} files.gz"] = (mb, lambda t=None: read_dump(zipped, threads=t),
+                                          lambda: _pandas_files(zipped))
+        for name, (mb, ours, theirs) in cases.items():
+            ours(1)  # compile / warm the page cache
+            best = _interleaved({"1t": lambda: ours(1), "nt": lambda: ours(n), "pandas": theirs}, args.repeat)
+            row = (f"| {name} | {mb:.0f} | {mb / best['1t']:.0f} | {mb / best['nt']:.0f} | {mb / best['pandas']:.0f} "
+                   f"| {best['pandas'] / best['1t']:.2f} | {best['pandas'] / best['nt']:.2f} |")
+            print(row)
+            lines.append(row)
+    command = "python benchmarks/parse.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    args.out.write_text("# Parsing throughput: fabric.io.dump.read_dump against pandas.read_csv\n\n"
+                        f"`{command.strip()}`, {time.strftime('%Y-%m-%d')}, {n} cores (shared machine).\n\n"
+                        + __doc__.split("\n\n", 1)[1] + "\n" + "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -197,3 +197,9 @@ def test_mapped_files_keep_their_errors(tmp_path, monkeypatch):
     path.write_bytes(text[:-100])
     with pytest.warns(DumpWarning, match="is incomplete"):
         assert len(read_dump(path).snapshots) == 2
+
+
+def test_a_gzip_series_read_on_several_threads_is_the_one_thread_dump():
+    """Files are decompressed ahead in a thread pool; order and values do not change."""
+    files = SERIES[::-1]  # named out of step order too
+    _same(read_dump(files, threads=3), read_dump(files, threads=1))

@@ -968,8 +968,7 @@ def read_dump(
     """
     files = [str(p) for p in expand(source, "dump files")]
     texts, headers = [], []
-    for index, path in enumerate(files):
-        data, compression, cut = read_text(path)
+    for index, (path, (data, compression, cut)) in enumerate(zip(files, _read_all(files, threads))):
         _check_text(data, path)
         snaps, tail = scan(data, path, index)
         if tail is not None or cut:
@@ -989,6 +988,25 @@ def read_dump(
     units = next((h.units for h in headers if h.units), None)
     return Dump(rows=rows, snapshots=_snapshot_table(headers, files), files=files, kind=kinds[0],
                 units=units, _headers=headers, _offsets=offsets)
+
+
+def _read_all(files: list[str], threads: int | None):
+    """:func:`read_text` of every file, in order; several files at once in a thread pool
+    (zlib, bz2 and lzma release the GIL: a gzip series decompresses on every core)."""
+    workers = (os.cpu_count() or 1) if threads is None else max(1, int(threads))
+    if workers == 1 or len(files) < 2:
+        yield from map(read_text, files)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        ahead = 2 * workers  # files decompressed ahead of the scan, not all at once
+        pending = [pool.submit(read_text, f) for f in files[:ahead]]
+        for k in range(len(files)):
+            if k + ahead < len(files):
+                pending.append(pool.submit(read_text, files[k + ahead]))
+            yield pending[k].result()
+            pending[k] = None
 
 
 def _report_truncation(path, tail, cut, compression, strict, any_complete):
