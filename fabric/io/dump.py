@@ -244,25 +244,8 @@ def box_from_bounds(header: str, lines: list[list[float]]) -> tuple[np.ndarray, 
     flags : str
         The boundary flags as written.
     """
-    tokens = header.split()
-    general = tokens[:2] == ["abc", "origin"]
-    triclinic = tokens[:3] == ["xy", "xz", "yz"]
-    flags = tokens[2:] if general else tokens[3:] if triclinic else tokens
-    periodic = np.array([f.startswith("p") for f in flags[:3]] + [False] * (3 - len(flags[:3])))
-    b = np.asarray(lines, dtype=np.float64)
-    if general:  # rows: a, b, c edge vectors then one origin component each
-        return b[:, 3].copy(), b[:, :3].T.copy(), periodic, " ".join(flags)
-    lo, hi = b[:, 0].copy(), b[:, 1].copy()
-    xy = xz = yz = 0.0
-    if triclinic:
-        xy, xz, yz = b[0, 2], b[1, 2], b[2, 2]
-        lo[0] -= min(0.0, xy, xz, xy + xz)
-        hi[0] -= max(0.0, xy, xz, xy + xz)
-        lo[1] -= min(0.0, yz)
-        hi[1] -= max(0.0, yz)
-    length = hi - lo
-    cell = np.array([[length[0], xy, xz], [0.0, length[1], yz], [0.0, 0.0, length[2]]])
-    return lo, cell, periodic, " ".join(flags)
+    origin, cell, periodic, flags = _boxes_from_bounds(header, np.asarray(lines, dtype=np.float64)[None])
+    return origin[0], cell[0], periodic, flags
 
 
 def _boxes_from_bounds(header: str, bounds: np.ndarray):
