@@ -83,6 +83,17 @@ OPTIONAL = {
         _v("overlap", _TC, "m", "overlap of the two spheres, R^p + R^q - |x^q - x^p|"),
         _v("force_normal", _TCI, "N", "normal contact force on q"),
         _v("force_tangential", _TCI, "N", "tangential contact force on q"),
+        # Rolling and twisting resistance (LAMMPS pair_style granular, LIGGGHTS rolling_friction).
+        # They act on p and q as couples, not as action and reaction: the signs below hold
+        # whichever of the two the engine called i (checked in tests/test_io_lammps.py).
+        _v("force_rolling", _TCI, "N",
+           "rolling resistance force on q at the contact point, lever R_eff = R^p R^q / (R^p + R^q): "
+           "torque on q -R_eff n x force_rolling; p feels the same force (its torque: the opposite)"),
+        _v("torque_rolling", _TCI, "N m", "rolling resistance torque on q (on p: the opposite)",
+           planar="scalar"),
+        _v("torque_twisting", _TC, "N m",
+           "twisting resistance torque on q about the normal: torque_twisting n on q, the opposite on p",
+           planar="absent"),
     )
 }
 

@@ -8,8 +8,10 @@ back from the text with plain Python to check the parser independently.
 from __future__ import annotations
 
 import gzip
+import hashlib
 import shutil
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -19,7 +21,7 @@ import xarray as xr
 import fabric
 from fabric.contacts import gather
 from fabric.io.dump import DumpError, DumpWarning, box_from_bounds, read_dump
-from fabric.io.lammps import read_lammps, read_liggghts
+from fabric.io.lammps import iter_liggghts, read_lammps, read_liggghts
 
 DATA = Path(__file__).parent / "data"
 LMP, LIG = DATA / "lammps", DATA / "liggghts"
@@ -42,6 +44,49 @@ def _raw(path):
                     [r.split() for r in lines[k + 9:k + 9 + count]]))
         k += 9 + count
     return out
+
+
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory):
+    """Step 0 of both series, uncompressed: ``plain.lammps / "atoms_0.dump"`` etc.
+
+    ``gunzip`` of ``series/{atoms,pairs}_0.dump.gz``, byte for byte: the fixtures were
+    written by the engines as text and gzipped after (``fixtures/*/make.sh``), so these
+    are the files the engines wrote.
+    """
+    root = tmp_path_factory.mktemp("plain")
+    for engine in ("lammps", "liggghts"):
+        (root / engine).mkdir()
+        for kind in ("atoms", "pairs"):
+            packed = (DATA / engine / f"series/{kind}_0.dump.gz").read_bytes()
+            (root / engine / f"{kind}_0.dump").write_bytes(gzip.decompress(packed))
+    return SimpleNamespace(lammps=root / "lammps", liggghts=root / "liggghts")
+
+
+#: SHA-256 of the text LIGGGHTS wrote to one file per series (``dump ... atoms_all.dump``
+#: every 640 steps in ``fixtures/liggghts/in.triax``, 8 snapshots), before the copies were
+#: removed from tests/data: the per-step files of the same steps, concatenated in step
+#: order, were checked byte-identical to it (LIGGGHTS appends the same snapshot blocks).
+ONE_FILE_SHA256 = {"atoms": "67f31e0345c1c94c87336d956758d5a8ea845f92f949e0d72c6f31c88960618c",
+                   "pairs": "7fea4ddc495c5c2c20ee8468040ca1cc4c2d613c83695f1d9d673c51c50955cf"}
+
+
+def liggghts_one_file(dest, steps=range(0, 4641, 640)):
+    """The LIGGGHTS series as one atoms and one pairs file of many snapshots (gzip), in ``dest``.
+
+    Made by concatenating ``series/{kind}_<step>.dump.gz`` in step order: a dump writing
+    every snapshot to one file appends exactly these blocks (checked against the engine's
+    own one-file output: :data:`ONE_FILE_SHA256`).
+    """
+    out = []
+    for kind in ("atoms", "pairs"):
+        text = b"".join(gzip.decompress((LIG / f"series/{kind}_{s}.dump.gz").read_bytes()) for s in steps)
+        if list(steps) == list(range(0, 4641, 640)):
+            assert hashlib.sha256(text).hexdigest() == ONE_FILE_SHA256[kind]
+        path = Path(dest) / f"{kind}_all.dump.gz"
+        path.write_bytes(gzip.compress(text, mtime=0))
+        out.append(path)
+    return tuple(out)
 
 
 @pytest.fixture(scope="module")
@@ -207,22 +252,23 @@ def _same(a: xr.Dataset, b: xr.Dataset):
     xr.testing.assert_identical(a.drop_attrs(deep=False), b.drop_attrs(deep=False))
 
 
-def test_gzip_and_plain_give_identical_datasets(tmp_path):
+def test_gzip_and_plain_give_identical_datasets(tmp_path, plain):
     for engine, reader in (("lammps", read_lammps), ("liggghts", read_liggghts)):
-        root = DATA / engine
-        plain = reader(root / "plain/atoms_0.dump", root / "plain/pairs_0.dump", **TIME)
+        root, text = DATA / engine, getattr(plain, engine)
+        unpacked = reader(text / "atoms_0.dump", text / "pairs_0.dump", **TIME)
         packed = reader(root / "series/atoms_0.dump.gz", root / "series/pairs_0.dump.gz", **TIME)
-        _same(plain, packed)
+        _same(unpacked, packed)
     # compression is told by the magic bytes, not the name
     shutil.copy(LMP / "series/atoms_0.dump.gz", tmp_path / "atoms.txt")
-    shutil.copy(LMP / "plain/pairs_0.dump", tmp_path / "pairs.dump.gz")
+    shutil.copy(plain.lammps / "pairs_0.dump", tmp_path / "pairs.dump.gz")
     swapped = read_lammps(tmp_path / "atoms.txt", tmp_path / "pairs.dump.gz", **TIME)
-    _same(swapped, read_lammps(LMP / "plain/atoms_0.dump", LMP / "plain/pairs_0.dump", **TIME))
+    _same(swapped, read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", **TIME))
 
 
-def test_many_snapshots_per_file_equal_one_per_file():
+def test_many_snapshots_per_file_equal_one_per_file(tmp_path):
     steps = list(range(0, 4641, 640))
-    together = read_liggghts(LIG / "atoms_all.dump.gz", LIG / "pairs_all.dump.gz", erate=ERATE, erate_start=0, **TIME)
+    atoms, pairs = liggghts_one_file(tmp_path)
+    together = read_liggghts(atoms, pairs, erate=ERATE, erate_start=0, **TIME)
     apart = read_liggghts([LIG / f"series/atoms_{s}.dump.gz" for s in steps[::-1]],
                           [LIG / f"series/pairs_{s}.dump.gz" for s in steps], erate=ERATE, erate_start=0, **TIME)
     assert together["step"].values.tolist() == steps
@@ -256,8 +302,8 @@ def _edit(src, dest, old_new=(), cut=None):
     return dest
 
 
-def test_triclinic_units_time_and_scaled_coordinates_are_read(tmp_path):
-    step, count, box, header, rows = _raw(LMP / "plain/atoms_0.dump")[0]
+def test_triclinic_units_time_and_scaled_coordinates_are_read(tmp_path, plain):
+    step, count, _, header, rows = _raw(plain.lammps / "atoms_0.dump")[0]
     cell = np.diag([0.009525, 0.009525, 0.01143])
     cell[0, 1] = 0.001  # xy tilt
     x = np.array([[float(r[header.index(a)]) for a in "xyz"] for r in rows])
@@ -269,7 +315,7 @@ def test_triclinic_units_time_and_scaled_coordinates_are_read(tmp_path):
             f"ITEM: BOX BOUNDS xy xz yz pp pp pp\n0 {0.009525 + 0.001!r} 0.001\n0 0.009525 0\n0 0.01143 0\n"
             f"ITEM: ATOMS {' '.join(names)}\n{body}\n")
     (tmp_path / "atoms.dump").write_text(dump)
-    pairs = _text(LMP / "plain/pairs_0.dump").splitlines(keepends=True)
+    pairs = _text(plain.lammps / "pairs_0.dump").splitlines(keepends=True)
     pairs[4:8] = dump.splitlines(keepends=True)[8:12]  # the same triclinic box
     (tmp_path / "pairs.dump").write_text("".join(pairs))
     ds = read_lammps(tmp_path / "atoms.dump", tmp_path / "pairs.dump")
@@ -310,72 +356,72 @@ def test_truncated_last_snapshot_is_dropped_with_a_warning(three):
     assert dump.snapshots["step"].tolist() == [0, 160]
 
 
-def test_missing_columns_are_named_with_the_columns_found(tmp_path):
-    bad = _edit(LMP / "plain/atoms_0.dump", tmp_path / "atoms.dump", [(" omegax ", " wx ")])
+def test_missing_columns_are_named_with_the_columns_found(tmp_path, plain):
+    bad = _edit(plain.lammps / "atoms_0.dump", tmp_path / "atoms.dump", [(" omegax ", " wx ")])
     with pytest.raises(DumpError, match=r"atoms\.dump: the atoms dump lacks the columns \['omegax'\]; found \['id', 'type'"):
-        read_lammps(bad, LMP / "plain/pairs_0.dump", **TIME)
+        read_lammps(bad, plain.lammps / "pairs_0.dump", **TIME)
     with pytest.raises(DumpError, match=r"has 19 columns .* columns= gives 17 keywords"):
-        read_lammps(LMP / "plain/atoms_0.dump", LMP / "plain/pairs_0.dump", columns=LMP_COLUMNS[:17], **TIME)
+        read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", columns=LMP_COLUMNS[:17], **TIME)
     with pytest.raises(DumpError, match=r"the dump has 25 columns but compute pair/gran/local force id vel pos writes 18 \(in its fixed order: pos 6, vel 6, id 3, force 3\)"):
-        read_liggghts(LIG / "plain/atoms_0.dump", LIG / "plain/pairs_0.dump", keywords=("force", "id", "vel", "pos"), **TIME)
+        read_liggghts(plain.liggghts / "atoms_0.dump", plain.liggghts / "pairs_0.dump", keywords=("force", "id", "vel", "pos"), **TIME)
     with pytest.raises(DumpError, match=r"unknown compute pair/gran/local keywords \['contact_point'\]"):
-        read_liggghts(LIG / "plain/atoms_0.dump", LIG / "plain/pairs_0.dump",
+        read_liggghts(plain.liggghts / "atoms_0.dump", plain.liggghts / "pairs_0.dump",
                       keywords=("pos", "vel", "id", "force", "torque", "delta", "contact_point"), **TIME)
 
 
 LMP_COLUMNS = ("patom1", "patom2", "dist", "force", "fx", "fy", "fz", *(f"p{k}" for k in range(1, 13)))
 
 
-def test_keywords_in_another_order_give_the_same_liggghts_dataset():
-    a = read_liggghts(LIG / "plain/atoms_0.dump", LIG / "plain/pairs_0.dump", **TIME)
-    b = read_liggghts(LIG / "plain/atoms_0.dump", LIG / "plain/pairs_0.dump",
+def test_keywords_in_another_order_give_the_same_liggghts_dataset(plain):
+    a = read_liggghts(plain.liggghts / "atoms_0.dump", plain.liggghts / "pairs_0.dump", **TIME)
+    b = read_liggghts(plain.liggghts / "atoms_0.dump", plain.liggghts / "pairs_0.dump",
                       keywords=("contactPoint", "delta", "torque", "force", "id", "vel", "pos"), **TIME)
     _same(a, b)
 
 
-def test_contacts_with_unknown_particle_ids_name_them_and_the_file(tmp_path):
-    (_, _, _, _, rows), = _raw(LMP / "plain/pairs_0.dump")
+def test_contacts_with_unknown_particle_ids_name_them_and_the_file(tmp_path, plain):
+    (_, _, _, _, rows), = _raw(plain.lammps / "pairs_0.dump")
     line = " ".join(rows[3])
-    bad = _edit(LMP / "plain/pairs_0.dump", tmp_path / "pairs.dump", [(line, "999 " + " ".join(rows[3][1:]))])
+    bad = _edit(plain.lammps / "pairs_0.dump", tmp_path / "pairs.dump", [(line, "999 " + " ".join(rows[3][1:]))])
     with pytest.raises(DumpError, match=r"pairs\.dump:13: contacts name particle ids that the atoms dump does not have at their step: \[999\]"):
-        read_lammps(LMP / "plain/atoms_0.dump", bad, **TIME)
+        read_lammps(plain.lammps / "atoms_0.dump", bad, **TIME)
 
 
-def test_duplicate_contact_rows_are_an_error(tmp_path):
-    (_, count, _, _, rows), = _raw(LMP / "plain/pairs_0.dump")
+def test_duplicate_contact_rows_are_an_error(tmp_path, plain):
+    (_, count, _, _, rows), = _raw(plain.lammps / "pairs_0.dump")
     line = " ".join(rows[5])
     swapped = " ".join([rows[5][1], rows[5][0]] + rows[5][2:])  # the same pair, the other way round
-    bad = _edit(LMP / "plain/pairs_0.dump", tmp_path / "pairs.dump",
+    bad = _edit(plain.lammps / "pairs_0.dump", tmp_path / "pairs.dump",
                 [(f"ENTRIES\n{count}\n", f"ENTRIES\n{count + 1}\n"), (line, line + "\n" + swapped)])
     with pytest.raises(DumpError, match=r"duplicate contact rows for the pair \(\d+, \d+\) at step 0: .*pairs\.dump:15 and .*pairs\.dump:16"):
-        read_lammps(LMP / "plain/atoms_0.dump", bad, **TIME)
+        read_lammps(plain.lammps / "atoms_0.dump", bad, **TIME)
 
 
-def test_nan_and_inf_name_the_file_line_and_column(tmp_path):
-    (_, _, _, header, rows), = _raw(LMP / "plain/atoms_0.dump")
+def test_nan_and_inf_name_the_file_line_and_column(tmp_path, plain):
+    (_, _, _, header, rows), = _raw(plain.lammps / "atoms_0.dump")
     row = rows[10]
     changed = row.copy()
     changed[header.index("y")] = "nan"
-    bad = _edit(LMP / "plain/atoms_0.dump", tmp_path / "atoms.dump", [(" ".join(row) + "\n", " ".join(changed) + "\n")])
+    bad = _edit(plain.lammps / "atoms_0.dump", tmp_path / "atoms.dump", [(" ".join(row) + "\n", " ".join(changed) + "\n")])
     with pytest.raises(DumpError, match=r"atoms\.dump:20: column 'y' holds nan"):
-        read_lammps(bad, LMP / "plain/pairs_0.dump", **TIME)
-    (_, _, _, _, pairs), = _raw(LMP / "plain/pairs_0.dump")
+        read_lammps(bad, plain.lammps / "pairs_0.dump", **TIME)
+    (_, _, _, _, pairs), = _raw(plain.lammps / "pairs_0.dump")
     changed = pairs[0].copy()
     changed[16] = "-inf"
-    bad = _edit(LMP / "plain/pairs_0.dump", tmp_path / "pairs.dump", [(" ".join(pairs[0]), " ".join(changed))])
+    bad = _edit(plain.lammps / "pairs_0.dump", tmp_path / "pairs.dump", [(" ".join(pairs[0]), " ".join(changed))])
     with pytest.raises(DumpError, match=r"pairs\.dump:10: column 'c_pl\[15\] \(xij_x\)' holds -inf"):
-        read_lammps(LMP / "plain/atoms_0.dump", bad, **TIME)
+        read_lammps(plain.lammps / "atoms_0.dump", bad, **TIME)
 
 
-def test_inconsistent_boxes_between_the_dumps_are_an_error(tmp_path):
-    bad = _edit(LMP / "plain/pairs_0.dump", tmp_path / "pairs.dump", [("9.5250000000000005e-03", "9.6250000000000005e-03")])
+def test_inconsistent_boxes_between_the_dumps_are_an_error(tmp_path, plain):
+    bad = _edit(plain.lammps / "pairs_0.dump", tmp_path / "pairs.dump", [("9.5250000000000005e-03", "9.6250000000000005e-03")])
     with pytest.raises(DumpError, match=r"the boxes disagree at step 0: cell_xx = .* in .*atoms_0\.dump:1 but .* in .*pairs\.dump:1"):
-        read_lammps(LMP / "plain/atoms_0.dump", bad, **TIME)
+        read_lammps(plain.lammps / "atoms_0.dump", bad, **TIME)
 
 
-def test_steps_in_only_one_dump_are_dropped_with_a_warning(three):
+def test_steps_in_only_one_dump_are_dropped_with_a_warning(three, plain):
     with pytest.warns(DumpWarning, match=r"steps \[160, 320\] are only in the atoms"):
-        ds = read_lammps(three / "atoms.dump", LMP / "plain/pairs_0.dump", **TIME)
+        ds = read_lammps(three / "atoms.dump", plain.lammps / "pairs_0.dump", **TIME)
     assert ds["step"].values.tolist() == [0]
 
 
@@ -385,31 +431,31 @@ def test_steps_in_only_one_dump_are_dropped_with_a_warning(three):
     (bytes(range(256)) * 8, r"a binary file, not a LAMMPS-style text dump"),
     (b"id,x,y,z\n1,0.1,0.2,0.3\n", r":1: not a LAMMPS-style text dump: expected 'ITEM: TIMESTEP'.*found 'id,x,y,z'"),
 ])
-def test_wrong_file_types_are_named(tmp_path, content, message):
+def test_wrong_file_types_are_named(tmp_path, content, message, plain):
     (tmp_path / "bad.dump").write_bytes(content)
     with pytest.raises(DumpError, match=message):
-        read_lammps(tmp_path / "bad.dump", LMP / "plain/pairs_0.dump", **TIME)
+        read_lammps(tmp_path / "bad.dump", plain.lammps / "pairs_0.dump", **TIME)
 
 
-def test_a_yade_npz_is_recognised(tmp_path):
+def test_a_yade_npz_is_recognised(tmp_path, plain):
     np.savez(tmp_path / "snap.npz", pos=np.zeros((2, 3)))
     with pytest.raises(DumpError, match=r"snap\.npz: a zip archive .*fabric\.io\.read_yade"):
-        read_lammps(tmp_path / "snap.npz", LMP / "plain/pairs_0.dump", **TIME)
+        read_lammps(tmp_path / "snap.npz", plain.lammps / "pairs_0.dump", **TIME)
 
 
-def test_wrong_kind_time_and_corrupt_rows(tmp_path):
+def test_wrong_kind_time_and_corrupt_rows(tmp_path, plain):
     with pytest.raises(DumpError, match=r"expected dump custom/atom \(ITEM: ATOMS\) files: .*pairs_0\.dump is dump local"):
-        read_lammps(LMP / "plain/pairs_0.dump", LMP / "plain/pairs_0.dump", **TIME)
+        read_lammps(plain.lammps / "pairs_0.dump", plain.lammps / "pairs_0.dump", **TIME)
     with pytest.raises(DumpError, match=r"no ITEM: TIME .*give the timestep dt="):
-        read_lammps(LMP / "plain/atoms_0.dump", LMP / "plain/pairs_0.dump")
-    (_, _, _, _, rows), = _raw(LMP / "plain/atoms_0.dump")
-    bad = _edit(LMP / "plain/atoms_0.dump", tmp_path / "atoms.dump", [(" ".join(rows[40]) + "\n", " ".join(rows[40][:-1]) + "\n")])
+        read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump")
+    (_, _, _, _, rows), = _raw(plain.lammps / "atoms_0.dump")
+    bad = _edit(plain.lammps / "atoms_0.dump", tmp_path / "atoms.dump", [(" ".join(rows[40]) + "\n", " ".join(rows[40][:-1]) + "\n")])
     with pytest.raises(DumpError, match=r"atoms\.dump:50: 18 values where the header names 19 columns"):
         read_dump(bad)
-    bad = _edit(LMP / "plain/atoms_0.dump", tmp_path / "atoms2.dump", [(" ".join(rows[41]) + "\n", "x" + " ".join(rows[41]) + "\n")])
+    bad = _edit(plain.lammps / "atoms_0.dump", tmp_path / "atoms2.dump", [(" ".join(rows[41]) + "\n", "x" + " ".join(rows[41]) + "\n")])
     with pytest.raises(DumpError, match=r"atoms2\.dump:51: column 'id' holds 'x42', not a number"):
         read_dump(bad)
-    bad = _edit(LMP / "plain/atoms_0.dump", tmp_path / "atoms3.dump", [("ATOMS\n150\n", "ATOMS\n151\n")])
+    bad = _edit(plain.lammps / "atoms_0.dump", tmp_path / "atoms3.dump", [("ATOMS\n150\n", "ATOMS\n151\n")])
     text = Path(bad).read_text() + _text(LMP / "series/atoms_160.dump.gz")
     Path(bad).write_text(text)
     with pytest.raises(DumpError, match=r"atoms3\.dump:9: snapshot at step 0 declares 151 atoms but has 150 lines"):
@@ -431,7 +477,7 @@ def test_long_numbers_and_irregular_spacing_fall_back_exactly(tmp_path):
 
 def test_threads_give_identical_rows(monkeypatch):
     """Bodies split across threads (also inside one snapshot) parse bit for bit as in one pass."""
-    import fabric.io.dump as dump
+    from fabric.io import dump
 
     files = sorted((Path(__file__).parent / "data" / "lammps" / "series").glob("atoms_*.dump.gz"))
     one = read_dump(files, threads=1)
@@ -442,3 +488,286 @@ def test_threads_give_identical_rows(monkeypatch):
         for c in one.rows:
             assert many.rows[c].to_numpy().tobytes() == one.rows[c].to_numpy().tobytes()
         pd.testing.assert_frame_equal(many.snapshots, one.snapshots)
+
+
+# ----------------------------------------------------------------------------- rolling and twisting resistance
+
+
+#: ``rolling sds 1e3 0.1 0.1`` (LAMMPS) and ``coefficientRollingFriction 0.1`` (LIGGGHTS epsd2).
+MU_ROLL = 0.1
+
+
+def _lever_torque_on_id1(ds, t, c, s):
+    """Moment of the tangential force about id1's centre with the engines' lever R - delta/2.
+
+    LAMMPS (``dist_to_contact = radi - 0.5*delta``) and LIGGGHTS (``cri``) both use it;
+    ``s`` is +1 where id1 = p. ``force_tangential`` acts on q, so on id1 it is ``-s`` times
+    that, at ``(R - delta/2) s n`` from id1's centre.
+    """
+    n, ft, overlap = ds["normal"].values[t, c], ds["force_tangential"].values[t, c], ds["overlap"].values[t, c]
+    radius = np.where(s > 0, ds["radius_p"].values[t, c], ds["radius_q"].values[t, c])
+    return (radius - overlap / 2)[:, None] * np.cross(s[:, None] * n, -s[:, None] * ft)
+
+
+def test_lammps_rolling_force_and_twisting_torque_equal_the_raw_text(lammps):
+    """p5-p7 (the rolling "force" F_r of pair_style granular) and p9 (its signed twisting torque).
+
+    LAMMPS applies R_eff n_ij x F_r to i and the opposite to j (n_ij = (x_i - x_j)/|.|), and
+    F_r = -k_r xi - gamma_r v_rl does not change when i and j are relabelled: the same couple
+    whichever atom is i. So ``force_rolling`` = -F_r on every row (the force at the contact
+    point, lever R_eff, that gives q that torque) and never flips; p9 n_ij on i is p9 n on q.
+    """
+    for step in (2400, 4640):
+        (_, _, _, _, rows), = _raw(LMP / f"series/pairs_{step}.dump.gz")
+        swapped = [r for r in rows if int(float(r[0])) > int(float(r[1]))]
+        twisted = [r for r in rows if float(r[15]) != 0.0]
+        assert len(swapped) > 100 and len(twisted) > 5
+        for row in rows[:3] + swapped[:3] + twisted[:3]:
+            a, b = int(float(row[0])), int(float(row[1]))
+            (t,), (c,), (s,) = _locate(lammps, np.array([step]), np.array([a]), np.array([b]))
+            f_r = np.array([float(v) for v in row[11:14]])
+            np.testing.assert_array_equal(lammps["force_rolling"].values[t, c], -f_r)
+            assert float(lammps["torque_twisting"][t, c]) == float(row[15])
+            rp, rq = float(lammps["radius_p"][t, c]), float(lammps["radius_q"][t, c])
+            x_ij = np.array([float(v) for v in row[16:19]])
+            on_i = rp * rq / (rp + rq) * np.cross(x_ij / np.linalg.norm(x_ij), f_r)
+            on_q = on_i if s < 0 else -on_i  # i = q when id1 > id2
+            np.testing.assert_allclose(lammps["torque_rolling"].values[t, c], on_q, rtol=0,
+                                       atol=1e-3 * np.abs(on_q).max())  # p10-p12 vs the dumped x: ~1e-4
+    # every row at once: no sign follows the p < q ordering
+    raw = _rows(LMP / "series/pairs_*.dump.gz")
+    a, b = raw["c_prl[1]"].to_numpy().astype(int), raw["c_prl[2]"].to_numpy().astype(int)
+    t, c, s = _locate(lammps, raw["step"].to_numpy(), a, b)
+    assert 0.3 < np.mean(s < 0) < 0.7
+    np.testing.assert_array_equal(lammps["force_rolling"].values[t, c], -raw[["c_pl[10]", "c_pl[11]", "c_pl[12]"]].to_numpy())
+    np.testing.assert_array_equal(lammps["torque_twisting"].values[t, c], raw["c_pl[14]"].to_numpy())
+    assert lammps["force_rolling"].attrs["units"] == "N" and lammps["torque_twisting"].attrs["units"] == "N m"
+    fabric.validate(lammps)
+
+
+def test_lammps_rolling_torque_sign_balances_the_atoms_torques(lammps):
+    """The atoms dump's tqx tqy tqz against the contacts' torques in fabric's convention.
+
+    Per particle: the tangential force's moment (lever R - delta/2) + torque_rolling on q
+    (minus on p) + torque_twisting n on q (minus on p). What is left is the twisting torque
+    that this LAMMPS version does not report (its single() zeroes p9 below the Coulomb
+    limit); the conventions a force on i would suggest, flipping on swapped pairs, or the
+    opposite sign, leave three to six times more.
+    """
+    atoms = _rows(LMP / "series/atoms_*.dump.gz")
+    shape = (lammps.sizes["time"], lammps.sizes["particle"], 3)
+    assert (atoms["id"].to_numpy().reshape(shape[:2]) == lammps["particle"].values).all()
+    engine = atoms[["tqx", "tqy", "tqz"]].to_numpy().reshape(shape)
+    raw = _rows(LMP / "series/pairs_*.dump.gz")
+    a, b = raw["c_prl[1]"].to_numpy().astype(int), raw["c_prl[2]"].to_numpy().astype(int)
+    t, c, s = _locate(lammps, raw["step"].to_numpy(), a, b)
+    n = lammps["normal"].values[t, c]
+    tangential_i = _lever_torque_on_id1(lammps, t, c, s)  # the same moment on both (lever R - delta/2 each)
+    radius_j = np.where(s > 0, lammps["radius_q"].values[t, c], lammps["radius_p"].values[t, c])
+    radius_i = np.where(s > 0, lammps["radius_p"].values[t, c], lammps["radius_q"].values[t, c])
+    tangential_j = tangential_i * ((radius_j - lammps["overlap"].values[t, c] / 2)
+                                   / (radius_i - lammps["overlap"].values[t, c] / 2))[:, None]
+    twist_q = lammps["torque_twisting"].values[t, c][:, None] * n
+    ids = lammps["particle"].values
+    i_index, j_index = np.searchsorted(ids, a), np.searchsorted(ids, b)
+
+    def residual(rolling_q):
+        on_i = tangential_i - s[:, None] * (rolling_q + twist_q)  # id1 = p (s > 0): p gets minus
+        on_j = tangential_j + s[:, None] * (rolling_q + twist_q)
+        total = np.zeros(shape)
+        np.add.at(total, (t, i_index), on_i)
+        np.add.at(total, (t, j_index), on_j)
+        return float(np.sqrt(np.mean((total - engine) ** 2)))
+
+    rolling = lammps["torque_rolling"].values[t, c]
+    ours = residual(rolling)
+    others = {"flipped on swapped pairs": residual(s[:, None] * rolling), "opposite": residual(-rolling),
+              "none": residual(0 * rolling)}
+    assert all(ours < 0.4 * other for other in others.values()), (ours, others)
+
+
+def test_only_the_mapped_columns_give_rolling_and_twisting(plain):
+    """Without p5-p9 in the column map, no rolling or twisting variable; p9 alone gives its own."""
+    header = ["c_prl[1]", "c_prl[2]"] + [f"c_pl[{k}]" for k in range(1, 18)]
+    full = dict(zip(header, LMP_COLUMNS))
+    without = {h: k for h, k in full.items() if k not in ("p5", "p6", "p7", "p8", "p9")}
+    names = ("force_rolling", "torque_rolling", "torque_twisting")
+    ds = read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", columns=without, **TIME)
+    assert not any(n in ds for n in names) and "force_tangential" in ds
+    only_twist = read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump",
+                             columns={**without, "c_pl[14]": "p9"}, **TIME)
+    assert "torque_twisting" in only_twist and "force_rolling" not in only_twist
+    everything = read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", columns=full, **TIME)
+    assert all(n in everything for n in names)
+    _same(everything.drop_vars(list(names)), ds)
+
+
+def test_planar_lammps_keeps_rolling_in_the_plane(plain):
+    """dimension 2: force_rolling has x, y; torque_rolling is the z torque; no twisting."""
+    ds = read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", planar=True, **TIME)
+    assert ds["force_rolling"].dims == ("time", "contact", "i") and ds.sizes["i"] == 2
+    assert ds["torque_rolling"].dims == ("time", "contact") and "torque_twisting" not in ds
+    raw = _rows(plain.lammps / "pairs_0.dump")
+    a, b = raw["c_prl[1]"].to_numpy().astype(int), raw["c_prl[2]"].to_numpy().astype(int)
+    t, c, _ = _locate(ds, raw["step"].to_numpy(), a, b)
+    np.testing.assert_array_equal(ds["force_rolling"].values[t, c], -raw[["c_pl[10]", "c_pl[11]"]].to_numpy())
+
+    def pad(v):  # (..., 2) -> (..., 3), z = 0
+        return np.concatenate([v, np.zeros(v.shape[:-1] + (1,))], axis=-1)
+
+    reff = (ds["radius_p"] * ds["radius_q"] / (ds["radius_p"] + ds["radius_q"])).values
+    expected = -reff * np.cross(pad(ds["normal"].values), pad(ds["force_rolling"].values))[..., 2]
+    np.testing.assert_allclose(ds["torque_rolling"].values, expected, rtol=1e-14, atol=0)
+    fabric.validate(ds)
+
+
+def test_liggghts_rolling_torque_is_its_torque_less_the_tangential_moment(liggghts):
+    """pair/gran/local ``torque``: the whole torque on i (epsd2 rolling friction included).
+
+    Rebuilt from the dataset, row by row: the tangential force's moment about id1 (lever
+    R - delta/2) plus torque_rolling on id1 (+ on q, - on p). And the rolling torque is
+    the epsd2 spring torque, capped at full mobilisation rmu |F_n| R_eff.
+    """
+    raw = _rows(LIG / "series/pairs_*.dump.gz")
+    a, b = raw["c_pgl[13]"].to_numpy().astype(int), raw["c_pgl[14]"].to_numpy().astype(int)
+    t, c, s = _locate(liggghts, raw["step"].to_numpy(), a, b)
+    engine = raw[["c_pgl[19]", "c_pgl[20]", "c_pgl[21]"]].to_numpy()
+    rolling = liggghts["torque_rolling"].values[t, c]
+    rebuilt = _lever_torque_on_id1(liggghts, t, c, s) - s[:, None] * rolling
+    np.testing.assert_allclose(rebuilt, engine, rtol=0, atol=1e-12 * np.abs(engine).max())
+    rp, rq = liggghts["radius_p"].values[t, c], liggghts["radius_q"].values[t, c]
+    limit = MU_ROLL * np.linalg.norm(liggghts["force_normal"].values[t, c], axis=-1) * rp * rq / (rp + rq)
+    ratio = np.linalg.norm(rolling, axis=-1) / limit
+    assert ratio.max() < 1.005  # the dumps' 10 digits
+    assert np.mean(ratio > 0.99) > 0.5  # most contacts roll at full mobilisation in this test
+    assert liggghts["torque_rolling"].attrs["units"] == "N m"
+    assert "force_rolling" not in liggghts and "torque_twisting" not in liggghts
+    fabric.validate(liggghts)
+
+
+def test_liggghts_without_rolling_friction_has_no_rolling_torque():
+    """tests/data/liggghts/walls has no rolling friction: the dumped torque (pairs and mesh
+    walls) is the tangential moment alone, so torque_rolling vanishes to rounding; the
+    lever R instead of R - delta/2 would leave 1e-3 of the torque."""
+    ds = read_liggghts(LIG / "walls/atoms_*.dump.gz", LIG / "walls/pairs_*.dump.gz",
+                       wall_contacts=LIG / "walls/walls_*.dump.gz", dt=2e-6)
+    wall = ds["q_is_wall"].values
+    active = ds["active"].values
+    scales = [np.abs(rows[[f"{name}[{k}]" for k in (19, 20, 21)]].to_numpy()).max() for rows, name in
+              ((_rows(LIG / "walls/pairs_*.dump.gz"), "c_pgl"), (_rows(LIG / "walls/walls_*.dump.gz"), "c_wgl"))]
+    assert min(scales) > 1e-7  # N m: the dumped torques on i are not zero
+    scale = min(scales)
+    rolling = np.linalg.norm(ds["torque_rolling"].values, axis=-1)
+    for part in (wall, ~wall):
+        assert (active[:, part]).sum() > 50
+        assert np.nanmax(rolling[:, part]) < 1e-8 * scale
+    assert np.isfinite(rolling[active]).all()
+    shifted = ds["overlap"] / 2 * np.abs(ds["force_tangential"]).max("i")  # what lever R would add, order
+    assert float(shifted.where(ds["active"]).max()) > 1e3 * np.nanmax(rolling)
+
+
+def test_liggghts_keywords_without_torque_give_no_rolling_torque(tmp_path, plain):
+    """The dump cut to ``pos vel id force delta contactPoint`` (columns 19-21 removed)."""
+    lines = (plain.liggghts / "pairs_0.dump").read_text().splitlines()
+    header = lines[8].split()
+    kept = [k for k in range(len(header) - 2) if k not in (18, 19, 20)]
+    body = [" ".join(r.split()[k] for k in kept) for r in lines[9:]]
+    cut = lines[:8] + [" ".join(header[:2] + [f"c_pgl[{k + 1}]" for k in range(len(kept))])] + body
+    (tmp_path / "pairs.dump").write_text("\n".join(cut) + "\n")
+    ds = read_liggghts(plain.liggghts / "atoms_0.dump", tmp_path / "pairs.dump",
+                       keywords=("pos", "vel", "id", "force", "delta", "contactPoint"), **TIME)
+    full = read_liggghts(plain.liggghts / "atoms_0.dump", plain.liggghts / "pairs_0.dump", **TIME)
+    assert "torque_rolling" not in ds and "torque_rolling" in full
+    xr.testing.assert_identical(ds.drop_attrs(), full.drop_vars("torque_rolling").drop_attrs())
+
+
+# ----------------------------------------------------------------------------- walls, block by block
+
+
+WALLS = LIG / "walls"  # fixtures/liggghts/make_walls.sh: 18 spheres on a sliding mesh, 21 snapshots
+WALL_STEPS = list(range(0, 10001, 500))
+
+
+def walls_series(walls=None, **options):
+    """``(atoms, contacts), options`` of the walls fixture for read_liggghts / iter_liggghts."""
+    return ((str(WALLS / "atoms_*.dump.gz"), str(WALLS / "pairs_*.dump.gz")),
+            {"wall_contacts": str(WALLS / "walls_*.dump.gz") if walls is None else walls, "dt": 2e-6, **options})
+
+
+def walls_without_contacts(dest, empty):
+    """The wall series with no wall contact at the steps ``empty`` (as LIGGGHTS writes a
+    snapshot of ``dump local`` without entries: its header, ``NUMBER OF ENTRIES`` 0)."""
+    for step in WALL_STEPS:
+        text = gzip.decompress((WALLS / f"walls_{step}.dump.gz").read_bytes())
+        if step in empty:
+            lines = text.split(b"\n")
+            assert lines[2] == b"ITEM: NUMBER OF ENTRIES" and lines[8].startswith(b"ITEM: ENTRIES")
+            text = b"\n".join(lines[:3] + [b"0"] + lines[4:9]) + b"\n"
+        (Path(dest) / f"walls_{step}.dump.gz").write_bytes(gzip.compress(text, mtime=0))
+    return str(Path(dest) / "walls_*.dump.gz")
+
+
+def assert_blocks_are_slices(blocks, whole):
+    """Each block is ``whole`` at its times, on the contacts active in them (found by (p, q)).
+
+    Returns the set of ``(p, q)`` seen in more than one block (contacts that cross blocks).
+    """
+    columns = pd.MultiIndex.from_arrays([whole["p"].values, whole["q"].values])
+    start, seen, again = 0, set(), set()
+    for ds in blocks:
+        stop = start + ds.sizes["time"]
+        part = whole.isel(time=slice(start, stop))
+        c = columns.get_indexer(pd.MultiIndex.from_arrays([ds["p"].values, ds["q"].values]))
+        assert (c >= 0).all()
+        assert sorted(c.tolist()) == np.flatnonzero(part["active"].values.any(axis=0)).tolist()
+        xr.testing.assert_identical(ds, part.isel(contact=c))  # attributes included
+        keys = set(zip(ds["p"].values.tolist(), ds["q"].values.tolist()))
+        again |= keys & seen
+        seen |= keys
+        start = stop
+    assert start == whole.sizes["time"] and len(seen) == whole.sizes["contact"]
+    return again
+
+
+@pytest.mark.parametrize("block", [1, 3, 8])
+def test_iter_liggghts_streams_the_wall_contacts_of_read_liggghts(block):
+    sources, options = walls_series()
+    whole = read_liggghts(*sources, **options)
+    blocks = list(iter_liggghts(*sources, block=block, **options))
+    assert [b.sizes["time"] for b in blocks[:-1]] == [block] * (len(blocks) - 1)
+    crossing = assert_blocks_are_slices(blocks, whole)
+    wall = whole["q_is_wall"].values
+    assert wall.sum() >= 10 and (whole["q"].values[wall] == -1).all()  # mesh 0: q = -1 - 0
+    assert (whole["q"].values[~wall] > whole["p"].values[~wall]).all()
+    if block < len(WALL_STEPS):
+        assert any(q < 0 for _, q in crossing)  # a wall contact spans blocks with one identity
+    for ds in blocks:
+        assert "q_is_wall" in ds.coords and "torque_rolling" in ds and "wall_velocity" in ds
+        np.testing.assert_array_equal(ds["q"].values < 0, ds["q_is_wall"].values)
+    assert "walls: compute wall/gran/local from" in blocks[0].attrs["contact_columns"]
+    assert blocks[0].attrs["wall_contacts"] == whole.attrs["wall_contacts"]
+
+
+def test_iter_liggghts_drops_the_walls_and_checks_the_option():
+    sources, options = walls_series()
+    dropped = read_liggghts(*sources, **options, walls="drop")
+    assert "q_is_wall" not in dropped.coords and (dropped["q"].values > 0).all()
+    assert_blocks_are_slices(list(iter_liggghts(*sources, block=4, walls="drop", **options)), dropped)
+    pairs_only = read_liggghts(*sources, dt=2e-6)
+    xr.testing.assert_identical(dropped.drop_attrs(), pairs_only.drop_attrs())
+    with pytest.raises(ValueError, match="walls must be 'keep' or 'drop', not 'skip'"):
+        next(iter_liggghts(*sources, walls="skip", **options))
+    with pytest.raises(DumpError, match="reading wall contacts needs the 'pos' and 'id' keywords"):
+        next(iter_liggghts(*sources, wall_keywords=("vel", "id", "force"), **options))
+
+
+def test_blocks_without_wall_contacts_still_carry_the_wall_variables(tmp_path):
+    """Steps 0-1500 with no wall contact: those blocks get q_is_wall False and NaN wall
+    state, as the one-shot dataset has for its particle pairs, so all blocks fit one archive."""
+    sources, options = walls_series(walls_without_contacts(tmp_path, WALL_STEPS[:4]))
+    whole = read_liggghts(*sources, **options)
+    assert not whole["active"].values[:4, whole["q_is_wall"].values].any()
+    blocks = list(iter_liggghts(*sources, block=2, **options))
+    assert not blocks[0]["q_is_wall"].values.any() and np.isnan(blocks[0]["wall_normal"].values).all()
+    assert blocks[-1]["q_is_wall"].values.any()
+    assert_blocks_are_slices(blocks, whole)

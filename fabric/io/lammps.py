@@ -30,6 +30,32 @@ wants the force on id2, so they are negated. The branch vector from id1 to id2's
 touching image is ``-(p10, p11, p12)`` (LAMMPS) or the minimum image of the dumped
 ``x_j - x_i`` (LIGGGHTS).
 
+Rolling and twisting resistance (``force_rolling``, ``torque_rolling``,
+``torque_twisting`` of :mod:`fabric.schema`), where the columns are dumped:
+
+* LAMMPS ``pair_style granular`` (``pair_granular.cpp``): ``p5-p7`` are the rolling
+  "force" F_r = -k_r xi_r - gamma_r v_rl (capped at mu_r F_n); the pair style applies the
+  torque R_eff n_ij x F_r to i and the opposite to j, n_ij = (x_i - x_j)/|.|. Both F_r and
+  v_rl are unchanged when i and j are relabelled, so this is one couple whichever atom
+  LAMMPS calls i, NOT a force on i with its reaction on j: ``force_rolling = -F_r`` for
+  every row (the force that, applied to q at the contact point with lever R_eff, gives
+  q its torque; p feels the same force), never flipped; ``torque_rolling = -R_eff n x
+  force_rolling`` on q. ``p9`` is signed (the manual's "magnitude" is magtortwist):
+  torque p9 n_ij on i, i.e. ``torque_twisting = p9`` about n on q either way. Checked
+  against the atoms' ``tqx tqy tqz`` (``tests/test_io_lammps.py``). In LAMMPS 20220106
+  ``single()`` (which compute pair/local calls) zeroes p9 unless the twisting torque is at
+  its Coulomb limit (``else magtortwist = 0.0``), while the force loop applies it always:
+  ``torque_twisting`` is then 0 on most contacts although the twisting torque is not.
+* LIGGGHTS ``torque`` of pair/gran/local is the contact's whole torque on i
+  (``i_forces.delta_torque``; the manual's "divided by the diameter" is not what 3.8
+  writes): the tangential force's moment ``-(R_i - delta/2) e_n x F_t,i`` (e_n from j to
+  i) plus the rolling friction torque, which is the opposite on j. ``torque_rolling`` is
+  that remainder, on q. Verified: without rolling friction (``tests/data/liggghts/walls``,
+  pairs and mesh walls alike, with lever ``R - delta/2``) it is 2e-16 N m; with epsd2
+  (``tests/data/liggghts/series``) it stays within rmu |F_n| R_eff, mostly on it. It is
+  stored as LIGGGHTS applies it, not projected: mostly perpendicular to n there (median
+  |t . n| / |t| 0.2 %), but not on every row.
+
 Walls (LIGGGHTS). ``compute wall/gran/local`` (mesh walls only in LIGGGHTS 3.8: a
 primitive ``fix wall/gran ... plane`` is not reported) writes the same groups in the
 same fixed order with other meanings (LIGGGHTS-PUBLIC ``compute_pair_gran_local.cpp``,
@@ -41,7 +67,8 @@ radius - distance to the mesh; ``contactPoint`` is written as zeros. ``read_ligg
 (..., wall_contacts=...)`` keeps these contacts (``walls="keep"``) with the wall id
 = mesh index, the wall's reference point = the contact point, its normal from the
 contact point to the particle, its velocity the dumped one and its spin 0 (LIGGGHTS
-does not dump a mesh's rotation: exact for translating meshes). LAMMPS's
+does not dump a mesh's rotation: exact for translating meshes). :func:`iter_liggghts`
+(and ``fabric convert liggghts --wall-contacts``) streams them too. LAMMPS's
 ``compute pair/local`` never lists wall contacts.
 
 Box rate. The dumps do not carry it: ``from_frames`` derives it from the box history
@@ -160,7 +187,9 @@ def read_lammps(
     pair_extra : mapping, optional
         Meaning of ``p1 ... pN`` for the pair style (default :data:`GRANULAR_EXTRA`).
         Names understood: ``ft_i_x/y/z`` (tangential force on i [N]), ``xij_x/y/z``
-        (x_i - x_j with the right image [m]).
+        (x_i - x_j with the right image [m]), ``froll_i_x/y/z`` (``pair_style granular``'s
+        rolling "force" F_r [N], see the module docstring) and ``twist_magnitude`` (its
+        signed twisting torque [N m]).
     dt : float, optional
         Timestep [s]: ``time = time_origin + step * dt``. Without it, ``ITEM: TIME``
         (``dump_modify time yes``) is used.
@@ -195,7 +224,9 @@ def read_lammps(
     -------
     xarray.Dataset
         Per :func:`fabric.io.from_frames`, with ``force_normal`` and ``force_tangential``
-        (on q) where the dump has them; ``attrs``: ``engine``, ``engine_version``,
+        (on q) where the dump has them, ``force_rolling`` and ``torque_rolling`` [N, N m]
+        where the column map gives ``p5-p7``, ``torque_twisting`` [N m] where it gives ``p9``
+        (signs: module docstring); ``attrs``: ``engine``, ``engine_version``,
         ``source_atoms``, ``source_contacts``, ``units_style``, ``time_source``,
         ``cell_rate_source``, ``contact_columns``.
 
@@ -206,8 +237,7 @@ def read_lammps(
     """
     atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
     local = read_dump(contacts, strict=strict, kind="ENTRIES")
-    if walls not in ("keep", "drop"):
-        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
+    _check_walls_option(walls)
     table, particles, described = _lammps_frames(atom_dump, local, columns, pair_extra, planar)
     return _assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
                      time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
@@ -228,6 +258,14 @@ def _lammps_frames(atom_dump: Dump, local: Dump, columns, pair_extra, planar):
         table = table.assign(**{f"force_normal_{a}": -table[f"fn_i_{a}"] for a in AXES})  # on id2
     if _has(table, "ft_i_"):
         table = table.assign(**{f"force_tangential_{a}": -table[f"ft_i_{a}"] for a in AXES})
+    if _has(table, "froll_i_"):
+        # p5-p7 are F_r with torque R_eff n_ij x F_r on i and the opposite on j (n_ij from j to i):
+        # the same couple whichever atom LAMMPS calls i, equal to the force -F_r on either particle
+        # at the contact point with lever R_eff. Stored so, and never flipped (module docstring).
+        table = table.assign(**{f"force_rolling_{a}": -table[f"froll_i_{a}"] for a in AXES})
+    if "twist_magnitude" in table:
+        # p9 is signed (magtortwist): torque p9 n_ij on i, the opposite on j, i.e. p9 n on q either way
+        table = table.assign(torque_twisting=table["twist_magnitude"])
     described = ", ".join(f"{c}={n}" for c, n in mapping.items())
     return table, _particle_frame(atom_dump, planar), described
 
@@ -281,22 +319,34 @@ def read_liggghts(
     xarray.Dataset
         Per :func:`fabric.io.from_frames`; ``contact_point`` from ``contactPoint``;
         ``force_normal`` and ``force_tangential`` on q (from ``force_normal`` and
-        ``force_tangential``, or ``force`` split along the branch vector).
+        ``force_tangential``, or ``force`` split along the branch vector);
+        ``torque_rolling`` [N m] on q from ``torque`` and the tangential force (module
+        docstring), on wall contacts too when the wall compute has ``force`` and ``torque``.
     """
     local = read_dump(contacts, strict=strict, kind="ENTRIES")
     atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
     table, particles, described = _liggghts_frames(atom_dump, local, keywords)
-    if walls not in ("keep", "drop"):
-        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
-    wall_table = None
+    _check_walls_option(walls)
+    wall_table = wall_files = None
     if wall_contacts is not None:
         wall_local = read_dump(wall_contacts, strict=strict, kind="ENTRIES")
         wall_table = _liggghts_wall_frames(wall_local, keywords if wall_keywords is None else wall_keywords)
-        described += f"; walls: compute wall/gran/local from {_describe(wall_local.files)}"
+        wall_files = wall_local.files
     return _assemble(atom_dump, local, table, particles, engine="LIGGGHTS", version=version, log=log, dt=dt,
                      time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
                      erate_start=erate_start, planar=False, arms=arms, strict=strict,
-                     described=described, wall_table=wall_table, walls=walls)
+                     described=described, wall_table=wall_table, walls=walls, wall_files=wall_files,
+                     wall_torque=_wall_torque(keywords if wall_keywords is None else wall_keywords))
+
+
+def _wall_torque(keywords) -> bool:
+    """Whether wall/gran/local with these keywords gives ``torque_rolling`` (torque and force)."""
+    return {"torque", "force"} <= set(list(keywords) or LIGGGHTS_NO_KEYWORDS)
+
+
+def _check_walls_option(walls):
+    if walls not in ("keep", "drop"):
+        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
 
 
 def _liggghts_frames(atom_dump: Dump, local: Dump, keywords):
@@ -310,6 +360,8 @@ def _liggghts_frames(atom_dump: Dump, local: Dump, keywords):
     if _has(table, "cp_"):
         table = table.assign(**{f"contact_point_{a}": table[f"cp_{a}"] for a in AXES})
     table = table.assign(**_liggghts_forces(table))
+    if _has(table, "tq_i_") and _has(table, "force_tangential_"):
+        table = table.assign(**_liggghts_rolling_torque(table, particles))
     described = f"compute pair/gran/local {' '.join(keywords)}: " + " ".join(n for n in names if n)
     return table, particles, described
 
@@ -360,6 +412,9 @@ def _liggghts_wall_frames(wall_local: Dump, keywords):
         out.update({f"force_tangential_{a}": (f - fn)[:, j] for j, a in enumerate(AXES)})
     if "delta" in table:
         out["liggghts_delta"] = table["delta"].to_numpy()
+    if _has(table, "tq_i_") and _has(table, "f_i_"):  # torque_rolling needs the radius: in _wall_rows
+        out.update({f"liggghts_torque_i_{a}": table[f"tq_i_{a}"].to_numpy() for a in AXES})
+        out["liggghts_wall_distance"] = np.linalg.norm(xi - cp, axis=1)
     frame = pd.DataFrame(out)
     frame.attrs["dump"] = wall_local
     return frame
@@ -491,8 +546,38 @@ def _liggghts_forces(table):
     return out
 
 
+def _radius_of(table, particles, name):
+    """Radius of particle ``table[name]`` at each row's step (NaN for an unknown id)."""
+    steps, ids = particles["step"].to_numpy(), particles["id"].to_numpy()
+    width = int(max(ids.max(), table[name].max())) + 1
+    key = steps * width + ids
+    order = np.argsort(key)
+    k = table["step"].to_numpy() * width + table[name].to_numpy()
+    at = order[np.clip(np.searchsorted(key, k, sorter=order), 0, len(order) - 1)]
+    return np.where(key[at] == k, particles["radius"].to_numpy()[at], np.nan)
+
+
+def _liggghts_rolling_torque(table, particles):
+    """``torque_rolling`` on id2 from pair/gran/local ``torque``: the torque on i less its tangential part.
+
+    LIGGGHTS 3.8 writes the contact's whole torque on i (``i_forces.delta_torque``, not the
+    torque over the diameter that its manual says): ``-(R_i - delta/2) e_n x F_t,i`` with
+    ``e_n = (x_i - x_j)/|.|``, plus the rolling friction torque (``rolling_friction epsd2``
+    etc.), which is the opposite on j. Verified on the fixtures: without rolling friction
+    (``tests/data/liggghts/walls``) the torque is that tangential part to 2e-16 N m; with
+    epsd2 (``tests/data/liggghts/series``) the remainder stays within rmu |F_n| R_eff.
+    """
+    b = table[[f"branch_{a}" for a in AXES]].to_numpy()  # id1 -> id2
+    length = np.linalg.norm(b, axis=1)
+    r1, r2 = _radius_of(table, particles, "id1"), _radius_of(table, particles, "id2")
+    lever = r1 - 0.5 * (r1 + r2 - length)  # R_i - delta/2
+    ft2 = table[[f"force_tangential_{a}" for a in AXES]].to_numpy()  # on id2: F_t,i = -ft2, e_n = -b/|b|
+    rolling_i = table[[f"tq_i_{a}" for a in AXES]].to_numpy() + lever[:, None] * np.cross(b / length[:, None], ft2)
+    return {f"torque_rolling_{a}": -rolling_i[:, k] for k, a in enumerate(AXES)}  # on id2
+
+
 #: Internal contact names whose values the dataset uses (checked for NaN and inf).
-_USED = ("id1", "id2", "xij_", "fn_i_", "ft_i_", "f_i_", "cp_")
+_USED = ("id1", "id2", "xij_", "fn_i_", "ft_i_", "f_i_", "cp_", "froll_i_", "twist_magnitude", "tq_i_")
 
 
 def _require_contact(table, local, names, what, mapping):
@@ -568,7 +653,14 @@ def _check_ids(frame, dump, names):
 
 
 def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, time_origin, time, cell_rate,
-              erate, erate_start, planar, arms, strict, described, wall_table=None, walls="keep"):
+              erate, erate_start, planar, arms, strict, described, wall_table=None, walls="keep", wall_files=None,
+              wall_torque=False):
+    """The dataset of one run, or of one block of it.
+
+    ``wall_files`` (the whole wall series, also for a block without wall snapshots) and
+    ``wall_torque`` (its keywords give ``torque_rolling``: :func:`_wall_torque`) decide the
+    wall variables, so that every block of a series has the same ones.
+    """
     _check_ids(table, local, ("id1", "id2"))
     steps = _common_steps(atom_dump, local, strict)
     keep_a = np.isin(particles["step"].to_numpy(), steps)
@@ -581,9 +673,14 @@ def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, t
     to_time = dict(zip(steps.tolist(), times.tolist()))
     particles = particles[keep_a].assign(time=lambda f: f["step"].map(to_time))
     contacts = table[keep_c].assign(time=lambda f: f["step"].map(to_time))
+    resistance = [n for n, stem in _RESISTANCE.items() if _has(table, stem) or stem in table]
+    if wall_files is not None and walls == "keep":  # a variable only if the wall contacts have it too
+        resistance = [n for n in resistance if n == "torque_rolling" and wall_torque]
     if wall_table is not None:
         contacts = pd.concat([contacts, _wall_rows(wall_table, particles, steps, to_time, strict)],
                              ignore_index=True)
+    if wall_files is not None:
+        described += f"; walls: compute wall/gran/local from {_describe(wall_files)}"
     box, rate_source = _box_frame(snaps, times, cell_rate=cell_rate, erate=erate, erate_start=erate_start,
                                   dt=dt, time_origin=time_origin, to_time=to_time)
     units = atom_dump.units or local.units
@@ -601,8 +698,104 @@ def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, t
         attrs["cell_rate_source"] = rate_source
     if units and units != "si":
         attrs["units"] = f"LAMMPS units style {units!r}, not SI"
-    return from_frames(particles, contacts, box, planar=planar, arms=arms, attrs=attrs,
-                       source=f"{_describe(atom_dump.files)} + {_describe(local.files)}", wall_policy=walls)
+    ds = from_frames(particles, contacts, box, planar=planar, arms=arms, attrs=attrs,
+                     source=f"{_describe(atom_dump.files)} + {_describe(local.files)}", wall_policy=walls)
+    ds = _add_resistance(ds, contacts, resistance, walls)
+    if wall_files is not None:
+        ds = _wall_layout(ds, walls)
+    return ds
+
+
+#: Rolling and twisting resistance: dataset name -> column stem of the contact frame.
+#: ``torque_rolling`` columns hold the torque on id2 (flipped onto q like the forces);
+#: ``force_rolling`` and ``torque_twisting`` are the same for p and q (never flipped).
+_RESISTANCE = {"force_rolling": "force_rolling_", "torque_rolling": "torque_rolling_",
+               "torque_twisting": "torque_twisting"}
+
+
+def _add_resistance(ds, contacts, names, walls):
+    """Put ``force_rolling``, ``torque_rolling``, ``torque_twisting`` (:mod:`fabric.schema`) in ``ds``.
+
+    ``from_frames`` does not know these columns: each row is placed here at its snapshot
+    and its ``(p, q)`` column, as ``from_frames`` places the forces. Where the rows give
+    ``force_rolling`` but not ``torque_rolling`` (LAMMPS), the torque on q follows as
+    ``-R_eff n x force_rolling``.
+    """
+    from ..schema import OPTIONAL
+
+    if not names or "contact" not in ds.dims:
+        return ds
+    axes = [str(a) for a in ds["i"].values]
+    planar = len(axes) == 2
+    is_wall = contacts["id2_is_wall"].eq(True).to_numpy() if "id2_is_wall" in contacts else np.zeros(len(contacts), bool)
+    rows = contacts[~is_wall] if walls == "drop" else contacts
+    is_wall = is_wall[~is_wall] if walls == "drop" else is_wall
+    id1, id2 = rows["id1"].to_numpy(), rows["id2"].to_numpy()
+    p = np.where(is_wall, id1, np.minimum(id1, id2))
+    q = np.where(is_wall, -1 - id2, np.maximum(id1, id2))
+    column = pd.MultiIndex.from_arrays([ds["p"].values, ds["q"].values]).get_indexer(
+        pd.MultiIndex.from_arrays([p, q]))
+    t = np.searchsorted(ds["time"].values, rows["time"].to_numpy(dtype=np.float64))
+    if (column < 0).any():  # pragma: no cover - from_frames placed the same rows
+        raise DumpError("internal: contact rows that the dataset does not hold")
+    swap = np.where(~is_wall & (id1 > id2), -1.0, 1.0)[:, None]
+
+    def grid(values):
+        out = np.full((ds.sizes["time"], ds.sizes["contact"]) + values.shape[1:], np.nan)
+        out[t, column] = values
+        return out
+
+    for name in names:
+        spec = OPTIONAL[name]
+        dims = spec.dims_for(planar)
+        if dims is None:
+            continue
+        if name == "torque_twisting":
+            values = rows["torque_twisting"].to_numpy(dtype=np.float64)
+        elif name == "torque_rolling" and planar:
+            values = rows["torque_rolling_z"].to_numpy(dtype=np.float64) * swap[:, 0]
+        else:
+            values = rows[[f"{_RESISTANCE[name]}{a}" for a in axes]].to_numpy(dtype=np.float64)
+            if name == "torque_rolling":
+                values = values * swap
+        ds[name] = (dims, grid(values), spec.attrs())
+    if "force_rolling" in ds and "torque_rolling" not in ds:
+        rp, rq = ds["radius_p"], ds["radius_q"]
+        reff = xr.where(np.isinf(rq), rp, rp * rq / (rp + rq))
+        n, f = ds["normal"], ds["force_rolling"]
+        if planar:
+            torque = -reff * (n.sel(i="x") * f.sel(i="y") - n.sel(i="y") * f.sel(i="x"))
+        else:
+            torque = -reff * xr.cross(n, f, dim="i")
+        dims = OPTIONAL["torque_rolling"].dims_for(planar)
+        if planar:
+            torque = torque.drop_vars("i", errors="ignore")  # the scalar coordinate left by sel
+        ds["torque_rolling"] = torque.transpose(*dims).assign_attrs(OPTIONAL["torque_rolling"].attrs())
+    return ds
+
+
+def _wall_layout(ds, walls):
+    """The same wall variables and attributes in every block of a series given a wall dump.
+
+    ``from_frames`` adds ``q_is_wall`` and the ``wall_*`` state only where wall contacts
+    exist: a block (or run) without any still gets them (False, NaN), so that blocks of
+    one series can go into one archive; the attribute says what was done without counts.
+    """
+    from ..schema import WALLS
+
+    if walls == "drop":
+        ds.attrs["wall_contacts"] = "contacts with walls (compute wall/gran/local) dropped (walls='drop')"
+        return ds
+    ds.attrs["wall_contacts"] = ("contacts with walls (compute wall/gran/local) kept: q = -1 - mesh index "
+                                 "(q_is_wall), flat surface radius_q = inf, the mesh's velocity at the contact point")
+    if "contact" not in ds.dims or "q_is_wall" in ds.coords:
+        return ds
+    ds = ds.assign_coords(q_is_wall=("contact", np.zeros(ds.sizes["contact"], bool), {
+        "long_name": "q is a wall (flat boundary), not a particle: its id is -1 - q"}))
+    shape = (ds.sizes["time"], ds.sizes["contact"], ds.sizes["i"])
+    for name, spec in WALLS.items():
+        ds[name] = (("time", "contact", "i"), np.full(shape, np.nan), spec.attrs())
+    return ds
 
 
 def _wall_rows(wall_table, particles, steps, to_time, strict):
@@ -625,6 +818,14 @@ def _wall_rows(wall_table, particles, steps, to_time, strict):
         r = int(np.flatnonzero(keep)[bad[0]])
         raise DumpError(f"{dump.where(r)}: wall contacts name particle ids that the atoms dump does not have at "
                         f"their step: {sorted({int(rows['id1'].iloc[k]) for k in bad})[:20]}")
+    if _has(rows, "liggghts_torque_i_") and _has(rows, "force_tangential_"):
+        # as for pairs (_liggghts_rolling_torque): LIGGGHTS's lever is R - delta/2 = (R + distance)/2,
+        # e_n the wall normal toward the particle, F_t,i = -(tangential force on the wall)
+        lever = 0.5 * (_radius_of(rows, particles, "id1") + rows["liggghts_wall_distance"].to_numpy())
+        n = rows[[f"wall_normal_{a}" for a in AXES]].to_numpy()
+        ft_wall = rows[[f"force_tangential_{a}" for a in AXES]].to_numpy()
+        rolling_i = rows[[f"liggghts_torque_i_{a}" for a in AXES]].to_numpy() - lever[:, None] * np.cross(n, ft_wall)
+        rows = rows.assign(**{f"torque_rolling_{a}": -rolling_i[:, k] for k, a in enumerate(AXES)})  # on the wall
     return rows.assign(time=lambda f: f["step"].map(to_time))
 
 
@@ -867,21 +1068,46 @@ def iter_liggghts(
     strict: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
+    wall_contacts: Source | None = None,
+    wall_keywords: Sequence[str] | None = None,
+    walls: str = "keep",
 ) -> Iterator[xr.Dataset]:
     """Read a LIGGGHTS run block by block: :func:`read_liggghts` in bounded memory.
 
-    Parameters and yields as for :func:`iter_lammps`; ``keywords`` as for
-    :func:`read_liggghts`.
+    Parameters
+    ----------
+    atoms, contacts, block, start_step, on_file, dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, version, log
+        As for :func:`iter_lammps`.
+    keywords, wall_keywords, walls
+        As for :func:`read_liggghts`.
+    wall_contacts : str, path or list, optional
+        The ``compute wall/gran/local`` dump files, as for :func:`read_liggghts`; like the
+        other two series, each file must hold consecutive snapshots. Each block reads the
+        wall snapshots of its own steps.
+
+    Yields
+    ------
+    xarray.Dataset
+        Consecutive time blocks of what :func:`read_liggghts` returns. With
+        ``wall_contacts`` and ``walls="keep"`` every block has the coordinate
+        ``q_is_wall`` and the ``wall_*`` variables, even one without any wall contact (all
+        False, NaN), so that the blocks of a series fit one archive; wall contacts keep
+        their identity ``(p, q = -1 - mesh index)`` across blocks.
     """
+    _check_walls_option(walls)
     options = {"keywords": keywords}
+    wall_options = None
+    if wall_contacts is not None:
+        wall_options = {"source": wall_contacts, "keywords": keywords if wall_keywords is None else wall_keywords,
+                        "walls": walls}
     yield from _iter_dumps("LIGGGHTS", _liggghts_frames, options, atoms, contacts, block=block,
                            start_step=start_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,
                            cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=False, arms=arms,
-                           strict=strict, version=version, log=log)
+                           strict=strict, version=version, log=log, wall_options=wall_options)
 
 
 def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_step, on_file, dt, time_origin,
-                time, cell_rate, erate, erate_start, planar, arms, strict, version, log):
+                time, cell_rate, erate, erate_start, planar, arms, strict, version, log, wall_options=None):
     if block < 1:
         raise ValueError(f"block must be at least 1 snapshot, not {block}")
     if time is not None and not callable(time):
@@ -893,6 +1119,9 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
         raise ValueError("reading in blocks, erate= needs dt= (to place erate_start in time)")
     atom_series = _Series(atoms, "ATOMS", "atoms", strict, on_file)
     local_series = _Series(contacts, "ENTRIES", "contacts", strict, on_file)
+    wall_series = None
+    if wall_options is not None:
+        wall_series = _Series(wall_options["source"], "ENTRIES", "wall contacts", strict, on_file)
     if dt is None and time is None and not atom_series.has_time:
         raise DumpError(f"{atom_series.files[0]}: the dump has no ITEM: TIME (dump_modify time yes); give the "
                         "timestep dt= (fabric convert --dt) and time_origin= (--time-origin) for the time at step 0")
@@ -919,9 +1148,16 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
             continue
         found = True
         table, particles, described = frames(atom_dump, local, **frame_options)
+        walled = {}
+        if wall_series is not None:
+            wall_local = wall_series.read(lo, hi)
+            walled = {"wall_files": wall_series.files, "walls": wall_options["walls"],
+                      "wall_torque": _wall_torque(wall_options["keywords"]), "wall_table": None
+                      if wall_local is None else _liggghts_wall_frames(wall_local, wall_options["keywords"])}
         ds = _assemble(atom_dump, local, table, particles, engine=engine, version=version, log=log, dt=dt,
                        time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
-                       erate_start=erate_start, planar=planar, arms=arms, strict=strict, described=described)
+                       erate_start=erate_start, planar=planar, arms=arms, strict=strict, described=described,
+                       **walled)
         ds = ds.isel(time=np.flatnonzero(np.isin(ds["step"].values, core)))
         if ds.sizes["time"] == 0:
             continue
