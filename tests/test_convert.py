@@ -19,6 +19,8 @@ from fabric.cli import main
 from fabric.io import open_archive, read_lammps, read_liggghts, read_yade, to_archive
 from fabric.io.convert import convert
 
+from .test_io_lammps import liggghts_one_file
+
 DATA = Path(__file__).parent / "data"
 LMP, LIG, YADE = DATA / "lammps", DATA / "liggghts", DATA / "yade" / "dense"
 TIME = {"dt": 2e-6, "time_origin": 0.08}  # fixtures/README.md
@@ -28,7 +30,9 @@ CASES = {
     "lammps": ("lammps", str(LMP / "series/atoms_*.dump.gz"), str(LMP / "series/pairs_*.dump.gz"), TIME),
     "liggghts-erate": ("liggghts", str(LIG / "series/atoms_*.dump.gz"), str(LIG / "series/pairs_*.dump.gz"),
                        {**TIME, "erate": ERATE}),
-    "liggghts-one-file": ("liggghts", str(LIG / "atoms_all.dump.gz"), str(LIG / "pairs_all.dump.gz"), TIME),
+    "liggghts-one-file": None,  # built in a temporary directory by one_file_series (below)
+    "liggghts-walls": ("liggghts", str(LIG / "walls/atoms_*.dump.gz"), str(LIG / "walls/pairs_*.dump.gz"),
+                       {"dt": 2e-6, "wall_contacts": str(LIG / "walls/walls_*.dump.gz")}),
     "yade": ("yade", str(YADE / "*.npz"), None, {}),
 }
 READERS = {"lammps": read_lammps, "liggghts": read_liggghts, "yade": read_yade}
@@ -42,8 +46,17 @@ def _one_shot(case, tmp_path) -> Path:
     return to_archive(ds, tmp_path / f"one-shot-{case}.nc")
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_file_series(tmp_path_factory):
+    """The LIGGGHTS series in one atoms and one pairs file (8 snapshots each), as LIGGGHTS
+    writes it: the per-step files concatenated in step order (``liggghts_one_file``)."""
+    atoms, pairs = liggghts_one_file(tmp_path_factory.mktemp("one-file"))
+    CASES["liggghts-one-file"] = ("liggghts", str(atoms), str(pairs), TIME)
+    return CASES["liggghts-one-file"]
+
+
 @pytest.fixture(scope="module")
-def one_shot(tmp_path_factory):
+def one_shot(tmp_path_factory, one_file_series):
     d = tmp_path_factory.mktemp("one-shot")
     return {case: _load(_one_shot(case, d)) for case in CASES}
 
@@ -76,6 +89,7 @@ def _convert(case, out, **kw):
     ("lammps", 1), ("lammps", 7), ("lammps", 64),
     ("liggghts-erate", 4),
     ("liggghts-one-file", 1), ("liggghts-one-file", 3),
+    ("liggghts-walls", 2), ("liggghts-walls", 5),
     ("yade", 10),
 ])
 def test_equals_one_shot(case, block, one_shot, tmp_path):
@@ -108,7 +122,7 @@ def test_append_a_longer_series(tmp_path, one_shot):
     _assert_same(out, expected, gradient=True)
 
 
-@pytest.mark.parametrize("case", ["lammps", "yade"])
+@pytest.mark.parametrize("case", ["lammps", "liggghts-walls", "yade"])
 def test_resume_after_interruption(case, tmp_path, one_shot, monkeypatch):
     out = tmp_path / "resumed.nc"
     engine = CASES[case][0]
@@ -131,7 +145,8 @@ def test_resume_after_interruption(case, tmp_path, one_shot, monkeypatch):
     _convert(case, out, block=3, checkpoint=6, mode="a")
     _assert_same(out, one_shot[case], gradient=case == "lammps")
     n_files = len(list(Path(CASES[case][1]).parent.glob(Path(CASES[case][1]).name)))
-    assert len(parsed) < (2 if case == "lammps" else 1) * n_files  # archived files are not parsed again
+    series = {"lammps": 2, "liggghts-walls": 3, "yade": 1}[case]  # atoms, contacts (and walls) files
+    assert len(parsed) < series * n_files  # archived files are not parsed again
 
 
 def test_append_twice_changes_nothing(tmp_path):
@@ -149,13 +164,15 @@ def _cli(case, out, *extra):
     argv = ["convert", engine]
     argv += ["--snapshots", atoms] if engine == "yade" else ["--atoms", atoms, "--contacts", contacts]
     if "dt" in options:
-        argv += ["--dt", str(options["dt"]), "--time-origin", str(options["time_origin"])]
+        argv += ["--dt", str(options["dt"]), "--time-origin", str(options.get("time_origin", 0.0))]
     if "erate" in options:
         argv += ["--erate", ",".join(f"{k}={v}" for k, v in options["erate"].items())]
+    if "wall_contacts" in options:
+        argv += ["--wall-contacts", options["wall_contacts"]]
     return argv + ["-o", str(out), *extra]
 
 
-@pytest.mark.parametrize("case", ["lammps", "liggghts-erate", "yade"])
+@pytest.mark.parametrize("case", ["lammps", "liggghts-erate", "liggghts-walls", "yade"])
 def test_cli_end_to_end(case, tmp_path, one_shot, capsys):
     assert main(_cli(case, tmp_path / "cli.nc", "--block", "5")) == 0
     _assert_same(tmp_path / "cli.nc", one_shot[case], gradient=case == "lammps")
@@ -182,6 +199,55 @@ def test_cli_append_resumes(tmp_path, capsys, one_shot):
     assert main(_cli("lammps", out, "--append")) == 0
     assert "0 new snapshots" in capsys.readouterr().err
     _assert_same(out, one_shot["lammps"], gradient=True)
+
+
+def _by_step(pattern):
+    files = Path(pattern).parent.glob(Path(pattern).name)
+    return sorted(map(str, files), key=lambda f: int(Path(f).name.split("_")[1].split(".")[0]))
+
+
+def test_cli_append_resumes_a_walls_series(tmp_path, capsys, one_shot):
+    """The first 8 snapshots, then the whole series with --append: the rest is appended,
+    wall contacts matched to their columns by (p, q = -1 - mesh index)."""
+    atoms = CASES["liggghts-walls"][1]
+    out = tmp_path / "walls.nc"
+    argv = _cli("liggghts-walls", out, "--block", "3", "--no-progress")
+    first = argv[:argv.index("--atoms") + 1] + _by_step(atoms)[:8] + argv[argv.index("--contacts"):]
+    assert main(first) == 0
+    part = open_archive(out)
+    assert part.sizes["time"] == 8 and bool(part["q_is_wall"].any())
+    part.close()
+    assert main(_cli("liggghts-walls", out, "--block", "3", "--append")) == 0
+    assert f"{one_shot['liggghts-walls'].sizes['time'] - 8} new snapshots" in capsys.readouterr().err
+    expected = one_shot["liggghts-walls"].copy()
+    with open_archive(out) as ds:
+        expected.attrs["source_atoms"] = ds.attrs["source_atoms"]  # the first call's files
+    _assert_same(out, expected, gradient=True)  # step 3500 ended the first call: a one-sided difference
+    wall = expected["q_is_wall"].values
+    assert wall.sum() >= 10 and (expected["q"].values[wall] < 0).all()
+    assert "torque_rolling" in expected and "wall_normal" in expected
+
+
+def test_cli_drops_the_walls(tmp_path):
+    _, atoms, contacts, options = CASES["liggghts-walls"]
+    assert main(_cli("liggghts-walls", tmp_path / "dropped.nc", "--walls", "drop", "--no-progress")) == 0
+    expected = _load(to_archive(read_liggghts(atoms, contacts, walls="drop", **options), tmp_path / "one.nc"))
+    _assert_same(tmp_path / "dropped.nc", expected, gradient=False)
+    assert "q_is_wall" not in expected.coords
+
+
+def test_convert_blocks_without_wall_contacts(tmp_path):
+    """A series whose first snapshots have no wall contact: every block still has the wall
+    variables, so the archive takes them all and equals the one-shot one."""
+    from .test_io_lammps import WALL_STEPS, walls_without_contacts
+
+    (tmp_path / "walls").mkdir()
+    engine, atoms, contacts, options = CASES["liggghts-walls"]
+    options = {**options, "wall_contacts": walls_without_contacts(tmp_path / "walls", WALL_STEPS[:5])}
+    out = convert(engine, atoms, contacts, tmp_path / "blocks.nc", block=2, checkpoint=4, progress=False, **options)
+    expected = _load(to_archive(read_liggghts(atoms, contacts, **options), tmp_path / "one.nc"))
+    assert not expected["active"].values[:5, expected["q_is_wall"].values].any()
+    _assert_same(out, expected, gradient=False)
 
 
 def test_console_script(tmp_path, one_shot):
@@ -246,7 +312,43 @@ def test_error_arguments():
         convert("lammps", CASES["lammps"][1], CASES["lammps"][2], "x.nc", time=[0.0, 1.0], progress=False)
 
 
+def test_error_wall_options(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(_cli("liggghts-walls", tmp_path / "x.nc", "--walls", "skip"))
+    assert exit_.value.code == 2 and "invalid choice: 'skip'" in capsys.readouterr().err
+    engine, atoms, contacts, options = CASES["liggghts-walls"]
+    with pytest.raises(ValueError, match="walls must be 'keep' or 'drop', not 'skip'"):
+        convert(engine, atoms, contacts, tmp_path / "x.nc", walls="skip", progress=False, **options)
+    with pytest.raises(ValueError, match="wall_contacts= is for LIGGGHTS"):
+        convert("lammps", CASES["lammps"][1], CASES["lammps"][2], tmp_path / "x.nc", dt=2e-6,
+                wall_contacts=options["wall_contacts"])
+    with pytest.raises(FileNotFoundError, match="no wall contacts dump files match .*nothing"):
+        convert(engine, atoms, contacts, tmp_path / "x.nc", dt=2e-6, wall_contacts=str(tmp_path / "nothing_*"))
+    assert not (tmp_path / "x.nc").exists()
+
+
 def test_error_append_other_engine(tmp_path):
     out = _convert("yade", tmp_path / "y.nc", block=64)
     with pytest.raises(ValueError, match="archive"):
         _convert("lammps", out, mode="a")
+
+
+def test_checkpoints_space_out_as_the_archive_grows(tmp_path, monkeypatch):
+    """Commits every ``checkpoint`` snapshots, then every quarter of the archive: the
+    copy-on-write copies of a long conversion stay within N / CHECKPOINT_GROWTH."""
+    commits = []
+    real = convert_module._write
+    monkeypatch.setattr(convert_module, "_write", lambda *a, **k: commits.extend(real(*a, **k)))
+    out = _convert("yade", tmp_path / "spaced.nc", block=1, checkpoint=2)
+    n = open_archive(out).sizes["time"]
+    assert sum(commits) == n and all(c >= 2 for c in commits[:-1])
+    archived = np.cumsum([0, *commits])[:-1]
+    assert commits[:-1] == [convert_module.checkpoint_after(a, 2) for a in archived[:-1]]
+    for total in (10**3, 10**5, 10**7):  # the rule itself, far beyond the fixture
+        done, copied, k = 0, 0, 0
+        while done < total:
+            copied += done if k else 0  # an append copies what is archived
+            done += convert_module.checkpoint_after(done, 1024)
+            k += 1
+        assert copied <= done / convert_module.CHECKPOINT_GROWTH + 8 * 1024  # 4 archives (+ the first steps)
+    assert convert_module.checkpoint_after(10**6, None) == np.inf

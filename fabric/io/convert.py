@@ -7,8 +7,12 @@ the history. Contacts that appear and disappear across blocks are matched to the
 archive's columns by ``(p, q)``.
 
 Checkpoints and resuming. The archive is committed (atomically, see
-:mod:`fabric.io.archive`) every ``checkpoint`` snapshots; an interrupted conversion
-leaves the archive of its last checkpoint. Converting again with ``mode="a"``
+:mod:`fabric.io.archive`) every ``checkpoint`` snapshots, or every quarter of the
+snapshots already archived once that is more (:func:`checkpoint_after`); an interrupted
+conversion leaves the archive of its last checkpoint. Every commit after the first copies
+the archive (copy-on-write): at fixed spacing the copies of a long conversion would grow
+with the square of its length, at spacing growing with the archive they add up to at most
+``1 / CHECKPOINT_GROWTH`` = 4 archive sizes, and an interruption loses at most a fifth. Converting again with ``mode="a"``
 (``--append``) skips the snapshots already archived (files that hold only archived
 steps are not even parsed) and appends the rest; appending a longer series to an
 archive works the same way.
@@ -17,6 +21,8 @@ Example::
 
     fabric convert lammps --atoms 'post/atoms_*.dump.gz' --contacts 'post/pairs_*.dump.gz' \\
         --dt 2e-6 -o history.nc
+    fabric convert liggghts --atoms 'post/atoms_*.dump' --contacts 'post/pairs_*.dump' \\
+        --wall-contacts 'post/walls_*.dump' --dt 1e-5 -o history.nc
     fabric convert yade --snapshots 'out/snap_*.npz' -o history.nc --append
 """
 
@@ -51,6 +57,21 @@ ENGINES = {"lammps": iter_lammps, "liggghts": iter_liggghts, "yade": iter_yade}
 #: Default snapshots per block and per checkpoint.
 DEFAULT_BLOCK = 64
 DEFAULT_CHECKPOINT = 1024
+#: Checkpoints at least this fraction of the archived snapshots apart.
+CHECKPOINT_GROWTH = 0.25
+
+
+def checkpoint_after(archived: int, checkpoint: int | None) -> float:
+    """Snapshots to write before the next commit, with ``archived`` already committed.
+
+    ``max(checkpoint, ceil(CHECKPOINT_GROWTH * archived))``; infinite (one commit at the
+    end) for ``checkpoint`` None or 0. A commit copies the archive, so the copies of a
+    conversion of N snapshots sum to at most about N / CHECKPOINT_GROWTH snapshots'
+    worth, not N^2 / (2 checkpoint).
+    """
+    if not checkpoint:
+        return np.inf
+    return max(int(checkpoint), int(np.ceil(CHECKPOINT_GROWTH * archived)))
 
 Source = "str | os.PathLike | Iterable[str | os.PathLike]"
 
@@ -92,13 +113,17 @@ def convert(
         ``"w"`` writes a new archive (replacing ``out``); ``"a"`` appends to it,
         skipping snapshots already archived (resume after an interruption), or creates it.
     checkpoint : int or None
-        Commit the archive every this many snapshots (each commit after the first copies
-        the archive: see :mod:`fabric.io.archive`); None or 0: only at the end, all or nothing.
+        Commit the archive every this many snapshots, or every quarter of the archived
+        snapshots once that is more (each commit after the first copies the archive: see
+        :func:`checkpoint_after`); None or 0: only at the end, all or nothing.
     chunks, complevel
         As for :func:`fabric.io.to_archive` (ignored on append).
     **reader_options
         Passed to the reader: e.g. ``dt``, ``time_origin``, ``erate``, ``columns``,
-        ``keywords``, ``arms``, ``strict`` (see :func:`fabric.io.lammps.iter_lammps`).
+        ``keywords``, ``arms``, ``strict`` (see :func:`fabric.io.lammps.iter_lammps`);
+        for LIGGGHTS ``wall_contacts`` (the ``compute wall/gran/local`` dump files, counted
+        in the progress bar), ``wall_keywords`` and ``walls`` (``"keep"`` or ``"drop"``), as
+        for :func:`fabric.io.read_liggghts`; for YADE ``walls``.
 
     Returns
     -------
@@ -152,7 +177,8 @@ def convert(
     started = _time.perf_counter()
     blocks = ENGINES[name](*sources, block=int(block), on_file=lambda f, n: bar.update(n), **reader_options)
     try:
-        _write(_counted(blocks, bar), out, mode, checkpoint, chunks, complevel)
+        _write(_counted(blocks, bar), out, mode, checkpoint, chunks, complevel,
+               archived=0 if done is None else len(done["time"]))
     finally:
         bar.close()
     if progress:
@@ -177,6 +203,11 @@ def _sources(name, atoms, contacts, options) -> tuple[list[str], tuple]:
         raise ValueError(f"convert {name} needs {missing}: the particle (dump custom) and contact "
                          "(dump local) files, as paths, patterns or lists")
     files = [str(f) for f in expand(atoms, "atoms dump files")] + [str(f) for f in expand(contacts, "contacts dump files")]
+    if options.get("wall_contacts") is not None:
+        if name != "liggghts":
+            raise ValueError(f"wall_contacts= is for LIGGGHTS (compute wall/gran/local); convert {name} has no "
+                             "separate wall dumps")
+        files += [str(f) for f in expand(options["wall_contacts"], "wall contacts dump files")]
     return files, (atoms, contacts)
 
 
@@ -198,14 +229,17 @@ def _counted(blocks: Iterable[xr.Dataset], bar: _Progress) -> Iterator[xr.Datase
         yield ds
 
 
-def _write(blocks: Iterator[xr.Dataset], out: Path, mode: str, checkpoint, chunks, complevel) -> None:
-    """Feed the blocks to ``to_archive``, one call (one atomic commit) per checkpoint."""
-    limit = checkpoint if checkpoint else np.inf
+def _write(blocks: Iterator[xr.Dataset], out: Path, mode: str, checkpoint, chunks, complevel,
+           archived: int = 0) -> list[int]:
+    """Feed the blocks to ``to_archive``, one call (one atomic commit) per checkpoint
+    (:func:`checkpoint_after`); ``archived``: snapshots in ``out`` before. Returns the
+    snapshots of each commit."""
     pending = next(blocks, None)
     if pending is None and mode == "w":
         raise ArchiveError("no snapshots to write: the series is empty")
+    commits = []
 
-    def segment():
+    def segment(limit):
         nonlocal pending
         n = 0
         while pending is not None:
@@ -214,11 +248,15 @@ def _write(blocks: Iterator[xr.Dataset], out: Path, mode: str, checkpoint, chunk
             n += ds.sizes.get("time", 1)
             pending = next(blocks, None)  # read before returning: it starts the next segment
             if n >= limit:
-                return
+                break
+        commits.append(n)
 
     while pending is not None:
-        to_archive(segment(), out, mode=mode, chunks=chunks, complevel=complevel)
+        to_archive(segment(checkpoint_after(archived, checkpoint)), out, mode=mode, chunks=chunks,
+                   complevel=complevel)
+        archived += commits[-1]
         mode = "a"
+    return commits
 
 
 def _summary(out: Path, before, bar: _Progress, seconds: float) -> None:
@@ -304,6 +342,12 @@ def register(subparsers) -> None:
         else:
             p.add_argument("--keywords", type=_names, metavar="KEY,KEY,...",
                            help="compute pair/gran/local keywords (default: pos,vel,id,force,torque,delta,contactPoint)")
+            p.add_argument("--wall-contacts", nargs="+", metavar="PATTERN",
+                           help="dump local files of compute wall/gran/local (particle-mesh contacts, same steps)")
+            p.add_argument("--wall-keywords", type=_names, metavar="KEY,KEY,...",
+                           help="compute wall/gran/local keywords (default: those of --keywords)")
+            p.add_argument("--walls", choices=("keep", "drop"), default="keep",
+                           help="keep the wall contacts (q = -1 - mesh index, q_is_wall) or drop them (default keep)")
         p.set_defaults(func=_run)
     p = engines.add_parser("yade", help="YADE snapshots of fabric/io/yade_recorder.py (.npz)",
                            description="Convert a series of YADE recorder snapshots (.npz).")
@@ -358,6 +402,12 @@ def _run(args: argparse.Namespace) -> int:
                 options[key] = args.keywords if key == "keywords" else args.columns
         if getattr(args, "planar", False):
             options["planar"] = True
+        if args.engine == "liggghts":
+            options["walls"] = args.walls
+            if args.wall_contacts is not None:
+                options["wall_contacts"] = one(args.wall_contacts)
+            if args.wall_keywords is not None:
+                options["wall_keywords"] = args.wall_keywords
     try:
         convert(args.engine, out=args.out, block=args.block, progress=args.progress,
                 mode="a" if args.append else "w", checkpoint=args.checkpoint, complevel=args.complevel,
