@@ -1223,45 +1223,61 @@ class _Series:
             units.setdefault(step, []).append(f)
         self.firsts = np.array(sorted(units), dtype=np.int64)
         self.units = [units[s] for s in self.firsts.tolist()]
-        self.cache: dict[int, Dump] = {}
+        self.cache: list[tuple[int, int, Dump]] = []  # (first unit, unit after, dump)
 
     def first_snapshot(self):
         """The snapshot table row of the series' first step."""
-        return self._unit(0).snapshots.iloc[:1].reset_index(drop=True)
+        return self._group(0, 1)[2].snapshots.iloc[:1].reset_index(drop=True)
 
     def _end(self, u):
         return int(self.firsts[u + 1]) if u + 1 < len(self.units) else None
 
-    def _unit(self, u: int) -> Dump:
-        if u not in self.cache:
-            dump = read_dump(self.units[u], strict=self.strict, kind=self.kind)
-            steps, end = dump.snapshots["step"].to_numpy(), self._end(u)
-            bad = (steps < self.firsts[u]) | (steps >= end if end is not None else False)
-            if bad.any():
-                where = dump.snapshots[bad].iloc[0]
-                raise DumpError(
-                    f"{where['file']}:{where['line']}: step {int(where['step'])} is outside the steps "
-                    f"[{int(self.firsts[u])}, {end}) between this file's first step and the next file's: reading "
-                    "in blocks needs every file to hold consecutive steps; read such a series whole "
-                    "(read_lammps / read_liggghts, then to_archive)"
-                )
-            if self.on_file is not None:
-                for f in self.units[u]:
-                    self.on_file(f, os.path.getsize(f))
-            self.cache[u] = dump
-        return self.cache[u]
+    def _group(self, u0: int, u1: int) -> tuple[int, int, Dump]:
+        """Units ``[u0, u1)`` parsed by one :func:`read_dump` call (one call a file costs
+        milliseconds of tables and frames: most of the time of a one-snapshot-a-file
+        series), their steps checked against their units' ranges, and cached."""
+        files = [f for u in range(u0, u1) for f in self.units[u]]
+        dump = read_dump(files, strict=self.strict, kind=self.kind)
+        unit_of = {f: u for u in range(u0, u1) for f in self.units[u]}
+        units = np.array([unit_of[f] for f in dump.snapshots["file"]], dtype=np.int64)
+        steps = dump.snapshots["step"].to_numpy()
+        ends = np.array([self._end(u) if self._end(u) is not None else np.iinfo(np.int64).max for u in units],
+                        dtype=np.int64)
+        bad = (steps < self.firsts[units]) | (steps >= ends)
+        if bad.any():
+            where = dump.snapshots[bad].iloc[0]
+            u = int(units[np.flatnonzero(bad)[0]])
+            raise DumpError(
+                f"{where['file']}:{where['line']}: step {int(where['step'])} is outside the steps "
+                f"[{int(self.firsts[u])}, {self._end(u)}) between this file's first step and the next file's: "
+                "reading in blocks needs every file to hold consecutive steps; read such a series whole "
+                "(read_lammps / read_liggghts, then to_archive)"
+            )
+        if self.on_file is not None:
+            for f in files:
+                self.on_file(f, os.path.getsize(f))
+        group = (u0, u1, dump)
+        self.cache.append(group)
+        return group
 
     def _evict(self, before: int) -> None:
-        """Forget units holding only steps earlier than ``before``."""
-        for u in [u for u in self.cache if self._end(u) is not None and self._end(u) <= before]:
-            del self.cache[u]
+        """Forget groups holding only steps earlier than ``before``."""
+        self.cache = [g for g in self.cache if self._end(g[1] - 1) is None or self._end(g[1] - 1) > before]
 
     def read(self, lo: int, hi: int) -> Dump | None:
         """The snapshots with steps in ``[lo, hi]``, or None if there is none."""
         u0 = max(int(np.searchsorted(self.firsts, lo, side="right")) - 1, 0)
         u1 = int(np.searchsorted(self.firsts, hi, side="right"))
         self._evict(lo)
-        dumps = [self._unit(u) for u in range(u0, u1)]
+        groups, u = [], u0
+        while u < u1:  # cached groups where there are, one new group for each gap
+            have = next((g for g in self.cache if g[0] <= u < g[1]), None)
+            if have is None:
+                stop = min([g[0] for g in self.cache if g[0] > u] + [u1])
+                have = self._group(u, stop)
+            groups.append(have)
+            u = have[1]
+        dumps = [g[2] for g in groups]
         return _subset(_concat(dumps), lo, hi) if dumps else None
 
     def windows(self, block: int, halo: int, start_step: int | None):
