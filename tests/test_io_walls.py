@@ -141,7 +141,7 @@ def test_yade_drop_removes_exactly_the_wall_contacts(yade_walls):
     assert (dropped.p.values == spheres.p.values[~w]).all() and (dropped.q.values == spheres.q.values[~w]).all()
     n_rows = sum(int(np.isin(np.load(f)["id1"], range(6)).sum()) for f in sorted(glob.glob(YADE)))
     assert int(spheres.active.values[:, w].sum()) == n_rows
-    assert f"dropped {n_rows}" in dropped.attrs["wall_contacts"]
+    assert "dropped (walls='drop')" in dropped.attrs["wall_contacts"]  # the rule, not a count: blocks share it
     np.testing.assert_array_equal(dropped.normal.values, spheres.normal.values[:, ~w])
 
 

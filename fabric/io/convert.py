@@ -24,6 +24,7 @@ Example::
     fabric convert liggghts --atoms 'post/atoms_*.dump' --contacts 'post/pairs_*.dump' \\
         --wall-contacts 'post/walls_*.dump' --dt 1e-5 -o history.nc
     fabric convert yade --snapshots 'out/snap_*.npz' -o history.nc --append
+    fabric convert yade --snapshots 'box/walls_*.npz' --walls drop -o spheres.nc
 """
 
 from __future__ import annotations
@@ -123,7 +124,8 @@ def convert(
         ``keywords``, ``arms``, ``strict`` (see :func:`fabric.io.lammps.iter_lammps`);
         for LIGGGHTS ``wall_contacts`` (the ``compute wall/gran/local`` dump files, counted
         in the progress bar), ``wall_keywords`` and ``walls`` (``"keep"`` or ``"drop"``), as
-        for :func:`fabric.io.read_liggghts`; for YADE ``walls``.
+        for :func:`fabric.io.read_liggghts`; for YADE ``walls`` (``"keep"`` or ``"drop"``,
+        as for :func:`fabric.io.read_yade`).
 
     Returns
     -------
@@ -354,6 +356,9 @@ def register(subparsers) -> None:
     p.add_argument("--snapshots", "--atoms", dest="snapshots", nargs="+", required=True, metavar="PATTERN",
                    help="recorder snapshot files: paths or quoted glob patterns")
     _output_options(p)
+    p.add_argument("--walls", choices=("keep", "drop"), default="keep",
+                   help="keep the contacts with facets, walls and boxes (q = -1 - body id, q_is_wall) or drop "
+                        "them (default keep)")
     p.set_defaults(func=_run)
 
 
@@ -393,6 +398,7 @@ def _run(args: argparse.Namespace) -> int:
     one = lambda patterns: patterns[0] if len(patterns) == 1 else patterns  # one pattern: a str, as the API is called
     if args.engine == "yade":
         sources = {"atoms": one(args.snapshots)}
+        options["walls"] = args.walls
     else:
         sources = {"atoms": one(args.atoms), "contacts": one(args.contacts)}
         options.update(dt=args.dt, time_origin=args.time_origin, erate=args.erate, erate_start=args.erate_start,

@@ -15,6 +15,14 @@ Contacts (one row per touching pair and snapshot)
     vector from id1 to the touching image of id2, from which the image is deduced);
     ``contact_point_x, ...`` [m]; ``force_normal_x, ...`` and ``force_tangential_x, ...``
     [N], the force that id1 exerts **on id2** (a reader converts its engine's sign).
+    Rolling and twisting resistance (:mod:`fabric.schema`; couples, not action and
+    reaction): ``force_rolling_x, ...`` [N], the rolling resistance force, the same on
+    id1 and id2 (never flipped); ``torque_rolling_x, ...`` [N m] (2D: ``torque_rolling_z``),
+    the rolling resistance torque **on id2** (id1 feels the opposite: flipped onto q like
+    the forces); ``torque_twisting`` [N m] (3D only), the twisting torque on id2 about the
+    unit normal from id1 to id2 (torque ``torque_twisting n`` on id2, the opposite on id1).
+    The latter is the same number about the normal from p to q whichever of the two is
+    id1 (both the torque and the normal change sign), so it is never flipped.
     Without image or branch columns the minimum image is used in periodic directions.
     Walls: a row whose optional bool column ``id2_is_wall`` is True names in ``id2`` a
     WALL (a plane, a facet, a mesh: any flat boundary), not a particle; wall ids are
@@ -110,7 +118,9 @@ def from_frames(
     -------
     xarray.Dataset
         Particle variables (``time, particle[, i]``), the contact variables of the
-        contract (``time, contact[, i]``) with coordinates ``p < q`` (for a wall contact
+        contract (``time, contact[, i]``), with ``force_normal``, ``force_tangential``
+        [N], ``force_rolling`` [N], ``torque_rolling`` [N m] and ``torque_twisting`` [N m]
+        (all on q) where the contact frame has their columns, with coordinates ``p < q`` (for a wall contact
         p is the particle and ``q = -1 - wall id``, ``q_is_wall``), ``active``, the
         periodic ``image`` of q, and the box (``cell``, ``cell_rate``, ``origin``,
         ``periodic``) where given. Passes ``fabric.validate``.
@@ -252,6 +262,9 @@ def from_frames(
                 values = values * sign
             ds[stem[:-1]] = (("time", "contact", "i"), contact_grid(values), OPTIONAL[stem[:-1]].attrs())
     ds = _contacts.gather(ds, arms=arms)
+    for name, values in _resistance(contacts, axes, planar, sign[:, 0]).items():
+        dims = OPTIONAL[name].dims_for(planar)
+        ds[name] = (dims, contact_grid(values), OPTIONAL[name].attrs())
     bad = (ds["active"] & ds["normal"].isnull().any("i")).values
     if bad.any():
         t, c = np.argwhere(bad)[0]
@@ -266,6 +279,48 @@ def from_frames(
         ds.attrs["wall_contacts"] = (f"{int(ds['q_is_wall'].sum())} contacts with walls kept: q = -1 - wall id "
                                      "(q_is_wall), flat surface radius_q = inf, the wall's motion")
     return ds
+
+
+def _resistance(contacts, axes, planar, sign):
+    """Rolling and twisting resistance of the contact rows, on q (module docstring).
+
+    Parameters
+    ----------
+    contacts : pandas.DataFrame
+        The contact rows (``force_rolling_x, ...`` [N], ``torque_rolling_x, ...`` [N m],
+        ``torque_twisting`` [N m], where present).
+    axes : tuple of str
+        The scene's components.
+    planar : bool
+        A 2D scene: ``torque_rolling`` from ``torque_rolling_z`` (a scalar z torque), no
+        ``torque_twisting``.
+    sign : numpy.ndarray
+        Per row, -1 where id1 > id2 were swapped into ``(p, q)`` (rows with walls never are).
+
+    Returns
+    -------
+    dict
+        Name -> values per row (``(rows, len(axes))`` or ``(rows,)``), in the order of
+        :data:`fabric.schema.OPTIONAL`.
+
+    Notes
+    -----
+    The three act as couples on id1 and id2, not as action and reaction
+    (:mod:`fabric.schema`): ``force_rolling`` is the same force on both (not flipped);
+    ``torque_rolling`` on id2 is minus the one on id1, so on q it is ``sign`` times the
+    column; ``torque_twisting n`` with n from id1 to id2 flips both factors when p = id2,
+    so the number is not flipped.
+    """
+    out = {}
+    if _has(contacts, "force_rolling_", axes):
+        out["force_rolling"] = _vector(contacts, "force_rolling_", axes)
+    rolling_axes = ("z",) if planar else axes
+    if _has(contacts, "torque_rolling_", rolling_axes):
+        torque = _vector(contacts, "torque_rolling_", rolling_axes) * sign[:, None]
+        out["torque_rolling"] = torque[:, 0] if planar else torque
+    if not planar and "torque_twisting" in contacts.columns:  # no twisting in the plane
+        out["torque_twisting"] = contacts["torque_twisting"].to_numpy(dtype=np.float64)
+    return out
 
 
 _WALL_STATE = (("wall_point_", "", "wall_point"), ("wall_normal_", "n", "wall_normal"),

@@ -700,65 +700,30 @@ def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, t
         attrs["units"] = f"LAMMPS units style {units!r}, not SI"
     ds = from_frames(particles, contacts, box, planar=planar, arms=arms, attrs=attrs,
                      source=f"{_describe(atom_dump.files)} + {_describe(local.files)}", wall_policy=walls)
-    ds = _add_resistance(ds, contacts, resistance, walls)
+    ds = _add_resistance(ds, resistance)
     if wall_files is not None:
         ds = _wall_layout(ds, walls)
     return ds
 
 
-#: Rolling and twisting resistance: dataset name -> column stem of the contact frame.
-#: ``torque_rolling`` columns hold the torque on id2 (flipped onto q like the forces);
-#: ``force_rolling`` and ``torque_twisting`` are the same for p and q (never flipped).
+#: Rolling and twisting resistance: dataset name -> column stem of the contact frame
+#: (``from_frames`` places them: ``torque_rolling`` on id2, flipped onto q like the forces;
+#: ``force_rolling`` and ``torque_twisting`` the same for p and q, never flipped).
 _RESISTANCE = {"force_rolling": "force_rolling_", "torque_rolling": "torque_rolling_",
                "torque_twisting": "torque_twisting"}
 
 
-def _add_resistance(ds, contacts, names, walls):
-    """Put ``force_rolling``, ``torque_rolling``, ``torque_twisting`` (:mod:`fabric.schema`) in ``ds``.
-
-    ``from_frames`` does not know these columns: each row is placed here at its snapshot
-    and its ``(p, q)`` column, as ``from_frames`` places the forces. Where the rows give
-    ``force_rolling`` but not ``torque_rolling`` (LAMMPS), the torque on q follows as
-    ``-R_eff n x force_rolling``.
+def _add_resistance(ds, names):
+    """Keep, of the rolling and twisting resistance (:mod:`fabric.schema`) that
+    ``from_frames`` placed from the rows, only ``names`` (a variable goes in only where
+    every block of the series has it: with walls, only a ``torque_rolling`` that the wall
+    keywords give too); where the rows give ``force_rolling`` but not ``torque_rolling``
+    (LAMMPS), the torque on q follows as ``-R_eff n x force_rolling``.
     """
     from ..schema import OPTIONAL
 
-    if not names or "contact" not in ds.dims:
-        return ds
-    axes = [str(a) for a in ds["i"].values]
-    planar = len(axes) == 2
-    is_wall = contacts["id2_is_wall"].eq(True).to_numpy() if "id2_is_wall" in contacts else np.zeros(len(contacts), bool)
-    rows = contacts[~is_wall] if walls == "drop" else contacts
-    is_wall = is_wall[~is_wall] if walls == "drop" else is_wall
-    id1, id2 = rows["id1"].to_numpy(), rows["id2"].to_numpy()
-    p = np.where(is_wall, id1, np.minimum(id1, id2))
-    q = np.where(is_wall, -1 - id2, np.maximum(id1, id2))
-    column = pd.MultiIndex.from_arrays([ds["p"].values, ds["q"].values]).get_indexer(
-        pd.MultiIndex.from_arrays([p, q]))
-    t = np.searchsorted(ds["time"].values, rows["time"].to_numpy(dtype=np.float64))
-    if (column < 0).any():  # pragma: no cover - from_frames placed the same rows
-        raise DumpError("internal: contact rows that the dataset does not hold")
-    swap = np.where(~is_wall & (id1 > id2), -1.0, 1.0)[:, None]
-
-    def grid(values):
-        out = np.full((ds.sizes["time"], ds.sizes["contact"]) + values.shape[1:], np.nan)
-        out[t, column] = values
-        return out
-
-    for name in names:
-        spec = OPTIONAL[name]
-        dims = spec.dims_for(planar)
-        if dims is None:
-            continue
-        if name == "torque_twisting":
-            values = rows["torque_twisting"].to_numpy(dtype=np.float64)
-        elif name == "torque_rolling" and planar:
-            values = rows["torque_rolling_z"].to_numpy(dtype=np.float64) * swap[:, 0]
-        else:
-            values = rows[[f"{_RESISTANCE[name]}{a}" for a in axes]].to_numpy(dtype=np.float64)
-            if name == "torque_rolling":
-                values = values * swap
-        ds[name] = (dims, grid(values), spec.attrs())
+    ds = ds.drop_vars([n for n in _RESISTANCE if n in ds and n not in names])
+    planar = ds.sizes.get("i") == 2
     if "force_rolling" in ds and "torque_rolling" not in ds:
         rp, rq = ds["radius_p"], ds["radius_q"]
         reff = xr.where(np.isinf(rq), rp, rp * rq / (rp + rq))

@@ -13,7 +13,24 @@ Walls. Interactions of a sphere with a facet, a wall (``utils.wall``) or a box a
 ``pos`` (a facet's centroid, a wall's position), its normal YADE's ``geom.normal``
 turned toward the sphere (YADE orders such an interaction wall first: the normal points
 from the wall to the sphere), its motion the body's ``vel`` and ``angVel``. They need
-the recorder's ``fields="full"`` (the normals). ``walls="drop"`` removes them.
+the recorder's ``fields="full"`` (the normals). ``walls="drop"`` removes them. A series
+whose snapshots hold wall bodies is a series with walls: with ``walls="keep"`` every
+snapshot, and every block of :func:`iter_yade`, has the coordinate ``q_is_wall`` and the
+``wall_*`` variables, also where no sphere touches a wall (False, NaN), and the
+attributes ``wall_contacts`` (what was done, without counts) and ``wall_kinds`` (every
+wall body of the series, ``"0-1: facet, 2-5: wall"``), so that the blocks of a series fit
+one archive and equal the one-shot reader's slices.
+
+Moments. Where the physics has them (``CohFrictPhys``: rolling and twisting moments of
+``Law2_ScGeom6D_CohFrictPhys_CohesionMoment``), the recorder stores ``momentBending`` and
+``momentTwist``, the moments YADE applies on id2 (id1 gets minus them; verified by the
+torque balance in ``fixtures/yade/periodic_shear.py``), NaN rows for physics without
+moments. They become ``torque_rolling`` (the bending moment on q: the recorded one where
+q is YADE's id2, minus it where q is YADE's id1, e.g. the wall of a wall-first
+interaction) and ``torque_twisting`` (the twist moment's component along YADE's normal,
+which is the same number about the normal from p to q whichever of id1, id2 is q: the
+moment and the normal flip together), in N m. A series whose rows are all NaN (or which
+lacks the keys: ``fields="kinematics"``) has neither variable.
 """
 
 from __future__ import annotations
@@ -22,6 +39,7 @@ import os
 import warnings
 import zipfile
 from collections.abc import Iterable
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -39,7 +57,7 @@ _REQUIRED = ("time", "iter", "id", "pos", "vel", "angVel", "radius", "kind", "id
 
 def _load(path) -> dict:
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:  # closed also if np.load fails
             data = {k: z[k] for k in z.files}
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as err:
         raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}") from None
@@ -47,6 +65,26 @@ def _load(path) -> dict:
     if missing:
         raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {sorted(data)}")
     return data
+
+
+def _scan(path, series) -> float:
+    """The time [s] of one snapshot, its wall bodies and moments taken into ``series``.
+
+    Reads only the entries needed (``time``, ``id``, ``kind``, the moments until a finite
+    row is found). Raises ValueError, naming the file, as :func:`_load` does.
+    """
+    try:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
+            missing = [k for k in _REQUIRED if k not in z.files]
+            if not missing:
+                t = float(z["time"])
+                series.add(z)
+            found = sorted(z.files)
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as err:
+        raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}") from None
+    if missing:
+        raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {found}")
+    return t
 
 
 def _columns(prefix, values):
@@ -80,7 +118,9 @@ def read_yade(
     -------
     xarray.Dataset
         Per ``fabric.io.from_frames``; in addition ``force_normal`` and
-        ``force_tangential`` (on q), ``yade_incident_velocity`` (YADE's exact relative
+        ``force_tangential`` (on q) [N], ``torque_rolling`` (time, contact, i) and
+        ``torque_twisting`` (time, contact) [N m] (the moments on q, see the module
+        docstring), ``yade_incident_velocity`` (YADE's exact relative
         velocity at its contact point, q minus p), ``yade_fabric_tensor`` (time, i, j:
         ``utils.fabricTensor()``), ``yade_stress`` (``utils.getStress()``, negative in
         compression) where the snapshots have them. Units are the scene's (SI).
@@ -91,6 +131,8 @@ def read_yade(
         A file that is not a recorder snapshot (with its name); interactions with bodies
         that are neither spheres nor walls (clumps, other shapes), or between two walls.
     """
+    if walls not in ("keep", "drop"):
+        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
     files = expand(paths, "YADE snapshots")
     snapshots, skipped = [], []
     for f in files:
@@ -105,11 +147,66 @@ def read_yade(
     if not snapshots:
         raise ValueError(f"no readable YADE snapshots in {paths!r}")
     snapshots.sort(key=lambda s: float(s[1]["time"]))
+    series = _Series()
+    for _, d in snapshots:
+        series.add(d)
+    return _assemble(snapshots, series, paths=paths, n_files=len(files), arms=arms, walls=walls)
 
-    if walls not in ("keep", "drop"):
-        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
+
+@dataclass
+class _Series:
+    """What every snapshot of a series decides for all: its wall bodies and its moments.
+
+    Attributes
+    ----------
+    walls : dict
+        Body id -> kind name (``"facet"``, ``"wall"``, ``"box"``) of every wall body in
+        any snapshot of the series.
+    torque_rolling, torque_twisting : bool
+        Some snapshot has a finite ``momentBending`` (``momentTwist`` with ``normal``) row.
+    """
+
+    walls: dict = field(default_factory=dict)
+    torque_rolling: bool = False
+    torque_twisting: bool = False
+
+    def add(self, d) -> None:
+        """Take in one snapshot (a dict, or an open ``.npz``: only the keys needed are read)."""
+        kind = np.asarray(d["kind"])
+        wall = np.isin(kind, _WALL_KINDS)
+        if wall.any():
+            ids = np.asarray(d["id"])
+            self.walls.update({int(i): BODY_KINDS[int(k)] for i, k in zip(ids[wall], kind[wall])})
+        if not self.torque_rolling and "momentBending" in _keys(d):
+            self.torque_rolling = bool(np.isfinite(d["momentBending"]).all(axis=-1).any())
+        if not self.torque_twisting and {"momentTwist", "normal"} <= _keys(d):
+            self.torque_twisting = bool(np.isfinite(d["momentTwist"]).all(axis=-1).any())
+
+    def wall_kinds(self) -> str:
+        """``"0-1: facet, 2-5: wall"``: the wall bodies, runs of consecutive ids of one kind."""
+        runs = []
+        for i in sorted(self.walls):
+            if runs and runs[-1][1] == i - 1 and runs[-1][2] == self.walls[i]:
+                runs[-1][1] = i
+            else:
+                runs.append([i, i, self.walls[i]])
+        return ", ".join(f"{a}: {k}" if a == b else f"{a}-{b}: {k}" for a, b, k in runs)
+
+
+def _keys(d) -> set:
+    return set(d.files) if hasattr(d, "files") else set(d)
+
+
+#: ``wall_contacts`` attribute of a series with walls (no counts: the same for every block)
+_WALLS_KEPT = ("contacts with walls (facets, walls, boxes) kept: q = -1 - body id (q_is_wall), flat surface "
+               "radius_q = inf, the wall's reference point its body pos, its normal YADE's geom.normal turned "
+               "toward the sphere, its motion the body's vel and angVel")
+_WALLS_DROPPED = "contacts with walls (facets, walls, boxes) dropped (walls='drop')"
+
+
+def _assemble(snapshots, series: _Series, *, paths, n_files: int, arms: str, walls: str):
+    """The dataset of loaded snapshots ``[(path, dict), ...]`` (time order) of ``series``."""
     particles, contacts, boxes, extras = [], [], [], []
-    wall_kinds = {}
     for f, d in snapshots:
         t = float(d["time"])
         spheres = d["kind"] == 0
@@ -147,13 +244,12 @@ def read_yade(
             rows.update(_columns("wall_point_", d["pos"][at]))
             rows.update(_columns("wall_v", d["vel"][at]))
             rows.update(_columns("wall_w", d["angVel"][at]))
-            for i in b[on_wall].tolist():
-                wall_kinds[int(i)] = BODY_KINDS[kind[int(i)]]
         if "contactPoint" in d:
             rows.update(_columns("contact_point_", d["contactPoint"]))
         if "normalForce" in d:
             rows.update(_columns("force_normal_", flip * d["normalForce"]))
             rows.update(_columns("force_tangential_", flip * d["shearForce"]))
+        rows.update(_moments(d, flip, series))
         contacts.append(pd.DataFrame(rows))
         h, rate = d["hSize"], d["velGrad"] @ d["hSize"]
         box = {"time": t, **{f"origin_{a}": 0.0 for a in AXES}}
@@ -176,13 +272,71 @@ def read_yade(
             "engine": "YADE",
             "engine_version": str(extras[0].get("yadeVersion", "unknown")),
             "cell_rate_source": "YADE's O.cell.velGrad @ O.cell.hSize in each snapshot",
-            "files": f"{len(files)} snapshots from {paths}",
+            "files": f"{n_files} snapshots from {paths}",
         },
     )
     ds.attrs["cell_rate_source"] = "YADE's O.cell.velGrad @ O.cell.hSize in each snapshot"
-    if wall_kinds and walls == "keep":
-        ds.attrs["wall_kinds"] = ", ".join(f"{k}: {v}" for k, v in sorted(wall_kinds.items()))
+    if series.walls:
+        ds = _wall_layout(ds, series, walls)
     _add_engine_variables(ds, extras)
+    return ds
+
+
+def _moments(d, flip, series: _Series) -> dict:
+    """``torque_rolling_x, ...`` (on our id2) and ``torque_twisting`` columns [N m] of one snapshot.
+
+    Parameters
+    ----------
+    d : dict
+        The snapshot.
+    flip : numpy.ndarray
+        (m, 1): 1 where our id2 is YADE's id2, -1 where it is YADE's id1 (a wall first).
+    series : _Series
+        Which of the two the series has; a snapshot without the keys gets NaN rows.
+
+    Returns
+    -------
+    dict
+        Contact frame columns: the bending moment on our id2 (YADE applies
+        ``momentBending`` on its id2, minus it on its id1) and the twist moment's
+        component along YADE's normal (from its id1 to its id2), which
+        :func:`~fabric.io.frames.from_frames` takes as the twisting torque on id2 about
+        the normal from id1 to id2: the same number for either order.
+    """
+    m = len(d["id1"])
+    out = {}
+    if series.torque_rolling:
+        bending = d["momentBending"] if "momentBending" in d else np.full((m, 3), np.nan)
+        out.update(_columns("torque_rolling_", flip * bending))
+    if series.torque_twisting:
+        if "momentTwist" in d and "normal" in d:
+            out["torque_twisting"] = np.einsum("ij,ij->i", d["momentTwist"], d["normal"])
+        else:
+            out["torque_twisting"] = np.full(m, np.nan)
+    return out
+
+
+def _wall_layout(ds, series: _Series, walls: str):
+    """The same wall coordinate, variables and attributes for every snapshot of a series with walls.
+
+    ``from_frames`` adds ``q_is_wall`` and the ``wall_*`` state only where wall contacts
+    exist: snapshots without any get them here (False, NaN), and the attributes say
+    what was done without counts.
+    """
+    from ..schema import WALLS
+
+    if walls == "drop":
+        ds.attrs["wall_contacts"] = _WALLS_DROPPED
+        return ds
+    ds.attrs["wall_contacts"] = _WALLS_KEPT
+    ds.attrs["wall_kinds"] = series.wall_kinds()
+    if "q_is_wall" in ds.coords:
+        return ds
+    ds = ds.assign_coords(q_is_wall=("contact", np.zeros(ds.sizes["contact"], bool), {
+        "long_name": "q is a wall (flat boundary), not a particle: its id is -1 - q"}))
+    shape = (ds.sizes["time"], ds.sizes["contact"], ds.sizes["i"])
+    for name, spec in WALLS.items():
+        ds[name] = (("time", "contact", "i"), np.full(shape, np.nan), spec.attrs())
     return ds
 
 
@@ -240,27 +394,35 @@ def iter_yade(
     ------
     xarray.Dataset
         Consecutive time blocks of what :func:`read_yade` returns, each holding the
-        contacts active in it, with the attributes of the whole series.
+        contacts active in it, with the variables and attributes of the whole series:
+        in a series with wall bodies and ``walls="keep"`` every block has ``q_is_wall``
+        and the ``wall_*`` variables (False, NaN in a block without wall contacts), and
+        ``torque_rolling``/``torque_twisting`` are in every block if some snapshot of the
+        series has finite moments (NaN where a block has none).
 
     Notes
     -----
-    Only the ``time`` entry of every file is read up front (to order the series); each
-    block is then read whole. Every quantity is per snapshot (YADE stores the cell rate),
-    so the blocks equal the one-shot reader's slices exactly.
+    Up front, only the ``time``, ``id`` and ``kind`` entries of every file are read (to
+    order the series and find its wall bodies), and the moments until one finite row is
+    found (CohFrictPhys series: in the first file with contacts; a series without
+    moments: every file's NaN rows, which compress to almost nothing). Each block is then
+    read whole. Every quantity is per snapshot (YADE stores the cell rate), so the blocks
+    equal the one-shot reader's slices exactly.
     """
     if block < 1:
         raise ValueError(f"block must be at least 1 snapshot, not {block}")
+    if walls not in ("keep", "drop"):
+        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
     files = expand(paths, "YADE snapshots")
     timed, skipped = [], []
+    series = _Series()
     for f in files:
         try:
-            with np.load(f, allow_pickle=False) as z:
-                timed.append((float(z["time"]), f))
-        except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as err:
+            timed.append((_scan(f, series), f))
+        except ValueError as err:
             if strict or len(files) == 1:
-                _load(f)  # raises the one-shot reader's error
-                raise ValueError(f"{f}: not a YADE snapshot written by fabric's recorder (.npz): {err}") from None
-            skipped.append(f"{f}: not a YADE snapshot written by fabric's recorder (.npz): {err}")
+                raise
+            skipped.append(str(err))
     if skipped:
         warnings.warn(f"skipped {len(skipped)} unreadable snapshot(s): {skipped}", FabricWarning, stacklevel=2)
     if not timed:
@@ -269,12 +431,19 @@ def iter_yade(
     if skip_times is not None:
         done = np.asarray(list(skip_times), dtype=np.float64)
         timed = [(t, f) for t, f in timed if not np.isin(t, done)]
-    attrs = {"files": f"{len(files)} snapshots from {paths}"}
     for k in range(0, len(timed), block):
-        group = [f for _, f in timed[k:k + block]]
-        ds = read_yade(group, arms=arms, strict=strict, walls=walls)
+        group = []
+        for _, f in timed[k:k + block]:
+            try:
+                group.append((f, _load(f)))
+            except ValueError as err:  # damaged after its header was read
+                if strict:
+                    raise
+                warnings.warn(f"skipped 1 unreadable snapshot(s): {[str(err)]}", FabricWarning, stacklevel=2)
+        if not group:
+            continue
+        ds = _assemble(group, series, paths=paths, n_files=len(files), arms=arms, walls=walls)
         if on_file is not None:
-            for f in group:
+            for f, _ in group:
                 on_file(str(f), os.path.getsize(f))
-        ds.attrs.update(attrs)
         yield ds
