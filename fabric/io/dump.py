@@ -647,8 +647,15 @@ def _parse_threaded(buffers, counts_of, names, nrows, where, out, workers):
         got, nslow, bad = _parse_block(data, ss, ee, 0, len(names), _POW10, out[:, r0:r0 + rows], slow)
         return got == rows and bad < 0 and nslow >= 0, slow[:max(nslow, 0)], r0
 
+    groups, rows = [[]], 0  # small files' bodies together: a thread's task of >= _MIN_TASK_ROWS rows
+    for task in tasks:
+        if rows >= _MIN_TASK_ROWS:
+            groups.append([])
+            rows = 0
+        groups[-1].append(task)
+        rows += task[5]
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        results = list(pool.map(run, tasks))
+        results = [r for group in pool.map(lambda g: [run(t) for t in g], groups) for r in group]
     if not all(ok for ok, _, _ in results):
         return None
     # the one-thread pass, file by file: too many slow tokens -> a general parser for all
@@ -982,14 +989,21 @@ def _read_all(files: list[str], threads: int | None):
         return
     from concurrent.futures import ThreadPoolExecutor
 
+    # tasks of several files where they are small (a task costs tens of microseconds)
+    sizes = np.array([os.path.getsize(f) for f in files])
+    per = max(1, int(_MIN_TASK_BYTES // max(1, np.median(sizes))))
+    batches = [files[k:k + per] for k in range(0, len(files), per)]
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        ahead = 2 * workers  # files decompressed ahead of the scan, not all at once
-        pending = [pool.submit(read_text, f) for f in files[:ahead]]
-        for k in range(len(files)):
-            if k + ahead < len(files):
-                pending.append(pool.submit(read_text, files[k + ahead]))
-            yield pending[k].result()
+        ahead = 2 * workers  # batches decompressed ahead of the scan, not all at once
+        pending = [pool.submit(lambda b: [read_text(f) for f in b], b) for b in batches[:ahead]]
+        for k in range(len(batches)):
+            if k + ahead < len(batches):
+                pending.append(pool.submit(lambda b: [read_text(f) for f in b], batches[k + ahead]))
+            yield from pending[k].result()
             pending[k] = None
+
+
+_MIN_TASK_BYTES = 1 << 20  # bytes of (compressed) files read by one task of the pool
 
 
 def _report_truncation(path, tail, cut, compression, strict, any_complete):
