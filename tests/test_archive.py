@@ -329,7 +329,9 @@ def test_open_archive_is_lazy(tmp_path):
     for name, var in out.variables.items():
         if name not in out.indexes:
             assert isinstance(var.data, da.Array), name
-    assert out.chunks["time"] == (2, 2, 2) and out.chunks["contact"] == (4, 4, 2)
+    assert out.chunks["time"] == (6,) and out.chunks["contact"] == (10,)  # 4 x 4 file chunks a task
+    wide = open_archive(to_archive(history(n_time=20, n_contact=40), tmp_path / "b.nc", chunks=SMALL))
+    assert wide.chunks["time"] == (8, 8, 4) and wide.chunks["contact"] == (16, 16, 8)
     assert out.chunks["i"] == (3,)
     assert open_archive(path, chunks={"time": 6}).chunks["time"] == (6,)
     assert isinstance(sel["normal"].data, da.Array)

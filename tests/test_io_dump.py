@@ -199,7 +199,9 @@ def test_mapped_files_keep_their_errors(tmp_path, monkeypatch):
         assert len(read_dump(path).snapshots) == 2
 
 
-def test_a_gzip_series_read_on_several_threads_is_the_one_thread_dump():
-    """Files are decompressed ahead in a thread pool; order and values do not change."""
+def test_a_gzip_series_read_on_several_threads_is_the_one_thread_dump(monkeypatch):
+    """Files (here: of any size) are decompressed ahead in a thread pool; order and values
+    do not change."""
     files = SERIES[::-1]  # named out of step order too
+    monkeypatch.setattr(dump, "_MIN_TASK_BYTES", 0)
     _same(read_dump(files, threads=3), read_dump(files, threads=1))

@@ -70,11 +70,13 @@ CONVENTIONS = "CF-1.10"
 #: A chunk of a 3-vector float64 variable is 16 x 256 x 3 x 8 B = 96 KiB uncompressed.
 #: Reading one snapshot decompresses 16 snapshots' worth of data; reading the series of
 #: one contact decompresses 256 contacts' worth. ``benchmarks/archive.py`` (400 snapshots
-#: x 5000 contacts, 370 MB) measured this against (32, 512), (64, 128), snapshot-shaped
-#: (1, all contacts), series-shaped (all times, 32) and contiguous layouts: of the
-#: compressed layouts it has the best geometric mean over a snapshot read (110 ms; 1.5x
-#: faster than (32, 512), 15x faster than series-shaped) and the series of 100 contacts
-#: (227 ms consecutive, 9x faster than snapshot-shaped; 2.1 s scattered). ``time`` is also
+#: x 5000 contacts, 370 MB; ``benchmarks/results/archive.md``) measured this against
+#: (32, 512), (64, 128), (8, 1024), snapshot-shaped (1, all contacts), series-shaped
+#: (all times, 32) and contiguous layouts: a snapshot reads in 87-89 ms and one contact's
+#: whole history in 100-101 ms, where every other compressed layout is 3-20x slower on one
+#: of the two (snapshot-shaped 22 ms and 1.9 s, series-shaped 1.6 s and 23 ms; (32, 512)
+#: about 2x slower on both); 100 consecutive contacts 188-198 ms, 100 scattered 1.8 s
+#: (they touch every contact chunk, in any compressed layout). ``time`` is also
 #: the write buffer: the writer holds 16 snapshots in memory and writes each chunk once,
 #: whole, so no chunk is recompressed.
 DEFAULT_CHUNKS: dict[str, int] = {"time": 16, "contact": 256, "particle": 256}
@@ -150,7 +152,8 @@ def to_archive(
     line per call (UTC timestamp, what wrote it), and ``source`` from the attrs ``engine``
     and ``engine_version`` when the dataset has no ``source``. Variables get ``units`` and
     ``long_name`` from :mod:`fabric.schema` where they lack them.
-    Memory: one time block (``chunks["time"]`` snapshots) of every variable.
+    Memory: one time block (``chunks["time"]`` snapshots) of every variable, plus HDF5's
+    chunk cache of 1 MiB a variable while writing.
     Crash safety: write to a temporary file, then atomic rename; appends are copy-on-write
     (see the module docstring for why not an in-file commit marker).
 
@@ -429,6 +432,9 @@ class _Writer:
     # -- state ----------------------------------------------------------------------
     def _load_existing(self) -> None:
         nc = self.nc
+        for var in nc.variables.values():
+            if var.chunking() != "contiguous":
+                var.set_var_chunk_cache(size=_WRITE_CACHE_BYTES)
         self.layout = _Layout.from_netcdf(nc)
         self.n_time = len(nc.dimensions["time"])
         self.times = np.asarray(nc["time"][:])
@@ -508,6 +514,7 @@ class _Writer:
                 name, disk, v.dims, zlib=self.complevel > 0, complevel=self.complevel or None,
                 shuffle=self.complevel > 0, chunksizes=chunks, fill_value=_fill(dtype),
             )
+            out.set_var_chunk_cache(size=_WRITE_CACHE_BYTES)
         attrs = {**_schema_attrs(name), **v.attrs}
         if dtype == bool:
             attrs["dtype"] = "bool"
@@ -608,6 +615,14 @@ class _Writer:
             out[row : row + len(values), c] = values
             row += len(values)
         return out
+
+
+#: HDF5 chunk cache of each variable while writing. The writer hands over whole time
+#: chunks, each chunk is written once, so a cache only holds written chunks until the file
+#: closes: at HDF5's default (64 MiB a variable) a single long write grew by that much per
+#: variable (1.5 GiB at 2 GB of dump text, benchmarks/results/convert.md); at 1 MiB it stays
+#: flat, at the same speed.
+_WRITE_CACHE_BYTES = 1 << 20
 
 
 def _ordered(ds: xr.Dataset) -> list[str]:
@@ -713,8 +728,9 @@ def open_archive(path: str | os.PathLike, chunks: Mapping[str, int] | None = Non
     path : str or path-like
         An archive written by :func:`to_archive`.
     chunks : mapping, optional
-        Dask chunk lengths per dim; dims not given take the file's own chunking along
-        ``time``, ``contact`` and ``particle`` and are whole otherwise (``i``, ``j``).
+        Dask chunk lengths per dim; dims not given take four times the file's own
+        chunking along ``time``, ``contact`` and ``particle`` and are whole otherwise
+        (``i``, ``j``).
 
     Returns
     -------
@@ -752,7 +768,16 @@ def open_archive(path: str | os.PathLike, chunks: Mapping[str, int] | None = Non
             var.encoding["_FillValue"] = var.attrs.pop("_FillValue")
     for key in _INTERNAL_ATTRS:
         ds.encoding[key] = ds.attrs.pop(key)
-    return ds.chunk({**_file_chunks(ds), **(chunks or {})})
+    dask_chunks = {dim: n if n == -1 else n * _DASK_PER_FILE_CHUNK for dim, n in _file_chunks(ds).items()}
+    return ds.chunk({**dask_chunks, **(chunks or {})})
+
+
+#: Default dask chunk along ``time``, ``contact`` and ``particle``: this many of the file's
+#: chunks (4 x 4 file chunks: 1.5 MiB of a 3-vector float64 with the default layout). One
+#: task a file chunk (96 KiB) spends more on dask than on reading: a snapshot read 354 ms
+#: against 152 ms, 100 scattered contacts 7.2 s against 2.2 s, one contact the same
+#: (benchmarks/results/archive.md); multiples keep every file chunk in one task.
+_DASK_PER_FILE_CHUNK = 4
 
 
 _EXPECTED = (

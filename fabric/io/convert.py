@@ -2,8 +2,8 @@
 
 The series is read block by block (:func:`fabric.io.lammps.iter_lammps`,
 :func:`~fabric.io.lammps.iter_liggghts`, :func:`fabric.io.yade.iter_yade`) and streamed
-into :func:`fabric.io.to_archive`, so memory is bounded by one block of snapshots, not by
-the history. Contacts that appear and disappear across blocks are matched to the
+into :func:`fabric.io.to_archive`, so memory is bounded by one block of snapshots (and
+1 MiB of HDF5 chunk cache a variable), not by the history. Contacts that appear and disappear across blocks are matched to the
 archive's columns by ``(p, q)``.
 
 Checkpoints and resuming. The archive is committed (atomically, see

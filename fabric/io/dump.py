@@ -563,7 +563,9 @@ def parse_numbers(buffers, names: list[str], nrows: int, where=None, threads: in
     """
     out = np.empty((len(names), nrows))
     workers = (os.cpu_count() or 1) if threads is None else max(1, int(threads))
-    if workers > 1 and counts is not None and nrows >= 2 * _MIN_TASK_ROWS:
+    # threads only for large bodies: with many small files, the Python work around each
+    # one (holding the GIL) costs more than a second thread gains
+    if workers > 1 and counts is not None and nrows >= 2 * _MIN_TASK_ROWS * len(buffers):
         done = _parse_threaded(buffers, counts, names, nrows, where, out, workers)
         if done is not None:
             return done
@@ -989,21 +991,22 @@ def _read_all(files: list[str], threads: int | None):
         return
     from concurrent.futures import ThreadPoolExecutor
 
-    # tasks of several files where they are small (a task costs tens of microseconds)
-    sizes = np.array([os.path.getsize(f) for f in files])
-    per = max(1, int(_MIN_TASK_BYTES // max(1, np.median(sizes))))
-    batches = [files[k:k + per] for k in range(0, len(files), per)]
+    # only files of a megabyte or more: around small ones, the scan's Python work and the
+    # pool's contend for the GIL (690 files of 37 kB: 1.6x slower on two threads)
+    if np.median([os.path.getsize(f) for f in files]) < _MIN_TASK_BYTES:
+        yield from map(read_text, files)
+        return
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        ahead = 2 * workers  # batches decompressed ahead of the scan, not all at once
-        pending = [pool.submit(lambda b: [read_text(f) for f in b], b) for b in batches[:ahead]]
-        for k in range(len(batches)):
-            if k + ahead < len(batches):
-                pending.append(pool.submit(lambda b: [read_text(f) for f in b], batches[k + ahead]))
-            yield from pending[k].result()
+        ahead = 2 * workers  # files decompressed ahead of the scan, not all at once
+        pending = [pool.submit(read_text, f) for f in files[:ahead]]
+        for k in range(len(files)):
+            if k + ahead < len(files):
+                pending.append(pool.submit(read_text, files[k + ahead]))
+            yield pending[k].result()
             pending[k] = None
 
 
-_MIN_TASK_BYTES = 1 << 20  # bytes of (compressed) files read by one task of the pool
+_MIN_TASK_BYTES = 1 << 20  # median file size from which files are read in a thread pool
 
 
 def _report_truncation(path, tail, cut, compression, strict, any_complete):
