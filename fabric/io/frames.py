@@ -406,3 +406,17 @@ def _add_box(ds, box, axes, source):
         ds.attrs["cell_rate_source"] = "one snapshot: the cell is taken as fixed"
     ds["cell_rate"] = (("time", "i", "j"), rate, {"units": "m s-1", "long_name": "rate of change of the cell matrix"})
     return ds, periodic
+
+
+def with_wall_layout(ds: xr.Dataset) -> xr.Dataset:
+    """``ds`` with the coordinate ``q_is_wall`` (all False) and the wall variables (NaN)
+    where :func:`from_frames` left them out (no wall contact in these snapshots), so that
+    every block of a series with walls has the same variables and can go into one archive."""
+    if "contact" not in ds.dims or "q_is_wall" in ds.coords:
+        return ds
+    ds = ds.assign_coords(q_is_wall=("contact", np.zeros(ds.sizes["contact"], bool), {
+        "long_name": "q is a wall (flat boundary), not a particle: its id is -1 - q"}))
+    shape = (ds.sizes["time"], ds.sizes["contact"], ds.sizes["i"])
+    for name, spec in WALLS.items():
+        ds[name] = (("time", "contact", "i"), np.full(shape, np.nan), spec.attrs())
+    return ds

@@ -89,7 +89,7 @@ import pandas as pd
 import xarray as xr
 
 from .dump import AXES, Dump, DumpError, DumpWarning, cells, read_dump
-from .frames import from_frames
+from .frames import from_frames, with_wall_layout
 from .sources import expand
 
 Source = "str | os.PathLike | Iterable[str | os.PathLike]"
@@ -746,21 +746,12 @@ def _wall_layout(ds, walls):
     exist: a block (or run) without any still gets them (False, NaN), so that blocks of
     one series can go into one archive; the attribute says what was done without counts.
     """
-    from ..schema import WALLS
-
     if walls == "drop":
         ds.attrs["wall_contacts"] = "contacts with walls (compute wall/gran/local) dropped (walls='drop')"
         return ds
     ds.attrs["wall_contacts"] = ("contacts with walls (compute wall/gran/local) kept: q = -1 - mesh index "
                                  "(q_is_wall), flat surface radius_q = inf, the mesh's velocity at the contact point")
-    if "contact" not in ds.dims or "q_is_wall" in ds.coords:
-        return ds
-    ds = ds.assign_coords(q_is_wall=("contact", np.zeros(ds.sizes["contact"], bool), {
-        "long_name": "q is a wall (flat boundary), not a particle: its id is -1 - q"}))
-    shape = (ds.sizes["time"], ds.sizes["contact"], ds.sizes["i"])
-    for name, spec in WALLS.items():
-        ds[name] = (("time", "contact", "i"), np.full(shape, np.nan), spec.attrs())
-    return ds
+    return with_wall_layout(ds)
 
 
 def _wall_rows(wall_table, particles, steps, to_time, strict):

@@ -45,7 +45,7 @@ import numpy as np
 import pandas as pd
 
 from ..checks import FabricWarning
-from .frames import from_frames
+from .frames import from_frames, with_wall_layout
 from .sources import expand
 
 AXES = ("x", "y", "z")
@@ -323,21 +323,12 @@ def _wall_layout(ds, series: _Series, walls: str):
     exist: snapshots without any get them here (False, NaN), and the attributes say
     what was done without counts.
     """
-    from ..schema import WALLS
-
     if walls == "drop":
         ds.attrs["wall_contacts"] = _WALLS_DROPPED
         return ds
     ds.attrs["wall_contacts"] = _WALLS_KEPT
     ds.attrs["wall_kinds"] = series.wall_kinds()
-    if "q_is_wall" in ds.coords:
-        return ds
-    ds = ds.assign_coords(q_is_wall=("contact", np.zeros(ds.sizes["contact"], bool), {
-        "long_name": "q is a wall (flat boundary), not a particle: its id is -1 - q"}))
-    shape = (ds.sizes["time"], ds.sizes["contact"], ds.sizes["i"])
-    for name, spec in WALLS.items():
-        ds[name] = (("time", "contact", "i"), np.full(shape, np.nan), spec.attrs())
-    return ds
+    return with_wall_layout(ds)
 
 
 def _add_engine_variables(ds, snapshots):
