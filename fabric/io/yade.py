@@ -91,6 +91,24 @@ def _columns(prefix, values):
     return {f"{prefix}{a}": values[:, k] for k, a in enumerate(AXES)}
 
 
+def _readable(files, load, strict, paths):
+    """``(file, load(file))`` of every file; unreadable ones (ValueError) skipped with one
+    warning, or raised with ``strict`` or a single file; none readable: ValueError."""
+    out, skipped = [], []
+    for f in files:
+        try:
+            out.append((f, load(f)))
+        except ValueError as err:
+            if strict or len(files) == 1:
+                raise
+            skipped.append(str(err))
+    if skipped:
+        warnings.warn(f"skipped {len(skipped)} unreadable snapshot(s): {skipped}", FabricWarning, stacklevel=3)
+    if not out:
+        raise ValueError(f"no readable YADE snapshots in {paths!r}")
+    return out
+
+
 def read_yade(
     paths: str | os.PathLike | Iterable,
     *,
@@ -134,18 +152,7 @@ def read_yade(
     if walls not in ("keep", "drop"):
         raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
     files = expand(paths, "YADE snapshots")
-    snapshots, skipped = [], []
-    for f in files:
-        try:
-            snapshots.append((f, _load(f)))
-        except ValueError as err:
-            if strict or len(files) == 1:
-                raise
-            skipped.append(str(err))
-    if skipped:
-        warnings.warn(f"skipped {len(skipped)} unreadable snapshot(s): {skipped}", FabricWarning, stacklevel=2)
-    if not snapshots:
-        raise ValueError(f"no readable YADE snapshots in {paths!r}")
+    snapshots = _readable(files, _load, strict, paths)
     snapshots.sort(key=lambda s: float(s[1]["time"]))
     series = _Series()
     for _, d in snapshots:
@@ -405,19 +412,8 @@ def iter_yade(
     if walls not in ("keep", "drop"):
         raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
     files = expand(paths, "YADE snapshots")
-    timed, skipped = [], []
     series = _Series()
-    for f in files:
-        try:
-            timed.append((_scan(f, series), f))
-        except ValueError as err:
-            if strict or len(files) == 1:
-                raise
-            skipped.append(str(err))
-    if skipped:
-        warnings.warn(f"skipped {len(skipped)} unreadable snapshot(s): {skipped}", FabricWarning, stacklevel=2)
-    if not timed:
-        raise ValueError(f"no readable YADE snapshots in {paths!r}")
+    timed = [(t, f) for f, t in _readable(files, lambda f: _scan(f, series), strict, paths)]
     timed.sort(key=lambda tf: tf[0])
     if skip_times is not None:
         done = np.asarray(list(skip_times), dtype=np.float64)
