@@ -169,8 +169,7 @@ def from_frames(
         steps = particles.groupby("time")["step"].first().reindex(times).to_numpy()
         ds = ds.assign_coords(step=("time", steps.astype(np.int64)))
 
-    if wall_policy not in ("keep", "drop"):
-        raise ValueError(f"walls must be 'keep' or 'drop', not {wall_policy!r}")
+    check_wall_policy(wall_policy)
     is_wall = (contacts["id2_is_wall"].eq(True).to_numpy() if "id2_is_wall" in contacts.columns  # NaN: no wall
                else np.zeros(len(contacts), bool))
     wall_note = None
@@ -229,8 +228,7 @@ def from_frames(
     if is_wall.any():
         column_is_wall = np.zeros(len(pairs), bool)
         column_is_wall[column[is_wall]] = True
-        ds = ds.assign_coords(q_is_wall=("contact", column_is_wall, {
-            "long_name": "q is a wall (flat boundary), not a particle: its id is -1 - q"}))
+        ds = ds.assign_coords(q_is_wall=("contact", column_is_wall, dict(_Q_IS_WALL_ATTRS)))
         ds = _add_walls(ds, contacts, is_wall, walls, ct_index, column, axes, spin_axes, planar, source)
 
     periodic = None
@@ -408,15 +406,25 @@ def _add_box(ds, box, axes, source):
     return ds, periodic
 
 
+def check_wall_policy(walls: str) -> None:
+    """ValueError unless ``walls`` is ``"keep"`` or ``"drop"`` (the readers' wall option)."""
+    if walls not in ("keep", "drop"):
+        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
+
+
+_Q_IS_WALL_ATTRS = {"long_name": "q is a wall (flat boundary), not a particle: its id is -1 - q"}
+
+
 def with_wall_layout(ds: xr.Dataset) -> xr.Dataset:
     """``ds`` with the coordinate ``q_is_wall`` (all False) and the wall variables (NaN)
     where :func:`from_frames` left them out (no wall contact in these snapshots), so that
-    every block of a series with walls has the same variables and can go into one archive."""
+    every block of a series with walls has the same variables, with the same dims as
+    :func:`from_frames` gives them (2D: a scalar ``wall_spin``), and can go into one archive."""
     if "contact" not in ds.dims or "q_is_wall" in ds.coords:
         return ds
-    ds = ds.assign_coords(q_is_wall=("contact", np.zeros(ds.sizes["contact"], bool), {
-        "long_name": "q is a wall (flat boundary), not a particle: its id is -1 - q"}))
-    shape = (ds.sizes["time"], ds.sizes["contact"], ds.sizes["i"])
+    ds = ds.assign_coords(q_is_wall=("contact", np.zeros(ds.sizes["contact"], bool), dict(_Q_IS_WALL_ATTRS)))
+    planar = ds.sizes["i"] == 2
     for name, spec in WALLS.items():
-        ds[name] = (("time", "contact", "i"), np.full(shape, np.nan), spec.attrs())
+        dims = spec.dims_for(planar)
+        ds[name] = (dims, np.full(tuple(ds.sizes[d] for d in dims), np.nan), spec.attrs())
     return ds

@@ -88,8 +88,10 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from ..kinematics.engines import effective_radius
+from ..kinematics.vectors import cross, cross_z
 from .dump import AXES, Dump, DumpError, DumpWarning, cells, read_dump
-from .frames import from_frames, with_wall_layout
+from .frames import check_wall_policy, from_frames, with_wall_layout
 from .sources import expand
 
 Source = "str | os.PathLike | Iterable[str | os.PathLike]"
@@ -237,7 +239,7 @@ def read_lammps(
     """
     atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
     local = read_dump(contacts, strict=strict, kind="ENTRIES")
-    _check_walls_option(walls)
+    check_wall_policy(walls)
     table, particles, described = _lammps_frames(atom_dump, local, columns, pair_extra, planar)
     return _assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
                      time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
@@ -326,7 +328,7 @@ def read_liggghts(
     local = read_dump(contacts, strict=strict, kind="ENTRIES")
     atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
     table, particles, described = _liggghts_frames(atom_dump, local, keywords)
-    _check_walls_option(walls)
+    check_wall_policy(walls)
     wall_table = wall_files = None
     if wall_contacts is not None:
         wall_local = read_dump(wall_contacts, strict=strict, kind="ENTRIES")
@@ -342,11 +344,6 @@ def read_liggghts(
 def _wall_torque(keywords) -> bool:
     """Whether wall/gran/local with these keywords gives ``torque_rolling`` (torque and force)."""
     return {"torque", "force"} <= set(list(keywords) or LIGGGHTS_NO_KEYWORDS)
-
-
-def _check_walls_option(walls):
-    if walls not in ("keep", "drop"):
-        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
 
 
 def _liggghts_frames(atom_dump: Dump, local: Dump, keywords):
@@ -725,18 +722,19 @@ def _add_resistance(ds, names):
     ds = ds.drop_vars([n for n in _RESISTANCE if n in ds and n not in names])
     planar = ds.sizes.get("i") == 2
     if "force_rolling" in ds and "torque_rolling" not in ds:
-        rp, rq = ds["radius_p"], ds["radius_q"]
-        reff = xr.where(np.isinf(rq), rp, rp * rq / (rp + rq))
-        n, f = ds["normal"], ds["force_rolling"]
-        if planar:
-            torque = -reff * (n.sel(i="x") * f.sel(i="y") - n.sel(i="y") * f.sel(i="x"))
-        else:
-            torque = -reff * xr.cross(n, f, dim="i")
         dims = OPTIONAL["torque_rolling"].dims_for(planar)
-        if planar:
-            torque = torque.drop_vars("i", errors="ignore")  # the scalar coordinate left by sel
+        torque = xr.apply_ufunc(_rolling_torque, ds["normal"], ds["force_rolling"], ds["radius_p"], ds["radius_q"],
+                                input_core_dims=[["i"], ["i"], [], []], output_core_dims=[[d for d in dims if d == "i"]])
         ds["torque_rolling"] = torque.transpose(*dims).assign_attrs(OPTIONAL["torque_rolling"].attrs())
     return ds
+
+
+def _rolling_torque(normal, force_rolling, radius_p, radius_q):
+    """``-R_eff n x force_rolling`` [N m], the torque on q (2D: its z component)."""
+    reff = effective_radius(radius_p, radius_q)
+    if normal.shape[-1] == 2:
+        return -reff * cross_z(normal, force_rolling)
+    return -reff[..., None] * cross(normal, force_rolling)
 
 
 def _wall_layout(ds, walls):
@@ -1050,7 +1048,7 @@ def iter_liggghts(
         False, NaN), so that the blocks of a series fit one archive; wall contacts keep
         their identity ``(p, q = -1 - mesh index)`` across blocks.
     """
-    _check_walls_option(walls)
+    check_wall_policy(walls)
     options = {"keywords": keywords}
     wall_options = None
     if wall_contacts is not None:

@@ -45,7 +45,7 @@ import numpy as np
 import pandas as pd
 
 from ..checks import FabricWarning
-from .frames import from_frames, with_wall_layout
+from .frames import check_wall_policy, from_frames, with_wall_layout
 from .sources import expand
 
 AXES = ("x", "y", "z")
@@ -149,8 +149,7 @@ def read_yade(
         A file that is not a recorder snapshot (with its name); interactions with bodies
         that are neither spheres nor walls (clumps, other shapes), or between two walls.
     """
-    if walls not in ("keep", "drop"):
-        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
+    check_wall_policy(walls)
     files = expand(paths, "YADE snapshots")
     snapshots = _readable(files, _load, strict, paths)
     snapshots.sort(key=lambda s: float(s[1]["time"]))
@@ -409,8 +408,7 @@ def iter_yade(
     """
     if block < 1:
         raise ValueError(f"block must be at least 1 snapshot, not {block}")
-    if walls not in ("keep", "drop"):
-        raise ValueError(f"walls must be 'keep' or 'drop', not {walls!r}")
+    check_wall_policy(walls)
     files = expand(paths, "YADE snapshots")
     series = _Series()
     timed = [(t, f) for f, t in _readable(files, lambda f: _scan(f, series), strict, paths)]
