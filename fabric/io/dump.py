@@ -211,7 +211,8 @@ def _check_text(data: bytes, path: str) -> None:
             f"{path}: a binary file, not a LAMMPS-style text dump (LAMMPS binary dumps can be "
             "converted with its tools/binary2txt)"
         )
-    first = data[: data.find(b"\n") if data.find(b"\n") >= 0 else 80].decode("ascii", "replace").strip()
+    newline = data.find(b"\n")
+    first = data[: newline if newline >= 0 else 80].decode("ascii", "replace").strip()
     if not first.startswith("ITEM:"):
         raise DumpError(
             f"{path}:1: not a LAMMPS-style text dump: expected 'ITEM: TIMESTEP' "
@@ -433,7 +434,7 @@ def _scan_run(data, array, head_start, first: Snapshot, pos: int, line_no: int):
     step_line = kinds.index(_STEP) - 1  # the ITEM: TIMESTEP line
     out = []
     for j in range(found):
-        _, step, count, body_start, body_end = values[j]
+        step, count, body_start, body_end = values[j]
         out.append(Snapshot(
             file=first.file, line=line_no + step_line, step=int(step), count=int(count), kind=first.kind,
             columns=first.columns, box=(origin[j], cell[j], periodic, flags) if box_rows else None,
@@ -449,10 +450,10 @@ def _run_kernel(buf, pos, template, lengths, kinds, capacity):
     """Snapshots from ``pos`` whose header lines are the template's (fixed lines equal
     byte for byte; STEP and COUNT lines non-negative integers; TIME and BOX lines any
     text, parsed later) and whose bodies hold COUNT lines. Returns (found, position
-    after the last, (found, 5) int64: header start, step, count, body start, body end,
-    (found, lines, 2) int64 byte spans of every header line)."""
+    after the last, (found, 4) int64: step, count, body start, body end, (found, lines, 2)
+    int64 byte spans of every header line)."""
     n = buf.size
-    values = np.empty((capacity, 5), np.int64)
+    values = np.empty((capacity, 4), np.int64)
     spans = np.empty((capacity, lengths.size, 2), np.int64)
     found = 0
     while found < capacity and pos < n:
@@ -507,11 +508,10 @@ def _run_kernel(buf, pos, template, lengths, kinds, capacity):
         end, lines = _skip_lines(buf, p, count)
         if lines != count:
             break
-        values[found, 0] = pos
-        values[found, 1] = step
-        values[found, 2] = count
-        values[found, 3] = p
-        values[found, 4] = end
+        values[found, 0] = step
+        values[found, 1] = count
+        values[found, 2] = p
+        values[found, 3] = end
         found += 1
         pos = end
     return found, pos, values, spans
@@ -562,7 +562,7 @@ def parse_numbers(buffers, names: list[str], nrows: int, where=None, threads: in
     dict of str to (nrows,) float64 ndarray
     """
     out = np.empty((len(names), nrows))
-    workers = (os.cpu_count() or 1) if threads is None else max(1, int(threads))
+    workers = _workers(threads)
     # threads only for large bodies: with many small files, the Python work around each
     # one (holding the GIL) costs more than a second thread gains
     if workers > 1 and counts is not None and nrows >= 2 * _MIN_TASK_ROWS * len(buffers):
@@ -649,15 +649,8 @@ def _parse_threaded(buffers, counts_of, names, nrows, where, out, workers):
         got, nslow, bad = _parse_block(data, ss, ee, 0, len(names), _POW10, out[:, r0:r0 + rows], slow)
         return got == rows and bad < 0 and nslow >= 0, slow[:max(nslow, 0)], r0
 
-    groups, rows = [[]], 0  # small files' bodies together: a thread's task of >= _MIN_TASK_ROWS rows
-    for task in tasks:
-        if rows >= _MIN_TASK_ROWS:
-            groups.append([])
-            rows = 0
-        groups[-1].append(task)
-        rows += task[5]
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        results = [r for group in pool.map(lambda g: [run(t) for t in g], groups) for r in group]
+        results = list(pool.map(run, tasks))
     if not all(ok for ok, _, _ in results):
         return None
     # the one-thread pass, file by file: too many slow tokens -> a general parser for all
@@ -985,17 +978,14 @@ def read_dump(
 def _read_all(files: list[str], threads: int | None):
     """:func:`read_text` of every file, in order; several files at once in a thread pool
     (zlib, bz2 and lzma release the GIL: a gzip series decompresses on every core)."""
-    workers = (os.cpu_count() or 1) if threads is None else max(1, int(threads))
-    if workers == 1 or len(files) < 2:
+    workers = _workers(threads)
+    # only files of a megabyte or more: around small ones, the scan's Python work and the
+    # pool's contend for the GIL (690 files of 37 kB: 1.6x slower on two threads)
+    if workers == 1 or len(files) < 2 or np.median([os.path.getsize(f) for f in files]) < _MIN_TASK_BYTES:
         yield from map(read_text, files)
         return
     from concurrent.futures import ThreadPoolExecutor
 
-    # only files of a megabyte or more: around small ones, the scan's Python work and the
-    # pool's contend for the GIL (690 files of 37 kB: 1.6x slower on two threads)
-    if np.median([os.path.getsize(f) for f in files]) < _MIN_TASK_BYTES:
-        yield from map(read_text, files)
-        return
     with ThreadPoolExecutor(max_workers=workers) as pool:
         ahead = 2 * workers  # files decompressed ahead of the scan, not all at once
         pending = [pool.submit(read_text, f) for f in files[:ahead]]
@@ -1007,6 +997,11 @@ def _read_all(files: list[str], threads: int | None):
 
 
 _MIN_TASK_BYTES = 1 << 20  # median file size from which files are read in a thread pool
+
+
+def _workers(threads: int | None) -> int:
+    """Threads to use: ``os.cpu_count()`` for None, else at least 1."""
+    return (os.cpu_count() or 1) if threads is None else max(1, int(threads))
 
 
 def _report_truncation(path, tail, cut, compression, strict, any_complete):
