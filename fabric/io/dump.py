@@ -362,7 +362,7 @@ def scan(data: bytes, path: str, file_index: int = 0) -> tuple[list[Snapshot], d
                 pos = end
                 last_good_pos, last_good_line = pos, line_no
                 head, time = {}, np.nan
-                if _RUNS:  # the snapshots that follow with the same header lines: one kernel call
+                if _RUNS and pos < n:  # the snapshots that follow with like headers: one kernel call
                     more, pos, line_no = _scan_run(data, array, head_start, out[-1], pos, line_no)
                     out.extend(more)
                     last_good_pos, last_good_line = pos, line_no
