@@ -14,7 +14,11 @@ that image moves with ``v^q + (dH/dt) k``: the particle's velocity plus the cell
 velocity at the image shift. Without that term a contact across the boundary gets a
 relative velocity of the order of the cell rate times the cell size, often tens of
 times its real value. ``dH/dt`` is the variable ``cell_rate``; where it is absent the
-cell is taken as fixed.
+cell is taken as fixed. Where the engine wrote them per contact, its own branch vector
+(from p's centre to q's touching image) and image velocity are used instead of
+``x^q + H k - x^p`` and ``(dH/dt) k``: engines write positions and cells with few
+digits (LIGGGHTS: 6 for the box), and a servo-controlled cell's rate is not in its
+box history.
 
 Walls. A contact whose coordinate ``q_is_wall`` is True is between the particle p and
 a flat wall (plane, facet, mesh face) with id ``-1 - q``: q is never a particle id.
@@ -57,7 +61,13 @@ def particle_index(ds: xr.Dataset, ids: xr.DataArray) -> xr.DataArray:
     return xr.DataArray(found, dims=ids.dims)
 
 
-def gather(ds: xr.Dataset, *, arms: str = "spheres") -> xr.Dataset:
+def gather(
+    ds: xr.Dataset,
+    *,
+    arms: str = "spheres",
+    branch: xr.DataArray | None = None,
+    image_velocity: xr.DataArray | None = None,
+) -> xr.Dataset:
     """Derive the contact variables of the data contract from particle variables.
 
     Parameters
@@ -74,6 +84,15 @@ def gather(ds: xr.Dataset, *, arms: str = "spheres") -> xr.Dataset:
         with the ``overlap`` this is exact contact kinematics for Type 3 rolling (the
         README's section on overlapping spheres). ``contact_point``: arms to the
         engine's own contact point (``contact_point``), taken to the image nearest p.
+    branch : xarray.DataArray, optional
+        (time, contact, i) [m]: the engine's own vector from p's centre to q's touching
+        image, where it wrote one. Where finite it is the geometry (normal, centre
+        distance, overlap, arms), instead of ``x^q + H k - x^p`` from rounded positions
+        and a possibly rounded cell.
+    image_velocity : xarray.DataArray, optional
+        (time, contact, i) [m s-1]: the velocity of q's touching image minus q's own
+        velocity, where the engine gives it per contact. Where finite it replaces
+        ``(dH/dt) k``.
 
     Returns
     -------
@@ -107,14 +126,23 @@ def gather(ds: xr.Dataset, *, arms: str = "spheres") -> xr.Dataset:
 
     position_p, position_q = on("position", index_p), on("position", index_q)
     velocity_q = on("velocity", index_q)
+    shift_velocity = None  # velocity of q's touching image less q's own
     if "image" in ds:
         image = ds["image"].fillna(0.0)
         if "cell" not in ds:
             raise ValueError("variable 'image' needs the cell matrix 'cell' (time, i, j)")
         position_q = position_q + _matvec(ds["cell"], image)
         if "cell_rate" in ds:
-            velocity_q = velocity_q + _matvec(ds["cell_rate"], image)
-    branch = position_q - position_p
+            shift_velocity = _matvec(ds["cell_rate"], image)
+    if image_velocity is not None:
+        given = image_velocity.notnull().all("i")
+        shift_velocity = xr.where(given, image_velocity, 0.0 if shift_velocity is None else shift_velocity)
+    if shift_velocity is not None:
+        velocity_q = velocity_q + shift_velocity
+    engine_branch, branch = branch, position_q - position_p
+    if engine_branch is not None:
+        # the engine's own branch vector: exact where positions and the cell are rounded
+        branch = xr.where(engine_branch.notnull().all("i"), engine_branch.where(active), branch)
     length = np.sqrt((branch**2).sum("i", skipna=False))
     normal = branch / length
     radius_p, radius_q = on("radius", index_p), on("radius", index_q)
@@ -123,7 +151,7 @@ def gather(ds: xr.Dataset, *, arms: str = "spheres") -> xr.Dataset:
     if wall is not None:
         # the wall's reference point plays q's centre; the plane, not the centre distance, gives the overlap
         wall_normal = ds["wall_normal"].where(active)
-        branch = xr.where(wall, ds["wall_point"].where(active), position_q) - position_p
+        branch = xr.where(wall, ds["wall_point"].where(active) - position_p, branch)
         normal = xr.where(wall, -wall_normal, normal)
         distance = -(branch * wall_normal).sum("i", skipna=False)
         overlap = xr.where(wall, radius_p - distance, overlap)

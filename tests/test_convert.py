@@ -21,6 +21,10 @@ from fabric.io.convert import convert
 
 from .test_io_lammps import liggghts_one_file
 
+from tests import DIFFERENCED_RATE
+
+pytestmark = pytest.mark.filterwarnings(DIFFERENCED_RATE)
+
 DATA = Path(__file__).parent / "data"
 LMP, LIG, YADE = DATA / "lammps", DATA / "liggghts", DATA / "yade" / "dense"
 TIME = {"dt": 2e-6, "time_origin": 0.08}  # fixtures/README.md
@@ -179,6 +183,10 @@ def test_cli_end_to_end(case, tmp_path, one_shot, capsys):
     err = capsys.readouterr().err
     assert "fabric convert" in err and "100%" in err  # the bar reached the end
     assert f"{one_shot[case].sizes['time']} new snapshots" in err
+    # where every input came from, as the archive records it
+    expected = one_shot[case].attrs
+    for name in ("geometry_source", "cell_rate_source"):
+        assert f"fabric convert: {name.replace('_source', '')}: {expected[name]}" in err
 
 
 def test_cli_plain_progress_without_tqdm(tmp_path, capsys, monkeypatch):

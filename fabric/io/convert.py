@@ -270,6 +270,23 @@ def _summary(out: Path, before, bar: _Progress, seconds: float) -> None:
     print(f"fabric convert: {out}: {new} new snapshots{skipped}; {len(after['time'])} snapshots, "
           f"{after['n_contact']} contacts in all; {bar.done / 1e6:.1f} MB read in {seconds:.1f} s "
           f"({rate:.1f} MB/s)", file=sys.stderr)
+    for line in provenance(out):
+        print(f"fabric convert: {line}", file=sys.stderr)
+
+
+#: Archive attributes that say where an input came from, in the order they are printed.
+PROVENANCE = ("geometry_source", "image_velocity_source", "cell_rate_source", "time_source", "time_level")
+
+
+def provenance(path) -> list[str]:
+    """``"name: where it came from"`` for each provenance attribute of the archive at ``path``
+    (:data:`PROVENANCE` first, then any other ``*_source`` attribute): what ``fabric convert``
+    prints, so that every estimate the reader made is in front of the user."""
+    with _open_netcdf(Path(path), "r", shown_as=path) as nc:
+        attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
+    names = [n for n in PROVENANCE if n in attrs]
+    names += sorted(n for n in attrs if n.endswith("_source") and n not in names and n != "source")
+    return [f"{n.replace('_source', '')}: {attrs[n]}" for n in names]
 
 
 class _Progress:

@@ -11,8 +11,12 @@ Particles (one row per particle and snapshot)
 Contacts (one row per touching pair and snapshot)
     ``time``; ``id1``, ``id2`` (particle ids, in any order). Optional:
     ``image_x, image_y, image_z`` (ints: id2's image touching id1 is at
-    ``x[id2] + H @ image``, as YADE's ``cellDist``); or ``branch_x, ...`` (the engine's
-    vector from id1 to the touching image of id2, from which the image is deduced);
+    ``x[id2] + H @ image``, as YADE's ``cellDist``); ``branch_x, ...`` [m] (the engine's
+    own vector from id1 to the touching image of id2: where a row has it, it IS the
+    geometry, i.e. the normal, centre distance, overlap and arms, and the image is
+    deduced from it; rows without it use the positions); ``image_velocity_x, ...``
+    [m s-1] (the velocity of id2's touching image minus id2's own, where the engine
+    gives it per contact: it replaces ``dH/dt @ image``);
     ``contact_point_x, ...`` [m]; ``force_normal_x, ...`` and ``force_tangential_x, ...``
     [N], the force that id1 exerts **on id2** (a reader converts its engine's sign).
     Rolling and twisting resistance (:mod:`fabric.schema`; couples, not action and
@@ -42,9 +46,11 @@ Box (one row per snapshot; optional: no box means no periodicity)
     ``time``; ``origin_x, ...`` (lower corner) [m]; ``cell_xx, cell_xy, ...``: entry
     ``cell_ab`` is component a of base vector b (the columns of H span the cell) [m];
     ``periodic_x, ...`` (bool); optional ``cell_rate_xx, ...``, dH/dt [m s-1]. Without
-    ``cell_rate`` columns the cell rate is taken from the box history by differences
-    (exact for a constant-rate ``fix deform`` or ``velGrad``) and the dataset's attribute
-    ``cell_rate_source`` says so.
+    ``cell_rate`` columns the cell rate is estimated from the box history by central
+    differences (exact for a constant-rate ``fix deform`` or ``velGrad``); the dataset's
+    attribute ``cell_rate_source`` says so, and a :class:`~fabric.checks.FabricWarning`
+    gives the bound where the one-sided differences show that the rate was not constant
+    (a servo-controlled box, or a box written with few digits).
 """
 
 from __future__ import annotations
@@ -154,6 +160,7 @@ def from_frames(
         out[t_index, p_index] = values
         return out
 
+    _check_radii(particles, source)
     spin = _vector(particles, "w", spin_axes)
     data = {
         "position": grid(_vector(particles, "", axes)),
@@ -231,6 +238,10 @@ def from_frames(
         ds = ds.assign_coords(q_is_wall=("contact", column_is_wall, dict(_Q_IS_WALL_ATTRS)))
         ds = _add_walls(ds, contacts, is_wall, walls, ct_index, column, axes, spin_axes, planar, source)
 
+    engine_branch = None
+    if _has(contacts, "branch_", axes):
+        engine_branch = _vector(contacts, "branch_", axes) * sign
+        engine_branch[is_wall] = np.nan  # a wall contact's geometry is the plane's
     periodic = None
     if box is not None:
         ds, periodic = _add_box(ds, box, axes, source)
@@ -244,10 +255,7 @@ def from_frames(
                                                          len(ids) - 1)]
             cell = ds["cell"].values[ct_index]
             gap = x2 - x1
-            if _has(contacts, "branch_", axes):
-                target = _vector(contacts, "branch_", axes) * sign
-            else:
-                target = np.zeros_like(gap)  # minimum image
+            target = np.zeros_like(gap) if engine_branch is None else np.nan_to_num(engine_branch)  # 0: minimum image
             image = np.linalg.solve(cell, (target - gap)[..., None])[..., 0]
             image = np.where(periodic, np.round(image), 0.0)
             image[is_wall] = 0.0  # a wall has no periodic image: it is met where it is
@@ -259,7 +267,21 @@ def from_frames(
             if flip:  # force on id2 -> force on q
                 values = values * sign
             ds[stem[:-1]] = (("time", "contact", "i"), contact_grid(values), OPTIONAL[stem[:-1]].attrs())
-    ds = _contacts.gather(ds, arms=arms)
+    given = {}
+    if engine_branch is not None:
+        given["branch"] = xr.DataArray(contact_grid(engine_branch), dims=("time", "contact", "i"))
+    if _has(contacts, "image_velocity_", axes):
+        values = _vector(contacts, "image_velocity_", axes) * sign
+        values[is_wall] = np.nan
+        given["image_velocity"] = xr.DataArray(contact_grid(values), dims=("time", "contact", "i"))
+    ds = _contacts.gather(ds, arms=arms, **given)
+    ds.attrs["geometry_source"] = (
+        "the engine's branch vectors (contact columns branch_*)" if engine_branch is not None and not is_wall.all()
+        else "particle positions and the periodic image (x_q + H k - x_p)")
+    if "image" in ds:
+        ds.attrs["image_velocity_source"] = (
+            "the engine's per-contact image velocities (contact columns image_velocity_*)"
+            if "image_velocity" in given else "cell_rate @ image (dH/dt k)")
     for name, values in _resistance(contacts, axes, planar, sign[:, 0]).items():
         dims = OPTIONAL[name].dims_for(planar)
         ds[name] = (dims, contact_grid(values), OPTIONAL[name].attrs())
@@ -277,6 +299,58 @@ def from_frames(
         ds.attrs["wall_contacts"] = (f"{int(ds['q_is_wall'].sum())} contacts with walls kept: q = -1 - wall id "
                                      "(q_is_wall), flat surface radius_q = inf, the wall's motion")
     return ds
+
+
+def _check_radii(particles, source):
+    """FrameError for a radius that is not a positive finite number (a particle; walls are no particles)."""
+    radius = particles["radius"].to_numpy(dtype=np.float64)
+    bad = ~(np.isfinite(radius) & (radius > 0))
+    if bad.any():
+        k = int(np.argmax(bad))
+        pid, t = particles["id"].iloc[k], float(particles["time"].iloc[k])
+        raise FrameError(
+            f"{source}: particle {pid} at time {t!r} s has radius {float(radius[k])!r}; every particle "
+            f"needs a positive finite radius [m] ({int(bad.sum())} rows do not)")
+
+
+#: ``cell_rate_source`` of a rate estimated from the box history (no numbers: the same for
+#: every block of a streamed series; the warning carries them).
+DIFFERENCED = ("ESTIMATED from differences of the box history (central; one-sided at the ends): exact only "
+               "for a rate that is constant between snapshots")
+
+
+def _differenced_rate(cell, times, source):
+    """dH/dt by central differences, with a FabricWarning where the rate was not constant.
+
+    The one-sided differences on either side of a snapshot agree when the rate is
+    constant (a ``fix deform ... erate`` box, a fixed ``velGrad``); where they do not, the
+    central difference is only an estimate: its error at a snapshot is at least half
+    their disagreement, and the image velocity of a contact across the boundary is
+    off by that times its image shift.
+    """
+    rate = np.gradient(cell, times, axis=0)
+    if len(times) < 3:
+        return rate
+    one_sided = np.diff(cell, axis=0) / np.diff(times)[:, None, None]
+    jump = np.abs(np.diff(one_sided, axis=0))  # (n - 2, i, j): change of rate around each inner snapshot
+    scale = np.abs(one_sided).max()
+    # a constant rate leaves only the rounding of the box: |H| eps / dt per difference
+    rounding = 8 * np.finfo(np.float64).eps * np.abs(cell).max() / np.diff(times).min()
+    worst = float(jump.max())
+    if worst > rounding and worst > 1e-9 * scale:
+        t, r, c = np.unravel_index(int(np.argmax(jump)), jump.shape)
+        import warnings
+
+        from ..checks import FabricWarning
+
+        warnings.warn(
+            f"{source}: cell_rate estimated from differences of the box history, but the rate was not constant "
+            f"between snapshots (a servo-controlled box, or a box written with few digits): the one-sided "
+            f"differences of cell[{r},{c}] change by up to {worst:.3g} m/s at time {float(times[t + 1])!r} s "
+            f"({worst / scale:.2%} of the largest rate {scale:.3g} m/s). The image velocity of a contact "
+            f"across the boundary may then be off by {worst / 2:.3g} m/s or more per cell crossed. Give the "
+            "engine's rate: the log (log=), cell_rate= or erate=.", FabricWarning, stacklevel=4)
+    return rate
 
 
 def _resistance(contacts, axes, planar, sign):
@@ -397,8 +471,8 @@ def _add_box(ds, box, axes, source):
         rate = np.stack([[box[f"cell_rate_{a}{b}"].to_numpy(dtype=float) for b in axes] for a in axes]).transpose(2, 0, 1)
         ds.attrs["cell_rate_source"] = "given with the box"
     elif len(ds["time"]) > 1:
-        rate = np.gradient(cell, ds["time"].values, axis=0)
-        ds.attrs["cell_rate_source"] = "differences of the box history (exact for a constant rate)"
+        rate = _differenced_rate(cell, ds["time"].values, source)
+        ds.attrs["cell_rate_source"] = DIFFERENCED
     else:
         rate = np.zeros_like(cell)
         ds.attrs["cell_rate_source"] = "one snapshot: the cell is taken as fixed"
