@@ -164,3 +164,15 @@ def test_the_shipped_series_warn_only_where_the_rate_is_not_known():
         warnings.simplefilter("error", FabricWarning)
         ds = read_lammps(lmp / "atoms_*.dump.gz", lmp / "pairs_*.dump.gz", dt=2e-6)
     assert ds.attrs["cell_rate_source"] == DIFFERENCED
+
+
+def test_planar_on_particles_that_move_in_3d_is_an_error():
+    particles, contacts, box, _ = _pair_across_the_boundary(False)
+    flat = particles.assign(z=0.0)
+    box2 = box[[c for c in box if c[-1] != "z" and c[-2:-1] != "z"]]
+    ds = from_frames(flat, contacts.drop(columns=[c for c in contacts if c.endswith("_z")]), box2, planar=True)
+    assert ds.sizes["i"] == 2
+    with pytest.raises(FrameError, match=r"planar=True .* move in 3D: z spans 0.00\d+ m; read it as 3D"):
+        from_frames(particles, contacts, box2, planar=True)
+    with pytest.raises(FrameError, match=r"move in 3D: x spin up to 0.5"):
+        from_frames(flat.assign(wx=0.5), contacts, box2, planar=True)

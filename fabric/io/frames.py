@@ -140,6 +140,8 @@ def from_frames(
     """
     if planar is None:
         planar = "z" not in particles.columns
+    elif planar:
+        _check_planar(particles, source)
     axes = COMPONENTS_2D if planar else COMPONENTS_3D
     spin_axes = ("z",) if planar else COMPONENTS_3D
     required = ["time", "id", *axes, *(f"v{a}" for a in axes), *(f"w{a}" for a in spin_axes), "radius"]
@@ -299,6 +301,30 @@ def from_frames(
         ds.attrs["wall_contacts"] = (f"{int(ds['q_is_wall'].sum())} contacts with walls kept: q = -1 - wall id "
                                      "(q_is_wall), flat surface radius_q = inf, the wall's motion")
     return ds
+
+
+def _check_planar(particles, source):
+    """FrameError where ``planar=True`` is asked of particles that move out of a plane.
+
+    A 2D run keeps every particle at one z with no z velocity and no in-plane spin; a
+    3D run read as 2D would silently lose a dimension of every branch vector (overlaps
+    tens of times too large), so any z extent or z motion beyond rounding is an error.
+    """
+    scale = max(float(np.abs(particles[[c for c in ("x", "y") if c in particles]].to_numpy()).max(initial=0.0)),
+                float(particles["radius"].abs().max()) if "radius" in particles else 0.0)
+    problems = []
+    if "z" in particles:
+        z = particles["z"].to_numpy(dtype=np.float64)
+        if np.ptp(z) > 1e-9 * scale:
+            problems.append(f"z spans {np.ptp(z):.3g} m")
+    for column, what in (("vz", "z velocity"), ("wx", "x spin"), ("wy", "y spin")):
+        if column in particles:
+            v = np.abs(particles[column].to_numpy(dtype=np.float64))
+            if v.max(initial=0.0) > 0:
+                problems.append(f"{what} up to {v.max():.3g}")
+    if problems:
+        raise FrameError(f"{source}: planar=True (a 2D scene) but the particles move in 3D: {'; '.join(problems)}; "
+                         "read it as 3D (planar=False)")
 
 
 def _check_radii(particles, source):
