@@ -30,11 +30,24 @@ Keys: scalars / cell
 ``periodic``    O.periodic (0-d bool)
 ``hSize``       O.cell.hSize (3x3) [m]: columns are the cell's base vectors.
                 Identity-based zeros if not periodic.
+``prevHSize``   O.cell.prevHSize (3x3) [m]: hSize before the cell update that
+                started this step (recorder version >= 2). YADE's step starts
+                with Cell::integrateAndUpdate(dt): prevHSize = hSize, then
+                hSize += dt velGrad hSize, so hSize = (I + dt velGrad) prevHSize
+                and velGrad @ prevHSize = (hSize - prevHSize) / dt, the cell
+                rate over the last step. Zeros if not periodic.
 ``velGrad``     O.cell.velGrad (3x3) [1/s]: velocity gradient L_ij = dv_i/dx_j
                 imposed on the cell (simple shear in x driven by y: L[0,1]).
+                Setting it from Python is deferred (Cell.nextVelGrad) until
+                NewtonIntegrator: between InteractionLoop and NewtonIntegrator
+                it is still the value the step's cell update used.
 ``trsf``        O.cell.trsf (3x3): cumulated deformation gradient since the
                 cell's reference state (F = trsf).
-``homoDeform``  O.cell.homoDeform (0-d int; 2 = HOMO_VEL_2ND, the default).
+``homoDeform``  O.cell.homoDeform (0-d int; 2, the default: NewtonIntegrator
+                adds (velGrad change) @ pos to the velocities and, for values
+                > 1, the convective term; 0: bodies do not follow the cell).
+                The cell update, and so prevHSize and the image velocity,
+                do not depend on it.
 ``stress``      utils.getStress() (3x3) [Pa], YADE sign: NEGATIVE in
                 compression. NaN if not periodic.
 ``unbalancedForce`` utils.unbalancedForce() (0-d float).
@@ -44,7 +57,8 @@ Keys: scalars / cell
                 interactions, trace 1 (no deviatoric normalisation).
                 NaN if it could not be computed (e.g. no contacts).
 ``yadeVersion`` yade.config.version (0-d unicode string).
-``recorderVersion`` version of this module's format (0-d int).
+``recorderVersion`` version of this module's format (0-d int): 1 the first; 2 adds
+                ``prevHSize``.
 ``bodyKindNames`` names of the codes in ``kind`` (1-d unicode array).
 
 Keys: bodies (one row per body of O.bodies, in id order)
@@ -88,9 +102,10 @@ Keys: interactions (one row per REAL interaction, O.interactions order)
                 [m/s]: exact velocity of id2's material point at the contact
                 point minus id1's, periodic image shift velocity included:
                 vel2 + angVel2 x (c - x2img) - vel1 - angVel1 x (c - pos1)
-                + velGrad @ shift   (YADE 2023.02a ScGeom::getIncidentVel).
+                + velGrad @ prevHSize @ cellDist   (YADE 2023.02a
+                ScGeom::getIncidentVel with Cell::intrShiftVel).
 ``incidentVelRatchet`` (m,3) i.geom.incidentVel(i, True), YADE's default
-                "anti-ratcheting" variant: alpha*(vel2 - vel1 + velGrad @ shift)
+                "anti-ratcheting" variant: alpha*(vel2 - vel1 + velGrad @ prevHSize @ cellDist)
                 + angVel2 x (-refR2 n) - angVel1 x (refR1 n), with
                 alpha = (refR1+refR2)/(refR1+refR2-penetrationDepth). NOT the
                 contact-point velocity (differs by O(overlap/R)). [extra]
@@ -105,16 +120,23 @@ Field sets (``Recorder(..., fields=...)``, stored in key ``fields``)
 shearForce, momentTwist, momentBending, incidentVel): bodies + topology
 (id1, id2, cellDist) + cell; about a third of the size of "full".
 
-Periodic images (verified in fixtures/yade/check_periodic.py)
---------------------------------------------------------------
-shift   = hSize @ cellDist
+Periodic images (verified in fixtures/yade/check_periodic.py and check_servo.py)
+-------------------------------------------------------------------------------
+shift   = hSize @ cellDist                   (Cell::intrShiftPos)
 x2img   = pos[id2] + shift
-v2img   = vel[id2] + velGrad @ shift          (deforming cell; HOMO_VEL*)
+v2img   = vel[id2] + velGrad @ prevHSize @ cellDist   (Cell::intrShiftVel,
+          every homoDeform; the leapfrog form: vel is mid-step, v(t - dt/2),
+          and velGrad @ prevHSize is the cell's rate over that half-open step)
 branch  = x2img - pos[id1]  ==  (refR1 + refR2 - penetrationDepth) * normal
 relative contact velocity (spheres):
   v2img + angVel[id2] x (c - x2img) - vel[id1] - angVel[id1] x (c - pos[id1])
-  with c = contactPoint; equals ``incidentVel``. Leaving out velGrad @ shift
-  gives large spurious velocities at contacts crossing the boundary.
+  with c = contactPoint; equals ``incidentVel``. Leaving out the image
+  velocity gives large spurious velocities at contacts crossing the boundary;
+  velGrad @ hSize @ cellDist instead is off by dt velGrad @ velGrad @ prevHSize
+  @ cellDist (zero for simple shear in one plane, not for shear in two
+  planes, shear with stretching or compression, or a servo). Recordings of
+  version 1 lack prevHSize: ``fabric.io.read_yade`` rebuilds it as
+  solve(I + dt velGrad, hSize), YADE's cell update inverted.
 
 When to call (important)
 ------------------------
@@ -126,14 +148,18 @@ instant, and ``vel``/``angVel`` are the leapfrog mid-step values
 v(t - dt/2) that YADE itself uses at that instant. Called after a step
 (e.g. after ``O.run(n, True)`` or from a PyRunner at the end of the engine
 list), ``pos`` is one step ahead of ``normal``/``contactPoint``
-(branch-vector error ~ |vel| dt).
+(branch-vector error ~ |vel| dt), and a velGrad changed by NewtonIntegrator
+(a servo, or a value set from Python) is no longer the one the step's cell
+update used: then hSize != (I + dt velGrad) prevHSize, which the reader
+reports. A PyRunner that changes velGrad (a servo) may sit before or after
+the recorder's: the change takes effect in NewtonIntegrator.
 """
 
 import os
 
 import numpy as np
 
-RECORDER_VERSION = 1
+RECORDER_VERSION = 2  # 2: prevHSize
 BODY_KINDS = ("sphere", "facet", "wall", "box", "clump", "other", "none")
 _KIND_CODE = {"Sphere": 0, "Facet": 1, "Wall": 2, "Box": 3, "Clump": 4}
 
@@ -288,6 +314,7 @@ def snapshot(fields="full"):
     if O.periodic:
         c = O.cell
         out["hSize"] = np.array(_m3(c.hSize))
+        out["prevHSize"] = np.array(_m3(c.prevHSize))
         out["velGrad"] = np.array(_m3(c.velGrad))
         out["trsf"] = np.array(_m3(c.trsf))
         out["homoDeform"] = np.int64(c.homoDeform)
@@ -297,6 +324,7 @@ def snapshot(fields="full"):
             out["stress"] = np.full((3, 3), np.nan)
     else:
         out["hSize"] = np.zeros((3, 3))
+        out["prevHSize"] = np.zeros((3, 3))
         out["velGrad"] = np.zeros((3, 3))
         out["trsf"] = np.eye(3)
         out["homoDeform"] = np.int64(-1)
