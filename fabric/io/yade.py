@@ -4,8 +4,27 @@ Each snapshot is one ``.npz`` file with the bodies, the real interactions and th
 periodic cell; ``read_yade`` loads a series of them into the labelled dataset. The
 recorder's docstring lists every key and YADE's conventions; the ones this reader relies
 on: ``normal`` points from id1 to id2's image, id2's image is at
-``pos[id2] + hSize @ cellDist`` and moves with ``vel[id2] + velGrad @ (hSize @ cellDist)``,
+``pos[id2] + hSize @ cellDist`` and moves with ``vel[id2] + velGrad @ prevHSize @ cellDist``,
 and the stored forces act on id2.
+
+Periodic images and the time level. YADE starts each step with the cell update
+(``Cell::integrateAndUpdate``: ``prevHSize = hSize``, then ``hSize += dt velGrad hSize``)
+and moves an image with ``velGrad @ prevHSize @ cellDist`` (``Cell::intrShiftVel``), the
+cell's rate over the step before the snapshot: ``(hSize - prevHSize) / dt``, exactly the
+leapfrog rate that goes with YADE's mid-step velocities. The dataset's ``cell_rate`` is
+that matrix, ``velGrad @ prevHSize``, so the image velocity ``cell_rate @ image`` is
+YADE's own; ``cell`` is ``hSize`` (positions, geometry and forces of the snapshot's
+instant). ``velGrad @ hSize`` differs from it by ``dt velGrad @ velGrad @ prevHSize``:
+nothing in simple shear in one plane, 4e-6 of the image velocity on the servo-controlled
+fixture. Snapshots of recorder version 1 have no ``prevHSize``; it is rebuilt as
+``solve(I + dt velGrad, hSize)``, the cell update inverted, exact to rounding (2e-16 of
+``hSize``; the cell update does not depend on ``homoDeform``) where the recorder ran
+between InteractionLoop and NewtonIntegrator (the documented place: velGrad is then the
+one the step's update used) and no TimeStepper changed ``dt`` within the step. A
+recorded ``prevHSize`` that does not satisfy ``hSize = (I + dt velGrad) prevHSize`` (a
+recorder after NewtonIntegrator with a changing velGrad) is reported with a
+``FabricWarning`` and the bound on the image velocity. ``ds.attrs`` say which
+(``cell_rate_source``, ``image_velocity_source``, ``time_level``).
 
 Walls. Interactions of a sphere with a facet, a wall (``utils.wall``) or a box are kept
 (``walls="keep"``, the default) as contacts with a flat surface: ``q = -1 - body id``
@@ -85,6 +104,88 @@ def _scan(path, series) -> float:
     if missing:
         raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {found}")
     return t
+
+
+#: Largest |hSize - (I + dt velGrad) prevHSize| / max|hSize| that is rounding: YADE's update
+#: is one product and one sum of 3x3 matrices (2e-16 seen on every fixture).
+_CELL_ROUNDING = 16 * np.finfo(float).eps
+
+_RATE_RECORDED = ("YADE's O.cell.velGrad @ O.cell.prevHSize (recorded) in each snapshot: the image velocity "
+                  "YADE uses (Cell::intrShiftVel), the cell's rate (hSize - prevHSize)/dt over the step before "
+                  "the snapshot")
+_RATE_REBUILT = ("YADE's O.cell.velGrad @ prevHSize in each snapshot, prevHSize rebuilt as solve(I + dt velGrad, "
+                 "hSize) (recorder version 1): YADE's cell update inverted, exact to rounding where the recorder ran "
+                 "between InteractionLoop and NewtonIntegrator and dt did not change within the step")
+_RATE_DT_ESTIMATED = ("YADE's O.cell.velGrad @ prevHSize in each snapshot, prevHSize rebuilt as solve(I + dt velGrad, "
+                      "hSize) with dt estimated as time/iter (the snapshot has no dt: warned, with the bound)")
+_IMAGE_VELOCITY = ("q's image moves with velocity_q + cell_rate @ image: YADE's Cell::intrShiftVel, "
+                   "velGrad @ prevHSize @ cellDist")
+_TIME_LEVEL = ("YADE iteration `step` of each snapshot (recorder between InteractionLoop and NewtonIntegrator): "
+               "position, cell, geometry and forces at `time`; velocity, spin and cell_rate are YADE's leapfrog "
+               "mid-step values, over the step from time - dt to time (v(t - dt/2), cell_rate = (hSize - prevHSize)/dt)")
+
+
+def _check_finite(path, d) -> None:
+    """ValueError naming the file and the body (or the cell entry) where a value is NaN or inf."""
+    for key in ("pos", "vel", "angVel"):
+        bad = ~np.isfinite(d[key]).all(axis=1)
+        if bad.any():
+            ids = d["id"][bad]
+            raise ValueError(f"{path}: body {int(ids[0])} has a non-finite {key} {d[key][bad][0].tolist()} "
+                             f"({int(bad.sum())} bodies in all, ids {ids[:10].tolist()}); expected finite values")
+    sphere = d["kind"] == 0
+    bad = sphere & ~(np.isfinite(d["radius"]) & (d["radius"] > 0))
+    if bad.any():
+        raise ValueError(f"{path}: sphere {int(d['id'][bad][0])} has radius {float(d['radius'][bad][0])!r}; "
+                         "expected a finite radius > 0")
+    for key in ("hSize", "velGrad", "prevHSize", "dt"):
+        if key in d and not np.isfinite(d[key]).all():
+            raise ValueError(f"{path}: the cell's {key} is not finite: {np.asarray(d[key]).tolist()}")
+
+
+def _prev_hsize(d):
+    """``(prevHSize, how, bound)`` of one snapshot: recorded, or rebuilt from ``hSize``, ``velGrad``, ``dt``.
+
+    ``how`` is ``"recorded"``, ``"rebuilt"`` or ``"dt estimated"`` (no ``dt``: taken as
+    time/iter). ``bound`` [m/s per cell period] is how far the image velocity may be off
+    where that is more than rounding: a recorded prevHSize that does not follow from
+    YADE's cell update (``|hSize - (I + dt velGrad) prevHSize| / dt``), or an estimated dt
+    (``|velGrad @ velGrad @ hSize| dt``, first order); else 0.
+    """
+    h, grad = d["hSize"], d["velGrad"]
+    if "prevHSize" in d:
+        prev, bound = d["prevHSize"], 0.0
+        if "dt" in d and float(d["dt"]) > 0:
+            dt = float(d["dt"])
+            residual = np.abs(h - prev - dt * grad @ prev).max()
+            if residual > _CELL_ROUNDING * np.abs(h).max():
+                bound = float(residual / dt)
+        return prev, "recorded", bound
+    if "dt" in d:
+        return np.linalg.solve(np.eye(3) + float(d["dt"]) * grad, h), "rebuilt", 0.0
+    iters = int(d["iter"])
+    dt = float(d["time"]) / iters if iters > 0 else 0.0
+    return np.linalg.solve(np.eye(3) + dt * grad, h), "dt estimated", float(np.abs(grad @ grad @ h).max()) * dt
+
+
+def _warn_cell(notes) -> None:
+    """One FabricWarning per kind for ``[(path, how, bound), ...]`` of the snapshots with a bound > 0."""
+    late = [(f, b) for f, how, b in notes if how == "recorded" and b > 0]
+    if late:
+        worst = max(late, key=lambda fb: fb[1])
+        warnings.warn(
+            f"{len(late)} snapshot(s) with hSize != (I + dt velGrad) prevHSize beyond rounding (e.g. {worst[0]}): "
+            "velGrad or dt changed after the step's cell update (a recorder after NewtonIntegrator with a changing "
+            "velGrad, or a TimeStepper); the image velocity velGrad @ prevHSize @ cellDist may be off by up to "
+            f"{worst[1]:.3g} m/s per cell period", FabricWarning, stacklevel=4)
+    guessed = [(f, b) for f, how, b in notes if how == "dt estimated" and b > 0]
+    if guessed:
+        worst = max(guessed, key=lambda fb: fb[1])
+        warnings.warn(
+            f"{len(guessed)} snapshot(s) without dt (e.g. {worst[0]}): YADE's prevHSize = solve(I + dt velGrad, "
+            "hSize) rebuilt with dt = time/iter (the mean step: exact for a constant dt); the image velocity is off "
+            "by |velGrad @ velGrad @ prevHSize| |dt - time/iter| per cell period, of the order of "
+            f"{worst[1]:.3g} m/s", FabricWarning, stacklevel=4)
 
 
 def _columns(prefix, values):
@@ -170,14 +271,20 @@ class _Series:
         any snapshot of the series.
     torque_rolling, torque_twisting : bool
         Some snapshot has a finite ``momentBending`` (``momentTwist`` with ``normal``) row.
+    cell_sources : set
+        How the snapshots' ``prevHSize`` is had: ``"recorded"``, ``"rebuilt"`` (from
+        ``dt``), ``"dt estimated"`` (no ``dt``).
     """
 
     walls: dict = field(default_factory=dict)
     torque_rolling: bool = False
     torque_twisting: bool = False
+    cell_sources: set = field(default_factory=set)
 
     def add(self, d) -> None:
         """Take in one snapshot (a dict, or an open ``.npz``: only the keys needed are read)."""
+        keys = _keys(d)
+        self.cell_sources.add("recorded" if "prevHSize" in keys else "rebuilt" if "dt" in keys else "dt estimated")
         kind = np.asarray(d["kind"])
         wall = np.isin(kind, _WALL_KINDS)
         if wall.any():
@@ -187,6 +294,14 @@ class _Series:
             self.torque_rolling = bool(np.isfinite(d["momentBending"]).all(axis=-1).any())
         if not self.torque_twisting and {"momentTwist", "normal"} <= _keys(d):
             self.torque_twisting = bool(np.isfinite(d["momentTwist"]).all(axis=-1).any())
+
+    def cell_rate_source(self) -> str:
+        """``cell_rate_source`` of the series (the same for each of its blocks)."""
+        text = {"recorded": _RATE_RECORDED, "rebuilt": _RATE_REBUILT, "dt estimated": _RATE_DT_ESTIMATED}
+        found = [k for k in ("recorded", "rebuilt", "dt estimated") if k in self.cell_sources]
+        if len(found) == 1:
+            return text[found[0]]
+        return "; ".join(f"where {k}: {text[k]}" for k in found)
 
     def wall_kinds(self) -> str:
         """``"0-1: facet, 2-5: wall"``: the wall bodies, runs of consecutive ids of one kind."""
@@ -212,9 +327,10 @@ _WALLS_DROPPED = "contacts with walls (facets, walls, boxes) dropped (walls='dro
 
 def _assemble(snapshots, series: _Series, *, paths, n_files: int, arms: str, walls: str):
     """The dataset of loaded snapshots ``[(path, dict), ...]`` (time order) of ``series``."""
-    particles, contacts, boxes, extras = [], [], [], []
+    particles, contacts, boxes, extras, cell_notes = [], [], [], [], []
     for f, d in snapshots:
         t = float(d["time"])
+        _check_finite(f, d)
         spheres = d["kind"] == 0
         ids = d["id"]
         particles.append(pd.DataFrame({
@@ -257,15 +373,18 @@ def _assemble(snapshots, series: _Series, *, paths, n_files: int, arms: str, wal
             rows.update(_columns("force_tangential_", flip * d["shearForce"]))
         rows.update(_moments(d, flip, series))
         contacts.append(pd.DataFrame(rows))
-        h, rate = d["hSize"], d["velGrad"] @ d["hSize"]
+        prev, how, bound = _prev_hsize(d)
+        cell_notes.append((f, how, bound))
+        h, rate = d["hSize"], d["velGrad"] @ prev  # (hSize - prevHSize) / dt: YADE's image velocity per period
         box = {"time": t, **{f"origin_{a}": 0.0 for a in AXES}}
         for r, a in enumerate(AXES):
             box[f"periodic_{a}"] = bool(d["periodic"])
             for c, b in enumerate(AXES):
                 box[f"cell_{a}{b}"] = h[r, c]
-                box[f"cell_rate_{a}{b}"] = rate[r, c]  # dH/dt = velGrad H, exact
+                box[f"cell_rate_{a}{b}"] = rate[r, c]
         boxes.append(box)
         extras.append(d)
+    _warn_cell(cell_notes)
     ds = from_frames(
         pd.concat(particles, ignore_index=True),
         pd.concat(contacts, ignore_index=True),
@@ -277,11 +396,13 @@ def _assemble(snapshots, series: _Series, *, paths, n_files: int, arms: str, wal
             "source": "YADE",
             "engine": "YADE",
             "engine_version": str(extras[0].get("yadeVersion", "unknown")),
-            "cell_rate_source": "YADE's O.cell.velGrad @ O.cell.hSize in each snapshot",
             "files": f"{n_files} snapshots from {paths}",
         },
     )
-    ds.attrs["cell_rate_source"] = "YADE's O.cell.velGrad @ O.cell.hSize in each snapshot"
+    ds.attrs["cell_rate_source"] = series.cell_rate_source()
+    ds.attrs["image_velocity_source"] = _IMAGE_VELOCITY
+    ds.attrs["time_level"] = _TIME_LEVEL
+    ds["cell_rate"].attrs["long_name"] = "rate of change of the cell matrix over the step before the snapshot"
     if series.walls:
         ds = _wall_layout(ds, series, walls)
     _add_engine_variables(ds, extras)
