@@ -15,8 +15,9 @@ leapfrog rate that goes with YADE's mid-step velocities. The dataset's ``cell_ra
 that matrix, ``velGrad @ prevHSize``, so the image velocity ``cell_rate @ image`` is
 YADE's own; ``cell`` is ``hSize`` (positions, geometry and forces of the snapshot's
 instant). ``velGrad @ hSize`` differs from it by ``dt velGrad @ velGrad @ prevHSize``:
-nothing in simple shear in one plane, 4e-6 of the image velocity on the servo-controlled
-fixture. Snapshots of recorder version 1 have no ``prevHSize``; it is rebuilt as
+nothing in simple shear in one plane; on the servo-controlled y-z shear fixture
+(``tests/data/yade/servo``) up to 2.9e-5 (median 1.4e-6) of a boundary contact's relative
+velocity. Snapshots of recorder version 1 have no ``prevHSize``; it is rebuilt as
 ``solve(I + dt velGrad, hSize)``, the cell update inverted, exact to rounding (2e-16 of
 ``hSize``; the cell update does not depend on ``homoDeform``) where the recorder ran
 between InteractionLoop and NewtonIntegrator (the documented place: velGrad is then the
@@ -165,7 +166,8 @@ def _prev_hsize(d):
         return np.linalg.solve(np.eye(3) + float(d["dt"]) * grad, h), "rebuilt", 0.0
     iters = int(d["iter"])
     dt = float(d["time"]) / iters if iters > 0 else 0.0
-    return np.linalg.solve(np.eye(3) + dt * grad, h), "dt estimated", float(np.abs(grad @ grad @ h).max()) * dt
+    bound = float(np.abs(grad @ grad @ h).max()) * dt if iters > 0 else (np.inf if np.abs(grad).max() > 0 else 0.0)
+    return np.linalg.solve(np.eye(3) + dt * grad, h), "dt estimated", bound
 
 
 def _warn_cell(notes) -> None:
@@ -184,8 +186,10 @@ def _warn_cell(notes) -> None:
         warnings.warn(
             f"{len(guessed)} snapshot(s) without dt (e.g. {worst[0]}): YADE's prevHSize = solve(I + dt velGrad, "
             "hSize) rebuilt with dt = time/iter (the mean step: exact for a constant dt); the image velocity is off "
-            "by |velGrad @ velGrad @ prevHSize| |dt - time/iter| per cell period, of the order of "
-            f"{worst[1]:.3g} m/s", FabricWarning, stacklevel=4)
+            "by |velGrad @ velGrad @ prevHSize| |dt - time/iter| per cell period, "
+            + (f"of the order of {worst[1]:.3g} m/s" if np.isfinite(worst[1]) else
+               "not bounded at iteration 0 (no mean step: dt taken as 0, velGrad @ hSize)"),
+            FabricWarning, stacklevel=4)
 
 
 def _columns(prefix, values):
@@ -236,7 +240,9 @@ def read_yade(
     Returns
     -------
     xarray.Dataset
-        Per ``fabric.io.from_frames``; in addition ``force_normal`` and
+        Per ``fabric.io.from_frames``, with ``cell_rate = velGrad @ prevHSize`` [m/s]
+        (the module docstring; ``attrs["cell_rate_source"]``, ``attrs["time_level"]``);
+        in addition ``force_normal`` and
         ``force_tangential`` (on q) [N], ``torque_rolling`` (time, contact, i) and
         ``torque_twisting`` (time, contact) [N m] (the moments on q, see the module
         docstring), ``yade_incident_velocity`` (YADE's exact relative
@@ -248,7 +254,15 @@ def read_yade(
     ------
     ValueError
         A file that is not a recorder snapshot (with its name); interactions with bodies
-        that are neither spheres nor walls (clumps, other shapes), or between two walls.
+        that are neither spheres nor walls (clumps, other shapes), or between two walls;
+        a body with a non-finite position, velocity or spin, or a sphere whose radius is
+        not finite and positive (with the file and body id).
+
+    Warns
+    -----
+    FabricWarning
+        A recorded ``prevHSize`` that does not follow from YADE's cell update, or a
+        snapshot without ``dt`` to rebuild it: with the bound on the image velocity.
     """
     check_wall_policy(walls)
     files = expand(paths, "YADE snapshots")
