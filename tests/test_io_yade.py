@@ -275,7 +275,9 @@ def _sample_frames(raw, snapshots=(3, 4), swap=None, planar=False):
         time = float(d["time"])
         cols = {"time": time, "id": d["id"], "radius": d["radius"], "wz": d["angVel"][:, 2]}
         for k, a in enumerate(axes):
-            cols.update({a: d["pos"][:, k], f"v{a}": d["vel"][:, k], f"w{a}": d["angVel"][:, k]})
+            cols.update({a: d["pos"][:, k], f"v{a}": d["vel"][:, k]})
+            if not planar:  # a 2D scene spins about z only (planar=True rejects in-plane spins)
+                cols[f"w{a}"] = d["angVel"][:, k]
         parts.append(pd.DataFrame(cols))
         r1, r2 = d["radius"][d["id1"]], d["radius"][d["id2"]]
         n, bending = d["normal"], d["momentBending"]

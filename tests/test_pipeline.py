@@ -244,7 +244,7 @@ def test_cluster_gives_the_same_results_as_threads(big_archive, big_reference, c
 def _kill_a_worker_mid_run(cluster, proc, client):
     """SIGKILL one worker process while it has tasks; True if it was killed mid-run."""
     pids = client.run(os.getpid)
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 600  # a loaded machine may take minutes to start the run (numba compiles)
     while time.monotonic() < deadline and proc.poll() is None:
         busy = [w for w, tasks in client.processing().items() if tasks and w in pids]
         if busy:
