@@ -51,7 +51,7 @@ from dask.diagnostics import ProgressBar
 from dask.utils import format_bytes, parse_bytes
 
 from .decompose import ALL_MOTIONS, NEEDS
-from .io.archive import DEFAULT_CHUNKS, compute_waiting, open_archive, to_archive
+from .io.archive import DEFAULT_CHUNKS, compute_waiting, open_archive, refuse_input_as_output, to_archive
 from .schema import MOTIONS
 
 __all__ = [
@@ -492,6 +492,7 @@ def decompose_archive(
     snapshots.
     """
     motions = _resolve(motions)
+    refuse_input_as_output(out, [archive])
     with _small_chunk_cache():
         return _decompose_archive(archive, out, motions, keep, memory_budget, chunks, scheduler, progress,
                                   complevel, decompose_kwargs)
@@ -676,6 +677,7 @@ def summarize(
     The output is written in blocks of a few dask time chunks (as many as there are
     threads), so the summary of a history too long for memory is never held whole.
     """
+    refuse_input_as_output(out, [archive])
     with _small_chunk_cache():
         return _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks,
                           scheduler, progress, classify_kwargs)

@@ -199,6 +199,30 @@ def to_archive(
     return path
 
 
+def refuse_input_as_output(out: str | os.PathLike, inputs) -> None:
+    """ArchiveError, before anything is written, where ``out`` is one of ``inputs``.
+
+    Writing an archive replaces the file at ``out`` whole (a temporary renamed over
+    it), so an output that is its own input would silently lose the input: the same
+    path, another spelling of it, a symbolic or hard link to it all count.
+
+    Parameters
+    ----------
+    out : path-like
+        The file about to be written.
+    inputs : iterable of path-like
+        The files it is computed from.
+    """
+    out = Path(out)
+    for source in inputs:
+        source = Path(source)
+        same = (out.exists() and source.exists() and os.path.samefile(out, source)) or (
+            out.resolve() == source.resolve())
+        if same:
+            raise ArchiveError(f"the output {out} is the input {source} (the same file): writing it would replace "
+                               "the input; choose another output path")
+
+
 def _commit(tmp: Path, path: Path) -> None:
     """Make ``tmp`` durable, then atomically replace ``path`` with it."""
     with open(tmp, "rb") as f:

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from .archive import ArchiveError, _open_netcdf, to_archive
+from .archive import ArchiveError, _open_netcdf, refuse_input_as_output, to_archive
 from .lammps import iter_lammps, iter_liggghts
 from .sources import expand
 from .yade import iter_yade
@@ -169,6 +169,7 @@ def convert(
         raise FileNotFoundError(f"cannot write archive {out}: directory {out.parent} does not exist")
 
     files, sources = _sources(name, atoms, contacts, reader_options)
+    refuse_input_as_output(out, files)
     done = _archived(out) if mode == "a" else None
     if done is not None and name == "yade":
         reader_options["skip_times"] = done["time"]
