@@ -336,7 +336,8 @@ def register(subparsers) -> None:
                        help="fix deform erate rates [s-1] (box rate; default: from the box history)")
         p.add_argument("--erate-start", type=int, metavar="STEP", help="step at which that fix deform started")
         p.add_argument("--engine-version", dest="version", help="engine version for the attributes")
-        p.add_argument("--log", help="log.lammps (plain or gzip) naming the engine version")
+        p.add_argument("--log", help="log.lammps (plain or gzip): the engine version and (LAMMPS) the box rate "
+                                     "from its fix deform history, preferred to --erate and the box history")
         if name == "lammps":
             p.add_argument("--columns", type=_names, metavar="KEY,KEY,...",
                            help="keyword of every dump local column (default: patom1,patom2,dist,force,fx,fy,fz,p1..p12)")

@@ -91,6 +91,7 @@ import xarray as xr
 from ..kinematics.engines import effective_radius
 from ..kinematics.vectors import cross, cross_z
 from .dump import AXES, Dump, DumpError, DumpWarning, cells, read_dump
+from .dump_checks import check_engine_geometry, check_inside_cell, check_planar
 from .frames import check_wall_policy, from_frames, with_wall_layout
 from .sources import expand
 
@@ -255,6 +256,8 @@ def _lammps_frames(atom_dump: Dump, local: Dump, columns, pair_extra, planar):
     _require_contact(table, local, ("id1", "id2"), "compute property/local patom1 patom2", mapping)
     _check_finite(table, local, {n: f"{c} ({n})" for c, n in mapping.items() if n.startswith(_USED)})
     if _has(table, "xij_"):
+        check_engine_geometry(local, table, "xij_", "dist" if "dist" in table else None,
+                              "fn_i_" if _has(table, "fn_i_") else None)
         table = table.assign(**{f"branch_{a}": -table[f"xij_{a}"] for a in AXES})  # id1 -> id2
     if _has(table, "fn_i_"):
         table = table.assign(**{f"force_normal_{a}": -table[f"fn_i_{a}"] for a in AXES})  # on id2
@@ -269,7 +272,25 @@ def _lammps_frames(atom_dump: Dump, local: Dump, columns, pair_extra, planar):
         # p9 is signed (magtortwist): torque p9 n_ij on i, the opposite on j, i.e. p9 n on q either way
         table = table.assign(torque_twisting=table["twist_magnitude"])
     described = ", ".join(f"{c}={n}" for c, n in mapping.items())
+    table.attrs.update(_lammps_time_level(_has(table, "branch_")))
     return table, _particle_frame(atom_dump, planar), described
+
+
+def _lammps_time_level(engine_branch: bool) -> dict:
+    """``time_level`` (and ``geometry_source``) of a LAMMPS dataset."""
+    if not engine_branch:
+        return {"time_level": "step n as dumped: positions, velocities and box after the step's integration and "
+                              "box update; geometry rebuilt from those positions and that box"}
+    return {
+        "geometry_source": "compute pair/local p10-p12 (x_i - x_j as the pair style used it): branch, normal, "
+                           "centre distance and overlap",
+        "time_level": "positions, velocities, forces and the box: step n as dumped (after the step's integration "
+                      "and fix deform's box update at its end); branch vectors, normals and overlaps: as the "
+                      "pair style used them in step n, ghosts placed with the box of step n-1 (fix deform "
+                      "changes the box at the end of a step; at a run's set-up snapshot the box of step n), "
+                      "i.e. they differ from positions + box of step n by dH/dt dt k on boundary contacts; "
+                      "cell_rate: the h_rate of step n",
+    }
 
 
 def read_liggghts(
@@ -608,6 +629,10 @@ def _particle_frame(dump: Dump, planar: bool) -> pd.DataFrame:
         snap = dump.snapshot_index()
         origin = dump.snapshots[[f"origin_{a}" for a in AXES]].to_numpy()[snap]
         xyz = origin + np.einsum("nij,nj->ni", cells(dump.snapshots)[snap], xyz)
+    if planar:
+        check_planar(dump, xyz, rows["vz"].to_numpy(), rows[["omegax", "omegay"]].to_numpy())
+    if not pos[0].endswith("u"):  # wrapped positions (unwrapped ones may be anywhere)
+        check_inside_cell(dump, xyz)
     radius = rows["radius"].to_numpy() if "radius" in rows else 0.5 * rows["diameter"].to_numpy()
     frame = {"step": rows["step"].to_numpy(), "id": rows["id"].to_numpy()}
     used = {"id": "id", **{a: c for a, c in zip(AXES, pos)}, "radius": "radius" if "radius" in rows else "diameter"}
@@ -666,6 +691,8 @@ def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, t
     _check_duplicates(table, keep_c, local)
     _check_boxes(atom_dump, local, steps)
     snaps = atom_dump.snapshots.set_index("step").loc[steps].reset_index()
+    if dt is None and time is None and not np.isfinite(snaps["time"].to_numpy()).all():
+        dt = _log_timestep(log)
     times, time_source = _times(snaps, dt, time_origin, time, atom_dump)
     to_time = dict(zip(steps.tolist(), times.tolist()))
     particles = particles[keep_a].assign(time=lambda f: f["step"].map(to_time))
@@ -679,7 +706,7 @@ def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, t
     if wall_files is not None:
         described += f"; walls: compute wall/gran/local from {_describe(wall_files)}"
     box, rate_source = _box_frame(snaps, times, cell_rate=cell_rate, erate=erate, erate_start=erate_start,
-                                  dt=dt, time_origin=time_origin, to_time=to_time)
+                                  dt=dt, time_origin=time_origin, to_time=to_time, log=log)
     units = atom_dump.units or local.units
     attrs = {
         "engine": engine,
@@ -697,6 +724,7 @@ def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, t
         attrs["units"] = f"LAMMPS units style {units!r}, not SI"
     ds = from_frames(particles, contacts, box, planar=planar, arms=arms, attrs=attrs,
                      source=f"{_describe(atom_dump.files)} + {_describe(local.files)}", wall_policy=walls)
+    ds.attrs.update({k: v for k, v in table.attrs.items() if k == "time_level" or k.endswith("_source")})
     ds = _add_resistance(ds, resistance)
     if wall_files is not None:
         ds = _wall_layout(ds, walls)
@@ -886,7 +914,12 @@ def _times(snaps, dt, time_origin, time, dump):
     )
 
 
-def _box_frame(snaps, times, *, cell_rate, erate, erate_start, dt, time_origin, to_time):
+def _box_frame(snaps, times, *, cell_rate, erate, erate_start, dt, time_origin, to_time, log=None):
+    """The box rows for ``from_frames``, with ``cell_rate_*`` where the rate is known.
+
+    Preference: the log's fix deform history (``log=``), then ``cell_rate=``/``erate=``,
+    then nothing (``from_frames`` takes box differences and warns where they mislead).
+    """
     cols = [f"cell_{a}{b}" for a in AXES for b in AXES]
     if not all(c in snaps for c in cols):
         return None, None
@@ -895,7 +928,10 @@ def _box_frame(snaps, times, *, cell_rate, erate, erate_start, dt, time_origin, 
     cell = cells(snaps)
     if cell_rate is not None and erate is not None:
         raise ValueError("give cell_rate= or erate=, not both")
-    if cell_rate is not None:
+    from_log = _log_rate(log, snaps, cell, dt, user=cell_rate is not None or erate is not None)
+    if from_log is not None:
+        rate, source = from_log
+    elif cell_rate is not None:
         rate = np.broadcast_to(np.asarray(cell_rate, dtype=np.float64), cell.shape)
         source = "given by the user (cell_rate=)"
     elif erate is not None:
@@ -906,6 +942,41 @@ def _box_frame(snaps, times, *, cell_rate, erate, erate_start, dt, time_origin, 
         for c, b in enumerate(AXES):
             box[f"cell_rate_{a}{b}"] = rate[:, r, c]
     return box, source
+
+
+def _log_timestep(log):
+    """The timestep [s] of the log's runs with a dump, if it has one and only one (else None)."""
+    if log is None:
+        return None
+    from .lammps_log import LogError, read_log_cached
+
+    try:
+        used = {r.dt for r in read_log_cached(log).runs if r.dumps}
+    except LogError:
+        return None
+    return used.pop() if len(used) == 1 else None
+
+
+def _log_rate(log, snaps, cell, dt, *, user: bool):
+    """``(dH/dt (n, 3, 3), source)`` from the log's fix deform history, or None (no log, or
+    one that does not give it: warned, and the next source is used)."""
+    if log is None:
+        return None
+    from .lammps_log import LogError, read_log_cached
+
+    try:
+        history = read_log_cached(log)
+        if dt is not None:
+            history.check_timestep(float(dt))
+        rate, source = history.cell_rate(snaps["step"].to_numpy(), cell, source="dumps' full-precision boxes")
+    except LogError as err:
+        fallback = "cell_rate=/erate=" if user else "box differences"
+        warnings.warn(f"the log does not give the box rate ({err}); using {fallback}", DumpWarning, stacklevel=5)
+        return None
+    if user:
+        warnings.warn(f"cell_rate=/erate= not used: the box rate comes from the log {os.fspath(log)}", DumpWarning,
+                      stacklevel=5)
+    return rate, source
 
 
 _ERATE = {"x": (0, 0, 0), "y": (1, 1, 1), "z": (2, 2, 2), "xy": (0, 1, 1), "xz": (0, 2, 2), "yz": (1, 2, 2)}
@@ -1076,6 +1147,8 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
     wall_series = None
     if wall_options is not None:
         wall_series = _Series(wall_options["source"], "ENTRIES", "wall contacts", strict, on_file)
+    if dt is None and time is None and not atom_series.has_time:
+        dt = _log_timestep(log)
     if dt is None and time is None and not atom_series.has_time:
         raise DumpError(f"{atom_series.files[0]}: the dump has no ITEM: TIME (dump_modify time yes); give the "
                         "timestep dt= (fabric convert --dt) and time_origin= (--time-origin) for the time at step 0")
