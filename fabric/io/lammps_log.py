@@ -133,11 +133,12 @@ class DeformationHistory:
             if how:
                 estimated.append(how)
             rate[k] = _h_rate(run, start, int(steps[k]))
-        styles = sorted({f"{d} {s[0]}" for r in writers if r.deform for d, s in r.deform.settings.items()})
-        runs = sorted({id(r) for r in writers})
-        text = (f"fix deform history of {self.file} ({len(runs)} run(s) hold the {len(steps)} snapshots; "
-                f"styles {', '.join(styles) or 'none: box fixed'}): LAMMPS h_rate of the run that wrote each "
-                f"snapshot, start boxes from the {source}")
+        # the same words for every block of a series: what the log holds, not what this block used
+        dumped = [r for r in self.runs if r.dumps]
+        styles = sorted({f"{d} {s[0]}" for r in dumped if r.deform for d, s in r.deform.settings.items()})
+        text = (f"fix deform history of {self.file} ({len(dumped)} runs with dumps; styles "
+                f"{', '.join(styles) or 'none: box fixed'}): LAMMPS h_rate of the run that wrote each snapshot, "
+                f"start boxes from the {source}")
         for how in sorted(set(estimated)):
             warnings.warn(how, DumpWarning, stacklevel=3)
         if estimated:
@@ -194,7 +195,8 @@ class DeformationHistory:
         if off[:3].any():
             k = int(np.flatnonzero(off)[0])
             raise LogError(f"{self.file}:{run.line}: the box at the start of this run (step {run.first}) is "
-                           f"{values[k]!r} in the thermo but {start[k]!r} from the dumps ({['lx', 'ly', 'lz'][k]}): "
+                           f"{float(values[k])!r} in the thermo but {float(start[k])!r} from the dumps "
+                           f"({['lx', 'ly', 'lz'][k]}): "
                            "is this the log of the dumps' run?")
 
 
