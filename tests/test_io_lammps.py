@@ -602,9 +602,28 @@ def test_only_the_mapped_columns_give_rolling_and_twisting(plain):
     _same(everything.drop_vars(list(names)), ds)
 
 
-def test_planar_lammps_keeps_rolling_in_the_plane(plain):
+def _flattened(atoms, out):
+    """The atoms dump with z, vz, omegax, omegay set to 0 (what a 2D run writes): planar=True
+    on the 3D original is an error now; the planar reader never used these columns."""
+    lines = Path(atoms).read_text().splitlines()
+    names = next(line for line in lines if line.startswith("ITEM: ATOMS")).split()[2:]
+    flat = [names.index(c) for c in ("z", "vz", "omegax", "omegay")]
+    body = False
+    for k, line in enumerate(lines):
+        if body and not line.startswith("ITEM:"):
+            v = line.split()
+            for c in flat:
+                v[c] = "0"
+            lines[k] = " ".join(v)
+        body = line.startswith("ITEM: ATOMS") or (body and not line.startswith("ITEM:"))
+    Path(out).write_text("\n".join(lines) + "\n")
+    return out
+
+
+def test_planar_lammps_keeps_rolling_in_the_plane(plain, tmp_path):
     """dimension 2: force_rolling has x, y; torque_rolling is the z torque; no twisting."""
-    ds = read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", planar=True, **TIME)
+    atoms = _flattened(plain.lammps / "atoms_0.dump", tmp_path / "atoms_0.dump")
+    ds = read_lammps(atoms, plain.lammps / "pairs_0.dump", planar=True, **TIME)
     assert ds["force_rolling"].dims == ("time", "contact", "i") and ds.sizes["i"] == 2
     assert ds["torque_rolling"].dims == ("time", "contact") and "torque_twisting" not in ds
     raw = _rows(plain.lammps / "pairs_0.dump")

@@ -33,8 +33,9 @@ DIGITS = 10  # dump_modify ... format float %.10g
 
 
 def _read(**kw):
+    # dt as the old reader needed it (the log also gives it: see the tests of impossible input)
     return read_lammps(str(SERVO / "atoms_*.dump.gz"), str(SERVO / "pairs_*.dump.gz"), columns=COLUMNS,
-                       log=SERVO / "log.lammps.gz", **kw)
+                       log=SERVO / "log.lammps.gz", dt=2e-6, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -141,19 +142,27 @@ def test_time_level_and_sources_are_stated(servo):
 
 def test_iter_lammps_equals_read_lammps(servo):
     blocks = list(iter_lammps(str(SERVO / "atoms_*.dump.gz"), str(SERVO / "pairs_*.dump.gz"), columns=COLUMNS,
-                              log=SERVO / "log.lammps.gz", block=4))
+                              log=SERVO / "log.lammps.gz", dt=2e-6, block=4))
     assert sum(b.sizes["time"] for b in blocks) == servo.sizes["time"]
     for b in blocks:
         whole = servo.isel(time=np.flatnonzero(np.isin(servo["step"].values, b["step"].values)))
         np.testing.assert_array_equal(b["cell_rate"].values, whole["cell_rate"].values)
         assert b.attrs["cell_rate_source"] == servo.attrs["cell_rate_source"]
+        assert "fix deform history" in b.attrs["cell_rate_source"]
+
+
+def test_timestep_from_the_log(tmp_path):
+    d = _two_snapshots(tmp_path)  # the dumps have no ITEM: TIME; the log's timestep is 2e-6 s
+    ds = read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), columns=COLUMNS,
+                     log=SERVO / "log.lammps.gz")
+    np.testing.assert_array_equal(ds["time"].values, [0.0, 150 * 2e-6])
 
 
 def test_convert_cli_takes_the_rate_from_the_log(servo, tmp_path):
     out = tmp_path / "servo.nc"
     argv = ["convert", "lammps", "--atoms", str(SERVO / "atoms_*.dump.gz"), "--contacts",
             str(SERVO / "pairs_*.dump.gz"), "--columns", ",".join(COLUMNS), "--log", str(SERVO / "log.lammps.gz"),
-            "-o", str(out), "--no-progress"]
+            "--dt", "2e-6", "-o", str(out), "--no-progress"]
     assert main(argv) == 0
     with open_archive(out) as ds:
         np.testing.assert_array_equal(ds["cell_rate"].values, servo["cell_rate"].values)
@@ -195,7 +204,7 @@ def test_an_atom_far_outside_the_cell_is_an_error(tmp_path):
     _edit(d / "atoms_150.dump.gz", 14, away)
     with pytest.raises(DumpError, match=r"atoms_150\.dump\.gz:14: atom 5 at step 150 is 57\.\d* box lengths outside"):
         read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), columns=COLUMNS,
-                    log=SERVO / "log.lammps.gz")
+                    log=SERVO / "log.lammps.gz", dt=2e-6)
 
 
 def test_a_branch_vector_off_the_engines_dist_is_reported(tmp_path):
@@ -210,7 +219,7 @@ def test_a_branch_vector_off_the_engines_dist_is_reported(tmp_path):
     pair = tuple(int(x) for x in gzip.open(d / "pairs_150.dump.gz", "rt").read().splitlines()[19].split()[:2])
     with pytest.warns(DumpWarning) as record:
         read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), columns=COLUMNS,
-                    log=SERVO / "log.lammps.gz")
+                    log=SERVO / "log.lammps.gz", dt=2e-6)
     where = rf"pairs_150\.dump\.gz:20: 1 contact rows disagree with the engine beyond the printed digits on "
     pair = rf"; worst at step 150, pair \({pair[0]}, {pair[1]}\)"
     messages = [str(w.message) for w in record]
