@@ -605,7 +605,9 @@ def test_only_the_mapped_columns_give_rolling_and_twisting(plain):
 def _flattened(atoms, out):
     """The atoms dump with z, vz, omegax, omegay set to 0 (what a 2D run writes): planar=True
     on the 3D original is an error now; the planar reader never used these columns."""
-    lines = Path(atoms).read_text().splitlines()
+    opener = gzip.open if str(atoms).endswith(".gz") else open
+    with opener(atoms, "rt") as f:
+        lines = f.read().splitlines()
     names = next(line for line in lines if line.startswith("ITEM: ATOMS")).split()[2:]
     flat = [names.index(c) for c in ("z", "vz", "omegax", "omegay")]
     body = False

@@ -195,17 +195,21 @@ def test_liggghts_wall_overlap_and_normal_rate_against_the_dumps():
     assert np.max(np.abs(rate[both] - mine[both])) < 1e-5 * FLOOR_V
 
 
-def test_wall_layout_of_a_wall_less_block_has_the_contract_dims_in_2d_and_3d():
+def test_wall_layout_of_a_wall_less_block_has_the_contract_dims_in_2d_and_3d(tmp_path):
     """A block without wall contacts gets the wall variables with the dims from_frames
     gives them: in a 2D scene ``wall_spin`` is the scalar z rate, not an (x, y) pair."""
     from fabric.io.frames import with_wall_layout
     from fabric.io.lammps import read_lammps
     from fabric.schema import WALLS
 
+    from .test_io_lammps import _flattened  # planar=True on a 3D dump is an error
+
     lmp = os.path.join(HERE, "data", "lammps", "series")
     for planar in (False, True):
-        ds = read_lammps(os.path.join(lmp, "atoms_0.dump.gz"), os.path.join(lmp, "pairs_0.dump.gz"),
-                         planar=planar, dt=2e-6)
+        atoms = os.path.join(lmp, "atoms_0.dump.gz")
+        if planar:
+            atoms = _flattened(atoms, tmp_path / "atoms_0.dump")
+        ds = read_lammps(atoms, os.path.join(lmp, "pairs_0.dump.gz"), planar=planar, dt=2e-6)
         out = with_wall_layout(ds)
         assert not out["q_is_wall"].any()
         for name, spec in WALLS.items():
