@@ -322,3 +322,28 @@ def test_log_without_the_rate_falls_back_with_a_warning(tmp_path):
     with pytest.warns(DumpWarning, match="the log does not give the box rate .* wiggle"):
         read_lammps(str(SERVO / "atoms_0.dump.gz"), str(SERVO / "pairs_0.dump.gz"), columns=COLUMNS, log=log,
                     dt=2e-6, cell_rate=np.zeros((3, 3)))
+
+
+def test_a_box_1_km_from_the_origin_keeps_the_engines_overlaps(tmp_path, engine):
+    """%.10g positions 1 km from the origin carry ~5e-7 m: overlaps rebuilt from them are off
+    by percent; from p10-p12 (and dist) they stay at the dump's digits."""
+    d = _two_snapshots(tmp_path)
+    for name in ("atoms_0.dump.gz", "atoms_150.dump.gz", "pairs_0.dump.gz", "pairs_150.dump.gz"):
+        with gzip.open(d / name, "rt") as f:
+            lines = f.read().splitlines()
+        lo, hi = (float(v) for v in lines[5].split())
+        lines[5] = f"{lo + 1000.0!r} {hi + 1000.0!r}"
+        for k in range(9, len(lines) if name.startswith("atoms") else 9):
+            v = lines[k].split()
+            v[2] = f"{float(v[2]) + 1000.0:.10g}"
+            lines[k] = " ".join(v)
+        with gzip.open(d / name, "wt") as f:
+            f.write("\n".join(lines) + "\n")
+    ds = read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), columns=COLUMNS,
+                     log=SERVO / "log.lammps.gz", dt=2e-6)
+    for step in (0, 150):
+        t, c, _ = _rows(ds, engine, step)
+        e = engine[step]
+        overlap = e["r1"] + e["r2"] - e["dist"]
+        tol = 2 * (half_unit(e["dist"], DIGITS) + half_unit(e["r1"], DIGITS) + half_unit(e["r2"], DIGITS))
+        assert (np.abs(ds["overlap"].values[t, c] - overlap) <= tol).all(), step

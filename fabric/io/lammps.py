@@ -691,7 +691,7 @@ def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, t
     _check_duplicates(table, keep_c, local)
     _check_boxes(atom_dump, local, steps)
     snaps = atom_dump.snapshots.set_index("step").loc[steps].reset_index()
-    if dt is None and time is None and not np.isfinite(snaps["time"].to_numpy()).all():
+    if dt is None and time is None and engine == "LAMMPS" and not np.isfinite(snaps["time"].to_numpy()).all():
         dt = _log_timestep(log)
     times, time_source = _times(snaps, dt, time_origin, time, atom_dump)
     to_time = dict(zip(steps.tolist(), times.tolist()))
@@ -706,7 +706,9 @@ def _assemble(atom_dump, local, table, particles, *, engine, version, log, dt, t
     if wall_files is not None:
         described += f"; walls: compute wall/gran/local from {_describe(wall_files)}"
     box, rate_source = _box_frame(snaps, times, cell_rate=cell_rate, erate=erate, erate_start=erate_start,
-                                  dt=dt, time_origin=time_origin, to_time=to_time, log=log)
+                                  dt=dt, time_origin=time_origin, to_time=to_time,
+                                  # LIGGGHTS: its 6-digit dumped boxes cannot give the start boxes
+                                  log=log if engine == "LAMMPS" else None)
     units = atom_dump.units or local.units
     attrs = {
         "engine": engine,
@@ -1147,7 +1149,7 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
     wall_series = None
     if wall_options is not None:
         wall_series = _Series(wall_options["source"], "ENTRIES", "wall contacts", strict, on_file)
-    if dt is None and time is None and not atom_series.has_time:
+    if dt is None and time is None and engine == "LAMMPS" and not atom_series.has_time:
         dt = _log_timestep(log)
     if dt is None and time is None and not atom_series.has_time:
         raise DumpError(f"{atom_series.files[0]}: the dump has no ITEM: TIME (dump_modify time yes); give the "
