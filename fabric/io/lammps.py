@@ -71,9 +71,11 @@ does not dump a mesh's rotation: exact for translating meshes). :func:`iter_ligg
 (and ``fabric convert liggghts --wall-contacts``) streams them too. LAMMPS's
 ``compute pair/local`` never lists wall contacts.
 
-Box rate. The dumps do not carry it: ``from_frames`` derives it from the box history
-unless ``cell_rate=`` (dH/dt) or ``erate=`` (the ``fix deform ... erate`` rates) is
-given; ``attrs["cell_rate_source"]`` says which. LAMMPS's ``erate`` is an engineering
+Box rate. The dumps do not carry it. LAMMPS with ``log=``: LAMMPS's own ``h_rate`` from
+the log's fix deform history (:mod:`fabric.io.lammps_log`); else ``cell_rate=`` (dH/dt)
+or ``erate=`` (the ``fix deform ... erate`` rates); else ``from_frames`` derives it from
+the box history (warning where it was not constant); ``attrs["cell_rate_source"]`` says
+which. LAMMPS's ``erate`` is an engineering
 rate: L(t) = L0 (1 + erate (t - t0)), so dL/dt = erate L0 with L0 the box at the start
 of the run that defined the fix (``erate_start``), not erate L(t).
 """

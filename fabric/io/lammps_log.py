@@ -136,9 +136,12 @@ class DeformationHistory:
         # the same words for every block of a series: what the log holds, not what this block used
         dumped = [r for r in self.runs if r.dumps]
         styles = sorted({f"{d} {s[0]}" for r in dumped if r.deform for d, s in r.deform.settings.items()})
+        remaps = sorted({r.deform.remap for r in dumped if r.deform})
         text = (f"fix deform history of {self.file} ({len(dumped)} runs with dumps; styles "
-                f"{', '.join(styles) or 'none: box fixed'}): LAMMPS h_rate of the run that wrote each snapshot, "
-                f"start boxes from the {source}")
+                f"{', '.join(styles) or 'none: box fixed'}; remap {', '.join(remaps) or '-'}): LAMMPS h_rate of "
+                f"the run that wrote each snapshot, start boxes from the {source}")
+        if any(m != "v" for m in remaps):
+            text += " (with remap x or none LAMMPS gave ghosts no image velocity; this is the box's rate)"
         for how in sorted(set(estimated)):
             warnings.warn(how, DumpWarning, stacklevel=3)
         if estimated:
