@@ -22,7 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from fabric.io.archive import DEFAULT_CHUNKS, ArchiveError, open_archive, to_archive
+from fabric.io.archive import DEFAULT_CHUNKS, FORMAT_VERSION, ArchiveError, open_archive, to_archive
 from fabric.schema import VARIABLES
 from fabric.synthetic import random_contacts
 
@@ -102,7 +102,7 @@ def test_file_layout_and_cf_attributes(tmp_path):
     path = to_archive(ds, tmp_path / "a.nc")
     with netCDF4.Dataset(path) as nc:
         assert nc.dimensions["time"].isunlimited() and nc.dimensions["contact"].isunlimited()
-        assert nc.Conventions == "CF-1.10" and nc.fabric_archive_format == 1
+        assert nc.Conventions == "CF-1.10" and nc.fabric_archive_format == FORMAT_VERSION == 2
         lines = nc.history.splitlines()
         assert lines[0] == "made by hand"
         assert "fabric.io.to_archive(mode='w') wrote 40 snapshots" in lines[1]

@@ -20,6 +20,11 @@ Layout
 * Numeric variables are stored with zlib + shuffle, chunked ``(T, C, whole trailing dims)``
   (``(T, P, ...)`` for particles): see :data:`DEFAULT_CHUNKS` for the choice and its reasons.
 * bool is stored as int8 with the attribute ``dtype = "bool"`` (xarray's convention).
+* Strings (static only: component labels) are fixed-width UTF-8 characters with a
+  ``string<N>`` dim and ``_Encoding = "utf-8"`` (xarray's convention), not netCDF
+  strings: HDF5 2.2 crashed reopening a file with a variable-length string variable
+  while another handle held it. That is archive format 2; format 1 archives (netCDF
+  strings) are read and appended as they are.
 
 Crash safety
 ------------
@@ -62,7 +67,7 @@ __all__ = ["to_archive", "open_archive", "ArchiveError", "DEFAULT_CHUNKS", "FORM
 
 #: Global attribute marking a fabric archive, and its format version.
 FORMAT_ATTR = "fabric_archive_format"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 CONVENTIONS = "CF-1.10"
 
 #: Default chunk lengths along ``time``, ``contact`` and ``particle``.
@@ -298,6 +303,9 @@ class _Layout:
     def from_netcdf(cls, nc: netCDF4.Dataset) -> _Layout:
         variables = {}
         for name, v in nc.variables.items():
+            if _is_chars(v):
+                variables[name] = _Var(name, v.dimensions[:-1], np.dtype("U"))
+                continue
             dtype = np.dtype(bool) if _is_bool(v) else np.dtype("U" if v.dtype is str else v.dtype)
             variables[name] = _Var(name, v.dimensions, dtype)
         coords = set(nc.dimensions) & set(nc.variables)
@@ -528,7 +536,15 @@ class _Writer:
         """Defines one netCDF variable; returns the coordinates its attributes name."""
         nc, dtype = self.nc, v.dtype
         if dtype.kind in "UO":
-            out = nc.createVariable(name, str, v.dims)
+            # Fixed-width characters, not netCDF strings: HDF5 2.2 crashed reopening a file
+            # with a variable-length string variable while another handle held it open
+            # (tests/test_archive_reopen.py). Strings are static and short (component labels).
+            width = max([1] + [len(str(x).encode("utf-8")) for x in np.asarray(v.values).ravel()])
+            chars = f"{_CHAR_DIM}{width}"
+            if chars not in nc.dimensions:
+                nc.createDimension(chars, width)
+            out = nc.createVariable(name, "S1", v.dims + (chars,))
+            out.setncattr("_Encoding", "utf-8")  # netCDF4 and xarray turn the characters back into str
         elif not v.dims:  # scalars cannot be chunked or compressed
             out = nc.createVariable(name, "i1" if dtype == bool else dtype, (), fill_value=_fill(dtype))
         else:
@@ -654,11 +670,23 @@ def _ordered(ds: xr.Dataset) -> list[str]:
     return [n for n in ds.coords if n in ds.variables] + list(ds.data_vars)
 
 
+#: Name stem of the character dim of a string variable (``string1``: xarray's own convention).
+_CHAR_DIM = "string"
+
+
+def _is_chars(v: netCDF4.Variable) -> bool:
+    """A string variable stored as fixed-width UTF-8 characters (archive format 2)."""
+    return v.dtype == np.dtype("S1") and "_Encoding" in v.ncattrs() and bool(v.dimensions) and \
+        v.dimensions[-1].startswith(_CHAR_DIM)
+
+
 def _put(target: netCDF4.Variable, region: tuple, values: np.ndarray, dtype: np.dtype) -> None:
     if dtype == bool:
         values = values.astype("i1")
-    elif dtype.kind in "UO":
+    elif dtype.kind in "UO" and target.dtype is str:  # a netCDF string variable (archive format 1)
         values = np.asarray(values, dtype=object)
+    elif dtype.kind in "UO":  # characters: netCDF4 encodes a str array (its _Encoding)
+        values = np.asarray(values, dtype=str)
     target[region if region else slice(None)] = values
 
 
@@ -792,6 +820,15 @@ def open_archive(path: str | os.PathLike, chunks: Mapping[str, int] | None = Non
             var.encoding["_FillValue"] = var.attrs.pop("_FillValue")
     for key in _INTERNAL_ATTRS:
         ds.encoding[key] = ds.attrs.pop(key)
+    # strings (static, short: component labels) as the fixed-width str they were written
+    # from; xarray decodes format 2's characters to object arrays
+    for name in [n for n, v in ds.variables.items() if v.dtype == object]:
+        var = ds.variables[name]
+        fixed = xr.Variable(var.dims, np.asarray(var.values).astype(str), var.attrs, var.encoding)
+        if name in ds.coords:
+            ds = ds.assign_coords({name: fixed})
+        else:
+            ds[name] = fixed
     dask_chunks = {dim: n if n == -1 else n * _DASK_PER_FILE_CHUNK for dim, n in _file_chunks(ds).items()}
     return ds.chunk({**dask_chunks, **(chunks or {})})
 
