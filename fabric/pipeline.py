@@ -51,7 +51,8 @@ from dask.diagnostics import ProgressBar
 from dask.utils import format_bytes, parse_bytes
 
 from .decompose import ALL_MOTIONS, NEEDS
-from .io.archive import DEFAULT_CHUNKS, compute_waiting, open_archive, refuse_input_as_output, to_archive
+from .io.archive import (DEFAULT_CHUNKS, compute_waiting, open_archive, refuse_input_as_output, resolve_codec,
+                         to_archive)
 from .schema import MOTIONS
 
 __all__ = [
@@ -444,7 +445,10 @@ def decompose_archive(
     chunks: Mapping[str, int] | None = None,
     scheduler=None,
     progress: bool = True,
-    complevel: int = 4,
+    compression: str | None = None,
+    level: int | None = None,
+    shuffle: bool | None = None,
+    complevel: int | None = None,
     **decompose_kwargs,
 ) -> Path:
     """Decompose every contact of an archived history into a new archive, streaming.
@@ -472,8 +476,9 @@ def decompose_archive(
         scheduler address (``tcp://host:port``) or a ``distributed.Client``.
     progress : bool
         A progress bar (local schedulers) or the dashboard link and a line per block.
-    complevel : int
-        zlib level of the output (0-9).
+    compression, level, shuffle, complevel
+        The output's codec, as for :func:`fabric.io.to_archive` (default zstd 1, no
+        shuffle; ``complevel=N`` is the legacy zlib N + shuffle).
     **decompose_kwargs
         Passed to :func:`fabric.decompose` (``normalize``, ``engine``, ``dtype``, ...).
 
@@ -492,13 +497,14 @@ def decompose_archive(
     snapshots.
     """
     motions = _resolve(motions)
+    codec = resolve_codec(compression, level, shuffle, complevel)
     refuse_input_as_output(out, [archive])
     with _small_chunk_cache():
         return _decompose_archive(archive, out, motions, keep, memory_budget, chunks, scheduler, progress,
-                                  complevel, decompose_kwargs)
+                                  codec, decompose_kwargs)
 
 
-def _decompose_archive(archive, out, motions, keep, memory_budget, chunks, scheduler, progress, complevel,
+def _decompose_archive(archive, out, motions, keep, memory_budget, chunks, scheduler, progress, codec,
                        decompose_kwargs) -> Path:
     sizes, file_chunks, _ = _layout(archive)
     header = open_archive(archive)  # lazy: to know the variables and their sizes
@@ -528,7 +534,7 @@ def _decompose_archive(archive, out, motions, keep, memory_budget, chunks, sched
         n_blocks = math.ceil(sizes.get("time", 0) / t) if t else 0
         with _scheduler(scheduler, progress, n_blocks, "fabric decompose") as client:
             _write(result, out, t, client, progress, "fabric decompose",
-                   chunks={"contact": file_chunks["contact"]}, complevel=complevel)
+                   chunks={"contact": file_chunks["contact"]}, compression=codec)
     finally:
         ds.close()
     return Path(out)
@@ -639,6 +645,9 @@ def summarize(
     chunks: Mapping[str, int] | None = None,
     scheduler=None,
     progress: bool = True,
+    compression: str | None = None,
+    level: int | None = None,
+    shuffle: bool | None = None,
     **classify_kwargs,
 ) -> Path:
     """Summarize an archived history over time into a netCDF file, streaming.
@@ -666,6 +675,8 @@ def summarize(
         As in :func:`decompose_archive`.
     progress : bool
         As in :func:`decompose_archive`.
+    compression, level, shuffle
+        The summary's codec, as for :func:`fabric.io.to_archive` (default zstd 1).
 
     Returns
     -------
@@ -677,14 +688,15 @@ def summarize(
     The output is written in blocks of a few dask time chunks (as many as there are
     threads), so the summary of a history too long for memory is never held whole.
     """
+    codec = resolve_codec(compression, level, shuffle)
     refuse_input_as_output(out, [archive])
     with _small_chunk_cache():
         return _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks,
-                          scheduler, progress, classify_kwargs)
+                          scheduler, progress, codec, classify_kwargs)
 
 
 def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks, scheduler,
-               progress, classify_kwargs) -> Path:
+               progress, codec, classify_kwargs) -> Path:
     sizes, file_chunks, _ = _layout(archive)
     header = open_archive(archive)
     try:
@@ -712,7 +724,7 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
         block = chosen["time"] * max(1, min(k, math.ceil(n_t / chosen["time"]) if n_t else 1))
         n_blocks = math.ceil(n_t / block) if n_t else 0
         with _scheduler(scheduler, progress, n_blocks, "fabric summarize") as client:
-            _write(res, out, block, client, progress, "fabric summarize")
+            _write(res, out, block, client, progress, "fabric summarize", compression=codec)
     finally:
         ds.close()
     return Path(out)
@@ -770,9 +782,14 @@ def _run(func, args, **kwargs) -> int:
     return 0
 
 
+def _codec_arguments(args) -> dict:
+    from .io.convert import codec_arguments  # the same flags as fabric convert
+
+    return codec_arguments(args)
+
+
 def _run_decompose(args) -> int:
-    return _run(decompose_archive, args, complevel=args.complevel,
-                **({"normalize": True} if args.normalize else {}))
+    return _run(decompose_archive, args, **_codec_arguments(args), **({"normalize": True} if args.normalize else {}))
 
 
 def _run_summarize(args) -> int:
@@ -781,18 +798,20 @@ def _run_summarize(args) -> int:
         kwargs["relative_to"] = None if args.relative_to == "none" else args.relative_to
     if args.increments:
         kwargs["increments"] = True
+    kwargs.update({k: v for k, v in _codec_arguments(args).items() if k != "complevel"})
     return _run(summarize, args, **kwargs)
 
 
 def register(subparsers) -> None:
     """Add ``fabric decompose`` and ``fabric summarize`` to the ``fabric`` command."""
+    from .io.convert import codec_options
     p = subparsers.add_parser(
         "decompose", help="decompose an archive's contact motions into a new archive (out of core)",
         description="Decompose every contact of an archived history (Kuhn & Bagi 2005) into a new "
                     "archive, chunk by chunk in bounded memory, locally or on a dask.distributed cluster.",
     )
     _common(p)
-    p.add_argument("--complevel", type=int, default=4, help="zlib level of the output, 0-9 (default 4)")
+    codec_options(p)
     p.add_argument("--normalize", action="store_true", help="renormalize the contact normals")
     p.set_defaults(func=_run_decompose)
     s = subparsers.add_parser(
@@ -809,4 +828,5 @@ def register(subparsers) -> None:
                    help="what the threshold is relative to (default median_sliding; none: absolute, m s-1)")
     s.add_argument("--increments", action="store_true", help="classify increments between snapshots")
     s.add_argument("--histograms", action="store_true", help="add the |rolling|/|sliding| distribution")
+    codec_options(s, legacy=False)
     s.set_defaults(func=_run_summarize)

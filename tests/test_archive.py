@@ -107,9 +107,10 @@ def test_file_layout_and_cf_attributes(tmp_path):
         assert lines[0] == "made by hand"
         assert "fabric.io.to_archive(mode='w') wrote 40 snapshots" in lines[1]
         assert lines[1][:4].isdigit() and "granular-fabric" in lines[1]
-        for name in ds.data_vars:
+        for name in ds.data_vars:  # the default codec: zstd 1, no shuffle (benchmarks/results/codec.md)
             filters = nc[name].filters()
-            assert filters["zlib"] and filters["shuffle"] and filters["complevel"] == 4, name
+            assert filters["zstd"] and not filters["zlib"] and not filters["shuffle"], name
+            assert filters["complevel"] == 1, name
         assert nc["normal"].chunking() == [DEFAULT_CHUNKS["time"], DEFAULT_CHUNKS["contact"], 3]
         assert nc["radius_p"].chunking() == [DEFAULT_CHUNKS["time"], DEFAULT_CHUNKS["contact"]]
         assert nc["normal"].coordinates == "p q"
@@ -349,7 +350,7 @@ def test_dask_source_is_written_in_bounded_memory(tmp_path):
                 "p": ("contact", np.arange(n_contact)), "q": ("contact", np.arange(n_contact) + n_contact)},
     )
     block = 16 * n_contact * 4 * 8  # one dask chunk of both variables: 2 MiB; the whole: 34 MB
-    kw = dict(chunks={"time": 8, "contact": 2048}, complevel=1)
+    kw = dict(chunks={"time": 8, "contact": 2048}, compression="zlib", level=1)
     with dask.config.set(scheduler="synchronous"):
         to_archive(ds.isel(time=[0]), tmp_path / "warm.nc", **kw)  # imports happen here
         tracemalloc.start()
@@ -380,7 +381,7 @@ def snapshots():
         if k == 40:
             marker.touch()  # the writer is now deep inside the write
         yield ds.isel(time=[k], contact=slice(0, 150 + k % 150))
-to_archive(snapshots(), path, mode=mode, chunks={"time": 4, "contact": 64}, complevel=1)
+to_archive(snapshots(), path, mode=mode, chunks={"time": 4, "contact": 64})
 """
 
 

@@ -17,8 +17,10 @@ Layout
 * Every other dimension (``particle``, ``i``, ``j``, ...) is fixed by the first snapshot;
   an append must bring the same sizes, and the same values for static variables such as
   the ``particle`` and ``i`` coordinates.
-* Numeric variables are stored with zlib + shuffle, chunked ``(T, C, whole trailing dims)``
-  (``(T, P, ...)`` for particles): see :data:`DEFAULT_CHUNKS` for the choice and its reasons.
+* Numeric variables are compressed with zstd level 1, no shuffle, by default (zlib, any
+  level, with or without shuffle, or none on request: :class:`Codec`), chunked ``(T, C,
+  whole trailing dims)`` (``(T, P, ...)`` for particles): see :data:`DEFAULT_CHUNKS` for
+  the choice and its reasons. One file holds one codec: an append keeps the archive's.
 * bool is stored as int8 with the attribute ``dtype = "bool"`` (xarray's convention).
 * Strings (static only: component labels) are fixed-width UTF-8 characters with a
   ``string<N>`` dim and ``_Encoding = "utf-8"`` (xarray's convention), not netCDF
@@ -63,7 +65,8 @@ from dask.base import get_scheduler
 
 from ..schema import VARIABLES
 
-__all__ = ["to_archive", "open_archive", "ArchiveError", "DEFAULT_CHUNKS", "FORMAT_VERSION"]
+__all__ = ["to_archive", "open_archive", "ArchiveError", "Codec", "resolve_codec", "codec_of", "CODECS",
+           "DEFAULT_CODEC", "DEFAULT_CHUNKS", "FORMAT_VERSION"]
 
 #: Global attribute marking a fabric archive, and its format version.
 FORMAT_ATTR = "fabric_archive_format"
@@ -95,6 +98,159 @@ class ArchiveError(ValueError):
 
 
 # ---------------------------------------------------------------------------------------
+# The codec
+# ---------------------------------------------------------------------------------------
+
+#: Codecs the writer knows: name -> (default level, allowed levels).
+CODECS: dict[str, tuple[int | None, range | None]] = {
+    "zstd": (1, range(1, 23)),
+    "zlib": (4, range(1, 10)),
+    "none": (None, None),
+}
+
+
+@dataclass(frozen=True)
+class Codec:
+    """The HDF5 filters of an archive's variables: a compressor, its level, shuffle or not.
+
+    Attributes
+    ----------
+    name : {"zstd", "zlib", "none"}
+        The compressor (netCDF-C's built-in zstd and deflate filters), or none.
+    level : int or None
+        zstd 1-22, zlib 1-9; None for ``"none"``.
+    shuffle : bool
+        The byte-shuffle filter before zlib (netCDF4 sets it with zlib only). It slows
+        writing and reading and compresses floats parsed from ``%.10g`` text *less*, so
+        the default is off (``benchmarks/results/codec.md``).
+    """
+
+    name: str
+    level: int | None = None
+    shuffle: bool = False
+
+    def __str__(self) -> str:
+        if self.name == "none":
+            return "none"
+        return f"{self.name} {self.level}{' + shuffle' if self.shuffle else ''}"
+
+    def netcdf4_kwargs(self) -> dict[str, Any]:
+        """Keywords of ``netCDF4.Dataset.createVariable`` that set these filters."""
+        if self.name == "none":
+            return {"compression": None, "shuffle": False}
+        return {"compression": self.name, "complevel": self.level, "shuffle": self.shuffle}
+
+
+#: The default codec: zstd 1 without shuffle (benchmarks/results/codec.md: on real
+#: fixtures it compresses about as well as zlib 4 + shuffle, or better, and writes and
+#: reads several times faster).
+DEFAULT_CODEC = Codec("zstd", 1, False)
+
+
+def resolve_codec(
+    compression: str | Codec | None = None,
+    level: int | None = None,
+    shuffle: bool | None = None,
+    complevel: int | None = None,
+) -> Codec | None:
+    """The codec asked for, checked; None where nothing was asked.
+
+    Parameters
+    ----------
+    compression : {"zstd", "zlib", "none"} or Codec, optional
+        The compressor.
+    level : int, optional
+        Its level (default: zstd 1, zlib 4).
+    shuffle : bool, optional
+        The shuffle filter (default off; zlib only).
+    complevel : int, optional
+        Legacy (the option before ``compression=``), meaning what it always meant: zlib
+        at that level with shuffle, 0 for none. Not together with the others.
+
+    Returns
+    -------
+    Codec or None
+        None when all four are None: a new archive then gets :data:`DEFAULT_CODEC`, an
+        append the archive's own codec.
+
+    Raises
+    ------
+    ValueError
+        An unknown codec name, a level out of the codec's range, a level with ``"none"``,
+        shuffle with another codec than zlib, or ``complevel`` together with the others.
+    """
+    if complevel is not None:
+        if compression is not None or level is not None or shuffle is not None:
+            raise ValueError("complevel= is the legacy spelling of compression='zlib', level=N, shuffle=True: "
+                             "give either complevel= or compression=/level=/shuffle=, not both")
+        if isinstance(complevel, bool) or not isinstance(complevel, (int, np.integer)) or not 0 <= complevel <= 9:
+            raise ValueError(f"complevel must be 0-9 (zlib level with shuffle; 0: no compression), not {complevel!r}")
+        return Codec("none") if complevel == 0 else Codec("zlib", int(complevel), True)
+    if isinstance(compression, Codec):
+        if level is not None or shuffle is not None:
+            raise ValueError("a Codec carries its own level and shuffle: do not give level= or shuffle= with it")
+        compression, level, shuffle = compression.name, compression.level, compression.shuffle
+    if compression is None and level is None and shuffle is None:
+        return None
+    name = DEFAULT_CODEC.name if compression is None else str(compression).lower()
+    if name not in CODECS:
+        raise ValueError(f"unknown compression {compression!r}; expected one of {', '.join(CODECS)}")
+    default, allowed = CODECS[name]
+    if name == "none":
+        if level is not None or shuffle:
+            raise ValueError(f"compression 'none' takes no level and no shuffle (got level={level!r}, "
+                             f"shuffle={shuffle!r})")
+        return Codec("none")
+    if shuffle and name != "zlib":
+        raise ValueError(f"shuffle is available with zlib only (compression='zlib'): netCDF4 {netCDF4.__version__} "
+                         f"sets the HDF5 shuffle filter only together with zlib, not with {name}")
+    level = default if level is None else level
+    if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or level not in allowed:
+        raise ValueError(f"{name} level must be an integer {allowed.start}-{allowed.stop - 1}, not {level!r}")
+    return Codec(name, int(level), bool(shuffle))
+
+
+def refuse_other_codec(own: Codec | None, asked: Codec | None, path) -> None:
+    """ArchiveError where an append to the archive at ``path`` (codec ``own``) asks for another."""
+    if asked is not None and own is not None and asked != own:
+        raise ArchiveError(
+            f"{path} is compressed with {own}; an append keeps the archive's codec (one codec per file), so "
+            f"{asked} cannot be appended: omit the compression options, or write a new archive"
+        )
+
+
+def codec_of(nc: netCDF4.Dataset) -> Codec | None:
+    """The codec of an open archive's chunked variables (None if it has none).
+
+    Raises
+    ------
+    ArchiveError
+        If its variables use different codecs (fabric never writes such a file) or a
+        filter fabric does not write (szip, bzip2, blosc).
+    """
+    found = {}
+    for name, v in nc.variables.items():
+        if not v.dimensions or v.dtype is str or v.dtype == np.dtype("S1") or v.chunking() == "contiguous":
+            continue  # scalars and strings are stored uncompressed
+        f = v.filters() or {}
+        other = [k for k in ("szip", "bzip2", "blosc") if f.get(k)]
+        if other:
+            raise ArchiveError(f"variable {name!r} of {nc.filepath()} uses the {other[0]} filter, which "
+                               "fabric does not write")
+        if f.get("zstd"):
+            codec = Codec("zstd", int(f["complevel"]), bool(f.get("shuffle")))
+        elif f.get("zlib"):
+            codec = Codec("zlib", int(f["complevel"]), bool(f.get("shuffle")))
+        else:
+            codec = Codec("none")
+        found.setdefault(codec, name)
+    if len(found) > 1:
+        listed = "; ".join(f"{c} ({n!r}, ...)" for c, n in found.items())
+        raise ArchiveError(f"{nc.filepath()} mixes codecs: {listed}")
+    return next(iter(found), None)
+
+
+# ---------------------------------------------------------------------------------------
 # Writing
 # ---------------------------------------------------------------------------------------
 
@@ -105,7 +261,10 @@ def to_archive(
     *,
     mode: str = "w",
     chunks: Mapping[str, int] | None = None,
-    complevel: int = 4,
+    compression: str | Codec | None = None,
+    level: int | None = None,
+    shuffle: bool | None = None,
+    complevel: int | None = None,
     attrs: Mapping[str, Any] | None = None,
     progress: bool = False,
 ) -> Path:
@@ -131,8 +290,17 @@ def to_archive(
         Chunk lengths for ``time``, ``contact``, ``particle`` (defaults
         :data:`DEFAULT_CHUNKS`; other dims are one chunk). Ignored on append: the
         archive keeps its own.
-    complevel : int
-        zlib level 1-9 with the shuffle filter, 0 for no compression.
+    compression : {"zstd", "zlib", "none"} or Codec, optional
+        The compressor of every chunked variable (default zstd, :data:`DEFAULT_CODEC`).
+        On append the archive keeps its own codec: one given here must be the same.
+    level : int, optional
+        Its level: zstd 1-22 (default 1), zlib 1-9 (default 4).
+    shuffle : bool, optional
+        The HDF5 shuffle filter before zlib (default off: it compresses floats parsed
+        from ``%.10g`` text less, and is slower; netCDF4 sets it with zlib only).
+    complevel : int, optional
+        Legacy, as before ``compression=``: zlib at this level with shuffle, 0 for no
+        compression (same as ``compression="zlib", level=complevel, shuffle=True``).
     attrs : mapping, optional
         Global attributes to add (or override) on top of the dataset's own.
     progress : bool
@@ -149,7 +317,10 @@ def to_archive(
         If the directory of ``path`` does not exist.
     ArchiveError
         If appended data do not match the archive (variables, dims, dtypes, static values),
-        if times are not increasing, or if ``path`` (on append) is not a fabric archive.
+        if times are not increasing, if ``path`` (on append) is not a fabric archive, or
+        if a codec other than the archive's is asked for on append.
+    ValueError
+        An unknown codec or a level out of its range (:func:`resolve_codec`).
 
     Notes
     -----
@@ -173,8 +344,7 @@ def to_archive(
     """
     if mode not in ("w", "a"):
         raise ValueError(f"mode must be 'w' or 'a', not {mode!r}")
-    if not 0 <= complevel <= 9:
-        raise ValueError(f"complevel must be 0-9, not {complevel}")
+    codec = resolve_codec(compression, level, shuffle, complevel)
     path = Path(path)
     if not path.parent.is_dir():
         raise FileNotFoundError(f"cannot write archive {path}: directory {path.parent} does not exist")
@@ -191,7 +361,7 @@ def to_archive(
             nc = netCDF4.Dataset(tmp, "w", format="NETCDF4")
         with nc:
             nc.set_auto_maskandscale(False)  # we write raw values and our own fill
-            writer = _Writer(nc, appending, chunks, complevel, attrs, progress)
+            writer = _Writer(nc, appending, chunks, codec, attrs, progress, shown_as=path)
             writer.consume(source)
             written = writer.finish(mode)
         if written == 0 and appending:
@@ -449,8 +619,9 @@ class _ContactIndex:
 class _Writer:
     """Buffers incoming time blocks and writes whole chunk rows of the netCDF file."""
 
-    def __init__(self, nc, appending, chunks, complevel, attrs, progress):
-        self.nc, self.appending, self.complevel = nc, appending, complevel
+    def __init__(self, nc, appending, chunks, codec: Codec | None, attrs, progress, shown_as=None):
+        self.nc, self.appending = nc, appending
+        self.codec = codec or DEFAULT_CODEC
         self.chunk = {**DEFAULT_CHUNKS, **(chunks or {})}
         self.attrs, self.progress = dict(attrs or {}), progress
         self.layout: _Layout | None = None
@@ -460,6 +631,7 @@ class _Writer:
         self.static: dict[str, np.ndarray] = {}  # archived static values, read once
         if appending:
             self._load_existing()
+            self._keep_codec(codec, shown_as)
 
     # -- state ----------------------------------------------------------------------
     def _load_existing(self) -> None:
@@ -474,6 +646,12 @@ class _Writer:
         self.contacts = None
         if "contact" in nc.dimensions:
             self.contacts = _ContactIndex(np.asarray(nc["p"][:]), np.asarray(nc["q"][:]))
+
+    def _keep_codec(self, asked: Codec | None, shown_as) -> None:
+        """On append: the archive's own codec; one asked for must be the same (no mixing)."""
+        own = codec_of(self.nc)
+        refuse_other_codec(own, asked, shown_as)
+        self.codec = own or self.codec
 
     def room(self) -> int:
         """Snapshots that fit before the next time-chunk boundary."""
@@ -550,10 +728,8 @@ class _Writer:
         else:
             disk = np.dtype("i1") if dtype == bool else dtype
             chunks = tuple(self._chunk_len(d, v.sizes[d]) for d in v.dims) or None
-            out = nc.createVariable(
-                name, disk, v.dims, zlib=self.complevel > 0, complevel=self.complevel or None,
-                shuffle=self.complevel > 0, chunksizes=chunks, fill_value=_fill(dtype),
-            )
+            out = nc.createVariable(name, disk, v.dims, chunksizes=chunks, fill_value=_fill(dtype),
+                                    **self.codec.netcdf4_kwargs())
             out.set_var_chunk_cache(size=_WRITE_CACHE_BYTES)
         attrs = {**_schema_attrs(name), **v.attrs}
         if dtype == bool:

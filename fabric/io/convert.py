@@ -40,7 +40,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from .archive import ArchiveError, _open_netcdf, refuse_input_as_output, to_archive
+from .archive import (CODECS, ArchiveError, _open_netcdf, codec_of, refuse_input_as_output, refuse_other_codec,
+                      resolve_codec, to_archive)
 from .lammps import iter_lammps, iter_liggghts
 from .sources import expand
 from .yade import iter_yade
@@ -88,7 +89,10 @@ def convert(
     mode: str = "w",
     checkpoint: int | None = DEFAULT_CHECKPOINT,
     chunks: Mapping[str, int] | None = None,
-    complevel: int = 4,
+    compression: str | None = None,
+    level: int | None = None,
+    shuffle: bool | None = None,
+    complevel: int | None = None,
     **reader_options: Any,
 ) -> Path:
     """Convert a series of dumps (or YADE snapshots) into one archive, in bounded memory.
@@ -117,8 +121,12 @@ def convert(
         Commit the archive every this many snapshots, or every quarter of the archived
         snapshots once that is more (each commit after the first copies the archive: see
         :func:`checkpoint_after`); None or 0: only at the end, all or nothing.
-    chunks, complevel
+    chunks
         As for :func:`fabric.io.to_archive` (ignored on append).
+    compression, level, shuffle, complevel
+        The codec, as for :func:`fabric.io.to_archive`: default zstd 1 without shuffle;
+        ``compression="zlib"`` for readers without zstd; ``complevel=N`` is the legacy
+        zlib N + shuffle. On append the archive keeps its own codec.
     **reader_options
         Passed to the reader: e.g. ``dt``, ``time_origin``, ``erate``, ``columns``,
         ``keywords``, ``arms``, ``strict`` (see :func:`fabric.io.lammps.iter_lammps`);
@@ -164,6 +172,7 @@ def convert(
         raise ValueError(f"block must be at least 1 snapshot, not {block}")
     if out is None:
         raise ValueError("out= is required: the archive to write")
+    codec = resolve_codec(compression, level, shuffle, complevel)  # a bad codec fails before parsing
     out = Path(out)
     if not out.parent.is_dir():
         raise FileNotFoundError(f"cannot write archive {out}: directory {out.parent} does not exist")
@@ -171,6 +180,8 @@ def convert(
     files, sources = _sources(name, atoms, contacts, reader_options)
     refuse_input_as_output(out, files)
     done = _archived(out) if mode == "a" else None
+    if done is not None:
+        refuse_other_codec(done["codec"], codec, out)  # before parsing, even if nothing is left to append
     if done is not None and name == "yade":
         reader_options["skip_times"] = done["time"]
     elif done is not None and done.get("step") is not None and len(done["step"]):
@@ -180,7 +191,7 @@ def convert(
     started = _time.perf_counter()
     blocks = ENGINES[name](*sources, block=int(block), on_file=lambda f, n: bar.update(n), **reader_options)
     try:
-        _write(_counted(blocks, bar), out, mode, checkpoint, chunks, complevel,
+        _write(_counted(blocks, bar), out, mode, checkpoint, chunks, codec,
                archived=0 if done is None else len(done["time"]))
     finally:
         bar.close()
@@ -223,6 +234,7 @@ def _archived(out: Path) -> dict[str, np.ndarray] | None:
         found = {"time": np.asarray(nc["time"][:]) if "time" in nc.variables else np.empty(0)}
         found["step"] = np.asarray(nc["step"][:]) if "step" in nc.variables else None
         found["n_contact"] = len(nc.dimensions["contact"]) if "contact" in nc.dimensions else 0
+        found["codec"] = codec_of(nc)
     return found
 
 
@@ -232,7 +244,7 @@ def _counted(blocks: Iterable[xr.Dataset], bar: _Progress) -> Iterator[xr.Datase
         yield ds
 
 
-def _write(blocks: Iterator[xr.Dataset], out: Path, mode: str, checkpoint, chunks, complevel,
+def _write(blocks: Iterator[xr.Dataset], out: Path, mode: str, checkpoint, chunks, codec=None,
            archived: int = 0) -> list[int]:
     """Feed the blocks to ``to_archive``, one call (one atomic commit) per checkpoint
     (:func:`checkpoint_after`); ``archived``: snapshots in ``out`` before. Returns the
@@ -256,7 +268,7 @@ def _write(blocks: Iterator[xr.Dataset], out: Path, mode: str, checkpoint, chunk
 
     while pending is not None:
         to_archive(segment(checkpoint_after(archived, checkpoint)), out, mode=mode, chunks=chunks,
-                   complevel=complevel)
+                   compression=codec)
         archived += commits[-1]
         mode = "a"
     return commits
@@ -389,10 +401,28 @@ def _output_options(p: argparse.ArgumentParser) -> None:
                    help=f"snapshots per block: the memory bound (default {DEFAULT_BLOCK})")
     p.add_argument("--checkpoint", type=int, default=DEFAULT_CHECKPOINT, metavar="N",
                    help=f"commit the archive every N snapshots, 0: only at the end (default {DEFAULT_CHECKPOINT})")
-    p.add_argument("--complevel", type=int, default=4, help="zlib level 0-9 (default 4)")
+    codec_options(p)
     p.add_argument("--arms", choices=("spheres", "contact_point"), default="spheres", help="see fabric.contacts.gather")
     p.add_argument("--strict", action="store_true", help="errors instead of warnings on incomplete or missing snapshots")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar or summary")
+
+
+def codec_options(p: argparse.ArgumentParser, legacy: bool = True) -> None:
+    """``--compression``, ``--level``, ``--shuffle`` (and the legacy ``--complevel``)."""
+    p.add_argument("--compression", choices=tuple(CODECS), metavar="{" + ",".join(CODECS) + "}",
+                   help="codec of the archive (default zstd: netCDF-C >= 4.9 reads it; zlib for older readers; "
+                        "on --append the archive keeps its own)")
+    p.add_argument("--level", type=int, metavar="N", help="codec level: zstd 1-22 (default 1), zlib 1-9 (default 4)")
+    p.add_argument("--shuffle", action=argparse.BooleanOptionalAction, default=None,
+                   help="the HDF5 shuffle filter, zlib only (default off: it compresses parsed text worse)")
+    if legacy:
+        p.add_argument("--complevel", type=int, metavar="N",
+                       help="legacy: zlib level N with shuffle, 0 none (= --compression zlib --level N --shuffle)")
+
+
+def codec_arguments(args: argparse.Namespace) -> dict[str, Any]:
+    """The codec keywords of ``to_archive`` from :func:`codec_options`' arguments."""
+    return {k: getattr(args, k, None) for k in ("compression", "level", "shuffle", "complevel")}
 
 
 def _names(text: str) -> list[str]:
@@ -435,7 +465,7 @@ def _run(args: argparse.Namespace) -> int:
                 options["wall_keywords"] = args.wall_keywords
     try:
         convert(args.engine, out=args.out, block=args.block, progress=args.progress,
-                mode="a" if args.append else "w", checkpoint=args.checkpoint, complevel=args.complevel,
+                mode="a" if args.append else "w", checkpoint=args.checkpoint, **codec_arguments(args),
                 **sources, **options)
     except KeyboardInterrupt:
         kept = _archived(Path(args.out))
