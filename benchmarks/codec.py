@@ -25,9 +25,11 @@ YADE sample (3 MB) is written ``--small-repeat`` times a round; the table gives 
 the range. Every round trip is checked bit for bit.
 
 End to end: ``--text-gb`` GB of dump text from the same series, ``fabric convert lammps``
-then ``fabric decompose`` (all motions, 2 threads) on its archive, each a fresh process
-through the command line as a user runs it, with the old default (``--complevel 4``: zlib 4
-+ shuffle), zlib 4 without shuffle and the new default (zstd 1), rounds interleaved.
+then ``fabric decompose`` (all motions, dask's threaded scheduler) on its archive, each a
+fresh process through the command line as a user runs it, with the old default
+(``--complevel 4``: zlib 4 + shuffle), zlib 4 without shuffle and the new default (zstd 1),
+rounds interleaved. The recorded runs were pinned to one core (``taskset -c 1``, the machine
+being shared).
 """
 
 from __future__ import annotations
@@ -197,15 +199,17 @@ def report(table, e2e, args, started, load) -> str:
             lines.append(f"| {r['codec']} | `{' '.join(flags[r['codec']])}` | {_span(r['convert'], '{:.1f}')} | "
                          f"{_span([r['text_mb'] / s for s in r['convert']], '{:.1f}')} | {r['raw_mb']:.0f} | "
                          f"{_span(r['decompose'], '{:.1f}')} | {r['motions_mb']:.0f} | {_span(total, '{:.1f}')} |")
-        base = {r["codec"]: r for r in e2e}
-        old = base[END_TO_END[0]]
+        old = {r["codec"]: r for r in e2e}[END_TO_END[0]]
         lines += ["", "Ratios to the old default in the same run (best against best):", ""]
+
+        def both(r):
+            return min(a + b for a, b in zip(r["convert"], r["decompose"]))
+
         for r in e2e[1:]:
-            lines.append(f"* {r['codec']}: convert {min(old['convert']) / min(r['convert']):.2f}x faster, decompose "
-                         f"{min(old['decompose']) / min(r['decompose']):.2f}x, both "
-                         f"{min(a + b for a, b in zip(old['convert'], old['decompose'])) / min(a + b for a, b in zip(r['convert'], r['decompose'])):.2f}x; "
-                         f"archive {r['raw_mb'] / old['raw_mb']:.2f} and motions {r['motions_mb'] / old['motions_mb']:.2f} "
-                         "of the old size")
+            lines.append(f"* {r['codec']}: convert {min(old['convert']) / min(r['convert']):.2f}x faster, "
+                         f"decompose {min(old['decompose']) / min(r['decompose']):.2f}x, both "
+                         f"{both(old) / both(r):.2f}x; archive {r['raw_mb'] / old['raw_mb']:.2f} and motions "
+                         f"{r['motions_mb'] / old['motions_mb']:.2f} of the old size")
     return "\n".join(lines) + "\n"
 
 

@@ -141,9 +141,9 @@ class Codec:
         return {"compression": self.name, "complevel": self.level, "shuffle": self.shuffle}
 
 
-#: The default codec: zstd 1 without shuffle (benchmarks/results/codec.md: on real
-#: fixtures it compresses about as well as zlib 4 + shuffle, or better, and writes and
-#: reads several times faster).
+#: The default codec: zstd 1 without shuffle. On the LAMMPS fixture series it compresses
+#: better than the old default, zlib 4 + shuffle (1.86 against 1.79), and writes 3x and
+#: reads 2.3x faster; zstd 3-9 gain under 1 % of ratio (benchmarks/results/codec.md).
 DEFAULT_CODEC = Codec("zstd", 1, False)
 
 
