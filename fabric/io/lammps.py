@@ -92,6 +92,7 @@ from ..kinematics.engines import effective_radius
 from ..kinematics.vectors import cross, cross_z
 from .dump import AXES, Dump, DumpError, DumpWarning, cells, read_dump
 from .frames import check_wall_policy, from_frames, with_wall_layout
+from .liggghts_exact import exact_images
 from .sources import expand
 
 Source = "str | os.PathLike | Iterable[str | os.PathLike]"
@@ -290,6 +291,7 @@ def read_liggghts(
     wall_contacts: Source | None = None,
     wall_keywords: Sequence[str] | None = None,
     walls: str = "keep",
+    density: float | None = None,
 ) -> xr.Dataset:
     """Load a LIGGGHTS run from a ``dump custom`` and a ``dump local`` of ``pair/gran/local``.
 
@@ -315,11 +317,19 @@ def read_liggghts(
     walls : {"keep", "drop"}
         Keep the wall contacts as contacts with a flat wall (default: ``q = -1 - mesh
         index``, coordinate ``q_is_wall``, ``radius_q = inf``) or drop them.
+    density : float, optional
+        Particle density [kg m-3], for the masses where the atoms dump has no ``mass``
+        column (they remove the half kick from the ghosts' velocities, with ``dt``).
 
     Returns
     -------
     xarray.Dataset
-        Per :func:`fabric.io.from_frames`; ``contact_point`` from ``contactPoint``;
+        Per :func:`fabric.io.from_frames`, with the engine's periodic images
+        (:mod:`fabric.io.liggghts_exact`): the box each snapshot's images were placed with,
+        fitted to the boundary pairs' ``contactPoint`` (or ``delta``), as ``cell``, and the
+        box rate their ghosts carried (``vel``) as ``cell_rate``; ``attrs``
+        ``geometry_source``, ``cell_source``, ``image_velocity_source``,
+        ``cell_rate_source``, ``time_level`` say which. ``contact_point`` from ``contactPoint``;
         ``force_normal`` and ``force_tangential`` on q (from ``force_normal`` and
         ``force_tangential``, or ``force`` split along the branch vector);
         ``torque_rolling`` [N m] on q from ``torque`` and the tangential force (module
@@ -327,18 +337,20 @@ def read_liggghts(
     """
     local = read_dump(contacts, strict=strict, kind="ENTRIES")
     atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
-    table, particles, described = _liggghts_frames(atom_dump, local, keywords)
+    table, particles, described = _liggghts_frames(atom_dump, local, keywords, dt=dt, density=density)
+    atom_dump, local, cell_rate, erate = _engine_box(table, atom_dump, local, cell_rate, erate)
     check_wall_policy(walls)
     wall_table = wall_files = None
     if wall_contacts is not None:
         wall_local = read_dump(wall_contacts, strict=strict, kind="ENTRIES")
         wall_table = _liggghts_wall_frames(wall_local, keywords if wall_keywords is None else wall_keywords)
         wall_files = wall_local.files
-    return _assemble(atom_dump, local, table, particles, engine="LIGGGHTS", version=version, log=log, dt=dt,
-                     time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
-                     erate_start=erate_start, planar=False, arms=arms, strict=strict,
-                     described=described, wall_table=wall_table, walls=walls, wall_files=wall_files,
-                     wall_torque=_wall_torque(keywords if wall_keywords is None else wall_keywords))
+    ds = _assemble(atom_dump, local, table, particles, engine="LIGGGHTS", version=version, log=log, dt=dt,
+                   time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
+                   erate_start=erate_start, planar=False, arms=arms, strict=strict,
+                   described=described, wall_table=wall_table, walls=walls, wall_files=wall_files,
+                   wall_torque=_wall_torque(keywords if wall_keywords is None else wall_keywords))
+    return _engine_attrs(ds, table)
 
 
 def _wall_torque(keywords) -> bool:
@@ -346,21 +358,77 @@ def _wall_torque(keywords) -> bool:
     return {"torque", "force"} <= set(list(keywords) or LIGGGHTS_NO_KEYWORDS)
 
 
-def _liggghts_frames(atom_dump: Dump, local: Dump, keywords):
-    """The contact table, the particle frame and the column description of a LIGGGHTS run."""
+def _liggghts_frames(atom_dump: Dump, local: Dump, keywords, dt=None, density=None):
+    """The contact table, the particle frame and the column description of a LIGGGHTS run.
+
+    The engine's images (:func:`fabric.io.liggghts_exact.exact_images`) give the branch
+    vectors and, with ``vel``, each row's image velocity; they ride on ``table.attrs``
+    for :func:`_engine_box` and :func:`_engine_attrs`.
+    """
     names = _liggghts_names(local, keywords)
     table = pd.DataFrame({name: local.rows[col].to_numpy() for col, name in zip(local.rows.columns, names) if name})
     table["step"] = local.rows["step"].to_numpy()
     _check_finite(table, local, {n: f"{c} ({n})" for c, n in zip(local.rows.columns, names) if n and n.startswith(_USED)})
     particles = _particle_frame(atom_dump, planar=False)
-    table = table.assign(**_branch_from_atoms(table, particles, atom_dump))
+    _check_ids(table, local, ("id1", "id2"))
+    exact = exact_images(table, particles, atom_dump, local, dt=dt, density=density)
+    table = table.assign(**_branch_from_atoms(table, particles, atom_dump, exact))
+    if exact.image_velocity is not None and exact.stale is None:
+        table = table.assign(**{f"image_velocity_{a}": exact.image_velocity[:, k] for k, a in enumerate(AXES)})
     if _has(table, "cp_"):
         table = table.assign(**{f"contact_point_{a}": table[f"cp_{a}"] for a in AXES})
     table = table.assign(**_liggghts_forces(table))
     if _has(table, "tq_i_") and _has(table, "force_tangential_"):
         table = table.assign(**_liggghts_rolling_torque(table, particles))
     described = f"compute pair/gran/local {' '.join(keywords)}: " + " ".join(n for n in names if n)
+    table.attrs["liggghts_exact"] = exact
     return table, particles, described
+
+
+def _engine_box(table, atom_dump: Dump, local: Dump, cell_rate, erate):
+    """The dumps with the box the images were placed with, and the box rate their ghosts carried.
+
+    Returns ``(atom_dump, local, cell_rate, erate)``: unchanged without the engine's images
+    (LAMMPS, or LIGGGHTS without ``contactPoint``/``delta``/``vel``); the ghosts' rate
+    replaces the user's ``cell_rate=``/``erate=`` where it is known for every snapshot,
+    unless their half kick could not be removed (then it is used only without a user's
+    rate, with a warning).
+    """
+    import dataclasses
+
+    exact = table.attrs.get("liggghts_exact")
+    if exact is None:
+        return atom_dump, local, cell_rate, erate
+    cols = [f"cell_{a}{b}" for a in AXES for b in AXES]
+    dumps = []
+    for dump in (atom_dump, local):
+        snaps = dump.snapshots.copy()
+        known = np.isin(snaps["step"].to_numpy(), exact.steps)
+        if known.any() and all(c in snaps for c in cols):
+            cell = exact.cell_at(snaps["step"].to_numpy()[known])
+            snaps.loc[known, cols] = cell.reshape(-1, 9)
+        dumps.append(dataclasses.replace(dump, snapshots=snaps))
+    common = np.intersect1d(atom_dump.snapshots["step"].to_numpy(), local.snapshots["step"].to_numpy())
+    rate = exact.cell_rate_at(common)
+    user = cell_rate is not None or erate is not None
+    exact.rate_used = rate is not None and not (user and exact.stale)
+    if exact.rate_used:
+        if exact.stale:
+            warnings.warn(exact.stale, DumpWarning, stacklevel=3)
+        elif user:
+            warnings.warn("the ghosts' velocities give the box rate of every snapshot: cell_rate=/erate= not used",
+                          DumpWarning, stacklevel=3)
+        cell_rate, erate = rate, None
+    return dumps[0], dumps[1], cell_rate, erate
+
+
+def _engine_attrs(ds, table):
+    """``ds`` with the sources of the engine's images (:func:`_liggghts_frames`) in ``attrs``."""
+    exact = table.attrs.get("liggghts_exact")
+    if exact is not None:
+        rate = ("cell_rate_source", "image_velocity_source")
+        ds.attrs.update({k: v for k, v in exact.attrs.items() if k not in rate or getattr(exact, "rate_used", False)})
+    return ds
 
 
 def _liggghts_wall_frames(wall_local: Dump, keywords):
@@ -499,13 +567,17 @@ def _minimum_image(d: np.ndarray, cell: np.ndarray, periodic: np.ndarray) -> np.
     return d - np.einsum("nij,nj->ni", cell, shift)
 
 
-def _branch_from_atoms(table, particles, atom_dump: Dump):
-    """Minimum-image branch from id1 to id2 with the atoms dump's positions and box.
+def _branch_from_atoms(table, particles, atom_dump: Dump, exact=None):
+    """Branch from id1 to id2's touching image with the atoms dump's positions.
 
-    The atoms dump rather than the pair columns: the pair positions are wrapped into a box
-    that the dump writes to 6 digits only, which would tilt the normal by ~1e-6 rad.
-    Unknown ids get NaN here and are reported, with their file and line, by ``_assemble``.
+    With ``exact`` (:class:`fabric.io.liggghts_exact.ExactImages`) its vectors: the
+    images with the box fitted to the pair dump's own numbers. Otherwise the minimum image
+    with the dump's box, which LIGGGHTS writes to 6 digits (and one step after the images
+    were placed): boundary contacts then carry its error. Unknown ids get NaN here and are
+    reported, with their file and line, by ``_assemble``.
     """
+    if exact is not None:
+        return {f"branch_{a}": exact.branch[:, k] for k, a in enumerate(AXES)}
     steps, ids = particles["step"].to_numpy(), particles["id"].to_numpy()
     width = int(max(ids.max(), table["id1"].max(), table["id2"].max())) + 1
     key = steps * width + ids
@@ -1025,6 +1097,7 @@ def iter_liggghts(
     wall_contacts: Source | None = None,
     wall_keywords: Sequence[str] | None = None,
     walls: str = "keep",
+    density: float | None = None,
 ) -> Iterator[xr.Dataset]:
     """Read a LIGGGHTS run block by block: :func:`read_liggghts` in bounded memory.
 
@@ -1032,7 +1105,7 @@ def iter_liggghts(
     ----------
     atoms, contacts, block, start_step, on_file, dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, version, log
         As for :func:`iter_lammps`.
-    keywords, wall_keywords, walls
+    keywords, wall_keywords, walls, density
         As for :func:`read_liggghts`.
     wall_contacts : str, path or list, optional
         The ``compute wall/gran/local`` dump files, as for :func:`read_liggghts`; like the
@@ -1049,7 +1122,7 @@ def iter_liggghts(
         their identity ``(p, q = -1 - mesh index)`` across blocks.
     """
     check_wall_policy(walls)
-    options = {"keywords": keywords}
+    options = {"keywords": keywords, "dt": dt, "density": density}
     wall_options = None
     if wall_contacts is not None:
         wall_options = {"source": wall_contacts, "keywords": keywords if wall_keywords is None else wall_keywords,
@@ -1102,6 +1175,7 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
             continue
         found = True
         table, particles, described = frames(atom_dump, local, **frame_options)
+        atom_dump, local, block_rate, block_erate = _engine_box(table, atom_dump, local, cell_rate, erate)
         walled = {}
         if wall_series is not None:
             wall_local = wall_series.read(lo, hi)
@@ -1109,9 +1183,10 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
                       "wall_torque": _wall_torque(wall_options["keywords"]), "wall_table": None
                       if wall_local is None else _liggghts_wall_frames(wall_local, wall_options["keywords"])}
         ds = _assemble(atom_dump, local, table, particles, engine=engine, version=version, log=log, dt=dt,
-                       time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
+                       time_origin=time_origin, time=time, cell_rate=block_rate, erate=block_erate,
                        erate_start=erate_start, planar=planar, arms=arms, strict=strict, described=described,
                        **walled)
+        ds = _engine_attrs(ds, table)
         ds = ds.isel(time=np.flatnonzero(np.isin(ds["step"].values, core)))
         if ds.sizes["time"] == 0:
             continue

@@ -1,0 +1,571 @@
+"""Exact periodic images of LIGGGHTS contacts from ``compute pair/gran/local``'s own numbers.
+
+LIGGGHTS 3.8 writes ``ITEM: BOX BOUNDS`` with 6 significant digits, in atom dumps too, and
+the box is not the one its ghosts were placed with: ``fix deform`` changes the box at the
+end of a step, after the forces, so the images of a step's contacts sit at
+``x_j + H(n-1) k`` (at a run's setup snapshot, ``H(n)``). The pair dump holds the exact
+numbers (LIGGGHTS-PUBLIC ``compute_pair_gran_local.cpp``, ``add_pair``; checked on
+``tests/data/liggghts/servo``):
+
+* ``contactPoint`` = ``(x_i r_j + x_j,img r_i) / (r_i + r_j)`` and ``delta`` =
+  ``r_i + r_j - |x_j,img - x_i|`` use the ghost's own position, so every boundary pair fixes
+  ``x_j,img - x_j = H k`` to the printed digits: :func:`fit_cells` fits ``H`` per snapshot
+  over all of them (the ``contactPoint`` equations are linear; ``delta`` alone is solved by
+  Gauss-Newton).
+* ``vel`` of j is the ghost's velocity, which ``fix deform ... remap v`` shifts by the
+  box rate (``AtomVecSphere::pack_comm_vel``: ``v_j + h_rate k``). It was communicated after
+  the first half kick of the step: ``v_j(t + dt/2) + h_rate k``, except at a run's setup
+  snapshot (``v_j(t) + h_rate k``). With the dumped forces and masses (atom column ``mass``,
+  or ``density=``) and ``dt``, :func:`fit_cell_rates` removes the half kick and fits
+  ``h_rate`` per snapshot; each snapshot is tested for both cases and the one that fits
+  to the printed digits is taken.
+* The pair dump's ``x_j`` is the ghost wrapped back with the NEW box (``domain->remap``):
+  ``x_j + (H(n-1) - H(n)) k``, neither the owned position nor the image; the atoms dump's
+  ``x y z`` are what the engine integrated and are used here.
+
+Tolerances are half a unit in the last printed digit of every number used
+(:func:`half_unit`), the digits read from the data (:func:`printed_digits`).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dump import AXES, DumpWarning
+
+#: Significant digits of LIGGGHTS's ``ITEM: BOX BOUNDS`` (also in custom atom dumps).
+BOX_DIGITS = 6
+
+
+def printed_digits(values: np.ndarray, sample: int = 2000) -> int:
+    """Significant digits the values were printed with (the longest shortest repr of a sample).
+
+    Parameters
+    ----------
+    values : array_like
+        Numbers parsed from a text dump (float64).
+    sample : int
+        How many nonzero finite values to look at (evenly spaced).
+
+    Returns
+    -------
+    int
+        At most 17 (float64 printed in full).
+    """
+    v = np.asarray(values, dtype=np.float64).ravel()
+    v = v[np.isfinite(v) & (v != 0)]
+    if v.size == 0:
+        return 17
+    v = v[np.linspace(0, v.size - 1, min(sample, v.size)).astype(int)]
+    digits = max(len(np.format_float_scientific(x, unique=True, trim="-").split("e")[0].replace("-", "")
+                     .replace(".", "").lstrip("0")) for x in v)
+    return min(digits, 17)
+
+
+def dump_digits(dump) -> int:
+    """Significant digits of a dump's numbers: the most any column shows (``%g`` drops trailing
+    zeros, so a column of round values, e.g. radii, shows fewer than it was printed with)."""
+    cols = [c for c in dump.rows.columns if c != "step"]
+    return max(printed_digits(dump.rows[c].to_numpy(), sample=200) for c in cols)
+
+
+def half_unit(values: np.ndarray, digits: int) -> np.ndarray:
+    """Half a unit in the last of ``digits`` significant digits of each value (same units).
+
+    A value printed as 0 is exact (0 is returned for it); float64 values (17 digits) get
+    their own rounding, ~1.1e-16 relative.
+    """
+    a = np.abs(np.asarray(values, dtype=np.float64))
+    if digits >= 17:
+        return a * np.finfo(np.float64).eps / 2
+    with np.errstate(divide="ignore"):
+        exponent = np.floor(np.log10(np.where(a > 0, a, 1.0)))
+    return np.where(a > 0, 0.5 * 10.0 ** (exponent - digits + 1), 0.0)
+
+
+@dataclass
+class Lookup:
+    """Row of the atoms table of ``(step, id)`` pairs: ``at(steps, ids)`` -> indices (-1: unknown)."""
+
+    keys: np.ndarray
+    order: np.ndarray
+    width: int
+
+    @classmethod
+    def of(cls, steps: np.ndarray, ids: np.ndarray, width: int) -> "Lookup":
+        keys = steps.astype(np.int64) * width + ids.astype(np.int64)
+        return cls(keys, np.argsort(keys, kind="stable"), width)
+
+    def at(self, steps: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        k = steps.astype(np.int64) * self.width + ids.astype(np.int64)
+        at = self.order[np.clip(np.searchsorted(self.keys, k, sorter=self.order), 0, len(self.order) - 1)]
+        return np.where(self.keys[at] == k, at, -1)
+
+
+@dataclass
+class CellFit:
+    """Per-snapshot cell matrices (or rates) fitted over a snapshot's boundary pairs.
+
+    Attributes
+    ----------
+    value : ndarray (n_snapshots, 3, 3)
+        The fitted matrix; entries not fitted keep the fallback (NaN where there is none).
+    fitted : ndarray of bool (n_snapshots, 3, 3)
+        Which entries the boundary pairs fixed.
+    bound : ndarray (n_snapshots, 3, 3)
+        Worst-case error of each fitted entry from the printed digits (NaN: not fitted).
+    residual : ndarray (n_rows, 3)
+        Each row's misfit (0 for interior rows).
+    limit : ndarray (n_rows, 3)
+        What the printed digits allow each row's misfit to be.
+    """
+
+    value: np.ndarray
+    fitted: np.ndarray
+    bound: np.ndarray
+    residual: np.ndarray
+    limit: np.ndarray
+
+
+def _free_entries(image: np.ndarray, periodic: np.ndarray, triclinic: bool) -> list[tuple[int, int]]:
+    """Entries (r, c) of H that rows with these images fix: c crossed, r == c (and r < c if triclinic)."""
+    crossed = [c for c in range(3) if periodic[c] and np.any(image[:, c] != 0)]
+    return [(r, c) for c in crossed for r in range(3) if r == c or (triclinic and r < c)]
+
+
+def _solve(image, target, limit, fallback, periodic, triclinic):
+    """Least squares of ``target = M @ image`` (rows weighted by 1/limit) over the free entries of M."""
+    value, fitted, bound = fallback.copy(), np.zeros((3, 3), bool), np.full((3, 3), np.nan)
+    free = _free_entries(image, periodic, triclinic)
+    for r in range(3):
+        cols = [c for (rr, c) in free if rr == r]
+        known = [c for c in range(3) if c not in cols]
+        rhs = target[:, r] - image[:, known] @ np.nan_to_num(fallback[r, known])
+        if not cols:
+            continue
+        w = 1.0 / np.maximum(limit[:, r], np.finfo(float).tiny)
+        use = np.any(image[:, cols] != 0, axis=1)
+        a = image[use][:, cols] * w[use, None]
+        sol = np.linalg.lstsq(a, rhs[use] * w[use], rcond=None)[0]
+        value[r, cols], fitted[r, cols] = sol, True
+        for j, c in enumerate(cols):  # worst case of a weighted mean: the largest limit / |k|
+            k = np.abs(image[use, c])
+            bound[r, c] = np.max(limit[use, r][k > 0] / k[k > 0])
+    return value, fitted, bound
+
+
+def fit_linear(snapshot: np.ndarray, image: np.ndarray, target: np.ndarray, limit: np.ndarray,
+               fallback: np.ndarray, periodic: np.ndarray, triclinic: bool) -> CellFit:
+    """Fit ``target[n] = M[s] @ image[n]`` per snapshot ``s`` over its rows with ``image != 0``.
+
+    Parameters
+    ----------
+    snapshot : ndarray of int (n_rows,)
+        Index of each row's snapshot.
+    image : ndarray of int (n_rows, 3)
+        Periodic shift k of each row (0: interior).
+    target : ndarray (n_rows, 3)
+        The measured ``M k`` of each row (e.g. ``x_j,img - x_j`` [m]).
+    limit : ndarray (n_rows, 3)
+        Worst-case error of each measured component, from the printed digits.
+    fallback : ndarray (n_snapshots, 3, 3)
+        Values of entries that no row fixes.
+    periodic : ndarray of bool (3,)
+    triclinic : bool
+        Fit the tilt entries too.
+
+    Returns
+    -------
+    CellFit
+    """
+    n = fallback.shape[0]
+    value, fitted, bound = fallback.copy(), np.zeros((n, 3, 3), bool), np.full((n, 3, 3), np.nan)
+    crossing = np.any(image != 0, axis=1)
+    residual = np.zeros_like(target)
+    for s in np.unique(snapshot[crossing]):
+        rows = np.flatnonzero((snapshot == s) & crossing)
+        value[s], fitted[s], bound[s] = _solve(image[rows], target[rows], limit[rows], fallback[s], periodic,
+                                               triclinic)
+        residual[rows] = target[rows] - image[rows] @ value[s].T
+    return CellFit(value, fitted, bound, residual, residual_limit(snapshot, image, limit, bound))
+
+
+def residual_limit(snapshot, image, limit, bound):
+    """What a row's misfit may be: its own limit plus the fitted entries' bounds times |k|."""
+    b = np.nan_to_num(bound[snapshot])  # (rows, 3, 3)
+    return limit + np.einsum("nrc,nc->nr", b, np.abs(image))
+
+
+def fit_from_delta(snapshot, image, xi, xj, distance, limit, fallback, periodic, triclinic, iterations=4):
+    """Fit H per snapshot from ``|x_j + H k - x_i| = distance`` (``r_i + r_j - delta``) by Gauss-Newton.
+
+    Parameters as for :func:`fit_linear`, with ``xi``, ``xj`` (n_rows, 3) [m], ``distance``
+    (n_rows,) [m] and ``limit`` (n_rows,) its worst-case error. Starts from ``fallback``
+    (the rounded box), which is within ~1e-7 of the answer: the equations are then linear
+    to far below the printed digits after two steps.
+    """
+    n = fallback.shape[0]
+    value, fitted, bound = fallback.copy(), np.zeros((n, 3, 3), bool), np.full((n, 3, 3), np.nan)
+    crossing = np.any(image != 0, axis=1)
+    residual = np.zeros(len(xi))
+    for s in np.unique(snapshot[crossing]):
+        rows = np.flatnonzero((snapshot == s) & crossing)
+        k = image[rows]
+        free = _free_entries(k, periodic, triclinic)
+        h = fallback[s].copy()
+        for _ in range(iterations):
+            b = xj[rows] + k @ h.T - xi[rows]
+            length = np.linalg.norm(b, axis=1)
+            jac = np.stack([b[:, r] / length * k[:, c] for r, c in free], axis=1)
+            w = 1.0 / np.maximum(limit[rows], np.finfo(float).tiny)
+            step = np.linalg.lstsq(jac * w[:, None], (distance[rows] - length) * w, rcond=None)[0]
+            for (r, c), d in zip(free, step):
+                h[r, c] += d
+        b = xj[rows] + k @ h.T - xi[rows]
+        residual[rows] = distance[rows] - np.linalg.norm(b, axis=1)
+        value[s] = h
+        for r, c in free:
+            fitted[s, r, c] = True
+            kc = np.abs(k[:, c]) * np.abs(b[:, r]) / np.linalg.norm(b, axis=1)
+            ok = kc > 0.1 * kc.max()  # rows whose distance is sensitive to this entry
+            bound[s, r, c] = np.max(limit[rows][ok] / kc[ok])
+    lim = np.stack([limit] * 3, axis=1)
+    res = np.stack([residual, np.zeros_like(residual), np.zeros_like(residual)], axis=1)
+    return CellFit(value, fitted, bound, res, residual_limit(snapshot, image, lim, bound))
+
+
+def warn_outliers(what: str, fit: CellFit, rows_where, steps, id1, id2, stacklevel=4) -> np.ndarray:
+    """Warn (DumpWarning) about rows whose misfit exceeds what the digits allow; their mask."""
+    bad = np.any(np.abs(fit.residual) > fit.limit, axis=1)
+    if bad.any():
+        r = np.flatnonzero(bad)
+        worst = r[np.argmax(np.max(np.abs(fit.residual[r]) / np.maximum(fit.limit[r], 1e-300), axis=1))]
+        warnings.warn(
+            f"{rows_where(int(worst))}: {what}: {int(bad.sum())} boundary rows miss the fit by more than their "
+            f"printed digits allow; worst at step {int(steps[worst])}, pair ({int(id1[worst])}, {int(id2[worst])}): "
+            f"misfit {np.abs(fit.residual[worst]).max():.3g} against {fit.limit[worst].max():.3g} allowed "
+            "(refitted without them)", DumpWarning, stacklevel=stacklevel)
+    return bad
+
+
+def rounded_box_bound(cell: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Worst error [m] of each cell length that a 6-digit ``BOX BOUNDS`` gives (lo and hi rounded)."""
+    lo = origin
+    hi = origin + np.diagonal(cell, axis1=1, axis2=2)
+    return half_unit(lo, BOX_DIGITS) + half_unit(hi, BOX_DIGITS)
+
+
+# ----------------------------------------------------------------------------- the reader's hook
+
+
+@dataclass
+class ExactImages:
+    """What :func:`exact_images` found for the rows of one pair/gran/local table.
+
+    Attributes
+    ----------
+    steps : ndarray of int (n_snapshots,)
+        The atoms dump's steps (the order of ``cell`` and ``cell_rate``).
+    branch : ndarray (n_rows, 3)
+        ``x_j + H k - x_i`` [m] with the fitted H (NaN for rows of unknown particles).
+    image_velocity : ndarray (n_rows, 3) or None
+        ``h_rate @ k`` [m s-1] of each row (0 inside; NaN where the rate is unknown).
+    cell : ndarray (n_snapshots, 3, 3)
+        The box the images were placed with [m]; the rounded box where no pair fixed it.
+    cell_rate : ndarray (n_snapshots, 3, 3) or None
+        ``h_rate`` [m s-1] the ghosts carried; NaN where no pair fixed it.
+    setup : ndarray of bool (n_snapshots,) or None
+        Snapshots whose ghost velocities were current (a run's setup), not half a step old.
+    attrs : dict
+        ``geometry_source``, ``cell_source``, ``image_velocity_source``, ``cell_rate_source``
+        (only where the ghosts gave every entry), ``time_level``.
+    stale : str or None
+        Where the half kick could not be removed: the warning (with its bound) to give if
+        the rate is used; ``cell_rate`` is then an estimate, below a user's rate.
+    """
+
+    steps: np.ndarray
+    branch: np.ndarray
+    image_velocity: np.ndarray | None
+    cell: np.ndarray
+    cell_rate: np.ndarray | None
+    setup: np.ndarray | None
+    attrs: dict
+    stale: str | None = None
+
+    def cell_rate_at(self, steps) -> np.ndarray | None:
+        """``cell_rate`` at these steps, or None if any entry is unknown there."""
+        if self.cell_rate is None:
+            return None
+        rate = self.cell_rate[np.searchsorted(self.steps, np.asarray(steps))]
+        return None if np.isnan(rate).any() else rate
+
+    def cell_at(self, steps) -> np.ndarray:
+        return self.cell[np.searchsorted(self.steps, np.asarray(steps))]
+
+
+def _vec(table, stem):
+    return table[[f"{stem}{a}" for a in AXES]].to_numpy(dtype=np.float64)
+
+
+def _has(table, stem):
+    return all(f"{stem}{a}" in table for a in AXES)
+
+
+def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -> ExactImages:
+    """The engine's periodic images, box and box rate of every snapshot of a pair/gran/local table.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        Contact rows with ``step``, ``id1``, ``id2`` and, where dumped, ``cp_*``
+        (``contactPoint``), ``delta``, ``vj_*`` (``vel`` of j), ``fn_i_*``.
+    particles : pandas.DataFrame
+        The atoms (``step id x y z vx vy vz radius``), row for row the atoms dump's rows.
+    atom_dump, local : fabric.io.dump.Dump
+        The two dumps (the atoms dump's box, forces ``fx fy fz`` and ``mass``; the files and
+        lines for the warnings).
+    dt : float, optional
+        Timestep [s]: with the masses, removes the half kick from the ghost velocities.
+    density : float, optional
+        Particle density [kg m-3] where the atoms dump has no ``mass`` column
+        (m = 4/3 pi r^3 density, as LIGGGHTS's ``set density``).
+
+    Returns
+    -------
+    ExactImages
+
+    Warns
+    -----
+    DumpWarning
+        Rows that miss a fit by more than their printed digits (file, line, step, pair);
+        snapshots whose contacts cross the boundary with only the rounded box; ghost
+        velocities whose half kick cannot be removed; overlaps that miss ``delta`` and
+        normals that miss the normal force, beyond the printed digits.
+    """
+    from .dump import cells
+
+    snaps = atom_dump.snapshots
+    steps = snaps["step"].to_numpy()
+    n_snap = len(steps)
+    rounded = cells(snaps)
+    origin = snaps[[f"origin_{a}" for a in AXES]].to_numpy()
+    periodic = snaps[[f"periodic_{a}" for a in AXES]].to_numpy(bool).all(axis=0)
+    triclinic = bool(np.any(rounded[:, [0, 0, 1], [1, 2, 2]] != 0))
+    ids = particles["id"].to_numpy()
+    width = int(max(ids.max(), table["id1"].max(), table["id2"].max())) + 1
+    lookup = Lookup.of(particles["step"].to_numpy(), ids, width)
+    rstep = table["step"].to_numpy()
+    at_i, at_j = lookup.at(rstep, table["id1"].to_numpy()), lookup.at(rstep, table["id2"].to_numpy())
+    snap = np.clip(np.searchsorted(steps, rstep), 0, n_snap - 1)
+    ok = (at_i >= 0) & (at_j >= 0) & (steps[snap] == rstep)  # others: reported by the reader
+    ai, aj = np.where(ok, at_i, 0), np.where(ok, at_j, 0)
+    xyz = particles[list(AXES)].to_numpy()
+    xi, xj = xyz[ai], xyz[aj]
+    radius = particles["radius"].to_numpy()
+    ri, rj = radius[ai], radius[aj]
+    digits_a, digits_p = dump_digits(atom_dump), dump_digits(local)
+    u_x = half_unit(xyz, digits_a)
+    u_r = half_unit(radius, digits_a)
+    where, id1, id2 = local.where, table["id1"].to_numpy(), table["id2"].to_numpy()
+
+    frac = np.linalg.solve(rounded[snap], (xj - xi)[..., None])[..., 0]
+    image = np.where(periodic & ok[:, None], -np.round(frac), 0.0)
+    crossing = np.any(image != 0, axis=1)
+    geometry = {"fit": None}
+
+    # ---- the box the ghosts were placed with
+    if _has(table, "cp_"):
+        cp = _vec(table, "cp_")
+        u_cp = half_unit(cp, digits_p)
+        lever = np.abs(cp - xi)
+        target = ((ri + rj)[:, None] * cp - rj[:, None] * xi) / ri[:, None] - xj
+        limit = (((ri + rj)[:, None] * u_cp + rj[:, None] * u_x[ai] + lever * (u_r[aj] + u_r[ai] * rj / ri)[:, None])
+                 / ri[:, None] + u_x[aj])
+        fit = fit_linear(snap, image, target, limit, rounded, periodic, triclinic)
+        bad = warn_outliers("contactPoint against the box fit", fit, where, rstep, id1, id2)
+        if bad.any():
+            fit = fit_linear(snap, np.where(bad[:, None], 0.0, image), target, limit, rounded, periodic, triclinic)
+        geometry = {"fit": fit, "how": "contactPoint"}
+    elif "delta" in table:
+        delta = table["delta"].to_numpy(dtype=np.float64)
+        u_d = half_unit(delta, digits_p)
+        limit = np.sqrt(3) * (u_x[ai].max(axis=1) + u_x[aj].max(axis=1)) + u_d + u_r[ai] + u_r[aj]
+        fit = fit_from_delta(snap, image, xi, xj, ri + rj - delta, limit, rounded, periodic, triclinic)
+        bad = warn_outliers("delta against the box fit", fit, where, rstep, id1, id2)
+        if bad.any():
+            fit = fit_from_delta(snap, np.where(bad[:, None], 0.0, image), xi, xj, ri + rj - delta, limit, rounded,
+                                 periodic, triclinic)
+        geometry = {"fit": fit, "how": "delta"}
+    fit = geometry["fit"]
+    cell = rounded if fit is None else fit.value
+    unfitted = np.zeros(n_snap, bool)
+    for s in np.unique(snap[crossing]):
+        k = image[crossing & (snap == s)]
+        need = [c for c in range(3) if np.any(k[:, c] != 0)]
+        unfitted[s] = fit is None or not all(fit.fitted[s, c, c] for c in need)
+    if unfitted.any():
+        s = int(np.flatnonzero(unfitted)[0])
+        bound = rounded_box_bound(rounded, origin)[unfitted].max()
+        warnings.warn(
+            f"{atom_dump.files[int(snaps['file'].iloc[s])]}: step {int(steps[s])} (and {int(unfitted.sum()) - 1} more "
+            f"snapshots): contacts cross the periodic boundary but the pair dump has no contactPoint or delta to fix "
+            f"the box: their images are placed with the {BOX_DIGITS}-digit BOX BOUNDS, off by up to {bound:.2g} m "
+            f"per cell length (plus |dH/dt| dt: LIGGGHTS placed them with the previous step's box); dump "
+            "'delta contactPoint' (compute pair/gran/local) for exact images", DumpWarning, stacklevel=4)
+    branch = xj + np.einsum("nij,nj->ni", cell[snap], image) - xi
+    branch[~ok] = np.nan
+
+    # ---- the box rate the ghosts carried
+    rate = setup = velocity = None
+    rate_note = stale = None
+    if _has(table, "vj_"):
+        vel = particles[[f"v{a}" for a in AXES]].to_numpy()
+        vg = _vec(table, "vj_")
+        u_v = half_unit(vel, digits_a)
+        now = vg - vel[aj]
+        limit_now = half_unit(vg, digits_p) + u_v[aj]
+        fallback = np.where(np.eye(3, dtype=bool) | triclinic, np.nan, 0.0) * np.ones((n_snap, 1, 1))
+        fits = {"current": fit_linear(snap, image, now, limit_now, fallback, periodic, triclinic)}
+        mass = _masses(atom_dump, radius, density, digits_a)
+        if dt is not None and mass is not None:
+            force = atom_dump.rows[[f"f{a}" for a in AXES]].to_numpy() if all(
+                f"f{a}" in atom_dump.rows for a in AXES) else None
+            if force is not None:
+                m, u_m = mass
+                kick = 0.5 * float(dt) * force[aj] / m[aj, None]
+                u_kick = 0.5 * float(dt) * (half_unit(force, digits_a)[aj] / m[aj, None]
+                                            + np.abs(force[aj]) * (u_m[aj] / m[aj] ** 2)[:, None])
+                fits["half"] = fit_linear(snap, image, now + kick, limit_now + u_kick, fallback, periodic, triclinic)
+        score = {k: _snapshot_score(f, snap, crossing, n_snap) for k, f in fits.items()}
+        chosen = np.where(score["half"] <= score["current"], "half", "current") if "half" in fits else \
+            np.full(n_snap, "current")
+        pick = {k: chosen[snap] == k for k in fits}
+        rate = np.where((chosen == "half")[:, None, None], fits["half"].value, fits["current"].value) \
+            if "half" in fits else fits["current"].value.copy()
+        rate_fit = CellFit(rate, None, None,
+                           sum(np.where(pick[k][:, None], f.residual, 0.0) for k, f in fits.items()),
+                           sum(np.where(pick[k][:, None], f.limit, 0.0) for k, f in fits.items()))
+        setup = chosen == "current"
+        if "half" in fits:
+            bad = warn_outliers("ghost velocity (vel of j) against the box-rate fit", rate_fit, where, rstep, id1, id2)
+            if bad.any():
+                again = {k: fit_linear(snap, np.where(bad[:, None], 0.0, image), f_target, f_limit, fallback,
+                                       periodic, triclinic)
+                         for k, (f_target, f_limit) in {"current": (now, limit_now),
+                                                        "half": (now + kick, limit_now + u_kick)}.items()}
+                rate = np.where((chosen == "half")[:, None, None], again["half"].value, again["current"].value)
+            rate_note = ("the ghosts' velocities (pair/gran/local vel of j, fix deform remap v), half a step old "
+                         "except at a run's setup: the half kick removed with the atoms dump's forces and "
+                         f"{'masses (mass)' if 'mass' in atom_dump.rows else f'masses 4/3 pi r^3 density (density={density!r})'}"
+                         f" and dt = {float(dt)!r} s; h_rate fitted per snapshot over its boundary pairs to the printed "
+                         "digits")
+        else:
+            worst = np.abs(fits["current"].residual[crossing]).max() if crossing.any() else 0.0
+            why = "dt=" if dt is None else ("the forces fx fy fz" if mass is not None else
+                                            "the masses (atom column mass, or density=)")
+            stale = (f"{local.files[0]}: the ghosts' velocities (pair/gran/local vel) are half a step older than the "
+                     f"atoms dump's, and without {why} the half kick cannot be removed: the box rate is fitted to "
+                     f"them as they are, boundary rows missing it by up to {worst:.3g} m/s (each contact's image "
+                     "velocity can be off by as much); give dt= and dump the atom column mass (or give density=) "
+                     "for exact image velocities")
+            rate_note = ("the ghosts' velocities (pair/gran/local vel of j, fix deform remap v) as dumped, half a "
+                         f"step old (half kick not removed: no {why}); h_rate fitted per snapshot over the boundary "
+                         f"pairs, misfit up to {worst:.3g} m/s")
+        known = np.nan_to_num(rate[snap])
+        velocity = np.einsum("nij,nj->ni", known, image)
+        unknown = np.einsum("nij,nj->ni", np.isnan(rate[snap]).astype(float), np.abs(image)) > 0
+        velocity[unknown | ~ok[:, None]] = np.nan
+
+    _check_overlaps(table, branch, ri, rj, u_x, ai, aj, u_r, image, fit, snap, ok, where, rstep, id1, id2, digits_p)
+    _check_normals(table, branch, u_x, ai, aj, image, fit, snap, ok, where, rstep, id1, id2, digits_p)
+
+    how = geometry.get("how")
+    attrs = {"time_level": (
+        "step n of the dumps: positions, velocities and forces of the atoms dump (after step n); periodic "
+        "images as LIGGGHTS placed them for step n's forces, with the box and box rate at the start of step n "
+        "(fix deform changes the box at the end of a step: the dumped BOX BOUNDS are one step newer, except at "
+        "a run's setup snapshot)")}
+    if how is not None:
+        attrs["geometry_source"] = (
+            f"atoms dump positions (x y z); periodic images x_j + H k with H fitted per snapshot to the boundary "
+            f"pairs' pair/gran/local {how} (the {BOX_DIGITS}-digit BOX BOUNDS only choose k)")
+        attrs["cell_source"] = (f"fitted per snapshot to the boundary pairs' {how} (the box the engine placed the "
+                                f"images with); the {BOX_DIGITS}-digit BOX BOUNDS where no pair crosses an axis")
+    else:
+        attrs["geometry_source"] = (f"atoms dump positions; periodic images with the {BOX_DIGITS}-digit BOX BOUNDS "
+                                    "(no contactPoint or delta dumped)")
+    if rate is not None:
+        attrs["image_velocity_source"] = f"h_rate @ k per contact, h_rate from {rate_note}"
+        if not np.isnan(rate).any():
+            attrs["cell_rate_source"] = f"h_rate from {rate_note}"
+    return ExactImages(steps, branch, velocity, cell, rate, setup, attrs, stale)
+
+
+def _snapshot_score(fit: CellFit, snap, crossing, n_snap):
+    """Per snapshot: the largest misfit of its boundary rows in units of what the digits allow."""
+    ratio = np.max(np.abs(fit.residual) / np.maximum(fit.limit, np.finfo(float).tiny), axis=1)
+    score = np.zeros(n_snap)
+    np.maximum.at(score, snap[crossing], ratio[crossing])
+    return score
+
+
+def _masses(atom_dump, radius, density, digits):
+    """``(mass, its printed half unit)`` [kg] per atom row, or None."""
+    if "mass" in atom_dump.rows:
+        m = atom_dump.rows["mass"].to_numpy(dtype=np.float64)
+        return m, half_unit(m, digits)
+    if density is not None:
+        m = 4.0 * np.pi / 3.0 * radius ** 3 * float(density)
+        return m, half_unit(m, 17) + 3 * m * half_unit(radius, digits) / radius
+    return None
+
+
+def _branch_bound(image, fit, snap, u_x, ai, aj):
+    """Worst error [m] of each row's branch components: the two positions' digits and the fitted box."""
+    b = u_x[ai] + u_x[aj]
+    if fit is not None:
+        b = b + np.einsum("nrc,nc->nr", np.nan_to_num(fit.bound[snap]), np.abs(image))
+    return b
+
+
+def _check_overlaps(table, branch, ri, rj, u_x, ai, aj, u_r, image, fit, snap, ok, where, steps, id1, id2, digits):
+    """Warn where ``r_i + r_j - |branch|`` misses the dumped ``delta`` beyond the printed digits."""
+    if "delta" not in table:
+        return
+    delta = table["delta"].to_numpy(dtype=np.float64)
+    overlap = ri + rj - np.linalg.norm(branch, axis=1)
+    limit = (np.linalg.norm(_branch_bound(image, fit, snap, u_x, ai, aj), axis=1) + u_r[ai] + u_r[aj]
+             + half_unit(delta, digits))
+    _warn_rows("overlap r_i + r_j - |x_j + H k - x_i| against pair/gran/local delta", np.abs(overlap - delta),
+               limit, ok, where, steps, id1, id2, "m")
+
+
+def _check_normals(table, branch, u_x, ai, aj, image, fit, snap, ok, where, steps, id1, id2, digits):
+    """Warn where the normal (from id1 to id2) is not along minus the normal force on i."""
+    if not _has(table, "fn_i_"):
+        return
+    fn = -_vec(table, "fn_i_")  # on j: along the normal from i to j
+    size = np.linalg.norm(fn, axis=1)
+    length = np.linalg.norm(branch, axis=1)
+    use = ok & (size > 0)
+    sin = np.linalg.norm(np.cross(branch, fn), axis=1) / np.where(use, length * size, 1.0)
+    u_f = half_unit(fn, digits)
+    limit = (np.linalg.norm(u_f, axis=1) / np.where(use, size, 1.0)
+             + np.linalg.norm(_branch_bound(image, fit, snap, u_x, ai, aj), axis=1) / np.where(use, length, 1.0))
+    _warn_rows("normal against the direction of the normal force (pair/gran/local force_normal)", sin, limit, use,
+               where, steps, id1, id2, "rad")
+
+
+def _warn_rows(what, error, limit, use, where, steps, id1, id2, unit):
+    bad = use & (error > limit)
+    if bad.any():
+        r = np.flatnonzero(bad)
+        worst = int(r[np.argmax(error[r] / np.maximum(limit[r], np.finfo(float).tiny))])
+        warnings.warn(
+            f"{where(worst)}: {what}: {len(r)} rows beyond their printed digits; worst at step {int(steps[worst])}, "
+            f"pair ({int(id1[worst])}, {int(id2[worst])}): {error[worst]:.3g} {unit} against {limit[worst]:.3g} "
+            f"{unit} allowed", DumpWarning, stacklevel=5)
