@@ -407,15 +407,6 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
         k = image[crossing & (snap == s)]
         need = [c for c in range(3) if np.any(k[:, c] != 0)]
         unfitted[s] = fit is None or not all(fit.fitted[s, c, c] for c in need)
-    if unfitted.any():
-        s = int(np.flatnonzero(unfitted)[0])
-        bound = rounded_box_bound(rounded, origin)[unfitted].max()
-        warnings.warn(
-            f"{atom_dump.files[int(snaps['file'].iloc[s])]}: step {int(steps[s])} (and {int(unfitted.sum()) - 1} more "
-            f"snapshots): contacts cross the periodic boundary but the pair dump has no contactPoint or delta to fix "
-            f"the box: their images are placed with the {BOX_DIGITS}-digit BOX BOUNDS, off by up to {bound:.2g} m "
-            f"per cell length (plus |dH/dt| dt: LIGGGHTS placed them with the previous step's box); dump "
-            "'delta contactPoint' (compute pair/gran/local) for exact images", DumpWarning, stacklevel=4)
     branch = xj + np.einsum("nij,nj->ni", cell[snap], image) - xi
     branch[~ok] = np.nan
 
@@ -472,6 +463,7 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
                      f"them as they are, boundary rows missing it by up to {worst:.3g} m/s (each contact's image "
                      "velocity can be off by as much); give dt= and dump the atom column mass (or give density=) "
                      "for exact image velocities")
+            setup = None  # not told apart without the half kick
             rate_note = ("the ghosts' velocities (pair/gran/local vel of j, fix deform remap v) as dumped, half a "
                          f"step old (half kick not removed: no {why}); h_rate fitted per snapshot over the boundary "
                          f"pairs, misfit up to {worst:.3g} m/s")
@@ -480,6 +472,21 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
         unknown = np.einsum("nij,nj->ni", np.isnan(rate[snap]).astype(float), np.abs(image)) > 0
         velocity[unknown | ~ok[:, None]] = np.nan
 
+    if unfitted.any():
+        s = int(np.flatnonzero(unfitted)[0])
+        bound = rounded_box_bound(rounded, origin)
+        if rate is not None and dt is not None:  # and the images used the previous step's box
+            bound = bound + np.abs(np.nan_to_num(np.diagonal(rate, axis1=1, axis2=2))) * float(dt) * (1.0 if setup is None else ~setup[:, None])
+            later = "LIGGGHTS placed them with the previous step's box: |dH/dt| dt included"
+        else:
+            later = "plus |dH/dt| dt: LIGGGHTS placed them with the previous step's box"
+        bound = bound[unfitted].max()
+        warnings.warn(
+            f"{snaps['file'].iloc[s]}:{int(snaps['line'].iloc[s])}: step {int(steps[s])} (and {int(unfitted.sum()) - 1} more "
+            f"snapshots): contacts cross the periodic boundary but the pair dump has no contactPoint or delta to fix "
+            f"the box: their images are placed with the {BOX_DIGITS}-digit BOX BOUNDS, off by up to {bound:.2g} m "
+            f"per cell length ({later}); dump "
+            "'delta contactPoint' (compute pair/gran/local) for exact images", DumpWarning, stacklevel=4)
     _check_overlaps(table, branch, ri, rj, u_x, ai, aj, u_r, image, fit, snap, ok, where, rstep, id1, id2, digits_p)
     _check_normals(table, branch, u_x, ai, aj, image, fit, snap, ok, where, rstep, id1, id2, digits_p)
 
