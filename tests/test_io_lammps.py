@@ -31,6 +31,8 @@ DATA = Path(__file__).parent / "data"
 LMP, LIG = DATA / "lammps", DATA / "liggghts"
 STEPS = list(range(0, 4641, 160))
 TIME = {"dt": 2e-6, "time_origin": 0.08}  # fixtures/README.md: time = 0.08 s + step * 2e-6 s
+#: and the particle density of in.triax: the masses that take the half kick off the ghosts' velocities
+LIG_TIME = {**TIME, "density": 2650.0}
 ERATE = {"x": 2.5, "y": 2.5, "z": -5.0}  # fix deform ... erate of both in.triax
 
 
@@ -100,7 +102,7 @@ def lammps():
 
 @pytest.fixture(scope="module")
 def liggghts():
-    return read_liggghts(LIG / "series/atoms_*.dump.gz", LIG / "series/pairs_*.dump.gz", **TIME)
+    return read_liggghts(LIG / "series/atoms_*.dump.gz", LIG / "series/pairs_*.dump.gz", **LIG_TIME)
 
 
 def _locate(ds, steps, a, b):
@@ -115,6 +117,12 @@ def _locate(ds, steps, a, b):
 def _rows(pattern):
     dump = read_dump(pattern)
     return dump.rows
+
+
+def _half_unit(values, digits=10):
+    """Half a unit in the last of ``digits`` significant digits (what ``%.10g`` leaves)."""
+    a = np.abs(values)
+    return np.where(a > 0, 0.5 * 10.0 ** (np.floor(np.log10(np.where(a > 0, a, 1.0))) - digits + 1), 0.0)
 
 
 def _minimum_image(d, ds, t):
@@ -188,10 +196,16 @@ def test_liggghts_sphere_arms_agree_with_its_contact_point_and_delta(liggghts):
     index_p = np.searchsorted(liggghts["particle"].values, liggghts["p"].values[c])
     point = liggghts["position"].values[t, index_p] + liggghts["arm_p"].values[t, c]
     engine = raw[["c_pgl[23]", "c_pgl[24]", "c_pgl[25]"]].to_numpy()
-    # LIGGGHTS's contact point is next to id1 (i); ours next to p: equal up to a cell
+    # LIGGGHTS's contact point is next to id1 (i); ours next to p: equal up to a cell. Both are
+    # (x_i r_j + x_j,img r_i)/(r_i + r_j): positions ~1e-2 m at %.10g carry 5e-12 m, the point
+    # thrice that (two positions and its own digits), the fitted box < 2e-11 m per cell crossed
     gap = _minimum_image(point - engine, liggghts, t)
-    assert np.abs(gap).max() < 2e-7  # dump precision (%.10g of positions ~ 1e-2 m)
-    np.testing.assert_allclose(liggghts["overlap"].values[t, c], raw["c_pgl[22]"].to_numpy(), atol=2e-7)
+    crossing = (np.abs(liggghts["image"].values[t, c]) > 0).any(axis=1)
+    assert crossing.sum() > 2000
+    assert np.abs(gap).max() < 2e-11 + 2e-11
+    # overlap r_i + r_j - |branch|: the two positions' digits (sqrt(3) x 1e-11 m) and the box
+    np.testing.assert_allclose(liggghts["overlap"].values[t, c], raw["c_pgl[22]"].to_numpy(), rtol=0,
+                               atol=np.sqrt(3) * 1e-11 + 2e-11)
     # and the force: 'force' on i split along the branch, stored on q
     total = liggghts["force_normal"] + liggghts["force_tangential"]
     np.testing.assert_allclose(total.values[t, c], s[:, None] * -raw[["c_pgl[16]", "c_pgl[17]", "c_pgl[18]"]].to_numpy(),
@@ -200,17 +214,29 @@ def test_liggghts_sphere_arms_agree_with_its_contact_point_and_delta(liggghts):
 
 
 def test_liggghts_image_velocity_matches_its_own_v_j(liggghts):
-    """Cols 10-12 are v of j's image next to i: our v_q + (dH/dt) k, not v_q alone."""
+    """Cols 10-12 are v of j's image next to i, as the ghost was communicated: v_j + (dH/dt) k
+    half a step old (v_j(t + dt/2), but at the setup snapshot, step 0). With the half kick
+    dt/2 f_j/m_j taken off (m = 4/3 pi r^3 2650), ours equals it to the velocities' digits."""
     raw = _rows(LIG / "series/pairs_*.dump.gz")
     a, b = raw["c_pgl[13]"].to_numpy().astype(int), raw["c_pgl[14]"].to_numpy().astype(int)
-    t, c, s = _locate(liggghts, raw["step"].to_numpy(), a, b)
-    engine = raw[[f"c_pgl[{k}]" for k in (10, 11, 12)]].to_numpy() - raw[[f"c_pgl[{k}]" for k in (7, 8, 9)]].to_numpy()
+    step = raw["step"].to_numpy()
+    t, c, s = _locate(liggghts, step, a, b)
+    atoms = _rows(LIG / "series/atoms_*.dump.gz").set_index(["step", "id"]).loc[list(zip(step, b))]
+    mass = 4 / 3 * np.pi * atoms["radius"].to_numpy() ** 3 * 2650.0
+    kick = 0.5 * TIME["dt"] * atoms[["fx", "fy", "fz"]].to_numpy() / mass[:, None]
+    crossing = (np.abs(liggghts["image"].values[t, c]) > 0).any(axis=1)
+    stale = crossing & (step > 0)  # ghosts (not an owned j), not at the setup snapshot
+    ghost = raw[[f"c_pgl[{k}]" for k in (10, 11, 12)]].to_numpy()
+    engine = ghost + np.where(stale[:, None], kick, 0.0) - raw[[f"c_pgl[{k}]" for k in (7, 8, 9)]].to_numpy()
     errors = {}
     for with_rate in (True, False):
         ds = liggghts if with_rate else gather(liggghts.assign(cell_rate=0 * liggghts["cell_rate"]))
         ours = (ds["velocity_q"] - ds["velocity_p"]).values[t, c] * s[:, None]
         errors[with_rate] = np.abs(ours - engine).max()
-    assert errors[True] < 3e-3 < 4e-2 < errors[False]  # fixtures/README.md: 1.4e-3 vs 5.8e-2 m/s
+    # the ghost's and j's velocities at %.10g (half a unit in the 10th digit each), in the row and
+    # in the fitted rate (at most the worst row's); without the box rate: 5.8e-2 m/s
+    digits = _half_unit(ghost) + _half_unit(atoms[["vx", "vy", "vz"]].to_numpy())
+    assert errors[True] <= 2 * digits.max() and errors[False] > 4e-2
 
 
 @pytest.mark.parametrize("engine", ["lammps", "liggghts"])
@@ -218,7 +244,8 @@ def test_boundary_contacts_move_like_interior_ones_once_the_box_rate_is_in(engin
     ds = request.getfixturevalue(engine)
     crossing = (np.abs(ds["image"].fillna(0)) > 0).any("i").values
     active = ds["active"].values
-    assert "differences of the box history" in ds.attrs["cell_rate_source"]
+    expected = {"lammps": "differences of the box history", "liggghts": "the ghosts' velocities"}[engine]
+    assert expected in ds.attrs["cell_rate_source"]
     medians = {}
     for with_rate in (True, False):
         g = ds if with_rate else gather(ds.assign(cell_rate=0 * ds["cell_rate"]))

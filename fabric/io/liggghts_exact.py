@@ -455,18 +455,27 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
                          f" and dt = {float(dt)!r} s; h_rate fitted per snapshot over its boundary pairs to the printed "
                          "digits")
         else:
-            worst = np.abs(fits["current"].residual[crossing]).max() if crossing.any() else 0.0
-            why = "dt=" if dt is None else ("the forces fx fy fz" if mass is not None else
-                                            "the masses (atom column mass, or density=)")
-            stale = (f"{local.files[0]}: the ghosts' velocities (pair/gran/local vel) are half a step older than the "
-                     f"atoms dump's, and without {why} the half kick cannot be removed: the box rate is fitted to "
-                     f"them as they are, boundary rows missing it by up to {worst:.3g} m/s (each contact's image "
-                     "velocity can be off by as much); give dt= and dump the atom column mass (or give density=) "
-                     "for exact image velocities")
-            setup = None  # not told apart without the half kick
-            rate_note = ("the ghosts' velocities (pair/gran/local vel of j, fix deform remap v) as dumped, half a "
-                         f"step old (half kick not removed: no {why}); h_rate fitted per snapshot over the boundary "
-                         f"pairs, misfit up to {worst:.3g} m/s")
+            # a run's setup snapshot has current ghost velocities: they fit as they are; the others not
+            current = score["current"] <= 1.0
+            setup = current
+            old = ~current[snap] & crossing
+            if old.any():
+                worst = np.abs(fits["current"].residual[old]).max()
+                why = "dt=" if dt is None else ("the forces fx fy fz" if mass is not None else
+                                                "the masses (atom column mass, or density=)")
+                stale = (f"{local.files[0]}: the ghosts' velocities (pair/gran/local vel) of {int((~current).sum())} "
+                         f"snapshots (first step {int(steps[np.flatnonzero(~current)[0]])}) are half a step older than "
+                         f"the atoms dump's, and without {why} the half kick cannot be removed: the box rate is "
+                         f"fitted to them as they are, boundary rows missing it by up to {worst:.3g} m/s (each "
+                         "contact's image velocity can be off by as much); give dt= and dump the atom column mass "
+                         "(or give density=) for exact image velocities")
+                rate_note = ("the ghosts' velocities (pair/gran/local vel of j, fix deform remap v) as dumped, half a "
+                             f"step old but at a run's setup (half kick not removed: no {why}); h_rate fitted per "
+                             f"snapshot over the boundary pairs, misfit up to {worst:.3g} m/s")
+            else:
+                rate_note = ("the ghosts' velocities (pair/gran/local vel of j, fix deform remap v), current (a run's "
+                             "setup snapshot); h_rate fitted per snapshot over its boundary pairs to the printed "
+                             "digits")
         known = np.nan_to_num(rate[snap])
         velocity = np.einsum("nij,nj->ni", known, image)
         unknown = np.einsum("nij,nj->ni", np.isnan(rate[snap]).astype(float), np.abs(image)) > 0
@@ -476,7 +485,7 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
         s = int(np.flatnonzero(unfitted)[0])
         bound = rounded_box_bound(rounded, origin)
         if rate is not None and dt is not None:  # and the images used the previous step's box
-            bound = bound + np.abs(np.nan_to_num(np.diagonal(rate, axis1=1, axis2=2))) * float(dt) * (1.0 if setup is None else ~setup[:, None])
+            bound = bound + np.abs(np.nan_to_num(np.diagonal(rate, axis1=1, axis2=2))) * float(dt) * ~setup[:, None]
             later = "LIGGGHTS placed them with the previous step's box: |dH/dt| dt included"
         else:
             later = "plus |dH/dt| dt: LIGGGHTS placed them with the previous step's box"
