@@ -55,7 +55,7 @@ def one_file_series(tmp_path_factory):
     """The LIGGGHTS series in one atoms and one pairs file (8 snapshots each), as LIGGGHTS
     writes it: the per-step files concatenated in step order (``liggghts_one_file``)."""
     atoms, pairs = liggghts_one_file(tmp_path_factory.mktemp("one-file"))
-    CASES["liggghts-one-file"] = ("liggghts", str(atoms), str(pairs), TIME)
+    CASES["liggghts-one-file"] = ("liggghts", str(atoms), str(pairs), {**TIME, "density": 2650.0})  # in.triax
     return CASES["liggghts-one-file"]
 
 
@@ -173,10 +173,12 @@ def _cli(case, out, *extra):
         argv += ["--erate", ",".join(f"{k}={v}" for k, v in options["erate"].items())]
     if "wall_contacts" in options:
         argv += ["--wall-contacts", options["wall_contacts"]]
+    if "density" in options:
+        argv += ["--density", str(options["density"])]
     return argv + ["-o", str(out), *extra]
 
 
-@pytest.mark.parametrize("case", ["lammps", "liggghts-erate", "liggghts-walls", "yade"])
+@pytest.mark.parametrize("case", ["lammps", "liggghts-erate", "liggghts-one-file", "liggghts-walls", "yade"])
 def test_cli_end_to_end(case, tmp_path, one_shot, capsys):
     assert main(_cli(case, tmp_path / "cli.nc", "--block", "5")) == 0
     _assert_same(tmp_path / "cli.nc", one_shot[case], gradient=case == "lammps")

@@ -363,6 +363,9 @@ def register(subparsers) -> None:
                            help="compute pair/gran/local keywords (default: pos,vel,id,force,torque,delta,contactPoint)")
             p.add_argument("--wall-contacts", nargs="+", metavar="PATTERN",
                            help="dump local files of compute wall/gran/local (particle-mesh contacts, same steps)")
+            p.add_argument("--density", type=float, metavar="KG_M3",
+                           help="particle density, for the masses where the atoms dump has no 'mass' column: with "
+                                "--dt they take the half kick off the ghosts' velocities (exact box rate)")
             p.add_argument("--wall-keywords", type=_names, metavar="KEY,KEY,...",
                            help="compute wall/gran/local keywords (default: those of --keywords)")
             p.add_argument("--walls", choices=("keep", "drop"), default="keep",
@@ -427,6 +430,8 @@ def _run(args: argparse.Namespace) -> int:
             options["planar"] = True
         if args.engine == "liggghts":
             options["walls"] = args.walls
+            if args.density is not None:
+                options["density"] = args.density
             if args.wall_contacts is not None:
                 options["wall_contacts"] = one(args.wall_contacts)
             if args.wall_keywords is not None:

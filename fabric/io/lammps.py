@@ -338,6 +338,10 @@ def read_liggghts(
     local = read_dump(contacts, strict=strict, kind="ENTRIES")
     atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
     table, particles, described = _liggghts_frames(atom_dump, local, keywords, dt=dt, density=density)
+    rate_source = None
+    if erate is not None:  # L0 from the dumped box, as iter_liggghts takes it (the fit may replace the box)
+        cell_rate, rate_source = _erate_constant(atom_dump.snapshots, erate, erate_start, dt, time_origin, time)
+        erate = None
     atom_dump, local, cell_rate, erate = _engine_box(table, atom_dump, local, cell_rate, erate)
     check_wall_policy(walls)
     wall_table = wall_files = None
@@ -350,7 +354,19 @@ def read_liggghts(
                    erate_start=erate_start, planar=False, arms=arms, strict=strict,
                    described=described, wall_table=wall_table, walls=walls, wall_files=wall_files,
                    wall_torque=_wall_torque(keywords if wall_keywords is None else wall_keywords))
+    if rate_source is not None and not table.attrs["liggghts_exact"].rate_used:
+        ds.attrs["cell_rate_source"] = rate_source
     return _engine_attrs(ds, table)
+
+
+def _erate_constant(snapshots, erate, erate_start, dt, time_origin, time):
+    """``(dH/dt (3, 3), source)`` of ``fix deform ... erate`` with L0 from the first dumped snapshot."""
+    first = snapshots.iloc[:1].reset_index(drop=True)
+    times, _ = _times(first, dt, time_origin, time if callable(time) or time is None else time[:1], None)
+    start = int(first["step"].iloc[0]) if erate_start is None else int(erate_start)
+    rate, source = _erate_rate(erate, start, first, cells(first), times, dt, time_origin,
+                               dict(zip(first["step"].tolist(), times.tolist())))
+    return rate[0], source
 
 
 def _wall_torque(keywords) -> bool:
