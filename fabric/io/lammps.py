@@ -23,7 +23,9 @@ Contact columns. A ``dump local`` header names only the compute's columns
   order of the keywords (LIGGGHTS-PUBLIC 3.x ``src/compute_pair_gran_local.cpp``,
   ``post_force_pp``; widths in ``init_cpgl``); see :data:`LIGGGHTS_GROUPS`. Positions
   are wrapped into the box; ``v_j`` is the velocity of j's touching image; forces and
-  torques act on i; ``delta`` and ``contactPoint`` use j's image.
+  torques act on i; ``delta`` and ``contactPoint`` use j's image. The images, the box
+  they were placed with and its rate come from these per-contact numbers
+  (:mod:`fabric.io.liggghts_exact`), not from the 6-digit ``BOX BOUNDS``: see there.
 
 Signs. Both engines report forces on the first particle (i = id1); ``from_frames``
 wants the force on id2, so they are negated. The branch vector from id1 to id2's
