@@ -337,169 +337,215 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
     Returns
     -------
     ExactImages
+        Its ``stale`` holds the warning for ghost velocities whose half kick could not be
+        removed: the reader gives it if it uses that rate.
 
     Warns
     -----
     DumpWarning
         Rows that miss a fit by more than their printed digits (file, line, step, pair);
-        snapshots whose contacts cross the boundary with only the rounded box; ghost
-        velocities whose half kick cannot be removed; overlaps that miss ``delta`` and
-        normals that miss the normal force, beyond the printed digits.
+        snapshots whose contacts cross the boundary with only the rounded box; overlaps
+        that miss ``delta`` and normals that miss ``force_normal``, beyond the printed digits.
     """
-    from .dump import cells
+    rows = _Rows.of(table, particles, atom_dump, local)
+    fit, how = _fit_box(rows, table)
+    cell = rows.rounded if fit is None else fit.value
+    branch = rows.xj + np.einsum("nij,nj->ni", cell[rows.snap], rows.image) - rows.xi
+    branch[~rows.ok] = np.nan
+    rate = setup = velocity = note = stale = None
+    if _has(table, "vj_"):
+        rate, setup, note, stale = _fit_rate(rows, table, atom_dump, dt, density)
+        velocity = np.einsum("nij,nj->ni", np.nan_to_num(rate[rows.snap]), rows.image)
+        unknown = np.einsum("nij,nj->ni", np.isnan(rate[rows.snap]).astype(float), np.abs(rows.image)) > 0
+        velocity[unknown | ~rows.ok[:, None]] = np.nan
+    _warn_rounded_box(rows, fit, rate, setup, dt)
+    _check_overlaps(rows, table, branch, fit)
+    _check_normals(rows, table, branch, fit)
+    return ExactImages(rows.steps, branch, velocity, cell, rate, setup, _sources(how, rate, note), stale)
 
-    snaps = atom_dump.snapshots
-    steps = snaps["step"].to_numpy()
-    n_snap = len(steps)
-    rounded = cells(snaps)
-    origin = snaps[[f"origin_{a}" for a in AXES]].to_numpy()
-    periodic = snaps[[f"periodic_{a}" for a in AXES]].to_numpy(bool).all(axis=0)
-    triclinic = bool(np.any(rounded[:, [0, 0, 1], [1, 2, 2]] != 0))
-    ids = particles["id"].to_numpy()
-    width = int(max(ids.max(), table["id1"].max(), table["id2"].max())) + 1
-    lookup = Lookup.of(particles["step"].to_numpy(), ids, width)
-    rstep = table["step"].to_numpy()
-    at_i, at_j = lookup.at(rstep, table["id1"].to_numpy()), lookup.at(rstep, table["id2"].to_numpy())
-    snap = np.clip(np.searchsorted(steps, rstep), 0, n_snap - 1)
-    ok = (at_i >= 0) & (at_j >= 0) & (steps[snap] == rstep)  # others: reported by the reader
-    ai, aj = np.where(ok, at_i, 0), np.where(ok, at_j, 0)
-    xyz = particles[list(AXES)].to_numpy()
-    xi, xj = xyz[ai], xyz[aj]
-    radius = particles["radius"].to_numpy()
-    ri, rj = radius[ai], radius[aj]
-    digits_a, digits_p = dump_digits(atom_dump), dump_digits(local)
-    u_x = half_unit(xyz, digits_a)
-    u_r = half_unit(radius, digits_a)
-    where, id1, id2 = local.where, table["id1"].to_numpy(), table["id2"].to_numpy()
 
-    frac = np.linalg.solve(rounded[snap], (xj - xi)[..., None])[..., 0]
-    image = np.where(periodic & ok[:, None], -np.round(frac), 0.0)
-    crossing = np.any(image != 0, axis=1)
-    geometry = {"fit": None}
+@dataclass
+class _Rows:
+    """The contact rows with their particles' numbers and the printed digits of both dumps."""
 
-    # ---- the box the ghosts were placed with
+    steps: np.ndarray  # the atoms dump's steps
+    snap: np.ndarray  # each row's snapshot index
+    ok: np.ndarray  # both particles known at the row's step
+    ai: np.ndarray  # atom rows of i and j
+    aj: np.ndarray
+    xi: np.ndarray
+    xj: np.ndarray
+    ri: np.ndarray
+    rj: np.ndarray
+    u_x: np.ndarray  # half units of the atoms' positions and radii [m]
+    u_r: np.ndarray
+    image: np.ndarray  # k of j seen from i (0 inside)
+    crossing: np.ndarray
+    rounded: np.ndarray  # the dumped (6-digit) cells
+    origin: np.ndarray
+    periodic: np.ndarray
+    triclinic: bool
+    digits_atoms: int
+    digits_pairs: int
+    snapshots: object  # the atoms dump's snapshot table
+    where: object  # local.where: row -> "file:line"
+    id1: np.ndarray
+    id2: np.ndarray
+    rstep: np.ndarray
+    local_file: str
+
+    @classmethod
+    def of(cls, table, particles, atom_dump, local):
+        from .dump import cells
+
+        snaps = atom_dump.snapshots
+        steps = snaps["step"].to_numpy()
+        rounded = cells(snaps)
+        periodic = snaps[[f"periodic_{a}" for a in AXES]].to_numpy(bool).all(axis=0)
+        ids = particles["id"].to_numpy()
+        id1, id2, rstep = table["id1"].to_numpy(), table["id2"].to_numpy(), table["step"].to_numpy()
+        lookup = Lookup.of(particles["step"].to_numpy(), ids, int(max(ids.max(), id1.max(), id2.max())) + 1)
+        at_i, at_j = lookup.at(rstep, id1), lookup.at(rstep, id2)
+        snap = np.clip(np.searchsorted(steps, rstep), 0, len(steps) - 1)
+        ok = (at_i >= 0) & (at_j >= 0) & (steps[snap] == rstep)  # others: reported by the reader
+        ai, aj = np.where(ok, at_i, 0), np.where(ok, at_j, 0)
+        xyz, radius = particles[list(AXES)].to_numpy(), particles["radius"].to_numpy()
+        digits_atoms = dump_digits(atom_dump)
+        frac = np.linalg.solve(rounded[snap], (xyz[aj] - xyz[ai])[..., None])[..., 0]
+        image = np.where(periodic & ok[:, None], -np.round(frac), 0.0)
+        return cls(steps, snap, ok, ai, aj, xyz[ai], xyz[aj], radius[ai], radius[aj],
+                   half_unit(xyz, digits_atoms), half_unit(radius, digits_atoms), image, np.any(image != 0, axis=1),
+                   rounded, snaps[[f"origin_{a}" for a in AXES]].to_numpy(), periodic,
+                   bool(np.any(rounded[:, [0, 0, 1], [1, 2, 2]] != 0)), digits_atoms, dump_digits(local), snaps,
+                   local.where, id1, id2, rstep, local.files[0])
+
+    def fit_linear(self, target, limit, fallback, without=None):
+        image = self.image if without is None else np.where(without[:, None], 0.0, self.image)
+        return fit_linear(self.snap, image, target, limit, fallback, self.periodic, self.triclinic)
+
+    def outliers(self, what, fit):
+        # the user's call of read_liggghts: warn_outliers < here < _fit_* < exact_images < _liggghts_frames < reader
+        return warn_outliers(what, fit, self.where, self.rstep, self.id1, self.id2, stacklevel=7)
+
+    def branch_bound(self, fit):
+        """Worst error [m] of each row's branch components: the positions' digits and the fitted box."""
+        b = self.u_x[self.ai] + self.u_x[self.aj]
+        if fit is not None:
+            b = b + np.einsum("nrc,nc->nr", np.nan_to_num(fit.bound[self.snap]), np.abs(self.image))
+        return b
+
+
+def _fit_box(rows: _Rows, table):
+    """``(CellFit or None, "contactPoint" | "delta" | None)``: the box the images were placed with."""
+    ri, rj, xi, xj = rows.ri, rows.rj, rows.xi, rows.xj
     if _has(table, "cp_"):
         cp = _vec(table, "cp_")
-        u_cp = half_unit(cp, digits_p)
-        lever = np.abs(cp - xi)
+        # x_j,img = ((r_i + r_j) cp - r_j x_i) / r_i, with the digits of cp, x_i, x_j and the radii
         target = ((ri + rj)[:, None] * cp - rj[:, None] * xi) / ri[:, None] - xj
-        limit = (((ri + rj)[:, None] * u_cp + rj[:, None] * u_x[ai] + lever * (u_r[aj] + u_r[ai] * rj / ri)[:, None])
-                 / ri[:, None] + u_x[aj])
-        fit = fit_linear(snap, image, target, limit, rounded, periodic, triclinic)
-        bad = warn_outliers("contactPoint against the box fit", fit, where, rstep, id1, id2)
-        if bad.any():
-            fit = fit_linear(snap, np.where(bad[:, None], 0.0, image), target, limit, rounded, periodic, triclinic)
-        geometry = {"fit": fit, "how": "contactPoint"}
-    elif "delta" in table:
+        radii = (rows.u_r[rows.aj] + rows.u_r[rows.ai] * rj / ri)[:, None] * np.abs(cp - xi)
+        limit = ((ri + rj)[:, None] * half_unit(cp, rows.digits_pairs) + rj[:, None] * rows.u_x[rows.ai]
+                 + radii) / ri[:, None] + rows.u_x[rows.aj]
+        fit = rows.fit_linear(target, limit, rows.rounded)
+        bad = rows.outliers("contactPoint against the box fit", fit)
+        return (rows.fit_linear(target, limit, rows.rounded, without=bad) if bad.any() else fit), "contactPoint"
+    if "delta" in table:
         delta = table["delta"].to_numpy(dtype=np.float64)
-        u_d = half_unit(delta, digits_p)
-        limit = np.sqrt(3) * (u_x[ai].max(axis=1) + u_x[aj].max(axis=1)) + u_d + u_r[ai] + u_r[aj]
-        fit = fit_from_delta(snap, image, xi, xj, ri + rj - delta, limit, rounded, periodic, triclinic)
-        bad = warn_outliers("delta against the box fit", fit, where, rstep, id1, id2)
+        limit = (np.sqrt(3) * (rows.u_x[rows.ai].max(axis=1) + rows.u_x[rows.aj].max(axis=1))
+                 + half_unit(delta, rows.digits_pairs) + rows.u_r[rows.ai] + rows.u_r[rows.aj])
+
+        def fit(image):
+            return fit_from_delta(rows.snap, image, xi, xj, ri + rj - delta, limit, rows.rounded, rows.periodic,
+                                  rows.triclinic)
+
+        first = fit(rows.image)
+        bad = rows.outliers("delta against the box fit", first)
+        return (fit(np.where(bad[:, None], 0.0, rows.image)) if bad.any() else first), "delta"
+    return None, None
+
+
+def _fit_rate(rows: _Rows, table, atom_dump, dt, density):
+    """``(h_rate (n_snapshots, 3, 3), setup (n_snapshots,), note, stale warning or None)``.
+
+    Each snapshot is fitted twice, to the ghosts' velocities as dumped (a run's setup) and
+    with the half kick removed (mid-run); the one that fits within the printed digits wins.
+    """
+    vel = atom_dump.rows[[f"v{a}" for a in AXES]].to_numpy()
+    ghost = _vec(table, "vj_")
+    now = ghost - vel[rows.aj]
+    limit_now = half_unit(ghost, rows.digits_pairs) + half_unit(vel, rows.digits_atoms)[rows.aj]
+    n_snap = len(rows.steps)
+    fallback = np.where(np.eye(3, dtype=bool) | rows.triclinic, np.nan, 0.0) * np.ones((n_snap, 1, 1))
+    cases = {"current": (now, limit_now)}
+    mass = _masses(atom_dump, atom_dump.rows["radius"].to_numpy() if "radius" in atom_dump.rows
+                   else 0.5 * atom_dump.rows["diameter"].to_numpy(), density, rows.digits_atoms)
+    forces = all(f"f{a}" in atom_dump.rows for a in AXES)
+    if dt is not None and mass is not None and forces:
+        m, u_m = mass[0][rows.aj, None], mass[1][rows.aj, None]
+        force = atom_dump.rows[[f"f{a}" for a in AXES]].to_numpy()
+        f, u_f = force[rows.aj], half_unit(force, rows.digits_atoms)[rows.aj]
+        kick = 0.5 * float(dt) * f / m
+        cases["half"] = (now + kick, limit_now + 0.5 * float(dt) * (u_f / m + np.abs(f) * u_m / m ** 2))
+    fits = {k: rows.fit_linear(*v, fallback) for k, v in cases.items()}
+    score = {k: _snapshot_score(f, rows.snap, rows.crossing, n_snap) for k, f in fits.items()}
+    setup = score["current"] <= (score["half"] if "half" in fits else 1.0)
+    pick = np.where(setup[rows.snap], "current", "half")
+    chosen = CellFit(None, None, None, *(sum(np.where((pick == k)[:, None], getattr(f, name), 0.0)
+                                             for k, f in fits.items()) for name in ("residual", "limit")))
+    if "half" in fits:
+        bad = rows.outliers("ghost velocity (vel of j) against the box-rate fit", chosen)
         if bad.any():
-            fit = fit_from_delta(snap, np.where(bad[:, None], 0.0, image), xi, xj, ri + rj - delta, limit, rounded,
-                                 periodic, triclinic)
-        geometry = {"fit": fit, "how": "delta"}
-    fit = geometry["fit"]
-    cell = rounded if fit is None else fit.value
-    unfitted = np.zeros(n_snap, bool)
-    for s in np.unique(snap[crossing]):
-        k = image[crossing & (snap == s)]
-        need = [c for c in range(3) if np.any(k[:, c] != 0)]
+            fits = {k: rows.fit_linear(*v, fallback, without=bad) for k, v in cases.items()}
+        rate = np.where(setup[:, None, None], fits["current"].value, fits["half"].value)
+        masses = "masses (mass)" if "mass" in atom_dump.rows else f"masses 4/3 pi r^3 density (density={density!r})"
+        return rate, setup, (f"{_GHOSTS}, half a step old except at a run's setup: the half kick removed with the "
+                             f"atoms dump's forces and {masses} and dt = {float(dt)!r} s; {_FITTED}"), None
+    rate = fits["current"].value
+    old = ~setup[rows.snap] & rows.crossing
+    if not old.any():
+        return rate, setup, f"{_GHOSTS}, current (a run's setup snapshot); {_FITTED}", None
+    worst = np.abs(fits["current"].residual[old]).max()
+    why = "dt=" if dt is None else ("the forces fx fy fz" if mass is not None else
+                                    "the masses (atom column mass, or density=)")
+    first = int(rows.steps[np.flatnonzero(~setup)[0]])
+    stale = (f"{rows.local_file}: the ghosts' velocities (pair/gran/local vel) of {int((~setup).sum())} snapshots "
+             f"(first step {first}) are half a step older than the atoms dump's, and without {why} the half kick "
+             f"cannot be removed: the box rate is fitted to them as they are, boundary rows missing it by up to "
+             f"{worst:.3g} m/s (each contact's image velocity can be off by as much); give dt= and dump the atom "
+             "column mass (or give density=) for exact image velocities")
+    note = (f"{_GHOSTS} as dumped, half a step old but at a run's setup (half kick not removed: no {why}); h_rate "
+            f"fitted per snapshot over the boundary pairs, misfit up to {worst:.3g} m/s")
+    return rate, setup, note, stale
+
+
+_GHOSTS = "the ghosts' velocities (pair/gran/local vel of j, fix deform remap v)"
+_FITTED = "h_rate fitted per snapshot over its boundary pairs to the printed digits"
+
+
+def _warn_rounded_box(rows: _Rows, fit, rate, setup, dt):
+    """Warn where contacts cross the boundary of a snapshot whose box no pair fixed, with the bound."""
+    unfitted = np.zeros(len(rows.steps), bool)
+    for s in np.unique(rows.snap[rows.crossing]):
+        need = np.flatnonzero(np.any(rows.image[rows.crossing & (rows.snap == s)] != 0, axis=0))
         unfitted[s] = fit is None or not all(fit.fitted[s, c, c] for c in need)
-    branch = xj + np.einsum("nij,nj->ni", cell[snap], image) - xi
-    branch[~ok] = np.nan
+    if not unfitted.any():
+        return
+    bound = rounded_box_bound(rows.rounded, rows.origin)
+    if rate is not None and dt is not None:  # and the images used the previous step's box
+        lag = np.abs(np.nan_to_num(np.diagonal(rate, axis1=1, axis2=2))) * float(dt) * ~setup[:, None]
+        bound, later = bound + lag, "LIGGGHTS placed them with the previous step's box: |dH/dt| dt included"
+    else:
+        later = "plus |dH/dt| dt: LIGGGHTS placed them with the previous step's box"
+    s = int(np.flatnonzero(unfitted)[0])
+    warnings.warn(
+        f"{rows.snapshots['file'].iloc[s]}:{int(rows.snapshots['line'].iloc[s])}: step {int(rows.steps[s])} (and "
+        f"{int(unfitted.sum()) - 1} more snapshots): contacts cross the periodic boundary but the pair dump has no "
+        f"contactPoint or delta to fix the box: their images are placed with the {BOX_DIGITS}-digit BOX BOUNDS, off by "
+        f"up to {bound[unfitted].max():.2g} m per cell length ({later}); dump 'delta contactPoint' (compute "
+        "pair/gran/local) for exact images", DumpWarning, stacklevel=5)
 
-    # ---- the box rate the ghosts carried
-    rate = setup = velocity = None
-    rate_note = stale = None
-    if _has(table, "vj_"):
-        vel = particles[[f"v{a}" for a in AXES]].to_numpy()
-        vg = _vec(table, "vj_")
-        u_v = half_unit(vel, digits_a)
-        now = vg - vel[aj]
-        limit_now = half_unit(vg, digits_p) + u_v[aj]
-        fallback = np.where(np.eye(3, dtype=bool) | triclinic, np.nan, 0.0) * np.ones((n_snap, 1, 1))
-        fits = {"current": fit_linear(snap, image, now, limit_now, fallback, periodic, triclinic)}
-        mass = _masses(atom_dump, radius, density, digits_a)
-        if dt is not None and mass is not None:
-            force = atom_dump.rows[[f"f{a}" for a in AXES]].to_numpy() if all(
-                f"f{a}" in atom_dump.rows for a in AXES) else None
-            if force is not None:
-                m, u_m = mass
-                kick = 0.5 * float(dt) * force[aj] / m[aj, None]
-                u_kick = 0.5 * float(dt) * (half_unit(force, digits_a)[aj] / m[aj, None]
-                                            + np.abs(force[aj]) * (u_m[aj] / m[aj] ** 2)[:, None])
-                fits["half"] = fit_linear(snap, image, now + kick, limit_now + u_kick, fallback, periodic, triclinic)
-        score = {k: _snapshot_score(f, snap, crossing, n_snap) for k, f in fits.items()}
-        chosen = np.where(score["half"] <= score["current"], "half", "current") if "half" in fits else \
-            np.full(n_snap, "current")
-        pick = {k: chosen[snap] == k for k in fits}
-        rate = np.where((chosen == "half")[:, None, None], fits["half"].value, fits["current"].value) \
-            if "half" in fits else fits["current"].value.copy()
-        rate_fit = CellFit(rate, None, None,
-                           sum(np.where(pick[k][:, None], f.residual, 0.0) for k, f in fits.items()),
-                           sum(np.where(pick[k][:, None], f.limit, 0.0) for k, f in fits.items()))
-        setup = chosen == "current"
-        if "half" in fits:
-            bad = warn_outliers("ghost velocity (vel of j) against the box-rate fit", rate_fit, where, rstep, id1, id2)
-            if bad.any():
-                again = {k: fit_linear(snap, np.where(bad[:, None], 0.0, image), f_target, f_limit, fallback,
-                                       periodic, triclinic)
-                         for k, (f_target, f_limit) in {"current": (now, limit_now),
-                                                        "half": (now + kick, limit_now + u_kick)}.items()}
-                rate = np.where((chosen == "half")[:, None, None], again["half"].value, again["current"].value)
-            rate_note = ("the ghosts' velocities (pair/gran/local vel of j, fix deform remap v), half a step old "
-                         "except at a run's setup: the half kick removed with the atoms dump's forces and "
-                         f"{'masses (mass)' if 'mass' in atom_dump.rows else f'masses 4/3 pi r^3 density (density={density!r})'}"
-                         f" and dt = {float(dt)!r} s; h_rate fitted per snapshot over its boundary pairs to the printed "
-                         "digits")
-        else:
-            # a run's setup snapshot has current ghost velocities: they fit as they are; the others not
-            current = score["current"] <= 1.0
-            setup = current
-            old = ~current[snap] & crossing
-            if old.any():
-                worst = np.abs(fits["current"].residual[old]).max()
-                why = "dt=" if dt is None else ("the forces fx fy fz" if mass is not None else
-                                                "the masses (atom column mass, or density=)")
-                stale = (f"{local.files[0]}: the ghosts' velocities (pair/gran/local vel) of {int((~current).sum())} "
-                         f"snapshots (first step {int(steps[np.flatnonzero(~current)[0]])}) are half a step older than "
-                         f"the atoms dump's, and without {why} the half kick cannot be removed: the box rate is "
-                         f"fitted to them as they are, boundary rows missing it by up to {worst:.3g} m/s (each "
-                         "contact's image velocity can be off by as much); give dt= and dump the atom column mass "
-                         "(or give density=) for exact image velocities")
-                rate_note = ("the ghosts' velocities (pair/gran/local vel of j, fix deform remap v) as dumped, half a "
-                             f"step old but at a run's setup (half kick not removed: no {why}); h_rate fitted per "
-                             f"snapshot over the boundary pairs, misfit up to {worst:.3g} m/s")
-            else:
-                rate_note = ("the ghosts' velocities (pair/gran/local vel of j, fix deform remap v), current (a run's "
-                             "setup snapshot); h_rate fitted per snapshot over its boundary pairs to the printed "
-                             "digits")
-        known = np.nan_to_num(rate[snap])
-        velocity = np.einsum("nij,nj->ni", known, image)
-        unknown = np.einsum("nij,nj->ni", np.isnan(rate[snap]).astype(float), np.abs(image)) > 0
-        velocity[unknown | ~ok[:, None]] = np.nan
 
-    if unfitted.any():
-        s = int(np.flatnonzero(unfitted)[0])
-        bound = rounded_box_bound(rounded, origin)
-        if rate is not None and dt is not None:  # and the images used the previous step's box
-            bound = bound + np.abs(np.nan_to_num(np.diagonal(rate, axis1=1, axis2=2))) * float(dt) * ~setup[:, None]
-            later = "LIGGGHTS placed them with the previous step's box: |dH/dt| dt included"
-        else:
-            later = "plus |dH/dt| dt: LIGGGHTS placed them with the previous step's box"
-        bound = bound[unfitted].max()
-        warnings.warn(
-            f"{snaps['file'].iloc[s]}:{int(snaps['line'].iloc[s])}: step {int(steps[s])} (and {int(unfitted.sum()) - 1} more "
-            f"snapshots): contacts cross the periodic boundary but the pair dump has no contactPoint or delta to fix "
-            f"the box: their images are placed with the {BOX_DIGITS}-digit BOX BOUNDS, off by up to {bound:.2g} m "
-            f"per cell length ({later}); dump "
-            "'delta contactPoint' (compute pair/gran/local) for exact images", DumpWarning, stacklevel=4)
-    _check_overlaps(table, branch, ri, rj, u_x, ai, aj, u_r, image, fit, snap, ok, where, rstep, id1, id2, digits_p)
-    _check_normals(table, branch, u_x, ai, aj, image, fit, snap, ok, where, rstep, id1, id2, digits_p)
-
-    how = geometry.get("how")
+def _sources(how, rate, note) -> dict:
+    """The dataset's ``*_source`` and ``time_level`` attributes."""
     attrs = {"time_level": (
         "step n of the dumps: positions, velocities and forces of the atoms dump (after step n); periodic "
         "images as LIGGGHTS placed them for step n's forces, with the box and box rate at the start of step n "
@@ -515,10 +561,10 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
         attrs["geometry_source"] = (f"atoms dump positions; periodic images with the {BOX_DIGITS}-digit BOX BOUNDS "
                                     "(no contactPoint or delta dumped)")
     if rate is not None:
-        attrs["image_velocity_source"] = f"h_rate @ k per contact, h_rate from {rate_note}"
+        attrs["image_velocity_source"] = f"h_rate @ k per contact, h_rate from {note}"
         if not np.isnan(rate).any():
-            attrs["cell_rate_source"] = f"h_rate from {rate_note}"
-    return ExactImages(steps, branch, velocity, cell, rate, setup, attrs, stale)
+            attrs["cell_rate_source"] = f"h_rate from {note}"
+    return attrs
 
 
 def _snapshot_score(fit: CellFit, snap, crossing, n_snap):
@@ -540,48 +586,38 @@ def _masses(atom_dump, radius, density, digits):
     return None
 
 
-def _branch_bound(image, fit, snap, u_x, ai, aj):
-    """Worst error [m] of each row's branch components: the two positions' digits and the fitted box."""
-    b = u_x[ai] + u_x[aj]
-    if fit is not None:
-        b = b + np.einsum("nrc,nc->nr", np.nan_to_num(fit.bound[snap]), np.abs(image))
-    return b
-
-
-def _check_overlaps(table, branch, ri, rj, u_x, ai, aj, u_r, image, fit, snap, ok, where, steps, id1, id2, digits):
+def _check_overlaps(rows: _Rows, table, branch, fit):
     """Warn where ``r_i + r_j - |branch|`` misses the dumped ``delta`` beyond the printed digits."""
     if "delta" not in table:
         return
     delta = table["delta"].to_numpy(dtype=np.float64)
-    overlap = ri + rj - np.linalg.norm(branch, axis=1)
-    limit = (np.linalg.norm(_branch_bound(image, fit, snap, u_x, ai, aj), axis=1) + u_r[ai] + u_r[aj]
-             + half_unit(delta, digits))
-    _warn_rows("overlap r_i + r_j - |x_j + H k - x_i| against pair/gran/local delta", np.abs(overlap - delta),
-               limit, ok, where, steps, id1, id2, "m")
+    overlap = rows.ri + rows.rj - np.linalg.norm(branch, axis=1)
+    limit = (np.linalg.norm(rows.branch_bound(fit), axis=1) + rows.u_r[rows.ai] + rows.u_r[rows.aj]
+             + half_unit(delta, rows.digits_pairs))
+    _warn_rows(rows, "overlap r_i + r_j - |x_j + H k - x_i| against pair/gran/local delta",
+               np.abs(overlap - delta), limit, rows.ok, "m")
 
 
-def _check_normals(table, branch, u_x, ai, aj, image, fit, snap, ok, where, steps, id1, id2, digits):
+def _check_normals(rows: _Rows, table, branch, fit):
     """Warn where the normal (from id1 to id2) is not along minus the normal force on i."""
     if not _has(table, "fn_i_"):
         return
     fn = -_vec(table, "fn_i_")  # on j: along the normal from i to j
-    size = np.linalg.norm(fn, axis=1)
-    length = np.linalg.norm(branch, axis=1)
-    use = ok & (size > 0)
+    size, length = np.linalg.norm(fn, axis=1), np.linalg.norm(branch, axis=1)
+    use = rows.ok & (size > 0)
     sin = np.linalg.norm(np.cross(branch, fn), axis=1) / np.where(use, length * size, 1.0)
-    u_f = half_unit(fn, digits)
-    limit = (np.linalg.norm(u_f, axis=1) / np.where(use, size, 1.0)
-             + np.linalg.norm(_branch_bound(image, fit, snap, u_x, ai, aj), axis=1) / np.where(use, length, 1.0))
-    _warn_rows("normal against the direction of the normal force (pair/gran/local force_normal)", sin, limit, use,
-               where, steps, id1, id2, "rad")
+    limit = (np.linalg.norm(half_unit(fn, rows.digits_pairs), axis=1) / np.where(use, size, 1.0)
+             + np.linalg.norm(rows.branch_bound(fit), axis=1) / np.where(use, length, 1.0))
+    _warn_rows(rows, "normal against the direction of the normal force (pair/gran/local force_normal)", sin, limit,
+               use, "rad")
 
 
-def _warn_rows(what, error, limit, use, where, steps, id1, id2, unit):
+def _warn_rows(rows: _Rows, what, error, limit, use, unit):
     bad = use & (error > limit)
     if bad.any():
         r = np.flatnonzero(bad)
         worst = int(r[np.argmax(error[r] / np.maximum(limit[r], np.finfo(float).tiny))])
         warnings.warn(
-            f"{where(worst)}: {what}: {len(r)} rows beyond their printed digits; worst at step {int(steps[worst])}, "
-            f"pair ({int(id1[worst])}, {int(id2[worst])}): {error[worst]:.3g} {unit} against {limit[worst]:.3g} "
-            f"{unit} allowed", DumpWarning, stacklevel=5)
+            f"{rows.where(worst)}: {what}: {len(r)} rows beyond their printed digits; worst at step "
+            f"{int(rows.rstep[worst])}, pair ({int(rows.id1[worst])}, {int(rows.id2[worst])}): {error[worst]:.3g} "
+            f"{unit} against {limit[worst]:.3g} {unit} allowed", DumpWarning, stacklevel=6)
