@@ -32,6 +32,11 @@ SERVO = DATA / "servo"
 DT = 2e-6
 RUN = 200  # steps between fix deform re-issues (in.servo)
 ATOMS, PAIRS = SERVO / "atoms_*.dump.gz", SERVO / "pairs_*.dump.gz"
+#: in.servo's compute pair/gran/local (28 columns, in LIGGGHTS's fixed group order)
+KEYWORDS = ("pos", "vel", "id", "force", "force_normal", "torque", "delta", "contactPoint")
+#: header names of its groups' columns
+ID1, ID2, DELTA, CP, FN = "c_pgl[13]", "c_pgl[14]", "c_pgl[25]", ["c_pgl[26]", "c_pgl[27]", "c_pgl[28]"], \
+    ["c_pgl[19]", "c_pgl[20]", "c_pgl[21]"]
 
 
 def half_unit(values, digits):
@@ -62,13 +67,13 @@ ENGINE = _engine()
 def servo():
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # read as a user would: nothing to warn about
-        return read_liggghts(ATOMS, PAIRS, dt=DT)
+        return read_liggghts(ATOMS, PAIRS, dt=DT, keywords=KEYWORDS)
 
 
 def _rows(ds, pairs=PAIRS, atoms=ATOMS):
     """The raw pair rows, their (time, contact) in ``ds`` and the sign (+1: i = p), and atoms columns."""
     raw = read_dump(pairs).rows
-    a, b = raw["c_pgl[13]"].to_numpy().astype(int), raw["c_pgl[14]"].to_numpy().astype(int)
+    a, b = raw[ID1].to_numpy().astype(int), raw[ID2].to_numpy().astype(int)
     step = raw["step"].to_numpy()
     t = np.searchsorted(ds["step"].values, step)
     index = pd.MultiIndex.from_arrays([ds["p"].values, ds["q"].values])
@@ -86,7 +91,7 @@ def _xyz(frame, stem=""):
 def test_every_contact_has_the_engines_overlap_and_normal(servo):
     raw, t, c, s, at = _rows(servo)
     xi, xj = _xyz(at["i"]), _xyz(at["j"])
-    cp, delta = raw[["c_pgl[23]", "c_pgl[24]", "c_pgl[25]"]].to_numpy(), raw["c_pgl[22]"].to_numpy()
+    cp, delta = raw[CP].to_numpy(), raw[DELTA].to_numpy()
     image = servo["image"].values[t, c] * s
     boundary = np.any(image != 0, axis=1)
     assert boundary.sum() > 1000 and (~boundary).sum() > 3000
@@ -109,6 +114,10 @@ def test_every_contact_has_the_engines_overlap_and_normal(servo):
         assert (err[where] <= 2 * bound[where]).all(), (err[where] / bound[where]).max()
     # the geometry claims <= 2e-8 of the branch length at %.10g: it is far below
     assert err.max() < 2e-8
+    # and along the normal force (force_normal on i: from j's image to i), to its digits
+    fn = -raw[FN].to_numpy()
+    sin = np.linalg.norm(np.cross(servo["normal"].values[t, c] * s, fn), axis=1) / np.linalg.norm(fn, axis=1)
+    assert (sin <= np.linalg.norm(half_unit(fn, 10), axis=1) / np.linalg.norm(fn, axis=1) + bound).all()
 
 
 def test_the_fitted_box_is_the_one_the_engine_placed_the_images_with(servo):
@@ -140,7 +149,7 @@ def test_image_velocities_are_the_engines_box_rate(servo):
 
 
 def test_iter_liggghts_equals_read_liggghts(servo):
-    blocks = list(iter_liggghts(ATOMS, PAIRS, dt=DT, block=5))
+    blocks = list(iter_liggghts(ATOMS, PAIRS, dt=DT, keywords=KEYWORDS, block=5))
     assert [b.sizes["time"] for b in blocks] == [5, 5, 3]
     for b in blocks:
         whole = servo.sel(time=b["time"]).isel(contact=np.flatnonzero(np.isin(
@@ -153,27 +162,36 @@ def test_iter_liggghts_equals_read_liggghts(servo):
         assert b.attrs["cell_rate_source"] == servo.attrs["cell_rate_source"]
 
 
-def _strip_columns(src_glob, dest, keep):
-    """Copy of a pair/gran/local series keeping only the first ``keep`` columns (as if dumped so)."""
+#: 0-based columns of in.servo's groups
+GROUPS = {"pos": range(0, 6), "vel": range(6, 12), "id": range(12, 15), "force": range(15, 18),
+          "force_normal": range(18, 21), "torque": range(21, 24), "delta": range(24, 25),
+          "contactPoint": range(25, 28)}
+
+
+def _keep_groups(dest, keywords):
+    """Copy of the servo pair series with only these groups' columns: as if the compute had only
+    these keywords (LIGGGHTS writes the groups in the same fixed order whichever are asked for)."""
     dest.mkdir()
-    for path in sorted(Path(src_glob).parent.glob(Path(src_glob).name)):
+    keep = [k for g in KEYWORDS if g in keywords for k in GROUPS[g]]
+    for path in sorted(SERVO.glob("pairs_*.dump.gz")):
         lines = gzip.open(path, "rt").read().splitlines()
         out, k = [], 0
         while k < len(lines):
             count = int(lines[k + 3])
             head = lines[k + 8].split()
-            out += lines[k:k + 8] + [" ".join(head[:2 + keep])]
-            out += [" ".join(r.split()[:keep]) for r in lines[k + 9:k + 9 + count]]
+            out += lines[k:k + 8] + [" ".join(head[:2] + [f"c_pgl[{j + 1}]" for j in range(len(keep))])]
+            out += [" ".join(r.split()[j] for j in keep) for r in lines[k + 9:k + 9 + count]]
             k += 9 + count
         (dest / path.name.replace(".gz", "")).write_text("\n".join(out) + "\n")
     return dest / "pairs_*.dump"
 
 
 def test_delta_alone_fixes_the_box_too(tmp_path, servo):
-    pairs = _strip_columns(PAIRS, tmp_path / "pairs", 22)  # pos vel id force torque delta
+    keywords = ("pos", "vel", "id", "force", "torque", "delta")
+    pairs = _keep_groups(tmp_path / "pairs", keywords)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        ds = read_liggghts(ATOMS, pairs, dt=DT, keywords=("pos", "vel", "id", "force", "torque", "delta"))
+        ds = read_liggghts(ATOMS, pairs, dt=DT, keywords=keywords)
     # distances fix the box along each boundary pair's normal: ~5e-12 m over the pairs
     truth = np.array([ENGINE[int(k)][1] for k in ds["step"].values])
     np.testing.assert_allclose(np.diagonal(ds["cell"].values, axis1=1, axis2=2), truth, rtol=0, atol=3e-11)
@@ -182,9 +200,10 @@ def test_delta_alone_fixes_the_box_too(tmp_path, servo):
 
 
 def test_only_the_rounded_box_warns_with_its_bound(tmp_path, servo):
-    pairs = _strip_columns(PAIRS, tmp_path / "pairs", 21)  # pos vel id force torque
+    keywords = ("pos", "vel", "id", "force", "torque")
+    pairs = _keep_groups(tmp_path / "pairs", keywords)
     with pytest.warns(DumpWarning, match=r"6-digit BOX BOUNDS, off by up to (\S+) m") as record:
-        ds = read_liggghts(ATOMS, pairs, dt=DT, keywords=("pos", "vel", "id", "force", "torque"))
+        ds = read_liggghts(ATOMS, pairs, dt=DT, keywords=keywords)
     bound = float(re.search(r"off by up to (\S+) m", str(record[0].message)).group(1))
     truth = np.array([ENGINE[int(k)][1] for k in ds["step"].values])
     actual = np.abs(np.diagonal(ds["cell"].values, axis1=1, axis2=2) - truth).max()
@@ -203,32 +222,38 @@ def test_without_masses_the_half_kick_stays_and_is_warned_about(tmp_path):
             " ".join(r.split()[k] for k in keep) for r in lines[9:]]
         (atoms / path.name.replace(".gz", "")).write_text("\n".join(lines) + "\n")
     with pytest.warns(DumpWarning, match=r"half kick cannot be removed.*missing it by up to (\S+) m/s") as record:
-        ds = read_liggghts(atoms / "atoms_*.dump", PAIRS, dt=DT)
+        ds = read_liggghts(atoms / "atoms_*.dump", PAIRS, dt=DT, keywords=KEYWORDS)
     bound = float(re.search(r"up to (\S+) m/s", str(record[0].message)).group(1))
     err = np.abs(ds["cell_rate"].values - [np.diag(ENGINE[int(k)][0]) for k in ds["step"].values]).max()
     assert 1e-9 < err <= bound
     # density= gives the masses back: exact again
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        exact = read_liggghts(atoms / "atoms_*.dump", PAIRS, dt=DT, density=2650.0)
+        exact = read_liggghts(atoms / "atoms_*.dump", PAIRS, dt=DT, keywords=KEYWORDS, density=2650.0)
     np.testing.assert_allclose(exact["cell_rate"].values, [np.diag(ENGINE[int(k)][0]) for k in ds["step"].values],
                                rtol=0, atol=1e-11)
 
 
-def test_an_overlap_that_misses_delta_is_reported_with_file_step_and_pair(tmp_path):
+def test_an_overlap_off_delta_and_a_normal_off_the_normal_force_are_reported(tmp_path):
     (tmp_path / "pairs").mkdir()
     for path in SERVO.glob("pairs_*.dump.gz"):
         shutil.copy(path, tmp_path / "pairs" / path.name)
     path = tmp_path / "pairs" / "pairs_300.dump.gz"
     lines = gzip.open(path, "rt").read().splitlines()
-    row = lines[9 + 40].split()
-    row[21] = repr(float(row[21]) * (1 + 1e-6))  # delta 1e-6 off: far beyond its 10 digits
-    lines[9 + 40] = " ".join(row)
+    first, second = lines[9 + 40].split(), lines[9 + 41].split()
+    first[24] = repr(float(first[24]) * (1 + 1e-6))  # delta 1e-6 off: far beyond its 10 digits
+    second[18] = repr(float(second[18]) + 1e-6 * abs(float(second[19])))  # force_normal turned by ~1e-6 rad
+    lines[9 + 40], lines[9 + 41] = " ".join(first), " ".join(second)
     path.write_bytes(gzip.compress(("\n".join(lines) + "\n").encode()))
-    pair = f"({int(float(row[12]))}, {int(float(row[13]))})"
-    with pytest.warns(DumpWarning, match=re.escape(f"pairs_300.dump.gz:{9 + 40 + 1}: overlap") + ".*step 300, pair "
-                      + re.escape(pair)):
-        read_liggghts(ATOMS, tmp_path / "pairs" / "pairs_*.dump.gz", dt=DT)
+    with pytest.warns(DumpWarning) as record:
+        read_liggghts(ATOMS, tmp_path / "pairs" / "pairs_*.dump.gz", dt=DT, keywords=KEYWORDS)
+    messages = [str(w.message) for w in record]
+    for row, what in ((first, "overlap"), (second, "normal against the direction of the normal force")):
+        line = lines.index(" ".join(row)) + 1
+        pair = f"({int(float(row[12]))}, {int(float(row[13]))})"
+        expected = f"pairs_300.dump.gz:{line}: {what}"
+        assert any(m.count(expected) and f"1 rows" in m and f"step 300, pair {pair}" in m for m in messages), messages
+    assert len(messages) == 2
 
 
 def test_the_older_series_is_exact_too():

@@ -617,12 +617,15 @@ def _branch_from_atoms(table, particles, atom_dump: Dump, exact=None):
 
 
 def _liggghts_forces(table):
-    """Forces on id2 (LIGGGHTS writes them on id1); ``force`` alone is split along the branch."""
+    """Forces on id2 (LIGGGHTS writes them on id1); ``force`` alone is split along the branch,
+    ``force`` with ``force_normal`` gives the tangential part as their difference."""
     out = {}
     if _has(table, "fn_i_"):
         out.update({f"force_normal_{a}": -table[f"fn_i_{a}"] for a in AXES})
     if _has(table, "ft_i_"):
         out.update({f"force_tangential_{a}": -table[f"ft_i_{a}"] for a in AXES})
+    if _has(table, "f_i_") and "force_normal_x" in out and "force_tangential_x" not in out:
+        out.update({f"force_tangential_{a}": -table[f"f_i_{a}"] - out[f"force_normal_{a}"] for a in AXES})
     if _has(table, "f_i_") and _has(table, "branch_") and not out:
         f = -table[[f"f_i_{a}" for a in AXES]].to_numpy()
         n = table[[f"branch_{a}" for a in AXES]].to_numpy()
