@@ -348,12 +348,12 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
         that miss ``delta`` and normals that miss ``force_normal``, beyond the printed digits.
     """
     rows = _Rows.of(table, particles, atom_dump, local)
-    fit, how = _fit_box(rows, table)
+    fit, how = _fit_box(rows, table) if rows.periodic.any() else (None, "not periodic")
     cell = rows.rounded if fit is None else fit.value
     branch = rows.xj + np.einsum("nij,nj->ni", cell[rows.snap], rows.image) - rows.xi
     branch[~rows.ok] = np.nan
     rate = setup = velocity = note = stale = None
-    if _has(table, "vj_"):
+    if _has(table, "vj_") and rows.periodic.any():
         rate, setup, note, stale = _fit_rate(rows, table, atom_dump, dt, density)
         velocity = np.einsum("nij,nj->ni", np.nan_to_num(rate[rows.snap]), rows.image)
         unknown = np.einsum("nij,nj->ni", np.isnan(rate[rows.snap]).astype(float), np.abs(rows.image)) > 0
@@ -403,8 +403,9 @@ class _Rows:
         rounded = cells(snaps)
         periodic = snaps[[f"periodic_{a}" for a in AXES]].to_numpy(bool).all(axis=0)
         ids = particles["id"].to_numpy()
-        id1, id2, rstep = table["id1"].to_numpy(), table["id2"].to_numpy(), table["step"].to_numpy()
-        lookup = Lookup.of(particles["step"].to_numpy(), ids, int(max(ids.max(), id1.max(), id2.max())) + 1)
+        id1, id2, rstep = (table[c].to_numpy().astype(np.int64) for c in ("id1", "id2", "step"))
+        width = int(max(ids.max(initial=0), id1.max(initial=0), id2.max(initial=0))) + 1
+        lookup = Lookup.of(particles["step"].to_numpy(), ids, width)
         at_i, at_j = lookup.at(rstep, id1), lookup.at(rstep, id2)
         snap = np.clip(np.searchsorted(steps, rstep), 0, len(steps) - 1)
         ok = (at_i >= 0) & (at_j >= 0) & (steps[snap] == rstep)  # others: reported by the reader
@@ -551,7 +552,9 @@ def _sources(how, rate, note) -> dict:
         "images as LIGGGHTS placed them for step n's forces, with the box and box rate at the start of step n "
         "(fix deform changes the box at the end of a step: the dumped BOX BOUNDS are one step newer, except at "
         "a run's setup snapshot)")}
-    if how is not None:
+    if how == "not periodic":
+        attrs["geometry_source"] = "atoms dump positions (x y z); the box is not periodic"
+    elif how is not None:
         attrs["geometry_source"] = (
             f"atoms dump positions (x y z); periodic images x_j + H k with H fitted per snapshot to the boundary "
             f"pairs' pair/gran/local {how} (the {BOX_DIGITS}-digit BOX BOUNDS only choose k)")
