@@ -152,12 +152,15 @@ def test_a_servo_controlled_box_warns_with_the_bound():
 
 
 def test_the_shipped_series_warn_only_where_the_rate_is_not_known():
-    """LIGGGHTS writes the box to 6 digits: its differences are not constant (warned); the
-    LAMMPS box (full precision, constant erate) differences to a constant rate (silent)."""
+    """LIGGGHTS: the reader takes the rate from the ghosts' velocities; without the masses
+    (no mass column, no density=) their half kick stays in, and that estimate is warned
+    with its bound (its 6-digit box would have differenced to a rate that is not constant).
+    The LAMMPS box (full precision, constant erate) differences to a constant rate (silent)."""
+    from fabric.io.dump import DumpWarning
     from fabric.io.lammps import read_lammps, read_liggghts
 
     lig = DATA / "liggghts" / "series"
-    with pytest.warns(FabricWarning, match=r"cell\[2,2\] change by up to 0.000\d+ m/s"):
+    with pytest.warns(DumpWarning, match=r"half kick cannot be removed.*missing it by up to 0.00\d+ m/s"):
         read_liggghts(lig / "atoms_*.dump.gz", lig / "pairs_*.dump.gz", dt=2e-6)
     lmp = DATA / "lammps" / "series"
     with warnings.catch_warnings():

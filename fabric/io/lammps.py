@@ -445,7 +445,7 @@ def _engine_attrs(ds, table):
     exact = table.attrs.get("liggghts_exact")
     if exact is not None:
         rate = ("cell_rate_source", "image_velocity_source")
-        ds.attrs.update({k: v for k, v in exact.attrs.items() if k not in rate or getattr(exact, "rate_used", False)})
+        ds.attrs.update({k: v for k, v in exact.attrs.items() if k not in rate or exact.rate_used})
     return ds
 
 
@@ -1207,14 +1207,13 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
                        time_origin=time_origin, time=time, cell_rate=block_rate, erate=block_erate,
                        erate_start=erate_start, planar=planar, arms=arms, strict=strict, described=described,
                        **walled)
-        ds = _engine_attrs(ds, table)
         ds = ds.isel(time=np.flatnonzero(np.isin(ds["step"].values, core)))
         if ds.sizes["time"] == 0:
             continue
         if "contact" in ds.dims:  # pairs seen only in the neighbour snapshots belong to other blocks
             ds = ds.isel(contact=np.flatnonzero(ds["active"].values.any(axis=0)))
         ds.attrs.update(attrs)
-        yield ds
+        yield _engine_attrs(ds, table)
     if not found:
         raise DumpError(f"no step is in both the atoms ({_describe(atom_series.files)}) and the contacts "
                         f"({_describe(local_series.files)})")

@@ -285,6 +285,9 @@ class ExactImages:
     stale : str or None
         Where the half kick could not be removed: the warning (with its bound) to give if
         the rate is used; ``cell_rate`` is then an estimate, below a user's rate.
+    rate_used : bool
+        Whether the reader took ``cell_rate`` (set by it: a user's rate may win over a
+        ``stale`` one).
     """
 
     steps: np.ndarray
@@ -295,6 +298,7 @@ class ExactImages:
     setup: np.ndarray | None
     attrs: dict
     stale: str | None = None
+    rate_used: bool = False
 
     def cell_rate_at(self, steps) -> np.ndarray | None:
         """``cell_rate`` at these steps, or None if any entry is unknown there."""
