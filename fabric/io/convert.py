@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from .archive import ArchiveError, _open_netcdf, to_archive
+from .archive import ArchiveError, _open_netcdf, refuse_input_as_output, to_archive
 from .lammps import iter_lammps, iter_liggghts
 from .sources import expand
 from .yade import iter_yade
@@ -169,6 +169,7 @@ def convert(
         raise FileNotFoundError(f"cannot write archive {out}: directory {out.parent} does not exist")
 
     files, sources = _sources(name, atoms, contacts, reader_options)
+    refuse_input_as_output(out, files)
     done = _archived(out) if mode == "a" else None
     if done is not None and name == "yade":
         reader_options["skip_times"] = done["time"]
@@ -353,7 +354,8 @@ def register(subparsers) -> None:
                        help="fix deform erate rates [s-1] (box rate; default: from the box history)")
         p.add_argument("--erate-start", type=int, metavar="STEP", help="step at which that fix deform started")
         p.add_argument("--engine-version", dest="version", help="engine version for the attributes")
-        p.add_argument("--log", help="log.lammps (plain or gzip) naming the engine version")
+        p.add_argument("--log", help="log.lammps (plain or gzip): the engine version and (LAMMPS) the box rate "
+                                     "from its fix deform history, preferred to --erate and the box history")
         if name == "lammps":
             p.add_argument("--columns", type=_names, metavar="KEY,KEY,...",
                            help="keyword of every dump local column (default: patom1,patom2,dist,force,fx,fy,fz,p1..p12)")
