@@ -8,10 +8,19 @@ each output once. They compute the same formulas as the reference kernels (same
 groupings, so results agree to a few ulp) for spheres and disks; general curvature
 tensors use the numpy path.
 
-Each requested set of motions gets its own compiled kernel, with the branches of the
-motions not asked for removed at compile time (flags as closure constants), so
-``motions=[...]`` costs only what it computes and reads. Inputs are flattened to
-``(N, d)`` vectors and ``(N,)`` scalars; an output whose flag is off is never touched.
+One module-level kernel per dimension and threading mode takes the set of motions as a
+runtime argument (a tuple of flags, order of :data:`OUTPUTS`): the kernel is bound by
+memory traffic, so the branches cost little (``benchmarks/first_call.py`` measures it),
+and an output whose flag is off is never touched. Inputs are flattened to ``(N, d)``
+vectors and ``(N,)`` scalars.
+
+Compilation. Each kernel has one explicit signature per dtype (float64, float32) whose
+inputs are read-only arrays of any layout, so contiguous inputs and the zero-stride
+dummies of inputs a motion set does not need share one compiled version. Versions are
+compiled on first use with ``cache=True``: numba keeps them on disk (in ``__pycache__``
+beside this module when that is writable, as in a virtual environment; otherwise in
+the user's cache directory, or in ``NUMBA_CACHE_DIR`` when set), so a new process loads
+them instead of compiling. :func:`warm` compiles (or loads) every version.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ import functools
 import math
 
 import numba
+from numba import types
 import numpy as np
 
 #: Order of the flags and of the outputs.
@@ -36,168 +46,155 @@ OUTPUTS = (
 )
 
 
-def _make_3d(flags, normalize, parallel):
-    """Compile the 3D kernel for one set of flags: off branches are removed at compile time."""
+def _contact_3d(c, normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance, normalize, flags,
+                o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+    """One 3D contact ``c``: the requested outputs written at ``c``; returns
+    ``(bad_normal, nan_active)`` as 0 or 1."""
     f_rigid_v, f_rigid_s, f_def, f_nd, f_sl, f_r1, f_tw, f_r2, f_r3 = flags
     need_def = f_def or f_nd or f_sl or f_r3
     need_spin = f_r1 or f_tw or f_r3
-
-    def kernel(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
-               o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
-        bad_normals = 0
-        nan_active = 0
-        for c in numba.prange(normal.shape[0]):
-            nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
-            # Value checks in the same pass: |n|^2 - 1 ~ 2 (|n| - 1); NaN anywhere in an
-            # active contact's inputs makes the probe NaN.
-            if abs(nx * nx + ny * ny + nz * nz - 1.0) > 2.0 * tolerance:
-                bad_normals += 1
-            if active[c]:
-                probe = (nx + ny + nz + arm_p[c, 0] + arm_p[c, 1] + arm_p[c, 2] + arm_q[c, 0] + arm_q[c, 1]
-                         + arm_q[c, 2] + vel_p[c, 0] + vel_p[c, 1] + vel_p[c, 2] + vel_q[c, 0] + vel_q[c, 1]
-                         + vel_q[c, 2] + spin_p[c, 0] + spin_p[c, 1] + spin_p[c, 2] + spin_q[c, 0]
-                         + spin_q[c, 1] + spin_q[c, 2] + rad_p[c] + rad_q[c])
-                if probe != probe:
-                    nan_active += 1
-            if normalize:
-                norm = math.sqrt(nx * nx + ny * ny + nz * nz)
-                nx, ny, nz = nx / norm, ny / norm, nz / norm
-            px, py, pz = arm_p[c, 0], arm_p[c, 1], arm_p[c, 2]
-            qx, qy, qz = arm_q[c, 0], arm_q[c, 1], arm_q[c, 2]
-            ax, ay, az = spin_p[c, 0], spin_p[c, 1], spin_p[c, 2]
-            bx, by, bz = spin_q[c, 0], spin_q[c, 1], spin_q[c, 2]
-            vpx, vpy, vpz = vel_p[c, 0], vel_p[c, 1], vel_p[c, 2]
-            vqx, vqy, vqz = vel_q[c, 0], vel_q[c, 1], vel_q[c, 2]
-            lx, ly, lz = px - qx, py - qy, pz - qz  # branch l = r^p - r^q
-            dvx, dvy, dvz = vqx - vpx, vqy - vpy, vqz - vpz
-            if f_rigid_v or f_rigid_s:
-                sx, sy, sz = px + qx, py + qy, pz + qz
-                inv_g = 1.0 / (lx * lx + ly * ly + lz * lz + 4.0)  # one division, three products
-                wx, wy, wz = ax + bx, ay + by, az + bz
-                half_lw = 0.5 * (lx * wx + ly * wy + lz * wz)
-                rsx = (2.0 * wx + half_lw * lx + (ly * dvz - lz * dvy)) * inv_g
-                rsy = (2.0 * wy + half_lw * ly + (lz * dvx - lx * dvz)) * inv_g
-                rsz = (2.0 * wz + half_lw * lz + (lx * dvy - ly * dvx)) * inv_g
-                if f_rigid_s:
-                    o_rs[c, 0], o_rs[c, 1], o_rs[c, 2] = rsx, rsy, rsz
-                if f_rigid_v:
-                    # w_rigid x s term by term (see fabric.kinematics.rigid)
-                    tx, ty, tz = ly * dvz - lz * dvy, lz * dvx - lx * dvz, lx * dvy - ly * dvx
-                    lsx, lsy, lsz = ly * sz - lz * sy, lz * sx - lx * sz, lx * sy - ly * sx
-                    o_rv[c, 0] = 0.5 * (vpx + vqx) + 0.5 * inv_g * (
-                        2.0 * (wy * sz - wz * sy) + half_lw * lsx + (ty * sz - tz * sy))
-                    o_rv[c, 1] = 0.5 * (vpy + vqy) + 0.5 * inv_g * (
-                        2.0 * (wz * sx - wx * sz) + half_lw * lsy + (tz * sx - tx * sz))
-                    o_rv[c, 2] = 0.5 * (vpz + vqz) + 0.5 * inv_g * (
-                        2.0 * (wx * sy - wy * sx) + half_lw * lsz + (tx * sy - ty * sx))
-            if need_def:
-                # v_def = (v^q + w^q x r^q) - (v^p + w^p x r^p), eq. 30
-                ddx = (vqx + (by * qz - bz * qy)) - (vpx + (ay * pz - az * py))
-                ddy = (vqy + (bz * qx - bx * qz)) - (vpy + (az * px - ax * pz))
-                ddz = (vqz + (bx * qy - by * qx)) - (vpz + (ax * py - ay * px))
-                dn = ddx * nx + ddy * ny + ddz * nz
-                slx, sly, slz = ddx - dn * nx, ddy - dn * ny, ddz - dn * nz
-                if f_def:
-                    o_def[c, 0], o_def[c, 1], o_def[c, 2] = ddx, ddy, ddz
-                if f_nd:
-                    o_nd[c] = dn
-                if f_sl:
-                    o_sl[c, 0], o_sl[c, 1], o_sl[c, 2] = slx, sly, slz
-            if need_spin:
-                rwx, rwy, rwz = bx - ax, by - ay, bz - az
-                tw = rwx * nx + rwy * ny + rwz * nz
-                r1x, r1y, r1z = rwx - tw * nx, rwy - tw * ny, rwz - tw * nz
-                if f_tw:
-                    o_tw[c] = tw
-                if f_r1:
-                    o_r1[c, 0], o_r1[c, 1], o_r1[c, 2] = r1x, r1y, r1z
-                if f_r3:
-                    inv, inv_spread = _sphere_factors(rad_p[c], rad_q[c])
-                    # (v_roll1 x n + (k^q - k^p) v_t / 2) / (k^p + k^q), eq. 44
-                    o_r3[c, 0] = inv * (r1y * nz - r1z * ny) + inv_spread * slx
-                    o_r3[c, 1] = inv * (r1z * nx - r1x * nz) + inv_spread * sly
-                    o_r3[c, 2] = inv * (r1x * ny - r1y * nx) + inv_spread * slz
-            if f_r2:
-                # (w x l) for each particle, and per-axis projections on the plane normal to e_i
-                apx, apy, apz = ay * lz - az * ly, az * lx - ax * lz, ax * ly - ay * lx
-                aqx, aqy, aqz = by * lz - bz * ly, bz * lx - bx * lz, bx * ly - by * lx
-                xx, yy, zz = lx * lx, ly * ly, lz * lz
-                ppx, ppy, ppz = px * lx, py * ly, pz * lz
-                qqx, qqy, qqz = qx * lx, qy * ly, qz * lz
-                o_r2[c, 0] = _type2(yy + zz, ppy + ppz, qqy + qqz, apx, aqx, dvx)
-                o_r2[c, 1] = _type2(xx + zz, ppx + ppz, qqx + qqz, apy, aqy, dvy)
-                o_r2[c, 2] = _type2(xx + yy, ppx + ppy, qqx + qqy, apz, aqz, dvz)
+    bad_normal = 0
+    nan_active = 0
+    nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
+    # Value checks in the same pass: |n|^2 - 1 ~ 2 (|n| - 1); NaN anywhere in an
+    # active contact's inputs makes the probe NaN.
+    if abs(nx * nx + ny * ny + nz * nz - 1.0) > 2.0 * tolerance:
+        bad_normal = 1
+    if active[c]:
+        probe = (nx + ny + nz + arm_p[c, 0] + arm_p[c, 1] + arm_p[c, 2] + arm_q[c, 0] + arm_q[c, 1]
+                 + arm_q[c, 2] + vel_p[c, 0] + vel_p[c, 1] + vel_p[c, 2] + vel_q[c, 0] + vel_q[c, 1]
+                 + vel_q[c, 2] + spin_p[c, 0] + spin_p[c, 1] + spin_p[c, 2] + spin_q[c, 0]
+                 + spin_q[c, 1] + spin_q[c, 2] + rad_p[c] + rad_q[c])
+        if probe != probe:
+            nan_active = 1
+    if normalize:
+        norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+        nx, ny, nz = nx / norm, ny / norm, nz / norm
+    px, py, pz = arm_p[c, 0], arm_p[c, 1], arm_p[c, 2]
+    qx, qy, qz = arm_q[c, 0], arm_q[c, 1], arm_q[c, 2]
+    ax, ay, az = spin_p[c, 0], spin_p[c, 1], spin_p[c, 2]
+    bx, by, bz = spin_q[c, 0], spin_q[c, 1], spin_q[c, 2]
+    vpx, vpy, vpz = vel_p[c, 0], vel_p[c, 1], vel_p[c, 2]
+    vqx, vqy, vqz = vel_q[c, 0], vel_q[c, 1], vel_q[c, 2]
+    lx, ly, lz = px - qx, py - qy, pz - qz  # branch l = r^p - r^q
+    dvx, dvy, dvz = vqx - vpx, vqy - vpy, vqz - vpz
+    if f_rigid_v or f_rigid_s:
+        sx, sy, sz = px + qx, py + qy, pz + qz
+        inv_g = 1.0 / (lx * lx + ly * ly + lz * lz + 4.0)  # one division, three products
+        wx, wy, wz = ax + bx, ay + by, az + bz
+        half_lw = 0.5 * (lx * wx + ly * wy + lz * wz)
+        rsx = (2.0 * wx + half_lw * lx + (ly * dvz - lz * dvy)) * inv_g
+        rsy = (2.0 * wy + half_lw * ly + (lz * dvx - lx * dvz)) * inv_g
+        rsz = (2.0 * wz + half_lw * lz + (lx * dvy - ly * dvx)) * inv_g
+        if f_rigid_s:
+            o_rs[c, 0], o_rs[c, 1], o_rs[c, 2] = rsx, rsy, rsz
+        if f_rigid_v:
+            # w_rigid x s term by term (see fabric.kinematics.rigid)
+            tx, ty, tz = ly * dvz - lz * dvy, lz * dvx - lx * dvz, lx * dvy - ly * dvx
+            lsx, lsy, lsz = ly * sz - lz * sy, lz * sx - lx * sz, lx * sy - ly * sx
+            o_rv[c, 0] = 0.5 * (vpx + vqx) + 0.5 * inv_g * (
+                2.0 * (wy * sz - wz * sy) + half_lw * lsx + (ty * sz - tz * sy))
+            o_rv[c, 1] = 0.5 * (vpy + vqy) + 0.5 * inv_g * (
+                2.0 * (wz * sx - wx * sz) + half_lw * lsy + (tz * sx - tx * sz))
+            o_rv[c, 2] = 0.5 * (vpz + vqz) + 0.5 * inv_g * (
+                2.0 * (wx * sy - wy * sx) + half_lw * lsz + (tx * sy - ty * sx))
+    if need_def:
+        # v_def = (v^q + w^q x r^q) - (v^p + w^p x r^p), eq. 30
+        ddx = (vqx + (by * qz - bz * qy)) - (vpx + (ay * pz - az * py))
+        ddy = (vqy + (bz * qx - bx * qz)) - (vpy + (az * px - ax * pz))
+        ddz = (vqz + (bx * qy - by * qx)) - (vpz + (ax * py - ay * px))
+        dn = ddx * nx + ddy * ny + ddz * nz
+        slx, sly, slz = ddx - dn * nx, ddy - dn * ny, ddz - dn * nz
+        if f_def:
+            o_def[c, 0], o_def[c, 1], o_def[c, 2] = ddx, ddy, ddz
+        if f_nd:
+            o_nd[c] = dn
+        if f_sl:
+            o_sl[c, 0], o_sl[c, 1], o_sl[c, 2] = slx, sly, slz
+    if need_spin:
+        rwx, rwy, rwz = bx - ax, by - ay, bz - az
+        tw = rwx * nx + rwy * ny + rwz * nz
+        r1x, r1y, r1z = rwx - tw * nx, rwy - tw * ny, rwz - tw * nz
+        if f_tw:
+            o_tw[c] = tw
+        if f_r1:
+            o_r1[c, 0], o_r1[c, 1], o_r1[c, 2] = r1x, r1y, r1z
+        if f_r3:
+            inv, inv_spread = _sphere_factors(rad_p[c], rad_q[c])
+            # (v_roll1 x n + (k^q - k^p) v_t / 2) / (k^p + k^q), eq. 44
+            o_r3[c, 0] = inv * (r1y * nz - r1z * ny) + inv_spread * slx
+            o_r3[c, 1] = inv * (r1z * nx - r1x * nz) + inv_spread * sly
+            o_r3[c, 2] = inv * (r1x * ny - r1y * nx) + inv_spread * slz
+    if f_r2:
+        # (w x l) for each particle, and per-axis projections on the plane normal to e_i
+        apx, apy, apz = ay * lz - az * ly, az * lx - ax * lz, ax * ly - ay * lx
+        aqx, aqy, aqz = by * lz - bz * ly, bz * lx - bx * lz, bx * ly - by * lx
+        xx, yy, zz = lx * lx, ly * ly, lz * lz
+        ppx, ppy, ppz = px * lx, py * ly, pz * lz
+        qqx, qqy, qqz = qx * lx, qy * ly, qz * lz
+        o_r2[c, 0] = _type2(yy + zz, ppy + ppz, qqy + qqz, apx, aqx, dvx)
+        o_r2[c, 1] = _type2(xx + zz, ppx + ppz, qqx + qqz, apy, aqy, dvy)
+        o_r2[c, 2] = _type2(xx + yy, ppx + ppy, qqx + qqy, apz, aqz, dvz)
+    return bad_normal, nan_active
 
 
-        return bad_normals, nan_active
-
-    return numba.njit(parallel=parallel, **_JIT)(kernel)
-
-
-def _make_2d(flags, normalize, parallel):
-    """Compile the 2D kernel for one set of flags (twisting does not exist in the plane)."""
+def _contact_2d(c, normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance, normalize, flags,
+                o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+    """One 2D contact ``c`` (twisting does not exist in the plane; its flag is ignored)."""
     f_rigid_v, f_rigid_s, f_def, f_nd, f_sl, f_r1, _, f_r2, f_r3 = flags
     need_def = f_def or f_nd or f_sl or f_r3
-
-    def kernel(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
-               o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
-        bad_normals = 0
-        nan_active = 0
-        for c in numba.prange(normal.shape[0]):
-            nx, ny = normal[c, 0], normal[c, 1]
-            if abs(nx * nx + ny * ny - 1.0) > 2.0 * tolerance:
-                bad_normals += 1
-            if active[c]:
-                probe = (nx + ny + arm_p[c, 0] + arm_p[c, 1] + arm_q[c, 0] + arm_q[c, 1] + vel_p[c, 0]
-                         + vel_p[c, 1] + vel_q[c, 0] + vel_q[c, 1] + spin_p[c] + spin_q[c] + rad_p[c] + rad_q[c])
-                if probe != probe:
-                    nan_active += 1
-            if normalize:
-                norm = math.sqrt(nx * nx + ny * ny)
-                nx, ny = nx / norm, ny / norm
-            px, py = arm_p[c, 0], arm_p[c, 1]
-            qx, qy = arm_q[c, 0], arm_q[c, 1]
-            a, b = spin_p[c], spin_q[c]
-            vpx, vpy = vel_p[c, 0], vel_p[c, 1]
-            vqx, vqy = vel_q[c, 0], vel_q[c, 1]
-            lx, ly = px - qx, py - qy
-            dvx, dvy = vqx - vpx, vqy - vpy
-            if f_rigid_v or f_rigid_s:
-                g = lx * lx + ly * ly + 4.0
-                rs = (2.0 * (a + b) + (lx * dvy - ly * dvx)) / g
-                if f_rigid_s:
-                    o_rs[c] = rs
-                if f_rigid_v:
-                    sx, sy = px + qx, py + qy
-                    o_rv[c, 0] = 0.5 * (vpx + vqx) + 0.5 * (-rs * sy)
-                    o_rv[c, 1] = 0.5 * (vpy + vqy) + 0.5 * (rs * sx)
-            if need_def:
-                ddx = (vqx - b * qy) - (vpx - a * py)
-                ddy = (vqy + b * qx) - (vpy + a * px)
-                dn = ddx * nx + ddy * ny
-                slx, sly = ddx - dn * nx, ddy - dn * ny
-                if f_def:
-                    o_def[c, 0], o_def[c, 1] = ddx, ddy
-                if f_nd:
-                    o_nd[c] = dn
-                if f_sl:
-                    o_sl[c, 0], o_sl[c, 1] = slx, sly
-            r1 = b - a
-            if f_r1:
-                o_r1[c] = r1
-            if f_r3:
-                inv, inv_spread = _sphere_factors(rad_p[c], rad_q[c])
-                o_r3[c, 0] = inv * (-r1 * ny) + inv_spread * slx
-                o_r3[c, 1] = inv * (r1 * nx) + inv_spread * sly
-            if f_r2:
-                # w e_z x l = w (-l_y, l_x)
-                o_r2[c, 0] = _type2(ly * ly, py * ly, qy * ly, -a * ly, -b * ly, dvx)
-                o_r2[c, 1] = _type2(lx * lx, px * lx, qx * lx, a * lx, b * lx, dvy)
-
-
-        return bad_normals, nan_active
-
-    return numba.njit(parallel=parallel, **_JIT)(kernel)
+    bad_normal = 0
+    nan_active = 0
+    nx, ny = normal[c, 0], normal[c, 1]
+    if abs(nx * nx + ny * ny - 1.0) > 2.0 * tolerance:
+        bad_normal = 1
+    if active[c]:
+        probe = (nx + ny + arm_p[c, 0] + arm_p[c, 1] + arm_q[c, 0] + arm_q[c, 1] + vel_p[c, 0]
+                 + vel_p[c, 1] + vel_q[c, 0] + vel_q[c, 1] + spin_p[c] + spin_q[c] + rad_p[c] + rad_q[c])
+        if probe != probe:
+            nan_active = 1
+    if normalize:
+        norm = math.sqrt(nx * nx + ny * ny)
+        nx, ny = nx / norm, ny / norm
+    px, py = arm_p[c, 0], arm_p[c, 1]
+    qx, qy = arm_q[c, 0], arm_q[c, 1]
+    a, b = spin_p[c], spin_q[c]
+    vpx, vpy = vel_p[c, 0], vel_p[c, 1]
+    vqx, vqy = vel_q[c, 0], vel_q[c, 1]
+    lx, ly = px - qx, py - qy
+    dvx, dvy = vqx - vpx, vqy - vpy
+    if f_rigid_v or f_rigid_s:
+        g = lx * lx + ly * ly + 4.0
+        rs = (2.0 * (a + b) + (lx * dvy - ly * dvx)) / g
+        if f_rigid_s:
+            o_rs[c] = rs
+        if f_rigid_v:
+            sx, sy = px + qx, py + qy
+            o_rv[c, 0] = 0.5 * (vpx + vqx) + 0.5 * (-rs * sy)
+            o_rv[c, 1] = 0.5 * (vpy + vqy) + 0.5 * (rs * sx)
+    if need_def:
+        ddx = (vqx - b * qy) - (vpx - a * py)
+        ddy = (vqy + b * qx) - (vpy + a * px)
+        dn = ddx * nx + ddy * ny
+        slx, sly = ddx - dn * nx, ddy - dn * ny
+        if f_def:
+            o_def[c, 0], o_def[c, 1] = ddx, ddy
+        if f_nd:
+            o_nd[c] = dn
+        if f_sl:
+            o_sl[c, 0], o_sl[c, 1] = slx, sly
+    r1 = b - a
+    if f_r1:
+        o_r1[c] = r1
+    if f_r3:
+        inv, inv_spread = _sphere_factors(rad_p[c], rad_q[c])
+        o_r3[c, 0] = inv * (-r1 * ny) + inv_spread * slx
+        o_r3[c, 1] = inv * (r1 * nx) + inv_spread * sly
+    if f_r2:
+        # w e_z x l = w (-l_y, l_x)
+        o_r2[c, 0] = _type2(ly * ly, py * ly, qy * ly, -a * ly, -b * ly, dvx)
+        o_r2[c, 1] = _type2(lx * lx, px * lx, qx * lx, a * lx, b * lx, dvy)
+    return bad_normal, nan_active
 
 
 def _sphere_factors_py(radius_p, radius_q):
@@ -228,11 +225,104 @@ _type2 = numba.njit(inline="always", **_JIT)(_type2_py)
 _sphere_factors = numba.njit(inline="always", **_JIT)(_sphere_factors_py)
 
 
+_contact_3d_jit = numba.njit(inline="always", **_JIT)(_contact_3d)
+_contact_2d_jit = numba.njit(inline="always", **_JIT)(_contact_2d)
+
+
+# The loops: one per dimension and threading mode, each its own function (numba's cache
+# keys a function's versions by signature, not by options such as ``parallel``).
+def _loop_3d_parallel(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
+                      normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+    bad_normals = 0
+    nan_active = 0
+    for c in numba.prange(normal.shape[0]):
+        bad, nan = _contact_3d_jit(c, normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active,
+                                   tolerance, normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3)
+        bad_normals += bad
+        nan_active += nan
+    return bad_normals, nan_active
+
+
+def _loop_3d_serial(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
+                    normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+    bad_normals = 0
+    nan_active = 0
+    for c in range(normal.shape[0]):
+        bad, nan = _contact_3d_jit(c, normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active,
+                                   tolerance, normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3)
+        bad_normals += bad
+        nan_active += nan
+    return bad_normals, nan_active
+
+
+def _loop_2d_parallel(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
+                      normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+    bad_normals = 0
+    nan_active = 0
+    for c in numba.prange(normal.shape[0]):
+        bad, nan = _contact_2d_jit(c, normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active,
+                                   tolerance, normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3)
+        bad_normals += bad
+        nan_active += nan
+    return bad_normals, nan_active
+
+
+def _loop_2d_serial(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
+                    normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+    bad_normals = 0
+    nan_active = 0
+    for c in range(normal.shape[0]):
+        bad, nan = _contact_2d_jit(c, normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active,
+                                   tolerance, normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3)
+        bad_normals += bad
+        nan_active += nan
+    return bad_normals, nan_active
+
+
+_LOOPS = {(3, True): _loop_3d_parallel, (3, False): _loop_3d_serial,
+          (2, True): _loop_2d_parallel, (2, False): _loop_2d_serial}
+
+#: The dtypes with a compiled version (others are computed in float64 by the caller).
+DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
+
+
+def _is_scalar(name, d):
+    """Whether output ``name`` is one number per contact in dimension ``d``."""
+    return name in ("normal_deformation", "twisting") or (d == 2 and name in ("rigid_spin", "rolling_1"))
+
+
+def signature(d: int, dtype) -> tuple:
+    """The argument types of the kernel for dimension ``d`` and ``dtype``: read-only inputs
+    of any layout (views, copies and zero-stride dummies alike), writable C outputs."""
+    t = numba.from_dtype(np.dtype(dtype))
+    vec_in = types.Array(t, 2, "A", readonly=True)
+    sca_in = types.Array(t, 1, "A", readonly=True)
+    spin_in = vec_in if d == 3 else sca_in
+    outs = [types.Array(t, 1 if _is_scalar(name, d) else 2, "C") for name in OUTPUTS]
+    return (vec_in, vec_in, vec_in, vec_in, spin_in, vec_in, spin_in, sca_in, sca_in,
+            types.Array(types.boolean, 1, "A", readonly=True), types.float64, types.boolean,
+            types.UniTuple(types.boolean, len(OUTPUTS)), *outs)
+
+
 @functools.lru_cache(maxsize=None)
-def kernel(d: int, flags: tuple, normalize: bool, parallel: bool):
-    """The compiled kernel for a dimension, a tuple of output flags (order of
-    :data:`OUTPUTS`), normalization and threading; compiled once per process."""
-    return (_make_3d if d == 3 else _make_2d)(flags, normalize, parallel)
+def kernel(d: int, dtype, parallel: bool):
+    """The compiled kernel for a dimension, a dtype (:data:`DTYPES`) and threading, called
+    as ``kernel(*inputs, active, tolerance, normalize, flags, *outputs)``; compiled on
+    first use, or loaded from numba's disk cache."""
+    loop = _LOOPS[(d, bool(parallel))]
+    return numba.njit(signature(d, dtype), parallel=bool(parallel), cache=True, **_JIT)(loop)
+
+
+def warm():
+    """Compile (or load from the disk cache) every version of the kernels: 2D and 3D,
+    float64 and float32, threaded and not. Returns the number of versions."""
+    count = 0
+    for d in (2, 3):
+        for dtype in DTYPES:
+            for parallel in (True, False):
+                kernel(d, dtype, parallel)
+                count += 1
+    return count
 
 
 def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, dtype=np.float64,
@@ -274,29 +364,32 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
         *(np.shape(v)[:-1] if k in vector_names else np.shape(v) for k, v in inputs.items())
     )
     size = int(np.prod(lead))
+    # The compiled dtypes; any other is computed in float64 and cast at the end.
+    compute = np.dtype(dtype) if np.dtype(dtype) in DTYPES else np.dtype(np.float64)
 
     def flat(name):
         core = (d,) if name in vector_names else ()
         if name not in inputs:  # not needed by the requested motions: a zero-stride dummy
-            return np.broadcast_to(np.zeros((1,) + core, dtype), (size,) + core)
+            return np.broadcast_to(np.zeros((1,) + core, compute), (size,) + core)
         # A view for contiguous input; broadcast inputs (e.g. radii without a time dim) are copied.
-        return np.ascontiguousarray(np.broadcast_to(inputs[name], lead + core)).reshape((size,) + core)
+        value = np.asarray(inputs[name], dtype=compute)
+        return np.ascontiguousarray(np.broadcast_to(value, lead + core)).reshape((size,) + core)
 
     names = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
     args = [flat(k) for k in names]
     if "normal" not in inputs:  # the kernel loops over the normal's length
-        args[0] = np.broadcast_to(np.zeros((1, d), dtype), (size, d))
+        args[0] = np.broadcast_to(np.zeros((1, d), compute), (size, d))
     wanted = set(motions)
     flags = tuple(name in wanted for name in OUTPUTS)
     outs = []
     for name in OUTPUTS:
-        scalar = name in ("normal_deformation", "twisting") or (d == 2 and name in ("rigid_spin", "rolling_1"))
-        shape = (size,) if scalar else (size, d)
-        outs.append(np.empty(shape if name in wanted else (1,) * len(shape), dtype))
+        shape = (size,) if _is_scalar(name, d) else (size, d)
+        outs.append(np.empty(shape if name in wanted else (1,) * len(shape), compute))
     if active is None:
         mask = np.broadcast_to(np.zeros(1, bool), (size,))
     else:
-        mask = np.ascontiguousarray(np.broadcast_to(active, lead)).reshape(size)
-    counts = kernel(d, flags, bool(normalize), bool(parallel))(*args, mask, float(tolerance), *outs)
-    result = {name: out.reshape(lead + out.shape[1:]) for name, out in zip(OUTPUTS, outs) if name in wanted}
+        mask = np.ascontiguousarray(np.broadcast_to(np.asarray(active, bool), lead)).reshape(size)
+    counts = kernel(d, compute, bool(parallel))(*args, mask, float(tolerance), bool(normalize), flags, *outs)
+    result = {name: out.reshape(lead + out.shape[1:]).astype(dtype, copy=False)
+              for name, out in zip(OUTPUTS, outs) if name in wanted}
     return result, tuple(int(c) for c in counts)
