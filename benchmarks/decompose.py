@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 import dask
+import numba
 import numpy as np
 
 import fabric
@@ -79,14 +80,16 @@ def main(argv=None):
 
     # The fused kernel alone, outputs preallocated and paged in.
     flat = {k: np.ascontiguousarray(ds[k].values.reshape((n,) + ds[k].shape[2:])) for k in INPUTS}
-    kernel = fused.kernel(3, (True,) * 9, False, True)
+    kernel = fused.kernel(3, np.dtype(np.float64))
+    flags = (True,) * len(fused.OUTPUTS)
     outs = [np.zeros((n,) if name in ("normal_deformation", "twisting") else (n, 3)) for name in fused.OUTPUTS]
     rate = {}
     ordered = [flat[k] for k in INPUTS]
     rate["same 18 streams, trivial kernel"] = same_streams_rate(ordered, outs)
     no_mask = np.broadcast_to(np.zeros(1, bool), (n,))
     rate["fused kernel (outputs paged in)"] = n / best_time(
-        lambda: kernel(*(flat[k] for k in INPUTS), no_mask, np.inf, *outs)
+        lambda: fused.run(kernel, [flat[k] for k in INPUTS], no_mask, np.inf, False, flags, outs,
+                          numba.config.NUMBA_NUM_THREADS)
     )
     rate["decompose, numpy-backed (numba)"] = n / best_time(lambda: fabric.decompose(ds, motions), repeats=2)
     chunked = ds.chunk({"time": 1, "contact": min(args.chunk, n // n_time)})

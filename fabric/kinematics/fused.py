@@ -8,11 +8,11 @@ each output once. They compute the same formulas as the reference kernels (same
 groupings, so results agree to a few ulp) for spheres and disks; general curvature
 tensors use the numpy path.
 
-One module-level kernel per dimension and threading mode takes the set of motions as a
+One module-level kernel per dimension takes the set of motions as a
 runtime argument (a tuple of flags, order of :data:`OUTPUTS`): the kernel is bound by
 memory traffic, so the branches cost little (``benchmarks/first_call.py`` measures it),
 and an output whose flag is off is never touched. Inputs are flattened to ``(N, d)``
-vectors and ``(N,)`` scalars.
+vectors and ``(N,)`` scalars; threads run the one compiled loop on parts of the contacts.
 
 Compilation. Each kernel has one explicit signature per dtype (float64, float32) whose
 inputs are read-only arrays of any layout, so contiguous inputs and the zero-stride
@@ -25,6 +25,7 @@ them instead of compiling. :func:`warm` compiles (or loads) every version.
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import math
 
@@ -229,22 +230,12 @@ _contact_3d_jit = numba.njit(inline="always", **_JIT)(_contact_3d)
 _contact_2d_jit = numba.njit(inline="always", **_JIT)(_contact_2d)
 
 
-# The loops: one per dimension and threading mode, each its own function (numba's cache
-# keys a function's versions by signature, not by options such as ``parallel``).
-def _loop_3d_parallel(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
-                      normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
-    bad_normals = 0
-    nan_active = 0
-    for c in numba.prange(normal.shape[0]):
-        bad, nan = _contact_3d_jit(c, normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active,
-                                   tolerance, normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3)
-        bad_normals += bad
-        nan_active += nan
-    return bad_normals, nan_active
-
-
-def _loop_3d_serial(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
-                    normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+# The loops: one per dimension. Threads split the contacts between calls of this one
+# compiled loop (it releases the GIL), rather than a numba ``prange`` version: that is
+# compiled apart, and LLVM fuses multiply-adds differently there, which changed the last
+# bit of some results between numpy and dask input.
+def _loop_3d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
+             normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
     bad_normals = 0
     nan_active = 0
     for c in range(normal.shape[0]):
@@ -255,20 +246,8 @@ def _loop_3d_serial(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, r
     return bad_normals, nan_active
 
 
-def _loop_2d_parallel(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
-                      normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
-    bad_normals = 0
-    nan_active = 0
-    for c in numba.prange(normal.shape[0]):
-        bad, nan = _contact_2d_jit(c, normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active,
-                                   tolerance, normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3)
-        bad_normals += bad
-        nan_active += nan
-    return bad_normals, nan_active
-
-
-def _loop_2d_serial(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
-                    normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+def _loop_2d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
+             normalize, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
     bad_normals = 0
     nan_active = 0
     for c in range(normal.shape[0]):
@@ -279,8 +258,7 @@ def _loop_2d_serial(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, r
     return bad_normals, nan_active
 
 
-_LOOPS = {(3, True): _loop_3d_parallel, (3, False): _loop_3d_serial,
-          (2, True): _loop_2d_parallel, (2, False): _loop_2d_serial}
+_LOOPS = {3: _loop_3d, 2: _loop_2d}
 
 #: The dtypes with a compiled version (others are computed in float64 by the caller).
 DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
@@ -305,24 +283,47 @@ def signature(d: int, dtype) -> tuple:
 
 
 @functools.lru_cache(maxsize=None)
-def kernel(d: int, dtype, parallel: bool):
-    """The compiled kernel for a dimension, a dtype (:data:`DTYPES`) and threading, called
-    as ``kernel(*inputs, active, tolerance, normalize, flags, *outputs)``; compiled on
-    first use, or loaded from numba's disk cache."""
-    loop = _LOOPS[(d, bool(parallel))]
-    return numba.njit(signature(d, dtype), parallel=bool(parallel), cache=True, **_JIT)(loop)
+def kernel(d: int, dtype):
+    """The compiled kernel for a dimension and a dtype (:data:`DTYPES`), called as
+    ``kernel(*inputs, active, tolerance, normalize, flags, *outputs)``; compiled on first
+    use, or loaded from numba's disk cache."""
+    return numba.njit(signature(d, dtype), cache=True, **_JIT)(_LOOPS[d])
 
 
 def warm():
     """Compile (or load from the disk cache) every version of the kernels: 2D and 3D,
-    float64 and float32, threaded and not. Returns the number of versions."""
-    count = 0
+    float64 and float32. Returns the number of versions."""
     for d in (2, 3):
         for dtype in DTYPES:
-            for parallel in (True, False):
-                kernel(d, dtype, parallel)
-                count += 1
-    return count
+            kernel(d, dtype)
+    return 2 * len(DTYPES)
+
+
+#: Contacts per thread below which one thread does it all (a call costs ~10 us).
+MIN_PER_THREAD = 1 << 16
+
+
+@functools.lru_cache(maxsize=1)
+def _pool(threads):
+    return concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="fabric-fused")
+
+
+def run(compiled, args, mask, tolerance, normalize, flags, outs, threads):
+    """``compiled`` over the contacts, split in ``threads`` contiguous ranges run
+    concurrently; the counts are summed. Outputs of one element (flag off) are not split."""
+    size = mask.shape[0]
+    threads = max(1, min(int(threads), size // MIN_PER_THREAD))
+    if threads == 1:
+        return compiled(*args, mask, tolerance, normalize, flags, *outs)
+    edges = np.linspace(0, size, threads + 1).astype(int)
+
+    def part(k):
+        cut = slice(edges[k], edges[k + 1])
+        return compiled(*(a[cut] for a in args), mask[cut], tolerance, normalize, flags,
+                        *(o[cut] if o.shape[0] == size else o for o in outs))
+
+    counts = list(_pool(threads).map(part, range(threads)))
+    return sum(c[0] for c in counts), sum(c[1] for c in counts)
 
 
 def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, dtype=np.float64,
@@ -340,7 +341,8 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
     normalize : bool
         Divide each normal by its length first.
     parallel : bool
-        Use numba's threads (off inside dask tasks, which are already parallel).
+        Split the contacts between ``NUMBA_NUM_THREADS`` threads (off inside dask tasks,
+        which are already parallel).
     dtype : dtype
         Of the outputs (and of the dummies for inputs left out).
     active : array of bool, optional
@@ -389,7 +391,8 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
         mask = np.broadcast_to(np.zeros(1, bool), (size,))
     else:
         mask = np.ascontiguousarray(np.broadcast_to(np.asarray(active, bool), lead)).reshape(size)
-    counts = kernel(d, compute, bool(parallel))(*args, mask, float(tolerance), bool(normalize), flags, *outs)
+    threads = numba.config.NUMBA_NUM_THREADS if parallel else 1
+    counts = run(kernel(d, compute), args, mask, float(tolerance), bool(normalize), flags, outs, threads)
     result = {name: out.reshape(lead + out.shape[1:]).astype(dtype, copy=False)
               for name, out in zip(OUTPUTS, outs) if name in wanted}
     return result, tuple(int(c) for c in counts)

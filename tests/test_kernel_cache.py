@@ -1,0 +1,117 @@
+"""The module-level fused kernels: the motion set as a runtime argument, kept in numba's disk cache.
+
+Until issue 13 each motion set compiled its own closure kernel in every process. The
+module-level kernels take the flags at run time; these tests check that they give the
+closures' results bit for bit, that no motion's value depends on which other motions
+were asked for, and that a second process loads the compiled kernel from the disk cache
+instead of compiling it.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fabric.kinematics import fused
+from fabric.synthetic import random_contacts
+
+ROOT = Path(__file__).resolve().parents[1]
+NAMES = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
+
+
+def _specialised():
+    """``benchmarks/_specialised.py``: the closure kernels of commit 028d990."""
+    spec = importlib.util.spec_from_file_location("specialised_kernels", ROOT / "benchmarks" / "_specialised.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _flat_inputs(planar, dtype="float64", n_contact=3000):
+    ds = random_contacts(2, n_contact, planar=planar, seed=7, dtype=dtype)
+    n = 2 * n_contact
+    return {k: np.ascontiguousarray(ds[k].values.reshape((n,) + ds[k].shape[2:])) for k in NAMES}
+
+
+def _motions(planar):
+    return [m for m in fused.OUTPUTS if not (planar and m == "twisting")]
+
+
+def _bits(a):
+    """The raw bits of a float array, so that equality is bit for bit (NaN included)."""
+    return a.view(np.uint64 if a.dtype == np.float64 else np.uint32)
+
+
+@pytest.mark.parametrize("planar", [False, True])
+def test_runtime_flags_match_the_specialised_closures(planar):
+    old = _specialised()
+    inputs = _flat_inputs(planar)
+    motions = _motions(planar)
+    expected = old.decompose_spheres(inputs, motions, parallel=False)
+    got, counts = fused.decompose_spheres(inputs, motions, parallel=False)
+    assert counts == (0, 0)
+    for name in motions:
+        np.testing.assert_array_equal(_bits(got[name]), _bits(expected[name]), err_msg=name)
+
+
+@pytest.mark.parametrize("planar", [False, True])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_each_motion_does_not_depend_on_the_others_asked_for(planar, dtype):
+    """Every motion alone, and a few sets, equal the all-motions pass bit for bit, threaded or not."""
+    inputs = _flat_inputs(planar, dtype)
+    motions = _motions(planar)
+    full, _ = fused.decompose_spheres(inputs, motions, parallel=False, dtype=dtype)
+    subsets = [[m] for m in motions] + [["rolling_3", "sliding"], ["rigid_spin", "rolling_2"]]
+    for subset in subsets:
+        for parallel in (False, True):
+            got, _ = fused.decompose_spheres({k: inputs[k] for k in NAMES}, subset, parallel=parallel, dtype=dtype)
+            assert set(got) == set(subset)
+            for name in subset:
+                assert got[name].dtype == np.dtype(dtype)
+                np.testing.assert_array_equal(_bits(got[name]), _bits(full[name]), err_msg=f"{name} in {subset}")
+
+
+def test_one_version_serves_every_motion_set_and_input_layout():
+    """Contiguous inputs, zero-stride dummies (inputs a motion set does not need) and
+    read-only views all go to the one compiled version per dimension and dtype."""
+    inputs = _flat_inputs(False)
+    for value in inputs.values():
+        value.flags.writeable = False
+    radii = ("radius_p", "radius_q")
+    for subset, left_out in ((["sliding"], radii), (["twisting"], radii + ("arm_p", "arm_q")), (list(fused.OUTPUTS), ())):
+        got, _ = fused.decompose_spheres({k: v for k, v in inputs.items() if k not in left_out}, subset, parallel=False)
+        assert set(got) == set(subset)
+    dispatcher = fused.kernel(3, np.dtype(np.float64))
+    assert len(dispatcher.signatures) == 1
+
+
+CHILD = """
+import json, numpy as np
+from fabric.kinematics import fused
+kernel = fused.kernel(2, np.dtype(np.float32))
+print(json.dumps({"hits": sum(kernel.stats.cache_hits.values()), "misses": sum(kernel.stats.cache_misses.values()),
+                  "path": kernel.stats.cache_path}))
+"""
+
+
+def test_a_second_process_loads_the_kernel_from_the_disk_cache(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+
+    def run():
+        out = subprocess.run([sys.executable, "-c", CHILD], env=env, check=True, capture_output=True, text=True)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    first = run()
+    assert (first["hits"], first["misses"]) == (0, 1)  # an empty cache: compiled, and saved
+    assert Path(first["path"]).is_relative_to(tmp_path)
+    index = list(Path(first["path"]).glob("fused._loop_2d-*.nbi"))
+    assert len(index) == 1
+    second = run()
+    assert (second["hits"], second["misses"]) == (1, 0)  # loaded, not compiled
