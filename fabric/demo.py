@@ -43,6 +43,7 @@ def run(out: str | Path = "fabric-demo") -> Path:
     from fabric import plot
     from fabric.analyses import directions, rolling_sliding, tensors
     from fabric.data import load_sample
+    from fabric.kinematics import fused
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -52,6 +53,9 @@ def run(out: str | Path = "fabric-demo") -> Path:
     ds = ds.assign_coords(shear_strain=shear_strain(ds))
     _step(1, f"decomposing {int(ds['active'].sum())} contact-snapshots (Kuhn & Bagi 2005)")
     motions = fabric.decompose(ds)
+    # Every version of the fused kernels (2D/3D, float64/float32) into numba's disk cache,
+    # so that later processes load them instead of compiling (about 20 s, once).
+    fused.warm()
     _step(2, "writing the netCDF archive")
     fabric.io.to_archive(motions, out / "history.nc", mode="w")
     _step(3, "rolling versus sliding, rolling directions, fabric")
