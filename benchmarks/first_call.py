@@ -39,13 +39,22 @@ import fabric
 from fabric.kinematics import fused
 from fabric.synthetic import random_contacts
 t_import = time.perf_counter() - t0
-motions, d, dtype, backend = json.loads(sys.argv[1])
+motions, d, dtype, backend, primed = json.loads(sys.argv[1])
 ds = random_contacts(4, 500, planar=(d == 2), seed=1, dtype=np.dtype(dtype))
 if backend == "dask":
     ds = ds.chunk({"time": 2})
 motions = fabric.ALL_MOTIONS if motions == "all" else motions
 if d == 2:
     motions = [m for m in motions if m != "twisting"]
+t_numba = t_dask = float("nan")
+if primed:  # the start-up costs that are not fabric's, paid first and timed apart
+    from numba.core.registry import cpu_target
+    t = time.perf_counter()
+    cpu_target.target_context.refresh()  # numba's first use of its CPU target (any kernel)
+    t_numba = time.perf_counter() - t
+    t = time.perf_counter()
+    dask.array.ones(2).sum().compute()  # dask's first compute (imports distributed if installed)
+    t_dask = time.perf_counter() - t
 
 def run():
     t = time.perf_counter()
@@ -56,10 +65,10 @@ def run():
 
 first = run()
 second = run()
-loaded = [sum(k.stats.cache_hits.values()) for k in [fused.kernel(d, np.dtype(dtype))]]
-compiled = [sum(k.stats.cache_misses.values()) for k in [fused.kernel(d, np.dtype(dtype))]]
-print(json.dumps({"import": t_import, "first": first, "second": second,
-                  "cache_hits": loaded[0], "cache_misses": compiled[0]}))
+kernel = fused.kernel(d, np.dtype(dtype))
+print(json.dumps({"import": t_import, "numba": t_numba, "dask": t_dask, "first": first, "second": second,
+                  "cache_hits": sum(kernel.stats.cache_hits.values()),
+                  "cache_misses": sum(kernel.stats.cache_misses.values())}))
 """
 
 WARM = "from fabric.kinematics import fused; fused.warm()"
@@ -137,7 +146,11 @@ def main(argv=None):
              "`python benchmarks/first_call.py`: each row is a fresh process (4 x 500 contacts); "
              "times in s. *first*: the first `fabric.decompose` (+ `.compute()` on dask); "
              "*second*: the same call again; *import*: `import fabric` and its dependencies; "
-             "*loaded/compiled*: kernel versions numba loaded from its disk cache / compiled.", ""]
+             "*numba start-up*: numba's first use of its CPU target (`cpu_target.target_context.refresh()`, "
+             "which any numba kernel's first call or cache load pays once per process), and *dask start-up*: "
+             "dask's first `compute` (it imports `distributed` when installed), both timed before the first "
+             "`decompose` where given, else inside it; *loaded/compiled*: kernel versions numba loaded from "
+             "its disk cache / compiled.", ""]
     with tempfile.TemporaryDirectory() as tmp:
         warm_dir = Path(tmp) / "warm"
         t = time.perf_counter()
@@ -145,20 +158,26 @@ def main(argv=None):
         t_warm = time.perf_counter() - t
         lines += [f"Filling the cache (`fused.warm()`, 4 versions: 2D/3D x float64/float32, "
                   f"in one new process): {t_warm:.1f} s.", ""]
-        header = ["| case | cache | import | first | second | loaded | compiled |", "|---|---|---|---|---|---|---|"]
+        header = ["| case | cache | import | numba start-up | dask start-up | first | second | loaded | compiled |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         rows = []
         all_cases = list(cases(args.quick))
+
+        def row(case, cache, primed):
+            r = child(case + [primed], Path(tmp) / cache if cache != "warm" else warm_dir)
+            fmt = lambda x: "" if x != x else f"{x:.2f}"  # noqa: E731 (NaN: not measured apart)
+            first = f"**{r['first']:.3f}**" if cache == "warm" else f"{r['first']:.3f}"
+            rows.append(f"| {label(case)} | {cache.rstrip('0123456789')} | {r['import']:.2f} | {fmt(r['numba'])} | "
+                        f"{fmt(r['dask'])} | {first} | {r['second']:.3f} | {r['cache_hits']} | {r['cache_misses']} |")
+            print(rows[-1], flush=True)
+
+        for case in all_cases:  # the start-ups timed apart: what remains is fabric's own first call
+            row(case, "warm", True)
+        for case in all_cases[:4]:  # as a user sees it: the start-ups inside the first call
+            row(case, "warm", False)
         cold = [all_cases[0], all_cases[3]] if args.quick else [all_cases[0], all_cases[3], all_cases[10], all_cases[17]]
-        for case in all_cases:
-            r = child(case, warm_dir)
-            rows.append(f"| {label(case)} | warm | {r['import']:.2f} | **{r['first']:.3f}** | {r['second']:.3f} | "
-                        f"{r['cache_hits']} | {r['cache_misses']} |")
-            print(rows[-1], flush=True)
         for k, case in enumerate(cold):
-            r = child(case, Path(tmp) / f"cold{k}")
-            rows.append(f"| {label(case)} | cold | {r['import']:.2f} | {r['first']:.3f} | {r['second']:.3f} | "
-                        f"{r['cache_hits']} | {r['cache_misses']} |")
-            print(rows[-1], flush=True)
+            row(case, f"cold{k}", True)
         lines += header + rows + [""]
     speed = kernel_speed()
     lines += ["## Kernel speed: runtime motion set against the specialised closures", "",

@@ -2,8 +2,8 @@
 
 Until issue 13 each motion set compiled its own closure kernel in every process. The
 module-level kernels take the flags at run time; these tests check that they give the
-closures' results bit for bit, that no motion's value depends on which other motions
-were asked for, and that a second process loads the compiled kernel from the disk cache
+closures' results (bit for bit but for three motions, see NOT_BIT_FOR_BIT), that no
+motion's value depends on which other motions were asked for or on threading, and that a second process loads the compiled kernel from the disk cache
 instead of compiling it.
 """
 
@@ -49,6 +49,12 @@ def _bits(a):
     return a.view(np.uint64 if a.dtype == np.float64 else np.uint32)
 
 
+#: Motions whose last bits differ from the closures: LLVM fuses their multiply-adds
+#: ("contract", fabric.kinematics.fused._JIT) differently once the branches are runtime
+#: ones. They agree to the bound of the fused kernels against the numpy reference.
+NOT_BIT_FOR_BIT = {"rigid_velocity", "rigid_spin", "rolling_2"}
+
+
 @pytest.mark.parametrize("planar", [False, True])
 def test_runtime_flags_match_the_specialised_closures(planar):
     old = _specialised()
@@ -58,20 +64,18 @@ def test_runtime_flags_match_the_specialised_closures(planar):
     got, counts = fused.decompose_spheres(inputs, motions, parallel=False)
     assert counts == (0, 0)
     for name in motions:
-        if planar and name == "rolling_2":
-            # Not bit for bit: LLVM fuses the multiply-adds of eq. 43 differently once the
-            # branches are runtime ones (a few ulp of the terms); the same bound as the
-            # fused kernels against the numpy reference (tests/test_kernels.py).
+        if name in NOT_BIT_FOR_BIT:
             scale = float(np.abs(expected[name]).max())
             np.testing.assert_allclose(got[name], expected[name], rtol=0, atol=1e-13 * scale, err_msg=name)
-            continue
-        np.testing.assert_array_equal(_bits(got[name]), _bits(expected[name]), err_msg=name)
+        else:
+            np.testing.assert_array_equal(_bits(got[name]), _bits(expected[name]), err_msg=name)
 
 
 @pytest.mark.parametrize("planar", [False, True])
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_each_motion_does_not_depend_on_the_others_asked_for(planar, dtype):
+def test_each_motion_does_not_depend_on_the_others_asked_for(planar, dtype, monkeypatch):
     """Every motion alone, and a few sets, equal the all-motions pass bit for bit, threaded or not."""
+    monkeypatch.setattr(fused, "MIN_PER_THREAD", 1000)  # split these 6000 contacts between threads
     inputs = _flat_inputs(planar, dtype)
     motions = _motions(planar)
     full, _ = fused.decompose_spheres(inputs, motions, parallel=False, dtype=dtype)
