@@ -86,7 +86,7 @@ def main(argv=None):
     rate = {}
     ordered = [flat[k] for k in INPUTS]
     rate["same 18 streams, trivial kernel"] = same_streams_rate(ordered, outs)
-    no_mask = np.broadcast_to(np.zeros(1, bool), (n,))
+    no_mask = np.zeros(n, bool)
     rate["fused kernel (outputs paged in)"] = n / best_time(
         lambda: fused.run(kernel, [flat[k] for k in INPUTS], no_mask, np.inf, False, flags, outs,
                           numba.config.NUMBA_NUM_THREADS)

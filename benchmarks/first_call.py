@@ -120,7 +120,7 @@ def kernel_speed(n=2_000_000, repeats=5):
             flags = tuple(m in motions for m in fused.OUTPUTS)
             outs = [np.zeros(((n,) if fused._is_scalar(m, d) else (n, d)) if m in motions else
                              ((1,) if fused._is_scalar(m, d) else (1, 1))) for m in fused.OUTPUTS]
-            mask = np.broadcast_to(np.zeros(1, bool), (n,))
+            mask = np.zeros(n, bool)
             args = [flat[k] for k in names]
             new = fused.kernel(d, np.dtype(np.float64))
             threads = numba.config.NUMBA_NUM_THREADS

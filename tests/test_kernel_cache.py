@@ -90,8 +90,8 @@ def test_each_motion_does_not_depend_on_the_others_asked_for(planar, dtype, monk
 
 
 def test_one_version_serves_every_motion_set_and_input_layout():
-    """Contiguous inputs, zero-stride dummies (inputs a motion set does not need) and
-    read-only views all go to the one compiled version per dimension and dtype."""
+    """Contiguous inputs, dummies (inputs a motion set does not need) and read-only
+    arrays all go to the one compiled version per dimension and dtype."""
     inputs = _flat_inputs(False)
     for value in inputs.values():
         value.flags.writeable = False

@@ -15,8 +15,9 @@ and an output whose flag is off is never touched. Inputs are flattened to ``(N, 
 vectors and ``(N,)`` scalars; threads run the one compiled loop on parts of the contacts.
 
 Compilation. Each kernel has one explicit signature per dtype (float64, float32) whose
-inputs are read-only arrays of any layout, so contiguous inputs and the zero-stride
-dummies of inputs a motion set does not need share one compiled version. Versions are
+inputs are C-contiguous arrays, read-only or not (inputs a motion set does not need are
+``np.zeros``, whose pages the system maps only when read), so every motion set and
+input shares one compiled version. Versions are
 compiled on first use with ``cache=True``: numba keeps them on disk (in ``__pycache__``
 beside this module when that is writable, as in a virtual environment; otherwise in
 the user's cache directory, or in ``NUMBA_CACHE_DIR`` when set), so a new process loads
@@ -242,15 +243,16 @@ def _is_scalar(name, d):
 
 
 def signature(d: int, dtype) -> tuple:
-    """The argument types of the kernel for dimension ``d`` and ``dtype``: read-only inputs
-    of any layout (views, copies and zero-stride dummies alike), writable C outputs."""
+    """The argument types of the kernel for dimension ``d`` and ``dtype``: C-contiguous
+    inputs (read-only or not: a zero-stride "A" layout costs up to 1.8x in indexing) and
+    writable C outputs."""
     t = numba.from_dtype(np.dtype(dtype))
-    vec_in = types.Array(t, 2, "A", readonly=True)
-    sca_in = types.Array(t, 1, "A", readonly=True)
+    vec_in = types.Array(t, 2, "C", readonly=True)
+    sca_in = types.Array(t, 1, "C", readonly=True)
     spin_in = vec_in if d == 3 else sca_in
     outs = [types.Array(t, 1 if _is_scalar(name, d) else 2, "C") for name in OUTPUTS]
     return (vec_in, vec_in, vec_in, vec_in, spin_in, vec_in, spin_in, sca_in, sca_in,
-            types.Array(types.boolean, 1, "A", readonly=True), types.float64, types.boolean,
+            types.Array(types.boolean, 1, "C", readonly=True), types.float64, types.boolean,
             types.UniTuple(types.boolean, len(OUTPUTS)), *outs)
 
 
@@ -353,8 +355,8 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
 
     def flat(name):
         core = (d,) if name in vector_names else ()
-        if name not in inputs:  # not needed by the requested motions: a zero-stride dummy
-            return np.broadcast_to(np.zeros((1,) + core, compute), (size,) + core)
+        if name not in inputs:  # not needed by the requested motions: zeros, never written,
+            return np.zeros((size,) + core, compute)  # so their pages stay unallocated
         # A view for contiguous input; broadcast inputs (e.g. radii without a time dim) are copied.
         value = np.asarray(inputs[name], dtype=compute)
         return np.ascontiguousarray(np.broadcast_to(value, lead + core)).reshape((size,) + core)
@@ -362,7 +364,7 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
     names = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
     args = [flat(k) for k in names]
     if "normal" not in inputs:  # the kernel loops over the normal's length
-        args[0] = np.broadcast_to(np.zeros((1, d), compute), (size, d))
+        args[0] = np.zeros((size, d), compute)
     wanted = set(motions)
     flags = tuple(name in wanted for name in OUTPUTS)
     outs = []
@@ -370,7 +372,7 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
         shape = (size,) if _is_scalar(name, d) else (size, d)
         outs.append(np.empty(shape if name in wanted else (1,) * len(shape), compute))
     if active is None:
-        mask = np.broadcast_to(np.zeros(1, bool), (size,))
+        mask = np.zeros(size, bool)
     else:
         mask = np.ascontiguousarray(np.broadcast_to(np.asarray(active, bool), lead)).reshape(size)
     threads = numba.config.NUMBA_NUM_THREADS if parallel else 1
