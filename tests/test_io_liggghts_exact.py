@@ -280,3 +280,19 @@ def test_the_older_series_is_exact_too():
     np.testing.assert_allclose(lengths[0], [0.009525, 0.009525, 0.01143], rtol=0, atol=2e-11)
     np.testing.assert_allclose(lengths[1:] - lengths[:1], (ds["step"].values[1:, None] - 1) * DT * rate,
                                rtol=0, atol=4e-11)
+
+
+def test_a_pair_dump_of_another_box_is_still_refused(tmp_path):
+    """The fitted box replaces the atoms dump's only: the pair dump's own written box is still
+    compared with the atoms dump's (a pair dump of another run, 1 % larger in x, is an error)."""
+    (tmp_path / "pairs").mkdir()
+    for path in SERVO.glob("pairs_*.dump.gz"):
+        shutil.copy(path, tmp_path / "pairs" / path.name)
+    path = tmp_path / "pairs" / "pairs_300.dump.gz"
+    lines = gzip.open(path, "rt").read().splitlines()
+    assert lines[4].startswith("ITEM: BOX BOUNDS")
+    lo, hi = map(float, lines[5].split())
+    lines[5] = f"{lo!r} {lo + 1.01 * (hi - lo)!r}"
+    path.write_bytes(gzip.compress(("\n".join(lines) + "\n").encode()))
+    with pytest.raises(Exception, match=r"the boxes disagree at step 300: cell_xx"):
+        read_liggghts(ATOMS, tmp_path / "pairs" / "pairs_*.dump.gz", dt=DT, keywords=KEYWORDS)

@@ -440,6 +440,8 @@ def _engine_box(table, atom_dump: Dump, local: Dump, cell_rate, erate):
     exact = table.attrs.get("liggghts_exact")
     if exact is None:
         return atom_dump, local, cell_rate, erate
+    common = np.intersect1d(atom_dump.snapshots["step"].to_numpy(), local.snapshots["step"].to_numpy())
+    _check_boxes(atom_dump, local, common)  # the boxes as written: both dumps get the fitted one below
     cols = [f"cell_{a}{b}" for a in AXES for b in AXES]
     dumps = []
     for dump in (atom_dump, local):
@@ -449,7 +451,6 @@ def _engine_box(table, atom_dump: Dump, local: Dump, cell_rate, erate):
             cell = exact.cell_at(snaps["step"].to_numpy()[known])
             snaps.loc[known, cols] = cell.reshape(-1, 9)
         dumps.append(dataclasses.replace(dump, snapshots=snaps))
-    common = np.intersect1d(atom_dump.snapshots["step"].to_numpy(), local.snapshots["step"].to_numpy())
     rate = exact.cell_rate_at(common)
     user = cell_rate is not None or erate is not None
     exact.rate_used = rate is not None and not (user and exact.stale)
