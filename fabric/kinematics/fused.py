@@ -277,19 +277,20 @@ def kernel(d: int, dtype):
 def warm():
     """Compile (or load from the disk cache) every version of the kernels: 2D and 3D,
     float64 and float32. Returns the number of versions."""
-    for d in (2, 3):
+    for d in _LOOPS:
         for dtype in DTYPES:
             kernel(d, dtype)
-    return 2 * len(DTYPES)
+    return len(_LOOPS) * len(DTYPES)
 
 
 #: Contacts per thread below which one thread does it all (a call costs ~10 us).
 MIN_PER_THREAD = 1 << 16
 
 
-@functools.lru_cache(maxsize=1)
-def _pool(threads):
-    return concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="fabric-fused")
+@functools.lru_cache(maxsize=None)
+def _pool():
+    """One pool for every call (a call uses as many of its threads as its size allows)."""
+    return concurrent.futures.ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS, thread_name_prefix="fabric-fused")
 
 
 def run(compiled, args, mask, tolerance, normalize, flags, outs, threads):
@@ -306,7 +307,7 @@ def run(compiled, args, mask, tolerance, normalize, flags, outs, threads):
         return compiled(*(a[cut] for a in args), mask[cut], tolerance, normalize, flags,
                         *(o[cut] if o.shape[0] == size else o for o in outs))
 
-    counts = list(_pool(threads).map(part, range(threads)))
+    counts = list(_pool().map(part, range(threads)))
     return sum(c[0] for c in counts), sum(c[1] for c in counts)
 
 
@@ -363,8 +364,6 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
 
     names = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
     args = [flat(k) for k in names]
-    if "normal" not in inputs:  # the kernel loops over the normal's length
-        args[0] = np.zeros((size, d), compute)
     wanted = set(motions)
     flags = tuple(name in wanted for name in OUTPUTS)
     outs = []
