@@ -30,9 +30,3 @@ def raise_if_dask_computes(max_computes: int = 0):
     with dask.config.set(scheduler=scheduler):
         yield scheduler
 
-
-#: The shipped LIGGGHTS series (6-digit box bounds, no rate in the dumps) read without a rate:
-#: ``from_frames`` rightly warns that the differenced cell rate is not constant
-#: (``tests/test_io_frames_exact.py`` asserts that warning and its bound). Tests about
-#: other things mark themselves with this filter instead of repeating the rate.
-DIFFERENCED_RATE = "ignore:.*cell_rate estimated from differences of the box history"

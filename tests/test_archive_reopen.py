@@ -41,10 +41,13 @@ def test_reopening_a_held_archive_through_the_pipeline_does_not_crash(tmp_path):
     """)
     run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, f"rc {run.returncode}: {run.stderr[-2000:]}"
-    assert run.stdout.startswith("sums ")
+    held, sliding = map(float, run.stdout.split()[1:3])
     a = open_archive(tmp_path / "motions0.nc").load()
     b = open_archive(tmp_path / "motions.nc").load()
     xr.testing.assert_identical(a.drop_attrs(), b.drop_attrs())
+    # what the child read through the held handle and wrote at the end are the real values
+    assert held == float(load_sample().isel(time=slice(0, 6))["normal"].sum())
+    assert sliding == float(b["sliding"].sum())
 
 
 def test_strings_are_characters_and_come_back_as_strings(tmp_path):

@@ -21,9 +21,6 @@ from fabric.io.convert import convert
 
 from .test_io_lammps import liggghts_one_file
 
-from tests import DIFFERENCED_RATE
-
-pytestmark = pytest.mark.filterwarnings(DIFFERENCED_RATE)
 
 DATA = Path(__file__).parent / "data"
 LMP, LIG, YADE = DATA / "lammps", DATA / "liggghts", DATA / "yade" / "dense"

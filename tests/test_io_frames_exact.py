@@ -28,7 +28,7 @@ R = 1.05e-3  # m
 
 def _pair_across_the_boundary(swap: bool, digits: int = 6, times=(0.0, 1e-3)):
     """Two spheres touching across x = 0 of a periodic cube sheared at dH/dt."""
-    rate = np.array([[0.02, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -0.01]])  # m/s
+    rate = np.array([[0.0213579, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -0.0112468]])  # m/s
     rows, contacts, boxes, exact = [], [], [], {}
     for t in times:
         cell = np.diag([L, L, L]) + rate * t
@@ -82,6 +82,9 @@ def test_the_engine_image_velocity_replaces_the_cell_rate(swap):
     plain = from_frames(particles, contacts.drop(columns=[c for c in contacts if c.startswith("image_velocity")]), box)
     assert "cell_rate @ image" in plain.attrs["image_velocity_source"]
     assert plain.attrs["cell_rate_source"] == DIFFERENCED
+    # and the rounded cell's differences do miss the engine's image velocity
+    off = np.abs((plain["velocity_q"] - ds["velocity_q"]).values).max()
+    assert off > 1e-7  # 6 digits of a 1e-2 m cell over 1e-3 s: up to 1e-8 m / 1e-3 s
 
 
 @settings(max_examples=25, deadline=None)

@@ -21,11 +21,9 @@ import xarray as xr
 import fabric
 from fabric.contacts import gather
 from fabric.io.dump import DumpError, DumpWarning, box_from_bounds, read_dump
+from fabric.io.frames import DIFFERENCED
 from fabric.io.lammps import iter_liggghts, read_lammps, read_liggghts
 
-from tests import DIFFERENCED_RATE
-
-pytestmark = pytest.mark.filterwarnings(DIFFERENCED_RATE)
 
 DATA = Path(__file__).parent / "data"
 LMP, LIG = DATA / "lammps", DATA / "liggghts"
@@ -244,8 +242,10 @@ def test_boundary_contacts_move_like_interior_ones_once_the_box_rate_is_in(engin
     ds = request.getfixturevalue(engine)
     crossing = (np.abs(ds["image"].fillna(0)) > 0).any("i").values
     active = ds["active"].values
-    expected = {"lammps": "differences of the box history", "liggghts": "the ghosts' velocities"}[engine]
-    assert expected in ds.attrs["cell_rate_source"]
+    if engine == "lammps":
+        assert ds.attrs["cell_rate_source"] == DIFFERENCED
+    else:
+        assert ds.attrs["cell_rate_source"].startswith("h_rate from the ghosts' velocities")
     medians = {}
     for with_rate in (True, False):
         g = ds if with_rate else gather(ds.assign(cell_rate=0 * ds["cell_rate"]))

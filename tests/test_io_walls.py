@@ -20,9 +20,6 @@ from fabric.io.frames import FrameError, from_frames
 from fabric.io.lammps import read_liggghts
 from fabric.io.yade import read_yade
 
-from tests import DIFFERENCED_RATE
-
-pytestmark = pytest.mark.filterwarnings(DIFFERENCED_RATE)
 
 HERE = os.path.dirname(__file__)
 YADE = os.path.join(HERE, "data", "yade", "walls", "walls_*.npz")
