@@ -6,6 +6,7 @@ file with netCDF4 (``Variable.filters()``), not from what the writer was asked.
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -151,7 +152,7 @@ def test_a_format_1_archive_appends_with_its_own_codec(sample, tmp_path):
     ({"complevel": 12}, "complevel must be 0-9"),
 ])
 def test_a_bad_codec_is_a_clear_error_before_anything_is_written(kwargs, message, sample, tmp_path):
-    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace("'", "'")):
+    with pytest.raises(ValueError, match=re.escape(message)):
         to_archive(sample, tmp_path / "a.nc", **kwargs)
     assert list(tmp_path.iterdir()) == []
 

@@ -303,14 +303,18 @@ def test_log_thermo_box_must_match_the_dumps(tmp_path):
         read_log(log).cell_rate([50], [_cell(3.075, 2, 2)])  # L0 = 3, not the thermo's 2
 
 
-@pytest.mark.parametrize("setting", ["x volume", "x wiggle 0.1 1.0", "x variable v_a v_b", "x final 0.0"])
+def test_a_length_final_without_lo_and_hi_is_an_error(tmp_path):
+    log = tmp_path / "log.lammps"
+    log.write_text(HEAD + "fix f all deform 1 x final 0.0 remap v units box\n" + _run(10, 0, dict(Lx=1.0, Ly=1.0, Lz=1.0)))
+    with pytest.raises(LogError, match=re.escape("log.lammps:6: fix deform 'x final' values ['0.0', 'remap'] are "
+                                                 "not numbers")):
+        read_log(log)
+
+
+@pytest.mark.parametrize("setting", ["x volume", "x wiggle 0.1 1.0", "x variable v_a v_b"])
 def test_log_styles_not_derived_are_errors(tmp_path, setting):
     log = tmp_path / "log.lammps"
     log.write_text(HEAD + f"fix f all deform 1 {setting} remap v units box\n" + _run(10, 0, dict(Lx=1.0, Ly=1.0, Lz=1.0)))
-    if setting == "x final 0.0":  # a length final needs lo and hi
-        with pytest.raises(LogError, match="values .* are not numbers|needs"):
-            read_log(log)
-        return
     with pytest.raises(LogError, match=rf"log\.lammps:6: fix deform style '{setting.split()[0]} "
                                        rf"{setting.split()[1]}' is not derived"):
         read_log(log)
@@ -320,8 +324,11 @@ def test_log_without_the_rate_falls_back_with_a_warning(tmp_path):
     log = tmp_path / "log.lammps"
     log.write_text(HEAD + "fix f all deform 1 x wiggle 0.1 1.0 remap v units box\n")
     with pytest.warns(DumpWarning, match="the log does not give the box rate .* wiggle"):
-        read_lammps(str(SERVO / "atoms_0.dump.gz"), str(SERVO / "pairs_0.dump.gz"), columns=COLUMNS, log=log,
-                    dt=2e-6, cell_rate=np.zeros((3, 3)))
+        ds = read_lammps(str(SERVO / "atoms_0.dump.gz"), str(SERVO / "pairs_0.dump.gz"), columns=COLUMNS, log=log,
+                         dt=2e-6, cell_rate=np.zeros((3, 3)))
+    # the next source is used: the user's rate
+    assert not ds["cell_rate"].values.any()
+    assert ds.attrs["cell_rate_source"] == "given by the user (cell_rate=)"
 
 
 def test_a_box_1_km_from_the_origin_keeps_the_engines_overlaps(tmp_path, engine):

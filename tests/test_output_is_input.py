@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -38,7 +39,7 @@ def _spellings(raw: Path, tmp_path: Path) -> dict[str, Path]:
 def test_the_pipeline_refuses_its_input_as_output(raw, tmp_path, spelling, func):
     out = _spellings(raw, tmp_path)[spelling]
     before = raw.read_bytes()
-    with pytest.raises(ArchiveError, match=rf"the output {out} is the input {raw} \(the same file\): .*another "):
+    with pytest.raises(ArchiveError, match=re.escape(f"the output {out} is the input {raw} (the same file): ") + ".*another "):
         func(raw, out, progress=False)
     assert raw.read_bytes() == before
     assert not list(raw.parent.glob(".*fabric-tmp*"))
