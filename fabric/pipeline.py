@@ -53,6 +53,7 @@ from dask.utils import format_bytes, parse_bytes
 from .decompose import ALL_MOTIONS, NEEDS
 from .io.archive import (DEFAULT_CHUNKS, compute_waiting, open_archive, refuse_input_as_output, resolve_codec,
                          to_archive)
+from .io.convert import codec_arguments, codec_options  # the codec flags of fabric convert
 from .schema import MOTIONS
 
 __all__ = [
@@ -782,14 +783,8 @@ def _run(func, args, **kwargs) -> int:
     return 0
 
 
-def _codec_arguments(args) -> dict:
-    from .io.convert import codec_arguments  # the same flags as fabric convert
-
-    return codec_arguments(args)
-
-
 def _run_decompose(args) -> int:
-    return _run(decompose_archive, args, **_codec_arguments(args), **({"normalize": True} if args.normalize else {}))
+    return _run(decompose_archive, args, **codec_arguments(args), **({"normalize": True} if args.normalize else {}))
 
 
 def _run_summarize(args) -> int:
@@ -798,13 +793,12 @@ def _run_summarize(args) -> int:
         kwargs["relative_to"] = None if args.relative_to == "none" else args.relative_to
     if args.increments:
         kwargs["increments"] = True
-    kwargs.update({k: v for k, v in _codec_arguments(args).items() if k != "complevel"})
+    kwargs.update({k: v for k, v in codec_arguments(args).items() if k != "complevel"})
     return _run(summarize, args, **kwargs)
 
 
 def register(subparsers) -> None:
     """Add ``fabric decompose`` and ``fabric summarize`` to the ``fabric`` command."""
-    from .io.convert import codec_options
     p = subparsers.add_parser(
         "decompose", help="decompose an archive's contact motions into a new archive (out of core)",
         description="Decompose every contact of an archived history (Kuhn & Bagi 2005) into a new "

@@ -121,8 +121,9 @@ class Codec:
         zstd 1-22, zlib 1-9; None for ``"none"``.
     shuffle : bool
         The byte-shuffle filter before zlib (netCDF4 sets it with zlib only). It slows
-        writing and reading and compresses floats parsed from ``%.10g`` text *less*, so
-        the default is off (``benchmarks/results/codec.md``).
+        writing and reading (zlib 4 on the LAMMPS series: 18 against 21 MB/s written, 112
+        against 142 MB/s read) and moves the ratio by a few per cent either way; zstd 1
+        without it beats both, so the default is off (``benchmarks/results/codec.md``).
     """
 
     name: str
@@ -296,8 +297,8 @@ def to_archive(
     level : int, optional
         Its level: zstd 1-22 (default 1), zlib 1-9 (default 4).
     shuffle : bool, optional
-        The HDF5 shuffle filter before zlib (default off: it compresses floats parsed
-        from ``%.10g`` text less, and is slower; netCDF4 sets it with zlib only).
+        The HDF5 shuffle filter before zlib (default off: slower, for a ratio a few per
+        cent better or worse; netCDF4 sets it with zlib only).
     complevel : int, optional
         Legacy, as before ``compression=``: zlib at this level with shuffle, 0 for no
         compression (same as ``compression="zlib", level=complevel, shuffle=True``).

@@ -417,7 +417,7 @@ def codec_options(p: argparse.ArgumentParser, legacy: bool = True) -> None:
                         "on --append the archive keeps its own)")
     p.add_argument("--level", type=int, metavar="N", help="codec level: zstd 1-22 (default 1), zlib 1-9 (default 4)")
     p.add_argument("--shuffle", action=argparse.BooleanOptionalAction, default=None,
-                   help="the HDF5 shuffle filter, zlib only (default off: it compresses parsed text worse)")
+                   help="the HDF5 shuffle filter, zlib only (default off: slower, for a ratio a few per cent either way)")
     if legacy:
         p.add_argument("--complevel", type=int, metavar="N",
                        help="legacy: zlib level N with shuffle, 0 none (= --compression zlib --level N --shuffle)")
