@@ -144,6 +144,11 @@ def _check_finite(path, d) -> None:
             raise ValueError(f"{path}: the cell's {key} is not finite: {np.asarray(d[key]).tolist()}")
 
 
+def _cell_how(keys) -> str:
+    """How a snapshot's prevHSize is had: ``"recorded"``, ``"rebuilt"`` (from ``dt``) or ``"dt estimated"``."""
+    return "recorded" if "prevHSize" in keys else "rebuilt" if "dt" in keys else "dt estimated"
+
+
 def _prev_hsize(d):
     """``(prevHSize, how, bound)`` of one snapshot: recorded, or rebuilt from ``hSize``, ``velGrad``, ``dt``.
 
@@ -154,7 +159,8 @@ def _prev_hsize(d):
     (``|velGrad @ velGrad @ hSize| dt``, first order); else 0.
     """
     h, grad = d["hSize"], d["velGrad"]
-    if "prevHSize" in d:
+    how = _cell_how(_keys(d))
+    if how == "recorded":
         prev, bound = d["prevHSize"], 0.0
         if "dt" in d and float(d["dt"]) > 0:
             dt = float(d["dt"])
@@ -162,7 +168,7 @@ def _prev_hsize(d):
             if residual > _CELL_ROUNDING * np.abs(h).max():
                 bound = float(residual / dt)
         return prev, "recorded", bound
-    if "dt" in d:
+    if how == "rebuilt":
         return np.linalg.solve(np.eye(3) + float(d["dt"]) * grad, h), "rebuilt", 0.0
     iters = int(d["iter"])
     dt = float(d["time"]) / iters if iters > 0 else 0.0
@@ -172,24 +178,26 @@ def _prev_hsize(d):
 
 def _warn_cell(notes) -> None:
     """One FabricWarning per kind for ``[(path, how, bound), ...]`` of the snapshots with a bound > 0."""
-    late = [(f, b) for f, how, b in notes if how == "recorded" and b > 0]
-    if late:
-        worst = max(late, key=lambda fb: fb[1])
-        warnings.warn(
-            f"{len(late)} snapshot(s) with hSize != (I + dt velGrad) prevHSize beyond rounding (e.g. {worst[0]}): "
+    for how, message in (("recorded", _late_cell_message), ("dt estimated", _guessed_dt_message)):
+        found = [(f, b) for f, h, b in notes if h == how and b > 0]
+        if found:
+            path, bound = max(found, key=lambda fb: fb[1])
+            warnings.warn(message(len(found), path, bound), FabricWarning, stacklevel=4)
+
+
+def _late_cell_message(n, path, bound) -> str:
+    return (f"{n} snapshot(s) with hSize != (I + dt velGrad) prevHSize beyond rounding (e.g. {path}): "
             "velGrad or dt changed after the step's cell update (a recorder after NewtonIntegrator with a changing "
             "velGrad, or a TimeStepper); the image velocity velGrad @ prevHSize @ cellDist may be off by up to "
-            f"{worst[1]:.3g} m/s per cell period", FabricWarning, stacklevel=4)
-    guessed = [(f, b) for f, how, b in notes if how == "dt estimated" and b > 0]
-    if guessed:
-        worst = max(guessed, key=lambda fb: fb[1])
-        warnings.warn(
-            f"{len(guessed)} snapshot(s) without dt (e.g. {worst[0]}): YADE's prevHSize = solve(I + dt velGrad, "
+            f"{bound:.3g} m/s per cell period")
+
+
+def _guessed_dt_message(n, path, bound) -> str:
+    return (f"{n} snapshot(s) without dt (e.g. {path}): YADE's prevHSize = solve(I + dt velGrad, "
             "hSize) rebuilt with dt = time/iter (the mean step: exact for a constant dt); the image velocity is off "
             "by |velGrad @ velGrad @ prevHSize| |dt - time/iter| per cell period, "
-            + (f"of the order of {worst[1]:.3g} m/s" if np.isfinite(worst[1]) else
-               "not bounded at iteration 0 (no mean step: dt taken as 0, velGrad @ hSize)"),
-            FabricWarning, stacklevel=4)
+            + (f"of the order of {bound:.3g} m/s" if np.isfinite(bound) else
+               "not bounded at iteration 0 (no mean step: dt taken as 0, velGrad @ hSize)"))
 
 
 def _columns(prefix, values):
@@ -298,15 +306,15 @@ class _Series:
     def add(self, d) -> None:
         """Take in one snapshot (a dict, or an open ``.npz``: only the keys needed are read)."""
         keys = _keys(d)
-        self.cell_sources.add("recorded" if "prevHSize" in keys else "rebuilt" if "dt" in keys else "dt estimated")
+        self.cell_sources.add(_cell_how(keys))
         kind = np.asarray(d["kind"])
         wall = np.isin(kind, _WALL_KINDS)
         if wall.any():
             ids = np.asarray(d["id"])
             self.walls.update({int(i): BODY_KINDS[int(k)] for i, k in zip(ids[wall], kind[wall])})
-        if not self.torque_rolling and "momentBending" in _keys(d):
+        if not self.torque_rolling and "momentBending" in keys:
             self.torque_rolling = bool(np.isfinite(d["momentBending"]).all(axis=-1).any())
-        if not self.torque_twisting and {"momentTwist", "normal"} <= _keys(d):
+        if not self.torque_twisting and {"momentTwist", "normal"} <= keys:
             self.torque_twisting = bool(np.isfinite(d["momentTwist"]).all(axis=-1).any())
 
     def cell_rate_source(self) -> str:
