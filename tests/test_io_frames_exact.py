@@ -178,7 +178,7 @@ def test_planar_on_particles_that_move_in_3d_is_an_error():
     box2 = box[[c for c in box if c[-1] != "z" and c[-2:-1] != "z"]]
     ds = from_frames(flat, contacts.drop(columns=[c for c in contacts if c.endswith("_z")]), box2, planar=True)
     assert ds.sizes["i"] == 2
-    with pytest.raises(FrameError, match=r"planar=True .* move in 3D: z spans 0.00\d+ m; read it as 3D"):
+    with pytest.raises(FrameError, match=r"planar=True .* move in 3D: z spans 0.00\d+ m \(z = .*\), particle \d+ at time \S+ s; read it as 3D"):
         from_frames(particles, contacts, box2, planar=True)
     with pytest.raises(FrameError, match=r"move in 3D: x spin up to 0.5"):
         from_frames(flat.assign(wx=0.5), contacts, box2, planar=True)

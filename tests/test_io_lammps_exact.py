@@ -187,7 +187,7 @@ def _edit(path, line, edit):
 
 
 def test_planar_on_a_3d_run_is_an_error():
-    with pytest.raises(DumpError, match=r"atoms_0\.dump\.gz:\d+: planar=True but the atoms have a z extent"):
+    with pytest.raises(DumpError, match=r"atoms_0\.dump\.gz:\d+: planar=True but the atoms move in 3D: z spans \S+ m \(z = "):
         _read(planar=True)
 
 

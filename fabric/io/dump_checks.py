@@ -15,6 +15,7 @@ import warnings
 import numpy as np
 
 from .dump import AXES, Dump, DumpError, DumpWarning, cells
+from .frames import planar_violation
 
 #: How far (in box lengths, fractional coordinates) a wrapped atom may be outside its cell.
 #: LAMMPS wraps atoms into the box only when it re-neighbours; in between an atom moves
@@ -47,26 +48,13 @@ def half_unit(values: np.ndarray, digits: int) -> np.ndarray:
 
 
 def check_planar(dump: Dump, xyz: np.ndarray, velocity_z: np.ndarray, spin_xy: np.ndarray) -> None:
-    """``planar=True``: every atom at one z, without z velocity or x/y spin (LAMMPS 2D zeroes them).
-
-    Tolerance: z may differ from the median by 1e-9 of the in-plane extent (printing), and
-    vz, omegax, omegay by 1e-9 of the in-plane speeds and spins.
-    """
-    span = np.ptp(xyz[:, :2]) if len(xyz) else 0.0
-    z = xyz[:, 2]
-    dz = np.abs(z - np.median(z))
-    bad = np.flatnonzero(dz > 1e-9 * max(span, np.finfo(float).tiny))
-    if bad.size:
-        r = int(bad[np.argmax(dz[bad])])
-        raise DumpError(f"{dump.where(r)}: planar=True but the atoms have a z extent (z = {z[r]!r} against the "
-                        f"median {np.median(z)!r}, {bad.size} atom rows off it): this is a 3D run; read it without "
-                        "planar (--planar)")
-    moving = np.abs(np.column_stack([velocity_z, spin_xy]))
-    scale = np.abs(moving).max(initial=0.0)
-    if scale > 0:
-        r = int(np.argmax(moving.max(axis=1)))
-        raise DumpError(f"{dump.where(r)}: planar=True but atoms move out of the plane (vz or omegax/omegay up to "
-                        f"{scale!r}): this is a 3D run; read it without planar (--planar)")
+    """``planar=True`` on atoms that leave the plane (:func:`fabric.io.frames.planar_violation`): an
+    error naming the file and line."""
+    found = planar_violation(xyz, velocity_z, spin_xy)
+    if found is not None:
+        r, what = found
+        raise DumpError(f"{dump.where(r)}: planar=True but the atoms move in 3D: {what}: this is a 3D run; read it "
+                        "without planar (--planar)")
 
 
 def check_inside_cell(dump: Dump, xyz: np.ndarray, bound: float = OUTSIDE_CELL) -> None:

@@ -303,28 +303,50 @@ def from_frames(
     return ds
 
 
-def _check_planar(particles, source):
-    """FrameError where ``planar=True`` is asked of particles that move out of a plane.
+def planar_violation(xyz: np.ndarray, velocity_z: np.ndarray, spin_xy: np.ndarray) -> tuple[int, str] | None:
+    """``(row, what)`` of the worst row that leaves the plane, or None: the one rule of ``planar=True``.
 
-    A 2D run keeps every particle at one z with no z velocity and no in-plane spin; a
-    3D run read as 2D would silently lose a dimension of every branch vector (overlaps
-    tens of times too large), so any z extent or z motion beyond rounding is an error.
+    A 2D run keeps every particle at one z, without z velocity or x/y spin (LAMMPS's 2D
+    zeroes them); a 3D run read as 2D would silently lose a dimension of every branch
+    vector (overlaps tens of times too large). z may differ from its median by 1e-9 of
+    the in-plane extent (printing); any z velocity or in-plane spin is motion.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Positions [m].
+    velocity_z : (n,) array
+        z velocities [m s-1].
+    spin_xy : (n, 2) array
+        x and y spins [rad s-1].
     """
-    scale = max(float(np.abs(particles[[c for c in ("x", "y") if c in particles]].to_numpy()).max(initial=0.0)),
-                float(particles["radius"].abs().max()) if "radius" in particles else 0.0)
-    problems = []
-    if "z" in particles:
-        z = particles["z"].to_numpy(dtype=np.float64)
-        if np.ptp(z) > 1e-9 * scale:
-            problems.append(f"z spans {np.ptp(z):.3g} m")
-    for column, what in (("vz", "z velocity"), ("wx", "x spin"), ("wy", "y spin")):
-        if column in particles:
-            v = np.abs(particles[column].to_numpy(dtype=np.float64))
-            if v.max(initial=0.0) > 0:
-                problems.append(f"{what} up to {v.max():.3g}")
-    if problems:
-        raise FrameError(f"{source}: planar=True (a 2D scene) but the particles move in 3D: {'; '.join(problems)}; "
-                         "read it as 3D (planar=False)")
+    if len(xyz) == 0:
+        return None
+    span = float(np.ptp(xyz[:, :2], axis=0).max())
+    off = np.abs(xyz[:, 2] - np.median(xyz[:, 2]))
+    if off.max() > 1e-9 * max(span, np.finfo(float).tiny):
+        r = int(np.argmax(off))
+        return r, f"z spans {np.ptp(xyz[:, 2]):.3g} m (z = {xyz[r, 2]!r} against the median {np.median(xyz[:, 2])!r})"
+    moving = np.abs(np.column_stack([velocity_z, spin_xy]))
+    if moving.max() > 0:
+        r, c = np.unravel_index(int(np.argmax(moving)), moving.shape)
+        return int(r), f"{('z velocity', 'x spin', 'y spin')[c]} up to {moving[r, c]:.3g}"
+    return None
+
+
+def _check_planar(particles, source):
+    """FrameError where ``planar=True`` is asked of particles that move out of a plane (:func:`planar_violation`)."""
+    def column(name, n):
+        return particles[name].to_numpy(dtype=np.float64) if name in particles else np.zeros(n)
+
+    n = len(particles)
+    found = planar_violation(np.column_stack([column("x", n), column("y", n), column("z", n)]), column("vz", n),
+                             np.column_stack([column("wx", n), column("wy", n)]))
+    if found is not None:
+        r, what = found
+        raise FrameError(f"{source}: planar=True (a 2D scene) but the particles move in 3D: {what}, particle "
+                         f"{particles['id'].iloc[r]} at time {float(particles['time'].iloc[r])!r} s; read it as 3D "
+                         "(planar=False)")
 
 
 def _check_radii(particles, source):
