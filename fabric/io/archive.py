@@ -64,9 +64,10 @@ import xarray as xr
 from dask.base import get_scheduler
 
 from ..schema import VARIABLES
+from .locking import LOCK_TIMEOUT, ArchiveBusy, archive_lock
 
-__all__ = ["to_archive", "open_archive", "ArchiveError", "Codec", "resolve_codec", "codec_of", "CODECS",
-           "DEFAULT_CODEC", "DEFAULT_CHUNKS", "FORMAT_VERSION"]
+__all__ = ["to_archive", "open_archive", "ArchiveError", "ArchiveBusy", "Codec", "resolve_codec", "codec_of", "CODECS",
+           "DEFAULT_CODEC", "DEFAULT_CHUNKS", "FORMAT_VERSION", "SERIES_ATTRS", "check_series"]
 
 #: Global attribute marking a fabric archive, and its format version.
 FORMAT_ATTR = "fabric_archive_format"
@@ -268,6 +269,7 @@ def to_archive(
     complevel: int | None = None,
     attrs: Mapping[str, Any] | None = None,
     progress: bool = False,
+    lock_timeout: float | None = LOCK_TIMEOUT,
 ) -> Path:
     """Write (or append) a contact history to a chunked, compressed netCDF4 archive.
 
@@ -280,13 +282,17 @@ def to_archive(
         coordinate, consumed one at a time. Snapshots may carry different contacts: they
         are matched to the archive's columns by ``(p, q)``.
     path : str or path-like
-        The archive file. Its directory must exist.
+        The archive file. Its directory must exist. A parts archive (a directory,
+        :mod:`fabric.io.parts`) takes ``mode="a"`` only: the snapshots become a new part.
     mode : {"w", "a"}
         ``"w"`` writes a new archive (replacing an existing file atomically). ``"a"``
         appends snapshots (creating the archive if ``path`` does not exist). Appended
-        times must be later than the archive's last time, except that snapshots whose
-        time is already in the archive are skipped: after an interruption, append again
-        from any snapshot up to the first one not yet archived.
+        snapshots must be later than the archive's last one, except that snapshots already
+        in the archive are skipped (matched by ``step`` where both have steps, else by
+        time): after an interruption, append again from any snapshot up to the first one
+        not yet archived. The appended data must be of the same series: the same
+        :data:`SERIES_ATTRS` (dt and time origin, engine, columns, conventions) and, for a
+        step already archived, the same time (:func:`check_series`).
     chunks : mapping, optional
         Chunk lengths for ``time``, ``contact``, ``particle`` (defaults
         :data:`DEFAULT_CHUNKS`; other dims are one chunk). Ignored on append: the
@@ -306,6 +312,9 @@ def to_archive(
         Global attributes to add (or override) on top of the dataset's own.
     progress : bool
         Print a line to stderr after each written time block.
+    lock_timeout : float or None
+        Seconds to wait while another writer holds the archive's lock
+        (:mod:`fabric.io.locking`; default 600), None without limit.
 
     Returns
     -------
@@ -314,12 +323,15 @@ def to_archive(
 
     Raises
     ------
+    ArchiveBusy
+        If another writer holds the archive's lock for longer than ``lock_timeout``.
     FileNotFoundError
         If the directory of ``path`` does not exist.
     ArchiveError
-        If appended data do not match the archive (variables, dims, dtypes, static values),
-        if times are not increasing, if ``path`` (on append) is not a fabric archive, or
-        if a codec other than the archive's is asked for on append.
+        If appended data do not match the archive (variables, dims, dtypes, static values,
+        :data:`SERIES_ATTRS`, the time of a step already archived), if snapshots are not
+        increasing, if ``path`` (on append) is not a fabric archive, or if a codec other
+        than the archive's is asked for on append. The archive is then unchanged.
     ValueError
         An unknown codec or a level out of its range (:func:`resolve_codec`).
 
@@ -333,6 +345,8 @@ def to_archive(
     chunk cache of 1 MiB a variable while writing.
     Crash safety: write to a temporary file, then atomic rename; appends are copy-on-write
     (see the module docstring for why not an in-file commit marker).
+    Concurrency: the whole call holds the archive's writer lock (:func:`~fabric.io.locking.archive_lock`),
+    so a second writer waits for the first to commit, then appends to what it committed.
 
     Examples
     --------
@@ -347,8 +361,23 @@ def to_archive(
         raise ValueError(f"mode must be 'w' or 'a', not {mode!r}")
     codec = resolve_codec(compression, level, shuffle, complevel)
     path = Path(path)
+    if path.is_dir():
+        from . import parts  # a directory of parts: each append writes one more part
+
+        parts.require_parts_archive(path)
+        if mode == "w":
+            raise ArchiveError(f"{path} is a parts archive (a directory): mode='w' would replace all its parts; "
+                               "append a part with mode='a', or remove the directory first")
+        return parts.append_part(source, path, chunks=chunks, compression=codec, attrs=attrs, progress=progress,
+                                 lock_timeout=lock_timeout)
     if not path.parent.is_dir():
         raise FileNotFoundError(f"cannot write archive {path}: directory {path.parent} does not exist")
+    with archive_lock(path, lock_timeout):
+        return _write_locked(source, path, mode, chunks, codec, attrs, progress)
+
+
+def _write_locked(source, path: Path, mode: str, chunks, codec, attrs, progress) -> Path:
+    """to_archive's body, under the archive's lock."""
     _remove_stale_temporaries(path)
     tmp = path.parent / f".{path.name}.fabric-tmp-{os.getpid()}"
     appending = mode == "a" and path.exists()
@@ -486,6 +515,19 @@ class _Layout:
         return cls(variables, coords)
 
 
+def _has_steps(layout: _Layout) -> bool:
+    """Snapshots numbered by an integer ``step`` on ``time`` (the engines' readers)."""
+    var = layout.variables.get("step")
+    return var is not None and var.dims == ("time",) and var.dtype.kind in "iu"
+
+
+def _steps_of(nc: netCDF4.Dataset) -> np.ndarray | None:
+    """The archive's steps (None where it has none); sorted, as its times are."""
+    if "step" not in nc.variables or nc["step"].dimensions != ("time",) or nc["step"].dtype.kind not in "iu":
+        return None
+    return np.asarray(nc["step"][:])
+
+
 def _is_bool(v: netCDF4.Variable) -> bool:
     return "dtype" in v.ncattrs() and v.getncattr("dtype") == "bool"
 
@@ -621,7 +663,7 @@ class _Writer:
     """Buffers incoming time blocks and writes whole chunk rows of the netCDF file."""
 
     def __init__(self, nc, appending, chunks, codec: Codec | None, attrs, progress, shown_as=None):
-        self.nc, self.appending = nc, appending
+        self.nc, self.appending, self.shown_as = nc, appending, shown_as
         self.codec = codec or DEFAULT_CODEC
         self.chunk = {**DEFAULT_CHUNKS, **(chunks or {})}
         self.attrs, self.progress = dict(attrs or {}), progress
@@ -643,6 +685,7 @@ class _Writer:
         self.layout = _Layout.from_netcdf(nc)
         self.n_time = len(nc.dimensions["time"])
         self.times = np.asarray(nc["time"][:])
+        self.steps = _steps_of(nc)
         self.chunk["time"] = _chunk_of(nc, "time") or self.chunk["time"]
         self.contacts = None
         if "contact" in nc.dimensions:
@@ -666,7 +709,7 @@ class _Writer:
             if self.layout is None:
                 self._create(block)
             elif k == 0:
-                self._merge_attrs(block.attrs)
+                self._merge_attrs(block)
             block = self._new_times(block)
             while block.sizes["time"]:
                 take = min(self.room(), block.sizes["time"])
@@ -709,6 +752,7 @@ class _Writer:
             if not var.timed and not var.per_contact:
                 _put(nc[name], (), block.variables[name].values, var.dtype)
         self.layout, self.n_time, self.times = layout, 0, np.empty(0)
+        self.steps = np.empty(0, np.int64) if _has_steps(layout) else None
         self.contacts = _ContactIndex(np.empty(0), np.empty(0)) if "contact" in block.dims else None
 
     def _create_variable(self, name: str, v: xr.Variable, layout: _Layout) -> set[str]:
@@ -761,29 +805,65 @@ class _Writer:
             attrs["coordinates"] = " ".join(orphans)
         _set_attrs(self.nc, attrs, None)
 
-    def _merge_attrs(self, ds_attrs: Mapping) -> None:
-        """On append: the ``attrs`` argument overrides; the data only add missing keys."""
+    def _merge_attrs(self, block: xr.Dataset) -> None:
+        """On append: the same series (:func:`check_series`); then the ``attrs`` argument
+        overrides, the data only add missing keys."""
+        ds_attrs = block.attrs
+        archived = {k: self.nc.getncattr(k) for k in self.nc.ncattrs()}
+        check_series(archived, {**ds_attrs, **self.attrs}, self.shown_as, "the appended data")
+        for name, var in block.variables.items():
+            if name in self.nc.variables:
+                ncvar = self.nc[name]
+                check_series({k: ncvar.getncattr(k) for k in ncvar.ncattrs()}, var.attrs, self.shown_as,
+                             "the appended data", variable=name)
         have = set(self.nc.ncattrs())
         _set_attrs(self.nc, {k: v for k, v in ds_attrs.items() if k not in have}, None)
         _set_attrs(self.nc, self.attrs, None)
 
     # -- appending ------------------------------------------------------------------
     def _new_times(self, block: xr.Dataset) -> xr.Dataset:
-        """Checks the block against the archive; drops snapshots already archived."""
+        """Checks the block against the archive; drops snapshots already archived (by step
+        where the archive has steps, else by time)."""
         _check_matches(block, self.layout, self.nc, self.static)
         t = np.asarray(block["time"].values)
         seen = t if self.last_in is None else np.concatenate([[self.last_in], t])
         if np.any(np.diff(seen) <= 0):
             raise ArchiveError(f"snapshot times must increase; got {seen.tolist()}")
         self.last_in = t[-1] if len(t) else self.last_in
-        present = np.isin(t, self.times)
-        if len(self.times) and np.any(~present & (t < self.times[-1])):
-            first = t[~present & (t < self.times[-1])][0]
+        if self.steps is not None:
+            present = self._archived_steps(np.asarray(block["step"].values), t)
+        else:
+            present = np.isin(t, self.times)
+        if len(self.times) and np.any(~present & (t <= self.times[-1])):
+            first = t[~present & (t <= self.times[-1])][0]
             raise ArchiveError(
                 f"snapshot time {first} is earlier than the archive's last time {self.times[-1]} "
                 "and not in the archive: appended times must be later"
             )
         return block.isel(time=np.flatnonzero(~present)) if present.any() else block
+
+    def _archived_steps(self, steps: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Which incoming steps the archive holds; ArchiveError where one of them is
+        archived at another time (another dt or time origin), or a new one is earlier
+        than the archive's last step."""
+        present = np.isin(steps, self.steps)
+        if present.any():
+            order = np.argsort(self.steps, kind="stable")
+            at = self.times[order[np.searchsorted(self.steps, steps[present], sorter=order)]]
+            moved = at != t[present]
+            if moved.any():
+                k = int(np.flatnonzero(moved)[0])
+                raise ArchiveError(
+                    f"step {steps[present][k]} is archived in {self.shown_as} at time {at[k]!r} s, but the appended "
+                    f"data put it at {t[present][k]!r} s: another dt or time origin (the archive's time_source: "
+                    f"{getattr(self.nc, 'time_source', 'not recorded')!r})"
+                )
+        last = self.steps.max() if len(self.steps) else None
+        if last is not None and np.any(~present & (steps < last)):
+            first = steps[~present & (steps < last)][0]
+            raise ArchiveError(f"step {first} is earlier than the last step {last} of {self.shown_as} and "
+                               "not in it: appended steps must be later")
+        return present
 
     def _buffer(self, block: xr.Dataset) -> None:
         cols = None
@@ -817,6 +897,8 @@ class _Writer:
                 region = (slice(t0, t1),)
             _put(self.nc[name], region, values, var.dtype)
         self.times = np.concatenate([self.times, *[t for t, _, _ in self.buffer]])
+        if self.steps is not None:
+            self.steps = np.concatenate([self.steps, *[blk["step"].values for _, _, blk in self.buffer]])
         self.n_time, self.written = t1, self.written + self.n_buffered
         self.buffer, self.n_buffered = [], 0
         if self.progress:
@@ -942,6 +1024,64 @@ def _check_matches(block: xr.Dataset, layout: _Layout, nc: netCDF4.Dataset, stat
                     f"static variable {name!r} differs from the archive's: expected "
                     f"{stored.tolist()}, found {found.tolist()}"
                 )
+
+
+#: Global attributes that define a series, not a piece of it: an append (or a part of a
+#: parts archive) must bring the same value as the archive where both have the key. Values:
+#: what each says, for the message.
+SERIES_ATTRS: dict[str, str] = {
+    "engine": "the engine",
+    "time_source": "the times (dt and time origin)",
+    "time_level": "the instant of a step each variable belongs to",
+    "contact_columns": "the contact dump's columns",
+    "force_convention": "the contact force convention",
+    "units": "the units",
+}
+
+#: Variable attributes that define a series: the contact arm convention (``arms=``) and units.
+_SERIES_VAR_ATTRS = ("contact_point", "units")
+
+#: The wall dump files named in ``contact_columns`` are provenance, not the columns.
+_FROM_FILES = re.compile(r" from [^;]*")
+
+
+def _series_value(key: str, value) -> Any:
+    value = value.tolist() if isinstance(value, np.ndarray) else value
+    if key == "contact_columns" and isinstance(value, str):
+        return _FROM_FILES.sub("", value)
+    return value
+
+
+def check_series(archived: Mapping, incoming: Mapping, archive_name, incoming_name, *, variable: str | None = None
+                 ) -> None:
+    """ArchiveError where ``incoming`` attributes say another series than ``archived``'s.
+
+    Parameters
+    ----------
+    archived, incoming : mapping
+        Global attributes (or, with ``variable``, that variable's attributes) of the
+        archive and of the data to add. Keys missing on either side are not compared.
+    archive_name, incoming_name : str or path-like
+        What to call each in the message (a path, or "the appended data").
+    variable : str, optional
+        Compare the attributes of this variable (:data:`_SERIES_VAR_ATTRS`) instead of the
+        global ones (:data:`SERIES_ATTRS`).
+
+    Raises
+    ------
+    ArchiveError
+        Naming the attribute, what it means, and both values.
+    """
+    keys = _SERIES_VAR_ATTRS if variable else SERIES_ATTRS
+    for key in keys:
+        if key in archived and key in incoming and _series_value(key, archived[key]) != _series_value(
+                key, incoming[key]):
+            what = f"attribute {key!r} of variable {variable!r}" if variable else (
+                f"attribute {key!r} ({SERIES_ATTRS[key]})")
+            raise ArchiveError(
+                f"{incoming_name} and {archive_name} are not one series: {what} differs: {archive_name} has "
+                f"{archived[key]!r}, {incoming_name} {incoming[key]!r}; write them to separate archives"
+            )
 
 
 # ---------------------------------------------------------------------------------------

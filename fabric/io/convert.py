@@ -43,6 +43,7 @@ import xarray as xr
 from .archive import (CODECS, ArchiveError, _open_netcdf, codec_of, refuse_input_as_output, refuse_other_codec,
                       resolve_codec, to_archive)
 from .lammps import iter_lammps, iter_liggghts
+from .locking import archive_lock
 from .sources import expand
 from .yade import iter_yade
 
@@ -179,22 +180,25 @@ def convert(
 
     files, sources = _sources(name, atoms, contacts, reader_options)
     refuse_input_as_output(out, files)
-    done = _archived(out) if mode == "a" else None
-    if done is not None:
-        refuse_other_codec(done["codec"], codec, out)  # before parsing, even if nothing is left to append
-    if done is not None and name == "yade":
-        reader_options["skip_times"] = done["time"]
-    elif done is not None and done.get("step") is not None and len(done["step"]):
-        reader_options["start_step"] = int(done["step"].max()) + 1
+    # One writer from reading what is archived to the last commit: a second conversion into
+    # the same archive waits, then appends to what this one committed (issue 12).
+    with archive_lock(out):
+        done = _archived(out) if mode == "a" else None
+        if done is not None:
+            refuse_other_codec(done["codec"], codec, out)  # before parsing, even if nothing is left to append
+        if done is not None and name == "yade":
+            reader_options["skip_times"] = done["time"]
+        elif done is not None and done.get("step") is not None and len(done["step"]):
+            reader_options["start_step"] = int(done["step"].max()) + 1
 
-    bar = _Progress(sum(os.path.getsize(f) for f in files), enabled=progress)
-    started = _time.perf_counter()
-    blocks = ENGINES[name](*sources, block=int(block), on_file=lambda f, n: bar.update(n), **reader_options)
-    try:
-        _write(_counted(blocks, bar), out, mode, checkpoint, chunks, codec,
-               archived=0 if done is None else len(done["time"]))
-    finally:
-        bar.close()
+        bar = _Progress(sum(os.path.getsize(f) for f in files), enabled=progress)
+        started = _time.perf_counter()
+        blocks = ENGINES[name](*sources, block=int(block), on_file=lambda f, n: bar.update(n), **reader_options)
+        try:
+            _write(_counted(blocks, bar), out, mode, checkpoint, chunks, codec,
+                   archived=0 if done is None else len(done["time"]))
+        finally:
+            bar.close()
     if progress:
         _summary(out, done, bar, _time.perf_counter() - started)
     return out
