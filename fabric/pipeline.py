@@ -91,6 +91,8 @@ def _layout(ds_or_path) -> tuple[dict[str, int], dict[str, int], dict[str, int]]
     each contact variable, from metadata only."""
     if isinstance(ds_or_path, xr.Dataset):
         ds, close = ds_or_path, False
+    elif Path(ds_or_path).is_dir():  # a parts archive: its parts joined (reads their headers, p and q)
+        ds, close = open_archive(ds_or_path), True
     else:
         # xarray's lazy open reads the header only; netCDF4 directly could collide with
         # a live xarray handle on the same file (see fabric.io.archive).

@@ -376,8 +376,9 @@ def to_archive(
         return _write_locked(source, path, mode, chunks, codec, attrs, progress)
 
 
-def _write_locked(source, path: Path, mode: str, chunks, codec, attrs, progress) -> Path:
-    """to_archive's body, under the archive's lock."""
+def _write_locked(source, path: Path, mode: str, chunks, codec, attrs, progress, history_line: bool = True) -> Path:
+    """to_archive's body, under the archive's lock; ``history_line=False`` adds no line to
+    ``history`` (:func:`fabric.io.parts.pack` copies a history as it is)."""
     _remove_stale_temporaries(path)
     tmp = path.parent / f".{path.name}.fabric-tmp-{os.getpid()}"
     appending = mode == "a" and path.exists()
@@ -392,6 +393,7 @@ def _write_locked(source, path: Path, mode: str, chunks, codec, attrs, progress)
         with nc:
             nc.set_auto_maskandscale(False)  # we write raw values and our own fill
             writer = _Writer(nc, appending, chunks, codec, attrs, progress, shown_as=path)
+            writer.history_line = history_line
             writer.consume(source)
             written = writer.finish(mode)
         if written == 0 and appending:
@@ -664,6 +666,7 @@ class _Writer:
 
     def __init__(self, nc, appending, chunks, codec: Codec | None, attrs, progress, shown_as=None):
         self.nc, self.appending, self.shown_as = nc, appending, shown_as
+        self.history_line = True
         self.codec = codec or DEFAULT_CODEC
         self.chunk = {**DEFAULT_CHUNKS, **(chunks or {})}
         self.attrs, self.progress = dict(attrs or {}), progress
@@ -722,7 +725,7 @@ class _Writer:
         self._flush()
         if self.layout is None:
             raise ArchiveError("no snapshots to write: the source is empty")
-        if self.written:
+        if self.written and self.history_line:
             line = (
                 f"{_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds')}: "
                 f"granular-fabric {_version()} fabric.io.to_archive(mode={mode!r}) wrote "
@@ -1114,11 +1117,28 @@ def open_archive(path: str | os.PathLike, chunks: Mapping[str, int] | None = Non
     FileNotFoundError
         If ``path`` does not exist.
     ArchiveError
-        If ``path`` is not a netCDF4 file written by :func:`to_archive`.
+        If ``path`` is not a netCDF4 file written by :func:`to_archive`, or a directory
+        that is not a parts archive.
+
+    Notes
+    -----
+    A parts archive (a directory of parts, :mod:`fabric.io.parts`) opens as one history,
+    identical to the single file one writer would make of the same snapshots
+    (:func:`fabric.io.parts.open_parts`).
     """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no archive at {path}")
+    if path.is_dir():
+        from . import parts
+
+        parts.require_parts_archive(path)
+        return parts.open_parts(path, chunks)
+    return _open_file(path, chunks)
+
+
+def _open_file(path: Path, chunks: Mapping[str, int] | None = None) -> xr.Dataset:
+    """open_archive of a single file."""
     try:
         # No masking: floats hold NaN already, and masking would turn bool and int
         # variables into floats. Times are plain seconds: no decoding either.
@@ -1147,7 +1167,11 @@ def open_archive(path: str | os.PathLike, chunks: Mapping[str, int] | None = Non
         else:
             ds[name] = fixed
     dask_chunks = {dim: n if n == -1 else n * _DASK_PER_FILE_CHUNK for dim, n in _file_chunks(ds).items()}
-    return ds.chunk({**dask_chunks, **(chunks or {})})
+    # dask names from the file's identity, not from hashing every variable's lazy array
+    # (xarray's own open_dataset(chunks=) does the same): 4x faster to open
+    stat = path.stat()
+    token = f"{path.resolve()}-{stat.st_ino}-{stat.st_size}-{stat.st_mtime_ns}"
+    return ds.chunk({**dask_chunks, **(chunks or {})}, token=token)
 
 
 #: Default dask chunk along ``time``, ``contact`` and ``particle``: this many of the file's
