@@ -857,8 +857,8 @@ class _Writer:
             if moved.any():
                 k = int(np.flatnonzero(moved)[0])
                 raise ArchiveError(
-                    f"step {steps[present][k]} is archived in {self.shown_as} at time {at[k]!r} s, but the appended "
-                    f"data put it at {t[present][k]!r} s: another dt or time origin (the archive's time_source: "
+                    f"step {steps[present][k]} is archived in {self.shown_as} at time {float(at[k])!r} s, but the appended "
+                    f"data put it at {float(t[present][k])!r} s: another dt or time origin (the archive's time_source: "
                     f"{getattr(self.nc, 'time_source', 'not recorded')!r})"
                 )
         last = self.steps.max() if len(self.steps) else None
@@ -1137,8 +1137,8 @@ def open_archive(path: str | os.PathLike, chunks: Mapping[str, int] | None = Non
     return _open_file(path, chunks)
 
 
-def _open_file(path: Path, chunks: Mapping[str, int] | None = None) -> xr.Dataset:
-    """open_archive of a single file."""
+def _open_file(path: Path, chunks: Mapping[str, int] | None = None, load: tuple[str, ...] = ()) -> xr.Dataset:
+    """open_archive of a single file; the variables ``load`` read into memory (numpy), not chunked."""
     try:
         # No masking: floats hold NaN already, and masking would turn bool and int
         # variables into floats. Times are plain seconds: no decoding either.
@@ -1166,12 +1166,15 @@ def _open_file(path: Path, chunks: Mapping[str, int] | None = None) -> xr.Datase
             ds = ds.assign_coords({name: fixed})
         else:
             ds[name] = fixed
+    kept = {name: ds.variables[name].load() for name in load if name in ds.variables}  # from the file, no dask
     dask_chunks = {dim: n if n == -1 else n * _DASK_PER_FILE_CHUNK for dim, n in _file_chunks(ds).items()}
     # dask names from the file's identity, not from hashing every variable's lazy array
     # (xarray's own open_dataset(chunks=) does the same): 4x faster to open
     stat = path.stat()
     token = f"{path.resolve()}-{stat.st_ino}-{stat.st_size}-{stat.st_mtime_ns}"
-    return ds.chunk({**dask_chunks, **(chunks or {})}, token=token)
+    ds = ds.chunk({**dask_chunks, **(chunks or {})}, token=token)
+    return ds.assign_coords({n: v for n, v in kept.items() if n in ds.coords}).assign(
+        {n: v for n, v in kept.items() if n not in ds.coords})
 
 
 #: Default dask chunk along ``time``, ``contact`` and ``particle``: this many of the file's

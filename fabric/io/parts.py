@@ -85,6 +85,8 @@ def is_parts_archive(path: str | os.PathLike) -> bool:
 
 def require_parts_archive(path: Path) -> None:
     """ArchiveError unless ``path`` is a parts archive (a directory with its manifest)."""
+    if not path.exists():
+        raise FileNotFoundError(f"no parts archive at {path}: no such directory")
     if not is_parts_archive(path):
         raise ArchiveError(f"{path} is a directory but not a parts archive (it has no {MANIFEST}): give an "
                            "archive file, or make the directory a parts archive with fabric.io.parts.create")
@@ -432,17 +434,17 @@ def _runs(blocks: Iterator[xr.Dataset], parts: list[dict], directory: Path, mani
                 if inside.any():
                     found = np.isin(key[inside], held)
                     if not found.all():
-                        k = key[inside][~found][0]
+                        k = key[inside][~found][0].item()
                         raise ArchiveError(f"snapshot {'step' if use_steps else 'time'} {k!r} falls inside part "
-                                           f"{directory / part['file']} ({held[0]!r}-{held[-1]!r}) but that part "
+                                           f"{directory / part['file']} ({held[0].item()!r}-{held[-1].item()!r}) but that part "
                                            "does not hold it: parts cannot interleave")
                     if use_steps:
                         at = np.asarray(part["time"])[np.searchsorted(held, key[inside])]
                         if np.any(at != t[inside]):
                             i = int(np.flatnonzero(at != t[inside])[0])
                             raise ArchiveError(
-                                f"step {key[inside][i]} is archived in {directory / part['file']} at time {at[i]!r} s, "
-                                f"but the appended data put it at {t[inside][i]!r} s: another dt or time origin")
+                                f"step {key[inside][i]} is archived in {directory / part['file']} at time {float(at[i])!r} s, "
+                                f"but the appended data put it at {float(t[inside][i])!r} s: another dt or time origin")
                     keep &= ~inside
                 gaps += key > held[-1]
             for g in np.unique(gaps[keep]):
@@ -502,7 +504,7 @@ def open_parts(directory: str | os.PathLike, chunks: Mapping[str, int] | None = 
             path = directory / entry["file"]
             if not path.is_file():
                 raise ArchiveError(f"part {path} of the parts archive {directory} is missing")
-            opened.append(_archive._open_file(path, chunks))
+            opened.append(_archive._open_file(path, chunks, load=("p", "q")))  # the join needs them
         combined = _combine(opened, chunks)
     except BaseException:
         for ds in opened:

@@ -1,0 +1,283 @@
+"""Parts archives (``fabric.io.parts``): a directory of single-file parts opened as one history.
+
+Every joined history is compared with the single-file archive one writer makes of the same
+snapshots, on the real LAMMPS and LIGGGHTS fixtures, bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import dask.array as da
+import numpy as np
+import pytest
+import xarray as xr
+
+from fabric import pipeline
+from fabric.cli import main
+from fabric.io import open_archive, read_lammps, read_liggghts, to_archive
+from fabric.io.archive import ArchiveError
+from fabric.io.parts import MANIFEST, commit_part, create, pack
+
+from . import raise_if_dask_computes
+
+DATA = Path(__file__).parent / "data"
+LMP, LIG = DATA / "lammps", DATA / "liggghts"
+TIME = {"dt": 2e-6, "time_origin": 0.08}  # fixtures/README.md
+
+
+@pytest.fixture(scope="module")
+def lammps():
+    return read_lammps(str(LMP / "series/atoms_*.dump.gz"), str(LMP / "series/pairs_*.dump.gz"), **TIME)
+
+
+@pytest.fixture(scope="module")
+def walls():
+    """LIGGGHTS with wall contacts: negative q, a static per-contact bool (q_is_wall)."""
+    return read_liggghts(str(LIG / "walls/atoms_*.dump.gz"), str(LIG / "walls/pairs_*.dump.gz"), dt=2e-6,
+                         wall_contacts=str(LIG / "walls/walls_*.dump.gz"))
+
+
+def snapshots(ds, start, stop):
+    """Snapshot by snapshot, each with only its active contacts, in reverse (p, q) order: the
+    order of first appearance then differs from the sorted one, and pairs come and go."""
+    for k in range(start, stop):
+        snap = ds.isel(time=[k])
+        yield snap.isel(contact=np.flatnonzero(snap["active"].values[0])[::-1])
+
+
+def parts_archive(ds, directory: Path, cuts, order=None) -> Path:
+    """Parts cut at ``cuts``, each written by its own to_archive call and committed in ``order``."""
+    ranges = list(zip(cuts[:-1], cuts[1:]))
+    for k in order or range(len(ranges)):
+        finished = to_archive(snapshots(ds, *ranges[k]), directory.parent / f"worker-{k}.nc")
+        commit_part(directory, finished)
+        assert not finished.exists()  # moved in
+    return directory
+
+
+def loaded(path) -> xr.Dataset:
+    with open_archive(path) as ds:
+        ds = ds.load()
+    ds.attrs.pop("history")
+    return ds
+
+
+def assert_bitwise(got: xr.Dataset, expected: xr.Dataset) -> None:
+    xr.testing.assert_identical(got, expected)
+    for name, var in expected.variables.items():
+        assert got[name].dtype == var.dtype, name
+        assert np.array_equal(got[name].values, var.values, equal_nan=var.dtype.kind == "f"), name
+
+
+# ----------------------------------------------------------------------------- the joined history
+
+
+@pytest.mark.parametrize(("fixture", "cuts", "order"), [
+    ("lammps", [0, 30], None),
+    ("lammps", [0, 7, 8, 19, 30], [2, 0, 3, 1]),  # a one-snapshot part; committed out of order
+    ("lammps", [0, 15, 30], [1, 0]),
+    ("walls", [0, 3, 4, 30], [1, 2, 0]),  # 30: the end of the series
+])
+def test_open_equals_one_writer(fixture, cuts, order, request, tmp_path):
+    ds = request.getfixturevalue(fixture)
+    cuts = [c if c < 30 else ds.sizes["time"] for c in cuts]
+    single = to_archive(snapshots(ds, 0, ds.sizes["time"]), tmp_path / "single.nc")
+    directory = parts_archive(ds, tmp_path / "parts", cuts, order)
+    expected = loaded(single)
+    got = loaded(directory)
+    assert_bitwise(got, expected)
+    # the test is not vacuous: contacts missing from parts were filled, columns were moved
+    first = open_archive(directory / "part-000001.nc")
+    assert first.sizes["contact"] < got.sizes["contact"] or len(cuts) == 2
+    assert not np.array_equal(np.sort(got["p"].values), got["p"].values)
+    first.close()
+
+
+def test_open_is_lazy(lammps, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 10, 20, 30], [2, 0, 1])
+    with raise_if_dask_computes():
+        ds = open_archive(directory)
+        selected = ds["force_normal"].isel(time=slice(5, 25), contact=slice(100, None)) * 2
+    for name, var in ds.data_vars.items():
+        assert isinstance(var.data, da.Array), name
+    assert isinstance(selected.data, da.Array)
+    expected = loaded(to_archive(snapshots(lammps, 0, 30), tmp_path / "single.nc"))
+    np.testing.assert_array_equal(selected.values,
+                                  expected["force_normal"].isel(time=slice(5, 25), contact=slice(100, None)) * 2)
+    assert ds.encoding["fabric_parts_format"] == 1 and len(ds.encoding["parts"]) == 3
+    ds.close()
+
+
+def test_chunks_argument_and_part_boundaries(lammps, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 10, 30])
+    ds = open_archive(directory, chunks={"time": 4, "contact": 100})
+    assert ds["normal"].chunks[0] == (4, 4, 2, 4, 4, 4, 4, 4)  # within each part
+    assert set(ds["normal"].chunks[1][:-1]) == {100}
+    expected = loaded(to_archive(snapshots(lammps, 0, 30), tmp_path / "single.nc"))
+    assert_bitwise(ds.load().drop_attrs(deep=False).assign_attrs(
+        {k: v for k, v in ds.attrs.items() if k != "history"}), expected)
+
+
+# ----------------------------------------------------------------------------- committing
+
+
+def _state(directory: Path):
+    return {p.name: p.read_bytes() for p in sorted(directory.iterdir())}
+
+
+def test_commit_refuses_what_does_not_fit(lammps, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 10, 20], [1, 0])
+    before = _state(directory)
+    cases = {
+        "overlap": (to_archive(snapshots(lammps, 15, 25), tmp_path / "o.nc"),
+                    r"o\.nc overlaps part .*part-000001\.nc: its times 0\.0848-0\.08768\d* s and that part's "
+                    r"0\.0832-0\.08608 s intersect"),
+        "codec": (to_archive(snapshots(lammps, 20, 30), tmp_path / "c.nc", compression="zlib"),
+                  r"c\.nc does not fit the parts archive: it is compressed with zlib 4, .* with zstd 1"),
+        "dt": (to_archive(snapshots(lammps.assign_attrs(time_source="time_origin + step * dt (dt = 4e-06 s)"), 20, 30),
+                          tmp_path / "d.nc"), r"attribute 'time_source' \(the times \(dt and time origin\)\) differs"),
+        "engine": (to_archive(snapshots(lammps.assign_attrs(engine="LIGGGHTS"), 20, 30), tmp_path / "e.nc"),
+                   r"e\.nc does not fit .*'engine' \(the engine\) differs: .*part-00000\d\.nc has 'LAMMPS'"),
+        "layout": (to_archive(snapshots(lammps.drop_vars("torque_twisting"), 20, 30), tmp_path / "l.nc"),
+                   r"l\.nc does not fit .*variable 'torque_twisting' of .*part-00000\d\.nc is missing from it"),
+        "static": (to_archive(snapshots(lammps.assign_coords(i=["a", "b", "c"]), 20, 30), tmp_path / "s.nc"),
+                   r"s\.nc does not fit .*static variable 'i' differ"),
+    }
+    for name, (file, message) in cases.items():
+        with pytest.raises(ArchiveError, match=message):
+            commit_part(directory, file)
+        assert file.exists(), name  # not moved
+        assert _state(directory) == before, name
+    assert loaded(directory).sizes["time"] == 20
+
+
+def test_a_killed_commit_or_worker_is_never_visible(lammps, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 10])
+    expected = loaded(directory)
+    # a commit killed between moving the file in and rewriting the manifest
+    stray = to_archive(snapshots(lammps, 10, 20), tmp_path / "stray.nc")
+    os.replace(stray, directory / "part-000002.nc")
+    # a worker killed while writing its part in the directory
+    script = textwrap.dedent(f"""
+        import itertools, sys
+        from fabric.io import read_lammps, to_archive
+        ds = read_lammps({str(LMP / 'series/atoms_*.dump.gz')!r}, {str(LMP / 'series/pairs_*.dump.gz')!r},
+                         dt=2e-6, time_origin=0.08)
+        def slow():
+            for k in itertools.count():
+                print(k, flush=True)
+                yield ds.isel(time=[k % 10]).assign_coords(time=[1.0 + k], step=("time", [10**6 + k]))
+        to_archive(slow(), {str(directory / '.part-tmp-worker.nc')!r}, chunks={{"time": 1}})
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
+    for _ in range(5):
+        proc.stdout.readline()
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert any(".part-tmp-worker" in p.name for p in directory.iterdir())
+    assert_bitwise(loaded(directory), expected)
+    # the next commit numbers around the stray file and the history grows by its part only
+    commit_part(directory, to_archive(snapshots(lammps, 10, 20), tmp_path / "w.nc"))
+    assert [p["file"] for p in json.loads((directory / MANIFEST).read_text())["parts"]] == [
+        "part-000001.nc", "part-000003.nc"]
+    assert loaded(directory).sizes["time"] == 20
+
+
+def test_two_processes_commit_at_once(tmp_path):
+    """Two real writers, each converting its half of the LAMMPS series into a part."""
+    directory = create(tmp_path / "parts")
+    files = sorted((LMP / "series").glob("atoms_*.dump.gz"), key=lambda f: int(f.name.split("_")[1].split(".")[0]))
+    steps = [int(f.name.split("_")[1].split(".")[0]) for f in files]
+    script = textwrap.dedent("""
+        import sys
+        from fabric.io import read_lammps, to_archive
+        from fabric.io.parts import commit_part
+        first, last, out, directory = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
+        atoms = [f"{sys.argv[5]}/atoms_{s}.dump.gz" for s in range(first, last + 1, 160)]
+        ds = read_lammps(atoms, [a.replace("atoms_", "pairs_") for a in atoms], dt=2e-6, time_origin=0.08)
+        commit_part(directory, to_archive(ds, out))
+    """)
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
+    halves = [(steps[0], steps[14]), (steps[15], steps[-1])]
+    procs = [subprocess.Popen([sys.executable, "-c", script, str(a), str(b), str(tmp_path / f"w{k}.nc"),
+                               str(directory), str(LMP / "series")], env=env, stderr=subprocess.PIPE, text=True)
+             for k, (a, b) in enumerate(halves)]
+    for proc in procs:
+        assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    ds = open_archive(directory)
+    assert ds["step"].values.tolist() == steps
+    ds.close()
+
+
+# ----------------------------------------------------------------------------- appending and packing
+
+
+def test_to_archive_appends_a_part_without_copying(lammps, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 10, 20, 25])
+    before = {p.name: (p.stat().st_ino, p.read_bytes()) for p in directory.glob("part-*.nc")}
+    # the whole series again: parts 1-3 are skipped (by step), 10-19 was never a gap, 25-29 is new
+    to_archive(snapshots(lammps, 0, 30), directory, mode="a")
+    after = {p.name: (p.stat().st_ino, p.read_bytes()) for p in directory.glob("part-*.nc")}
+    assert {k: after[k] for k in before} == before  # untouched, not copied
+    assert len(after) == 4
+    expected = loaded(to_archive(snapshots(lammps, 0, 30), tmp_path / "single.nc"))
+    assert_bitwise(loaded(directory), expected)
+    with pytest.raises(ArchiveError, match="mode='w' would replace all its parts"):
+        to_archive(lammps, directory)
+    shifted = lammps.assign_coords(time=lammps["time"] + 1e-3)
+    with pytest.raises(ArchiveError, match=r"step 0 is archived in .*part-000001\.nc at time 0\.08 s, but the "
+                                           r"appended data put it at 0\.081 s: another dt or time origin"):
+        to_archive(shifted, directory, mode="a")
+
+
+def test_append_fills_gaps_between_parts(lammps, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [5, 10, 20, 25])
+    to_archive(snapshots(lammps, 0, 30), directory, mode="a")  # 0-4 and 25-29: two new parts
+    assert len(json.loads((directory / MANIFEST).read_text())["parts"]) == 5
+    assert_bitwise(loaded(directory), loaded(to_archive(snapshots(lammps, 0, 30), tmp_path / "single.nc")))
+
+
+def test_pack_is_identical_when_opened(lammps, tmp_path, capsys):
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 12, 30], [1, 0])
+    packed = pack(directory, tmp_path / "packed.nc")
+    with open_archive(directory) as a, open_archive(packed) as b:
+        xr.testing.assert_identical(a.load(), b.load())  # history included
+    assert main(["pack", str(directory), "-o", str(tmp_path / "cli.nc")]) == 0
+    with open_archive(directory) as a, open_archive(tmp_path / "cli.nc") as b:
+        xr.testing.assert_identical(a.load(), b.load())
+    assert main(["pack", str(directory), "-o", str(directory / "inside.nc")]) == 1
+    assert "would be inside the parts archive" in capsys.readouterr().err
+    assert main(["pack", str(tmp_path / "nothing"), "-o", str(tmp_path / "x.nc")]) == 1
+    assert "no parts archive at " in capsys.readouterr().err
+
+
+def test_pipeline_reads_a_parts_archive(lammps, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 9, 30], [1, 0])
+    single = to_archive(snapshots(lammps, 0, 30), tmp_path / "single.nc")
+    for run in (pipeline.summarize, lambda a, o, **kw: pipeline.decompose_archive(a, o, ["sliding", "rolling_3"], **kw)):
+        a = loaded(run(directory, tmp_path / "from-parts.nc", progress=False, memory_budget="8MiB"))
+        b = loaded(run(single, tmp_path / "from-single.nc", progress=False, memory_budget="8MiB"))
+        for ds in (a, b):
+            ds.attrs.pop("fabric_pipeline", None)
+        assert_bitwise(a, b)
+
+
+def test_not_a_parts_archive(tmp_path):
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "x.txt").write_text("mine")
+    with pytest.raises(ArchiveError, match=r"d is a directory but not a parts archive \(it has no fabric-parts.json\)"):
+        open_archive(tmp_path / "d")
+    with pytest.raises(ArchiveError, match="is not empty .*x.txt.* and not a parts archive"):
+        create(tmp_path / "d")
+    create(tmp_path / "e")
+    with pytest.raises(ArchiveError, match="a parts archive without parts yet"):
+        open_archive(tmp_path / "e")
