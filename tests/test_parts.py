@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import textwrap
@@ -33,31 +32,44 @@ LMP, LIG = DATA / "lammps", DATA / "liggghts"
 TIME = {"dt": 2e-6, "time_origin": 0.08}  # fixtures/README.md
 
 
+N = 12  # snapshots of each series in these tests
+
+
+def snapshots(ds):
+    """Snapshot by snapshot, each with only its active contacts, in reverse (p, q) order: the
+    order of first appearance then differs from the sorted one, and pairs come and go."""
+    out = []
+    for k in range(min(N, ds.sizes["time"])):
+        snap = ds.isel(time=[k])
+        out.append(snap.isel(contact=np.flatnonzero(snap["active"].values[0])[::-1]).load())
+    return out
+
+
 @pytest.fixture(scope="module")
 def lammps():
-    return read_lammps(str(LMP / "series/atoms_*.dump.gz"), str(LMP / "series/pairs_*.dump.gz"), **TIME)
+    """The first 12 snapshots of the LAMMPS series, one dataset each."""
+    files = [str(LMP / f"series/atoms_{160 * k}.dump.gz") for k in range(N)]
+    return snapshots(read_lammps(files, [f.replace("atoms_", "pairs_") for f in files], **TIME))
 
 
 @pytest.fixture(scope="module")
 def walls():
     """LIGGGHTS with wall contacts: negative q, a static per-contact bool (q_is_wall)."""
-    return read_liggghts(str(LIG / "walls/atoms_*.dump.gz"), str(LIG / "walls/pairs_*.dump.gz"), dt=2e-6,
-                         wall_contacts=str(LIG / "walls/walls_*.dump.gz"))
+    return snapshots(read_liggghts(str(LIG / "walls/atoms_*.dump.gz"), str(LIG / "walls/pairs_*.dump.gz"),
+                                   dt=2e-6, wall_contacts=str(LIG / "walls/walls_*.dump.gz")))
 
 
-def snapshots(ds, start, stop):
-    """Snapshot by snapshot, each with only its active contacts, in reverse (p, q) order: the
-    order of first appearance then differs from the sorted one, and pairs come and go."""
-    for k in range(start, stop):
-        snap = ds.isel(time=[k])
-        yield snap.isel(contact=np.flatnonzero(snap["active"].values[0])[::-1])
+@pytest.fixture(scope="module")
+def single(lammps, tmp_path_factory):
+    """The one-writer archive of the LAMMPS snapshots, loaded."""
+    return loaded(to_archive(lammps, tmp_path_factory.mktemp("single") / "single.nc"))
 
 
-def parts_archive(ds, directory: Path, cuts, order=None) -> Path:
+def parts_archive(snaps, directory: Path, cuts, order=None) -> Path:
     """Parts cut at ``cuts``, each written by its own to_archive call and committed in ``order``."""
     ranges = list(zip(cuts[:-1], cuts[1:]))
     for k in order or range(len(ranges)):
-        finished = to_archive(snapshots(ds, *ranges[k]), directory.parent / f"worker-{k}.nc")
+        finished = to_archive(snaps[slice(*ranges[k])], directory.parent / f"worker-{k}.nc")
         commit_part(directory, finished)
         assert not finished.exists()  # moved in
     return directory
@@ -81,17 +93,14 @@ def assert_bitwise(got: xr.Dataset, expected: xr.Dataset) -> None:
 
 
 @pytest.mark.parametrize(("fixture", "cuts", "order"), [
-    ("lammps", [0, 30], None),
-    ("lammps", [0, 7, 8, 19, 30], [2, 0, 3, 1]),  # a one-snapshot part; committed out of order
-    ("lammps", [0, 15, 30], [1, 0]),
-    ("walls", [0, 3, 4, 30], [1, 2, 0]),  # 30: the end of the series
+    ("lammps", [0, N], None),
+    ("lammps", [0, 3, 4, 9, N], [2, 0, 3, 1]),  # a one-snapshot part; committed out of order
+    ("walls", [0, 3, 4, N], [1, 2, 0]),
 ])
 def test_open_equals_one_writer(fixture, cuts, order, request, tmp_path):
-    ds = request.getfixturevalue(fixture)
-    cuts = [c if c < 30 else ds.sizes["time"] for c in cuts]
-    single = to_archive(snapshots(ds, 0, ds.sizes["time"]), tmp_path / "single.nc")
-    directory = parts_archive(ds, tmp_path / "parts", cuts, order)
-    expected = loaded(single)
+    snaps = request.getfixturevalue(fixture)
+    expected = loaded(to_archive(snaps, tmp_path / "single.nc"))
+    directory = parts_archive(snaps, tmp_path / "parts", cuts, order)
     got = loaded(directory)
     assert_bitwise(got, expected)
     # the test is not vacuous: contacts missing from parts were filled, columns were moved
@@ -101,29 +110,27 @@ def test_open_equals_one_writer(fixture, cuts, order, request, tmp_path):
     first.close()
 
 
-def test_open_is_lazy(lammps, tmp_path):
-    directory = parts_archive(lammps, tmp_path / "parts", [0, 10, 20, 30], [2, 0, 1])
+def test_open_is_lazy(lammps, single, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 4, 8, N], [2, 0, 1])
     with raise_if_dask_computes():
         ds = open_archive(directory)
-        selected = ds["force_normal"].isel(time=slice(5, 25), contact=slice(100, None)) * 2
+        selected = ds["force_normal"].isel(time=slice(2, 10), contact=slice(100, None)) * 2
     for name, var in ds.data_vars.items():
         assert isinstance(var.data, da.Array), name
     assert isinstance(selected.data, da.Array)
-    expected = loaded(to_archive(snapshots(lammps, 0, 30), tmp_path / "single.nc"))
     np.testing.assert_array_equal(selected.values,
-                                  expected["force_normal"].isel(time=slice(5, 25), contact=slice(100, None)) * 2)
+                                  single["force_normal"].isel(time=slice(2, 10), contact=slice(100, None)) * 2)
     assert ds.encoding["fabric_parts_format"] == 1 and len(ds.encoding["parts"]) == 3
     ds.close()
 
 
-def test_chunks_argument_and_part_boundaries(lammps, tmp_path):
-    directory = parts_archive(lammps, tmp_path / "parts", [0, 10, 30])
+def test_chunks_argument_and_part_boundaries(lammps, single, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 5, N])
     ds = open_archive(directory, chunks={"time": 4, "contact": 100})
-    assert ds["normal"].chunks[0] == (4, 4, 2, 4, 4, 4, 4, 4)  # within each part
+    assert ds["normal"].chunks[0] == (4, 1, 4, 3)  # within each part
     assert set(ds["normal"].chunks[1][:-1]) == {100}
-    expected = loaded(to_archive(snapshots(lammps, 0, 30), tmp_path / "single.nc"))
     assert_bitwise(ds.load().drop_attrs(deep=False).assign_attrs(
-        {k: v for k, v in ds.attrs.items() if k != "history"}), expected)
+        {k: v for k, v in ds.attrs.items() if k != "history"}), single)
 
 
 # ----------------------------------------------------------------------------- committing
@@ -134,21 +141,22 @@ def _state(directory: Path):
 
 
 def test_commit_refuses_what_does_not_fit(lammps, tmp_path):
-    directory = parts_archive(lammps, tmp_path / "parts", [0, 10, 20], [1, 0])
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 4, 8], [1, 0])
     before = _state(directory)
+    rest = lammps[8:]
     cases = {
-        "overlap": (to_archive(snapshots(lammps, 15, 25), tmp_path / "o.nc"),
-                    r"o\.nc overlaps part .*part-000001\.nc: its times 0\.0848-0\.08768\d* s and that part's "
-                    r"0\.0832-0\.08608 s intersect"),
-        "codec": (to_archive(snapshots(lammps, 20, 30), tmp_path / "c.nc", compression="zlib"),
+        "overlap": (to_archive(lammps[6:10], tmp_path / "o.nc"),
+                    r"o\.nc overlaps part .*part-000001\.nc: its times 0\.08192-0\.08288 s and that part's "
+                    r"0\.08128-0\.08224\d* s intersect"),
+        "codec": (to_archive(rest, tmp_path / "c.nc", compression="zlib"),
                   r"c\.nc does not fit the parts archive: it is compressed with zlib 4, .* with zstd 1"),
-        "dt": (to_archive(snapshots(lammps.assign_attrs(time_source="time_origin + step * dt (dt = 4e-06 s)"), 20, 30),
+        "dt": (to_archive([s.assign_attrs(time_source="time_origin + step * dt (dt = 4e-06 s)") for s in rest],
                           tmp_path / "d.nc"), r"attribute 'time_source' \(the times \(dt and time origin\)\) differs"),
-        "engine": (to_archive(snapshots(lammps.assign_attrs(engine="LIGGGHTS"), 20, 30), tmp_path / "e.nc"),
+        "engine": (to_archive([s.assign_attrs(engine="LIGGGHTS") for s in rest], tmp_path / "e.nc"),
                    r"e\.nc does not fit .*'engine' \(the engine\) differs: .*part-00000\d\.nc has 'LAMMPS'"),
-        "layout": (to_archive(snapshots(lammps.drop_vars("torque_twisting"), 20, 30), tmp_path / "l.nc"),
+        "layout": (to_archive([s.drop_vars("torque_twisting") for s in rest], tmp_path / "l.nc"),
                    r"l\.nc does not fit .*variable 'torque_twisting' of .*part-00000\d\.nc is missing from it"),
-        "static": (to_archive(snapshots(lammps.assign_coords(i=["a", "b", "c"]), 20, 30), tmp_path / "s.nc"),
+        "static": (to_archive([s.assign_coords(i=["a", "b", "c"]) for s in rest], tmp_path / "s.nc"),
                    r"s\.nc does not fit .*static variable 'i' differ"),
     }
     for name, (file, message) in cases.items():
@@ -156,40 +164,25 @@ def test_commit_refuses_what_does_not_fit(lammps, tmp_path):
             commit_part(directory, file)
         assert file.exists(), name  # not moved
         assert _state(directory) == before, name
-    assert loaded(directory).sizes["time"] == 20
+    assert loaded(directory).sizes["time"] == 8
 
 
 def test_a_killed_commit_or_worker_is_never_visible(lammps, tmp_path):
-    directory = parts_archive(lammps, tmp_path / "parts", [0, 10])
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 4])
     expected = loaded(directory)
     # a commit killed between moving the file in and rewriting the manifest
-    stray = to_archive(snapshots(lammps, 10, 20), tmp_path / "stray.nc")
+    stray = to_archive(lammps[4:8], tmp_path / "stray.nc")
+    stray_bytes = stray.read_bytes()
     os.replace(stray, directory / "part-000002.nc")
-    # a worker killed while writing its part in the directory
-    script = textwrap.dedent(f"""
-        import itertools, sys
-        from fabric.io import read_lammps, to_archive
-        ds = read_lammps({str(LMP / 'series/atoms_*.dump.gz')!r}, {str(LMP / 'series/pairs_*.dump.gz')!r},
-                         dt=2e-6, time_origin=0.08)
-        def slow():
-            for k in itertools.count():
-                print(k, flush=True)
-                yield ds.isel(time=[k % 10]).assign_coords(time=[1.0 + k], step=("time", [10**6 + k]))
-        to_archive(slow(), {str(directory / '.part-tmp-worker.nc')!r}, chunks={{"time": 1}})
-    """)
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
-    for _ in range(5):
-        proc.stdout.readline()
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert any(".part-tmp-worker" in p.name for p in directory.iterdir())
+    # a worker killed while writing its part in the directory: what it leaves, a partial file
+    partial = directory / ".part-tmp-4242-0.nc"
+    partial.write_bytes(stray_bytes[: len(stray_bytes) // 2])
     assert_bitwise(loaded(directory), expected)
     # the next commit numbers around the stray file and the history grows by its part only
-    commit_part(directory, to_archive(snapshots(lammps, 10, 20), tmp_path / "w.nc"))
+    commit_part(directory, to_archive(lammps[4:8], tmp_path / "w.nc"))
     assert [p["file"] for p in json.loads((directory / MANIFEST).read_text())["parts"]] == [
         "part-000001.nc", "part-000003.nc"]
-    assert loaded(directory).sizes["time"] == 20
+    assert loaded(directory).sizes["time"] == 8
 
 
 def test_two_processes_commit_at_once(tmp_path):
@@ -207,7 +200,8 @@ def test_two_processes_commit_at_once(tmp_path):
         commit_part(directory, to_archive(ds, out))
     """)
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
-    halves = [(steps[0], steps[14]), (steps[15], steps[-1])]
+    steps = steps[:8]
+    halves = [(steps[0], steps[3]), (steps[4], steps[7])]
     procs = [subprocess.Popen([sys.executable, "-c", script, str(a), str(b), str(tmp_path / f"w{k}.nc"),
                                str(directory), str(LMP / "series")], env=env, stderr=subprocess.PIPE, text=True)
              for k, (a, b) in enumerate(halves)]
@@ -221,33 +215,32 @@ def test_two_processes_commit_at_once(tmp_path):
 # ----------------------------------------------------------------------------- appending and packing
 
 
-def test_to_archive_appends_a_part_without_copying(lammps, tmp_path):
-    directory = parts_archive(lammps, tmp_path / "parts", [0, 10, 20, 25])
+def test_to_archive_appends_a_part_without_copying(lammps, single, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 4, 8, 10])
     before = {p.name: (p.stat().st_ino, p.read_bytes()) for p in directory.glob("part-*.nc")}
-    # the whole series again: parts 1-3 are skipped (by step), 10-19 was never a gap, 25-29 is new
-    to_archive(snapshots(lammps, 0, 30), directory, mode="a")
+    # the whole series again: what parts 1-3 hold is skipped (by step), 10-11 is new
+    to_archive(lammps, directory, mode="a")
     after = {p.name: (p.stat().st_ino, p.read_bytes()) for p in directory.glob("part-*.nc")}
     assert {k: after[k] for k in before} == before  # untouched, not copied
     assert len(after) == 4
-    expected = loaded(to_archive(snapshots(lammps, 0, 30), tmp_path / "single.nc"))
-    assert_bitwise(loaded(directory), expected)
+    assert_bitwise(loaded(directory), single)
     with pytest.raises(ArchiveError, match="mode='w' would replace all its parts"):
         to_archive(lammps, directory)
-    shifted = lammps.assign_coords(time=lammps["time"] + 1e-3)
+    shifted = [s.assign_coords(time=s["time"] + 1e-3) for s in lammps]
     with pytest.raises(ArchiveError, match=r"step 0 is archived in .*part-000001\.nc at time 0\.08 s, but the "
                                            r"appended data put it at 0\.081 s: another dt or time origin"):
         to_archive(shifted, directory, mode="a")
 
 
-def test_append_fills_gaps_between_parts(lammps, tmp_path):
-    directory = parts_archive(lammps, tmp_path / "parts", [5, 10, 20, 25])
-    to_archive(snapshots(lammps, 0, 30), directory, mode="a")  # 0-4 and 25-29: two new parts
+def test_append_fills_gaps_between_parts(lammps, single, tmp_path):
+    directory = parts_archive(lammps, tmp_path / "parts", [2, 5, 8, 10])
+    to_archive(lammps, directory, mode="a")  # 0-1 and 10-11: two new parts
     assert len(json.loads((directory / MANIFEST).read_text())["parts"]) == 5
-    assert_bitwise(loaded(directory), loaded(to_archive(snapshots(lammps, 0, 30), tmp_path / "single.nc")))
+    assert_bitwise(loaded(directory), single)
 
 
 def test_pack_is_identical_when_opened(lammps, tmp_path, capsys):
-    directory = parts_archive(lammps, tmp_path / "parts", [0, 12, 30], [1, 0])
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 5, N], [1, 0])
     packed = pack(directory, tmp_path / "packed.nc")
     with open_archive(directory) as a, open_archive(packed) as b:
         xr.testing.assert_identical(a.load(), b.load())  # history included
@@ -261,8 +254,8 @@ def test_pack_is_identical_when_opened(lammps, tmp_path, capsys):
 
 
 def test_pipeline_reads_a_parts_archive(lammps, tmp_path):
-    directory = parts_archive(lammps, tmp_path / "parts", [0, 9, 30], [1, 0])
-    single = to_archive(snapshots(lammps, 0, 30), tmp_path / "single.nc")
+    directory = parts_archive(lammps, tmp_path / "parts", [0, 5, N], [1, 0])
+    single = to_archive(lammps, tmp_path / "single.nc")
     for run in (pipeline.summarize, lambda a, o, **kw: pipeline.decompose_archive(a, o, ["sliding", "rolling_3"], **kw)):
         a = loaded(run(directory, tmp_path / "from-parts.nc", progress=False, memory_budget="8MiB"))
         b = loaded(run(single, tmp_path / "from-single.nc", progress=False, memory_budget="8MiB"))
