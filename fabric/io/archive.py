@@ -40,6 +40,16 @@ that same metadata, so it cannot protect the file. Copy-on-write costs one file 
 a reflink on XFS/btrfs); stream many snapshots per call. A killed writer leaves a
 ``.<name>.fabric-tmp-<pid>`` file beside the archive; the next ``to_archive`` on that path
 removes those whose process is gone.
+
+Concurrency and series
+----------------------
+Every ``to_archive`` call holds the archive's writer lock (:mod:`fabric.io.locking`): a
+second writer waits for the first to commit, then appends to what it committed, instead of
+both appending to copies of the same file. An append must continue the same series:
+snapshots are matched by ``step`` where the archive has steps (a step archived at another
+time is an error: another dt or time origin), and the :data:`SERIES_ATTRS` must agree
+(:func:`check_series`). A directory is a parts archive (:mod:`fabric.io.parts`): appends
+add parts, and :func:`open_archive` joins them.
 """
 
 from __future__ import annotations

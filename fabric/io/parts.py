@@ -577,6 +577,13 @@ def _aligned(var: xr.Variable, cols: np.ndarray, n_contact: int, chunk: int):
         data = data.rechunk({axis: -1 for axis in range(2, data.ndim)})
     fill = var.dtype.type(_fill(var.dtype, raw=True))
     n_own = data.shape[1]
+    if np.array_equal(cols, np.arange(n_own)):  # the part's columns come first, in order: pad, no gather
+        if n_contact > n_own:
+            name = "fabric-parts-fill-" + tokenize(data.name, n_contact, chunk)
+            pad = da.full((data.shape[0], n_contact - n_own) + data.shape[2:], fill, dtype=var.dtype,
+                          chunks=(data.chunks[0], chunk) + data.chunks[2:], name=name)
+            data = da.concatenate([data, pad], axis=1)
+        return data if set(data.chunks[1][:-1]) <= {chunk} else data.rechunk({1: chunk})
     source = np.full(n_contact, -1, np.int64)
     source[cols] = np.arange(n_own)
     edges = np.cumsum((0,) + data.chunks[1])
@@ -630,7 +637,7 @@ def pack(directory: str | os.PathLike, out: str | os.PathLike, *, compression: s
     progress : bool
         A line on stderr per written time block.
     lock_timeout : float or None
-        Seconds to wait for the parts archive's committers and for ``out``'s writers.
+        Seconds to wait for another writer of ``out``.
 
     Returns
     -------
@@ -644,15 +651,16 @@ def pack(directory: str | os.PathLike, out: str | os.PathLike, *, compression: s
     if out.resolve().parent == directory.resolve():
         raise ArchiveError(f"the packed file {out} would be inside the parts archive {directory}: write it elsewhere")
     codec = resolve_codec(compression, level, shuffle)
-    with archive_lock(directory, lock_timeout):  # no commit while we read the manifest and parts
-        ds = open_parts(directory)
-        try:
-            layout = _read_manifest(directory)["layout"]
-            codec = codec or (None if layout["codec"] is None else _codec_from_text(layout["codec"]))
-            with archive_lock(out, lock_timeout):
-                return _archive._write_locked(ds, out, "w", None, codec, None, progress, history_line=False)
-        finally:
-            ds.close()
+    # No lock on the directory: the manifest is read once (replaced atomically) and committed
+    # parts never change, so commits may go on while this copies what was there.
+    layout = _read_manifest(directory)["layout"]
+    ds = open_parts(directory)
+    try:
+        codec = codec or (None if layout is None or layout["codec"] is None else _codec_from_text(layout["codec"]))
+        with archive_lock(out, lock_timeout):
+            return _archive._write_locked(ds, out, "w", None, codec, None, progress, history_line=False)
+    finally:
+        ds.close()
 
 
 # ----------------------------------------------------------------------------- the command
