@@ -534,7 +534,7 @@ def _has_steps(layout: _Layout) -> bool:
 
 
 def _steps_of(nc: netCDF4.Dataset) -> np.ndarray | None:
-    """The archive's steps (None where it has none); sorted, as its times are."""
+    """The archive's steps, in its order (None where it has none)."""
     if "step" not in nc.variables or nc["step"].dimensions != ("time",) or nc["step"].dtype.kind not in "iu":
         return None
     return np.asarray(nc["step"][:])
