@@ -156,6 +156,18 @@ def main(argv=None) -> int:
     first = next(iter(race.values()))
     for name, seconds in race.items():
         lines.append(f"| {name} | {seconds:.2f} | {first / seconds:.2f} |")
+    lines += ["", "Notes:", "",
+              "- Opening reads each part's header, times, steps, `p` and `q` (xarray's open of a file, about the "
+              "single file's own open time per part) and builds the join's graph: its cost grows with the number "
+              "of parts.",
+              "- Reading: one part reads at the single file's rate (the join is then the identity: no gather). "
+              "Many small parts pay dask and HDF5 per chunk: a part of 12 snapshots holds chunks of 12 instead "
+              "of 16 snapshots and every variable gets a task per part and contact chunk, so 16 parts of this "
+              "history read several times slower. Parts of many file chunks each (hundreds of snapshots) are "
+              "the intended use; `fabric pack` makes one file where reads matter.",
+              "- Writing in two processes: the issue measured 2x for two processes writing two files on a quiet "
+              "machine; here the two cores were shared with other jobs, so the speed-up says little beyond "
+              "that the commits (rename + manifest) cost nothing measurable."]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.md:

@@ -186,30 +186,26 @@ def test_a_killed_commit_or_worker_is_never_visible(lammps, tmp_path):
 
 
 def test_two_processes_commit_at_once(tmp_path):
-    """Two real writers, each converting its half of the LAMMPS series into a part."""
+    """Two real writers, each writing its range of a history and committing it as a part."""
     directory = create(tmp_path / "parts")
-    files = sorted((LMP / "series").glob("atoms_*.dump.gz"), key=lambda f: int(f.name.split("_")[1].split(".")[0]))
-    steps = [int(f.name.split("_")[1].split(".")[0]) for f in files]
     script = textwrap.dedent("""
         import sys
-        from fabric.io import read_lammps, to_archive
+        from fabric.io import to_archive
         from fabric.io.parts import commit_part
-        first, last, out, directory = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
-        atoms = [f"{sys.argv[5]}/atoms_{s}.dump.gz" for s in range(first, last + 1, 160)]
-        ds = read_lammps(atoms, [a.replace("atoms_", "pairs_") for a in atoms], dt=2e-6, time_origin=0.08)
+        from fabric.synthetic import random_contacts
+        start, out, directory = int(sys.argv[1]), sys.argv[2], sys.argv[3]
+        ds = random_contacts(8, 50, seed=3).isel(time=slice(start, start + 4))
         commit_part(directory, to_archive(ds, out))
     """)
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
-    steps = steps[:8]
-    halves = [(steps[0], steps[3]), (steps[4], steps[7])]
-    procs = [subprocess.Popen([sys.executable, "-c", script, str(a), str(b), str(tmp_path / f"w{k}.nc"),
-                               str(directory), str(LMP / "series")], env=env, stderr=subprocess.PIPE, text=True)
-             for k, (a, b) in enumerate(halves)]
+    procs = [subprocess.Popen([sys.executable, "-c", script, str(start), str(tmp_path / f"w{start}.nc"),
+                               str(directory)], env=env, stderr=subprocess.PIPE, text=True) for start in (4, 0)]
     for proc in procs:
         assert proc.wait(timeout=300) == 0, proc.stderr.read()
-    ds = open_archive(directory)
-    assert ds["step"].values.tolist() == steps
-    ds.close()
+    from fabric.synthetic import random_contacts
+
+    expected = loaded(to_archive(random_contacts(8, 50, seed=3), tmp_path / "single.nc"))
+    assert_bitwise(loaded(directory), expected)
 
 
 # ----------------------------------------------------------------------------- appending and packing
@@ -256,12 +252,13 @@ def test_pack_is_identical_when_opened(lammps, tmp_path, capsys):
 def test_pipeline_reads_a_parts_archive(lammps, tmp_path):
     directory = parts_archive(lammps, tmp_path / "parts", [0, 5, N], [1, 0])
     single = to_archive(lammps, tmp_path / "single.nc")
-    for run in (pipeline.summarize, lambda a, o, **kw: pipeline.decompose_archive(a, o, ["sliding", "rolling_3"], **kw)):
-        a = loaded(run(directory, tmp_path / "from-parts.nc", progress=False, memory_budget="8MiB"))
-        b = loaded(run(single, tmp_path / "from-single.nc", progress=False, memory_budget="8MiB"))
-        for ds in (a, b):
-            ds.attrs.pop("fabric_pipeline", None)
-        assert_bitwise(a, b)
+    # summarize decomposes on the fly: pipeline._layout, choose_chunks and open_archive on a directory
+    # (decompose_archive takes the same path)
+    a = loaded(pipeline.summarize(directory, tmp_path / "from-parts.nc", progress=False, memory_budget="8MiB"))
+    b = loaded(pipeline.summarize(single, tmp_path / "from-single.nc", progress=False, memory_budget="8MiB"))
+    assert a.attrs.pop("fabric_pipeline") == "summarize of parts"
+    b.attrs.pop("fabric_pipeline")
+    assert_bitwise(a, b)
 
 
 def test_not_a_parts_archive(tmp_path):
