@@ -1169,22 +1169,22 @@ def _open_file(path: Path, chunks: Mapping[str, int] | None = None, load: tuple[
         ds.encoding[key] = ds.attrs.pop(key)
     # strings (static, short: component labels) as the fixed-width str they were written
     # from; xarray decodes format 2's characters to object arrays
+    kept = {}
     for name in [n for n, v in ds.variables.items() if v.dtype == object]:
         var = ds.variables[name]
-        fixed = xr.Variable(var.dims, np.asarray(var.values).astype(str), var.attrs, var.encoding)
-        if name in ds.coords:
-            ds = ds.assign_coords({name: fixed})
-        else:
-            ds[name] = fixed
-    kept = {name: ds.variables[name].load() for name in load if name in ds.variables}  # from the file, no dask
+        kept[name] = xr.Variable(var.dims, np.asarray(var.values).astype(str), var.attrs, var.encoding)
+    kept.update({name: ds.variables[name].load() for name in load if name in ds.variables})  # from the file, no dask
     dask_chunks = {dim: n if n == -1 else n * _DASK_PER_FILE_CHUNK for dim, n in _file_chunks(ds).items()}
     # dask names from the file's identity, not from hashing every variable's lazy array
     # (xarray's own open_dataset(chunks=) does the same): 4x faster to open
     stat = path.stat()
     token = f"{path.resolve()}-{stat.st_ino}-{stat.st_size}-{stat.st_mtime_ns}"
     ds = ds.chunk({**dask_chunks, **(chunks or {})}, token=token)
-    return ds.assign_coords({n: v for n, v in kept.items() if n in ds.coords}).assign(
-        {n: v for n, v in kept.items() if n not in ds.coords})
+    # one assign each (an assign_coords costs ~20 ms: once per variable it dominated the open)
+    coords = {n: v for n, v in kept.items() if n in ds.coords}
+    data = {n: v for n, v in kept.items() if n not in ds.coords}
+    ds = ds.assign_coords(coords) if coords else ds
+    return ds.assign(data) if data else ds
 
 
 #: Default dask chunk along ``time``, ``contact`` and ``particle``: this many of the file's
