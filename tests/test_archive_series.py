@@ -186,3 +186,12 @@ def test_two_conversions_at_once_lose_nothing(first_ten, tmp_path):
     with open_archive(out) as ds:
         assert ds["step"].values.tolist() == STEPS[:20]
         assert np.unique(ds["time"].values).size == 20
+
+
+def test_convert_into_a_parts_archive_is_refused_before_parsing(tmp_path):
+    from fabric.io.parts import create
+
+    directory = create(tmp_path / "parts")
+    with pytest.raises(ArchiveError, match="parts.* is a directory: fabric convert writes a single-file archive"):
+        convert("lammps", *lammps_files(STEPS[:2]), directory, mode="a", progress=False, **TIME)
+    assert sorted(p.name for p in directory.iterdir()) == ["fabric-parts.json"]

@@ -233,6 +233,9 @@ def _archived(out: Path) -> dict[str, np.ndarray] | None:
     """Times and steps already in the archive at ``out`` (None if there is none)."""
     if not out.exists():
         return None
+    if out.is_dir():  # before parsing: the summary and provenance read one file
+        raise ArchiveError(f"{out} is a directory: fabric convert writes a single-file archive; a parts archive "
+                           "takes parts written by to_archive and committed with fabric.io.parts.commit_part")
     with _open_netcdf(out, "r", shown_as=out) as nc:
         nc.set_auto_mask(False)
         found = {"time": np.asarray(nc["time"][:]) if "time" in nc.variables else np.empty(0)}
