@@ -20,6 +20,7 @@ from .frames import FrameError, from_frames
 from .mercury import MercuryError, read_mercury
 from .lammps import iter_lammps, iter_liggghts, read_lammps, read_liggghts
 from .yade import iter_yade, read_yade
+from .vtk import to_vtk  # noqa: F401  (ParaView export; meshio is imported when it writes)
 
 __all__ = [
     "from_frames",

@@ -1,0 +1,400 @@
+"""ParaView (VTK) export: particles as points, contacts as lines, ``.pvd`` time series.
+
+``to_vtk(ds, outdir)`` writes, per snapshot, two VTK XML unstructured grids (``.vtu``,
+through meshio):
+
+- ``particles_NNNNNN.vtu``: one point (and one vertex cell) per particle at its
+  ``position``, with every particle variable as point data (``radius``, ``velocity``,
+  ``spin``, ...) and the particle ``id``;
+- ``contacts_NNNNNN.vtu``: one line cell per active contact, from p's centre to q's
+  touching periodic image, ``x^p + (arm_p - arm_q)``: the dataset's own branch vector
+  (``fabric.contacts.gather``), so a contact across the boundary ends at q's image, not at
+  q on the other side of the cell. A wall contact (``q_is_wall``) ends at its contact
+  point, ``x^p + arm_p``. Every contact variable is cell data: the geometry and
+  velocities, forces and torques, the motions of ``fabric.decompose`` and the class of
+  ``fabric.analyses.rolling_sliding.classify`` (``motion_class``: 0 rolling, 1 sliding,
+  2 quiescent, -1 undefined), with ``p``, ``q`` and ``q_is_wall``;
+
+and ``particles.pvd``, ``contacts.pvd``: ParaView collections whose ``timestep`` is the
+snapshot's ``time`` [s]. NNNNNN is the snapshot's index in ``ds`` (``time`` dim).
+
+VTK points are 3D: a planar dataset (``i = x, y``) is written at z = 0, its vectors
+padded with a zero z component (so that ParaView glyphs them) and its scalar spins and
+rotation rates (z rates) left scalar. Tensors (``i, j``) are 9 components, row-major.
+Booleans are written as uint8 (VTK has no boolean arrays).
+
+Lazy input (``fabric.open_archive``) is streamed: one dask time chunk is computed at a
+time, so memory stays at a chunk whatever the history's length.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from ..contacts import gather, particle_index
+from ..schema import MOTIONS
+
+__all__ = ["to_vtk", "ExportError"]
+
+#: the decomposition inputs without which ``motions="auto"`` computes no motions
+_MOTION_INPUTS = ("normal", "arm_p", "arm_q", "velocity_p", "velocity_q", "spin_p", "spin_q")
+_ROLLING = ("rolling_3", "rolling_1", "rolling_2")
+_SERIES = ("particles", "contacts")
+
+
+class ExportError(ValueError):
+    """Bad input to :func:`to_vtk`; ``option`` names the argument at fault."""
+
+    def __init__(self, option: str, message: str):
+        super().__init__(f"{option}: {message}")
+        self.option = option
+        self.message = message
+
+
+def _entity_variables(ds: xr.Dataset, entity: str) -> list[str]:
+    """Numeric variables (and non-index coordinates) over ``entity`` and at most time, i, j."""
+    allowed = {"time", entity, "i", "j"}
+    return [n for n, v in ds.variables.items()
+            if entity in v.dims and set(v.dims) <= allowed and n not in ds.indexes and v.dtype.kind in "biuf"]
+
+
+def _choose(option: str, requested, known: list[str], always: Sequence[str]) -> list[str]:
+    if requested is None:
+        return [n for n in known if n not in always]
+    requested = [requested] if isinstance(requested, str) else list(requested)
+    unknown = [n for n in requested if n not in known]
+    if unknown:
+        raise ExportError(option, f"{unknown} not in the dataset as "
+                                  f"{'particle' if option.startswith('particle') else 'contact'} "
+                                  f"variables; known: {sorted(set(known) - set(always))}")
+    return [n for n in dict.fromkeys(requested) if n not in always]
+
+
+def _add_motions(ds: xr.Dataset, motions) -> xr.Dataset:
+    from ..decompose import decompose
+
+    present = [m for m in MOTIONS if m in ds]
+    if motions is None:
+        return ds
+    if isinstance(motions, str) and motions == "auto":
+        if present or not all(n in ds for n in _MOTION_INPUTS):
+            return ds
+        return decompose(ds)
+    motions = [motions] if isinstance(motions, str) else list(motions)
+    unknown = [m for m in motions if m not in MOTIONS]
+    if unknown:
+        raise ExportError("motions", f"{unknown} are not motions of fabric.decompose; known: {list(MOTIONS)}")
+    missing = [m for m in motions if m not in ds]
+    if not missing:
+        return ds
+    lacking = [n for n in _MOTION_INPUTS if n not in ds]
+    if lacking:
+        raise ExportError("motions", f"computing {missing} needs the contact variables {lacking}, "
+                                     f"which the dataset does not have")
+    computed = decompose(ds, motions=missing)
+    return ds.assign({m: computed[m] for m in missing})
+
+
+def _add_class(ds: xr.Dataset, classify) -> xr.Dataset:
+    from ..analyses import rolling_sliding
+
+    if classify is None:
+        return ds
+    if classify == "auto":
+        classify = next((r for r in _ROLLING if r in ds), None) if "sliding" in ds else None
+        if classify is None:
+            return ds
+    if classify not in _ROLLING:
+        raise ExportError("classify", f"{classify!r} is not a rolling measure; expected one of {list(_ROLLING)} or None")
+    lacking = [n for n in ("sliding", classify) if n not in ds]
+    if lacking:
+        raise ExportError("classify", f"classifying by {classify!r} needs the motions {lacking}, "
+                                      f"which the dataset does not have (pass motions=[...] to compute them)")
+    return ds.assign(motion_class=rolling_sliding.classify(ds, rolling=classify))
+
+
+def _time_indices(ds: xr.Dataset, time, stride: int) -> np.ndarray:
+    if not (isinstance(stride, (int, np.integer)) and stride >= 1):
+        raise ExportError("stride", f"expected a positive integer, not {stride!r}")
+    index = np.arange(ds.sizes["time"])
+    if time is not None:
+        if isinstance(time, slice):
+            if time.step is not None:
+                raise ExportError("time", "give the stride as stride=, not as the slice's step")
+            index = index[ds.indexes["time"].slice_indexer(time.start, time.stop)]
+        else:
+            raise ExportError("time", f"expected a slice of times in s (slice(start, stop)), not {time!r}")
+    index = index[::stride]
+    if not len(index):
+        t = ds["time"].values
+        raise ExportError("time", f"{time} selects no snapshot; the dataset's times run from "
+                                  f"{float(t[0])!r} to {float(t[-1])!r} s" if len(t) else "the dataset has no snapshot")
+    return index
+
+
+def _vtk_array(values: np.ndarray, n_components: int) -> np.ndarray:
+    """One entity's values as a VTK array: vectors padded to 3, tensors to 3 x 3 row-major."""
+    if values.dtype == bool:
+        values = values.astype(np.uint8)
+    if values.ndim == 1:
+        return np.ascontiguousarray(values)
+    if values.ndim == 2:
+        return np.ascontiguousarray(np.pad(values, ((0, 0), (0, 3 - n_components))))
+    padded = np.pad(values, ((0, 0), (0, 3 - n_components), (0, 3 - n_components)))
+    return np.ascontiguousarray(padded.reshape(len(values), 9))
+
+
+def _points(values: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.pad(values, ((0, 0), (0, 3 - values.shape[1]))), dtype=np.float64)
+
+
+def _write_vtu(path: Path, points: np.ndarray, cell_type: str, connectivity: np.ndarray,
+               point_data: dict, cell_data: dict) -> None:
+    import meshio
+
+    mesh = meshio.Mesh(points, [(cell_type, connectivity)], point_data=point_data,
+                       cell_data={k: [v] for k, v in cell_data.items()})
+    meshio.write(path, mesh, file_format="vtu", binary=True, compression="zlib")
+
+
+def _write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
+    root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
+    collection = ET.SubElement(root, "Collection")
+    for time, name in entries:
+        ET.SubElement(collection, "DataSet", timestep=repr(float(time)), group="", part="0", file=name)
+    ET.indent(root)
+    # written last and renamed into place: a .pvd only ever names complete snapshots
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    os.close(fd)
+    try:
+        ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _blocks(export: xr.Dataset, index: np.ndarray) -> list[tuple[slice | None, np.ndarray]]:
+    """The selected snapshots by dask time chunk: (the chunk's slice, the snapshots in it).
+
+    numpy input: one group with no slice (the data are read in place). A chunk is computed
+    through a slice, not a list of indices: dask culls a slice's graph to that chunk's tasks.
+    """
+    var = next((v for v in export.variables.values() if v.chunks and "time" in v.dims), None)
+    if var is None:
+        return [(None, index)]
+    bounds = np.cumsum((0,) + tuple(var.chunks[var.dims.index("time")]))
+    which = np.searchsorted(bounds, index, side="right") - 1
+    return [(slice(bounds[k], bounds[k + 1]), index[which == k]) for k in np.unique(which)]
+
+
+def to_vtk(
+    ds: xr.Dataset,
+    outdir: str | os.PathLike,
+    *,
+    particle_variables: Sequence[str] | None = None,
+    contact_variables: Sequence[str] | None = None,
+    motions: str | Sequence[str] | None = "auto",
+    classify: str | None = "auto",
+    time: slice | None = None,
+    stride: int = 1,
+    overwrite: bool = False,
+) -> dict[str, Path]:
+    """Write a history as VTK files for ParaView: particles, contact lines, ``.pvd`` series.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A dataset of the data contract with its particles (``position`` (time, particle, i)
+        [m] and contact coordinates ``p``, ``q``), numpy- or dask-backed
+        (``fabric.open_archive``: streamed one time chunk at a time); 3D or planar.
+        Contacts need ``arm_p``, ``arm_q`` (else they are derived with
+        ``fabric.contacts.gather`` from the particle variables).
+    outdir : str or path-like
+        Folder to write to (created if missing).
+    particle_variables, contact_variables : list of str, optional
+        The variables to write as point data (over ``particle``) and cell data (over
+        ``contact``, including ``motion_class`` and computed motions); default: all.
+        ``id`` (particles) and ``p``, ``q``, ``q_is_wall`` (contacts) are always written.
+    motions : "auto", list of str or None
+        ``"auto"``: the motions in ``ds``, or, when it has none but has the decomposition
+        inputs, all motions of ``fabric.decompose``. A list: these motions (computed where
+        ``ds`` lacks them). None: no motion is computed.
+    classify : "auto", {"rolling_3", "rolling_1", "rolling_2"} or None
+        Add ``motion_class`` (``rolling_sliding.classify`` of instantaneous rates, default
+        thresholds) comparing this rolling measure with sliding; ``"auto"``: the first of
+        rolling_3, rolling_1, rolling_2 present, if ``sliding`` is; None: no class.
+    time : slice, optional
+        Snapshots with times in ``slice(start, stop)`` [s], ends included (as ``ds.sel``).
+    stride : int
+        Every ``stride``-th of the selected snapshots.
+    overwrite : bool
+        Replace an earlier export in ``outdir`` (default: an error if its ``.pvd`` exist).
+
+    Returns
+    -------
+    dict
+        ``{"particles": path of particles.pvd, "contacts": path of contacts.pvd}``.
+
+    Raises
+    ------
+    ExportError
+        (a ValueError) naming the argument or variable at fault and what was expected.
+    FileExistsError
+        If ``outdir`` holds an export and ``overwrite`` is False.
+    """
+    outdir = Path(outdir)
+    try:
+        import meshio  # noqa: F401
+    except ImportError:
+        raise ImportError("to_vtk writes through meshio: pip install 'granular-fabric[vtk]' "
+                          "(or pip install meshio)") from None
+    if "position" not in ds or ds["position"].dims != ("time", "particle", "i"):
+        raise ExportError("ds", "needs the particle variable 'position' with dims (time, particle, i)"
+                          + (f", not {ds['position'].dims}" if "position" in ds else ""))
+    missing = [c for c in ("p", "q") if c not in ds.coords]
+    if missing:
+        raise ExportError("ds", f"needs the contact coordinates {missing} (particle ids of each contact)")
+    components = tuple(str(c) for c in ds["i"].values)
+    if components not in (("x", "y", "z"), ("x", "y")):
+        raise ExportError("ds", f"expected components i = ('x', 'y', 'z') or ('x', 'y'), not {components}")
+    dim = len(components)
+    if not all(n in ds for n in ("arm_p", "arm_q")):
+        lacking = [n for n in ("velocity", "spin", "radius") if n not in ds]
+        if lacking:
+            raise ExportError("ds", "contact lines need 'arm_p' and 'arm_q', or the particle variables "
+                                    f"position, velocity, spin, radius to derive them (missing: {lacking})")
+        ds = gather(ds)
+    ds = _add_class(_add_motions(ds, motions), classify)
+    index = _time_indices(ds, time, stride)
+    particle_names = _choose("particle_variables", particle_variables,
+                             _entity_variables(ds, "particle"), ("position",))
+    always = ("p", "q", "q_is_wall", "active")
+    contact_names = _choose("contact_variables", contact_variables,
+                            _entity_variables(ds, "contact"), always)
+
+    targets = {s: outdir / f"{s}.pvd" for s in _SERIES}
+    existing = [str(p) for p in targets.values() if p.exists()]
+    if existing and not overwrite:
+        raise FileExistsError(f"{existing} exist: an earlier export; pass overwrite=True (--overwrite) to replace it")
+    outdir.mkdir(parents=True, exist_ok=True)
+
+    # contact lines: p's centre to q's touching image (walls: to the contact point)
+    wall = ds["q_is_wall"] if "q_is_wall" in ds.coords else xr.zeros_like(ds["p"], dtype=bool)
+    start = ds["position"].isel(particle=particle_index(ds, ds["p"])).drop_vars("particle", errors="ignore")
+    end = start + xr.where(wall, ds["arm_p"], ds["arm_p"] - ds["arm_q"])
+    active = ds["active"] if "active" in ds else xr.ones_like(ds["p"], dtype=bool).expand_dims(time=ds["time"])
+    export = xr.Dataset({
+        "position": ds["position"],
+        **{f"particle/{n}": ds[n] for n in particle_names},
+        **{f"contact/{n}": ds[n] for n in contact_names},
+        "line_start": start,
+        "line_end": end,
+        "active": active,
+    }).transpose("time", "particle", "contact", "i", "j", missing_dims="ignore")
+    ids = ds["particle"].values
+    p, q = ds["p"].values, ds["q"].values
+    wall = wall.values.astype(np.uint8)
+
+    written = {s: [] for s in _SERIES}
+    for chunk, block in _blocks(export, index):
+        # lazy: one dask time chunk in memory at a time; numpy: the data as they are
+        values = None if chunk is None else export.isel(time=chunk).compute()
+        for t in block:
+            snap = export.isel(time=t) if values is None else values.isel(time=t - chunk.start)
+            moment = float(snap["time"])
+            position = snap.variables["position"].values
+            here = np.isfinite(position).all(axis=1)
+            point_data = {"id": ids[here]}
+            for n in particle_names:
+                point_data[n] = _vtk_array(snap.variables[f"particle/{n}"].values[here], dim)
+            name = f"particles_{t:06d}.vtu"
+            _write_vtu(outdir / name, _points(position[here]), "vertex",
+                       np.arange(int(here.sum()))[:, None], point_data, {})
+            written["particles"].append((moment, name))
+
+            on = snap.variables["active"].values.astype(bool)
+            a, b = snap.variables["line_start"].values[on], snap.variables["line_end"].values[on]
+            bad = ~(np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1))
+            if bad.any():
+                c = np.flatnonzero(on)[np.argmax(bad)]
+                raise ExportError("ds", f"{int(bad.sum())} active contacts at time {moment!r} s have no finite "
+                                        f"line (first: pair ({int(p[c])}, {int(q[c])})): check 'position', "
+                                        f"'arm_p' and 'arm_q' there")
+            m = int(on.sum())
+            cell_data = {"p": p[on], "q": q[on], "q_is_wall": wall[on]}
+            for n in contact_names:
+                cell_data[n] = _vtk_array(snap.variables[f"contact/{n}"].values[on], dim)
+            name = f"contacts_{t:06d}.vtu"
+            _write_vtu(outdir / name, _points(np.concatenate([a, b])), "line",
+                       np.stack([np.arange(m), np.arange(m, 2 * m)], axis=1), {}, cell_data)
+            written["contacts"].append((moment, name))
+    for s in _SERIES:
+        _write_pvd(targets[s], written[s])
+    return targets
+
+
+def _names(text: str | None) -> list[str] | None:
+    return None if text is None else [n.strip() for n in text.split(",") if n.strip()]
+
+
+def _run(args) -> int:
+    import sys
+
+    from .archive import open_archive
+
+    motions = args.motions
+    motions = None if motions == "none" else motions if motions == "auto" else _names(motions)
+    ds = open_archive(args.archive)
+    try:
+        targets = to_vtk(
+            ds, args.outdir,
+            particle_variables=_names(args.particle_variables),
+            contact_variables=_names(args.contact_variables),
+            motions=motions,
+            classify=None if args.classify == "none" else args.classify,
+            time=None if args.time is None else slice(*args.time),
+            stride=args.stride, overwrite=args.overwrite,
+        )
+    except ExportError as err:
+        flag = "ARCHIVE" if err.option == "ds" else "--" + err.option.replace("_", "-")
+        print(f"fabric export-vtk: {flag}: {err.message}", file=sys.stderr)
+        return 2
+    except FileExistsError as err:
+        print(f"fabric export-vtk: {err}", file=sys.stderr)
+        return 2
+    finally:
+        ds.close()
+    print(f"wrote {targets['particles']} and {targets['contacts']}: open them in ParaView", file=sys.stderr)
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``fabric export-vtk`` to the ``fabric`` command."""
+    p = subparsers.add_parser(
+        "export-vtk", help="write an archive as VTK files for ParaView (particles, contact lines, .pvd)",
+        description="Write every snapshot of an archive as VTK XML files: particles as points, contacts "
+                    "as lines from p to q's periodic image with every contact variable (motions, the "
+                    "rolling/sliding class, forces), and particles.pvd, contacts.pvd time series. "
+                    "Streams the archive one chunk of snapshots at a time.",
+    )
+    p.add_argument("archive", metavar="ARCHIVE", help="a fabric archive (fabric convert, fabric decompose)")
+    p.add_argument("outdir", metavar="OUTDIR", help="folder for the .vtu and .pvd files")
+    p.add_argument("--particle-variables", metavar="A,B", help="point data to write (default: all)")
+    p.add_argument("--contact-variables", metavar="A,B", help="cell data to write (default: all)")
+    p.add_argument("--motions", default="auto", metavar="auto|none|A,B",
+                   help="motions to compute where missing (default auto: all, if the archive has none)")
+    p.add_argument("--classify", default="auto", choices=("auto", "rolling_3", "rolling_1", "rolling_2", "none"),
+                   help="rolling measure of motion_class (default auto: rolling_3 where present)")
+    p.add_argument("--time", nargs=2, type=float, metavar=("START", "STOP"),
+                   help="only snapshots with START <= time <= STOP [s]")
+    p.add_argument("--stride", type=int, default=1, metavar="N", help="every N-th snapshot (default 1)")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier export in OUTDIR")
+    p.set_defaults(func=_run)
