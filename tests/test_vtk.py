@@ -2,13 +2,16 @@
 
 The reader is VTK's ``vtkXMLUnstructuredGridReader`` (what ParaView uses), independent of the
 writer (meshio); the ``.pvd`` collections are parsed with ``xml.etree`` (VTK's Python wheel
-has no ``.pvd`` reader: it is ParaView's). Data: the embedded YADE history (3D periodic
+has no ``.pvd`` reader: it is ParaView's), and by ParaView itself where ``pvbatch`` is installed. Data: the embedded YADE history (3D periodic
 simple shear), its archive opened lazily, the YADE walls fixture and a planar LAMMPS
 snapshot (the real series' step 0 with the out-of-plane columns zeroed, as a 2D run writes).
 """
 
 from __future__ import annotations
 
+import json
+import shutil
+import subprocess
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -255,3 +258,59 @@ def test_bad_input_names_the_variable(motions, tmp_path, capsys, demo_archive):
     # the command line names its flags
     assert main(["export-vtk", str(demo_archive), str(tmp_path / "cli"), "--contact-variables", "slidding"]) == 2
     assert "fabric export-vtk: --contact-variables: ['slidding'] not in the dataset" in capsys.readouterr().err
+
+
+def test_ovito_particles_are_polydata_that_vtk_reads_back(motions, tmp_path):
+    """``ovito=True``: uncompressed PolyData points (OVITO 3.17 reads these, checked by hand;
+    it refuses .vtu and compressed arrays), the same values as the .vtu."""
+    ds = motions.isel(time=[0, 5])
+    targets = to_vtk(ds, tmp_path, motions=None, classify=None, ovito=True)
+    entries = read_pvd(targets["ovito_particles"])
+    assert [t for t, _ in entries] == ds["time"].values.tolist()
+    for t, (_, path) in enumerate(entries):
+        assert path.suffix == ".vtp" and "compressor" not in path.read_text()[:300]
+        reader = vtk_xml.vtkXMLPolyDataReader()
+        reader.SetFileName(str(path))
+        reader.Update()
+        poly = reader.GetOutput()
+        assert poly.GetNumberOfPoints() == poly.GetNumberOfVerts() == ds.sizes["particle"]
+        np.testing.assert_array_equal(vtk_to_numpy(poly.GetPoints().GetData()), ds["position"].values[t])
+        data = poly.GetPointData()
+        np.testing.assert_array_equal(vtk_to_numpy(data.GetArray("id")), ds["particle"].values)
+        for name in ("radius", "velocity", "spin"):
+            np.testing.assert_array_equal(vtk_to_numpy(data.GetArray(name)), ds[name].values[t])
+        same = read_vtu(tmp_path / path.with_suffix(".vtu").name)
+        assert set(same["point"]) == {data.GetArrayName(k) for k in range(data.GetNumberOfArrays())}
+
+
+PARAVIEW_CHECK = """
+import json, sys
+from paraview.simple import PVDReader, UpdatePipeline, servermanager
+out = {}
+for series in ("particles", "contacts"):
+    reader = PVDReader(FileName=sys.argv[1] + "/" + series + ".pvd")
+    times = list(reader.TimestepValues)
+    counts = []
+    for t in times:
+        UpdatePipeline(time=t, proxy=reader)
+        grid = servermanager.Fetch(reader)
+        counts.append([grid.GetNumberOfPoints(), grid.GetNumberOfCells()])
+    out[series] = {"times": times, "counts": counts, "arrays": sorted(reader.CellData.keys())}
+print("RESULT " + json.dumps(out))
+"""
+
+
+@pytest.mark.skipif(shutil.which("pvbatch") is None, reason="ParaView's pvbatch (Debian: paraview) is not installed")
+def test_paraview_opens_the_series(motions, demo_export, tmp_path):
+    """ParaView itself (its PVD reader, pvbatch) sees the times, counts and arrays."""
+    script = tmp_path / "check.py"
+    script.write_text(PARAVIEW_CHECK)
+    run = subprocess.run(["pvbatch", str(script), str(demo_export)], capture_output=True, text=True, timeout=120)
+    line = next(x for x in run.stdout.splitlines() if x.startswith("RESULT "))
+    seen = json.loads(line[len("RESULT "):])
+    times = motions["time"].values.tolist()
+    active = motions["active"].values.sum(axis=1).tolist()
+    assert seen["particles"]["times"] == seen["contacts"]["times"] == times
+    assert seen["particles"]["counts"] == [[150, 150]] * len(times)
+    assert seen["contacts"]["counts"] == [[2 * n, n] for n in active]
+    assert {"motion_class", "sliding", "rolling_3", "force_normal", "p", "q"} <= set(seen["contacts"]["arrays"])

@@ -29,6 +29,7 @@ time, so memory stays at a chunk whatever the history's length.
 
 from __future__ import annotations
 
+import base64
 import os
 import tempfile
 import xml.etree.ElementTree as ET
@@ -46,7 +47,7 @@ __all__ = ["to_vtk", "ExportError"]
 #: the decomposition inputs without which ``motions="auto"`` computes no motions
 _MOTION_INPUTS = ("normal", "arm_p", "arm_q", "velocity_p", "velocity_q", "spin_p", "spin_q")
 _ROLLING = ("rolling_3", "rolling_1", "rolling_2")
-_SERIES = ("particles", "contacts")
+_SERIES = ("particles", "contacts", "ovito_particles")
 
 
 class ExportError(ValueError):
@@ -164,6 +165,40 @@ def _write_vtu(path: Path, points: np.ndarray, cell_type: str, connectivity: np.
     meshio.write(path, mesh, file_format="vtu", binary=True, compression="zlib")
 
 
+_VTK_TYPES = {"f8": "Float64", "f4": "Float32", "i8": "Int64", "i4": "Int32", "i2": "Int16", "i1": "Int8",
+              "u8": "UInt64", "u4": "UInt32", "u2": "UInt16", "u1": "UInt8"}
+
+
+def _write_vtp_points(path: Path, points: np.ndarray, point_data: dict) -> None:
+    """Points with one vertex each as VTK XML PolyData, binary and uncompressed.
+
+    For OVITO, whose VTP particle reader (``ovito`` 3.17) takes PolyData points with
+    their point data as particle properties but refuses compressed arrays and ``.vtu``.
+    Each array is base64 of a UInt32 byte count followed by the little-endian values.
+    """
+
+    def add(parent, name, values):
+        values = np.ascontiguousarray(values, dtype=values.dtype.newbyteorder("<"))
+        array = ET.SubElement(parent, "DataArray", type=_VTK_TYPES[values.dtype.str[1:]], Name=name,
+                              format="binary")
+        if values.ndim == 2:
+            array.set("NumberOfComponents", str(values.shape[1]))
+        array.text = base64.b64encode(np.uint32(values.nbytes).tobytes() + values.tobytes()).decode()
+
+    n = len(points)
+    root = ET.Element("VTKFile", type="PolyData", version="0.1", byte_order="LittleEndian", header_type="UInt32")
+    piece = ET.SubElement(ET.SubElement(root, "PolyData"), "Piece", NumberOfPoints=str(n), NumberOfVerts=str(n),
+                          NumberOfLines="0", NumberOfStrips="0", NumberOfPolys="0")
+    data = ET.SubElement(piece, "PointData")
+    for name, values in point_data.items():
+        add(data, name, values)
+    add(ET.SubElement(piece, "Points"), "Points", points)
+    verts = ET.SubElement(piece, "Verts")
+    add(verts, "connectivity", np.arange(n, dtype=np.int64))
+    add(verts, "offsets", np.arange(1, n + 1, dtype=np.int64))
+    ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
+
+
 def _write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
     root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
     collection = ET.SubElement(root, "Collection")
@@ -205,6 +240,7 @@ def to_vtk(
     classify: str | None = "auto",
     time: slice | None = None,
     stride: int = 1,
+    ovito: bool = False,
     overwrite: bool = False,
 ) -> dict[str, Path]:
     """Write a history as VTK files for ParaView: particles, contact lines, ``.pvd`` series.
@@ -235,13 +271,18 @@ def to_vtk(
         Snapshots with times in ``slice(start, stop)`` [s], ends included (as ``ds.sel``).
     stride : int
         Every ``stride``-th of the selected snapshots.
+    ovito : bool
+        Also write the particles as ``particles_NNNNNN.vtp`` (VTK PolyData, uncompressed)
+        with ``ovito_particles.pvd``: OVITO reads these (``id`` becomes its Particle
+        Identifier, ``radius`` its Radius) but neither ``.vtu`` nor compressed arrays.
     overwrite : bool
         Replace an earlier export in ``outdir`` (default: an error if its ``.pvd`` exist).
 
     Returns
     -------
     dict
-        ``{"particles": path of particles.pvd, "contacts": path of contacts.pvd}``.
+        ``{"particles": path of particles.pvd, "contacts": path of contacts.pvd}``, and
+        ``"ovito_particles"`` with ``ovito=True``.
 
     Raises
     ------
@@ -280,7 +321,7 @@ def to_vtk(
     contact_names = _choose("contact_variables", contact_variables,
                             _entity_variables(ds, "contact"), always)
 
-    targets = {s: outdir / f"{s}.pvd" for s in _SERIES}
+    targets = {s: outdir / f"{s}.pvd" for s in _SERIES if ovito or s != "ovito_particles"}
     existing = [str(p) for p in targets.values() if p.exists()]
     if existing and not overwrite:
         raise FileExistsError(f"{existing} exist: an earlier export; pass overwrite=True (--overwrite) to replace it")
@@ -319,6 +360,10 @@ def to_vtk(
             _write_vtu(outdir / name, _points(position[here]), "vertex",
                        np.arange(int(here.sum()))[:, None], point_data, {})
             written["particles"].append((moment, name))
+            if ovito:
+                name = f"particles_{t:06d}.vtp"
+                _write_vtp_points(outdir / name, _points(position[here]), point_data)
+                written["ovito_particles"].append((moment, name))
 
             on = snap.variables["active"].values.astype(bool)
             a, b = snap.variables["line_start"].values[on], snap.variables["line_end"].values[on]
@@ -336,7 +381,7 @@ def to_vtk(
             _write_vtu(outdir / name, _points(np.concatenate([a, b])), "line",
                        np.stack([np.arange(m), np.arange(m, 2 * m)], axis=1), {}, cell_data)
             written["contacts"].append((moment, name))
-    for s in _SERIES:
+    for s in targets:
         _write_pvd(targets[s], written[s])
     return targets
 
@@ -361,7 +406,7 @@ def _run(args) -> int:
             motions=motions,
             classify=None if args.classify == "none" else args.classify,
             time=None if args.time is None else slice(*args.time),
-            stride=args.stride, overwrite=args.overwrite,
+            stride=args.stride, ovito=args.ovito, overwrite=args.overwrite,
         )
     except ExportError as err:
         flag = "ARCHIVE" if err.option == "ds" else "--" + err.option.replace("_", "-")
@@ -372,7 +417,8 @@ def _run(args) -> int:
         return 2
     finally:
         ds.close()
-    print(f"wrote {targets['particles']} and {targets['contacts']}: open them in ParaView", file=sys.stderr)
+    print(f"wrote {targets['particles']} and {targets['contacts']}: open them in ParaView"
+          + (f"; {targets['ovito_particles']} in OVITO" if "ovito_particles" in targets else ""), file=sys.stderr)
     return 0
 
 
@@ -396,5 +442,7 @@ def register(subparsers) -> None:
     p.add_argument("--time", nargs=2, type=float, metavar=("START", "STOP"),
                    help="only snapshots with START <= time <= STOP [s]")
     p.add_argument("--stride", type=int, default=1, metavar="N", help="every N-th snapshot (default 1)")
+    p.add_argument("--ovito", action="store_true",
+                   help="also write the particles as .vtp with ovito_particles.pvd, which OVITO reads")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier export in OUTDIR")
     p.set_defaults(func=_run)
