@@ -16,8 +16,10 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from vtkmodules import vtkRenderingOpenGL2  # noqa: F401  (the OpenGL backend; offscreen via EGL or OSMesa)
-from vtkmodules import vtkRenderingFreeType  # noqa: F401  (text)
+from vtkmodules import (
+    vtkRenderingFreeType,  # noqa: F401  (text)
+    vtkRenderingOpenGL2,  # noqa: F401  (the OpenGL backend; offscreen via EGL or OSMesa)
+)
 from vtkmodules.vtkCommonCore import vtkLookupTable, vtkPoints
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
 from vtkmodules.vtkFiltersCore import vtkGlyph3D, vtkTubeFilter
@@ -27,7 +29,12 @@ from vtkmodules.vtkIOImage import vtkPNGWriter
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 from vtkmodules.vtkRenderingAnnotation import vtkAxesActor, vtkLegendBoxActor
 from vtkmodules.vtkRenderingCore import (
-    vtkActor, vtkPolyDataMapper, vtkRenderer, vtkRenderWindow, vtkTextActor, vtkWindowToImageFilter,
+    vtkActor,
+    vtkPolyDataMapper,
+    vtkRenderer,
+    vtkRenderWindow,
+    vtkTextActor,
+    vtkWindowToImageFilter,
 )
 
 import fabric

@@ -18,7 +18,8 @@ from pathlib import Path
 import dask
 import numpy as np
 import pytest
-import xarray as xr
+from vtkmodules import vtkIOXML as vtk_xml
+from vtkmodules.util.numpy_support import vtk_to_numpy
 
 import fabric
 from fabric.analyses import rolling_sliding
@@ -26,9 +27,6 @@ from fabric.cli import main
 from fabric.data import load_sample
 from fabric.io import open_archive, read_lammps, read_yade, to_archive, to_vtk
 from fabric.io.vtk import ExportError
-
-from vtkmodules import vtkIOXML as vtk_xml
-from vtkmodules.util.numpy_support import vtk_to_numpy
 
 from .test_io_lammps import LMP, TIME, _flattened
 
@@ -305,7 +303,9 @@ def test_paraview_opens_the_series(motions, demo_export, tmp_path):
     """ParaView itself (its PVD reader, pvbatch) sees the times, counts and arrays."""
     script = tmp_path / "check.py"
     script.write_text(PARAVIEW_CHECK)
-    run = subprocess.run(["pvbatch", str(script), str(demo_export)], capture_output=True, text=True, timeout=120)
+    run = subprocess.run(["pvbatch", str(script), str(demo_export)], capture_output=True, text=True, timeout=120,
+                         check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
     line = next(x for x in run.stdout.splitlines() if x.startswith("RESULT "))
     seen = json.loads(line[len("RESULT "):])
     times = motions["time"].values.tolist()

@@ -313,8 +313,8 @@ def to_vtk(
             raise ExportError("ds", "contact lines need 'arm_p' and 'arm_q', or the particle variables "
                                     f"position, velocity, spin, radius to derive them (missing: {lacking})")
         ds = gather(ds)
-    ds = _add_class(_add_motions(ds, motions), classify)
     index = _time_indices(ds, time, stride)
+    ds = _add_class(_add_motions(ds, motions), classify)
     particle_names = _choose("particle_variables", particle_variables,
                              _entity_variables(ds, "particle"), ("position",))
     always = ("p", "q", "q_is_wall", "active")
@@ -381,8 +381,8 @@ def to_vtk(
             _write_vtu(outdir / name, _points(np.concatenate([a, b])), "line",
                        np.stack([np.arange(m), np.arange(m, 2 * m)], axis=1), {}, cell_data)
             written["contacts"].append((moment, name))
-    for s in targets:
-        _write_pvd(targets[s], written[s])
+    for series, path in targets.items():
+        _write_pvd(path, written[series])
     return targets
 
 
