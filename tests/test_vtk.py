@@ -314,3 +314,18 @@ def test_paraview_opens_the_series(motions, demo_export, tmp_path):
     assert seen["particles"]["counts"] == [[150, 150]] * len(times)
     assert seen["contacts"]["counts"] == [[2 * n, n] for n in active]
     assert {"motion_class", "sliding", "rolling_3", "force_normal", "p", "q"} <= set(seen["contacts"]["arrays"])
+
+
+def test_cli_options_choose_snapshots_and_variables(motions, demo_archive, tmp_path):
+    t = motions["time"].values
+    assert main(["export-vtk", str(demo_archive), str(tmp_path), "--time", repr(float(t[3])), repr(float(t[12])), "--stride", "4",
+                 "--contact-variables", "sliding,motion_class", "force_normal", "--particle-variables", "none",
+                 "--classify", "rolling_1"]) == 0
+    entries = read_pvd(tmp_path / "contacts.pvd")
+    assert [x for x, _ in entries] == t[3:13:4].tolist()
+    lines = read_vtu(entries[0][1])
+    assert set(lines["cell"]) == {"p", "q", "q_is_wall", "sliding", "motion_class", "force_normal"}
+    on = motions["active"].values[3]
+    np.testing.assert_array_equal(lines["cell"]["motion_class"],
+                                  rolling_sliding.classify(motions, rolling="rolling_1").values[3, on])
+    assert set(read_vtu(read_pvd(tmp_path / "particles.pvd")[0][1])["point"]) == {"id"}

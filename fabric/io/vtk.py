@@ -386,8 +386,12 @@ def to_vtk(
     return targets
 
 
-def _names(text: str | None) -> list[str] | None:
-    return None if text is None else [n.strip() for n in text.split(",") if n.strip()]
+def _names(words: list[str] | None) -> list[str] | str | None:
+    """Space- or comma-separated names (as ``fabric decompose --motions``); ``none``: no name."""
+    if words is None:
+        return None
+    names = [n.strip() for w in words for n in w.split(",") if n.strip()]
+    return [] if names == ["none"] else "auto" if names == ["auto"] else names
 
 
 def _run(args) -> int:
@@ -395,15 +399,14 @@ def _run(args) -> int:
 
     from .archive import open_archive
 
-    motions = args.motions
-    motions = None if motions == "none" else motions if motions == "auto" else _names(motions)
+    motions = _names(args.motions)
     ds = open_archive(args.archive)
     try:
         targets = to_vtk(
             ds, args.outdir,
             particle_variables=_names(args.particle_variables),
             contact_variables=_names(args.contact_variables),
-            motions=motions,
+            motions=motions or None,
             classify=None if args.classify == "none" else args.classify,
             time=None if args.time is None else slice(*args.time),
             stride=args.stride, ovito=args.ovito, overwrite=args.overwrite,
@@ -433,10 +436,13 @@ def register(subparsers) -> None:
     )
     p.add_argument("archive", metavar="ARCHIVE", help="a fabric archive (fabric convert, fabric decompose)")
     p.add_argument("outdir", metavar="OUTDIR", help="folder for the .vtu and .pvd files")
-    p.add_argument("--particle-variables", metavar="A,B", help="point data to write (default: all)")
-    p.add_argument("--contact-variables", metavar="A,B", help="cell data to write (default: all)")
-    p.add_argument("--motions", default="auto", metavar="auto|none|A,B",
-                   help="motions to compute where missing (default auto: all, if the archive has none)")
+    p.add_argument("--particle-variables", nargs="+", metavar="NAME",
+                   help="point data to write (space- or comma-separated; default: all; none: only id)")
+    p.add_argument("--contact-variables", nargs="+", metavar="NAME",
+                   help="cell data to write (space- or comma-separated; default: all; none: only p, q, q_is_wall)")
+    p.add_argument("--motions", nargs="+", default=["auto"], metavar="MOTION",
+                   help="motions to compute where missing (space- or comma-separated; default auto: all, "
+                        "if the archive has none; none: no motion)")
     p.add_argument("--classify", default="auto", choices=("auto", "rolling_3", "rolling_1", "rolling_2", "none"),
                    help="rolling measure of motion_class (default auto: rolling_3 where present)")
     p.add_argument("--time", nargs=2, type=float, metavar=("START", "STOP"),
