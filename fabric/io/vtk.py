@@ -24,7 +24,9 @@ rotation rates (z rates) left scalar. Tensors (``i, j``) are 9 components, row-m
 Booleans are written as uint8 (VTK has no boolean arrays).
 
 Lazy input (``fabric.open_archive``) is streamed: one dask time chunk is computed at a
-time, so memory stays at a chunk whatever the history's length.
+time, so memory stays at a chunk whatever the history's length, provided HDF5's chunk cache
+does not fill up as the history is read (``fabric export-vtk`` opens the archive without
+one; from Python, ``netCDF4.set_chunk_cache(0)`` before ``open_archive``).
 """
 
 from __future__ import annotations
@@ -291,6 +293,8 @@ def to_vtk(
     FileExistsError
         If ``outdir`` holds an export and ``overwrite`` is False.
     """
+    from ..pipeline import _release_memory
+
     outdir = Path(outdir)
     try:
         import meshio  # noqa: F401
@@ -381,6 +385,8 @@ def to_vtk(
             _write_vtu(outdir / name, _points(np.concatenate([a, b])), "line",
                        np.stack([np.arange(m), np.arange(m, 2 * m)], axis=1), {}, cell_data)
             written["contacts"].append((moment, name))
+        del values
+        _release_memory()  # glibc keeps a block's freed heap otherwise: the resident size creeps up
     for series, path in targets.items():
         _write_pvd(path, written[series])
     return targets
@@ -397,10 +403,14 @@ def _names(words: list[str] | None) -> list[str] | str | None:
 def _run(args) -> int:
     import sys
 
+    from ..pipeline import _small_chunk_cache
     from .archive import open_archive
 
     motions = _names(args.motions)
-    ds = open_archive(args.archive)
+    # No HDF5 chunk cache: each file chunk is read once, so a cache only grows with the history
+    # (4 MiB a variable: +80 MiB over 320 snapshots of the demo, benchmarks/results/export_vtk.md)
+    with _small_chunk_cache(0):
+        ds = open_archive(args.archive)
     try:
         targets = to_vtk(
             ds, args.outdir,
