@@ -15,6 +15,7 @@ COMMANDS = {
     "demo": "fabric.demo",
     "convert": "fabric.io.convert",
     "decompose": "fabric.pipeline",  # registers "decompose" and "summarize"
+    "yade-recorder": "fabric.io.yade_setup",
     "export-vtk": "fabric.io.vtk",
 }
 
