@@ -15,15 +15,7 @@ import numpy as np
 import xarray as xr
 
 from . import kinematics as kin
-from .checks import (
-    NORMAL_TOLERANCE,
-    ContractError,
-    count_nan_in_active,
-    is_lazy,
-    is_planar,
-    normal_problem,
-    validate,
-)
+from .checks import ContractError, check_values, dtype_problem, is_lazy, is_planar, validate, warn_nan
 from .blockwise import map_blocks_multi
 from .kinematics.fused import decompose_spheres
 from .schema import MOTIONS
@@ -189,11 +181,12 @@ def decompose(
     The rigid motion depends on the unit of length (``G = l.l + 4`` in eq. 24 adds a
     squared length to a pure number); the objective motions do not.
 
-    Checks. The dataset's structure (names, dims, dtypes) is checked at once. Values are
-    checked in the kernel's own pass over the data: normals off unit length raise
-    ``ContractError`` (for dask input, when that chunk is computed), and NaN in active
-    contacts is counted in a ``FabricWarning`` (numpy input; on dask input counting would
-    need a pass of its own: ``fabric.validate(ds, values=True)`` does it on request).
+    Checks. The dataset's structure (names, dims, float32/float64 dtypes, pairs p < q) is
+    checked at once. Values are checked chunk by chunk before either engine computes
+    (``fabric.checks.check_values``, the rules ``fabric.validate`` applies): non-finite or
+    non-unit normals, radii that are not positive, overlaps of ``radius_p + radius_q`` or
+    more and inf raise ``ContractError`` (for dask input, when that chunk is computed);
+    NaN in active contacts is counted in a ``FabricWarning`` (one per chunk on dask input).
 
     Dtypes. float32 input stays float32, computed and stored in float32 (relative errors
     about 1e-6: benchmarks/results/speed_accuracy.md) for half the memory traffic;
@@ -212,8 +205,8 @@ def decompose(
     if "rolling_3" in motions:
         geom = _geometry(ds, geometry)
         needed += ["radius_p", "radius_q"] if geom == "spheres" else ["curvature_p", "curvature_q"]
-    # Structure now; values (unit normals, NaN in active contacts) in the kernels' own
-    # pass over the data, so that checking costs no extra pass and a lazy input stays lazy.
+    # Structure now; values (fabric.checks.check_values) chunk by chunk, before either engine
+    # runs, so that both refuse the same inputs and a lazy input stays lazy.
     validate(ds, needed, values=False)
     lazy = is_lazy(ds)
 
@@ -236,12 +229,6 @@ def decompose(
         else:
             radius_note = "radii radius_p, radius_q as given"
 
-    for name in ("radius_p", "radius_q"):
-        if name in needed and not lazy:
-            radius = ds[name].values
-            bad = int((~np.isnan(radius) & ~(radius > 0)).sum())
-            if bad:
-                raise ContractError(f"variable {name!r}: {bad} radii are not positive (use inf for a flat wall)")
     with_active = "active" in ds
     if with_active:
         needed += ["active"]
@@ -249,36 +236,37 @@ def decompose(
     if dtype is None:
         dtype = np.result_type(*(a.dtype for a in arrays if a.name != "active"))
     dtype = np.dtype(dtype)
+    if dtype_problem(dtype, "dtype="):
+        raise ContractError(dtype_problem(dtype, "dtype="))
     core = {name: (["i", "j"] if name.startswith("curvature") else ["i"] if name in _VECTOR_INPUTS else [])
             for name in needed}
     if planar:
         core["spin_p"] = core["spin_q"] = [] if "spin_p" in core else None
     core = {k: v for k, v in core.items() if v is not None}
     out_core = [MOTIONS[m].dims_for(planar)[2:] for m in motions]
-    check_normals = not normalize and "normal" in needed
-    tolerance = NORMAL_TOLERANCE.get(np.dtype(ds["normal"].dtype), 1e-6) if check_normals else np.inf
     nan_counts = []
 
     def chunk(*values):
         inputs = {name: np.asarray(v, dtype=dtype) for name, v in zip(needed, values) if name != "active"}
         active = np.asarray(values[-1]) if with_active else None
+        # The contract's values, checked alike for both engines (fabric.checks), in the chunk
+        # itself: on dask input nothing computes before the motions do.
+        problems, nan = check_values(inputs, active=active, planar=planar, normalize=normalize,
+                                     effective_radii="overlap" in inputs)
+        if problems:
+            raise ContractError("dataset does not follow the data contract:\n  - " + "\n  - ".join(problems))
+        if nan and lazy:
+            warn_nan(nan, stacklevel=0)
+        nan_counts.append(nan)
         if "overlap" in inputs:
             inputs["radius_p"], inputs["radius_q"] = _effective_radii(
                 inputs["radius_p"], inputs["radius_q"], inputs.pop("overlap")
             )
         with np.errstate(all="ignore"):
             if engine == "numba":
-                result, (bad_normals, nan_active) = decompose_spheres(
-                    inputs, motions, normalize=normalize, parallel=not lazy, dtype=dtype,
-                    active=active, tolerance=tolerance,
-                )
+                result, _ = decompose_spheres(inputs, motions, normalize=normalize, parallel=not lazy, dtype=dtype)
             else:
-                bad_normals = check_normals and normal_problem(inputs["normal"]) is not None
-                nan_active = 0
                 result = _numpy_chunk(inputs, motions, geom, normalize)
-        if bad_normals:
-            raise ContractError(normal_problem(inputs["normal"]))
-        nan_counts.append(nan_active)
         arrays_out = tuple(np.asarray(result[m], dtype=dtype) for m in motions)
         return arrays_out if len(arrays_out) > 1 else arrays_out[0]
 
@@ -309,10 +297,8 @@ def decompose(
     )
     if len(motions) == 1:
         results = (results,)
-    # The kernel counted NaN in active contacts in its own pass; only when there are some
-    # does a second pass name the variables that hold them.
-    if not lazy and with_active and (engine == "numpy" or sum(nan_counts)):
-        count_nan_in_active(ds, needed)
+    if not lazy and nan_counts:
+        warn_nan(nan_counts[0], stacklevel=2)
     new = {}
     for name, result in zip(motions, results):
         attrs = MOTIONS[name].attrs()
