@@ -767,14 +767,20 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _run(func, args, **kwargs) -> int:
+    from .cli import disk_full
+
     start = _time.perf_counter()
     try:
         path = func(args.archive, args.out, _motion_list(args.motions), memory_budget=args.memory_budget,
                     chunks=args.chunks, scheduler=args.scheduler, progress=args.progress, **kwargs)
     except (OSError, ValueError, KeyError) as err:
+        if isinstance(err, OSError) and disk_full(err, args.out):
+            raise  # fabric.cli.main says so, with what was kept
         print(f"fabric {args.command}: error: {err}", file=sys.stderr)
         return 1
     except Exception as err:  # a lost worker, a failed task: the output is left as it was
+        if isinstance(err, RuntimeError) and disk_full(err, args.out):
+            raise
         print(f"fabric {args.command}: failed ({type(err).__name__}: {err}); {args.out} was not written",
               file=sys.stderr)
         return 1

@@ -407,6 +407,8 @@ def _output_options(p: argparse.ArgumentParser) -> None:
     codec_options(p)
     p.add_argument("--arms", choices=("spheres", "contact_point"), default="spheres", help="see fabric.contacts.gather")
     p.add_argument("--strict", action="store_true", help="errors instead of warnings on incomplete or missing snapshots")
+    p.add_argument("--skip-bad", action="store_true",
+                   help="warnings instead of errors on damaged snapshots before the end of the series (skipped)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar or summary")
 
 
@@ -446,7 +448,9 @@ def _erate(text: str) -> dict[str, float]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    options = {"arms": args.arms, "strict": args.strict}
+    from ..cli import disk_full
+
+    options = {"arms": args.arms, "strict": args.strict, "skip_bad": args.skip_bad}
     one = lambda patterns: patterns[0] if len(patterns) == 1 else patterns  # one pattern: a str, as the API is called
     if args.engine == "yade":
         sources = {"atoms": one(args.snapshots)}
@@ -479,6 +483,8 @@ def _run(args: argparse.Namespace) -> int:
               "command with --append to resume", file=sys.stderr)
         return 130
     except (ValueError, FileNotFoundError, OSError) as err:  # DumpError, ArchiveError, FrameError are ValueErrors
+        if isinstance(err, OSError) and disk_full(err, args.out):
+            raise  # fabric.cli.main says so, with what the archive holds
         print(f"fabric convert {args.engine}: error: {_cli_words(err)}", file=sys.stderr)
         return 1
     return 0

@@ -59,6 +59,7 @@ from numba import types as _types
 from numba.extending import intrinsic as _intrinsic
 
 from ..checks import FabricWarning
+from .damage import SKIP_HINT, Damage, natural_key, settle
 from .sources import expand
 
 try:  # optional fallback for numbers the numba kernel leaves to others (e.g. %.17g)
@@ -147,7 +148,8 @@ def read_text(path: str | os.PathLike) -> tuple[bytes, str, bool]:
 
     Compression is told by the magic bytes (gzip ``1f 8b``, bzip2 ``BZh``, xz
     ``fd 37 7a 58 5a 00``), not by the name. A truncated compressed stream yields what
-    could be decompressed and ``True``.
+    could be decompressed and ``True``; corrupt compressed data (a flipped byte, a bad
+    CRC) raise :class:`CorruptStream` naming the byte where the corrupt member starts.
 
     Plain files of ``_MAP_BYTES`` or more are memory-mapped (read-only) rather than
     read: the parser then reads the page cache in place, without a copy into fresh,
@@ -165,15 +167,16 @@ def read_text(path: str | os.PathLike) -> tuple[bytes, str, bool]:
     if kind == "plain":
         return raw, kind, False
     if kind == "gzip":
-        return _gunzip(raw)
+        return _gunzip(raw, path)
     opener = bz2.BZ2Decompressor if kind == "bz2" else lzma.LZMADecompressor
     parts, rest = [], raw
     while rest:  # concatenated streams, as gzip allows
         d = opener()
         try:
             parts.append(d.decompress(rest))
-        except (OSError, EOFError, lzma.LZMAError):
-            return b"".join(parts), kind, True
+        except (OSError, EOFError, lzma.LZMAError) as err:
+            raise CorruptStream(f"{path}: corrupt {kind} stream at byte {len(raw) - len(rest)} ({err})",
+                                b"".join(parts), kind) from None
         if not d.eof:
             return b"".join(parts), kind, True
         rest = d.unused_data
@@ -183,24 +186,40 @@ def read_text(path: str | os.PathLike) -> tuple[bytes, str, bool]:
 _MAP_BYTES = 1 << 24  # plain files from 16 MB on are mapped, not read
 
 
-def _gunzip(raw: bytes) -> tuple[bytes, str, bool]:
+class CorruptStream(DumpError):
+    """Compressed data that fail their own checks (a flipped byte, a bad CRC); ``intact``
+    holds what the members before the corrupt one decompressed to."""
+
+    def __init__(self, message: str, intact: bytes, compression: str):
+        super().__init__(message)
+        self.intact, self.compression = intact, compression
+
+
+def _gunzip(raw: bytes, path="") -> tuple[bytes, str, bool]:
     parts, rest = [], raw
     while rest[:2] == b"\x1f\x8b":  # members of a concatenated gzip file
         d = zlib.decompressobj(wbits=31)
         try:
             parts.append(d.decompress(rest))
-        except zlib.error:
-            return b"".join(parts), "gzip", True
+        except zlib.error as err:  # a truncation is not an error of zlib's: only corrupt data are
+            raise CorruptStream(f"{path}: corrupt gzip member at byte {len(raw) - len(rest)} ({err})",
+                                b"".join(parts), "gzip") from None
         if not d.eof:
             return b"".join(parts), "gzip", True
         rest = d.unused_data
     return b"".join(parts), "gzip", False
 
 
+def _is_blank(data: bytes) -> bool:
+    return not data[:4096].strip() and not bytes(data).strip()
+
+
 def _check_text(data: bytes, path: str) -> None:
     """Clear errors for files that are not text dumps at all."""
-    if not data[:4096].strip() and not bytes(data).strip():
+    if _is_blank(data):
         raise DumpError(f"{path}: the file is empty")
+    if b"ITEM: TIMESTEP".startswith(bytes(data[:14]).lstrip()):  # cut inside its first header line
+        return
     if data[:4] == b"PK\x03\x04":
         raise DumpError(
             f"{path}: a zip archive (a NumPy .npz such as YADE recorder output? read those with "
@@ -286,94 +305,128 @@ class _Truncated(Exception):
     """The text ends inside a snapshot."""
 
 
-def scan(data: bytes, path: str, file_index: int = 0) -> tuple[list[Snapshot], dict | None]:
+def scan(data: bytes, path: str, file_index: int = 0, skip_bad: bool = False
+         ) -> tuple[list[Snapshot], dict | None, list[str]]:
     """Headers of every complete snapshot in one file's text.
 
-    Returns the snapshots and, if the text ends inside one, a dict describing the
-    incomplete snapshot (``step``, ``line``, ``lines`` found beyond its last complete
-    snapshot). Corruption in the middle of the file raises :class:`DumpError` naming the line.
+    Returns the snapshots; if the text ends inside one, a dict describing the incomplete
+    snapshot (``step``, ``line``, ``lines`` found beyond its last complete snapshot),
+    else None; and, with ``skip_bad``, the messages of the corrupt snapshots skipped (the
+    scan goes on at the next ``ITEM: TIME``/``ITEM: TIMESTEP``). Corruption in the middle
+    of the file (a count that does not match its rows, a header that does not parse)
+    raises :class:`DumpError` naming the line unless ``skip_bad``.
     """
     out: list[Snapshot] = []
+    skipped: list[str] = []
     pos, line_no, n = 0, 1, len(data)
     array = np.frombuffer(data, dtype=np.uint8)
     units, time = None, np.nan
     head_start = 0
     last_good_pos, last_good_line = 0, 1
     head: dict = {}
+    item = ""
     try:
         while pos < n:
-            text, nxt = _line(data, pos)
-            if nxt > n:  # a last line without its newline: cut short
-                raise _Truncated
-            if not text:  # blank line between snapshots
-                pos, line_no = nxt, line_no + 1
-                continue
-            if not text.startswith("ITEM:"):
-                raise DumpError(f"{path}:{line_no}: expected an 'ITEM:' line, found {text[:80]!r}")
-            item = text[5:].strip()
-            if item == "UNITS":
-                units, pos = _value(data, nxt, n, str, path, line_no + 1)
-                line_no += 2
-            elif item == "TIME":
-                head_start = pos
-                time, pos = _value(data, nxt, n, float, path, line_no + 1)
-                line_no += 2
-            elif item == "TIMESTEP":
-                if np.isnan(time):
-                    head_start = pos
-                step, pos = _value(data, nxt, n, int, path, line_no + 1)
-                head = {"line": line_no, "step": step, "time": time, "units": units}
-                line_no += 2
-            elif item.startswith("NUMBER OF "):
-                head["count"], pos = _value(data, nxt, n, int, path, line_no + 1)
-                line_no += 2
-            elif item.startswith("BOX BOUNDS"):
-                rows, pos = [], nxt
-                for k in range(3):
-                    value, pos = _line(data, pos)
-                    if pos > n or not value:
-                        raise _Truncated
-                    try:
-                        rows.append([float(v) for v in value.split()])
-                    except ValueError:
-                        raise DumpError(f"{path}:{line_no + 1 + k}: box bounds are not numbers: {value!r}") from None
-                head["box"] = box_from_bounds(item[len("BOX BOUNDS"):], rows)
-                line_no += 4
-            elif item.startswith(("ATOMS", "ENTRIES")):
-                kind = "ATOMS" if item.startswith("ATOMS") else "ENTRIES"
-                if "step" not in head or "count" not in head:
-                    raise DumpError(f"{path}:{line_no}: 'ITEM: {kind}' before 'ITEM: TIMESTEP' and 'ITEM: NUMBER OF {kind}'")
-                names = tuple(item[len(kind):].split())
-                start = nxt
-                end, lines = _skip_lines(array, start, head["count"])
-                if lines != head["count"]:
-                    if end < n:  # the next ITEM came early: corrupt inside the file, not cut short
-                        raise DumpError(
-                            f"{path}:{line_no}: snapshot at step {head['step']} declares {head['count']} "
-                            f"{kind.lower()} but has {lines} lines before the next ITEM"
-                        )
+            try:
+                text, nxt = _line(data, pos)
+                if nxt > n:  # a last line without its newline: cut short
                     raise _Truncated
-                out.append(Snapshot(
-                    file=file_index, line=head["line"], step=head["step"], count=head["count"], kind=kind,
-                    columns=names, box=head.get("box"), time=head["time"], units=head["units"],
-                    body=(start, end), body_line=line_no + 1,
-                ))
-                line_no += 1 + lines
-                pos = end
-                last_good_pos, last_good_line = pos, line_no
-                head, time = {}, np.nan
-                if _RUNS and pos < n:  # the snapshots that follow with like headers: one kernel call
-                    more, pos, line_no = _scan_run(data, array, head_start, out[-1], pos, line_no)
-                    out.extend(more)
+                if not text:  # blank line between snapshots
+                    pos, line_no = nxt, line_no + 1
+                    continue
+                if not text.startswith("ITEM:"):
+                    raise DumpError(f"{path}:{line_no}: expected an 'ITEM:' line, found {text[:80]!r}")
+                item = text[5:].strip()
+                if item == "UNITS":
+                    units, pos = _value(data, nxt, n, str, path, line_no + 1)
+                    line_no += 2
+                elif item == "TIME":
+                    head_start = pos
+                    time, pos = _value(data, nxt, n, float, path, line_no + 1)
+                    line_no += 2
+                elif item == "TIMESTEP":
+                    if np.isnan(time):
+                        head_start = pos
+                    step, pos = _value(data, nxt, n, int, path, line_no + 1)
+                    head = {"line": line_no, "step": step, "time": time, "units": units}
+                    line_no += 2
+                elif item.startswith("NUMBER OF "):
+                    head["count"], pos = _value(data, nxt, n, int, path, line_no + 1)
+                    line_no += 2
+                elif item.startswith("BOX BOUNDS"):
+                    rows, at = [], nxt
+                    for k in range(3):
+                        value, at = _line(data, at)
+                        if at > n or (not value and not bytes(data[at:]).strip()):
+                            raise _Truncated
+                        try:
+                            rows.append([float(v) for v in value.split()])
+                        except ValueError:
+                            raise DumpError(f"{path}:{line_no + 1 + k}: box bounds are not numbers: {value!r}") from None
+                    try:
+                        head["box"] = box_from_bounds(item[len("BOX BOUNDS"):], rows)
+                    except (ValueError, IndexError):
+                        raise DumpError(f"{path}:{line_no + 1}: box bounds are not three rows of 2-4 numbers: "
+                                        f"{rows}") from None
+                    pos = at
+                    line_no += 4
+                elif item.startswith(("ATOMS", "ENTRIES")):
+                    kind = "ATOMS" if item.startswith("ATOMS") else "ENTRIES"
+                    if "step" not in head or "count" not in head:
+                        raise DumpError(f"{path}:{line_no}: 'ITEM: {kind}' before 'ITEM: TIMESTEP' and 'ITEM: NUMBER OF {kind}'")
+                    names = tuple(item[len(kind):].split())
+                    start = nxt
+                    end, lines = _skip_lines(array, start, head["count"])
+                    if lines != head["count"]:
+                        if end < n:  # the next ITEM came early: corrupt inside the file, not cut short
+                            raise DumpError(
+                                f"{path}:{line_no}: snapshot at step {head['step']} declares {head['count']} "
+                                f"{kind.lower()} but has {lines} lines before the next ITEM"
+                            )
+                        raise _Truncated
+                    out.append(Snapshot(
+                        file=file_index, line=head["line"], step=head["step"], count=head["count"], kind=kind,
+                        columns=names, box=head.get("box"), time=head["time"], units=head["units"],
+                        body=(start, end), body_line=line_no + 1,
+                    ))
+                    line_no += 1 + lines
+                    pos = end
                     last_good_pos, last_good_line = pos, line_no
-            else:
-                raise DumpError(f"{path}:{line_no}: unknown header 'ITEM: {item[:60]}'")
+                    head, time = {}, np.nan
+                    if _RUNS and pos < n:  # the snapshots that follow with like headers: one kernel call
+                        more, pos, line_no = _scan_run(data, array, head_start, out[-1], pos, line_no)
+                        out.extend(more)
+                        last_good_pos, last_good_line = pos, line_no
+                else:
+                    raise DumpError(f"{path}:{line_no}: unknown header 'ITEM: {item[:60]}'")
+            except DumpError as err:
+                if not skip_bad:
+                    raise
+                skipped.append(str(err))
+                pos, line_no = _resync(data, pos, line_no, past_step=item == "TIME")
+                head, time, item = {}, np.nan, ""
+                head_start = last_good_pos = pos
+                last_good_line = line_no
     except _Truncated:
         tail = bytes(data[last_good_pos:]).count(b"\n") + (0 if data[-1:] == b"\n" else 1)
-        return out, {"step": head.get("step"), "line": last_good_line, "lines": tail}
+        return out, {"step": head.get("step"), "line": last_good_line, "lines": tail}, skipped
     if head:  # headers without a body at the end of the file
-        return out, {"step": head.get("step"), "line": last_good_line, "lines": bytes(data[last_good_pos:]).count(b"\n")}
-    return out, None
+        return out, {"step": head.get("step"), "line": last_good_line,
+                     "lines": bytes(data[last_good_pos:]).count(b"\n")}, skipped
+    return out, None, skipped
+
+
+def _resync(data, pos: int, line_no: int, past_step: bool) -> tuple[int, int]:
+    """Position and line of the next snapshot's first header (``ITEM: TIME`` or ``ITEM:
+    TIMESTEP``) after ``pos`` (past the next ``ITEM: TIMESTEP`` first where a TIME line
+    failed: that TIMESTEP is its own snapshot's); the end of the text if there is none."""
+    start = pos
+    if past_step:
+        at = data.find(b"\nITEM: TIMESTEP", pos)
+        pos = len(data) if at < 0 else at + 1
+    at = data.find(b"\nITEM: TIME", pos + 1)
+    new = len(data) if at < 0 else at + 1
+    return new, line_no + bytes(data[start:new]).count(b"\n")
 
 
 _RUNS = True  # find runs of like headers with _run_kernel (False: line by line only)
@@ -519,8 +572,10 @@ def _run_kernel(buf, pos, template, lengths, kinds, capacity):
 
 def _value(data, pos, n, kind, path="", line_no=0):
     text, nxt = _line(data, pos)
-    if not text or nxt > n:  # missing, or a last line without its newline: cut short
+    if nxt > n or (not text and not bytes(data[pos:]).strip()):  # the text ends here: cut short
         raise _Truncated
+    if not text:
+        raise DumpError(f"{path}:{line_no}: expected {kind.__name__} value, found an empty line")
     try:
         return kind(text.split()[0]) if kind is not str else text, nxt
     except ValueError:
@@ -919,6 +974,7 @@ def read_dump(
     source: str | os.PathLike | Iterable[str | os.PathLike],
     *,
     strict: bool = False,
+    skip_bad: bool = False,
     kind: str | None = None,
     threads: int | None = None,
 ) -> Dump:
@@ -933,6 +989,10 @@ def read_dump(
     strict : bool
         Raise :class:`DumpError` on an incomplete last snapshot or a repeated step
         instead of dropping it with a :class:`DumpWarning`.
+    skip_bad : bool
+        Skip damaged snapshots before the end of the series (cut short, corrupt
+        compressed data, headers or rows that do not parse) with a :class:`DumpWarning`
+        instead of raising (:mod:`fabric.io.damage` has the policy).
     kind : {"ATOMS", "ENTRIES"}, optional
         Require ``dump custom`` (atoms) or ``dump local`` (entries) files.
     threads : int, optional
@@ -946,22 +1006,53 @@ def read_dump(
     Raises
     ------
     DumpError
-        Empty, binary, zip (``.npz``) or CSV files; corrupt headers; rows with the
-        wrong number of values or non-numbers (naming file and line); mixed kinds.
+        Empty, binary, zip (``.npz``) or CSV files; corrupt headers, rows or compressed
+        data (naming file and line, or the byte of a corrupt gzip member); rows with the
+        wrong number of values or non-numbers; mixed kinds; no complete snapshot.
     FileNotFoundError
         Nothing matches ``source``.
     """
     files = [str(p) for p in expand(source, "dump files")]
-    texts, headers = [], []
-    for index, (path, (data, compression, cut)) in enumerate(zip(files, _read_all(files, threads))):
-        _check_text(data, path)
-        snaps, tail = scan(data, path, index)
-        if tail is not None or cut:
-            _report_truncation(path, tail, cut, compression, strict, bool(snaps))
+    dump, damages = _read(files, strict=strict, skip_bad=skip_bad, kind=kind, threads=threads, series_end=True)
+    if dump is None:
+        found = f": {damages[0].what}" if damages else ""
+        raise DumpError(f"{source}: no complete snapshot in {len(files)} file(s){found}")
+    return dump
+
+
+def _read(files: list[str], *, strict: bool, skip_bad: bool, kind: str | None, threads: int | None,
+          series_end: bool) -> tuple[Dump | None, list]:
+    """:func:`read_dump` of ``files`` (None if no snapshot is complete), with the damage
+    found; ``series_end``: the series ends with these files (its last snapshot is theirs)."""
+    texts, headers, damages, tails = [], [], [], []
+    for index, (path, (data, compression, cut, corrupt)) in enumerate(zip(files, _read_all(files, threads))):
         texts.append(data)
+        if corrupt is not None:
+            if not skip_bad:
+                raise DumpError(f"{corrupt}: {SKIP_HINT}")
+            damages.append(Damage(f"{corrupt}; the rest of the file is not read", cut=False, last=False))
+        if _is_blank(data):
+            if corrupt is None:
+                if len(files) == 1:
+                    raise DumpError(f"{path}: the file is empty")
+                tails.append((index, {"step": None, "line": 1, "lines": 0, "empty": True}, compression, cut))
+            continue
+        _check_text(data, path)
+        try:
+            snaps, tail, skipped = scan(data, path, index, skip_bad=skip_bad)
+        except DumpError as err:
+            raise DumpError(f"{err}; {SKIP_HINT}") from None
+        damages += [Damage(msg, cut=False, last=False) for msg in skipped]
+        if corrupt is None and (tail is not None or cut):
+            tails.append((index, tail, compression, cut))
         headers.extend(snaps)
+    damages += _placed(tails, headers, files, series_end)
+    if headers and skip_bad:
+        headers, bad = _parsable(headers, texts, files, threads)
+        damages += bad
+    settle(damages, strict=strict, skip_bad=skip_bad, error=DumpError, warning=DumpWarning, stacklevel=4)
     if not headers:
-        raise DumpError(f"{source}: no complete snapshot in {len(files)} file(s)")
+        return None, damages
     kinds = sorted({h.kind for h in headers})
     if len(kinds) > 1 or (kind is not None and kinds != [kind]):
         what = {"ATOMS": "dump custom/atom (ITEM: ATOMS)", "ENTRIES": "dump local (ITEM: ENTRIES)"}
@@ -969,10 +1060,67 @@ def read_dump(
         need = f"{what[kind]} files" if kind else "files of one kind"
         raise DumpError(f"expected {need}: {'; '.join(found)}")
     headers = _sorted_unique(headers, files, strict)
-    rows, offsets = _bodies(headers, texts, files, threads)
+    try:
+        rows, offsets = _bodies(headers, texts, files, threads)
+    except DumpError as err:
+        raise DumpError(f"{err}; {SKIP_HINT}") from None
     units = next((h.units for h in headers if h.units), None)
     return Dump(rows=rows, snapshots=_snapshot_table(headers, files), files=files, kind=kinds[0],
-                units=units, _headers=headers, _offsets=offsets)
+                units=units, _headers=headers, _offsets=offsets), damages
+
+
+def _placed(tails, headers, files, series_end: bool) -> list[Damage]:
+    """The incomplete snapshots ``(file index, tail, compression, cut)`` as
+    :class:`~fabric.io.damage.Damage`, each told whether it is the series' last: its step
+    after every other step; without a step, after its own file's snapshots where those
+    end the series, or in the last file by (natural) name where the file has none."""
+    steps = [h.step for h in headers] + [t["step"] for _, t, _, _ in tails if t is not None and t["step"] is not None]
+    top = max(steps, default=None)
+    last_file = max(range(len(files)), key=lambda k: natural_key(files[k]))
+    out = []
+    for index, tail, compression, cut in tails:
+        path = files[index]
+        own = [h.step for h in headers if h.file == index]
+        stream = f" (the {compression} stream is truncated)" if cut else ""
+        if tail is None:  # the stream ends after a complete snapshot: nothing of it is dropped
+            last = series_end and bool(own) and max(own) == top
+            out.append(Damage(f"{path}: the {compression} stream is truncated after its last complete snapshot "
+                              f"(step {max(own, default=None)})", cut=True, last=bool(last), lost="nothing"))
+            continue
+        if tail["step"] is not None:
+            last = series_end and tail["step"] == top and steps.count(top) == 1
+            at = f"step {tail['step']}"
+        elif own:
+            last = series_end and max(own) == top
+            at = "an unnamed step"
+        else:
+            last = series_end and index == last_file
+            at = "an unnamed step"
+        if tail.get("empty"):
+            out.append(Damage(f"{path}: the file is empty (a snapshot not written yet?)", cut=True, last=bool(last),
+                              lost="the file"))
+            continue
+        out.append(Damage(f"{path}:{tail['line']}: the {'last ' if last else ''}snapshot ({at}) is incomplete{stream}",
+                          cut=True, last=bool(last), lost=f"{tail['lines']} lines from line {tail['line']} on"))
+    return out
+
+
+def _parsable(headers, texts, files, threads):
+    """``headers`` without the snapshots whose rows do not parse (found one by one on
+    the error path only), and their :class:`~fabric.io.damage.Damage`."""
+    try:
+        _bodies(_sorted_unique(headers, files, strict=False, quiet=True), texts, files, threads)
+        return headers, []
+    except DumpError:
+        pass
+    good, bad = [], []
+    for h in headers:
+        try:
+            _bodies([h], texts, files, 1)
+            good.append(h)
+        except DumpError as err:
+            bad.append(Damage(f"{err} (snapshot at step {h.step}, {files[h.file]}:{h.line})", cut=False, last=False))
+    return good, bad
 
 
 def _read_all(files: list[str], threads: int | None):
@@ -982,16 +1130,16 @@ def _read_all(files: list[str], threads: int | None):
     # only files of a megabyte or more: around small ones, the scan's Python work and the
     # pool's contend for the GIL (690 files of 37 kB: 1.6x slower on two threads)
     if workers == 1 or len(files) < 2 or np.median([os.path.getsize(f) for f in files]) < _MIN_TASK_BYTES:
-        yield from map(read_text, files)
+        yield from map(_read_checked, files)
         return
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(max_workers=workers) as pool:
         ahead = 2 * workers  # files decompressed ahead of the scan, not all at once
-        pending = [pool.submit(read_text, f) for f in files[:ahead]]
+        pending = [pool.submit(_read_checked, f) for f in files[:ahead]]
         for k in range(len(files)):
             if k + ahead < len(files):
-                pending.append(pool.submit(read_text, files[k + ahead]))
+                pending.append(pool.submit(_read_checked, files[k + ahead]))
             yield pending[k].result()
             pending[k] = None
 
@@ -999,26 +1147,21 @@ def _read_all(files: list[str], threads: int | None):
 _MIN_TASK_BYTES = 1 << 20  # median file size from which files are read in a thread pool
 
 
+def _read_checked(path):
+    """:func:`read_text` and, for corrupt compressed data, the error (else None) with what
+    the intact members before it hold."""
+    try:
+        return (*read_text(path), None)
+    except CorruptStream as err:
+        return err.intact, err.compression, False, err
+
+
 def _workers(threads: int | None) -> int:
     """Threads to use: ``os.cpu_count()`` for None, else at least 1."""
     return (os.cpu_count() or 1) if threads is None else max(1, int(threads))
 
 
-def _report_truncation(path, tail, cut, compression, strict, any_complete):
-    stream = f" (the {compression} stream is truncated)" if cut else ""
-    if tail is None:
-        msg = f"{path}: the {compression} stream is truncated after its last complete snapshot"
-    else:
-        at = f"step {tail['step']}" if tail["step"] is not None else "an unnamed step"
-        msg = (f"{path}:{tail['line']}: the last snapshot ({at}) is incomplete{stream}; dropped "
-               f"{tail['lines']} lines from line {tail['line']} on")
-    if strict or not any_complete:
-        raise DumpError(msg)
-    warnings.warn(msg + " and kept the complete snapshots (strict=True makes this an error)",
-                  DumpWarning, stacklevel=4)
-
-
-def _sorted_unique(headers, files, strict):
+def _sorted_unique(headers, files, strict, quiet=False):
     headers = sorted(headers, key=lambda h: h.step)  # stable: file order breaks ties
     out = [headers[0]]
     for h in headers[1:]:
@@ -1027,7 +1170,8 @@ def _sorted_unique(headers, files, strict):
                    f"{files[h.file]}:{h.line}")
             if strict:
                 raise DumpError(msg)
-            warnings.warn(msg + "; kept the first", DumpWarning, stacklevel=4)
+            if not quiet:
+                warnings.warn(msg + "; kept the first", DumpWarning, stacklevel=5)
             continue
         out.append(h)
     return out

@@ -94,7 +94,8 @@ import xarray as xr
 
 from ..kinematics.engines import effective_radius
 from ..kinematics.vectors import cross, cross_z
-from .dump import AXES, Dump, DumpError, DumpWarning, cells, read_dump
+from .damage import Damage, natural_key, settle
+from .dump import AXES, Dump, DumpError, DumpWarning, _read, _unique_names, cells, read_dump
 from .dump_checks import check_engine_geometry, check_inside_cell, check_planar
 from .frames import check_wall_policy, from_frames, with_wall_layout
 from .liggghts_exact import exact_images
@@ -171,6 +172,7 @@ def read_lammps(
     planar: bool = False,
     arms: str = "spheres",
     strict: bool = False,
+    skip_bad: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
     walls: str = "keep",
@@ -221,6 +223,10 @@ def read_lammps(
     strict : bool
         Errors instead of warnings on incomplete last snapshots and on steps present in
         only one of the two dumps.
+    skip_bad : bool
+        Warnings instead of errors on damaged snapshots before the end of a series (cut
+        short, corrupt gzip, rows that do not parse): they are skipped. The policy for
+        every engine: :mod:`fabric.io.damage`.
     version, log : optional
         The LAMMPS version for ``attrs``, or a ``log.lammps`` (plain or gzip) whose first
         line names it.
@@ -243,8 +249,8 @@ def read_lammps(
     DumpError
         Unreadable or inconsistent input, naming the file and the line or column.
     """
-    atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
-    local = read_dump(contacts, strict=strict, kind="ENTRIES")
+    atom_dump = read_dump(atoms, strict=strict, skip_bad=skip_bad, kind="ATOMS")
+    local = read_dump(contacts, strict=strict, skip_bad=skip_bad, kind="ENTRIES")
     check_wall_policy(walls)
     table, particles, described = _lammps_frames(atom_dump, local, columns, pair_extra, planar)
     return _assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
@@ -311,6 +317,7 @@ def read_liggghts(
     erate_start: int | None = None,
     arms: str = "spheres",
     strict: bool = False,
+    skip_bad: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
     wall_contacts: Source | None = None,
@@ -332,7 +339,7 @@ def read_liggghts(
         (``pos vel id force torque delta contactPoint``: 25 columns); an empty sequence
         means the compute's own default :data:`LIGGGHTS_NO_KEYWORDS`. ``id`` is
         required. The width of ``history`` is what the other groups leave.
-    dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, version, log
+    dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, skip_bad, version, log
         As for :func:`read_lammps`.
     wall_contacts : str, path or list, optional
         ``dump local`` file(s) of ``compute wall/gran/local`` (particle-mesh contacts,
@@ -360,8 +367,8 @@ def read_liggghts(
         ``torque_rolling`` [N m] on q from ``torque`` and the tangential force (module
         docstring), on wall contacts too when the wall compute has ``force`` and ``torque``.
     """
-    local = read_dump(contacts, strict=strict, kind="ENTRIES")
-    atom_dump = read_dump(atoms, strict=strict, kind="ATOMS")
+    local = read_dump(contacts, strict=strict, skip_bad=skip_bad, kind="ENTRIES")
+    atom_dump = read_dump(atoms, strict=strict, skip_bad=skip_bad, kind="ATOMS")
     table, particles, described = _liggghts_frames(atom_dump, local, keywords, dt=dt, density=density)
     rate_source = None
     if erate is not None:  # L0 from the dumped box, as iter_liggghts takes it (the fit may replace the box)
@@ -371,7 +378,7 @@ def read_liggghts(
     check_wall_policy(walls)
     wall_table = wall_files = None
     if wall_contacts is not None:
-        wall_local = read_dump(wall_contacts, strict=strict, kind="ENTRIES")
+        wall_local = read_dump(wall_contacts, strict=strict, skip_bad=skip_bad, kind="ENTRIES")
         wall_table = _liggghts_wall_frames(wall_local, keywords if wall_keywords is None else wall_keywords)
         wall_files = wall_local.files
     ds = _assemble(atom_dump, local, table, particles, engine="LIGGGHTS", version=version, log=log, dt=dt,
@@ -752,9 +759,23 @@ def _check_finite(frame, dump: Dump, columns: Mapping[str, str]):
     bad = ~np.isfinite(values)
     if bad.any():
         row, col = np.argwhere(bad)[0]
+        _missing_columns(dump, int(row), [v.split(" (")[0] for v in columns.values()])
         name = list(columns.values())[col]
         raise DumpError(f"{dump.where(int(row))}: column {name!r} holds {values[row, col]} "
                         f"({int(bad.any(axis=1).sum())} rows with NaN or inf in the columns used)")
+
+
+def _missing_columns(dump: Dump, row: int, used: Sequence[str]) -> None:
+    """Raise if the snapshot of ``row`` lacks some of the ``used`` header columns (the
+    union of a series' columns is NaN there): missing columns, not values."""
+    head = dump._headers[int(np.searchsorted(dump._offsets, row, side="right") - 1)]
+    own = set(_unique_names(head.columns, len(head.columns)))
+    missing = [c for c in dict.fromkeys(used) if c not in own]
+    if missing:
+        raise DumpError(f"{dump.files[head.file]}:{head.line}: the snapshot at step {head.step} lacks the columns "
+                        f"{missing} that the other snapshots have (its header names {len(head.columns)} columns: "
+                        f"{' '.join(head.columns[:6])}{' ...' if len(head.columns) > 6 else ''}); "
+                        "was it written by another dump command, or cut?")
 
 
 def _check_ids(frame, dump, names):
@@ -1130,6 +1151,7 @@ def iter_lammps(
     planar: bool = False,
     arms: str = "spheres",
     strict: bool = False,
+    skip_bad: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
 ) -> Iterator[xr.Dataset]:
@@ -1147,7 +1169,7 @@ def iter_lammps(
         block may still hold some earlier steps of a file that straddles it.
     on_file : callable, optional
         ``on_file(path, n_bytes)`` after each file is parsed (progress reporting).
-    columns, pair_extra, dt, time_origin, cell_rate, erate, erate_start, planar, arms, strict, version, log
+    columns, pair_extra, dt, time_origin, cell_rate, erate, erate_start, planar, arms, strict, skip_bad, version, log
         As for :func:`read_lammps`, except that ``cell_rate`` must be one constant
         (3, 3) matrix and ``erate=`` needs ``dt=``.
     time : callable, optional
@@ -1170,7 +1192,7 @@ def iter_lammps(
     yield from _iter_dumps("LAMMPS", _lammps_frames, options, atoms, contacts, block=block, start_step=start_step,
                            on_file=on_file, dt=dt, time_origin=time_origin, time=time, cell_rate=cell_rate,
                            erate=erate, erate_start=erate_start, planar=planar, arms=arms, strict=strict,
-                           version=version, log=log)
+                           skip_bad=skip_bad, version=version, log=log)
 
 
 def iter_liggghts(
@@ -1189,6 +1211,7 @@ def iter_liggghts(
     erate_start: int | None = None,
     arms: str = "spheres",
     strict: bool = False,
+    skip_bad: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
     wall_contacts: Source | None = None,
@@ -1200,7 +1223,7 @@ def iter_liggghts(
 
     Parameters
     ----------
-    atoms, contacts, block, start_step, on_file, dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, version, log
+    atoms, contacts, block, start_step, on_file, dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, skip_bad, version, log
         As for :func:`iter_lammps`.
     keywords, wall_keywords, walls, density
         As for :func:`read_liggghts`.
@@ -1227,11 +1250,12 @@ def iter_liggghts(
     yield from _iter_dumps("LIGGGHTS", _liggghts_frames, options, atoms, contacts, block=block,
                            start_step=start_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,
                            cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=False, arms=arms,
-                           strict=strict, version=version, log=log, wall_options=wall_options)
+                           strict=strict, skip_bad=skip_bad, version=version, log=log, wall_options=wall_options)
 
 
 def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_step, on_file, dt, time_origin,
-                time, cell_rate, erate, erate_start, planar, arms, strict, version, log, wall_options=None):
+                time, cell_rate, erate, erate_start, planar, arms, strict, version, log, skip_bad=False,
+                wall_options=None):
     if block < 1:
         raise ValueError(f"block must be at least 1 snapshot, not {block}")
     if time is not None and not callable(time):
@@ -1241,11 +1265,11 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
                          f"{np.shape(cell_rate)}")
     if erate is not None and dt is None:
         raise ValueError("reading in blocks, erate= needs dt= (to place erate_start in time)")
-    atom_series = _Series(atoms, "ATOMS", "atoms", strict, on_file)
-    local_series = _Series(contacts, "ENTRIES", "contacts", strict, on_file)
+    atom_series = _Series(atoms, "ATOMS", "atoms", strict, on_file, skip_bad)
+    local_series = _Series(contacts, "ENTRIES", "contacts", strict, on_file, skip_bad)
     wall_series = None
     if wall_options is not None:
-        wall_series = _Series(wall_options["source"], "ENTRIES", "wall contacts", strict, on_file)
+        wall_series = _Series(wall_options["source"], "ENTRIES", "wall contacts", strict, on_file, skip_bad)
     if dt is None and time is None and engine == "LAMMPS" and not atom_series.has_time:
         dt = _log_timestep(log)
     if dt is None and time is None and not atom_series.has_time:
@@ -1297,16 +1321,19 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
                         f"({_describe(local_series.files)})")
 
 
-def _first_header(path: str, limit: int = 1 << 20) -> tuple[int, bool]:
-    """``(first TIMESTEP, has ITEM: TIME)`` of a dump, from its first bytes only."""
-    from .dump import _MAGIC, _check_text
+def _first_header(path: str, limit: int = 1 << 20) -> tuple[int, bool] | None:
+    """``(first TIMESTEP, has ITEM: TIME)`` of a dump, from its first bytes only; None
+    where the file ends before its first step (empty, or cut inside its first header)."""
+    from .dump import _MAGIC, CorruptStream, _check_text, _is_blank
 
     with open(path, "rb") as f:
         head = f.read(4)
         kind = next((name for magic, name in _MAGIC if head.startswith(magic[:4])), "plain")
         f.seek(0)
+        ended = True  # the text read is all there is
         if kind == "plain":
             text = f.read(limit)
+            ended = len(text) < limit
         else:
             import bz2
             import lzma
@@ -1321,14 +1348,23 @@ def _first_header(path: str, limit: int = 1 << 20) -> tuple[int, bool]:
                     break
                 try:
                     text += d.decompress(raw)
-                except (OSError, EOFError, lzma.LZMAError, zlib.error):
+                except (OSError, EOFError, lzma.LZMAError, zlib.error) as err:
+                    if not text:
+                        raise CorruptStream(f"{path}: corrupt {kind} {'member' if kind == 'gzip' else 'stream'} "
+                                            f"at byte 0 ({err})", b"", kind) from None
                     break
+            else:
+                ended = False
+    if _is_blank(text) and ended:
+        return None
     _check_text(text, path)
     at = text.find(b"ITEM: TIMESTEP")
     line = text[at:].split(b"\n", 2)[1:2] if at >= 0 else []
     try:
         step = int(line[0])
     except (IndexError, ValueError):
+        if ended and (at < 0 or len(text[at:].split(b"\n", 2)) < 3):  # the text ends before the step's line does
+            return None
         raise DumpError(f"{path}: no 'ITEM: TIMESTEP' with a step in its first {len(text)} bytes") from None
     return step, b"ITEM: TIME\n" in text[:at]
 
@@ -1340,10 +1376,10 @@ class _Series:
     their repeated steps); unit ``u`` must hold steps in ``[firsts[u], firsts[u + 1])``.
     """
 
-    def __init__(self, source, kind: str, what: str, strict: bool, on_file):
+    def __init__(self, source, kind: str, what: str, strict: bool, on_file, skip_bad: bool = False):
         self.files = [str(p) for p in expand(source, f"{what} dump files")]
-        self.what, self.kind, self.strict, self.on_file = what, kind, strict, on_file
-        heads = [_first_header(f) for f in self.files]
+        self.what, self.kind, self.strict, self.on_file, self.skip_bad = what, kind, strict, on_file, skip_bad
+        heads = self._first_headers()
         self.has_time = heads[0][1]
         units: dict[int, list[str]] = {}
         for f, (step, _) in sorted(zip(self.files, heads), key=lambda fh: fh[1][0]):  # stable: name order
@@ -1352,9 +1388,40 @@ class _Series:
         self.units = [units[s] for s in self.firsts.tolist()]
         self.cache: list[tuple[int, int, Dump]] = []  # (first unit, unit after, dump)
 
+    def _first_headers(self) -> list[tuple[int, bool]]:
+        """:func:`_first_header` of every file; files without a first step (empty, cut
+        inside their first header) or corrupt from their first byte are left out per the
+        damage policy (:mod:`fabric.io.damage`)."""
+        from .dump import CorruptStream
+
+        heads, damages, kept = [], [], []
+        last = max(self.files, key=natural_key)
+        for f in self.files:
+            try:
+                head = _first_header(f)
+            except CorruptStream as err:
+                damages.append(Damage(f"{err}; the file is not read", cut=False, last=False))
+                continue
+            if head is None:
+                damages.append(Damage(f"{f}: the file ends before its first step (a snapshot not written yet?)",
+                                      cut=True, last=f == last, lost="the file"))
+                continue
+            heads.append(head)
+            kept.append(f)
+        settle(damages, strict=self.strict, skip_bad=self.skip_bad, error=DumpError, warning=DumpWarning,
+               stacklevel=4)
+        if not kept:
+            raise DumpError(f"no {self.what} dump with a complete snapshot in {_describe(self.files)}")
+        self.files = kept
+        return heads
+
     def first_snapshot(self):
         """The snapshot table row of the series' first step."""
-        return self._group(0, 1)[2].snapshots.iloc[:1].reset_index(drop=True)
+        for u in range(len(self.units)):  # (a unit may have had all its snapshots dropped)
+            dump = self._group(u, u + 1)[2]
+            if dump is not None:
+                return dump.snapshots.iloc[:1].reset_index(drop=True)
+        raise DumpError(f"no complete snapshot in the {self.what} dumps {_describe(self.files)}")
 
     def _end(self, u):
         return int(self.firsts[u + 1]) if u + 1 < len(self.units) else None
@@ -1364,7 +1431,15 @@ class _Series:
         milliseconds of tables and frames: most of the time of a one-snapshot-a-file
         series), their steps checked against their units' ranges, and cached."""
         files = [f for u in range(u0, u1) for f in self.units[u]]
-        dump = read_dump(files, strict=self.strict, kind=self.kind)
+        dump, _ = _read(files, strict=self.strict, skip_bad=self.skip_bad, kind=self.kind, threads=None,
+                        series_end=u1 == len(self.units))
+        if dump is None:  # every snapshot of these files was damaged (and dropped or skipped)
+            if self.on_file is not None:
+                for f in files:
+                    self.on_file(f, os.path.getsize(f))
+            group = (u0, u1, None)
+            self.cache.append(group)
+            return group
         unit_of = {f: u for u in range(u0, u1) for f in self.units[u]}
         units = np.array([unit_of[f] for f in dump.snapshots["file"]], dtype=np.int64)
         steps = dump.snapshots["step"].to_numpy()
@@ -1404,7 +1479,7 @@ class _Series:
                 have = self._group(u, stop)
             groups.append(have)
             u = have[1]
-        dumps = [g[2] for g in groups]
+        dumps = [g[2] for g in groups if g[2] is not None]
         return _subset(_concat(dumps), lo, hi) if dumps else None
 
     def windows(self, block: int, halo: int, start_step: int | None):

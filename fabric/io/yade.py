@@ -58,6 +58,7 @@ from __future__ import annotations
 import os
 import warnings
 import zipfile
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -65,6 +66,7 @@ import numpy as np
 import pandas as pd
 
 from ..checks import FabricWarning
+from .damage import Damage, natural_key, settle
 from .frames import check_wall_policy, from_frames, with_wall_layout
 from .sources import expand
 
@@ -79,7 +81,7 @@ def _load(path) -> dict:
     try:
         with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:  # closed also if np.load fails
             data = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as err:
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, zlib.error) as err:
         raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}") from None
     missing = [k for k in _REQUIRED if k not in data]
     if missing:
@@ -100,7 +102,7 @@ def _scan(path, series) -> float:
                 t = float(z["time"])
                 series.add(z)
             found = sorted(z.files)
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as err:
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, zlib.error) as err:
         raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}") from None
     if missing:
         raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {found}")
@@ -204,22 +206,43 @@ def _columns(prefix, values):
     return {f"{prefix}{a}": values[:, k] for k, a in enumerate(AXES)}
 
 
-def _readable(files, load, strict, paths):
-    """``(file, load(file))`` of every file; unreadable ones (ValueError) skipped with one
-    warning, or raised with ``strict`` or a single file; none readable: ValueError."""
-    out, skipped = [], []
+def _readable(files, load, strict, paths, skip_bad=False):
+    """``(file, load(file))`` of every readable file; the unreadable ones per the damage
+    policy (:mod:`fabric.io.damage`): a half-written last file (in name order) dropped with
+    a warning (``strict``: an error), any other an error (``skip_bad``: skipped with a
+    warning). A file that is a complete zip but no recorder snapshot is always an error."""
+    out, damages = [], []
+    last = max(files, key=lambda f: natural_key(f.name))
     for f in files:
         try:
             out.append((f, load(f)))
         except ValueError as err:
-            if strict or len(files) == 1:
+            if len(files) == 1:
                 raise
-            skipped.append(str(err))
-    if skipped:
-        warnings.warn(f"skipped {len(skipped)} unreadable snapshot(s): {skipped}", FabricWarning, stacklevel=3)
+            damages.append(_damage(f, err, last=f == last))
+    settle(damages, strict=strict, skip_bad=skip_bad, error=ValueError, warning=FabricWarning, stacklevel=3)
     if not out:
         raise ValueError(f"no readable YADE snapshots in {paths!r}")
     return out
+
+
+def _damage(path, err: ValueError, last: bool) -> Damage:
+    """The damage an unreadable snapshot file is: cut short (empty, or a zip without its
+    end record: a recorder still writing it) or corrupt (a complete zip that does not
+    read); a file that is no zip, or a zip without the recorder's keys, is not damage
+    but the wrong file: ``err`` is raised."""
+    with open(path, "rb") as fh:
+        start = fh.read(4)
+        fh.seek(0, os.SEEK_END)
+        size = fh.tell()
+        fh.seek(max(0, size - (1 << 16) - 22))
+        complete = b"PK\x05\x06" in fh.read()  # the zip's end of central directory record
+    if "missing keys" in str(err) or (size and start != b"PK\x03\x04"):
+        raise err
+    if not complete:
+        return Damage(f"{path}: the snapshot is incomplete ({size} bytes, no zip end record: still being "
+                      "written?)", cut=True, last=last, lost="the file")
+    return Damage(f"{path}: corrupt snapshot ({str(err).split(': ', 1)[-1]})", cut=False, last=False)
 
 
 def read_yade(
@@ -227,6 +250,7 @@ def read_yade(
     *,
     arms: str = "spheres",
     strict: bool = False,
+    skip_bad: bool = False,
     walls: str = "keep",
 ) -> "xarray.Dataset":  # noqa: F821
     """Load a series of YADE recorder snapshots.
@@ -240,7 +264,11 @@ def read_yade(
         Arms to the ratio point of the centre distance (default; exact for Type 3 rolling
         with the overlap) or to YADE's ``contactPoint`` (mid-overlap).
     strict : bool
-        Error instead of a warning on an unreadable (e.g. half-written) snapshot.
+        Error instead of a warning on a half-written last snapshot (the last file by
+        name, as the recorder numbers them by iteration).
+    skip_bad : bool
+        Warning instead of an error on any other damaged snapshot file (cut short,
+        corrupt): it is skipped. The policy for every engine: :mod:`fabric.io.damage`.
     walls : {"keep", "drop"}
         Contacts with facets, walls and boxes: kept as contacts with a flat wall
         (default; see the module docstring) or dropped (explicitly).
@@ -274,7 +302,7 @@ def read_yade(
     """
     check_wall_policy(walls)
     files = expand(paths, "YADE snapshots")
-    snapshots = _readable(files, _load, strict, paths)
+    snapshots = _readable(files, _load, strict, paths, skip_bad)
     snapshots.sort(key=lambda s: float(s[1]["time"]))
     series = _Series()
     for _, d in snapshots:
@@ -515,13 +543,14 @@ def iter_yade(
     on_file=None,
     arms: str = "spheres",
     strict: bool = False,
+    skip_bad: bool = False,
     walls: str = "keep",
 ):
     """Read YADE recorder snapshots block by block: :func:`read_yade` in bounded memory.
 
     Parameters
     ----------
-    paths, arms, strict, walls
+    paths, arms, strict, skip_bad, walls
         As for :func:`read_yade`.
     block : int
         Snapshots per yielded dataset.
@@ -554,7 +583,7 @@ def iter_yade(
     check_wall_policy(walls)
     files = expand(paths, "YADE snapshots")
     series = _Series()
-    timed = [(t, f) for f, t in _readable(files, lambda f: _scan(f, series), strict, paths)]
+    timed = [(t, f) for f, t in _readable(files, lambda f: _scan(f, series), strict, paths, skip_bad)]
     timed.sort(key=lambda tf: tf[0])
     if skip_times is not None:
         done = np.asarray(list(skip_times), dtype=np.float64)
@@ -564,10 +593,9 @@ def iter_yade(
         for _, f in timed[k:k + block]:
             try:
                 group.append((f, _load(f)))
-            except ValueError as err:  # damaged after its header was read
-                if strict:
-                    raise
-                warnings.warn(f"skipped 1 unreadable snapshot(s): {[str(err)]}", FabricWarning, stacklevel=2)
+            except ValueError as err:  # damaged beyond the entries the scan read: corrupt
+                settle([_damage(f, err, last=False)], strict=strict, skip_bad=skip_bad, error=ValueError,
+                       warning=FabricWarning, stacklevel=2)
         if not group:
             continue
         ds = _assemble(group, series, paths=paths, n_files=len(files), arms=arms, walls=walls)
