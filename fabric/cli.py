@@ -55,7 +55,10 @@ def main(argv: list[str] | None = None) -> int:
     name = f"fabric {args.command}"
     out = getattr(args, "out", None)
     before = _state(out)
-    with warnings.catch_warnings():
+    from .checks import FabricWarning
+
+    with warnings.catch_warnings():  # the library's warnings are the command's output: one line each
+        warnings.simplefilter("default", FabricWarning)
         warnings.showwarning = lambda message, category, *rest, **kw: print(
             f"{name}: warning: {message}", file=sys.stderr)
         try:

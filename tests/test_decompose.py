@@ -247,3 +247,83 @@ def test_wrong_component_labels():
     ds = random_contacts(2, 10).assign_coords(i=["a", "b", "c"])
     with pytest.raises(fabric.ContractError, match=r"coordinate 'i' is \('a', 'b', 'c'\)"):
         fabric.validate(ds)
+
+
+# --- the contract, alike on both engines (issue 12) --------------------------------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from .strategies import pairs  # noqa: E402
+
+#: A way to break one value of the dataset: (variable, component or None, value).
+_BAD_VALUES = st.one_of(
+    st.tuples(st.just("normal"), st.none(), st.floats(0.5, 2.0)),           # scaled: off unit length (or not)
+    st.tuples(st.sampled_from(["normal", "velocity_p", "arm_q", "spin_p"]), st.integers(0, 2),
+              st.sampled_from([np.inf, -np.inf, np.nan])),
+    st.tuples(st.sampled_from(["radius_p", "radius_q"]), st.none(),
+              st.sampled_from([0.0, -1e-3, -np.inf, np.inf, np.nan, 1e-300])),
+    st.tuples(st.just("overlap"), st.none(), st.floats(0.0, 3.0)),           # a fraction of R_p + R_q
+)
+
+
+def _dataset(contacts: list[dict], overlap: float) -> xr.Dataset:
+    names = ["normal", "arm_p", "arm_q", "velocity_p", "velocity_q", "spin_p", "spin_q", "radius_p", "radius_q"]
+    data = {n: np.stack([c[n] for c in contacts])[None] for n in names}
+    data["overlap"] = overlap * (data["radius_p"] + data["radius_q"])
+    shrink = 1.0 - overlap
+    data["arm_p"] = data["arm_p"] * shrink
+    data["arm_q"] = data["arm_q"] * shrink
+    ds = xr.Dataset({n: (("time", "contact", "i")[: v.ndim], v) for n, v in data.items()},
+                    coords={"i": ["x", "y", "z"], "p": ("contact", np.arange(len(contacts))),
+                            "q": ("contact", np.arange(len(contacts)) + 100)})
+    ds["active"] = (("time", "contact"), np.ones((1, len(contacts)), bool))
+    return ds
+
+
+def _break(ds: xr.Dataset, where: int, bad) -> xr.Dataset:
+    name, component, value = bad
+    values = ds[name].values.copy()
+    if name == "normal" and component is None:
+        values[0, where] *= value
+    elif name == "overlap":
+        values[0, where] = value * (ds["radius_p"].values[0, where] + ds["radius_q"].values[0, where])
+    elif component is None:
+        values[0, where] = value
+    else:
+        values[0, where, component] = value
+    return ds.assign({name: (ds[name].dims, values)})
+
+
+def _outcome(ds, engine, lazy):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            out = fabric.decompose(ds.chunk({"contact": 2}) if lazy else ds, engine=engine).compute()
+        except fabric.ContractError as err:
+            return ("error", str(err)), None
+    return ("ok", sorted(str(w.message) for w in caught)), out
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(pairs(3), min_size=3, max_size=3), st.floats(0.0, 0.5), st.integers(0, 2), _BAD_VALUES,
+       st.booleans())
+def test_both_engines_give_the_same_answer_or_the_same_error(contacts, overlap, where, bad, lazy):
+    """Every bad input: the numba and numpy engines raise the same ContractError, or warn
+    alike and give the same motions (NaN where NaN), on numpy or dask input."""
+    ds = _break(_dataset(contacts, overlap), where, bad)
+    (kind_a, said_a), a = _outcome(ds, "numba", lazy)
+    (kind_b, said_b), b = _outcome(ds, "numpy", lazy)
+    assert (kind_a, said_a) == (kind_b, said_b)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if kind_a == "error":
+            with pytest.raises(fabric.ContractError):  # validate refuses what the kernels refuse
+                fabric.validate(ds)
+            return
+        fabric.validate(ds)  # and accepts what they accept
+    for m in fabric.ALL_MOTIONS:
+        x, y = a[m].values, b[m].values
+        np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=m)
+        scale = np.nanmax(np.abs(y), initial=1e-300)
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * scale, err_msg=m)

@@ -136,10 +136,10 @@ def test_half_written_last_snapshot_is_skipped_with_a_warning(tmp_path):
         shutil.copy(f, tmp_path / f.name)
     last = tmp_path / files[-1].name
     last.write_bytes(last.read_bytes()[:5000])  # killed mid-write
-    with pytest.warns(fabric.FabricWarning, match="skipped 1 unreadable snapshot"):
+    with pytest.warns(fabric.FabricWarning, match=r"_\d+\.npz: the last snapshot is incomplete \(5000 bytes, no zip end record\); dropped the file"):
         ds = fabric.io.read_yade(str(tmp_path / "*.npz"))
     assert ds.sizes["time"] == 2
-    with pytest.raises(ValueError, match="not a YADE snapshot"):
+    with pytest.raises(ValueError, match=r"the last snapshot is incomplete .*\(strict=True"):
         fabric.io.read_yade(str(tmp_path / "*.npz"), strict=True)
 
 

@@ -209,11 +209,11 @@ def test_a_half_written_snapshot_is_skipped_in_its_block(tmp_path):
     last = tmp_path / WALL_FILES[4].name
     last.write_bytes(last.read_bytes()[:5000])  # killed mid-write
     pattern = str(tmp_path / "walls_*.npz")
-    with pytest.warns(fabric.FabricWarning, match="skipped 1 unreadable snapshot"):
+    with pytest.warns(fabric.FabricWarning, match=r"_\d+\.npz: the last snapshot is incomplete \(5000 bytes, no zip end record\); dropped the file"):
         blocks = list(iter_yade(pattern, block=2))
-    with pytest.warns(fabric.FabricWarning, match="skipped 1 unreadable snapshot"):
+    with pytest.warns(fabric.FabricWarning, match=r"_\d+\.npz: the last snapshot is incomplete \(5000 bytes, no zip end record\); dropped the file"):
         whole = read_yade(pattern)
     assert [b.sizes["time"] for b in blocks] == [2, 2] and whole.sizes["time"] == 4
     assert_blocks_are_slices(blocks, whole)
-    with pytest.raises(ValueError, match="not a YADE snapshot"):
+    with pytest.raises(ValueError, match=r"the last snapshot is incomplete .*\(strict=True"):
         next(iter_yade(pattern, strict=True))

@@ -62,7 +62,7 @@ def settle(damages: Iterable[Damage], *, strict: bool, skip_bad: bool, error: ty
         if d.cut and d.last:
             if strict:
                 raise error(f"{d.what}{lost} (strict=True, fabric convert --strict: an incomplete last snapshot "
-                            "is an error; without it the snapshot is dropped with a warning)")
+                            "is an error, else a warning)")
             dropped.append(d)
         elif skip_bad:
             skipped.append(d)

@@ -469,7 +469,10 @@ def _scan_run(data, array, head_start, first: Snapshot, pos: int, line_no: int):
     # floats of TIME and BOX BOUNDS lines: Python's float, all of the run at once
     where = [k for k, kind in enumerate(kinds) if kind in (_TIME, _BOX)]
     texts = b" ".join(bytes(data[a:b]) for row in spans[:, where] for a, b in row).split()
-    numbers = np.array(texts, dtype=np.float64) if texts else np.empty(0)
+    try:
+        numbers = np.array(texts, dtype=np.float64) if texts else np.empty(0)
+    except ValueError:  # a TIME or box value that is no number: the line-by-line scan names it
+        return [], pos, line_no
     time_at = kinds.index(_TIME) if _TIME in kinds else None
     box_rows = [k for k, kind in enumerate(kinds) if kind == _BOX]
     per = [len(bytes(data[a:b]).split()) for a, b in spans[0, where]]

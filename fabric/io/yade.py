@@ -240,8 +240,8 @@ def _damage(path, err: ValueError, last: bool) -> Damage:
     if "missing keys" in str(err) or (size and start != b"PK\x03\x04"):
         raise err
     if not complete:
-        return Damage(f"{path}: the snapshot is incomplete ({size} bytes, no zip end record: still being "
-                      "written?)", cut=True, last=last, lost="the file")
+        return Damage(f"{path}: the {'last ' if last else ''}snapshot is incomplete ({size} bytes, no zip end record)",
+                      cut=True, last=last, lost="the file")
     return Damage(f"{path}: corrupt snapshot ({str(err).split(': ', 1)[-1]})", cut=False, last=False)
 
 
