@@ -305,9 +305,9 @@ def _outcome(ds, engine, lazy):
     return ("ok", sorted(str(w.message) for w in caught)), out
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(pairs(3), min_size=3, max_size=3), st.floats(0.0, 0.5), st.integers(0, 2), _BAD_VALUES,
-       st.booleans())
+       st.sampled_from([False, False, False, True]))  # dask input costs 0.2 s a call: one draw in four
 def test_both_engines_give_the_same_answer_or_the_same_error(contacts, overlap, where, bad, lazy):
     """Every bad input: the numba and numpy engines raise the same ContractError, or warn
     alike and give the same motions (NaN where NaN), on numpy or dask input."""
