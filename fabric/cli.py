@@ -79,9 +79,8 @@ def disk_full(err: BaseException, out) -> str | None:
 
     ENOSPC or EDQUOT anywhere in the exception's chain; or, as HDF5 hides the errno
     (netCDF4 raises ``RuntimeError: NetCDF: HDF error``, or ``[Errno 13] Permission
-    denied`` creating a file on a disk with no block left), a write error where the
-    output's file system has less than :data:`FULL_DISK_BYTES` free; an HDF error with
-    more room left than that is named as the likely cause, with the free space.
+    denied`` creating a file on a disk with no block left), such an error where the
+    output's file system has less than :data:`FULL_DISK_BYTES` free.
     """
     chain, e = [], err
     while e is not None and len(chain) < 8:
@@ -99,9 +98,6 @@ def disk_full(err: BaseException, out) -> str | None:
     denied = any(getattr(e, "errno", None) in (errno.EACCES, errno.EIO) for e in chain)
     if (hdf or denied) and free is not None and free < FULL_DISK_BYTES:
         return f"no space left on the device writing {out} ({room}; the library said: {err})"
-    if hdf and out is not None:
-        return (f"writing {out} failed ({err}): most often the disk or quota is full ({room} now, after the "
-                "partial file was removed)")
     return None
 
 

@@ -204,6 +204,15 @@ def test_an_empty_last_file_is_a_snapshot_not_written_yet(tmp_path, capsys):
         assert read_dump(str(folder / "atoms_*.dump.gz")).snapshots["step"].tolist() == list(STEPS)
 
 
+def test_without_a_step_the_last_file_is_the_last_by_number_not_by_text(tmp_path):
+    """``atoms_10`` comes after ``atoms_9`` (LAMMPS writes ``atoms_*.dump`` unpadded)."""
+    for k, step in ((8, 0), (9, 160)):
+        (tmp_path / f"atoms_{k}.dump").write_bytes(_text(LMP / f"atoms_{step}.dump.gz"))
+    (tmp_path / "atoms_10.dump").write_bytes(b"")
+    with pytest.warns(DumpWarning, match=r"atoms_10\.dump: the file is empty .*; dropped the file"):
+        assert read_dump(str(tmp_path / "atoms_*.dump")).snapshots["step"].tolist() == [0, 160]
+
+
 def test_an_empty_file_before_the_end_is_an_error(tmp_path):
     folder = _series(LMP, tmp_path / "s")
     (folder / "atoms_160.dump.gz").write_bytes(b"")
