@@ -3,7 +3,7 @@
 Run: ``python benchmarks/checks.py [--contacts N] [--repeat R]``. On one synthetic
 dataset (``fabric.synthetic.random_contacts``, 5 snapshots, float64, with ``active`` and
 ``overlap``), in one process, taking turns: ``fabric.checks.check_values`` alone on the
-inputs ``decompose`` hands it, the numba kernel alone (``decompose_spheres``, all motions),
+inputs ``decompose`` hands it (on as many threads as it), the numba kernel alone (``decompose_spheres``, all motions),
 and ``fabric.decompose`` (structure check, value check, kernel, labelled outputs). Medians
 of ``--repeat`` turns; the ratios are what matters (the machine may be shared).
 
@@ -17,6 +17,7 @@ import platform
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
 import fabric
@@ -38,7 +39,8 @@ def main() -> None:
     active = ds["active"].values
     kernel_inputs = {k: v for k, v in inputs.items() if k != "overlap"}
     runs = {
-        "check_values": lambda: check_values(inputs, active=active, effective_radii=True),
+        "check_values": lambda: check_values(inputs, active=active, effective_radii=True,
+                                             threads=numba.config.NUMBA_NUM_THREADS),
         "kernel alone": lambda: decompose_spheres(kernel_inputs, fabric.ALL_MOTIONS),
         "fabric.decompose": lambda: fabric.decompose(ds, engine="numba"),
     }

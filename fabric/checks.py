@@ -21,9 +21,11 @@ The value rules:
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Iterable, Mapping
 
+import numba
 import numpy as np
 import xarray as xr
 
@@ -237,15 +239,20 @@ def check_values(
     planar: bool = False,
     normalize: bool = False,
     effective_radii: bool = True,
+    threads: int = 1,
 ) -> tuple[list[str], dict[str, int]]:
     """The value rules of the contract (module docstring) on one chunk of numpy arrays.
+
+    One compiled pass over every entry (:func:`_count`): a numpy expression a rule makes
+    several passes and temporaries, which cost 2.5 times the fused kernel itself
+    (``benchmarks/results/checks.md``).
 
     Parameters
     ----------
     arrays : mapping of str to ndarray
         Contract variables of one chunk: leading dims (time, contact; or time,
         particle) first, the vector and tensor dims (``i``, ``j``) last; leading shapes
-        broadcastable to ``active``'s.
+        broadcastable to one another and to ``active``'s.
     active : bool ndarray, True or None
         Where contacts exist (NaN is counted there); True: everywhere (particle
         variables); None: NaN is not counted.
@@ -255,6 +262,8 @@ def check_values(
         The normals are to be renormalized: they need be finite and non-zero only.
     effective_radii : bool
         Check ``overlap < radius_p + radius_q`` where the three are given.
+    threads : int
+        Threads sharing the pass (from 10^5 entries a thread on).
 
     Returns
     -------
@@ -264,53 +273,144 @@ def check_values(
         Per variable, the active leading entries (e.g. (time, contact)) holding NaN: a
         vector with one NaN component is one entry.
     """
-    problems: list[str] = []
-    nan: dict[str, int] = {}
-    with np.errstate(invalid="ignore", over="ignore"):
-        for name, a in arrays.items():
-            a = np.asarray(a)
-            n_core = sum(d in ("i", "j") for d in (VARIABLES[name].dims_for(planar) or ()))
-            core = tuple(range(a.ndim - n_core, a.ndim))
-            total = a.sum(axis=core) if core else a  # NaN where a component is NaN, inf where one is inf
-            is_nan = np.isnan(total)
-            if name in ("radius_p", "radius_q", "radius"):
-                bad = ~is_nan & ~(total > 0)
-                if bad.any():
-                    problems.append(f"variable {name!r}: {int(bad.sum())} radii are not positive "
-                                    "(use inf for a flat wall)")
-            else:
-                infinite = np.isinf(total)
-                if is_nan.any() and core:  # inf and -inf in one vector sum to NaN
-                    infinite[is_nan] = np.isinf(a[is_nan]).any(axis=tuple(range(1, a.ndim - total.ndim + 1)))
-                    is_nan &= ~infinite
-                if infinite.any():
-                    problems.append(f"variable {name!r}: {int(infinite.sum())} of {infinite.size} entries "
-                                    "hold inf (only finite values are valid, NaN where a contact is not active)")
-                elif name == "normal":
-                    problems += _normal_rules(a, normalize)
-            if active is not None:
-                count = int((is_nan if active is True else is_nan & np.asarray(active, bool)).sum())
-                if count:
-                    nan[name] = count
-        if effective_radii and {"overlap", "radius_p", "radius_q"} <= set(arrays):
-            reach = np.asarray(arrays["radius_p"]) + np.asarray(arrays["radius_q"])
-            overlap = np.asarray(arrays["overlap"])
-            bad = overlap >= reach  # False where NaN, and for a wall (reach inf)
-            if bad.any():
-                worst = float(np.max(np.where(bad, overlap / reach, -np.inf)))
-                problems.append(f"variable 'overlap': {int(bad.sum())} contacts overlap by radius_p + radius_q "
-                                f"or more (largest overlap / (radius_p + radius_q) = {worst:.3g}); touching "
-                                "spheres overlap by less")
+    names = [n for n in arrays if n in VARIABLES]
+    if not names:
+        return [], {}
+    cores = {n: sum(d in ("i", "j") for d in (VARIABLES[n].dims_for(planar) or ())) for n in names}
+    values = {n: np.asarray(arrays[n]) for n in names}
+    dtype = np.result_type(*(v.dtype for v in values.values()))
+    dtype = dtype if dtype in SUPPORTED_DTYPES else np.dtype(np.float64)
+    leads = [v.shape[: v.ndim - cores[n]] for n, v in values.items()]
+    if active is not None and active is not True:
+        leads.append(np.shape(active))
+    lead = np.broadcast_shapes(*leads)
+    size = int(np.prod(lead))
+
+    def flat(v, core):
+        v = np.broadcast_to(v.astype(dtype, copy=False), lead + v.shape[v.ndim - core:])
+        return np.ascontiguousarray(v).reshape(size, -1)  # a view where v is whole and contiguous
+
+    flats = tuple(flat(values[n], cores[n]) for n in names)
+    kinds = np.array([_KINDS.get(n, _PLAIN) for n in names], np.int64)
+    if normalize:
+        kinds[kinds == _NORMAL] = _NORMAL_ANY_LENGTH
+    mask = np.ones(size, bool) if active is True or active is None else \
+        np.ascontiguousarray(np.broadcast_to(np.asarray(active, bool), lead)).reshape(size)
+    if effective_radii and {"overlap", "radius_p", "radius_q"} <= set(names):
+        radii = [flats[names.index(n)][:, 0] for n in ("radius_p", "radius_q")]
+    else:
+        kinds[kinds == _OVERLAP] = _PLAIN
+        radii = [np.zeros(1, dtype)] * 2
+    tolerance = NORMAL_TOLERANCE.get(dtype, 1e-6)
+    counts, worst = _count_parts(flats, kinds, mask, tolerance, radii, threads if size >= _MIN_PART * threads else 1)
+    problems = []
+    for k, name in enumerate(names):
+        n_nan, n_inf, n_bad, n_zero = (int(c) for c in counts[k])
+        if n_inf:
+            problems.append(f"variable {name!r}: {n_inf} of {size} entries hold inf (only finite values are valid, "
+                            "NaN where a contact is not active)")
+        elif kinds[k] == _NORMAL and n_bad:
+            problems.append(f"variable {name!r}: {n_bad} of {size} vectors are not unit length (largest | |n| - 1 | "
+                            f"= {worst[k]:.3g}, tolerance {tolerance:g}); pass normalize=True to renormalize")
+        elif n_zero:
+            problems.append(f"variable {name!r}: {n_zero} vectors are zero (normalize=True cannot renormalize them)")
+        if kinds[k] == _RADIUS and n_bad:
+            problems.append(f"variable {name!r}: {n_bad} radii are not positive (use inf for a flat wall)")
+        if kinds[k] == _OVERLAP and n_bad:
+            problems.append(f"variable 'overlap': {n_bad} contacts overlap by radius_p + radius_q or more (largest "
+                            f"overlap / (radius_p + radius_q) = {worst[k]:.3g}); touching spheres overlap by less")
+    nan = {name: int(counts[k, 0]) for k, name in enumerate(names) if counts[k, 0]} if active is not None else {}
     return problems, nan
 
 
-def _normal_rules(normal: np.ndarray, normalize: bool) -> list[str]:
-    if normalize:
-        zero = np.einsum("...i,...i->...", normal, normal) == 0
-        return [f"variable 'normal': {int(zero.sum())} vectors are zero (normalize=True cannot "
-                "renormalize them)"] if zero.any() else []
-    msg = normal_problem(normal)
-    return [msg] if msg else []
+#: Entries below which a thread of its own does not pay.
+_MIN_PART = 100_000
+
+
+def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
+    """:func:`_count` over ``threads`` parts of the entries at once (it releases the GIL);
+    counts summed, worst values the largest."""
+    size = mask.shape[0]
+    cuts = np.linspace(0, size, threads + 1).astype(np.int64)
+
+    def part(k):
+        lo, hi = cuts[k], cuts[k + 1]
+        counts, worst = np.zeros((len(flats), 4), np.int64), np.zeros(len(flats))
+        wide = len(radii[0]) == size  # (dummies of length 1 where no overlap is checked)
+        _count(tuple(f[lo:hi] for f in flats), kinds, mask[lo:hi], tolerance,
+               *(r[lo:hi] if wide else r for r in radii), counts, worst)
+        return counts, worst
+
+    if threads == 1:
+        return part(0)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(threads) as pool:
+        parts = list(pool.map(part, range(threads)))
+    return sum(c for c, _ in parts), np.max([w for _, w in parts], axis=0)
+
+
+_PLAIN, _NORMAL, _NORMAL_ANY_LENGTH, _RADIUS, _OVERLAP = range(5)
+_KINDS = {"normal": _NORMAL, "radius_p": _RADIUS, "radius_q": _RADIUS, "radius": _RADIUS, "overlap": _OVERLAP}
+
+
+@numba.njit(cache=True, nogil=True)
+def _count(flats, kinds, active, tolerance, radius_p, radius_q, counts, worst):  # pragma: no cover - compiled
+    """Per variable (one stream at a time): entries with NaN where active, with inf,
+    breaking their rule (normal off unit length, radius not positive, overlap >= R_p +
+    R_q), zero normals; and the worst |n| - 1 and overlap ratio."""
+    j = 0
+    for a in flats:
+        _count_one(a, kinds[j], active, tolerance, radius_p, radius_q, counts[j], worst, j)
+        j += 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _count_one(a, kind, active, tolerance, radius_p, radius_q, count, worst, j):  # pragma: no cover - compiled
+    width = a.shape[1]
+    for c in range(a.shape[0]):
+        if width == 3:  # (spelled out: a loop of runtime length costs 2x here)
+            x, y, z = a[c, 0], a[c, 1], a[c, 2]
+            total = x + y + z
+            square = x * x + y * y + z * z
+        elif width == 1:
+            total = a[c, 0]
+            square = total * total
+        else:
+            total = 0.0
+            square = 0.0
+            for k in range(width):
+                total += a[c, k]
+                square += a[c, k] * a[c, k]
+        if kind == 3:  # radius: positive, inf (a wall) or NaN
+            if total != total:
+                count[0] += active[c]
+            elif not total > 0:
+                count[2] += 1
+            continue
+        if total != total:  # NaN, or inf - inf
+            infinite = False
+            for k in range(width):
+                infinite |= abs(a[c, k]) == math.inf
+            if infinite:
+                count[1] += 1
+            else:
+                count[0] += active[c]
+        elif abs(total) == math.inf:
+            count[1] += 1
+        elif kind == 1:
+            error = abs(math.sqrt(square) - 1.0)
+            if error > tolerance:
+                count[2] += 1
+                worst[j] = max(worst[j], error)
+        elif kind == 2:
+            if square == 0.0:
+                count[3] += 1
+        elif kind == 4:
+            reach = radius_p[c] + radius_q[c]
+            if total >= reach:  # False for NaN radii and for a wall (inf)
+                count[2] += 1
+                worst[j] = max(worst[j], total / reach)
 
 
 def warn_nan(nan: Mapping[str, int], stacklevel: int = 2) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import dask.array
+import numba
 import numpy as np
 import xarray as xr
 
@@ -245,6 +246,7 @@ def decompose(
     core = {k: v for k, v in core.items() if v is not None}
     out_core = [MOTIONS[m].dims_for(planar)[2:] for m in motions]
     nan_counts = []
+    threads = numba.config.NUMBA_NUM_THREADS  # as the fused kernel's, on numpy input
 
     def chunk(*values):
         inputs = {name: np.asarray(v, dtype=dtype) for name, v in zip(needed, values) if name != "active"}
@@ -252,7 +254,7 @@ def decompose(
         # The contract's values, checked alike for both engines (fabric.checks), in the chunk
         # itself: on dask input nothing computes before the motions do.
         problems, nan = check_values(inputs, active=active, planar=planar, normalize=normalize,
-                                     effective_radii="overlap" in inputs)
+                                     effective_radii="overlap" in inputs, threads=1 if lazy else threads)
         if problems:
             raise ContractError("dataset does not follow the data contract:\n  - " + "\n  - ".join(problems))
         if nan and lazy:

@@ -11,6 +11,7 @@ snapshot *before the end* is an error (``skip_bad``: skipped with a warning).
 from __future__ import annotations
 
 import bz2
+import gc
 import gzip
 import hashlib
 import os
@@ -665,9 +666,16 @@ def test_ctrl_c_during_decompose_leaves_the_output_unchanged(tmp_path, long_arch
     out = tmp_path / "motions.nc"
     shutil.copy(long_archive, out)  # a previous result, to be kept
     before = _digest(out, long_archive)
-    watcher = _interrupt_when(".motions.nc.fabric-tmp-*", tmp_path)
-    rc = main(["decompose", str(long_archive), "-o", str(out), "--chunks", "time=2,contact=600", "--no-progress"])
-    watcher.join()
+    # An interrupt that lands in a garbage-collector callback (hypothesis installs one once its
+    # tests have run) is lost: Python reports it as unraisable and goes on.
+    callbacks = gc.callbacks[:]
+    gc.callbacks.clear()
+    try:
+        watcher = _interrupt_when(".motions.nc.fabric-tmp-*", tmp_path)
+        rc = main(["decompose", str(long_archive), "-o", str(out), "--chunks", "time=2,contact=600", "--no-progress"])
+        watcher.join()
+    finally:
+        gc.callbacks[:] = callbacks
     assert rc == 130
     assert capsys.readouterr().err.strip().endswith(f"fabric decompose: interrupted; {out} unchanged")
     assert _digest(out, long_archive) == before
