@@ -288,19 +288,19 @@ def check_values(
 
     def flat(v, core):
         v = np.broadcast_to(v.astype(dtype, copy=False), lead + v.shape[v.ndim - core:])
-        return np.ascontiguousarray(v).reshape(size, -1)  # a view where v is whole and contiguous
+        return _read_only(np.ascontiguousarray(v).reshape(size, -1))  # a view where v is whole and contiguous
 
     flats = tuple(flat(values[n], cores[n]) for n in names)
     kinds = np.array([_KINDS.get(n, _PLAIN) for n in names], np.int64)
     if normalize:
         kinds[kinds == _NORMAL] = _NORMAL_ANY_LENGTH
-    mask = np.ones(size, bool) if active is True or active is None else \
-        np.ascontiguousarray(np.broadcast_to(np.asarray(active, bool), lead)).reshape(size)
+    mask = _read_only(np.ones(size, bool) if active is True or active is None else
+                      np.ascontiguousarray(np.broadcast_to(np.asarray(active, bool), lead)).reshape(size))
     if effective_radii and {"overlap", "radius_p", "radius_q"} <= set(names):
         radii = [flats[names.index(n)][:, 0] for n in ("radius_p", "radius_q")]
     else:
         kinds[kinds == _OVERLAP] = _PLAIN
-        radii = [np.zeros(1, dtype)] * 2
+        radii = [_read_only(np.zeros(1, dtype))] * 2
     tolerance = NORMAL_TOLERANCE.get(dtype, 1e-6)
     counts, worst = _count_parts(flats, kinds, mask, tolerance, radii, threads if size >= _MIN_PART * threads else 1)
     problems = []
@@ -328,17 +328,26 @@ _MIN_PART = 100_000
 
 
 def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
-    """:func:`_count` over ``threads`` parts of the entries at once (it releases the GIL);
-    counts summed, worst values the largest."""
+    """:func:`_count` over ``threads`` parts of the entries at once (it releases the GIL),
+    :data:`_SLOTS` variables a call; counts summed, worst values the largest."""
     size = mask.shape[0]
     cuts = np.linspace(0, size, threads + 1).astype(np.int64)
+    dtype = flats[0].dtype
+    empty = _read_only(np.zeros((0, 1), dtype))
+    wide = len(radii[0]) == size  # (dummies of length 1 where no overlap is checked)
 
     def part(k):
         lo, hi = cuts[k], cuts[k + 1]
         counts, worst = np.zeros((len(flats), 4), np.int64), np.zeros(len(flats))
-        wide = len(radii[0]) == size  # (dummies of length 1 where no overlap is checked)
-        _count(tuple(f[lo:hi] for f in flats), kinds, mask[lo:hi], tolerance,
-               *(r[lo:hi] if wide else r for r in radii), counts, worst)
+        for b in range(0, len(flats), _SLOTS):
+            batch = [f[lo:hi] for f in flats[b:b + _SLOTS]]
+            n = len(batch)
+            batch_kinds = np.full(_SLOTS, _PLAIN, np.int64)
+            batch_kinds[:n] = kinds[b:b + n]
+            c, w = np.zeros((_SLOTS, 4), np.int64), np.zeros(_SLOTS)
+            _count(tuple(batch + [empty] * (_SLOTS - n)), batch_kinds, mask[lo:hi], tolerance,
+                   *(_read_only(r[lo:hi]) if wide else r for r in radii), c, w)
+            counts[b:b + n], worst[b:b + n] = c[:n], w[:n]
         return counts, worst
 
     if threads == 1:
@@ -348,6 +357,24 @@ def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
     with ThreadPoolExecutor(threads) as pool:
         parts = list(pool.map(part, range(threads)))
     return sum(c for c, _ in parts), np.max([w for _, w in parts], axis=0)
+
+
+#: Variables a call of the compiled pass takes: a fixed number, so that one compiled version
+#: (per dtype) serves every set of variables.
+_SLOTS = 12
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view: every array of a call then has one numba type (one compiled version)."""
+    a = a.view()
+    a.flags.writeable = False
+    return a
+
+
+def warm() -> None:
+    """Compile (or load from numba's disk cache) the value pass for float32 and float64."""
+    for dtype in SUPPORTED_DTYPES:
+        check_values({"normal": np.array([[1.0, 0.0, 0.0]], dtype)}, active=np.ones(1, bool))
 
 
 _PLAIN, _NORMAL, _NORMAL_ANY_LENGTH, _RADIUS, _OVERLAP = range(5)
