@@ -10,11 +10,11 @@ task: nothing computes early).
 
 The value rules:
 
-- normals finite and of unit length within :data:`NORMAL_TOLERANCE` (with
-  ``normalize=True``: finite and non-zero); NaN only where a contact is not active;
+- normals of unit length within :data:`NORMAL_TOLERANCE` (with ``normalize=True``:
+  non-zero), vectors by the dim ``i`` whatever its place;
 - radii positive (``inf`` for a flat wall) or NaN;
 - ``overlap < radius_p + radius_q`` (a larger overlap is no pair of touching spheres);
-- no ``inf`` in any other contact variable;
+- no ``inf`` in any other variable;
 - NaN in an active contact is not an error: it propagates into that contact's motions,
   and is counted (a :class:`FabricWarning` with the exact number of entries per variable).
 """
@@ -211,25 +211,8 @@ def _dataset_value_problems(ds: xr.Dataset, planar: bool) -> list[str]:
     contact, active, particle = _dataset_arrays(ds, list(ds.data_vars))
     problems, nan = check_values(contact, active=active, planar=planar)
     more, nan_particles = check_values(particle, active=True, planar=planar)
-    warn_nan({**nan, **nan_particles}, stacklevel=4)
+    warn_nan(nan, stacklevel=4, particles=nan_particles)
     return problems + more
-
-
-def normal_problem(normal: np.ndarray, name: str = "normal") -> str | None:
-    """A message if any finite normal (vectors along the last axis) is not of unit length
-    within the dtype's tolerance."""
-    length = np.sqrt(np.einsum("...i,...i->...", normal, normal, dtype=np.float64))
-    error = np.abs(length - 1.0)
-    tolerance = NORMAL_TOLERANCE.get(np.dtype(normal.dtype), 1e-6)
-    bad = np.isfinite(error) & (error > tolerance)
-    if not bad.any():
-        return None
-    worst = np.nanmax(np.where(bad, error, np.nan))
-    return (
-        f"variable {name!r}: {int(bad.sum())} of {error.size} vectors are not unit length "
-        f"(largest | |n| - 1 | = {worst:.3g}, tolerance {tolerance:g}); "
-        "pass normalize=True to renormalize"
-    )
 
 
 def check_values(
@@ -440,27 +423,16 @@ def _count_one(a, kind, active, tolerance, radius_p, radius_q, count, worst, j):
                 worst[j] = max(worst[j], total / reach)
 
 
-def warn_nan(nan: Mapping[str, int], stacklevel: int = 2) -> int:
-    """Warn (``FabricWarning``) with the entries holding NaN, per variable; returns their sum."""
-    total = sum(nan.values())
-    if total:
-        detail = ", ".join(f"{k}: {v}" for k, v in nan.items())
-        warnings.warn(f"NaN in active contacts (they propagate into the motions): {detail}",
-                      FabricWarning, stacklevel=stacklevel + 1)
-    return total
-
-
-def count_nan_in_active(ds: xr.Dataset, names: Iterable[str] | None = None) -> int:
-    """Warn (``FabricWarning``) with the entries of active contacts (and of particle
-    variables) holding NaN, per variable; returns the total.
-
-    NaN in an active contact propagates into its motions; it is not an error, but it
-    is counted so that it is never silent. A vector with one NaN component is one entry.
-    """
-    if "active" not in ds:
-        return 0
-    planar = ds.sizes.get("i") == 2
-    contact, active, particle = _dataset_arrays(ds, list(names or ds.data_vars))
-    _, nan = check_values(contact, active=active, planar=planar, effective_radii=False)
-    _, nan_particles = check_values(particle, active=True, planar=planar, effective_radii=False)
-    return warn_nan({**nan, **nan_particles}, stacklevel=3)
+def warn_nan(nan: Mapping[str, int], stacklevel: int = 2, particles: Mapping[str, int] | None = None) -> int:
+    """Warn (``FabricWarning``) with the entries holding NaN, per variable: of active
+    contacts (``nan``) and of particle variables (``particles``); returns their sum."""
+    parts = []
+    if nan:
+        parts.append("NaN in active contacts (they propagate into the motions): "
+                     + ", ".join(f"{k}: {v}" for k, v in nan.items()))
+    if particles:
+        parts.append("NaN in particle variables (time, particle entries): "
+                     + ", ".join(f"{k}: {v}" for k, v in particles.items()))
+    if parts:
+        warnings.warn("; ".join(parts), FabricWarning, stacklevel=stacklevel + 1)
+    return sum(nan.values()) + sum((particles or {}).values())

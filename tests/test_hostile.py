@@ -22,12 +22,10 @@ import subprocess
 import sys
 import threading
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
-import xarray as xr
 
 import fabric
 from fabric.cli import main
@@ -580,7 +578,7 @@ def test_one_nan_in_a_particle_variable_is_counted_once():
     position = ds["position"].values.copy()
     position[1, 7, 0] = np.nan
     bad = ds.assign(position=(ds["position"].dims, position))
-    with pytest.warns(fabric.FabricWarning, match=r"NaN in active contacts \(they propagate into the motions\): "
+    with pytest.warns(fabric.FabricWarning, match=r"^NaN in particle variables \(time, particle entries\): "
                                                   r"position: 1$"):
         fabric.validate(bad)
 
