@@ -13,6 +13,7 @@ Writes ``benchmarks/results/checks.md``.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 from pathlib import Path
@@ -67,7 +68,8 @@ def main() -> None:
     for name, t in median.items():
         lines.append(f"| {name} | {t:.3f} | {n / t / 1e6:.1f} | {t / median['fabric.decompose']:.2f} |")
     lines += ["", f"The check is {median['check_values'] / median['kernel alone']:.2f}x the kernel's time "
-              f"and {median['check_values'] / median['fabric.decompose']:.0%} of decompose's."]
+              f"and {median['check_values'] / median['fabric.decompose']:.0%} of decompose's "
+              f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores at the end of the run)."]
     text = "\n".join(lines) + "\n"
     (HERE / "results" / "checks.md").write_text(text)
     print(text)

@@ -376,51 +376,66 @@ def _count(flats, kinds, active, tolerance, radius_p, radius_q, counts, worst): 
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _row(a, c, width):  # pragma: no cover - compiled
+    """Sum, sum of squares and "some component is inf" of row ``c``."""
+    if width == 3:  # spelled out: a loop of runtime length costs 2x here
+        x, y, z = a[c, 0], a[c, 1], a[c, 2]
+        return x + y + z, x * x + y * y + z * z, (abs(x) == math.inf) | (abs(y) == math.inf) | (abs(z) == math.inf)
+    total = 0.0
+    square = 0.0
+    infinite = False
+    for k in range(width):
+        x = a[c, k]
+        total += x
+        square += x * x
+        infinite |= abs(x) == math.inf
+    return total, square, infinite
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _count_one(a, kind, active, tolerance, radius_p, radius_q, count, worst, j):  # pragma: no cover - compiled
+    # Branch-free counting (the kind is tested outside the loops): LLVM vectorizes these.
     width = a.shape[1]
-    for c in range(a.shape[0]):
-        if width == 3:  # (spelled out: a loop of runtime length costs 2x here)
-            x, y, z = a[c, 0], a[c, 1], a[c, 2]
-            total = x + y + z
-            square = x * x + y * y + z * z
-        elif width == 1:
-            total = a[c, 0]
-            square = total * total
-        else:
-            total = 0.0
-            square = 0.0
-            for k in range(width):
-                total += a[c, k]
-                square += a[c, k] * a[c, k]
-        if kind == 3:  # radius: positive, inf (a wall) or NaN
-            if total != total:
-                count[0] += active[c]
-            elif not total > 0:
-                count[2] += 1
-            continue
-        if total != total:  # NaN, or inf - inf
-            infinite = False
-            for k in range(width):
-                infinite |= abs(a[c, k]) == math.inf
-            if infinite:
-                count[1] += 1
-            else:
-                count[0] += active[c]
-        elif abs(total) == math.inf:
-            count[1] += 1
-        elif kind == 1:
+    nan = 0
+    inf = 0
+    bad = 0
+    zero = 0
+    most = worst[j]
+    if kind == 3:  # radius: positive, inf (a wall) or NaN
+        for c in range(a.shape[0]):
+            r = a[c, 0]
+            nan += (r != r) & active[c]
+            bad += r <= 0  # (False for NaN)
+    elif kind == 1:  # normal: of unit length
+        for c in range(a.shape[0]):
+            total, square, infinite = _row(a, c, width)
+            nan += (total != total) & ~infinite & active[c]
+            inf += infinite
             error = abs(math.sqrt(square) - 1.0)
-            if error > tolerance:
-                count[2] += 1
-                worst[j] = max(worst[j], error)
-        elif kind == 2:
-            if square == 0.0:
-                count[3] += 1
-        elif kind == 4:
+            off = (error > tolerance) & ~infinite  # (False for NaN)
+            bad += off
+            most = max(most, error if off else 0.0)
+    elif kind == 4:  # overlap: below R_p + R_q
+        for c in range(a.shape[0]):
+            total = a[c, 0]
+            infinite = abs(total) == math.inf
+            nan += (total != total) & active[c]
+            inf += infinite
             reach = radius_p[c] + radius_q[c]
-            if total >= reach:  # False for NaN radii and for a wall (inf)
-                count[2] += 1
-                worst[j] = max(worst[j], total / reach)
+            over = (total >= reach) & ~infinite  # (False for NaN radii, and for a wall: reach inf)
+            bad += over
+            most = max(most, total / reach if over else 0.0)
+    else:  # any other (kind 2: a normal to renormalize, which must not be zero)
+        for c in range(a.shape[0]):
+            total, square, infinite = _row(a, c, width)
+            nan += (total != total) & ~infinite & active[c]
+            inf += infinite
+            zero += (square == 0.0) & (kind == 2)
+    count[0] += nan
+    count[1] += inf
+    count[2] += bad
+    count[3] += zero
+    worst[j] = most
 
 
 def warn_nan(nan: Mapping[str, int], stacklevel: int = 2, particles: Mapping[str, int] | None = None) -> int:
