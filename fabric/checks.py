@@ -1,14 +1,35 @@
-"""Checking a dataset against the data contract (``fabric.validate``)."""
+"""Checking data against the data contract: ``fabric.validate`` and the kernels' own check.
+
+Two passes, one rule book. :func:`validate` checks the structure of a dataset (names,
+dims, dtypes, the ``p < q`` order of its pairs) without touching data values, and on
+request their values; :func:`check_values` checks the values of one chunk of numpy
+arrays (vectors last), and is what ``fabric.decompose`` runs on every chunk before either
+engine computes anything, so that the numba and numpy engines see the same contract and
+raise the same error, on numpy and dask input alike (on dask input, inside the chunk's
+task: nothing computes early).
+
+The value rules:
+
+- normals of unit length within :data:`NORMAL_TOLERANCE` (with ``normalize=True``:
+  non-zero), vectors by the dim ``i`` whatever its place;
+- radii positive (``inf`` for a flat wall) or NaN;
+- ``overlap < radius_p + radius_q`` (a larger overlap is no pair of touching spheres);
+- no ``inf`` in any other variable;
+- NaN in an active contact is not an error: it propagates into that contact's motions,
+  and is counted (a :class:`FabricWarning` with the exact number of entries per variable).
+"""
 
 from __future__ import annotations
 
+import math
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 
+import numba
 import numpy as np
 import xarray as xr
 
-from .schema import COMPONENTS_2D, COMPONENTS_3D, VARIABLES
+from .schema import COMPONENTS_2D, COMPONENTS_3D, MOTIONS, VARIABLES
 
 
 class ContractError(ValueError):
@@ -19,8 +40,14 @@ class FabricWarning(UserWarning):
     """Something in the data is suspicious but computable (e.g. NaN in active contacts)."""
 
 
+#: The floating dtypes the kernels compute in; any other is refused up front.
+SUPPORTED_DTYPES = (np.dtype("float32"), np.dtype("float64"))
+
 #: Largest accepted | |n| - 1 | per dtype; beyond it use ``normalize=True``.
 NORMAL_TOLERANCE = {np.dtype("float64"): 1e-6, np.dtype("float32"): 1e-4}
+
+#: Contact variables that may be ``inf`` (a flat wall's radius).
+_RADII = ("radius_p", "radius_q")
 
 
 def is_planar(ds: xr.Dataset) -> bool:
@@ -39,9 +66,37 @@ def is_lazy(obj) -> bool:
     return any(getattr(a, "chunks", None) is not None for a in arrays)
 
 
+def dtype_problem(dtype, name: str) -> str | None:
+    """A message if ``dtype`` is not one the kernels compute in (float32, float64)."""
+    dtype = np.dtype(dtype)
+    if dtype in SUPPORTED_DTYPES:
+        return None
+    supported = ", ".join(str(d) for d in SUPPORTED_DTYPES)
+    if np.issubdtype(dtype, np.floating):
+        return f"{name} has dtype {dtype}; supported dtypes: {supported} (convert with .astype('float64'))"
+    return (f"{name} has dtype {dtype}; expected floating point, supported dtypes: {supported} "
+            "(convert with .astype('float64'))")
+
+
 def _dims_ok(found: tuple[str, ...], expected: tuple[str, ...]) -> bool:
     # A single snapshot (no time dim) is accepted; dim order is free (apply_ufunc aligns by name).
     return set(found) == set(expected) or set(found) == set(expected) - {"time"}
+
+
+def _order_problem(ds: xr.Dataset) -> str | None:
+    """A message if some particle pair is not ordered ``p < q`` (wall contacts excepted)."""
+    if not {"p", "q"} <= set(ds.coords) or any(is_lazy(ds[c]) for c in ("p", "q")):
+        return None
+    p, q = np.asarray(ds["p"].values), np.asarray(ds["q"].values)
+    bad = ~(p < q)
+    if "q_is_wall" in ds.coords:
+        bad &= ~np.asarray(ds["q_is_wall"].values, bool)
+    if not bad.any():
+        return None
+    k = int(np.flatnonzero(bad)[0])
+    return (f"coordinates p, q: {int(bad.sum())} of {bad.size} contacts have p >= q (first: contact {k}, "
+            f"p={p.flat[k]}, q={q.flat[k]}); the contract orders every pair p < q (q = -1 - wall id "
+            "for a wall, with the coordinate q_is_wall)")
 
 
 def validate(
@@ -60,17 +115,23 @@ def validate(
         Names that must be present. Default: the inputs of a full decomposition
         (``normal``, arms, velocities, spins, and ``radius_p``/``radius_q`` or
         ``curvature_p``/``curvature_q``). Every contract variable that *is* present is
-        checked for dims and dtype whether required or not.
+        checked for dims and dtype (float32 or float64) whether required or not.
     values : bool, optional
-        Also check values: unit normals, positive radii, NaN in active contacts (a
-        warning, not an error). Default: only for numpy-backed data, so that a lazy
-        dataset is never computed; pass True to compute the checks on dask data.
+        Also check values (:func:`check_values`: finite unit normals, positive radii,
+        overlaps below ``radius_p + radius_q``, no inf; NaN in active contacts is counted
+        in a warning). Default: only for numpy-backed data, so that a lazy dataset is
+        never computed; pass True to compute the checks on dask data.
 
     Raises
     ------
     ContractError
         Naming each missing variable, each variable with wrong dims (expected and
-        found), wrong dtype or bad values.
+        found), an unsupported dtype, pairs not ordered ``p < q``, or bad values.
+
+    Warns
+    -----
+    FabricWarning
+        NaN in active contacts (or in particle variables), with the number of entries.
     """
     problems: list[str] = []
     try:
@@ -89,14 +150,13 @@ def validate(
             variables += ["curvature_p", "curvature_q"]
     for name in variables:
         if name not in ds.data_vars:
-            spec = VARIABLES[name].dims_for(planar)
-            problems.append(f"missing variable {name!r} (dims {spec}, {VARIABLES[name].long_name})")
+            spec = VARIABLES[name]
+            problems.append(f"missing variable {name!r} (dims {spec.dims_for(planar)}, {spec.long_name})")
 
     for name in ds.data_vars:
         if name not in VARIABLES:
             continue
-        spec = VARIABLES[name]
-        expected = spec.dims_for(planar)
+        expected = VARIABLES[name].dims_for(planar)
         found = ds[name].dims
         if expected is None:
             problems.append(f"variable {name!r} does not exist in a 2D scene")
@@ -107,78 +167,287 @@ def validate(
         if name == "active":
             if dtype != bool:
                 problems.append(f"variable 'active' has dtype {dtype}; expected bool")
-        elif not np.issubdtype(dtype, np.floating):
-            problems.append(
-                f"variable {name!r} has dtype {dtype}; expected floating point "
-                f"(convert with ds[{name!r}].astype('float64'))"
-            )
+        else:
+            msg = dtype_problem(dtype, f"variable {name!r}")
+            if msg:
+                problems.append(msg)
+    order = _order_problem(ds)
+    if order:
+        problems.append(order)
 
     if values is None:
         values = not is_lazy(ds)
     if values and not problems:
-        problems += _value_problems(ds, planar)
+        problems += _dataset_value_problems(ds, planar)
     if problems:
         raise ContractError("dataset does not follow the data contract:\n  - " + "\n  - ".join(problems))
 
 
-def normal_problem(normal: np.ndarray, name: str = "normal") -> str | None:
-    """A message if any finite normal is not of unit length within the dtype's tolerance."""
-    length = np.sqrt(np.sum(np.asarray(normal, dtype=np.float64) ** 2, axis=-1))
-    error = np.abs(length - 1.0)
-    tolerance = NORMAL_TOLERANCE.get(np.dtype(normal.dtype), 1e-6)
-    bad = np.isfinite(error) & (error > tolerance)
-    if not bad.any():
-        return None
-    worst = np.nanmax(np.where(bad, error, np.nan))
-    return (
-        f"variable {name!r}: {int(bad.sum())} of {error.size} vectors are not unit length "
-        f"(largest | |n| - 1 | = {worst:.3g}, tolerance {tolerance:g}); "
-        "pass normalize=True to renormalize"
-    )
+def _dataset_arrays(ds: xr.Dataset, names) -> tuple[dict, np.ndarray | None, dict]:
+    """The contract variables ``names`` of ``ds`` as numpy arrays, vectors last: contact
+    variables with leading dims (time, contact) as ``active``'s, particle variables with
+    (time, particle). Returns (contact arrays, active or None, particle arrays)."""
 
+    def leading(a: xr.DataArray, lead: list[str]) -> np.ndarray:
+        a = a.expand_dims([d for d in lead if d not in a.dims])
+        return np.asarray(a.transpose(*lead, *[d for d in a.dims if d not in lead]).values)
 
-def _value_problems(ds: xr.Dataset, planar: bool) -> list[str]:
-    problems = []
-    if "normal" in ds:
-        msg = normal_problem(ds["normal"].values)
-        if msg:
-            problems.append(msg)
-    for name in ("radius_p", "radius_q"):
-        if name in ds:
-            r = ds[name].values
-            bad = ~np.isnan(r) & ~(r > 0)
-            if bad.any():
-                problems.append(f"variable {name!r}: {int(bad.sum())} radii are not positive (use inf for a flat wall)")
-    count_nan_in_active(ds)
-    return problems
-
-
-def count_nan_in_active(ds: xr.Dataset, names: Iterable[str] | None = None) -> int:
-    """Warn (``FabricWarning``) with the number of active contacts whose inputs hold NaN.
-
-    NaN in an active contact propagates into its motions; it is not an error, but it
-    is counted so that it is never silent. Returns the count.
-    """
-    if "active" not in ds:
-        return 0
-    names = [n for n in (names or ds.data_vars) if n != "active" and n in VARIABLES and n in ds]
-    active = ds["active"]
-    found = {}
+    contact_lead = [d for d in ("time", "contact") if d in ds.dims]
+    particle_lead = [d for d in ("time", "particle") if d in ds.dims]
+    contact, particle = {}, {}
     for name in names:
-        arr = ds[name]
-        nan = arr.isnull()
-        extra = [d for d in nan.dims if d not in active.dims]
-        if extra:
-            nan = nan.any(extra)
-        n = int((nan & active).sum())
-        if n:
-            found[name] = n
-    total = sum(found.values())
-    if total:
-        detail = ", ".join(f"{k}: {v}" for k, v in found.items())
-        warnings.warn(
-            f"NaN in active contacts (they propagate into the motions): {detail}",
-            FabricWarning,
-            stacklevel=3,
-        )
-    return total
+        if name == "active" or name in MOTIONS or name not in VARIABLES or name not in ds.data_vars:
+            continue  # (the motions are outputs: NaN is theirs to have, e.g. rolling_2 along an axis)
+        if "contact" in ds[name].dims:
+            contact[name] = leading(ds[name], contact_lead)
+        elif "particle" in ds[name].dims:
+            particle[name] = leading(ds[name], particle_lead)
+    active = leading(ds["active"], contact_lead) if "active" in ds.data_vars else None
+    return contact, active, particle
+
+
+def _dataset_value_problems(ds: xr.Dataset, planar: bool) -> list[str]:
+    """:func:`check_values` over a whole dataset (a warning with the NaN counts)."""
+    contact, active, particle = _dataset_arrays(ds, list(ds.data_vars))
+    problems, nan = check_values(contact, active=active, planar=planar)
+    more, nan_particles = check_values(particle, active=True, planar=planar)
+    warn_nan(nan, stacklevel=4, particles=nan_particles)
+    return problems + more
+
+
+def check_values(
+    arrays: Mapping[str, np.ndarray],
+    *,
+    active=None,
+    planar: bool = False,
+    normalize: bool = False,
+    effective_radii: bool = True,
+    threads: int = 1,
+) -> tuple[list[str], dict[str, int]]:
+    """The value rules of the contract (module docstring) on one chunk of numpy arrays.
+
+    One compiled pass over every entry (:func:`_count`): a numpy expression a rule makes
+    several passes and temporaries, which cost 2.5 times the fused kernel itself
+    (``benchmarks/results/checks.md``).
+
+    Parameters
+    ----------
+    arrays : mapping of str to ndarray
+        Contract variables of one chunk: leading dims (time, contact; or time,
+        particle) first, the vector and tensor dims (``i``, ``j``) last; leading shapes
+        broadcastable to one another and to ``active``'s.
+    active : bool ndarray, True or None
+        Where contacts exist (NaN is counted there); True: everywhere (particle
+        variables); None: NaN is not counted.
+    planar : bool
+        A 2D scene (spins are scalars).
+    normalize : bool
+        The normals are to be renormalized: they need be finite and non-zero only.
+    effective_radii : bool
+        Check ``overlap < radius_p + radius_q`` where the three are given.
+    threads : int
+        Threads sharing the pass (from 10^5 entries a thread on).
+
+    Returns
+    -------
+    problems : list of str
+        One message per broken rule, naming the variable and counting the entries.
+    nan : dict of str to int
+        Per variable, the active leading entries (e.g. (time, contact)) holding NaN: a
+        vector with one NaN component is one entry.
+    """
+    names = [n for n in arrays if n in VARIABLES]
+    if not names:
+        return [], {}
+    cores = {n: sum(d in ("i", "j") for d in (VARIABLES[n].dims_for(planar) or ())) for n in names}
+    values = {n: np.asarray(arrays[n]) for n in names}
+    dtype = np.result_type(*(v.dtype for v in values.values()))
+    dtype = dtype if dtype in SUPPORTED_DTYPES else np.dtype(np.float64)
+    leads = [v.shape[: v.ndim - cores[n]] for n, v in values.items()]
+    if active is not None and active is not True:
+        leads.append(np.shape(active))
+    lead = np.broadcast_shapes(*leads)
+    size = int(np.prod(lead))
+
+    def flat(v, core):
+        v = np.broadcast_to(v.astype(dtype, copy=False), lead + v.shape[v.ndim - core:])
+        return _read_only(np.ascontiguousarray(v).reshape(size, -1))  # a view where v is whole and contiguous
+
+    flats = tuple(flat(values[n], cores[n]) for n in names)
+    kinds = np.array([_KINDS.get(n, _PLAIN) for n in names], np.int64)
+    if normalize:
+        kinds[kinds == _NORMAL] = _NORMAL_ANY_LENGTH
+    mask = _read_only(np.ones(size, bool) if active is True or active is None else
+                      np.ascontiguousarray(np.broadcast_to(np.asarray(active, bool), lead)).reshape(size))
+    if effective_radii and {"overlap", "radius_p", "radius_q"} <= set(names):
+        radii = [flats[names.index(n)][:, 0] for n in ("radius_p", "radius_q")]
+    else:
+        kinds[kinds == _OVERLAP] = _PLAIN
+        radii = [_read_only(np.zeros(1, dtype))] * 2
+    tolerance = NORMAL_TOLERANCE.get(dtype, 1e-6)
+    counts, worst = _count_parts(flats, kinds, mask, tolerance, radii, threads if size >= _MIN_PART * threads else 1)
+    problems = []
+    for k, name in enumerate(names):
+        n_nan, n_inf, n_bad, n_zero = (int(c) for c in counts[k])
+        if n_inf:
+            problems.append(f"variable {name!r}: {n_inf} of {size} entries hold inf (only finite values are valid, "
+                            "NaN where a contact is not active)")
+        elif kinds[k] == _NORMAL and n_bad:
+            problems.append(f"variable {name!r}: {n_bad} of {size} vectors are not unit length (largest | |n| - 1 | "
+                            f"= {worst[k]:.3g}, tolerance {tolerance:g}); pass normalize=True to renormalize")
+        elif n_zero:
+            problems.append(f"variable {name!r}: {n_zero} vectors are zero (normalize=True cannot renormalize them)")
+        if kinds[k] == _RADIUS and n_bad:
+            problems.append(f"variable {name!r}: {n_bad} radii are not positive (use inf for a flat wall)")
+        if kinds[k] == _OVERLAP and n_bad:
+            problems.append(f"variable 'overlap': {n_bad} contacts overlap by radius_p + radius_q or more (largest "
+                            f"overlap / (radius_p + radius_q) = {worst[k]:.3g}); touching spheres overlap by less")
+    nan = {name: int(counts[k, 0]) for k, name in enumerate(names) if counts[k, 0]} if active is not None else {}
+    return problems, nan
+
+
+#: Entries below which a thread of its own does not pay.
+_MIN_PART = 100_000
+
+
+def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
+    """:func:`_count` over ``threads`` parts of the entries at once (it releases the GIL),
+    :data:`_SLOTS` variables a call; counts summed, worst values the largest."""
+    size = mask.shape[0]
+    cuts = np.linspace(0, size, threads + 1).astype(np.int64)
+    dtype = flats[0].dtype
+    empty = _read_only(np.zeros((0, 1), dtype))
+    wide = len(radii[0]) == size  # (dummies of length 1 where no overlap is checked)
+
+    def part(k):
+        lo, hi = cuts[k], cuts[k + 1]
+        counts, worst = np.zeros((len(flats), 4), np.int64), np.zeros(len(flats))
+        for b in range(0, len(flats), _SLOTS):
+            batch = [f[lo:hi] for f in flats[b:b + _SLOTS]]
+            n = len(batch)
+            batch_kinds = np.full(_SLOTS, _PLAIN, np.int64)
+            batch_kinds[:n] = kinds[b:b + n]
+            c, w = np.zeros((_SLOTS, 4), np.int64), np.zeros(_SLOTS)
+            _count(tuple(batch + [empty] * (_SLOTS - n)), batch_kinds, mask[lo:hi], tolerance,
+                   *(_read_only(r[lo:hi]) if wide else r for r in radii), c, w)
+            counts[b:b + n], worst[b:b + n] = c[:n], w[:n]
+        return counts, worst
+
+    if threads == 1:
+        return part(0)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(threads) as pool:
+        parts = list(pool.map(part, range(threads)))
+    return sum(c for c, _ in parts), np.max([w for _, w in parts], axis=0)
+
+
+#: Variables a call of the compiled pass takes: a fixed number, so that one compiled version
+#: (per dtype) serves every set of variables.
+_SLOTS = 12
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view: every array of a call then has one numba type (one compiled version)."""
+    a = a.view()
+    a.flags.writeable = False
+    return a
+
+
+def warm() -> None:
+    """Compile (or load from numba's disk cache) the value pass for float32 and float64."""
+    for dtype in SUPPORTED_DTYPES:
+        check_values({"normal": np.array([[1.0, 0.0, 0.0]], dtype)}, active=np.ones(1, bool))
+
+
+_PLAIN, _NORMAL, _NORMAL_ANY_LENGTH, _RADIUS, _OVERLAP = range(5)
+_KINDS = {"normal": _NORMAL, "radius_p": _RADIUS, "radius_q": _RADIUS, "radius": _RADIUS, "overlap": _OVERLAP}
+
+
+@numba.njit(cache=True, nogil=True)
+def _count(flats, kinds, active, tolerance, radius_p, radius_q, counts, worst):  # pragma: no cover - compiled
+    """Per variable (one stream at a time): entries with NaN where active, with inf,
+    breaking their rule (normal off unit length, radius not positive, overlap >= R_p +
+    R_q), zero normals; and the worst |n| - 1 and overlap ratio."""
+    j = 0
+    for a in flats:
+        _count_one(a, kinds[j], active, tolerance, radius_p, radius_q, counts[j], worst, j)
+        j += 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _row(a, c, width):  # pragma: no cover - compiled
+    """Sum, sum of squares and "some component is inf" of row ``c``."""
+    if width == 3:  # spelled out: a loop of runtime length costs 2x here
+        x, y, z = a[c, 0], a[c, 1], a[c, 2]
+        return x + y + z, x * x + y * y + z * z, (abs(x) == math.inf) | (abs(y) == math.inf) | (abs(z) == math.inf)
+    total = 0.0
+    square = 0.0
+    infinite = False
+    for k in range(width):
+        x = a[c, k]
+        total += x
+        square += x * x
+        infinite |= abs(x) == math.inf
+    return total, square, infinite
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _count_one(a, kind, active, tolerance, radius_p, radius_q, count, worst, j):  # pragma: no cover - compiled
+    # Branch-free counting (the kind is tested outside the loops): LLVM vectorizes these.
+    width = a.shape[1]
+    nan = 0
+    inf = 0
+    bad = 0
+    zero = 0
+    most = worst[j]
+    if kind == 3:  # radius: positive, inf (a wall) or NaN
+        for c in range(a.shape[0]):
+            r = a[c, 0]
+            nan += (r != r) & active[c]
+            bad += r <= 0  # (False for NaN)
+    elif kind == 1:  # normal: of unit length
+        for c in range(a.shape[0]):
+            total, square, infinite = _row(a, c, width)
+            nan += (total != total) & ~infinite & active[c]
+            inf += infinite
+            error = abs(math.sqrt(square) - 1.0)
+            off = (error > tolerance) & ~infinite  # (False for NaN)
+            bad += off
+            most = max(most, error if off else 0.0)
+    elif kind == 4:  # overlap: below R_p + R_q
+        for c in range(a.shape[0]):
+            total = a[c, 0]
+            infinite = abs(total) == math.inf
+            nan += (total != total) & active[c]
+            inf += infinite
+            reach = radius_p[c] + radius_q[c]
+            over = (total >= reach) & ~infinite  # (False for NaN radii, and for a wall: reach inf)
+            bad += over
+            most = max(most, total / reach if over else 0.0)
+    else:  # any other (kind 2: a normal to renormalize, which must not be zero)
+        for c in range(a.shape[0]):
+            total, square, infinite = _row(a, c, width)
+            nan += (total != total) & ~infinite & active[c]
+            inf += infinite
+            zero += (square == 0.0) & (kind == 2)
+    count[0] += nan
+    count[1] += inf
+    count[2] += bad
+    count[3] += zero
+    worst[j] = most
+
+
+def warn_nan(nan: Mapping[str, int], stacklevel: int = 2, particles: Mapping[str, int] | None = None) -> int:
+    """Warn (``FabricWarning``) with the entries holding NaN, per variable: of active
+    contacts (``nan``) and of particle variables (``particles``); returns their sum."""
+    parts = []
+    if nan:
+        parts.append("NaN in active contacts (they propagate into the motions): "
+                     + ", ".join(f"{k}: {v}" for k, v in nan.items()))
+    if particles:
+        parts.append("NaN in particle variables (time, particle entries): "
+                     + ", ".join(f"{k}: {v}" for k, v in particles.items()))
+    if parts:
+        warnings.warn("; ".join(parts), FabricWarning, stacklevel=stacklevel + 1)
+    return sum(nan.values()) + sum((particles or {}).values())
