@@ -124,7 +124,8 @@ def test_bad_input(tmp_path):
         fabric.io.read_yade(not_npz)
     partial = tmp_path / "partial.npz"
     np.savez(partial, time=0.0, id=np.arange(3))
-    with pytest.raises(ValueError, match=r"partial.npz: not a complete YADE recorder snapshot; missing keys \['iter'"):
+    with pytest.raises(ValueError, match=r"partial.npz: not a complete YADE recorder snapshot; missing keys \['iter'"
+                       r".*`fabric yade-recorder` prints the lines.*fabric.io.from_frames"):
         fabric.io.read_yade(partial)
     with pytest.raises(FileNotFoundError, match="no YADE snapshots match"):
         fabric.io.read_yade(str(tmp_path / "nothing_*.npz"))

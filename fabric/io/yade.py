@@ -74,6 +74,9 @@ AXES = ("x", "y", "z")
 #: Recorder body kinds: names, and the codes read as flat walls (facet, wall, box).
 BODY_KINDS = ("sphere", "facet", "wall", "box", "clump", "other", "none")
 _WALL_KINDS = (1, 2, 3)
+#: What a message about a file that is no recorder snapshot tells the user to do instead.
+FOREIGN_HINT = ("; record YADE runs with fabric's recorder (`fabric yade-recorder` prints the lines for a YADE "
+                "script), or build a dataset from your own arrays with fabric.io.from_frames")
 _REQUIRED = ("time", "iter", "id", "pos", "vel", "angVel", "radius", "kind", "id1", "id2", "cellDist", "hSize", "velGrad", "periodic")
 
 
@@ -82,10 +85,11 @@ def _load(path) -> dict:
         with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:  # closed also if np.load fails
             data = {k: z[k] for k in z.files}
     except (zipfile.BadZipFile, ValueError, OSError, EOFError, zlib.error) as err:
-        raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}") from None
+        raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}{FOREIGN_HINT}") from None
     missing = [k for k in _REQUIRED if k not in data]
     if missing:
-        raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {sorted(data)}")
+        raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {sorted(data)}"
+                         f"{FOREIGN_HINT}")
     return data
 
 
@@ -103,9 +107,9 @@ def _scan(path, series) -> float:
                 series.add(z)
             found = sorted(z.files)
     except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, zlib.error) as err:
-        raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}") from None
+        raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}{FOREIGN_HINT}") from None
     if missing:
-        raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {found}")
+        raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {found}{FOREIGN_HINT}")
     return t
 
 
