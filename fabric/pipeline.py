@@ -595,11 +595,32 @@ def summary_dataset(
         partial results, so no task needs a whole snapshot, except the median sliding rate
         of the default threshold, which gathers one float per contact of a time chunk.
     """
-    from .analyses import rolling_sliding, tensors
+    from .analyses import _summary
 
     shown = _resolve(motions) if motions is not None else ("sliding", rolling)
     needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
     dec = _decomposed(ds, needed)
+    if _summary.covers(dec, rolling, shown, classify_kwargs):
+        res = _summary.one_pass(dec, rolling=rolling, shown=shown, fabric=fabric, histograms=histograms, bins=bins,
+                                **classify_kwargs)
+    else:
+        res = _composed_summary(dec, rolling, shown, fabric, histograms, bins, classify_kwargs)
+    res = res.drop_vars([c for c in res.coords if "contact" in res[c].dims])
+    res.attrs = {
+        "title": "granular-fabric summary of a contact history",
+        "rolling": rolling,
+        "motions": ", ".join(shown),
+        **{k: str(v) for k, v in classify_kwargs.items()},
+        **{k: v for k, v in ds.attrs.items() if k in ("source", "engine", "engine_version")},
+    }
+    return res
+
+
+def _composed_summary(dec, rolling, shown, fabric, histograms, bins, classify_kwargs) -> xr.Dataset:
+    """:func:`summary_dataset` composed from the analyses, for every option (the one-pass
+    path of ``fabric.analyses._summary`` gives the same numbers where it applies)."""
+    from .analyses import rolling_sliding, tensors
+
     active = dec["active"].astype(bool) if "active" in dec else rolling_sliding._active(dec)
     res = xr.Dataset()
     frac = rolling_sliding.fractions(dec, rolling=rolling, **classify_kwargs)
@@ -622,14 +643,6 @@ def summary_dataset(
     if histograms:
         dist = rolling_sliding.ratio_distribution(dec, rolling, bins=bins, **classify_kwargs)
         res["ratio_fraction"] = dist
-    res = res.drop_vars([c for c in res.coords if "contact" in res[c].dims])
-    res.attrs = {
-        "title": "granular-fabric summary of a contact history",
-        "rolling": rolling,
-        "motions": ", ".join(shown),
-        **{k: str(v) for k, v in classify_kwargs.items()},
-        **{k: v for k, v in ds.attrs.items() if k in ("source", "engine", "engine_version")},
-    }
     return res
 
 

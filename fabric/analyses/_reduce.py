@@ -43,6 +43,7 @@ __all__ = [
     "contact_sum",
     "masked_moments",
     "mean_from_sums",
+    "one_block",
     "safe_divide",
 ]
 
@@ -164,11 +165,11 @@ def contact_sum(
 
         def block(mask, *blocks):
             # One block of contacts -> (t, 1, *out_shape): a length-1 axis per contact block.
-            return np.asarray(kernel(mask, *blocks), dtype=dtype)[:, None]
+            return np.asarray(kernel(mask, *[one_block(b) for b in blocks]), dtype=dtype)[:, None]
 
         partial = dsa.blockwise(
             block, out_ind, *args,
-            new_axes=new_axes, adjust_chunks={c: 1}, dtype=dtype, concatenate=True,
+            new_axes=new_axes, adjust_chunks={c: 1}, dtype=dtype, concatenate=False,
             meta=np.empty((0,) * len(out_ind), dtype=dtype),
         )
         data = partial.sum(axis=1, dtype=dtype)
@@ -181,6 +182,18 @@ def contact_sum(
         out = out.assign_coords({k: v for k, v in coords.items() if k in out.dims or k in out.coords})
     assert out.sizes["time"] == n_time
     return out.isel(time=0, drop=True) if squeeze else out
+
+
+def one_block(block):
+    """The block of a ``dask.array.blockwise(..., concatenate=False)`` argument whose
+    contracted dims are one chunk each (dask wraps it in a list per contracted dim).
+    ``concatenate=True`` would copy it (``numpy.concatenate`` of one array): a fresh
+    array per block, as large as the input, for nothing."""
+    while isinstance(block, list):
+        if len(block) != 1:
+            raise ValueError(f"expected one chunk along each contracted dim, got {len(block)}")
+        block = block[0]
+    return block
 
 
 def contact_apply(
@@ -287,6 +300,32 @@ def _moments4(mask, a, w, use_w):
     return out
 
 
+@numba.njit(nogil=True, cache=True)
+def _moments2_self3(mask, a):
+    # _moments2 for a = b, d = 3, no weight: the six distinct sums in registers, each
+    # added over the contacts in the same order (a_i a_j = a_j a_i exactly): the same bits.
+    t_n, c_n, _ = a.shape
+    out = np.zeros((t_n, 10))
+    for t in range(t_n):
+        n = xx = xy = xz = yy = yz = zz = 0.0
+        for c in range(c_n):
+            if not mask[t, c]:
+                continue
+            x, y, z = a[t, c, 0], a[t, c, 1], a[t, c, 2]
+            n += 1.0
+            xx += x * x
+            xy += x * y
+            xz += x * z
+            yy += y * y
+            yz += y * z
+            zz += z * z
+        o = out[t]
+        o[0], o[1], o[2], o[3] = n, xx, xy, xz
+        o[4], o[5], o[6] = xy, yy, yz
+        o[7], o[8], o[9] = xz, yz, zz
+    return out
+
+
 def masked_moments(mask, a, b=None, w=None, order: int = 2) -> np.ndarray:
     """Count and weighted moment sums over the active contacts of a block (numba, one pass).
 
@@ -310,6 +349,8 @@ def masked_moments(mask, a, b=None, w=None, order: int = 2) -> np.ndarray:
     w = np.ascontiguousarray(w, dtype=np.float64) if use_w else np.zeros((1, 1))
     mask = np.ascontiguousarray(mask, dtype=np.bool_)
     if order == 2:
+        if b is None and not use_w and a.shape[-1] == 3:
+            return _moments2_self3(mask, a)
         b = a if b is None else np.ascontiguousarray(b, dtype=np.float64)
         return _moments2(mask, a, b, w, use_w)
     if order == 4:

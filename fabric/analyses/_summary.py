@@ -1,0 +1,346 @@
+"""The per-snapshot summary of a contact history in two fused passes over each block.
+
+:func:`fabric.pipeline.summary_dataset` reports, per snapshot, the rolling/sliding/
+quiescent fractions, the contact-normal fabric tensor, mean motion magnitudes and the
+``|rolling| / |sliding|`` histogram. Composed from the analyses (``classify``,
+``fractions``, ``fabric_tensor``, ...), that is ~70 elementwise xarray operations, each a
+layer of dask tasks and a temporary array per block. Here the same numbers come from two
+numpy functions per ``(time, contact)`` block:
+
+1. :func:`_magnitudes_block`: ``|sliding|`` and ``|rolling|`` [m s-1] of every contact
+   (NaN where inactive);
+2. the characteristic rate (the median ``|sliding|`` of each snapshot) over the first
+   pass's output (the one step that needs a whole snapshot: one float per contact);
+3. :func:`_sums_block`: per-snapshot partial sums over the block's contacts -- class
+   counts, active count, ``masked_moments`` of the normals, sums of motion magnitudes,
+   histogram counts -- packed in one array and added over the contact blocks.
+
+The operations, their order and the blocks are those of the composed path, so the results
+are identical bit for bit (``tests/test_pipeline.py`` checks it on numpy and dask input):
+elementwise values are the same numpy operations; every sum over contacts is a per-block
+``numpy.sum`` of the same values, and the blocks' partial sums are added by dask's tree
+in the same layout (each mean's partials along a contiguous axis, as ``DataArray.sum``
+does; the moments as ``contact_sum`` does). Options this path does not cover
+(:func:`covers`) take the composed path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import dask.array as dsa
+import numba
+import numpy as np
+import xarray as xr
+
+from . import rolling_sliding as rs
+from ._reduce import DIM, active_mask, masked_moments, one_block, safe_divide
+from .tensors import KINDS, SATAKE, _labels
+
+#: classify_kwargs the fused path handles (others: the composed path).
+_HANDLED = {"threshold", "relative_to", "ratio"}
+
+
+def covers(dec: xr.Dataset, rolling: str, shown: Sequence[str], classify_kwargs) -> bool:
+    """Whether the fused path computes this summary (else :func:`summary_dataset`'s
+    composed path): instantaneous rates, ``rolling_3`` or ``rolling_2`` (norm), the median
+    sliding rate, an absolute or given threshold, float64 motions."""
+    if set(classify_kwargs) - _HANDLED or rolling not in ("rolling_3", "rolling_2"):
+        return False
+    rel = classify_kwargs.get("relative_to", "median_sliding")
+    if isinstance(rel, str) and rel != "median_sliding":
+        return False
+    if isinstance(rel, xr.DataArray):
+        return False
+    names = ["sliding", rolling, *[m for m in shown if m in dec]]
+    if any(n not in dec or dec[n].dtype != np.float64 for n in names):
+        return False
+    if any("i" not in dec[n].dims for n in ("sliding", rolling)):
+        return False
+    return all(dec[n].dims[:2] == ("time", DIM) for n in [*names, "active"] if n in dec) and "time" in dec.dims
+
+
+@numba.njit(nogil=True, cache=True)
+def _vector_norms(active, v, skipna, out):
+    # rolling_sliding._norm where active: sqrt((v0^2 + v1^2) + v2^2) in numpy's order (its
+    # sum over a short axis is a left fold); skipna: NaN squares count 0 (rolling_2).
+    t_n, c_n, d = v.shape
+    for t in range(t_n):
+        for c in range(c_n):
+            if not active[t, c]:
+                out[t, c] = np.nan
+                continue
+            acc = v[t, c, 0] * v[t, c, 0]
+            if skipna and np.isnan(acc):
+                acc = 0.0
+            for k in range(1, d):
+                sq = v[t, c, k] * v[t, c, k]
+                if skipna and np.isnan(sq):
+                    sq = 0.0
+                acc += sq
+            out[t, c] = np.sqrt(acc)
+    return out
+
+
+def _norms(active: np.ndarray, v: np.ndarray, vector: bool, skipna: bool = False) -> np.ndarray:
+    """(t, c) magnitudes of a motion where active (NaN elsewhere), as the composed path."""
+    if not vector:
+        return np.where(active, np.abs(v), np.nan)
+    out = np.empty(active.shape)
+    return _vector_norms(np.ascontiguousarray(active), np.ascontiguousarray(v, dtype=np.float64), skipna, out)
+
+
+def _magnitudes_block(active, sliding, rolling, skipna_r):
+    """(2, t, c): ``|sliding|``, ``|rolling|`` where active, NaN elsewhere."""
+    out = np.empty((2,) + active.shape)
+    out[0] = _norms(active, one_block(sliding), True)
+    out[1] = _norms(active, one_block(rolling), True, skipna_r)
+    return out
+
+
+@numba.njit(nogil=True, cache=True)
+def _class_counts(s, r, cut, ratio, out):
+    # classify: rolling if |r| > ratio |s|, quiescent if both < cut, none if either is NaN
+    t_n, c_n = s.shape
+    for t in range(t_n):
+        for c in range(c_n):
+            sv, rv = s[t, c], r[t, c]
+            if np.isnan(sv) or np.isnan(rv):
+                continue
+            if rv < cut[t] and sv < cut[t]:
+                out[t, 2] += 1.0
+            elif rv > ratio * sv:
+                out[t, 0] += 1.0
+            else:
+                out[t, 1] += 1.0
+    return out
+
+
+@numba.njit(nogil=True, cache=True)
+def _ratio_counts(s, r, edges, out):
+    # ratio_distribution: bin of |r| / |s| (inf where s = 0 < r) among the edges, the
+    # outer bins open-ended; contacts with r = s = 0 or NaN are left out
+    t_n, c_n = s.shape
+    nb = edges.shape[0] - 1
+    for t in range(t_n):
+        for c in range(c_n):
+            sv, rv = s[t, c], r[t, c]
+            if np.isnan(sv) or np.isnan(rv) or not (rv > 0 or sv > 0):
+                continue
+            q = rv / sv if sv > 0 else np.inf
+            k = 0
+            while k <= nb and edges[k] <= q:  # searchsorted(edges, q, side="right")
+                k += 1
+            out[t, min(max(k - 1, 0), nb - 1)] += 1.0
+    return out
+
+
+@numba.njit(nogil=True, cache=True)
+def _row_medians(x):
+    # numpy.nanmedian of each row, NaN for a row without a number: the middle order
+    # statistic, or the mean (lo + hi) / 2 of the two middle ones, as numpy.median
+    t_n, c_n = x.shape
+    out = np.empty(t_n)
+    values = np.empty(c_n)
+    for t in range(t_n):
+        n = 0
+        for c in range(c_n):
+            if not np.isnan(x[t, c]):
+                values[n] = x[t, c]
+                n += 1
+        if n == 0:
+            out[t] = np.nan
+            continue
+        part = np.partition(values[:n], n // 2)
+        hi = part[n // 2]
+        out[t] = hi if n % 2 else (part[: n // 2].max() + hi) / 2.0
+    return out
+
+
+def _median_rate(s: xr.DataArray) -> xr.DataArray:
+    """``rolling_sliding``'s median sliding rate of each snapshot (NaN where none)."""
+    if not isinstance(s.data, dsa.Array):
+        return s[:, 0].copy(data=_row_medians(np.ascontiguousarray(s.data)))
+    whole = s.data.rechunk({1: -1})
+    data = whole.map_blocks(lambda b: _row_medians(np.ascontiguousarray(b)), drop_axis=1, dtype=np.float64,
+                            meta=np.empty((0,)))
+    return s[:, 0].copy(data=data)
+
+
+def _nansum(x: np.ndarray) -> np.ndarray:
+    """``DataArray.sum("contact")`` of a (t, c) block (xarray's nansum: NaN as 0)."""
+    return np.sum(np.where(np.isnan(x), 0.0, x), axis=1)
+
+
+def _sums_block(s, r, cut, active, *rest, ratio, edges, layout, fabric):
+    """(t, K) partial sums over the block's contacts (``layout`` names the columns);
+    ``rest``: the fabric's mask and normals if ``fabric``, then the other motions."""
+    fmask, normal, extras = (rest[0], rest[1], rest[2:]) if fabric else (None, None, rest)
+    t = s.shape[0]
+    s, r = np.ascontiguousarray(s), np.ascontiguousarray(r)
+    cols = []
+    cut = np.ascontiguousarray(np.broadcast_to(cut, (t,)), dtype=np.float64)
+    for kind, arg in layout:
+        if kind == "classes":
+            cols.append(_class_counts(s, r, cut, float(ratio), np.zeros((t, len(rs.CLASSES)))))
+        elif kind == "count":
+            cols.append(np.sum(active, axis=1).astype(np.float64)[:, None])
+        elif kind == "fabric":
+            cols.append(masked_moments(fmask, normal))
+        elif kind == "mean":
+            source, index, vector, skipna = arg
+            mag = s if source == "s" else r if source == "r" else _norms(active, extras[index], vector, skipna)
+            cols.append(_nansum(mag)[:, None])
+        elif kind == "ratio":
+            cols.append(_ratio_counts(s, r, np.asarray(edges, np.float64), np.zeros((t, len(edges) - 1))))
+    return np.concatenate(cols, axis=1)
+
+
+def _ordered(a: xr.DataArray) -> xr.DataArray:
+    return a.transpose(*[d for d in ("time", DIM) if d in a.dims], ...)
+
+
+def _blockwise_sums(func, args: list[xr.DataArray], n_cols: int, **kwargs):
+    """``func`` over the (time, contact) blocks of ``args``: (t, n_blocks, K) partials
+    (dask) or (t, 1, K) (numpy, one call on the whole arrays)."""
+    args = [_ordered(a) for a in args]
+    if not any(isinstance(a.data, dsa.Array) for a in args):
+        return np.asarray(func(*[np.asarray(a.data) for a in args], **kwargs))[:, None, :]
+    letters = {"time": "t", DIM: "c"}
+    pool = iter("abdefghijlmnopqrsuvwxyz")  # not t, c or k (the output's)
+    spec = []
+    for a in args:
+        d = a.data if isinstance(a.data, dsa.Array) else dsa.from_array(a.data, chunks=-1)
+        tail = {k: -1 for k in range(a.ndim) if a.dims[k] not in ("time", DIM)}
+        d = d.rechunk(tail) if tail else d
+        for x in a.dims:
+            letters.setdefault(x, next(pool))
+        spec += [d, "".join(letters[x] for x in a.dims)]
+
+    def block(*blocks, **kw):
+        return np.asarray(func(*[one_block(b) for b in blocks], **kw))[:, None, :]
+
+    return dsa.blockwise(block, "tck", *spec, new_axes={"k": n_cols}, adjust_chunks={"c": 1}, dtype=np.float64,
+                         concatenate=False, meta=np.empty((0, 0, 0)), **kwargs)
+
+
+def _added(partial, cols) -> np.ndarray:
+    """Sum over the contact blocks: a slice of columns (like ``contact_sum``) or one column
+    (like ``DataArray.sum``: the block partials along a contiguous last axis)."""
+    if isinstance(cols, int):
+        return partial[:, :, cols].sum(axis=1)
+    return partial[:, :, cols].sum(axis=1, dtype=np.float64)
+
+
+def one_pass(dec: xr.Dataset, *, rolling: str, shown: Sequence[str], fabric: bool, histograms: bool,
+             bins, threshold: float = 0.1, relative_to="median_sliding", ratio: float = 1.0) -> xr.Dataset:
+    """The summary variables of :func:`fabric.pipeline.summary_dataset`, in two passes."""
+    active = dec["active"].astype(bool) if "active" in dec else rs._active(dec)
+    active = _ordered(active)
+    sliding, roll = dec["sliding"], dec[rolling]
+    skipna_r = rolling == "rolling_2"
+    # pass 1: magnitudes, (time, contact) each
+    args = [_ordered(a) for a in (active, sliding, roll)]
+    if any(isinstance(a.data, dsa.Array) for a in args):
+        arrays = [a.data.rechunk({2: -1}) if a.ndim == 3 else a.data for a in args]
+        both = dsa.blockwise(_magnitudes_block, "mtc", arrays[0], "tc", arrays[1], "tci", arrays[2], "tci",
+                             new_axes={"m": 2}, concatenate=False, dtype=np.float64, meta=np.empty((0, 0, 0)),
+                             skipna_r=skipna_r)
+    else:
+        both = _magnitudes_block(*[np.asarray(a.data) for a in args], skipna_r=skipna_r)
+    coords = {k: v for k, v in args[0].coords.items() if set(v.dims) <= {"time"}}
+    s, r = (xr.DataArray(both[k], dims=("time", DIM), coords=coords) for k in range(2))
+    # the characteristic rate, as classify computes it
+    if relative_to is None:
+        cut = xr.DataArray(float(threshold))
+        how = f"absolute threshold {threshold} m s-1"
+    else:
+        char = _median_rate(s) if isinstance(relative_to, str) else xr.DataArray(float(relative_to))
+        cut = threshold * char
+        how = f"threshold {threshold} x {relative_to if isinstance(relative_to, str) else 'given rate'}"
+    edges = np.logspace(-3, 3, 25) if bins is None else np.asarray(bins, float)
+    nb = len(edges) - 1
+    has_fabric = fabric and "normal" in dec
+    layout, extras, spans = [("classes", None), ("count", None)], [], {}
+    width = {"classes": len(rs.CLASSES), "count": 1, "mean": 1, "ratio": nb}
+    if has_fabric:
+        layout.append(("fabric", None))
+        width["fabric"] = 1 + dec.sizes["i"] ** 2
+    means = []
+    for m in shown:
+        if m not in dec:
+            continue  # twisting in 2D
+        v = dec[m]
+        if m == "sliding":
+            arg = ("s", None, None, None)
+        elif m == rolling:
+            arg = ("r", None, None, None)
+        else:
+            arg = ("x", len(extras), "i" in v.dims, m == "rolling_2")
+            extras.append(v)
+        layout.append(("mean", arg))
+        means.append(m)
+    if histograms:
+        layout.append(("ratio", None))
+    start = 0
+    for n, (kind, _) in enumerate(layout):
+        spans[n] = (start, start + width[kind])
+        start += width[kind]
+    cut_arg = cut if "time" in cut.dims else cut.expand_dims(time=dec.sizes["time"]).assign_coords(time=dec["time"])
+    if isinstance(cut_arg.data, np.ndarray) and isinstance(s.data, dsa.Array):
+        cut_arg = cut_arg.chunk({"time": s.data.chunks[0]})
+    partial = _blockwise_sums(
+        _sums_block, [s, r, cut_arg, active, *([active_mask(dec), dec["normal"]] if has_fabric else []), *extras],
+        start, ratio=ratio, edges=edges, layout=layout, fabric=has_fabric,
+    )
+    coords = {k: v for k, v in active.coords.items() if set(v.dims) <= {"time"}}
+
+    def over_time(data, dims=(), **more):
+        return xr.DataArray(data, dims=("time", *dims), coords={**coords, **more})
+
+    res = xr.Dataset()
+    lo, hi = spans[0]
+    sums = over_time(_added(partial, slice(lo, hi)), ("motion",))
+    total = sums.sum("motion")
+    frac = safe_divide(sums, total).assign_coords(motion=list(rs.CLASSES))
+    rule = f"rolling if |rolling| > {ratio} |sliding|, quiescent if both < c; {how}"
+    definition = ("|rolling_3| (eq. 44)" if rolling == "rolling_3"
+                  else "sqrt of the sum of squares of the finite rolling_2 components (eq. 43)")
+    res["fraction"] = frac.assign_attrs(
+        units="1", long_name="fraction of contacts", rule=rule, rolling_definition=definition,
+        over="instantaneous rates",
+        reference="Kuhn and Bagi (2004); Kuhn and Bagi (2005), eq. 33, 43-45; Iwashita and Oda (1998)")
+    res["n_classified"] = total.assign_attrs(units="1", long_name="number of classified contacts")
+    lo, _ = spans[1]
+    count = over_time(_added(partial, lo))
+    k = 2
+    if has_fabric:
+        lo, hi = spans[k]
+        k += 1
+        d = dec.sizes["i"]
+        packed = _added(partial, slice(lo, hi))
+        n_c = over_time(packed[:, 0])
+        labels = _labels(dec, d)
+        total_f = over_time(packed[:, 1:].reshape(packed.shape[:1] + (d, d)), ("i", "j"))
+        F = safe_divide(total_f, n_c).assign_coords(i=labels, j=labels)
+        what, units, long_name = KINDS["normal"]
+        res["fabric_normal"] = F.assign_attrs(units=units, long_name=long_name, reference=SATAKE, kind="normal",
+                                              averaged=what, normalization="raw: (1/N_c) sum over active contacts")
+        res["n_contacts"] = n_c.assign_attrs(units="1", long_name="number of active contacts N_c")
+    for m in means:
+        lo, _ = spans[k]
+        k += 1
+        mean = over_time(_added(partial, lo)) / count.where(count > 0)
+        res[f"mean_{m}"] = mean.assign_attrs(
+            {**dec[m].attrs, "units": dec[m].attrs.get("units", ""),
+             "long_name": f"mean |{m}| over the active contacts", "reference": dec[m].attrs.get("reference", "")})
+    if histograms:
+        lo, hi = spans[k]
+        counts = over_time(_added(partial, slice(lo, hi)), ("ratio",))
+        dist = safe_divide(counts, counts.sum("ratio"))
+        centres = np.sqrt(edges[:-1] * edges[1:]) if edges[0] > 0 else 0.5 * (edges[:-1] + edges[1:])
+        dist = dist.assign_coords(ratio=("ratio", centres, {"long_name": "|rolling| / |sliding|", "units": "1"}),
+                                  ratio_lower=("ratio", edges[:-1]), ratio_upper=("ratio", edges[1:]))
+        res["ratio_fraction"] = dist.assign_attrs(units="1", long_name=f"fraction of contacts by |{rolling}| / |sliding|",
+                                                  rolling_definition=definition)
+    return res
