@@ -169,6 +169,102 @@ def test_decompose_archive_equals_eager_and_summarize_reads_it(sample, sample_ar
     _equal(a, b)
 
 
+def _composed(dec, **kwargs):
+    """summary_dataset through the composed analyses (the reference for the one-pass path)."""
+    from fabric.analyses import _summary
+
+    shown = pipeline._resolve(kwargs.pop("motions", None) or ("sliding", kwargs.get("rolling", "rolling_3")))
+    rolling = kwargs.pop("rolling", "rolling_3")
+    fabric_, histograms, bins = kwargs.pop("fabric", True), kwargs.pop("histograms", False), kwargs.pop("bins", None)
+    assert _summary.covers(dec, rolling, shown, kwargs)  # the one-pass path is the one compared
+    return pipeline._composed_summary(dec, rolling, shown, fabric_, histograms, bins, kwargs)
+
+
+@pytest.fixture(scope="module")
+def hard_motions():
+    """Decomposed contacts with what the summary's edge cases need: a snapshot with no
+    active contact, contacts at rest (|sliding| = 0: ratio inf, or 0/0), NaN rolling_2
+    components (left out of its norm), an even and an odd number of active contacts."""
+    ds = xr.concat(list(_history(12, 300, block=6, seed=3)), "time")
+    dec = fabric.decompose(ds, ["sliding", "rolling_3", "rolling_2", "twisting"])
+    active = dec["active"].values.copy()
+    active[4] = False
+    active[5, :-1] = active[5, 1:]  # another count of active contacts
+    dec["active"] = (("time", "contact"), active)
+    for name in ("sliding", "rolling_3", "rolling_2", "twisting", "normal"):
+        v = dec[name]
+        dec[name] = v.where(dec["active"] if v.ndim == 2 else dec["active"].expand_dims(i=v["i"], axis=-1))
+    dec["sliding"][2, :20] = 0.0
+    dec["rolling_3"][2, :10] = 0.0
+    dec["rolling_2"][3, :15, 1] = np.nan
+    return dec.load()
+
+
+_OPTIONS = {
+    "default": {"histograms": True},
+    "motions-ratio": {"motions": ["sliding", "rolling_3", "rolling_2", "twisting"], "threshold": 0.3, "ratio": 2.0},
+    "rolling_2-absolute": {"rolling": "rolling_2", "relative_to": None, "threshold": 1e-3, "histograms": True,
+                           "fabric": False, "bins": [0.0, 0.1, 1.0, 10.0]},
+    "given-rate": {"relative_to": 2e-3, "histograms": True},
+}
+_CHUNKS = {"numpy": None, "dask": {"time": 5, "contact": 64}, "dask-19-contact-blocks": {"time": 12, "contact": 16}}
+
+
+@pytest.mark.parametrize("chunks, options", [
+    *[("numpy", o) for o in _OPTIONS],
+    ("dask", "rolling_2-absolute"), ("dask", "given-rate"),
+    ("dask-19-contact-blocks", "default"), ("dask-19-contact-blocks", "motions-ratio"),
+])
+def test_one_pass_summary_is_the_composed_one_bit_for_bit(hard_motions, chunks, options):
+    """The fused two-pass summary gives the composed analyses' numbers exactly: every
+    variable, coordinate and attribute (xr.testing.assert_identical), on numpy input and on
+    dask input whose contact blocks are reduced by a tree of two levels (19 > 16 blocks)."""
+    dec = hard_motions if chunks == "numpy" else hard_motions.chunk(_CHUNKS[chunks])
+    got = pipeline.summary_dataset(dec, **_OPTIONS[options])
+    want = _composed(dec, **_OPTIONS[options])
+    want = want.drop_vars([c for c in want.coords if "contact" in want[c].dims])
+    got, want = dask.compute(got, want)
+    got.attrs = want.attrs = {}
+    xr.testing.assert_identical(got, want)
+    assert np.isnan(got["fraction"].isel(time=4)).all() and got["n_classified"][4] == 0
+
+
+def test_one_pass_kernels_match_numpy():
+    """The fused path's numba kernels against numpy's own: row medians (numpy.nanmedian, odd
+    and even counts, ties, NaN rows, the < 600 and >= 600 paths) and vector norms."""
+    from fabric.analyses import _summary
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 4, 599, 600, 601, 1000):
+        x = rng.uniform(size=(20, n))
+        x[rng.uniform(size=x.shape) < 0.3] = np.nan
+        x[3] = np.nan
+        x[5] = np.round(x[5] * 4) / 4
+        with np.errstate(all="ignore"), pytest.warns(RuntimeWarning, match="All-NaN"):
+            want = np.nanmedian(x, axis=1)
+        np.testing.assert_array_equal(_summary._row_medians(x), want)
+    v = rng.standard_normal((3, 50, 3)) * np.exp(rng.uniform(-30, 30, (3, 50, 3)))
+    v[0, 0, 1] = np.nan
+    active = rng.uniform(size=(3, 50)) < 0.8
+    want = np.where(active, np.sqrt((v * v).sum(-1)), np.nan)
+    np.testing.assert_array_equal(_summary._norms(active, v, True), want)
+    sq = np.where(np.isnan(v * v), 0.0, v * v)
+    np.testing.assert_array_equal(_summary._norms(active, v, True, skipna=True),
+                                  np.where(active, np.sqrt(sq.sum(-1)), np.nan))
+
+
+def test_options_the_one_pass_does_not_cover_take_the_composed_path(hard_motions):
+    from fabric.analyses import _summary
+
+    assert not _summary.covers(hard_motions, "rolling_3", ("sliding",), {"increments": True})
+    assert not _summary.covers(hard_motions, "rolling_3", ("sliding",), {"relative_to": "median_motion"})
+    assert not _summary.covers(hard_motions, "rolling_1", ("sliding",), {})
+    assert not _summary.covers(hard_motions.astype(np.float32), "rolling_3", ("sliding",), {})
+    got = pipeline.summary_dataset(hard_motions, relative_to="median_motion")
+    frac = rolling_sliding.fractions(hard_motions, relative_to="median_motion")
+    np.testing.assert_array_equal(got["fraction"].values, frac.values)
+
+
 def test_lazy_until_written(sample_archive):
     ds = open_archive(sample_archive, chunks=pipeline.choose_chunks(sample_archive))
     with dask.config.set(scheduler=_forbid_compute):

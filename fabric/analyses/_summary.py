@@ -214,7 +214,8 @@ def _blockwise_sums(func, args: list[xr.DataArray], n_cols: int, **kwargs):
         tail = {k: -1 for k in range(a.ndim) if a.dims[k] not in ("time", DIM)}
         d = d.rechunk(tail) if tail else d
         for x in a.dims:
-            letters.setdefault(x, next(pool))
+            if x not in letters:
+                letters[x] = next(pool)
         spec += [d, "".join(letters[x] for x in a.dims)]
 
     def block(*blocks, **kw):
