@@ -1,6 +1,6 @@
 """Reductions over an archive against the archive's raw read rate, side by side.
 
-Run: ``python benchmarks/reduce.py [--snapshots 256] [--contacts 20000] [--repeats 3]``.
+Run: ``python benchmarks/reduce.py [--snapshots 512] [--contacts 8192] [--repeats 3]``.
 
 Two archives are made once (kept in ``--dir``, default ``/tmp/fabric-bench-reduce``) from
 the long history of ``benchmarks/pipeline.py`` (the embedded YADE sample replayed and
@@ -12,21 +12,22 @@ Then, in this one process and interleaved (each case once per round, ``--repeats
 rounds, best time kept; the page cache is warm, so the cost is decompression and
 compute), each reduction beside the raw read of exactly the variables it needs:
 
-* **raw read**: every chunk of those variables read into memory with ``netCDF4``
-  directly (one thread, slabs of the dask time chunk x all contacts, the file's own
-  chunks; no dask, no analysis);
-* **fabric_tensor**: ``fabric.analyses.fabric_tensor(fabric.open_archive(path))`` and
-  ``.compute()`` on the threaded scheduler (reads ``normal``, ``active``);
+* **read**: every chunk of those variables read into memory with ``netCDF4`` directly
+  (one thread; no dask, no analysis), in slabs of 64 snapshots x all contacts, and in
+  the dask chunks the reduction uses (the same file chunks either way);
+* **fabric_tensor**: ``fabric.analyses.fabric_tensor(fabric.open_archive(path))``,
+  ``.compute()`` (reads ``normal``, ``active``), with open_archive's default chunks and
+  with the chunks ``summarize`` chooses;
 * **summary_dataset**: ``fabric.pipeline.summary_dataset`` on the decomposed archive
-  opened with the chunks ``summarize`` chooses, ``.compute()`` (reads ``sliding``,
-  ``rolling_3``, ``normal``, ``active``);
+  opened with the chunks ``summarize`` chooses, ``.compute()``; the same through the
+  composed analyses (the code before the one-pass path, kept for other options);
 * **summarize**: ``fabric.pipeline.summarize(decomposed, out)`` end to end, the file
-  written (the same reads);
-* **summarize (raw)**: ``summarize`` of the raw archive, decomposing on the fly (reads the
-  decomposition's inputs, ``normal`` and ``active``).
+  written; and of the raw archive (decomposing on the fly), beside the read of the
+  decomposition's inputs.
 
-Ratio = raw read time / reduction time (1.0: the reduction runs at the read rate).
-Writes ``benchmarks/results/reduce.md``.
+Every case opens the file anew (``fresh``: HDF5 shares an open dataset's chunk cache
+between handles, so a handle left open would serve a later read from memory). Ratio =
+raw read time / reduction time. Writes ``benchmarks/results/reduce.md``.
 """
 
 from __future__ import annotations
@@ -59,18 +60,21 @@ def make_archives(folder: Path, n_t: int, n_c: int) -> tuple[Path, Path]:
     return raw, dec
 
 
-def raw_read(path: Path, names, time_chunk: int) -> float:
-    """Read ``names`` whole into memory with netCDF4, in slabs of ``time_chunk`` snapshots."""
+def raw_read(path: Path, names, chunks: dict[str, int] | None = None) -> float:
+    """Read ``names`` whole into memory with netCDF4 in blocks of ``chunks`` (``time`` x
+    ``contact``; default: slabs of 64 snapshots x all contacts), one thread."""
     import netCDF4
 
+    chunks = chunks or {"time": 64, "contact": 1 << 62}
     start = time.perf_counter()
     with netCDF4.Dataset(path) as nc:
-        n_t = len(nc.dimensions["time"])
         for name in names:
             var = nc[name]
             var.set_auto_maskandscale(False)
-            for t0 in range(0, n_t, time_chunk):
-                np.asarray(var[t0:t0 + time_chunk])
+            n_t, n_c = var.shape[:2]
+            for t0 in range(0, n_t, chunks["time"]):
+                for c0 in range(0, n_c, chunks["contact"]):
+                    np.asarray(var[t0:t0 + chunks["time"], c0:c0 + chunks["contact"]])
     return time.perf_counter() - start
 
 
@@ -107,8 +111,8 @@ def summary_inputs(path: Path, **kw):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--snapshots", type=int, default=256)
-    ap.add_argument("--contacts", type=int, default=20_000)
+    ap.add_argument("--snapshots", type=int, default=512)
+    ap.add_argument("--contacts", type=int, default=8192)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dir", default="/tmp/fabric-bench-reduce")
     ap.add_argument("--no-raw-summary", action="store_true", help="skip summarize of the raw archive")
@@ -116,60 +120,69 @@ def main() -> None:
     folder = Path(args.dir)
     folder.mkdir(parents=True, exist_ok=True)
     n_t, n_c = args.snapshots, args.contacts
+    load0 = os.getloadavg()
 
     import fabric
     from fabric import pipeline
+    from fabric.analyses import _summary
     from fabric.analyses.tensors import fabric_tensor
 
     raw, dec = make_archives(folder, n_t, n_c)
     out = folder / "summary.nc"
     probe = fabric.open_archive(dec)
-    tensor_chunk = probe.chunks["time"][0]
+    default_chunks = {"time": probe.chunks["time"][0], "contact": probe.chunks["contact"][0]}
     probe.close()
     del probe
     sum_reads, sum_chunks = summary_inputs(dec)
     raw_reads, raw_chunks = summary_inputs(raw)
 
-    def tensor():
-        ds = fabric.open_archive(dec)
-        try:
-            with dask.config.set(scheduler="threads"):
-                return fabric_tensor(ds).compute()
-        finally:
-            ds.close()
+    def tensor(chunks=None):
+        ds = fabric.open_archive(dec, chunks=chunks)
+        with dask.config.set(scheduler="threads"):
+            return fabric_tensor(ds).compute()
 
-    def summary():
-        ds = fabric.open_archive(dec, chunks=sum_chunks)
+    def summary(composed=False):
+        covers = _summary.covers
+        if composed:
+            _summary.covers = lambda *a: False  # the composed path, for comparison
         try:
+            ds = fabric.open_archive(dec, chunks=sum_chunks)
             with pipeline._small_chunk_cache(), dask.config.set(scheduler="threads"):
                 return pipeline.summary_dataset(ds[[v for v in ds.data_vars if v in sum_reads]]).compute()
         finally:
-            ds.close()
-
-    def composed():
-        from fabric.analyses import _summary
-
-        covers = _summary.covers
-        _summary.covers = lambda *a: False  # the composed path, for comparison
-        try:
-            return summary()
-        finally:
             _summary.covers = covers
 
+    tv = ["normal", "active"]
     cases = {
-        "raw read: normal, active": lambda: raw_read(dec, ["normal", "active"], tensor_chunk),
-        "fabric_tensor": tensor,
-        "raw read: " + ", ".join(sum_reads): lambda: raw_read(dec, sum_reads, sum_chunks["time"]),
-        "summary_dataset (decomposed)": summary,
-        "summary_dataset (decomposed), composed path": composed,
-        "summarize (decomposed)": lambda: pipeline.summarize(dec, out, progress=False),
+        "read normal, active: slabs": lambda: raw_read(dec, tv),
+        "read normal, active: open_archive's chunks": lambda: raw_read(dec, tv, default_chunks),
+        "read normal, active: summarize's chunks": lambda: raw_read(dec, tv, sum_chunks),
+        "fabric_tensor, open_archive's chunks": tensor,
+        "fabric_tensor, summarize's chunks": lambda: tensor(sum_chunks),
+        "read summary inputs: slabs": lambda: raw_read(dec, sum_reads),
+        "read summary inputs: summarize's chunks": lambda: raw_read(dec, sum_reads, sum_chunks),
+        "summary_dataset": summary,
+        "summary_dataset, composed path (before)": lambda: summary(composed=True),
+        "summarize to a file": lambda: pipeline.summarize(dec, out, progress=False),
     }
+    pairs = [
+        ("fabric_tensor, open_archive's chunks", "read normal, active: slabs",
+         "read normal, active: open_archive's chunks"),
+        ("fabric_tensor, summarize's chunks", "read normal, active: slabs", "read normal, active: summarize's chunks"),
+        ("summary_dataset", "read summary inputs: slabs", "read summary inputs: summarize's chunks"),
+        ("summary_dataset, composed path (before)", "read summary inputs: slabs",
+         "read summary inputs: summarize's chunks"),
+        ("summarize to a file", "read summary inputs: slabs", "read summary inputs: summarize's chunks"),
+    ]
     if not args.no_raw_summary:
-        cases["raw read: inputs of summarize (raw)"] = lambda: raw_read(raw, raw_reads, raw_chunks["time"])
-        cases["summarize (raw)"] = lambda: pipeline.summarize(raw, out, progress=False)
+        cases["read inputs of summarize (raw archive): slabs"] = lambda: raw_read(raw, raw_reads)
+        cases["read inputs of summarize (raw archive): its chunks"] = lambda: raw_read(raw, raw_reads, raw_chunks)
+        cases["summarize of the raw archive (decomposes)"] = lambda: pipeline.summarize(raw, out, progress=False)
+        pairs.append(("summarize of the raw archive (decomposes)", "read inputs of summarize (raw archive): slabs",
+                      "read inputs of summarize (raw archive): its chunks"))
     best = {name: np.inf for name in cases}
     cpu = {name: np.inf for name in cases}
-    for name, func in cases.items():  # warm-up: page cache, numba, dask
+    for func in cases.values():  # warm-up: page cache, numba, dask
         fresh()
         func()
     for _ in range(args.repeats):
@@ -179,15 +192,42 @@ def main() -> None:
             func()
             best[name] = min(best[name], time.perf_counter() - start)
             cpu[name] = min(cpu[name], time.process_time() - start_cpu)
+    load1 = os.getloadavg()
     total = n_t * n_c
-    names = list(cases)
-    pairs = [(names[0], names[1]), (names[2], names[3]), (names[2], names[4]), (names[2], names[5])]
-    if not args.no_raw_summary:
-        pairs.append((names[6], names[7]))
-    for name in names:
-        print(f"{name:<60} {best[name]:8.3f} s (cpu {cpu[name]:.3f} s) {total / best[name]:10.3g} contact-snapshots/s")
-    for read, red in pairs:
-        print(f"{red:<40} / {read:<40}: {best[read] / best[red]:.2f}")
+    lines = [
+        "# Reductions over an archive against its raw read rate",
+        "",
+        f"`python benchmarks/reduce.py --snapshots {n_t} --contacts {n_c} --repeats {args.repeats}` "
+        f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}); {platform.node()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}, dask threaded scheduler. The machine is shared: load average "
+        f"{load0[0]:.1f} at the start, {load1[0]:.1f} at the end (on {os.cpu_count()} cores), so wall times "
+        "carry other jobs' load; process CPU times (all threads of this process) are given beside them.",
+        "",
+        f"History: {n_t} snapshots x {n_c} contacts = {total:.3g} contact-snapshots (the replayed YADE sample of "
+        f"`benchmarks/pipeline.py`, zstd 1); the decomposed archive {dec.stat().st_size / 1e6:.0f} MB, the raw one "
+        f"{raw.stat().st_size / 1e6:.0f} MB. open_archive's dask chunks {default_chunks}; summarize's "
+        f"{sum_chunks} (reads {', '.join(sum_reads)}). Best of {args.repeats} interleaved rounds, warm page cache, "
+        "every case through a new file handle (an empty HDF5 chunk cache).",
+        "",
+        "| case | wall s | CPU s | contact-snapshots/s |",
+        "|---|---|---|---|",
+    ]
+    for name in cases:
+        lines.append(f"| {name} | {best[name]:.3f} | {cpu[name]:.3f} | {total / best[name]:.3g} |")
+    lines += ["", "Ratio = raw read time / reduction time (1.0: the reduction runs at the archive's read rate; "
+              "the goal of issue 13 is >= 0.8):", "",
+              "| reduction | of the slab read (wall) | of the same-chunk read (wall) | of the slab read (CPU) "
+              "| of the same-chunk read (CPU) |", "|---|---|---|---|---|"]
+    for red, slab, same in pairs:
+        lines.append(f"| {red} | {best[slab] / best[red]:.2f} | {best[same] / best[red]:.2f} | "
+                     f"{cpu[slab] / cpu[red]:.2f} | {cpu[same] / cpu[red]:.2f} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    target = HERE / "results" / "reduce.md"
+    notes = ""
+    if target.exists() and "<!-- notes -->" in target.read_text():
+        notes = target.read_text()[target.read_text().index("<!-- notes -->"):]
+    target.write_text(text + ("\n" + notes if notes else ""))
 
 
 if __name__ == "__main__":

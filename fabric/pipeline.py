@@ -699,14 +699,19 @@ def summarize(
 
     Notes
     -----
-    The output is written in blocks of a few dask time chunks (as many as there are
-    threads), so the summary of a history too long for memory is never held whole.
+    The output is written in blocks of whole dask time chunks (at least as many as there
+    are threads, up to :data:`SUMMARY_BLOCK` snapshots), so the summary of a history too
+    long for memory is never held whole.
     """
     codec = resolve_codec(compression, level, shuffle)
     refuse_input_as_output(out, [archive])
     with _small_chunk_cache():
         return _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks,
                           scheduler, progress, codec, classify_kwargs)
+
+
+#: Snapshots per written block of ``summarize`` (at most; at least one dask time chunk per thread).
+SUMMARY_BLOCK = 2048
 
 
 def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks, scheduler,
@@ -734,8 +739,12 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
         n_t = sizes.get("time", 0)
         with _scheduler(scheduler, False, 1, "") as probe:
             k = _parallelism(probe)
-        # a whole number of dask time chunks per written block: no chunk computed twice
-        block = chosen["time"] * max(1, min(k, math.ceil(n_t / chosen["time"]) if n_t else 1))
+        # A whole number of dask time chunks per written block (no chunk computed twice):
+        # at least one per thread, and up to SUMMARY_BLOCK snapshots (the summary of a
+        # snapshot is a few hundred bytes), so that each computation has enough tasks to
+        # keep one thread reading while the others reduce.
+        n_chunks = math.ceil(n_t / chosen["time"]) if n_t else 1
+        block = chosen["time"] * max(1, min(n_chunks, max(k, SUMMARY_BLOCK // chosen["time"])))
         n_blocks = math.ceil(n_t / block) if n_t else 0
         with _scheduler(scheduler, progress, n_blocks, "fabric summarize") as client:
             _write(res, out, block, client, progress, "fabric summarize", compression=codec)

@@ -100,8 +100,10 @@ def test_choose_chunks_multiples_of_the_file_and_within_budget(big_archive):
                 assert ch["contact"] <= 4096 // 2  # never one chunk over all contacts
                 used = pipeline.OVERHEAD * ch["time"] * ch["contact"] * sum(cells.values())
                 assert used <= dask.utils.parse_bytes(budget) if isinstance(budget, str) else budget
-        big = pipeline.choose_chunks(big_archive, "1GiB")
-        assert big == {"time": 64, "contact": 2048}  # contact capped at half; time grown to the whole
+        n_t, n_c = lazy.sizes["time"], lazy.sizes["contact"]
+        big = pipeline.choose_chunks(big_archive, "1GiB")  # a budget the whole history fits
+        assert big["contact"] <= n_c / 2 < big["contact"] + file_c  # the most contacts short of half the dim
+        assert big["time"] >= n_t and big["time"] - file_t < n_t  # time grown to the whole history, no further
         only = pipeline.choose_chunks(big_archive, "4MiB", variables=["normal", "active"])
         assert only["contact"] * only["time"] > pipeline.choose_chunks(big_archive, "4MiB")["contact"] * 16
         assert pipeline.choose_chunks(big_archive, "4MiB", time=8, contact=100) == {"time": 8, "contact": 100}

@@ -63,4 +63,15 @@ def test_rigid_motion_depends_on_the_length_unit_and_objective_motions_do_not():
     d_m = kin.deformation(vp, wp, rp, vq, wq, rq)
     d_mm = kin.deformation(k * vp, wp, k * rp, k * vq, wq, k * rq)
     np.testing.assert_allclose(d_mm, k * d_m, rtol=1e-13)  # the same deformation, rescaled
-    np.testing.assert_allclose(kin.rolling_1(wp, wq, n), kin.rolling_1(wp, wq, n))
+    # the objective motions in m s-1 scale with the unit; rolling_1 [rad s-1] has no length in it
+    _, slide_m = kin.split_deformation(d_m, n)
+    _, slide_mm = kin.split_deformation(d_mm, n)
+    assert np.abs(slide_m).max() > 0
+    np.testing.assert_allclose(slide_mm, k * slide_m, rtol=1e-13)
+    r1 = kin.rolling_1(wp, wq, n)
+    r3_m = kin.rolling_3_spheres(r1, slide_m, n, 1e-3, 2e-3)
+    r3_mm = kin.rolling_3_spheres(r1, slide_mm, n, 1.0, 2.0)  # radii in mm
+    assert np.abs(r3_m).max() > 0
+    np.testing.assert_allclose(r3_mm, k * r3_m, rtol=1e-13)
+    # while the rigid spin, in rad s-1 too, is not the same in the two units
+    assert not np.allclose(rs_mm, rs_m, rtol=1e-3)
