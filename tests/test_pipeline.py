@@ -231,6 +231,19 @@ def test_one_pass_summary_is_the_composed_one_bit_for_bit(hard_motions, chunks, 
     assert np.isnan(got["fraction"].isel(time=4)).all() and got["n_classified"][4] == 0
 
 
+@pytest.mark.parametrize("planar", [False, True], ids=["3D", "2D"])
+def test_one_pass_summary_without_active_is_the_composed_one(planar):
+    """Without ``active``: contacts count where sliding is defined (fractions, means) and
+    where the normals are finite (fabric), as in the composed path; 2D and 3D."""
+    dec = fabric.decompose(random_contacts(6, 200, planar=planar, seed=4), ["sliding", "rolling_3"])
+    dec = dec.drop_vars([v for v in ("active",) if v in dec])
+    for d in (dec, dec.chunk({"time": 4, "contact": 30})):
+        got, want = dask.compute(pipeline.summary_dataset(d, histograms=True), _composed(d, histograms=True))
+        want = want.drop_vars([c for c in want.coords if "contact" in want[c].dims])
+        got.attrs = want.attrs = {}
+        xr.testing.assert_identical(got, want)
+
+
 def test_one_pass_kernels_match_numpy():
     """The fused path's numba kernels against numpy's own: row medians (numpy.nanmedian, odd
     and even counts, ties, NaN rows, the < 600 and >= 600 paths) and vector norms."""

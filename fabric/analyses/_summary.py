@@ -5,7 +5,7 @@ quiescent fractions, the contact-normal fabric tensor, mean motion magnitudes an
 ``|rolling| / |sliding|`` histogram. Composed from the analyses (``classify``,
 ``fractions``, ``fabric_tensor``, ...), that is ~70 elementwise xarray operations, each a
 layer of dask tasks and a temporary array per block. Here the same numbers come from two
-numpy functions per ``(time, contact)`` block:
+functions per ``(time, contact)`` block (numba kernels and numpy), one task each:
 
 1. :func:`_magnitudes_block`: ``|sliding|`` and ``|rolling|`` [m s-1] of every contact
    (NaN where inactive);
@@ -17,7 +17,8 @@ numpy functions per ``(time, contact)`` block:
 
 The operations, their order and the blocks are those of the composed path, so the results
 are identical bit for bit (``tests/test_pipeline.py`` checks it on numpy and dask input):
-elementwise values are the same numpy operations; every sum over contacts is a per-block
+elementwise values are the same IEEE operations in numpy's order (``(x^2 + y^2) + z^2``;
+order statistics for the median; counts are exact); every sum over contacts is a per-block
 ``numpy.sum`` of the same values, and the blocks' partial sums are added by dask's tree
 in the same layout (each mean's partials along a contiguous axis, as ``DataArray.sum``
 does; the moments as ``contact_sum`` does). Options this path does not cover
