@@ -597,11 +597,32 @@ def summary_dataset(
         partial results, so no task needs a whole snapshot, except the median sliding rate
         of the default threshold, which gathers one float per contact of a time chunk.
     """
-    from .analyses import rolling_sliding, tensors
+    from .analyses import _summary
 
     shown = _resolve(motions) if motions is not None else ("sliding", rolling)
     needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
     dec = _decomposed(ds, needed)
+    if _summary.covers(dec, rolling, shown, classify_kwargs):
+        res = _summary.one_pass(dec, rolling=rolling, shown=shown, fabric=fabric, histograms=histograms, bins=bins,
+                                **classify_kwargs)
+    else:
+        res = _composed_summary(dec, rolling, shown, fabric, histograms, bins, classify_kwargs)
+    res = res.drop_vars([c for c in res.coords if "contact" in res[c].dims])
+    res.attrs = {
+        "title": "granular-fabric summary of a contact history",
+        "rolling": rolling,
+        "motions": ", ".join(shown),
+        **{k: str(v) for k, v in classify_kwargs.items()},
+        **{k: v for k, v in ds.attrs.items() if k in ("source", "engine", "engine_version")},
+    }
+    return res
+
+
+def _composed_summary(dec, rolling, shown, fabric, histograms, bins, classify_kwargs) -> xr.Dataset:
+    """:func:`summary_dataset` composed from the analyses, for every option (the one-pass
+    path of ``fabric.analyses._summary`` gives the same numbers where it applies)."""
+    from .analyses import rolling_sliding, tensors
+
     active = dec["active"].astype(bool) if "active" in dec else rolling_sliding._active(dec)
     res = xr.Dataset()
     frac = rolling_sliding.fractions(dec, rolling=rolling, **classify_kwargs)
@@ -624,14 +645,6 @@ def summary_dataset(
     if histograms:
         dist = rolling_sliding.ratio_distribution(dec, rolling, bins=bins, **classify_kwargs)
         res["ratio_fraction"] = dist
-    res = res.drop_vars([c for c in res.coords if "contact" in res[c].dims])
-    res.attrs = {
-        "title": "granular-fabric summary of a contact history",
-        "rolling": rolling,
-        "motions": ", ".join(shown),
-        **{k: str(v) for k, v in classify_kwargs.items()},
-        **{k: v for k, v in ds.attrs.items() if k in ("source", "engine", "engine_version")},
-    }
     return res
 
 
@@ -688,14 +701,19 @@ def summarize(
 
     Notes
     -----
-    The output is written in blocks of a few dask time chunks (as many as there are
-    threads), so the summary of a history too long for memory is never held whole.
+    The output is written in blocks of whole dask time chunks (at least as many as there
+    are threads, up to :data:`SUMMARY_BLOCK` snapshots), so the summary of a history too
+    long for memory is never held whole.
     """
     codec = resolve_codec(compression, level, shuffle)
     refuse_input_as_output(out, [archive])
     with _small_chunk_cache():
         return _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks,
                           scheduler, progress, codec, classify_kwargs)
+
+
+#: Snapshots per written block of ``summarize`` (at most; at least one dask time chunk per thread).
+SUMMARY_BLOCK = 2048
 
 
 def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks, scheduler,
@@ -723,8 +741,12 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
         n_t = sizes.get("time", 0)
         with _scheduler(scheduler, False, 1, "") as probe:
             k = _parallelism(probe)
-        # a whole number of dask time chunks per written block: no chunk computed twice
-        block = chosen["time"] * max(1, min(k, math.ceil(n_t / chosen["time"]) if n_t else 1))
+        # A whole number of dask time chunks per written block (no chunk computed twice):
+        # at least one per thread, and up to SUMMARY_BLOCK snapshots (the summary of a
+        # snapshot is a few hundred bytes), so that each computation has enough tasks to
+        # keep one thread reading while the others reduce.
+        n_chunks = math.ceil(n_t / chosen["time"]) if n_t else 1
+        block = chosen["time"] * max(1, min(n_chunks, max(k, SUMMARY_BLOCK // chosen["time"])))
         n_blocks = math.ceil(n_t / block) if n_t else 0
         with _scheduler(scheduler, progress, n_blocks, "fabric summarize") as client:
             _write(res, out, block, client, progress, "fabric summarize", compression=codec)
@@ -769,14 +791,20 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _run(func, args, **kwargs) -> int:
+    from .cli import disk_full
+
     start = _time.perf_counter()
     try:
         path = func(args.archive, args.out, _motion_list(args.motions), memory_budget=args.memory_budget,
                     chunks=args.chunks, scheduler=args.scheduler, progress=args.progress, **kwargs)
     except (OSError, ValueError, KeyError) as err:
+        if isinstance(err, OSError) and disk_full(err, args.out):
+            raise  # fabric.cli.main says so, with what was kept
         print(f"fabric {args.command}: error: {err}", file=sys.stderr)
         return 1
     except Exception as err:  # a lost worker, a failed task: the output is left as it was
+        if isinstance(err, RuntimeError) and disk_full(err, args.out):
+            raise
         print(f"fabric {args.command}: failed ({type(err).__name__}: {err}); {args.out} was not written",
               file=sys.stderr)
         return 1
