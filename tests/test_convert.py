@@ -37,8 +37,6 @@ CASES = {
     "yade": ("yade", str(YADE / "*.npz"), None, {}),
 }
 READERS = {"lammps": read_lammps, "liggghts": read_liggghts, "yade": read_yade}
-#: recomputed from box differences: central differences over a block's window round differently
-ROUNDED = ("cell_rate", "velocity_q")
 
 
 def _one_shot(case, tmp_path) -> Path:
@@ -70,12 +68,11 @@ def _load(path) -> xr.Dataset:
     return ds.isel(contact=np.lexsort((ds["q"].values, ds["p"].values)))
 
 
-def _assert_same(path, expected: xr.Dataset, gradient: bool) -> None:
-    got = _load(path)
-    if gradient:
-        xr.testing.assert_allclose(got[list(ROUNDED)], expected[list(ROUNDED)], rtol=1e-9, atol=1e-13)
-        got, expected = got.drop_vars(ROUNDED), expected.drop_vars(ROUNDED)
-    xr.testing.assert_identical(got, expected)
+def _assert_same(path, expected: xr.Dataset, gradient: bool = False) -> None:
+    """Bit for bit, also where the cell rate comes from box differences (``gradient``): each
+    block is read with its neighbours and every snapshot's difference uses its own three
+    snapshots alone (``fabric.io.frames.three_point_rate``), so cuts do not round differently."""
+    xr.testing.assert_identical(_load(path), expected)
 
 
 def _convert(case, out, **kw):
@@ -129,9 +126,12 @@ def test_resume_after_interruption(case, tmp_path, one_shot, monkeypatch):
     engine = CASES[case][0]
     reader = convert_module.ENGINES[engine]
 
+    count = [0]  # blocks read, over the ranges of the series (one reader call each)
+
     def interrupted(*args, **kwargs):
-        for k, ds in enumerate(reader(*args, **kwargs)):
-            if k == 3:
+        for ds in reader(*args, **kwargs):
+            count[0] += 1
+            if count[0] == 4:
                 raise KeyboardInterrupt
             yield ds
 
@@ -336,7 +336,7 @@ def test_error_wall_options(tmp_path, capsys):
 
 def test_error_append_other_engine(tmp_path):
     out = _convert("yade", tmp_path / "y.nc", block=64)
-    with pytest.raises(ValueError, match="archive"):
+    with pytest.raises(ValueError, match="cannot append lammps snapshots to the archive .*y.nc: it holds YADE data"):
         _convert("lammps", out, mode="a")
 
 

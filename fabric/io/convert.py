@@ -42,7 +42,9 @@ import xarray as xr
 
 from .archive import (CODECS, ArchiveError, _open_netcdf, codec_of, refuse_input_as_output, refuse_other_codec,
                       resolve_codec, to_archive)
+from .join import replace_snapshot
 from .lammps import iter_lammps, iter_liggghts
+from .onepass import Job, RangeResult, default_workers, plan, ranges_in_order
 from .sources import expand
 from .yade import iter_yade
 
@@ -93,9 +95,13 @@ def convert(
     level: int | None = None,
     shuffle: bool | None = None,
     complevel: int | None = None,
+    summary: str | os.PathLike | None = None,
+    summary_options: Mapping[str, Any] | None = None,
+    workers: int | None = None,
+    scheduler=None,
     **reader_options: Any,
-) -> Path:
-    """Convert a series of dumps (or YADE snapshots) into one archive, in bounded memory.
+) -> Path | None:
+    """Convert a series of dumps (or YADE snapshots) into one archive and its summary, in one pass.
 
     Parameters
     ----------
@@ -107,8 +113,8 @@ def convert(
         snapshot files (which hold the contacts too; ``snapshots=`` is an alias).
     contacts : str, path or list
         The ``dump local`` contact files (LAMMPS, LIGGGHTS); not for YADE.
-    out : str or path-like
-        The archive. Its directory must exist.
+    out : str or path-like or None
+        The archive. Its directory must exist. None (with ``summary=``): the summary alone.
     block : int
         Snapshots read, assembled and handed to the archive at a time: the memory bound.
     progress : bool
@@ -127,6 +133,22 @@ def convert(
         The codec, as for :func:`fabric.io.to_archive`: default zstd 1 without shuffle;
         ``compression="zlib"`` for readers without zstd; ``complevel=N`` is the legacy
         zlib N + shuffle. On append the archive keeps its own codec.
+    summary : str or path-like, optional
+        Also write the summary (:func:`fabric.pipeline.summary_dataset`: rolling, sliding
+        and quiescent fractions, the contact-normal fabric, mean motions) while parsing:
+        what ``fabric summarize OUT`` gives of the archive, without reading it again. With
+        ``mode="a"`` the summary is appended alongside the archive.
+    summary_options : mapping, optional
+        ``motions``, ``rolling``, ``fabric``, ``histograms``, ``bins`` and the classify
+        options (``threshold``, ``relative_to``, ...) of
+        :func:`~fabric.pipeline.summary_dataset`, as ``fabric summarize`` takes them.
+    workers : int, optional
+        Processes that parse, gather and summarise ranges of the series while this one
+        writes (:mod:`fabric.io.onepass`); default all cores from :data:`PARALLEL_FROM`
+        bytes of input on, else 1 (all in this process). The result is the same for any number.
+    scheduler : str or distributed.Client, optional
+        Run the ranges on this dask.distributed cluster (an address such as
+        ``tcp://10.0.0.5:8786``, or a Client) instead of local processes.
     **reader_options
         Passed to the reader: e.g. ``dt``, ``time_origin``, ``erate``, ``columns``,
         ``keywords``, ``arms``, ``strict`` (see :func:`fabric.io.lammps.iter_lammps`);
@@ -137,8 +159,8 @@ def convert(
 
     Returns
     -------
-    pathlib.Path
-        The archive's path.
+    pathlib.Path or None
+        The archive's path (None with ``out=None``).
 
     Raises
     ------
@@ -154,9 +176,12 @@ def convert(
     -----
     The archive equals ``to_archive(read_<engine>(...), out)`` except for the order of
     the ``contact`` columns (first appearance, block by block, instead of sorted by
-    ``(p, q)``), the file's chunking along ``contact``, the ``history`` attribute, and
-    LAMMPS/LIGGGHTS cell rates derived from box differences (and velocities of periodic
-    images built on them), which agree to rounding (~1e-13 relative).
+    ``(p, q)``), the file's chunking along ``contact`` and the ``history`` attribute,
+    whatever ``block``, ``workers`` and checkpoints, and also when the series is
+    converted in parts (``mode="a"``): each block is read with its neighbour snapshots,
+    and an append reads the archive's last snapshot again with its successor and
+    replaces it (:func:`fabric.io.join.replace_snapshot`) where a cell rate from box
+    differences was one-sided there.
 
     Examples
     --------
@@ -170,34 +195,91 @@ def convert(
         raise ValueError(f"mode must be 'w' or 'a', not {mode!r}")
     if block is None or int(block) < 1:
         raise ValueError(f"block must be at least 1 snapshot, not {block}")
-    if out is None:
-        raise ValueError("out= is required: the archive to write")
+    if out is None and summary is None:
+        raise ValueError("out= is required: the archive to write (or summary= for the summary alone)")
+    if workers is not None and int(workers) < 1:
+        raise ValueError(f"workers must be at least 1, not {workers}")
     codec = resolve_codec(compression, level, shuffle, complevel)  # a bad codec fails before parsing
-    out = Path(out)
-    if not out.parent.is_dir():
-        raise FileNotFoundError(f"cannot write archive {out}: directory {out.parent} does not exist")
+    outputs = [Path(p) for p in (out, summary) if p is not None]
+    for path in outputs:
+        if not path.parent.is_dir():
+            raise FileNotFoundError(f"cannot write {path}: directory {path.parent} does not exist")
+    if len(outputs) == 2 and os.path.realpath(outputs[0]) == os.path.realpath(outputs[1]):
+        raise ValueError(f"the archive and the summary are one file ({outputs[0]}): give two paths")
+    out, summary = (Path(out) if out is not None else None), (Path(summary) if summary is not None else None)
+    summary_kwargs = _summary_kwargs(summary_options) if summary is not None else None
 
     files, sources = _sources(name, atoms, contacts, reader_options)
-    refuse_input_as_output(out, files)
-    done = _archived(out) if mode == "a" else None
-    if done is not None:
-        refuse_other_codec(done["codec"], codec, out)  # before parsing, even if nothing is left to append
-    if done is not None and name == "yade":
-        reader_options["skip_times"] = done["time"]
-    elif done is not None and done.get("step") is not None and len(done["step"]):
-        reader_options["start_step"] = int(done["step"].max()) + 1
+    for path in outputs:
+        refuse_input_as_output(path, files)
+    done = {path: _archived(path) if mode == "a" else None for path in outputs}
+    for path, found in done.items():
+        if found is not None:
+            refuse_other_codec(found["codec"], codec, path)  # before parsing, even if nothing is left to append
+            if found["engine"] is not None and str(found["engine"]).lower() != name:
+                raise ArchiveError(f"cannot append {name} snapshots to the archive {path}: it holds {found['engine']} data")
+    start = _resume_from(name, done)
 
-    bar = _Progress(sum(os.path.getsize(f) for f in files), enabled=progress)
+    job = Job(name, sources, dict(reader_options), int(block), summary_kwargs, archive=out is not None)
+    ranges = plan(job, start)
+    n_bytes = sum(os.path.getsize(f) for f in files)
+    n_workers = _workers(workers, scheduler, len(ranges), n_bytes)
+    bar = _Progress(n_bytes, enabled=progress)
     started = _time.perf_counter()
-    blocks = ENGINES[name](*sources, block=int(block), on_file=lambda f, n: bar.update(n), **reader_options)
+    results = ranges_in_order(job, ranges, n_workers, scheduler)
     try:
-        _write(_counted(blocks, bar), out, mode, checkpoint, chunks, codec,
-               archived=0 if done is None else len(done["time"]))
+        _write(_counted(results, bar), out, mode, checkpoint, chunks, codec,
+               archived=0 if done.get(out) is None else len(done[out]["time"]), summary=summary,
+               summarized=0 if done.get(summary) is None else len(done[summary]["time"]),
+               joins={p: found["time"][-1] for p, found in done.items() if found is not None and len(found["time"])})
     finally:
+        results.close()
         bar.close()
     if progress:
-        _summary(out, done, bar, _time.perf_counter() - started)
+        _summary(out, summary, done, bar, _time.perf_counter() - started, n_workers, scheduler)
     return out
+
+
+def _summary_kwargs(options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``summary_options`` checked against :func:`fabric.pipeline.summary_dataset`'s keywords."""
+    from ..pipeline import _resolve
+
+    options = dict(options or {})
+    if options.get("increments"):
+        raise ValueError("summary_options: increments=True classifies differences between snapshots, which the "
+                         "one-pass summary does not (it reduces each snapshot on its own): run fabric summarize "
+                         "--increments on the archive")
+    if options.get("motions") is not None:
+        _resolve(options["motions"])  # unknown motions: an error before parsing
+    return options
+
+
+def _resume_from(name: str, done: Mapping[Path, dict | None]) -> float | None:
+    """Where an append starts reading: the earliest last snapshot of the outputs (read again:
+    its cell rate now has a successor), or the beginning if one output is new or empty."""
+    if not done or any(found is None or not len(found["time"]) for found in done.values()):
+        return None
+    if name == "yade":
+        return float(min(found["time"][-1] for found in done.values()))
+    steps = [found.get("step") for found in done.values()]
+    if any(s is None or not len(s) for s in steps):
+        return None  # no steps to start from: read it all, archived snapshots are skipped
+    return int(min(int(s[-1]) for s in steps))
+
+
+#: Bytes of input from which ``workers=None`` means all cores: below, starting the worker
+#: processes (imports, the kernels' cache) costs more than they save.
+PARALLEL_FROM = 128e6
+
+
+def _workers(workers: int | None, scheduler, n_ranges: int, n_bytes: int) -> int:
+    """Worker processes for ``n_ranges`` ranges of ``n_bytes`` of input: as asked, else all
+    cores from :data:`PARALLEL_FROM` bytes on (1 below); never more than the ranges."""
+    if scheduler is not None:
+        return 0
+    if workers is None:
+        workers = default_workers() if n_bytes >= PARALLEL_FROM else 1
+    return max(1, min(int(workers), n_ranges))
 
 
 def _sources(name, atoms, contacts, options) -> tuple[list[str], tuple]:
@@ -235,56 +317,92 @@ def _archived(out: Path) -> dict[str, np.ndarray] | None:
         found["step"] = np.asarray(nc["step"][:]) if "step" in nc.variables else None
         found["n_contact"] = len(nc.dimensions["contact"]) if "contact" in nc.dimensions else 0
         found["codec"] = codec_of(nc)
+        found["engine"] = nc.getncattr("engine") if "engine" in nc.ncattrs() else None
     return found
 
 
-def _counted(blocks: Iterable[xr.Dataset], bar: _Progress) -> Iterator[xr.Dataset]:
-    for ds in blocks:
-        bar.snapshots(ds.sizes.get("time", 1))
-        yield ds
+def _counted(results: Iterator[RangeResult], bar: _Progress) -> Iterator[tuple[xr.Dataset | None, xr.Dataset | None]]:
+    """``(block, its summary)`` of every range, in order; the progress bar follows."""
+    seen = set()
+    for result in results:
+        for f in result.files:  # a neighbour file is parsed by two ranges: counted once
+            if f not in seen:
+                seen.add(f)
+                bar.update(os.path.getsize(f))
+        bar.snapshots(result.n_snapshots)
+        n = max(len(result.blocks), len(result.summaries))
+        for k in range(n):
+            yield (result.blocks[k] if result.blocks else None, result.summaries[k] if result.summaries else None)
+        del result
 
 
-def _write(blocks: Iterator[xr.Dataset], out: Path, mode: str, checkpoint, chunks, codec=None,
-           archived: int = 0) -> list[int]:
-    """Feed the blocks to ``to_archive``, one call (one atomic commit) per checkpoint
-    (:func:`checkpoint_after`); ``archived``: snapshots in ``out`` before. Returns the
-    snapshots of each commit."""
-    pending = next(blocks, None)
+def _write(pairs: Iterator[tuple], out: Path | None, mode: str, checkpoint, chunks, codec=None,
+           archived: int = 0, summary: Path | None = None, summarized: int = 0,
+           joins: Mapping[Path, float] | None = None) -> list[int]:
+    """Feed the blocks to ``to_archive`` and their summaries to the summary, one call (one
+    atomic commit) of each per checkpoint (:func:`checkpoint_after`; the summary right after
+    the archive); ``archived``: snapshots in ``out`` before. On append, the first
+    snapshot read (the last one archived, read again) first replaces its archived self
+    where it differs (``joins``: each output's last time). Returns the snapshots of each
+    commit."""
+    pending = next(pairs, None)
     if pending is None and mode == "w":
         raise ArchiveError("no snapshots to write: the series is empty")
+    if pending is not None and joins:
+        for path, ds in ((out, pending[0]), (summary, pending[1])):
+            if path in joins and ds is not None and float(ds["time"].values[0]) == float(joins[path]):
+                replace_snapshot(path, ds.isel(time=[0]))
     commits = []
+    label = f"summarize of {out.name}" if out is not None else "fabric convert (one pass, no archive)"
 
-    def segment(limit):
+    def segment(limit, summaries):
         nonlocal pending
         n = 0
         while pending is not None:
-            ds = pending
+            ds, part = pending
+            if part is not None:
+                summaries.append(part.assign_attrs(fabric_pipeline=label))
             yield ds
-            n += ds.sizes.get("time", 1)
-            pending = next(blocks, None)  # read before returning: it starts the next segment
+            n += (ds if ds is not None else part).sizes.get("time", 1)
+            pending = next(pairs, None)  # read before returning: it starts the next segment
             if n >= limit:
                 break
         commits.append(n)
 
+    done = archived if out is not None else summarized
     while pending is not None:
-        to_archive(segment(checkpoint_after(archived, checkpoint)), out, mode=mode, chunks=chunks,
-                   compression=codec)
-        archived += commits[-1]
+        summaries: list[xr.Dataset] = []
+        blocks = segment(checkpoint_after(done, checkpoint), summaries)
+        if out is not None:
+            to_archive(blocks, out, mode=mode, chunks=chunks, compression=codec)
+        else:
+            for _ in blocks:
+                pass
+        if summary is not None and summaries:
+            to_archive(iter(summaries), summary, mode=mode, compression=codec)
+            summarized += sum(s.sizes["time"] for s in summaries)
+        done += commits[-1]
         mode = "a"
     return commits
 
 
-def _summary(out: Path, before, bar: _Progress, seconds: float) -> None:
-    after = _archived(out) or {"time": np.empty(0), "n_contact": 0}
-    old = 0 if before is None else len(before["time"])
-    new = len(after["time"]) - old
-    skipped = f", {bar.n_snapshots - new} already archived" if bar.n_snapshots > new else ""
+def _summary(out: Path | None, summary: Path | None, before, bar: _Progress, seconds: float, workers: int,
+             scheduler) -> None:
     rate = bar.done / 1e6 / seconds if seconds > 0 else float("nan")
-    print(f"fabric convert: {out}: {new} new snapshots{skipped}; {len(after['time'])} snapshots, "
-          f"{after['n_contact']} contacts in all; {bar.done / 1e6:.1f} MB read in {seconds:.1f} s "
-          f"({rate:.1f} MB/s)", file=sys.stderr)
-    for line in provenance(out):
-        print(f"fabric convert: {line}", file=sys.stderr)
+    how = (f"on the cluster {scheduler}" if scheduler is not None
+           else f"{workers} worker processes" if workers > 1 else "in one process")
+    for path in (p for p in (out, summary) if p is not None):
+        after = _archived(path) or {"time": np.empty(0), "n_contact": 0}
+        old = 0 if before.get(path) is None else len(before[path]["time"])
+        new = len(after["time"]) - old
+        skipped = f", {bar.n_snapshots - new} already archived" if bar.n_snapshots > new else ""
+        contacts = f", {after['n_contact']} contacts in all" if path == out else " summarised"
+        print(f"fabric convert: {path}: {new} new snapshots{skipped}; {len(after['time'])} snapshots{contacts}",
+              file=sys.stderr)
+    print(f"fabric convert: {bar.done / 1e6:.1f} MB read in {seconds:.1f} s ({rate:.1f} MB/s), {how}", file=sys.stderr)
+    if out is not None:
+        for line in provenance(out):
+            print(f"fabric convert: {line}", file=sys.stderr)
 
 
 #: Archive attributes that say where an input came from, in the order they are printed.
@@ -397,7 +515,27 @@ def register(subparsers) -> None:
 
 
 def _output_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("-o", "--out", required=True, metavar="OUT.nc", help="the archive (its directory must exist)")
+    p.add_argument("-o", "--out", metavar="OUT.nc", help="the archive (its directory must exist)")
+    p.add_argument("--summary", metavar="SUMMARY.nc",
+                   help="also write the summary (fractions, fabric tensor, mean motions: what fabric summarize OUT.nc "
+                        "gives) while parsing, in the same pass")
+    p.add_argument("--no-archive", dest="archive", action="store_false",
+                   help="write the --summary alone, no archive (then no -o)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="processes parsing and summarising ranges of the series while one writes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the ranges on a dask.distributed cluster, e.g. tcp://10.0.0.5:8786 (instead of --workers)")
+    s = p.add_argument_group("summary options (with --summary, as for fabric summarize)")
+    s.add_argument("--motions", nargs="+", metavar="MOTION",
+                   help="motions whose mean magnitude is reported (space- or comma-separated; default sliding and the "
+                        "rolling measure)")
+    s.add_argument("--rolling", default="rolling_3", choices=("rolling_1", "rolling_2", "rolling_3"),
+                   help="rolling measure compared with sliding (default rolling_3)")
+    s.add_argument("--threshold", type=float, default=0.1, help="quiescence threshold (default 0.1)")
+    s.add_argument("--relative-to", choices=("median_sliding", "median_motion", "strain_rate", "none"),
+                   help="what the threshold is relative to (default median_sliding; none: absolute, m s-1)")
+    s.add_argument("--histograms", action="store_true", help="add the |rolling|/|sliding| distribution")
+    s.add_argument("--no-fabric", dest="fabric", action="store_false", help="no contact-normal fabric tensor")
     p.add_argument("--append", action="store_true",
                    help="append to OUT.nc, skipping snapshots already in it (resume an interrupted conversion)")
     p.add_argument("--block", type=int, default=DEFAULT_BLOCK,
@@ -468,20 +606,42 @@ def _run(args: argparse.Namespace) -> int:
                 options["wall_contacts"] = one(args.wall_contacts)
             if args.wall_keywords is not None:
                 options["wall_keywords"] = args.wall_keywords
+    if args.archive and args.out is None:
+        print(f"fabric convert {args.engine}: error: -o OUT.nc is required (or --summary SUMMARY.nc --no-archive)",
+              file=sys.stderr)
+        return 2
+    if not args.archive and (args.summary is None or args.out is not None):
+        print(f"fabric convert {args.engine}: error: --no-archive writes the --summary alone: give --summary and "
+              "no -o", file=sys.stderr)
+        return 2
+    out = args.out if args.archive else None
     try:
-        convert(args.engine, out=args.out, block=args.block, progress=args.progress,
+        convert(args.engine, out=out, block=args.block, progress=args.progress,
                 mode="a" if args.append else "w", checkpoint=args.checkpoint, **codec_arguments(args),
-                **sources, **options)
+                summary=args.summary, summary_options=_summary_arguments(args) if args.summary else None,
+                workers=args.workers, scheduler=args.scheduler, **sources, **options)
     except KeyboardInterrupt:
-        kept = _archived(Path(args.out))
-        n = 0 if kept is None else len(kept["time"])
-        print(f"fabric convert: interrupted; {args.out} holds {n} snapshots (the last checkpoint): run the same "
-              "command with --append to resume", file=sys.stderr)
+        for path in (p for p in (out, args.summary) if p is not None):
+            kept = _archived(Path(path))
+            n = 0 if kept is None else len(kept["time"])
+            print(f"fabric convert: interrupted; {path} holds {n} snapshots (the last checkpoint)", file=sys.stderr)
+        print("fabric convert: run the same command with --append to resume", file=sys.stderr)
         return 130
     except (ValueError, FileNotFoundError, OSError) as err:  # DumpError, ArchiveError, FrameError are ValueErrors
         print(f"fabric convert {args.engine}: error: {_cli_words(err)}", file=sys.stderr)
         return 1
     return 0
+
+
+def _summary_arguments(args: argparse.Namespace) -> dict[str, Any]:
+    """``summary_options`` of :func:`convert` from the command's summary flags (as fabric summarize's)."""
+    options = {"rolling": args.rolling, "fabric": args.fabric, "histograms": args.histograms,
+               "threshold": args.threshold}
+    if args.motions:
+        options["motions"] = [m.strip() for v in args.motions for m in v.split(",") if m.strip()]
+    if args.relative_to is not None:
+        options["relative_to"] = None if args.relative_to == "none" else args.relative_to
+    return options
 
 
 def _cli_words(err: Exception) -> str:

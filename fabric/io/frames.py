@@ -367,6 +367,43 @@ DIFFERENCED = ("ESTIMATED from differences of the box history (central; one-side
                "for a rate that is constant between snapshots")
 
 
+def three_point_rate(values: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """d values / d time along axis 0: central (second order, uneven steps), one-sided at the ends.
+
+    numpy's ``np.gradient(values, times, axis=0)`` formula for uneven spacing, used for
+    evenly spaced times too: ``np.gradient`` switches to another formula when a whole
+    array's steps are equal, so its result at one snapshot could depend on how far the
+    array reaches. Here the rate at snapshot k is ``a f[k-1] + b f[k] + c f[k+1]`` with
+    weights from ``times[k-1:k+2]`` alone.
+
+    Parameters
+    ----------
+    values : numpy.ndarray
+        ``(time, ...)``, e.g. the cell matrices [m].
+    times : numpy.ndarray
+        ``(time,)`` [s], increasing, at least two.
+
+    Returns
+    -------
+    numpy.ndarray
+        Same shape as ``values`` [units of values per s].
+    """
+    f = np.asarray(values, dtype=np.float64)
+    t = np.asarray(times, dtype=np.float64)
+    shape = (-1,) + (1,) * (f.ndim - 1)
+    out = np.empty_like(f)
+    dt = np.diff(t)
+    out[0] = (f[1] - f[0]) / dt[0]
+    out[-1] = (f[-1] - f[-2]) / dt[-1]
+    if len(t) > 2:
+        h1, h2 = dt[:-1].reshape(shape), dt[1:].reshape(shape)
+        a = -h2 / (h1 * (h1 + h2))
+        b = (h2 - h1) / (h1 * h2)
+        c = h1 / (h2 * (h1 + h2))
+        out[1:-1] = a * f[:-2] + b * f[1:-1] + c * f[2:]
+    return out
+
+
 def _differenced_rate(cell, times, source):
     """dH/dt by central differences, with a FabricWarning where the rate was not constant.
 
@@ -375,8 +412,12 @@ def _differenced_rate(cell, times, source):
     central difference is only an estimate: its error at a snapshot is at least half
     their disagreement, and the image velocity of a contact across the boundary is
     off by that times its image shift.
+
+    Every snapshot's rate is a function of itself and its two neighbours only
+    (:func:`three_point_rate`), so a series read in ranges, each with one neighbour
+    snapshot on either side, gets the rates of the series read whole, bit for bit.
     """
-    rate = np.gradient(cell, times, axis=0)
+    rate = three_point_rate(cell, times)
     if len(times) < 3:
         return rate
     one_sided = np.diff(cell, axis=0) / np.diff(times)[:, None, None]

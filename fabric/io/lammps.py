@@ -84,6 +84,7 @@ of the run that defined the fix (``erate_start``), not erate L(t).
 
 from __future__ import annotations
 
+import functools
 import os
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -1118,6 +1119,7 @@ def iter_lammps(
     *,
     block: int = 64,
     start_step: int | None = None,
+    stop_step: int | None = None,
     on_file: Callable[[str, int], None] | None = None,
     columns: Sequence[str] | Mapping[str, str] | None = None,
     pair_extra: Mapping[str, str] | None = None,
@@ -1142,9 +1144,11 @@ def iter_lammps(
         many): files are ordered by their first ``TIMESTEP`` and read a few at a time.
     block : int
         Snapshots per yielded dataset (a file holding more is split after parsing).
-    start_step : int, optional
-        Skip the files that only hold earlier steps (resuming a conversion); the first
-        block may still hold some earlier steps of a file that straddles it.
+    start_step, stop_step : int, optional
+        Yield only the steps in ``[start_step, stop_step)`` (a range of the series: resuming
+        a conversion, or one worker's share). Files that hold only steps outside it are not
+        parsed, except the neighbour snapshot on either side where the cell rate comes from
+        box differences: a range's rates are those of the whole series, wherever it is cut.
     on_file : callable, optional
         ``on_file(path, n_bytes)`` after each file is parsed (progress reporting).
     columns, pair_extra, dt, time_origin, cell_rate, erate, erate_start, planar, arms, strict, version, log
@@ -1168,7 +1172,7 @@ def iter_lammps(
     """
     options = {"columns": columns, "pair_extra": pair_extra, "planar": planar}
     yield from _iter_dumps("LAMMPS", _lammps_frames, options, atoms, contacts, block=block, start_step=start_step,
-                           on_file=on_file, dt=dt, time_origin=time_origin, time=time, cell_rate=cell_rate,
+                           stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time, cell_rate=cell_rate,
                            erate=erate, erate_start=erate_start, planar=planar, arms=arms, strict=strict,
                            version=version, log=log)
 
@@ -1179,6 +1183,7 @@ def iter_liggghts(
     *,
     block: int = 64,
     start_step: int | None = None,
+    stop_step: int | None = None,
     on_file: Callable[[str, int], None] | None = None,
     keywords: Sequence[str] = LIGGGHTS_KEYWORDS,
     dt: float | None = None,
@@ -1200,7 +1205,7 @@ def iter_liggghts(
 
     Parameters
     ----------
-    atoms, contacts, block, start_step, on_file, dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, version, log
+    atoms, contacts, block, start_step, stop_step, on_file, dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, version, log
         As for :func:`iter_lammps`.
     keywords, wall_keywords, walls, density
         As for :func:`read_liggghts`.
@@ -1225,12 +1230,13 @@ def iter_liggghts(
         wall_options = {"source": wall_contacts, "keywords": keywords if wall_keywords is None else wall_keywords,
                         "walls": walls}
     yield from _iter_dumps("LIGGGHTS", _liggghts_frames, options, atoms, contacts, block=block,
-                           start_step=start_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,
+                           start_step=start_step, stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,
                            cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=False, arms=arms,
                            strict=strict, version=version, log=log, wall_options=wall_options)
 
 
-def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_step, on_file, dt, time_origin,
+def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_step, stop_step=None, on_file, dt,
+                time_origin,
                 time, cell_rate, erate, erate_start, planar, arms, strict, version, log, wall_options=None):
     if block < 1:
         raise ValueError(f"block must be at least 1 snapshot, not {block}")
@@ -1263,7 +1269,7 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
         cell_rate, erate = rate[0], None
     halo = 1 if cell_rate is None else 0  # central differences of the box need the neighbours
     found = False
-    for atom_dump, core in atom_series.windows(block, halo, start_step):
+    for atom_dump, core in atom_series.windows(block, halo, start_step, stop_step):
         lo, hi = int(atom_dump.snapshots["step"].iloc[0]), int(atom_dump.snapshots["step"].iloc[-1])
         local = local_series.read(lo, hi)
         if local is None:
@@ -1292,13 +1298,23 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
             ds = ds.isel(contact=np.flatnonzero(ds["active"].values.any(axis=0)))
         ds.attrs.update(attrs)
         yield _engine_attrs(ds, table)
-    if not found:
+    if not found and start_step is None and stop_step is None:  # a range may hold nothing
         raise DumpError(f"no step is in both the atoms ({_describe(atom_series.files)}) and the contacts "
                         f"({_describe(local_series.files)})")
 
 
 def _first_header(path: str, limit: int = 1 << 20) -> tuple[int, bool]:
-    """``(first TIMESTEP, has ITEM: TIME)`` of a dump, from its first bytes only."""
+    """``(first TIMESTEP, has ITEM: TIME)`` of a dump, from its first bytes only.
+
+    Remembered per (path, size, modification time): the workers of a parallel conversion
+    each open the series once per range (:mod:`fabric.io.onepass`), not once per file.
+    """
+    st = os.stat(path)
+    return _first_header_of(str(path), st.st_size, st.st_mtime_ns, limit)
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _first_header_of(path: str, size: int, mtime_ns: int, limit: int) -> tuple[int, bool]:
     from .dump import _MAGIC, _check_text
 
     with open(path, "rb") as f:
@@ -1306,7 +1322,10 @@ def _first_header(path: str, limit: int = 1 << 20) -> tuple[int, bool]:
         kind = next((name for magic, name in _MAGIC if head.startswith(magic[:4])), "plain")
         f.seek(0)
         if kind == "plain":
-            text = f.read(limit)
+            text = f.read(min(limit, 1 << 16))  # the header is the first lines: no need to read a whole file
+            at = text.find(b"ITEM: TIMESTEP")
+            if at < 0 or text.count(b"\n", at) < 2:
+                text += f.read(limit - len(text))
         else:
             import bz2
             import lzma
@@ -1407,14 +1426,20 @@ class _Series:
         dumps = [g[2] for g in groups]
         return _subset(_concat(dumps), lo, hi) if dumps else None
 
-    def windows(self, block: int, halo: int, start_step: int | None):
-        """``(dump, core steps)``: blocks of ``block`` steps, with ``halo`` neighbours each side."""
+    def windows(self, block: int, halo: int, start_step: int | None, stop_step: int | None = None):
+        """``(dump, core steps)``: blocks of ``block`` steps in ``[start_step, stop_step)``, with
+        ``halo`` neighbours each side (read across the range's ends too)."""
         u = 0 if start_step is None else max(int(np.searchsorted(self.firsts, start_step, side="right")) - 1, 0)
+        last = len(self.units) if stop_step is None else int(np.searchsorted(self.firsts, stop_step, side="left"))
         per_unit = 1.0  # snapshots per unit, learnt as files are read
-        while u < len(self.units):
+        while u < last:
             n = max(1, int(block // per_unit))
-            stop = min(u + n, len(self.units))
+            stop = min(u + n, last)
             lo, hi = int(self.firsts[u]), self._end(stop - 1)
+            if start_step is not None:
+                lo = max(lo, int(start_step))
+            if stop_step is not None:
+                hi = int(stop_step) if hi is None else min(hi, int(stop_step))
             window = self.read(int(self.firsts[max(u - halo, 0)]),
                                np.iinfo(np.int64).max if stop + halo >= len(self.units)
                                else self._end(stop + halo - 1) - 1)
@@ -1427,8 +1452,8 @@ class _Series:
             per_unit = max(1.0, len(core) / n) if len(core) else per_unit
             for k in range(0, len(core), block):
                 part = core[k:k + block]
-                first, last = max(part[0] - halo, 0), min(part[-1] + halo, len(steps) - 1)
-                yield _subset(window, int(steps[first]), int(steps[last])), steps[part]
+                first, last_row = max(part[0] - halo, 0), min(part[-1] + halo, len(steps) - 1)
+                yield _subset(window, int(steps[first]), int(steps[last_row])), steps[part]
 
 
 def _concat(dumps: list[Dump]) -> Dump:

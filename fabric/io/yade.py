@@ -55,6 +55,7 @@ lacks the keys: ``fields="kinematics"``) has neither variable.
 
 from __future__ import annotations
 
+import copy
 import os
 import warnings
 import zipfile
@@ -507,11 +508,38 @@ def _add_engine_variables(ds, snapshots):
         })
 
 
+def _stamp(path) -> tuple[int, int]:
+    st = os.stat(path)
+    return st.st_size, st.st_mtime_ns
+
+
+#: (files with sizes and times, strict) -> the scan of :func:`_scanned` (a few series per process)
+_SCANS: dict = {}
+
+
+def _scanned(stamped: tuple, strict: bool, paths) -> tuple[list, _Series]:
+    """``([(time, file), ...] in time order, series)`` of the files: scanned once per process
+    and file set (the ranges of a parallel conversion share one scan)."""
+    key = (stamped, bool(strict))
+    if key not in _SCANS:
+        series = _Series()
+        files = [f for f, _, _ in stamped]
+        timed = [(t, f) for f, t in _readable(files, lambda f: _scan(f, series), strict, paths)]
+        timed.sort(key=lambda tf: tf[0])
+        while len(_SCANS) >= 8:
+            _SCANS.pop(next(iter(_SCANS)))
+        _SCANS[key] = (timed, series)
+    timed, series = _SCANS[key]
+    return list(timed), copy.deepcopy(series)
+
+
 def iter_yade(
     paths: str | os.PathLike | Iterable,
     *,
     block: int = 64,
     skip_times: Iterable[float] | None = None,
+    start_time: float | None = None,
+    stop_time: float | None = None,
     on_file=None,
     arms: str = "spheres",
     strict: bool = False,
@@ -527,6 +555,10 @@ def iter_yade(
         Snapshots per yielded dataset.
     skip_times : iterable of float, optional
         Snapshot times [s] not to read (those already archived, when resuming).
+    start_time, stop_time : float, optional
+        Read only the snapshots with times in ``[start_time, stop_time)`` [s] (one
+        worker's range of a parallel conversion). Every quantity is per snapshot, so no
+        neighbour is read.
     on_file : callable, optional
         ``on_file(path, n_bytes)`` after each snapshot is read (progress reporting).
 
@@ -554,8 +586,11 @@ def iter_yade(
     check_wall_policy(walls)
     files = expand(paths, "YADE snapshots")
     series = _Series()
-    timed = [(t, f) for f, t in _readable(files, lambda f: _scan(f, series), strict, paths)]
-    timed.sort(key=lambda tf: tf[0])
+    timed, series = _scanned(tuple((str(f), *_stamp(f)) for f in files), strict, paths)
+    if start_time is not None or stop_time is not None:
+        lo = -np.inf if start_time is None else float(start_time)
+        hi = np.inf if stop_time is None else float(stop_time)
+        timed = [(t, f) for t, f in timed if lo <= t < hi]
     if skip_times is not None:
         done = np.asarray(list(skip_times), dtype=np.float64)
         timed = [(t, f) for t, f in timed if not np.isin(t, done)]

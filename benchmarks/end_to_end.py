@@ -1,0 +1,253 @@
+"""End to end: LAMMPS dumps to archive plus summary through the CLI, as a user runs it.
+
+Run: ``python benchmarks/end_to_end.py [--sizes 0.25 1] [--workers 1 2] [--dir DIR]``.
+Writes ``benchmarks/results/end_to_end.md`` (``--md``).
+
+The series is ``benchmarks/convert.py``'s (:func:`convert.make_series`): the LAMMPS fixture
+``tests/data/lammps/series`` replayed forward and backward, each replica translated by a
+small random vector, one plain-text snapshot per file (``atoms_<step>.dump``,
+``pairs_<step>.dump``); smaller sizes are symlinks to the first files of the largest.
+
+Each size and worker count is one run of ``fabric convert lammps --atoms ... --contacts ...
+--dt 2e-6 -o ARCHIVE --summary SUMMARY --workers N --no-progress`` in a fresh process (the
+console script of this checkout's environment), timed by its wall clock; the run's memory
+is the peak over the run of the summed resident sizes of the process and all its
+descendants (the worker processes), sampled every 0.1 s with psutil. Side by side in the
+same run, on the same files (the smallest size):
+
+* ``pandas.read_csv`` (C engine, one thread) of every file's body (``skiprows=9``), the
+  rate the issue's goal is stated against;
+* ``fabric.io.dump.read_dump`` of the atoms and the pairs files (parsing alone);
+* ``zstd -1`` (the command-line tool, one thread) compressing the archive's raw variables
+  (the bytes the archive's codec compresses), and ``cat`` of the same file for the pipe.
+
+MB/s are of dump text per second of wall time; contact-snapshots/s count the archive's
+active contacts over all snapshots. The machine is shared with other jobs: ratios between
+rows of one run mean more than the absolute figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from convert import make_series, subset  # noqa: E402  (the same series as benchmarks/convert.py)
+
+RESULTS = HERE / "results" / "end_to_end.md"
+DT = 2e-6
+
+
+def _fabric() -> list[str]:
+    script = Path(sys.executable).parent / "fabric"
+    return [str(script)] if script.exists() else [sys.executable, "-m", "fabric.cli"]
+
+
+def _tree_rss(proc) -> int:
+    import psutil
+
+    total = 0
+    try:
+        members = [proc, *proc.children(recursive=True)]
+    except psutil.NoSuchProcess:
+        return 0
+    for p in members:
+        try:
+            total += p.memory_info().rss
+        except psutil.NoSuchProcess:
+            pass
+    return total
+
+
+def run_cli(directory: Path, work: Path, workers: int) -> dict:
+    """One ``fabric convert ... --summary`` in a fresh process: seconds, peak tree RSS, outputs."""
+    import psutil
+
+    archive, summary = work / "archive.nc", work / "summary.nc"
+    argv = [*_fabric(), "convert", "lammps", "--atoms", str(directory / "atoms_*.dump"),
+            "--contacts", str(directory / "pairs_*.dump"), "--dt", str(DT), "-o", str(archive),
+            "--summary", str(summary), "--workers", str(workers), "--no-progress"]
+    start = time.perf_counter()
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
+    watched = psutil.Process(proc.pid)
+    peak, samples, stop = [0], [], threading.Event()
+
+    def sample():
+        while not stop.is_set():
+            rss = _tree_rss(watched)
+            peak[0] = max(peak[0], rss)
+            samples.append((time.perf_counter() - start, rss))
+            time.sleep(0.1)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    _, err = proc.communicate()
+    seconds = time.perf_counter() - start
+    stop.set()
+    sampler.join()
+    if proc.returncode:
+        raise RuntimeError(err)
+    return {"seconds": seconds, "peak_mb": peak[0] / 2**20, "samples": samples, "archive": archive,
+            "summary": summary, "argv": argv}
+
+
+def contact_snapshots(archive: Path) -> tuple[int, int]:
+    import netCDF4
+
+    with netCDF4.Dataset(archive) as nc:
+        active = nc["active"]
+        n_t = len(nc.dimensions["time"])
+        total = sum(int(np.asarray(active[t:t + 64]).astype(bool).sum()) for t in range(0, n_t, 64))
+    return n_t, total
+
+
+def raw_variables(archive: Path, out: Path, limit: int = 256 << 20) -> int:
+    """The archive's numeric variables, raw, into one file (up to ``limit`` bytes)."""
+    import netCDF4
+
+    written = 0
+    with netCDF4.Dataset(archive) as nc, open(out, "wb") as f:
+        nc.set_auto_maskandscale(False)
+        for v in nc.variables.values():
+            if v.dtype == str or v.dtype.kind not in "biuf" or not v.dimensions or v.dimensions[0] != "time":
+                continue
+            n_t = v.shape[0]
+            for t in range(0, n_t, 64):
+                data = np.ascontiguousarray(v[t:t + 64]).tobytes()
+                f.write(data)
+                written += len(data)
+                if written >= limit:
+                    return written
+    return written
+
+
+def _best(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def side_by_side(directory: Path, archive: Path, work: Path, repeat: int) -> dict:
+    """pandas.read_csv of the bodies, read_dump, zstd -1 of the raw variables: MB/s."""
+    import pandas as pd
+
+    from fabric.io.dump import read_dump
+
+    atoms = sorted(directory.glob("atoms_*.dump"))
+    pairs = sorted(directory.glob("pairs_*.dump"))
+    files = atoms + pairs
+    mb = sum(f.stat().st_size for f in files) / 1e6
+
+    def pandas_all():
+        for f in files:
+            pd.read_csv(f, sep=" ", header=None, skiprows=9, engine="c")
+
+    read_dump(atoms[:2])  # compile / load the kernel
+    rates = {"pandas.read_csv (bodies)": mb / _best(pandas_all, repeat),
+             "read_dump (atoms + pairs)": mb / _best(lambda: (read_dump(atoms), read_dump(pairs)), repeat)}
+    raw = work / "raw.bin"
+    n = raw_variables(archive, raw)
+    zstd = shutil.which("zstd")
+    if zstd:
+        seconds = _best(lambda: subprocess.run([zstd, "-1", "-T1", "-q", "-c", str(raw)], stdout=subprocess.DEVNULL,
+                                               check=True), repeat)
+        rates["zstd -1, 1 thread (raw archive variables)"] = n / 1e6 / seconds
+        packed = subprocess.run([zstd, "-1", "-T1", "-q", "-c", str(raw)], capture_output=True, check=True).stdout
+        rates["zstd ratio"] = n / len(packed)
+    raw.unlink()
+    return {"mb": mb, "rates": rates}
+
+
+def _machine() -> str:
+    load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",) * 3
+    return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+            f"{platform.python_version()}; load average at start {load[0]:.1f}")
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=float, nargs="+", default=[0.25, 1.0], help="GB of dump text")
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--repeat", type=int, default=2, help="runs of the side-by-side measurements (best kept)")
+    ap.add_argument("--dir", type=Path, default=None, help="where the series is written (default: a temporary dir)")
+    ap.add_argument("--md", type=Path, default=RESULTS)
+    args = ap.parse_args(argv)
+    started = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    machine = _machine()
+    root = Path(tempfile.mkdtemp(dir=args.dir, prefix="fabric-e2e-"))
+    rows, side = [], None
+    try:
+        files = make_series(root / "all", max(args.sizes))
+        for size in sorted(args.sizes):
+            directory, mb = subset(files, size, root / f"{size:g}GB")
+            for workers in args.workers:
+                work = root / f"out-{size:g}-{workers}"
+                work.mkdir()
+                got = run_cli(directory, work, workers)
+                n_t, cs = contact_snapshots(got["archive"])
+                row = {"size": size, "mb": mb, "workers": workers, "seconds": got["seconds"], "peak": got["peak_mb"],
+                       "snapshots": n_t, "contact_snapshots": cs,
+                       "archive_mb": got["archive"].stat().st_size / 1e6,
+                       "rss_trace": [s for _, s in got["samples"]]}
+                print(f"{size:g} GB, {workers} workers: {got['seconds']:.1f} s, {mb / got['seconds']:.1f} MB/s, "
+                      f"{cs / got['seconds']:.3g} contact-snapshots/s, peak {got['peak_mb']:.0f} MiB", flush=True)
+                if side is None:
+                    side = side_by_side(directory, got["archive"], work, args.repeat)
+                    print(side, flush=True)
+                rows.append(row)
+                shutil.rmtree(work)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    command = "python benchmarks/end_to_end.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    args.md.write_text(report(rows, side, command.strip(), started, machine))
+    print(args.md.read_text())
+
+
+def _trace(values, points=(0.25, 0.5, 0.75, 1.0)) -> str:
+    if not values:
+        return ""
+    n = len(values)
+    return " / ".join(f"{max(values[:max(1, int(p * n))]) / 2**20:.0f}" for p in points)
+
+
+def report(rows, side, command, started, machine) -> str:
+    pandas = side["rates"]["pandas.read_csv (bodies)"]
+    lines = [
+        "# End to end: dumps to archive plus summary (`fabric convert ... --summary`)", "",
+        f"`{command}`, {started}; {machine}. **The machine was shared with other engineers' jobs** "
+        "(2 cores, loaded): figures are indicative; ratios within the run mean more. To be re-measured "
+        "on a quiet machine.", "",
+        __doc__.split("\n\n", 1)[1].split("MB/s are")[0].strip(), "",
+        f"Side by side, on the {side['mb']:.0f} MB series:", "",
+        "| what | MB/s |", "|---|---|",
+        *[f"| {k} | {v:.1f} |" for k, v in side["rates"].items() if k != "zstd ratio"], "",
+        f"zstd -1 ratio on the raw variables: {side['rates'].get('zstd ratio', float('nan')):.2f}.", "",
+        "| text | workers | snapshots | wall s | MB/s | x pandas.read_csv | contact-snapshots/s | peak RSS MiB "
+        "(all processes) | RSS at 25/50/75/100 % of the run | archive MB |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        rate = r["mb"] / r["seconds"]
+        lines.append(f"| {r['mb']:.0f} MB | {r['workers']} | {r['snapshots']} | {r['seconds']:.1f} | {rate:.1f} | "
+                     f"{rate / pandas:.2f} | {r['contact_snapshots'] / r['seconds']:.3g} | {r['peak']:.0f} | "
+                     f"{_trace(r['rss_trace'])} | {r['archive_mb']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,297 @@
+"""Dumps to archive and summary in one pass: a series cut into ranges, each read once.
+
+:func:`fabric.io.convert.convert` with ``summary=`` runs through here. The series is cut
+into contiguous ranges of snapshots (:func:`plan`); each range is read, gathered, and, for
+the summary, decomposed and reduced (:func:`convert_range`), in this process or in worker
+processes (``workers=``) or on a dask.distributed cluster (``scheduler=``); the results
+come back in order (:func:`ranges_in_order`, a bounded number in flight, so memory stays
+flat) to one writer.
+
+Cuts that do not matter. Each range reads one snapshot beyond either end (the reader's
+halo) where a snapshot's values depend on its neighbours (the cell rate from box
+differences, :func:`fabric.io.frames.three_point_rate`), so every snapshot gets the
+values a read of the whole series gives, bit for bit, wherever the series is cut. The
+ranges are a function of the series and ``block`` alone (not of the number of workers),
+and each range yields the same blocks in any process, so the archive is the same, column
+order included, for any number of workers.
+
+Summary. Each block is summarised by :func:`fabric.pipeline.summary_dataset` on the
+variables ``fabric summarize`` reads (:func:`summary_inputs`); the per-block summaries are
+the per-snapshot rows of the summary of the whole history, since every reduction is over
+the contacts of one snapshot.
+
+The seam for an archive of parts: :func:`write_range` writes one range to one complete
+single-file archive (and optionally its summary), as a worker of a directory-of-parts
+archive would.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import os
+import warnings
+from collections import deque
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+__all__ = ["Job", "Range", "RangeResult", "plan", "read_range", "convert_range", "write_range",
+           "ranges_in_order", "summary_inputs", "summarise_block"]
+
+
+@dataclass(frozen=True)
+class Range:
+    """Snapshots with steps (LAMMPS, LIGGGHTS) or times [s] (YADE) in ``[start, stop)``;
+    None: from the series' start, to its end."""
+
+    start: float | None
+    stop: float | None
+
+
+@dataclass(frozen=True)
+class Job:
+    """What every range of one conversion shares (picklable: it goes to the workers).
+
+    ``engine``, ``sources`` (the reader's positional arguments) and ``options`` (its
+    keywords) as for :func:`fabric.io.convert.convert`; ``block``: snapshots per block;
+    ``summary``: keywords of :func:`fabric.pipeline.summary_dataset`, or None for no
+    summary; ``archive``: return the blocks themselves (False: the summary alone).
+    """
+
+    engine: str
+    sources: tuple
+    options: Mapping[str, Any]
+    block: int
+    summary: Mapping[str, Any] | None = None
+    archive: bool = True
+
+
+@dataclass
+class RangeResult:
+    """One range, converted: its blocks (if the job keeps them), their summaries (if asked),
+    the files it parsed, and the warnings raised while reading (re-raised by the consumer)."""
+
+    blocks: list = field(default_factory=list)
+    summaries: list = field(default_factory=list)
+    files: list = field(default_factory=list)
+    caught: list = field(default_factory=list)
+
+    @property
+    def n_snapshots(self) -> int:
+        return sum(s.sizes.get("time", 1) for s in (self.blocks or self.summaries))
+
+
+# ----------------------------------------------------------------------------- the cut
+
+
+def plan(job: Job, start: float | None = None) -> list[Range]:
+    """The ranges of the series from ``start`` (a step, or a YADE time; None: the beginning).
+
+    LAMMPS/LIGGGHTS: runs of whole files (those sharing a first step read together) of
+    about ``block`` snapshots (counted in the first file), the first one cut at ``start``.
+    YADE: runs of ``block`` snapshots. A series in one file is one range.
+    """
+    if job.engine == "yade":
+        from .sources import expand
+        from .yade import _scanned, _stamp
+
+        files = expand(job.sources[0], "YADE snapshots")
+        timed, _ = _scanned(tuple((str(f), *_stamp(f)) for f in files), bool(job.options.get("strict")),
+                            job.sources[0])
+        times = [t for t, _ in timed if start is None or t >= start]
+        cuts = times[::max(1, int(job.block))]
+        return [Range(float(a), float(b) if b is not None else None)
+                for a, b in zip(cuts, [*cuts[1:], None])] or [Range(start, None)]
+    from .dump import read_text
+    from .lammps import _Series
+
+    series = _Series(job.sources[0], "ATOMS", "atoms", bool(job.options.get("strict")), None)
+    firsts = series.firsts
+    if len(firsts) == 1:
+        return [Range(start, None)]
+    per_unit = max(1, sum(read_text(f)[0].count(b"ITEM: TIMESTEP") for f in series.units[0]))
+    step = max(1, int(job.block) // per_unit)
+    u0 = 0 if start is None else max(int(np.searchsorted(firsts, start, side="right")) - 1, 0)
+    starts = [int(firsts[u]) for u in range(u0, len(firsts), step)]
+    if start is not None:
+        starts[0] = max(starts[0], int(start))
+    return [Range(a, b) for a, b in zip(starts, [*starts[1:], None])]
+
+
+# ----------------------------------------------------------------------------- one range
+
+
+def read_range(job: Job, rng: Range, on_file=None) -> Iterator[xr.Dataset]:
+    """The reader's blocks of the snapshots in ``rng`` (neighbours read, not yielded)."""
+    from .convert import ENGINES
+
+    options = dict(job.options)
+    if job.engine == "yade":
+        options.update(start_time=rng.start, stop_time=rng.stop)
+    else:
+        options.update(start_step=None if rng.start is None else int(rng.start),
+                       stop_step=None if rng.stop is None else int(rng.stop))
+    yield from ENGINES[job.engine](*job.sources, block=int(job.block), on_file=on_file, **options)
+
+
+def summary_inputs(ds: xr.Dataset, summary: Mapping[str, Any]) -> list[str]:
+    """The contact variables ``fabric summarize`` reads of an archive like ``ds`` for
+    these options (what :func:`fabric.pipeline.summarize` selects before
+    :func:`~fabric.pipeline.summary_dataset`)."""
+    from ..pipeline import _inputs_of, _resolve
+
+    rolling = summary.get("rolling", "rolling_3")
+    motions = summary.get("motions")
+    shown = _resolve(motions) if motions is not None else ("sliding", rolling)
+    needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
+    present = [m for m in needed if m in ds]
+    reads = (set(_inputs_of(ds, [m for m in needed if m not in present])) | set(present)
+             | ({"normal", "active"} & set(ds.data_vars))
+             | ({"radius_p", "radius_q"} & set(ds.data_vars) if rolling == "rolling_1" else set()))
+    return [v for v in ds.data_vars if "contact" in ds[v].dims and v in reads]
+
+
+def summarise_block(block: xr.Dataset, summary: Mapping[str, Any]) -> xr.Dataset:
+    """:func:`fabric.pipeline.summary_dataset` of one in-memory block, computed."""
+    from ..pipeline import summary_dataset
+
+    return summary_dataset(block[summary_inputs(block, summary)], **summary).compute()
+
+
+def convert_range(job: Job, rng: Range) -> RangeResult:
+    """Read, gather and (for a summary) decompose and summarise the snapshots of ``rng``.
+
+    The worker function: top-level and given only picklable arguments, so that it runs
+    in a process pool or on a dask worker. Warnings are caught and returned (the consumer
+    raises them again, in order).
+    """
+    result = RangeResult()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for block in read_range(job, rng, on_file=lambda f, n: result.files.append(f)):
+            if job.summary is not None:
+                result.summaries.append(summarise_block(block, job.summary))
+            if job.archive:
+                result.blocks.append(block)
+    result.caught = [(str(w.message), w.category, w.filename, w.lineno) for w in caught]
+    return result
+
+
+def write_range(job: Job, rng: Range, path: str | os.PathLike, summary_path: str | os.PathLike | None = None,
+                **archive_options) -> tuple[Path, Path | None]:
+    """Write the snapshots of ``rng`` to one complete single-file archive (a part).
+
+    Parameters
+    ----------
+    job, rng
+        As for :func:`convert_range`.
+    path : path
+        The part: what :func:`fabric.io.to_archive` writes (atomically) for these snapshots.
+    summary_path : path, optional
+        Their summary (needs ``job.summary``).
+    **archive_options
+        ``chunks``, ``compression``, ``level``, ``shuffle`` of :func:`fabric.io.to_archive`.
+
+    Returns
+    -------
+    (pathlib.Path, pathlib.Path or None)
+        The part and its summary.
+    """
+    from .archive import to_archive
+
+    result = convert_range(job, rng)
+    _raise_again(result.caught)
+    if not result.blocks:
+        raise ValueError(f"range {rng} of the series holds no snapshot")
+    part = to_archive(iter(result.blocks), path, **archive_options)
+    written = None
+    if summary_path is not None:
+        if job.summary is None:
+            raise ValueError("summary_path= needs a job with summary options")
+        written = to_archive(iter(result.summaries), summary_path,
+                             **{k: v for k, v in archive_options.items() if k != "chunks"})
+    return part, written
+
+
+def _raise_again(caught) -> None:
+    for message, category, filename, lineno in caught:
+        warnings.warn_explicit(message, category, filename, lineno)
+
+
+# ----------------------------------------------------------------------------- many ranges
+
+
+def default_workers() -> int:
+    """All the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def ranges_in_order(job: Job, ranges: list[Range], workers: int = 1, scheduler=None,
+                    in_flight: int | None = None) -> Iterator[RangeResult]:
+    """:func:`convert_range` of every range, yielded in order, warnings raised again.
+
+    ``workers`` processes (spawned by a forkserver: no inherited state), or this process
+    for 1; or the dask.distributed cluster at ``scheduler`` (an address or a Client). At
+    most ``in_flight`` ranges (default twice the workers) are submitted and not yet
+    consumed, which bounds the memory.
+    """
+    if scheduler is not None:
+        yield from _on_cluster(job, ranges, scheduler, in_flight)
+        return
+    workers = max(1, min(int(workers), len(ranges)))
+    if workers == 1:
+        for rng in ranges:
+            result = convert_range(job, rng)
+            _raise_again(result.caught)
+            yield result
+        return
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if context.get_start_method() == "forkserver":
+        context.set_forkserver_preload(["fabric.io.onepass", "fabric.io.convert", "fabric.pipeline"])
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+        yield from _bounded(lambda rng: pool.submit(convert_range, job, rng), ranges,
+                            in_flight or 2 * workers, lambda f: f.result(), lambda f: f.cancel())
+
+
+def _on_cluster(job, ranges, scheduler, in_flight):
+    import distributed
+
+    own = not isinstance(scheduler, distributed.Client)
+    client = distributed.Client(scheduler, set_as_default=False) if own else scheduler
+    try:
+        n = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values()))
+        yield from _bounded(lambda rng: client.submit(convert_range, job, rng, pure=False), ranges,
+                            in_flight or 2 * n, lambda f: f.result(), lambda f: f.cancel())
+    finally:
+        if own:
+            client.close()
+
+
+def _bounded(submit, ranges, limit: int, result, cancel):
+    pending = deque()
+    todo = iter(ranges)
+    try:
+        for rng in todo:
+            pending.append(submit(rng))
+            if len(pending) >= limit:
+                break
+        while pending:
+            done = result(pending.popleft())
+            nxt = next(todo, None)
+            if nxt is not None:
+                pending.append(submit(nxt))
+            _raise_again(done.caught)
+            yield done
+            del done
+    finally:
+        for f in pending:
+            cancel(f)

@@ -1,0 +1,202 @@
+"""One pass from dumps to archive and summary (issue 13), and cuts that do not matter (issue 12).
+
+On the servo fixtures (``fixtures/README.md``: a box whose rate changes every few
+snapshots) the LAMMPS cell rate without the log comes from box differences, so every cut
+of the series (a block, a worker's range, an append) is a place where a one-sided
+difference would show. Every comparison is bit for bit (``assert_identical``), after
+ordering contacts by ``(p, q)`` where two conversions met the pairs in another order
+(a one-shot read sorts them; blocks append them as they first appear).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from fabric.cli import main
+from fabric.io import open_archive, read_lammps, read_yade, to_archive
+from fabric.io.convert import convert
+from fabric.io.onepass import Job, Range, convert_range, plan, write_range
+from fabric.pipeline import summarize
+
+DATA = Path(__file__).parent / "data"
+SERVO = DATA / "lammps" / "servo"
+COLUMNS = ["patom1", "patom2", "dist", "force", "fx", "fy", "fz", "p1", "p2", "p3", "p10", "p11", "p12"]
+#: no log: the cell rate from box differences, which the servo makes change (warned: FabricWarning)
+LAMMPS = {"columns": COLUMNS, "dt": 2e-6}
+ATOMS, PAIRS = str(SERVO / "atoms_*.dump.gz"), str(SERVO / "pairs_*.dump.gz")
+YADE = str(DATA / "yade" / "servo" / "*.npz")
+SUMMARY = {"threshold": 0.1}
+
+pytestmark = pytest.mark.filterwarnings("ignore::fabric.checks.FabricWarning")
+
+
+def _load(path, sort=True) -> xr.Dataset:
+    """The file in memory without its history line (and the summary's name of its archive);
+    contacts ordered by (p, q)."""
+    with open_archive(path) as ds:
+        ds = ds.load()
+    ds.attrs.pop("history")
+    ds.attrs.pop("fabric_pipeline", None)
+    if sort and "contact" in ds.dims:
+        ds = ds.isel(contact=np.lexsort((ds["q"].values, ds["p"].values)))
+    return ds
+
+
+def _by_step(pattern):
+    files = Path(pattern).parent.glob(Path(pattern).name)
+    return sorted(map(str, files), key=lambda f: int(Path(f).name.split("_")[1].split(".")[0]))
+
+
+def _lammps(out, **kw):
+    return convert("lammps", kw.pop("atoms", ATOMS), PAIRS, out, progress=False, **{**LAMMPS, **kw})
+
+
+@pytest.fixture(scope="module")
+def one_shot(tmp_path_factory):
+    """The servo series read whole, then archived: the reference of every cut."""
+    path = tmp_path_factory.mktemp("one-shot") / "one.nc"
+    return _load(to_archive(read_lammps(ATOMS, PAIRS, **LAMMPS), path))
+
+
+#: summary options beyond the defaults: a third motion, the ratio histogram
+OPTIONS = {**SUMMARY, "motions": ["sliding", "rolling_3", "twisting"], "histograms": True}
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory):
+    """One conversion of the whole series in blocks of 4, with its summary."""
+    d = tmp_path_factory.mktemp("whole")
+    _lammps(d / "a.nc", summary=d / "s.nc", summary_options=OPTIONS, block=4, workers=1)
+    return d / "a.nc", d / "s.nc"
+
+
+def test_the_rate_differs_at_a_cut_on_this_fixture(one_shot):
+    """The premise: a one-sided difference at step 750 is not the central one (percents)."""
+    rate = one_shot["cell_rate"].values[:, 0, 0]
+    k = int(np.flatnonzero(one_shot["step"].values == 750)[0])
+    box = read_lammps(_by_step(ATOMS)[:k + 1], PAIRS, **LAMMPS)["cell_rate"].values[-1, 0, 0]
+    assert abs(box - rate[k]) > 1e-3 * abs(rate).max()
+
+
+def _summaries_agree(got: xr.Dataset, expected: xr.Dataset) -> None:
+    """Same variables, attrs, counts and fractions bit for bit; sums over contacts in
+    another order or grouping (the archive's dask chunks, a block's columns) to rounding:
+    means to 1e-15 relative, the fabric tensor to 4e-15 of its largest component."""
+    assert got.attrs == expected.attrs
+    assert set(got.variables) == set(expected.variables)
+    rounded = [v for v in expected.data_vars if v.startswith("mean_") or v == "fabric_normal"]
+    xr.testing.assert_identical(got.drop_vars(rounded), expected.drop_vars(rounded))
+    for name in rounded:
+        a, b = got[name].values, expected[name].values
+        assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        scale = np.abs(b).max(axis=(1, 2), keepdims=True) if name == "fabric_normal" else np.abs(b)
+        bound = 4e-15 if name == "fabric_normal" else 1e-15
+        assert np.nanmax(np.abs(a - b) / scale) <= bound, name
+
+
+def test_two_parts_equal_one_conversion(tmp_path, one_shot, whole):
+    """Issue 12: the first 6 snapshots, then --append of all 13: every variable of the
+    archive bit-identical to one conversion (on main, cell_rate and velocity_q differed at
+    the join's snapshot, by percents); the summary's join is replaced too."""
+    out, summary = tmp_path / "parts.nc", tmp_path / "s.nc"
+    _lammps(out, atoms=_by_step(ATOMS)[:6], block=4, summary=summary, summary_options=OPTIONS)
+    _lammps(out, mode="a", block=4, summary=summary, summary_options=OPTIONS)
+    expected = one_shot.copy()
+    expected.attrs["source_atoms"] = _load(out).attrs["source_atoms"]  # the first call's files
+    xr.testing.assert_identical(_load(out), expected)
+    # blocks cut elsewhere sum other columns (NaN where inactive): the means round differently
+    _summaries_agree(_load(summary), _load(whole[1]))
+
+
+def test_blocks_and_workers_equal_one_shot(tmp_path, one_shot):
+    """Blocks of 3 (ranges cut between any two snapshots) in one process and in 2 worker
+    processes: the same archive and summary, column order included, and the one-shot read's values."""
+    one = _lammps(tmp_path / "one.nc", block=3, workers=1, summary=tmp_path / "s1.nc", summary_options=SUMMARY)
+    two = _lammps(tmp_path / "two.nc", block=3, workers=2, summary=tmp_path / "s2.nc", summary_options=SUMMARY)
+    xr.testing.assert_identical(_load(one, sort=False), _load(two, sort=False))
+    xr.testing.assert_identical(_load(tmp_path / "s1.nc"), _load(tmp_path / "s2.nc"))
+    xr.testing.assert_identical(_load(one), one_shot)
+
+
+def test_summary_equals_fabric_summarize_of_the_archive(tmp_path, whole):
+    archive, summary = whole
+    summarize(archive, tmp_path / "ref.nc", progress=False, **OPTIONS)
+    _summaries_agree(_load(summary), _load(tmp_path / "ref.nc"))
+    assert _load(summary)["mean_twisting"].notnull().any() and "ratio_fraction" in _load(summary)
+
+
+def test_yade_ranges_on_a_dask_cluster(tmp_path):
+    """YADE (every value per snapshot): ranges of 3 on a dask.distributed LocalCluster equal
+    the one-shot read, and the summary equals fabric summarize of the archive."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        out = convert("yade", YADE, out=tmp_path / "y.nc", summary=tmp_path / "s.nc", summary_options=SUMMARY,
+                      block=3, scheduler=client, progress=False)
+    expected = _load(to_archive(read_yade(YADE), tmp_path / "one.nc"))
+    xr.testing.assert_identical(_load(out), expected)
+    summarize(out, tmp_path / "ref.nc", progress=False, **SUMMARY)
+    _summaries_agree(_load(tmp_path / "s.nc"), _load(tmp_path / "ref.nc"))
+
+
+def test_write_range_writes_one_complete_part(tmp_path, one_shot):
+    """The seam of an archive of parts: one range, one single-file archive (and summary),
+    holding exactly the range's snapshots with the values of the whole series' read."""
+    job = Job("lammps", (ATOMS, PAIRS), LAMMPS, block=4, summary=SUMMARY)
+    ranges = plan(job)
+    assert [r.start for r in ranges] == [0, 600, 1200, 1800] and ranges[-1].stop is None
+    part, part_summary = write_range(job, ranges[1], tmp_path / "part1.nc", tmp_path / "part1-summary.nc")
+    got = _load(part)
+    steps = got["step"].values
+    assert steps.tolist() == [600, 750, 900, 1050]
+    expected = one_shot.isel(time=np.isin(one_shot["step"].values, steps))
+    expected = expected.isel(contact=np.flatnonzero(expected["active"].values.any(axis=0)))
+    xr.testing.assert_identical(got, expected)
+    assert _load(part_summary)["step"].values.tolist() == steps.tolist()
+    # the range's first and last snapshots have central differences: not those of a read of the range alone
+    alone = read_lammps([f for f in _by_step(ATOMS) if int(Path(f).name.split("_")[1].split(".")[0]) in steps],
+                        PAIRS, **LAMMPS)
+    assert not np.array_equal(alone["cell_rate"].values[[0, -1]], got["cell_rate"].values[[0, -1]])
+
+
+def test_a_range_returns_its_warnings():
+    result = convert_range(Job("lammps", (ATOMS, PAIRS), LAMMPS, block=13), Range(None, None))
+    assert any("rate was not constant" in message for message, *_ in result.caught)
+    assert [b.sizes["time"] for b in result.blocks] == [13]
+
+
+def test_cli_one_pass_and_summary_alone(tmp_path, capsys, whole):
+    argv = ["convert", "lammps", "--atoms", ATOMS, "--contacts", PAIRS, "--columns", ",".join(COLUMNS),
+            "--dt", "2e-6", "--block", "4", "--workers", "1", "--threshold", "0.1", "--histograms",
+            "--motions", "sliding,rolling_3", "twisting"]
+    assert main(argv + ["--summary", str(tmp_path / "alone.nc"), "--no-archive"]) == 0
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'alone.nc'}: 13 new snapshots; 13 snapshots summarised" in err
+    assert "1 worker" not in err and "in one process" in err
+    expected = _load(whole[1])
+    xr.testing.assert_identical(_load(tmp_path / "alone.nc"), expected)  # the Python call's, with an archive
+    assert main(argv + ["--no-archive", "-o", str(tmp_path / "x.nc")]) == 2
+    assert "--no-archive writes the --summary alone: give --summary and no -o" in capsys.readouterr().err
+    assert main(argv) == 2
+    assert "-o OUT.nc is required (or --summary SUMMARY.nc --no-archive)" in capsys.readouterr().err
+    assert not (tmp_path / "x.nc").exists()
+
+
+def test_errors_before_parsing(tmp_path):
+    with pytest.raises(ValueError, match="out= is required: the archive to write \\(or summary="):
+        convert("lammps", ATOMS, PAIRS, None, **LAMMPS)
+    with pytest.raises(ValueError, match="the archive and the summary are one file"):
+        convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", summary=tmp_path / "a.nc", **LAMMPS)
+    with pytest.raises(ValueError, match="unknown motions \\['slipping'\\]"):
+        convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", summary=tmp_path / "s.nc",
+                summary_options={"motions": ["slipping"]}, **LAMMPS)
+    with pytest.raises(ValueError, match="increments=True classifies differences between snapshots"):
+        convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", summary=tmp_path / "s.nc",
+                summary_options={"increments": True}, **LAMMPS)
+    with pytest.raises(ValueError, match="workers must be at least 1, not 0"):
+        convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", workers=0, **LAMMPS)
+    assert not list(tmp_path.iterdir())
