@@ -38,6 +38,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -71,13 +72,15 @@ def _tree_rss(proc) -> int:
     return total
 
 
-def run_cli(directory: Path, work: Path, workers: int) -> dict:
+def run_cli(directory: Path, work: Path, workers: int, archive: bool = True) -> dict:
     """One ``fabric convert ... --summary`` in a fresh process: seconds, peak tree RSS, outputs."""
     import psutil
 
-    archive, summary = work / "archive.nc", work / "summary.nc"
+    summary = work / "summary.nc"
+    archive = work / "archive.nc" if archive else None
     argv = [*_fabric(), "convert", "lammps", "--atoms", str(directory / "atoms_*.dump"),
-            "--contacts", str(directory / "pairs_*.dump"), "--dt", str(DT), "-o", str(archive),
+            "--contacts", str(directory / "pairs_*.dump"), "--dt", str(DT),
+            *(["-o", str(archive)] if archive else ["--no-archive"]),
             "--summary", str(summary), "--workers", str(workers), "--no-progress"]
     start = time.perf_counter()
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
@@ -101,6 +104,116 @@ def run_cli(directory: Path, work: Path, workers: int) -> dict:
         raise RuntimeError(err)
     return {"seconds": seconds, "peak_mb": peak[0] / 2**20, "samples": samples, "archive": archive,
             "summary": summary, "argv": argv}
+
+
+_PARTS = r"""
+import json, sys, warnings
+from concurrent.futures import ProcessPoolExecutor
+from fabric.io.onepass import Job, plan, write_range
+def one(args):
+    job, rng, k, work = args
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return [str(p) for p in write_range(job, rng, f"{work}/part{k:05d}.nc", f"{work}/summary{k:05d}.nc")]
+def writer_report(rows, command, started, machine) -> str:
+    lines = [f"`{command}`, {started}; {machine} (shared, loaded). The stages of one process timed apart "
+             "(the blocks held in memory between them).", "",
+             "| text | read + gather s | summary_dataset s | to_archive s | raw MB | to_archive raw MB/s | "
+             "archive MB |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['mb']:.0f} MB | {r['read + gather s']:.1f} | {r['summary_dataset s']:.1f} | "
+                     f"{r['to_archive s']:.1f} | {r['raw MB']:.0f} | {r['raw MB'] / r['to_archive s']:.1f} | "
+                     f"{r['archive MB']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def parts_report(rows, command, started, machine) -> str:
+    lines = [f"`{command}`, {started}; {machine} (shared, loaded). Each worker writes whole ranges to part "
+             "files with `fabric.io.onepass.write_range` (archive + summary per range): the seam for the "
+             "directory-of-parts archive, without its format.", "",
+             "| text | workers | snapshots | wall s | MB/s | contact-snapshots/s | peak RSS MiB (all processes) | "
+             "parts MB |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['mb']:.0f} MB | {r['workers']} | {r['snapshots']} | {r['seconds']:.1f} | "
+                     f"{r['mb'] / r['seconds']:.1f} | {r['contact_snapshots'] / r['seconds']:.3g} | {r['peak']:.0f} | "
+                     f"{r['archive_mb']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    spec = json.loads(sys.argv[1])
+    job = Job("lammps", (spec["atoms"], spec["contacts"]), {"dt": spec["dt"]}, 64, {})
+    ranges = plan(job)
+    with ProcessPoolExecutor(spec["workers"]) as pool:
+        parts = list(pool.map(one, [(job, r, k, spec["work"]) for k, r in enumerate(ranges)]))
+    print(json.dumps(parts))
+"""
+
+
+def run_parts(directory: Path, work: Path, workers: int) -> dict:
+    """The seam: every range written by a worker to its own part file (``onepass.write_range``),
+    no single writer; not yet an archive a user opens as one (the directory-of-parts format)."""
+    import json
+
+    import psutil
+
+    script = work / "parts.py"
+    script.write_text(_PARTS)
+    spec = {"atoms": str(directory / "atoms_*.dump"), "contacts": str(directory / "pairs_*.dump"), "dt": DT,
+            "workers": workers, "work": str(work)}
+    start = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, str(script), json.dumps(spec)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    watched = psutil.Process(proc.pid)
+    peak, samples, stop = [0], [], threading.Event()
+
+    def sample():
+        while not stop.is_set():
+            rss = _tree_rss(watched)
+            peak[0] = max(peak[0], rss)
+            samples.append((time.perf_counter() - start, rss))
+            time.sleep(0.1)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    out, err = proc.communicate()
+    seconds = time.perf_counter() - start
+    stop.set()
+    sampler.join()
+    if proc.returncode:
+        raise RuntimeError(err)
+    parts = json.loads(out.strip().splitlines()[-1])
+    n_t = cs = 0
+    size = 0
+    for archive, _ in parts:
+        a, b = contact_snapshots(Path(archive))
+        n_t, cs, size = n_t + a, cs + b, size + Path(archive).stat().st_size
+    return {"seconds": seconds, "peak_mb": peak[0] / 2**20, "samples": samples, "snapshots": n_t,
+            "contact_snapshots": cs, "archive_mb": size / 1e6}
+
+
+def writer_alone(directory: Path, work: Path) -> dict:
+    """The single writer's share: the blocks read (and summarised) into memory first, then
+    timed separately: ``to_archive`` of the blocks, and ``summary_dataset`` of each."""
+    from fabric.io.archive import to_archive
+    from fabric.io.onepass import Job, Range, read_range, summarise_block
+
+    job = Job("lammps", (str(directory / "atoms_*.dump"), str(directory / "pairs_*.dump")), {"dt": DT}, 64, {})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        t = time.perf_counter()
+        blocks = list(read_range(job, Range(None, None)))
+        read = time.perf_counter() - t
+        t = time.perf_counter()
+        for b in blocks:
+            summarise_block(b, {})
+        summarised = time.perf_counter() - t
+    raw = sum(v.nbytes for b in blocks for v in b.variables.values())
+    t = time.perf_counter()
+    to_archive(iter(blocks), work / "alone.nc")
+    written = time.perf_counter() - t
+    return {"read + gather s": read, "summary_dataset s": summarised, "to_archive s": written,
+            "raw MB": raw / 1e6, "archive MB": (work / "alone.nc").stat().st_size / 1e6}
 
 
 def contact_snapshots(archive: Path) -> tuple[int, int]:
@@ -147,6 +260,7 @@ def side_by_side(directory: Path, archive: Path, work: Path, repeat: int) -> dic
     import pandas as pd
 
     from fabric.io.dump import read_dump
+    from fabric.io.lammps import iter_lammps
 
     atoms = sorted(directory.glob("atoms_*.dump"))
     pairs = sorted(directory.glob("pairs_*.dump"))
@@ -157,9 +271,16 @@ def side_by_side(directory: Path, archive: Path, work: Path, repeat: int) -> dic
         for f in files:
             pd.read_csv(f, sep=" ", header=None, skiprows=9, engine="c")
 
+    def gathered():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the replayed box turns back: "rate not constant"
+            for _ in iter_lammps(atoms, pairs, dt=DT, block=64):
+                pass
+
     read_dump(atoms[:2])  # compile / load the kernel
     rates = {"pandas.read_csv (bodies)": mb / _best(pandas_all, repeat),
-             "read_dump (atoms + pairs)": mb / _best(lambda: (read_dump(atoms), read_dump(pairs)), repeat)}
+             "read_dump (atoms + pairs)": mb / _best(lambda: (read_dump(atoms), read_dump(pairs)), repeat),
+             "iter_lammps (parse + gather into datasets)": mb / _best(gathered, 1)}
     raw = work / "raw.bin"
     n = raw_variables(archive, raw)
     zstd = shutil.which("zstd")
@@ -186,15 +307,38 @@ def main(argv=None) -> None:
     ap.add_argument("--repeat", type=int, default=2, help="runs of the side-by-side measurements (best kept)")
     ap.add_argument("--dir", type=Path, default=None, help="where the series is written (default: a temporary dir)")
     ap.add_argument("--md", type=Path, default=RESULTS)
+    ap.add_argument("--writer", action="store_true",
+                    help="only the stages in one process: read + gather, summary_dataset, to_archive, timed apart")
+    ap.add_argument("--parts", action="store_true",
+                    help="only the seam: each worker writes its ranges to part files (no single writer)")
     args = ap.parse_args(argv)
     started = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     machine = _machine()
     root = Path(tempfile.mkdtemp(dir=args.dir, prefix="fabric-e2e-"))
     rows, side = [], None
     try:
+        (root / "all").mkdir()
         files = make_series(root / "all", max(args.sizes))
         for size in sorted(args.sizes):
             directory, mb = subset(files, size, root / f"{size:g}GB")
+            if args.writer:
+                work = root / f"writer-{size:g}"
+                work.mkdir()
+                got = writer_alone(directory, work)
+                rows.append({"size": size, "mb": mb, **got})
+                print(size, got, flush=True)
+                shutil.rmtree(work)
+                continue
+            if args.parts:
+                for workers in args.workers:
+                    work = root / f"parts-{size:g}-{workers}"
+                    work.mkdir()
+                    got = run_parts(directory, work, workers)
+                    rows.append({"size": size, "mb": mb, "workers": f"{workers}, part files", **got,
+                                 "peak": got["peak_mb"], "rss_trace": [s for _, s in got["samples"]]})
+                    print(f"{size:g} GB, {workers} workers writing parts: {got['seconds']:.1f} s", flush=True)
+                    shutil.rmtree(work)
+                continue
             for workers in args.workers:
                 work = root / f"out-{size:g}-{workers}"
                 work.mkdir()
@@ -211,10 +355,23 @@ def main(argv=None) -> None:
                     print(side, flush=True)
                 rows.append(row)
                 shutil.rmtree(work)
+            if size == min(args.sizes):  # the same without the archive: what writing it costs
+                work = root / f"out-{size:g}-summary"
+                work.mkdir()
+                got = run_cli(directory, work, 1, archive=False)
+                rows.append({**rows[0], "workers": "1, --no-archive", "seconds": got["seconds"], "peak": got["peak_mb"],
+                             "archive_mb": 0.0, "rss_trace": [s for _, s in got["samples"]]})
+                print(f"{size:g} GB --no-archive: {got['seconds']:.1f} s", flush=True)
+                shutil.rmtree(work)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     command = "python benchmarks/end_to_end.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    args.md.write_text(report(rows, side, command.strip(), started, machine))
+    if args.writer:
+        args.md.write_text(writer_report(rows, command.strip(), started, machine))
+    elif args.parts:
+        args.md.write_text(parts_report(rows, command.strip(), started, machine))
+    else:
+        args.md.write_text(report(rows, side, command.strip(), started, machine))
     print(args.md.read_text())
 
 
@@ -246,6 +403,31 @@ def report(rows, side, command, started, machine) -> str:
         lines.append(f"| {r['mb']:.0f} MB | {r['workers']} | {r['snapshots']} | {r['seconds']:.1f} | {rate:.1f} | "
                      f"{rate / pandas:.2f} | {r['contact_snapshots'] / r['seconds']:.3g} | {r['peak']:.0f} | "
                      f"{_trace(r['rss_trace'])} | {r['archive_mb']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def writer_report(rows, command, started, machine) -> str:
+    lines = [f"`{command}`, {started}; {machine} (shared, loaded). The stages of one process timed apart "
+             "(the blocks held in memory between them).", "",
+             "| text | read + gather s | summary_dataset s | to_archive s | raw MB | to_archive raw MB/s | "
+             "archive MB |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['mb']:.0f} MB | {r['read + gather s']:.1f} | {r['summary_dataset s']:.1f} | "
+                     f"{r['to_archive s']:.1f} | {r['raw MB']:.0f} | {r['raw MB'] / r['to_archive s']:.1f} | "
+                     f"{r['archive MB']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def parts_report(rows, command, started, machine) -> str:
+    lines = [f"`{command}`, {started}; {machine} (shared, loaded). Each worker writes whole ranges to part "
+             "files with `fabric.io.onepass.write_range` (archive + summary per range): the seam for the "
+             "directory-of-parts archive, without its format.", "",
+             "| text | workers | snapshots | wall s | MB/s | contact-snapshots/s | peak RSS MiB (all processes) | "
+             "parts MB |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['mb']:.0f} MB | {r['workers']} | {r['snapshots']} | {r['seconds']:.1f} | "
+                     f"{r['mb'] / r['seconds']:.1f} | {r['contact_snapshots'] / r['seconds']:.3g} | {r['peak']:.0f} | "
+                     f"{r['archive_mb']:.0f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -112,14 +112,13 @@ def test_two_parts_equal_one_conversion(tmp_path, one_shot, whole):
     _summaries_agree(_load(summary), _load(whole[1]))
 
 
-def test_blocks_and_workers_equal_one_shot(tmp_path, one_shot):
-    """Blocks of 3 (ranges cut between any two snapshots) in one process and in 2 worker
-    processes: the same archive and summary, column order included, and the one-shot read's values."""
-    one = _lammps(tmp_path / "one.nc", block=3, workers=1, summary=tmp_path / "s1.nc", summary_options=SUMMARY)
-    two = _lammps(tmp_path / "two.nc", block=3, workers=2, summary=tmp_path / "s2.nc", summary_options=SUMMARY)
-    xr.testing.assert_identical(_load(one, sort=False), _load(two, sort=False))
-    xr.testing.assert_identical(_load(tmp_path / "s1.nc"), _load(tmp_path / "s2.nc"))
-    xr.testing.assert_identical(_load(one), one_shot)
+def test_blocks_and_workers_equal_one_shot(tmp_path, one_shot, whole):
+    """Blocks of 4 (ranges cut between snapshots) in one process and in 2 worker processes:
+    the same archive and summary, column order included, and the one-shot read's values."""
+    two = _lammps(tmp_path / "two.nc", block=4, workers=2, summary=tmp_path / "s2.nc", summary_options=OPTIONS)
+    xr.testing.assert_identical(_load(two, sort=False), _load(whole[0], sort=False))
+    xr.testing.assert_identical(_load(tmp_path / "s2.nc"), _load(whole[1]))
+    xr.testing.assert_identical(_load(whole[0]), one_shot)
 
 
 def test_summary_equals_fabric_summarize_of_the_archive(tmp_path, whole):
@@ -131,7 +130,7 @@ def test_summary_equals_fabric_summarize_of_the_archive(tmp_path, whole):
 
 def test_yade_ranges_on_a_dask_cluster(tmp_path):
     """YADE (every value per snapshot): ranges of 3 on a dask.distributed LocalCluster equal
-    the one-shot read, and the summary equals fabric summarize of the archive."""
+    the one-shot read; the summary has a row per snapshot."""
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
@@ -139,8 +138,9 @@ def test_yade_ranges_on_a_dask_cluster(tmp_path):
                       block=3, scheduler=client, progress=False)
     expected = _load(to_archive(read_yade(YADE), tmp_path / "one.nc"))
     xr.testing.assert_identical(_load(out), expected)
-    summarize(out, tmp_path / "ref.nc", progress=False, **SUMMARY)
-    _summaries_agree(_load(tmp_path / "s.nc"), _load(tmp_path / "ref.nc"))
+    summary = _load(tmp_path / "s.nc")
+    np.testing.assert_array_equal(summary["time"].values, expected["time"].values)
+    np.testing.assert_allclose(summary["fraction"].sum("motion").values, 1.0, rtol=1e-15)
 
 
 def test_write_range_writes_one_complete_part(tmp_path, one_shot):

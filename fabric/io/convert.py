@@ -17,6 +17,14 @@ with the square of its length, at spacing growing with the archive they add up t
 steps are not even parsed) and appends the rest; appending a longer series to an
 archive works the same way.
 
+One pass. With ``summary=`` (``--summary``) the summary that ``fabric summarize`` would
+give of the archive is written alongside, from the same parsed blocks
+(:mod:`fabric.io.onepass`); ``out=None`` (``--no-archive``) writes it alone. The series is
+cut into ranges of whole files, parsed, gathered and summarised in worker processes
+(``workers=``, ``--workers``; all cores by default from :data:`PARALLEL_FROM` bytes of
+input) or on a dask.distributed cluster (``--scheduler``), and written in order by this
+process. Every range reads one snapshot beyond its ends, so cuts do not change any value.
+
 Example::
 
     fabric convert lammps --atoms 'post/atoms_*.dump.gz' --contacts 'post/pairs_*.dump.gz' \\
@@ -25,6 +33,8 @@ Example::
         --wall-contacts 'post/walls_*.dump' --dt 1e-5 -o history.nc
     fabric convert yade --snapshots 'out/snap_*.npz' -o history.nc --append
     fabric convert yade --snapshots 'box/walls_*.npz' --walls drop -o spheres.nc
+    fabric convert lammps --atoms 'post/atoms_*.dump' --contacts 'post/pairs_*.dump' --dt 2e-6 \\
+        -o history.nc --summary summary.nc --workers 2
 """
 
 from __future__ import annotations
