@@ -112,6 +112,19 @@ def test_two_parts_equal_one_conversion(tmp_path, one_shot, whole):
     _summaries_agree(_load(summary), _load(whole[1]))
 
 
+def test_a_summary_begun_on_append_covers_the_archive(tmp_path, one_shot, whole):
+    """An archive without a summary, then --append with --summary: the series is read from
+    its start for the summary (the archive skips what it holds), and the archive's join,
+    reached on the way, is replaced before anything is appended to it."""
+    out, summary = tmp_path / "a.nc", tmp_path / "s.nc"
+    _lammps(out, atoms=_by_step(ATOMS)[:6], block=4)
+    _lammps(out, mode="a", block=4, summary=summary, summary_options=OPTIONS)
+    expected = one_shot.copy()
+    expected.attrs["source_atoms"] = _load(out).attrs["source_atoms"]
+    xr.testing.assert_identical(_load(out), expected)
+    xr.testing.assert_identical(_load(summary), _load(whole[1]))
+
+
 def test_blocks_and_workers_equal_one_shot(tmp_path, one_shot, whole):
     """Blocks of 4 (ranges cut between snapshots) in one process and in 2 worker processes:
     the same archive and summary, column order included, and the one-shot read's values."""

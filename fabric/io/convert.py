@@ -351,25 +351,38 @@ def _write(pairs: Iterator[tuple], out: Path | None, mode: str, checkpoint, chun
            joins: Mapping[Path, float] | None = None) -> list[int]:
     """Feed the blocks to ``to_archive`` and their summaries to the summary, one call (one
     atomic commit) of each per checkpoint (:func:`checkpoint_after`; the summary right after
-    the archive); ``archived``: snapshots in ``out`` before. On append, the first
-    snapshot read (the last one archived, read again) first replaces its archived self
-    where it differs (``joins``: each output's last time). Returns the snapshots of each
-    commit."""
+    the archive); ``archived``: snapshots in ``out`` before. Returns the snapshots of each
+    commit.
+
+    On append, ``joins`` gives each output's last time: that snapshot, read again (now
+    with its successor), replaces its stored self where it differs, before anything is
+    appended to that output (:func:`fabric.io.join.replace_snapshot`). Snapshots before an
+    output's join are already in it: until the join is read they go to the other output only.
+    """
     pending = next(pairs, None)
     if pending is None and mode == "w":
         raise ArchiveError("no snapshots to write: the series is empty")
-    if pending is not None and joins:
-        for path, ds in ((out, pending[0]), (summary, pending[1])):
-            if path in joins and ds is not None and float(ds["time"].values[0]) == float(joins[path]):
-                replace_snapshot(path, ds.isel(time=[0]))
+    joins = dict(joins or {})
     commits = []
     label = f"summarize of {out.name}" if out is not None else "fabric convert (one pass, no archive)"
 
-    def segment(limit, summaries):
+    def rejoin(path, ds) -> None:
+        """Replace ``path``'s join with the snapshot of ``ds`` at its time, once reached."""
+        t = joins.get(path)
+        if t is None or ds is None or float(ds["time"].values[-1]) < t:
+            return
+        at = np.flatnonzero(ds["time"].values == t)
+        if len(at):
+            replace_snapshot(path, ds.isel(time=at[:1]))
+        del joins[path]  # replaced, or the series no longer holds that time: nothing to replace it with
+
+    def segment(limit, summaries, before=None):
         nonlocal pending
         n = 0
         while pending is not None:
             ds, part = pending
+            if before is not None and float((ds if ds is not None else part)["time"].values[-1]) >= before:
+                break  # the archive's join: it is replaced before the archive's next segment
             if part is not None:
                 summaries.append(part.assign_attrs(fabric_pipeline=label))
             yield ds
@@ -381,17 +394,21 @@ def _write(pairs: Iterator[tuple], out: Path | None, mode: str, checkpoint, chun
 
     done = archived if out is not None else summarized
     while pending is not None:
+        rejoin(out, pending[0])
         summaries: list[xr.Dataset] = []
-        blocks = segment(checkpoint_after(done, checkpoint), summaries)
-        if out is not None:
+        waiting = out is not None and out in joins  # the stream has not reached the archive's join yet
+        blocks = segment(checkpoint_after(done, checkpoint), summaries, joins[out] if waiting else None)
+        if out is not None and not waiting:
             to_archive(blocks, out, mode=mode, chunks=chunks, compression=codec)
         else:
             for _ in blocks:
                 pass
         if summary is not None and summaries:
+            for part in summaries:
+                rejoin(summary, part)
             to_archive(iter(summaries), summary, mode=mode, compression=codec)
             summarized += sum(s.sizes["time"] for s in summaries)
-        done += commits[-1]
+        done += commits[-1] if not waiting else 0
         mode = "a"
     return commits
 
