@@ -210,6 +210,9 @@ def test_errors_before_parsing(tmp_path):
     with pytest.raises(ValueError, match="increments=True classifies differences between snapshots"):
         convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", summary=tmp_path / "s.nc",
                 summary_options={"increments": True}, **LAMMPS)
+    with pytest.raises(ValueError, match="time=<function .*> cannot be sent to the worker processes .*workers=1"):
+        convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", workers=2, block=4, columns=COLUMNS,
+                time=lambda step: 2e-6 * step)
     with pytest.raises(ValueError, match="workers must be at least 1, not 0"):
         convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", workers=0, **LAMMPS)
     assert not list(tmp_path.iterdir())

@@ -234,6 +234,8 @@ def convert(
     ranges = plan(job, start)
     n_bytes = sum(os.path.getsize(f) for f in files)
     n_workers = _workers(workers, scheduler, len(ranges), n_bytes)
+    if n_workers != 1:
+        _refuse_unpicklable(job)
     bar = _Progress(n_bytes, enabled=progress)
     started = _time.perf_counter()
     results = ranges_in_order(job, ranges, n_workers, scheduler)
@@ -262,6 +264,18 @@ def _summary_kwargs(options: Mapping[str, Any] | None) -> dict[str, Any]:
     if options.get("motions") is not None:
         _resolve(options["motions"])  # unknown motions: an error before parsing
     return options
+
+
+def _refuse_unpicklable(job: Job) -> None:
+    """A clear error, before parsing, where an option cannot be sent to the workers."""
+    import pickle
+
+    for key, value in job.options.items():
+        try:
+            pickle.dumps(value)
+        except (pickle.PicklingError, AttributeError, TypeError) as err:
+            raise ValueError(f"{key}={value!r} cannot be sent to the worker processes ({err}): give a value that "
+                             "pickles (a module-level function, not a lambda) or workers=1") from None
 
 
 def _resume_from(name: str, done: Mapping[Path, dict | None]) -> float | None:
