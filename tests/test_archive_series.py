@@ -79,8 +79,7 @@ def test_append_of_another_series_is_refused(first_ten, tmp_path, options, messa
 
 def test_append_of_another_engine_is_refused(first_ten, tmp_path):
     out = _copy(first_ten, tmp_path)
-    with pytest.raises(ArchiveError, match=r"attribute 'engine' \(the engine\) differs: .*a\.nc has 'LAMMPS', the "
-                                           r"appended data 'YADE'"):
+    with pytest.raises(ArchiveError, match=r"cannot append yade snapshots to the archive .*a\.nc: it holds LAMMPS data"):
         convert("yade", str(DATA / "yade/dense/dense_0003300[0-5].npz"), None, out, mode="a", progress=False)
     _unchanged(out, first_ten[1])
 
@@ -96,6 +95,15 @@ def test_append_of_another_contact_convention_is_refused(tmp_path):
         convert("liggghts", atoms, pairs, out, mode="a", progress=False, arms="contact_point", density=2650.0,
                 **TIME)
     _unchanged(out, before)
+
+
+def test_to_archive_refuses_another_engine(first_ten, tmp_path):
+    out = _copy(first_ten, tmp_path)
+    ds = read_lammps(*lammps_files(STEPS[10:12]), **TIME).assign_attrs(engine="LIGGGHTS")
+    with pytest.raises(ArchiveError, match=r"attribute 'engine' \(the engine\) differs: .*a\.nc has 'LAMMPS', the "
+                                           r"appended data 'LIGGGHTS'"):
+        to_archive(ds, out, mode="a")
+    _unchanged(out, first_ten[1])
 
 
 def test_snapshots_matched_by_step(first_ten, tmp_path):

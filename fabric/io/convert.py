@@ -51,8 +51,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from .archive import (CODECS, ArchiveError, _open_netcdf, codec_of, refuse_input_as_output, refuse_other_codec,
-                      resolve_codec, to_archive)
+from .archive import (CODECS, ArchiveError, _open_netcdf, check_series, codec_of, refuse_input_as_output,
+                      refuse_other_codec, resolve_codec, to_archive)
 from .join import replace_snapshot
 from .lammps import iter_lammps, iter_liggghts
 from .locking import archive_lock
@@ -371,6 +371,22 @@ def _counted(results: Iterator[RangeResult], bar: _Progress) -> Iterator[tuple[x
         del result
 
 
+def _refuse_another_series(first: tuple, out: Path | None, summary: Path | None) -> None:
+    """ArchiveError where the series' first block is of another series than an output it is
+    appended to (:func:`fabric.io.archive.check_series`: dt and time origin, engine, columns,
+    conventions), before anything is written."""
+    for path, ds in ((out, first[0]), (summary, first[1])):
+        if path is None or ds is None or not path.exists():
+            continue
+        with _open_netcdf(path, "r", shown_as=path) as nc:
+            check_series({k: nc.getncattr(k) for k in nc.ncattrs()}, ds.attrs, path, "the appended data")
+            for name, var in ds.variables.items():
+                if name in nc.variables:
+                    stored = nc[name]
+                    check_series({k: stored.getncattr(k) for k in stored.ncattrs()}, var.attrs, path,
+                                 "the appended data", variable=name)
+
+
 def _write(pairs: Iterator[tuple], out: Path | None, mode: str, checkpoint, chunks, codec=None,
            archived: int = 0, summary: Path | None = None, summarized: int = 0,
            joins: Mapping[Path, float] | None = None) -> list[int]:
@@ -387,6 +403,8 @@ def _write(pairs: Iterator[tuple], out: Path | None, mode: str, checkpoint, chun
     pending = next(pairs, None)
     if pending is None and mode == "w":
         raise ArchiveError("no snapshots to write: the series is empty")
+    if pending is not None and mode == "a":  # before the join logic skips or replaces anything
+        _refuse_another_series(pending, out, summary)
     joins = dict(joins or {})
     commits = []
     label = f"summarize of {out.name}" if out is not None else "fabric convert (one pass, no archive)"
