@@ -97,8 +97,25 @@ def label(case):
     return f"{name:18s} {d}D {dtype:7s} {backend:5s}"
 
 
-def kernel_speed(n=2_000_000, repeats=5):
-    """Module-level kernel against the specialised closures: rates and bit identity."""
+def _interleaved_best(funcs, rounds):
+    """Best wall time of each function, called in turn ``rounds`` times after one warm-up
+    call each: on a shared machine a burst of load then hits all of them alike."""
+    import time as _time
+
+    best = {k: float("inf") for k in funcs}
+    for f in funcs.values():
+        f()
+    for _ in range(rounds):
+        for k, f in funcs.items():
+            start = _time.perf_counter()
+            f()
+            best[k] = min(best[k], _time.perf_counter() - start)
+    return best
+
+
+def kernel_speed(n=2_000_000, rounds=7):
+    """The kernels chosen at run time against the specialised closures (and the
+    runtime-flag loop alone): rates and bit identity, float64 and float32, 2D and 3D."""
     import numba
     import numpy as np
 
@@ -107,40 +124,50 @@ def kernel_speed(n=2_000_000, repeats=5):
     from fabric.kinematics import fused
     from fabric.synthetic import random_contacts
 
-    from _bandwidth import best_time
-
     names = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
+    threads = numba.config.NUMBA_NUM_THREADS
     rows = []
-    for d in (3, 2):
-        ds = random_contacts(1, n, planar=(d == 2), seed=0)
-        flat = {k: np.ascontiguousarray(ds[k].values.reshape((n,) + ds[k].shape[2:])) for k in names}
-        for motions in (list(fused.OUTPUTS), ["sliding"], ["rolling_3", "sliding"], ["rigid_velocity"]):
-            if d == 2:
-                motions = [m for m in motions if m != "twisting"]
-            flags = tuple(m in motions for m in fused.OUTPUTS)
-            outs = [np.zeros(((n,) if fused._is_scalar(m, d) else (n, d)) if m in motions else
-                             ((1,) if fused._is_scalar(m, d) else (1, 1))) for m in fused.OUTPUTS]
-            mask = np.zeros(n, bool)
+    for dtype in (np.float64, np.float32):
+        for d in (3, 2):
+            ds = random_contacts(1, n, planar=(d == 2), seed=0, dtype=dtype)
+            flat = {k: np.ascontiguousarray(ds[k].values.reshape((n,) + ds[k].shape[2:])) for k in names}
             args = [flat[k] for k in names]
-            new = fused.kernel(d, np.dtype(np.float64))
-            threads = numba.config.NUMBA_NUM_THREADS
-            old = _specialised.kernel(d, flags, False, True)
-            old(*args, mask, np.inf, *outs)  # compile
-            t_old = best_time(lambda: old(*args, mask, np.inf, *outs), repeats=repeats)
-            t_new = best_time(lambda: fused.run(new, args, mask, np.inf, False, flags, outs, threads), repeats=repeats)
-            t_old2 = best_time(lambda: old(*args, mask, np.inf, *outs), repeats=repeats)
-            a = _specialised.decompose_spheres(flat, motions)
-            b, _ = fused.decompose_spheres(flat, motions)
-            identical = all(np.array_equal(a[m].view(np.uint64), b[m].view(np.uint64)) for m in motions)
-            name = "all" if len(motions) >= 8 else "+".join(motions)
-            rows.append((d, name, n / min(t_old, t_old2), n / t_new, identical))
+            mask = np.zeros(n, bool)
+            for motions in (list(fused.OUTPUTS), ["sliding"], ["rolling_3", "sliding"], ["rigid_velocity"]):
+                if d == 2:
+                    motions = [m for m in motions if m != "twisting"]
+                flags = fused.flags_of(motions, d)
+
+                def outputs():
+                    return [np.zeros(((n,) if fused._is_scalar(m, d) else (n, d)) if m in motions else
+                                     ((1,) if fused._is_scalar(m, d) else (1, 1)), dtype) for m in fused.OUTPUTS]
+
+                o_old, o_new, o_flags = outputs(), outputs(), outputs()
+                old = _specialised.kernel(d, flags, False, True)
+                new = fused.kernel(d, np.dtype(dtype), flags)
+                runtime = fused.kernel(d, np.dtype(dtype))
+                best = _interleaved_best({
+                    "old": lambda: old(*args, mask, np.inf, *o_old),
+                    "new": lambda: fused.run(new, args, mask, np.inf, False, flags, o_new, threads),
+                    "flags": lambda: fused.run(runtime, args, mask, np.inf, False, flags, o_flags, threads),
+                }, rounds)
+                a = _specialised.decompose_spheres(flat, motions, dtype=dtype)
+                b, _ = fused.decompose_spheres(flat, motions, dtype=dtype)
+                identical = all(np.array_equal(a[m].view(np.uint8), b[m].view(np.uint8)) for m in motions)
+                name = "all" if len(motions) >= 8 else "+".join(motions)
+                rows.append((np.dtype(dtype).name, d, name, new is not runtime,
+                             *(n / best[k] for k in ("old", "new", "flags")), identical))
+                print(rows[-1], flush=True)
     return rows
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer motion sets, two cold cases")
+    parser.add_argument("--speed-only", action="store_true", help="only the kernel speed part (prints, writes nothing)")
     args = parser.parse_args(argv)
+    if args.speed_only:
+        return kernel_speed()
     lines = [f"# First `decompose` in a new process ({time.strftime('%Y-%m-%d %H:%M')}, "
              f"{os.cpu_count()} cores, shared machine)", "",
              "`python benchmarks/first_call.py`: each row is a fresh process (4 x 500 contacts); "
@@ -180,13 +207,18 @@ def main(argv=None):
             row(case, f"cold{k}", True)
         lines += header + rows + [""]
     speed = kernel_speed()
-    lines += ["## Kernel speed: runtime motion set against the specialised closures", "",
-              "Same process, 2e6 contacts, float64, outputs paged in, best of 5 (the closure timed before "
-              "and after, best of both). M contacts/s.", "",
-              "| dim | motions | specialised (old) | runtime flags (new) | new / old | bit-identical |",
-              "|---|---|---|---|---|---|"]
-    for d, name, r_old, r_new, same in speed:
-        lines.append(f"| {d}D | {name} | {r_old / 1e6:.1f} | {r_new / 1e6:.1f} | {r_new / r_old:.2f} | {same} |")
+    lines += ["## Kernel speed: the kernels chosen at run time against the specialised closures", "",
+              "Same process, 2e6 contacts, outputs paged in, the three kernels called in turn 7 times "
+              "(best of each). M contacts/s. *old*: the closure kernels compiled per motion set "
+              "(`benchmarks/_specialised.py`, numba `prange`); *new*: what `decompose` runs now, the "
+              "cached specialisation for the motion set when it has one (`fused.SPECIALISED`), else the "
+              "runtime-flag loop; *runtime flags*: that loop alone (session 3's kernel, for comparison). "
+              "*bit-identical*: new against old, every output.", "",
+              "| dtype | dim | motions | specialised | old | new | runtime flags | new / old | flags / old | bit-identical |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for dtype, d, name, spec, r_old, r_new, r_flags, same in speed:
+        lines.append(f"| {dtype} | {d}D | {name} | {'yes' if spec else 'no'} | {r_old / 1e6:.1f} | {r_new / 1e6:.1f} | "
+                     f"{r_flags / 1e6:.1f} | **{r_new / r_old:.2f}** | {r_flags / r_old:.2f} | {same} |")
         print(lines[-1], flush=True)
     out = HERE / "results" / "first_call.md"
     out.write_text("\n".join(lines) + "\n")

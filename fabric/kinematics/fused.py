@@ -112,9 +112,14 @@ def _loop_3d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, a
         vqx, vqy, vqz = vel_q[c, 0], vel_q[c, 1], vel_q[c, 2]
         lx, ly, lz = px - qx, py - qy, pz - qz  # branch l = r^p - r^q
         dvx, dvy, dvz = vqx - vpx, vqy - vpy, vqz - vpz
+        if f_rigid_v or f_rigid_s or f_r2:
+            # Shared by the rigid motion and Type 2 rolling, computed apart from both so that
+            # LLVM fuses the same multiply-adds whichever of them is asked for (bit for bit
+            # the same values in every compiled version: tests/test_kernel_cache.py)
+            xx, yy, zz = lx * lx, ly * ly, lz * lz
         if f_rigid_v or f_rigid_s:
             sx, sy, sz = px + qx, py + qy, pz + qz
-            inv_g = 1.0 / (lx * lx + ly * ly + lz * lz + 4.0)  # one division, three products
+            inv_g = 1.0 / (xx + yy + zz + 4.0)  # one division, three products
             wx, wy, wz = ax + bx, ay + by, az + bz
             half_lw = 0.5 * (lx * wx + ly * wy + lz * wz)
             rsx = (2.0 * wx + half_lw * lx + (ly * dvz - lz * dvy)) * inv_g
@@ -163,7 +168,6 @@ def _loop_3d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, a
             # (w x l) for each particle, and per-axis projections on the plane normal to e_i
             apx, apy, apz = ay * lz - az * ly, az * lx - ax * lz, ax * ly - ay * lx
             aqx, aqy, aqz = by * lz - bz * ly, bz * lx - bx * lz, bx * ly - by * lx
-            xx, yy, zz = lx * lx, ly * ly, lz * lz
             ppx, ppy, ppz = px * lx, py * ly, pz * lz
             qqx, qqy, qqz = qx * lx, qy * ly, qz * lz
             o_r2[c, 0] = _type2(yy + zz, ppy + ppz, qqy + qqz, apx, aqx, dvx)
@@ -197,8 +201,10 @@ def _loop_2d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, a
         vqx, vqy = vel_q[c, 0], vel_q[c, 1]
         lx, ly = px - qx, py - qy
         dvx, dvy = vqx - vpx, vqy - vpy
+        if f_rigid_v or f_rigid_s or f_r2:
+            xx, yy = lx * lx, ly * ly  # shared, computed apart: see _loop_3d
         if f_rigid_v or f_rigid_s:
-            g = lx * lx + ly * ly + 4.0
+            g = xx + yy + 4.0
             rs = (2.0 * (a + b) + (lx * dvy - ly * dvx)) / g
             if f_rigid_s:
                 o_rs[c] = rs
@@ -226,12 +232,51 @@ def _loop_2d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, a
             o_r3[c, 1] = inv * (r1 * nx) + inv_spread * sly
         if f_r2:
             # w e_z x l = w (-l_y, l_x)
-            o_r2[c, 0] = _type2(ly * ly, py * ly, qy * ly, -a * ly, -b * ly, dvx)
-            o_r2[c, 1] = _type2(lx * lx, px * lx, qx * lx, a * lx, b * lx, dvy)
+            o_r2[c, 0] = _type2(yy, py * ly, qy * ly, -a * ly, -b * ly, dvx)
+            o_r2[c, 1] = _type2(xx, px * lx, qx * lx, a * lx, b * lx, dvy)
     return bad_normals, nan_active
 
 
 _LOOPS = {3: _loop_3d, 2: _loop_2d}
+
+# The same loops inlined into the specialisations below, where the flags are constants.
+_inline_3d = numba.njit(inline="always", **_JIT)(_loop_3d)
+_inline_2d = numba.njit(inline="always", **_JIT)(_loop_2d)
+
+
+# Specialisations: the loop with the motion flags (a closure constant) and normalize=False
+# fixed at compile time, so that LLVM removes the branches and schedules what is left as
+# one block (as fast as the closure kernels before issue 13; the runtime-flag loop runs
+# at 0.5-0.8x of them: benchmarks/results/first_call.md). numba keeps them in its disk
+# cache like the loops: the closure's constants are part of the cache key.
+def _specialise_3d(flags):
+    def loop_3d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
+                normalize, runtime_flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+        return _inline_3d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
+                          False, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3)
+    return loop_3d
+
+
+def _specialise_2d(flags):
+    def loop_2d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
+                normalize, runtime_flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3):
+        return _inline_2d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
+                          False, flags, o_rv, o_rs, o_def, o_nd, o_sl, o_r1, o_tw, o_r2, o_r3)
+    return loop_2d
+
+
+_SPECIALISE = {3: _specialise_3d, 2: _specialise_2d}
+
+#: Motion sets with a compiled loop of their own (for ``normalize=False``): every motion,
+#: and the two a summary asks for. Any other set runs the runtime-flag loop.
+SPECIALISED = (OUTPUTS, ("sliding",), ("rolling_3", "sliding"))
+
+
+def flags_of(motions, d: int) -> tuple:
+    """The flags (order of :data:`OUTPUTS`) of a set of motions in dimension ``d``
+    (twisting does not exist in the plane: its flag is off in 2D)."""
+    wanted = set(motions)
+    return tuple(name in wanted and not (d == 2 and name == "twisting") for name in OUTPUTS)
 
 #: The dtypes with a compiled version (others are computed in float64 by the caller).
 DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
@@ -260,27 +305,41 @@ _KERNELS = {}
 _KERNELS_LOCK = threading.Lock()  # dask threads ask for a kernel at once: compile it once
 
 
-def kernel(d: int, dtype):
+def kernel(d: int, dtype, flags=None):
     """The compiled kernel for a dimension and a dtype (:data:`DTYPES`), called as
     ``kernel(*inputs, active, tolerance, normalize, flags, *outputs)``; compiled on first
-    use, or loaded from numba's disk cache."""
-    key = (int(d), np.dtype(dtype))
+    use, or loaded from numba's disk cache.
+
+    With ``flags`` (:func:`flags_of`) of a set in :data:`SPECIALISED`: the loop
+    specialised for it, which ignores its ``normalize`` and ``flags`` arguments (it is
+    for ``normalize=False`` only). Otherwise: the loop taking both at run time."""
+    d = int(d)
+    specialised = {flags_of(m, d) for m in SPECIALISED}
+    flags = tuple(bool(f) for f in flags) if flags is not None else None
+    if flags is not None and d == 2:
+        flags = flags_of([name for name, f in zip(OUTPUTS, flags) if f], 2)
+    key = (d, np.dtype(dtype), flags if flags in specialised else None)
     found = _KERNELS.get(key)
     if found is None:
         with _KERNELS_LOCK:
             found = _KERNELS.get(key)
             if found is None:
-                found = _KERNELS[key] = numba.njit(signature(*key), cache=True, **_JIT)(_LOOPS[key[0]])
+                loop = _LOOPS[d] if key[2] is None else _SPECIALISE[d](key[2])
+                found = _KERNELS[key] = numba.njit(signature(d, key[1]), cache=True, **_JIT)(loop)
     return found
 
 
 def warm():
     """Compile (or load from the disk cache) every version of the kernels: 2D and 3D,
-    float64 and float32. Returns the number of versions."""
+    float64 and float32, the runtime-flag loop and the :data:`SPECIALISED` ones. Returns
+    the number of versions."""
+    count = 0
     for d in _LOOPS:
         for dtype in DTYPES:
-            kernel(d, dtype)
-    return len(_LOOPS) * len(DTYPES)
+            for flags in (None, *(flags_of(m, d) for m in SPECIALISED)):
+                kernel(d, dtype, flags)
+                count += 1
+    return count
 
 
 #: Contacts per thread below which one thread does it all (a call costs ~10 us).
@@ -375,7 +434,8 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
     else:
         mask = np.ascontiguousarray(np.broadcast_to(np.asarray(active, bool), lead)).reshape(size)
     threads = numba.config.NUMBA_NUM_THREADS if parallel else 1
-    counts = run(kernel(d, compute), args, mask, float(tolerance), bool(normalize), flags, outs, threads)
+    compiled = kernel(d, compute, None if normalize else flags)
+    counts = run(compiled, args, mask, float(tolerance), bool(normalize), flags, outs, threads)
     result = {name: out.reshape(lead + out.shape[1:]).astype(dtype, copy=False)
               for name, out in zip(OUTPUTS, outs) if name in wanted}
     return result, tuple(int(c) for c in counts)
