@@ -58,6 +58,13 @@ def _same_streams(a, b, c, d, e, f, g, h, k, o1, o2, o3, o4, o5, o6, o7, o8, o9)
         o9[i] = h[i] + k[i]
 
 
+def same_streams(inputs, outputs):
+    """A call of the trivial kernel of :func:`same_streams_rate` on these arrays, to time."""
+    vec_out = [o for o in outputs if o.ndim == 2][:7]
+    sca_out = [o for o in outputs if o.ndim == 1][:2]
+    return lambda: _same_streams(*inputs, *vec_out, *sca_out)
+
+
 def same_streams_rate(inputs, outputs, repeats: int = 3) -> float:
     """Items per second of a trivial kernel reading and writing the same arrays as the
     decomposition (7 vectors and 2 scalars in, 7 vectors and 2 scalars out): the ceiling

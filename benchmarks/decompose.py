@@ -1,16 +1,24 @@
 """Throughput of the full decomposition against the machine's streaming bound.
 
-Run: ``python benchmarks/decompose.py [--contacts 10000000]``. Everything is measured in
-this one process, side by side, since the machines are shared and noisy:
+Run: ``python benchmarks/decompose.py [--contacts 2000000]``. Everything is measured in
+this one process, side by side, since the machines are shared and noisy; the paths are
+called in turn (best of each over ``--rounds`` rounds), so that a burst of load from
+other processes hits all of them alike:
 
 * the streaming bound: bytes each contact must read (23 float64 inputs: normal, two
   arms, two velocities, two spins, two radii) and write (23 float64 outputs: every
   motion) divided by the all-core copy bandwidth;
 * a trivial kernel with the same 18 memory streams (7 vectors and 2 scalars in and out):
   the ceiling that many concurrent streams leave, below the two-stream copy;
-* the fused numba kernel alone (outputs already paged in);
-* ``fabric.decompose`` end to end on a numpy-backed dataset (allocates its outputs);
-* ``fabric.decompose`` on a dask-chunked dataset, computed with the threaded scheduler;
+* the fused numba kernel alone (outputs already paged in), without and with the value
+  checks ``decompose`` asks of it (unit normals, NaN in active contacts);
+* ``fabric.decompose`` end to end on a numpy-backed dataset: in the steady state (the
+  outputs of the previous call dropped, their buffers recycled: ``fused.POOL_BYTES``)
+  and with fresh outputs every call (``POOL_BYTES = 0``, as a process's first call);
+* ``fabric.decompose`` on a dask-chunked dataset (threaded scheduler): the motions
+  computed to numpy (dask then copies the chunks into whole arrays), the whole dataset
+  computed (inputs too, as before session 4), and a streaming reduction of every motion
+  (``.sum()``: no whole array is built);
 * the numpy reference kernels (``engine="numpy"``);
 * the matrix form: the [A(.)] blocks built per contact and applied with einsum.
 
@@ -34,7 +42,7 @@ import fabric
 from fabric.kinematics import fused, matrices
 from fabric.synthetic import random_contacts
 
-from _bandwidth import best_time, copy_bandwidth, same_streams_rate
+from _bandwidth import best_time, copy_bandwidth, same_streams
 
 INPUTS = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
 BYTES_PER_CONTACT = (7 * 3 + 2) * 8 + (7 * 3 + 2) * 8  # read + write, float64
@@ -61,16 +69,31 @@ def matrix_form(ds):
     return np.einsum("...ij,...j->...i", a, m)
 
 
+def interleaved_best(funcs, rounds):
+    """Best wall time of each function, called in turn ``rounds`` times after one warm-up."""
+    best = {k: np.inf for k in funcs}
+    for f in funcs.values():
+        f()
+    for _ in range(rounds):
+        for k, f in funcs.items():
+            start = time.perf_counter()
+            f()
+            best[k] = min(best[k], time.perf_counter() - start)
+    return best
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--contacts", type=int, default=10_000_000)
+    parser.add_argument("--contacts", type=int, default=2_000_000)
     parser.add_argument("--chunk", type=int, default=500_000, help="contacts per dask chunk")
+    parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args(argv)
     n = args.contacts
     n_time = 10
     ds = random_contacts(n_time, n // n_time, seed=0)
-    motions = fabric.ALL_MOTIONS
-    results = {"contacts": n, "cores": os.cpu_count(), "machine": platform.processor() or platform.machine()}
+    motions = list(fabric.ALL_MOTIONS)
+    results = {"contacts": n, "cores": os.cpu_count(), "machine": platform.processor() or platform.machine(),
+               "load_average_before": os.getloadavg()}
 
     bandwidth = copy_bandwidth()
     bound = bandwidth / BYTES_PER_CONTACT
@@ -78,25 +101,39 @@ def main(argv=None):
     results["bytes_per_contact"] = BYTES_PER_CONTACT
     results["bound_contacts_per_s"] = bound
 
-    # The fused kernel alone, outputs preallocated and paged in.
     flat = {k: np.ascontiguousarray(ds[k].values.reshape((n,) + ds[k].shape[2:])) for k in INPUTS}
-    kernel = fused.kernel(3, np.dtype(np.float64))
-    flags = (True,) * len(fused.OUTPUTS)
+    flags = fused.flags_of(fused.OUTPUTS, 3)
+    kernel = fused.kernel(3, np.dtype(np.float64), flags)
     outs = [np.zeros((n,) if name in ("normal_deformation", "twisting") else (n, 3)) for name in fused.OUTPUTS]
-    rate = {}
     ordered = [flat[k] for k in INPUTS]
-    rate["same 18 streams, trivial kernel"] = same_streams_rate(ordered, outs)
     no_mask = np.zeros(n, bool)
-    rate["fused kernel (outputs paged in)"] = n / best_time(
-        lambda: fused.run(kernel, [flat[k] for k in INPUTS], no_mask, np.inf, False, flags, outs,
-                          numba.config.NUMBA_NUM_THREADS)
-    )
-    rate["decompose, numpy-backed (numba)"] = n / best_time(lambda: fabric.decompose(ds, motions), repeats=2)
+    active = np.ascontiguousarray(ds["active"].values.reshape(n))
+    threads = numba.config.NUMBA_NUM_THREADS
     chunked = ds.chunk({"time": 1, "contact": min(args.chunk, n // n_time)})
+
+    def fresh():
+        kept, fused.POOL_BYTES = fused.POOL_BYTES, 0
+        fused.clear_pool()
+        try:
+            fabric.decompose(ds, motions)
+        finally:
+            fused.POOL_BYTES = kept
+
     with dask.config.set(scheduler="threads"):
-        rate["decompose, dask-chunked (numba)"] = n / best_time(
-            lambda: fabric.decompose(chunked, motions).compute(), repeats=2
-        )
+        paths = {
+            "same 18 streams, trivial kernel": same_streams(ordered, outs),
+            "fused kernel (outputs paged in)": lambda: fused.run(
+                kernel, ordered, no_mask, np.inf, False, flags, outs, threads),
+            "fused kernel + value checks": lambda: fused.run(
+                kernel, ordered, active, 1e-6, False, flags, outs, threads),
+            "decompose, numpy, steady state": lambda: fabric.decompose(ds, motions),
+            "decompose, numpy, fresh outputs": fresh,
+            "decompose, dask, motions computed": lambda: fabric.decompose(chunked, motions)[motions].compute(),
+            "decompose, dask, dataset computed": lambda: fabric.decompose(chunked, motions).compute(),
+            "decompose, dask, sum of each motion": lambda: fabric.decompose(chunked, motions)[motions].sum().compute(),
+        }
+        best = interleaved_best(paths, args.rounds)
+    rate = {k: n / v for k, v in best.items()}
 
     # The slow paths on a sample (their throughput does not depend on the size).
     sample = ds.isel(time=slice(0, 1), contact=slice(0, min(n // n_time, 200_000)))
@@ -105,6 +142,7 @@ def main(argv=None):
         lambda: fabric.decompose(sample, motions, engine="numpy"), repeats=2
     )
     rate["matrix form (einsum)"] = n_sample / best_time(lambda: matrix_form(sample), repeats=1)
+    results["load_average_after"] = os.getloadavg()
 
     results["contacts_per_s"] = rate
     results["fraction_of_bound"] = {k: v / bound for k, v in rate.items()}
@@ -112,7 +150,7 @@ def main(argv=None):
         k: v / rate["same 18 streams, trivial kernel"] for k, v in rate.items()}
     results["speedup_vs_matrix_form"] = {k: v / rate["matrix form (einsum)"] for k, v in rate.items()}
     print(f"copy bandwidth (all cores): {bandwidth / 1e9:.1f} GB/s; {BYTES_PER_CONTACT} B per contact; "
-          f"streaming bound {bound / 1e6:.1f} M contacts/s")
+          f"streaming bound {bound / 1e6:.1f} M contacts/s; load average {results['load_average_before']}")
     ceiling = rate["same 18 streams, trivial kernel"]
     print(f"{'path':40s} {'M contacts/s':>12s} {'of bound':>9s} {'of ceiling':>10s} {'x matrix':>9s}")
     for k, v in rate.items():

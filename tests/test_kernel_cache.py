@@ -1,10 +1,11 @@
-"""The module-level fused kernels: the motion set as a runtime argument, kept in numba's disk cache.
+"""The module-level fused kernels, kept in numba's disk cache.
 
 Until issue 13 each motion set compiled its own closure kernel in every process. The
-module-level kernels take the flags at run time; these tests check that they give the
-closures' results (bit for bit but for three motions, see NOT_BIT_FOR_BIT), that no
-motion's value depends on which other motions were asked for or on threading, and that a second process loads the compiled kernel from the disk cache
-instead of compiling it.
+module-level kernels (the common motion sets specialised, the others taking the flags at
+run time) are kept in numba's disk cache; these tests check that they give the closures'
+results bit for bit, that no motion's value depends on which other motions were asked
+for or on threading, that a second process loads the compiled kernels from the disk
+cache instead of compiling them, and that output buffers are recycled safely.
 """
 
 from __future__ import annotations
@@ -49,14 +50,11 @@ def _bits(a):
     return a.view(np.uint64 if a.dtype == np.float64 else np.uint32)
 
 
-#: Motions whose last bits differ from the closures: LLVM fuses their multiply-adds
-#: ("contract", fabric.kinematics.fused._JIT) differently once the branches are runtime
-#: ones. They agree to the bound of the fused kernels against the numpy reference.
-NOT_BIT_FOR_BIT = {"rigid_velocity", "rigid_spin", "rolling_2"}
-
-
 @pytest.mark.parametrize("planar", [False, True])
-def test_runtime_flags_match_the_specialised_closures(planar):
+def test_the_cached_kernels_match_the_specialised_closures(planar):
+    """Bit for bit, every output. Each closure compiles for seconds: float64 and the full
+    set only here (the other sets equal it bit for bit in the test below; float32 and the
+    other sets against their closures: benchmarks/first_call.py, column bit-identical)."""
     old = _specialised()
     inputs = _flat_inputs(planar)
     motions = _motions(planar)
@@ -64,11 +62,41 @@ def test_runtime_flags_match_the_specialised_closures(planar):
     got, counts = fused.decompose_spheres(inputs, motions, parallel=False)
     assert counts == (0, 0)
     for name in motions:
-        if name in NOT_BIT_FOR_BIT:
-            scale = float(np.abs(expected[name]).max())
-            np.testing.assert_allclose(got[name], expected[name], rtol=0, atol=1e-13 * scale, err_msg=name)
-        else:
-            np.testing.assert_array_equal(_bits(got[name]), _bits(expected[name]), err_msg=name)
+        np.testing.assert_array_equal(_bits(got[name]), _bits(expected[name]), err_msg=name)
+
+
+def test_the_common_motion_sets_have_kernels_of_their_own():
+    runtime = fused.kernel(3, np.float64)
+    chosen = {m: fused.kernel(3, np.float64, fused.flags_of(m, 3)) for m in fused.SPECIALISED}
+    assert len({id(k) for k in chosen.values()} | {id(runtime)}) == len(fused.SPECIALISED) + 1
+    assert fused.kernel(3, np.float64, fused.flags_of(["rigid_spin"], 3)) is runtime
+    # in the plane the full set has no twisting: its flag is ignored
+    assert fused.kernel(2, np.float64, fused.flags_of(fused.OUTPUTS, 2)) is fused.kernel(
+        2, np.float64, (True,) * len(fused.OUTPUTS))
+
+
+def test_output_buffers_are_recycled_only_once_dropped(monkeypatch):
+    """An output its user dropped is reused by the next call (its pages are mapped
+    already); one still held is never written again."""
+    monkeypatch.setattr(fused, "POOL_BYTES", 1 << 26)
+    fused.clear_pool()
+    inputs = _flat_inputs(False)
+    first, _ = fused.decompose_spheres(inputs, ["sliding"], parallel=False)
+    held = first["sliding"]
+    kept = held.copy()
+    address = held.__array_interface__["data"][0]
+    del first
+    second, _ = fused.decompose_spheres(inputs, ["sliding"], parallel=False)
+    assert not np.shares_memory(second["sliding"], held)
+    np.testing.assert_array_equal(_bits(held), _bits(kept))
+    del held
+    third, _ = fused.decompose_spheres(inputs, ["sliding"], parallel=False)
+    assert third["sliding"].__array_interface__["data"][0] == address  # the dropped buffer, reused
+    np.testing.assert_array_equal(_bits(third["sliding"]), _bits(kept))
+    monkeypatch.setattr(fused, "POOL_BYTES", 0)  # no room: dropped buffers go back to the system
+    fused.clear_pool()
+    del second, third
+    assert fused.clear_pool() == 0
 
 
 @pytest.mark.parametrize("planar", [False, True])
@@ -106,9 +134,10 @@ def test_one_version_serves_every_motion_set_and_input_layout():
 CHILD = """
 import json, numpy as np
 from fabric.kinematics import fused
-kernel = fused.kernel(2, np.dtype(np.float32))
-print(json.dumps({"hits": sum(kernel.stats.cache_hits.values()), "misses": sum(kernel.stats.cache_misses.values()),
-                  "path": kernel.stats.cache_path}))
+kernels = [fused.kernel(2, np.dtype(np.float32)), fused.kernel(2, np.dtype(np.float32), fused.flags_of(["sliding"], 2))]
+print(json.dumps({"hits": sum(sum(k.stats.cache_hits.values()) for k in kernels),
+                  "misses": sum(sum(k.stats.cache_misses.values()) for k in kernels),
+                  "path": kernels[0].stats.cache_path}))
 """
 
 
@@ -120,9 +149,9 @@ def test_a_second_process_loads_the_kernel_from_the_disk_cache(tmp_path):
         return json.loads(out.stdout.strip().splitlines()[-1])
 
     first = run()
-    assert (first["hits"], first["misses"]) == (0, 1)  # an empty cache: compiled, and saved
+    assert (first["hits"], first["misses"]) == (0, 2)  # an empty cache: compiled, and saved
     assert Path(first["path"]).is_relative_to(tmp_path)
-    index = list(Path(first["path"]).glob("fused._loop_2d-*.nbi"))
-    assert len(index) == 1
+    assert len(list(Path(first["path"]).glob("fused._loop_2d-*.nbi"))) == 1
+    assert len(list(Path(first["path"]).glob("fused._specialise_2d.locals.loop_2d-*.nbi"))) == 1
     second = run()
-    assert (second["hits"], second["misses"]) == (1, 0)  # loaded, not compiled
+    assert (second["hits"], second["misses"]) == (2, 0)  # loaded, not compiled
