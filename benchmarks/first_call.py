@@ -65,10 +65,10 @@ def run():
 
 first = run()
 second = run()
-kernel = fused.kernel(d, np.dtype(dtype))
+used = list(fused._KERNELS.values())  # the kernel versions this process used
 print(json.dumps({"import": t_import, "numba": t_numba, "dask": t_dask, "first": first, "second": second,
-                  "cache_hits": sum(kernel.stats.cache_hits.values()),
-                  "cache_misses": sum(kernel.stats.cache_misses.values())}))
+                  "cache_hits": sum(sum(k.stats.cache_hits.values()) for k in used),
+                  "cache_misses": sum(sum(k.stats.cache_misses.values()) for k in used)}))
 """
 
 WARM = "from fabric.kinematics import fused; fused.warm()"
@@ -113,7 +113,7 @@ def _interleaved_best(funcs, rounds):
     return best
 
 
-def kernel_speed(n=2_000_000, rounds=7):
+def kernel_speed(n=2_000_000, rounds=5):
     """The kernels chosen at run time against the specialised closures (and the
     runtime-flag loop alone): rates and bit identity, float64 and float32, 2D and 3D."""
     import numba
@@ -151,7 +151,7 @@ def kernel_speed(n=2_000_000, rounds=7):
                     "new": lambda: fused.run(new, args, mask, np.inf, False, flags, o_new, threads),
                     "flags": lambda: fused.run(runtime, args, mask, np.inf, False, flags, o_flags, threads),
                 }, rounds)
-                a = _specialised.decompose_spheres(flat, motions, dtype=dtype)
+                a = _specialised.decompose_spheres(flat, motions, parallel=False, dtype=dtype)
                 b, _ = fused.decompose_spheres(flat, motions, dtype=dtype)
                 identical = all(np.array_equal(a[m].view(np.uint8), b[m].view(np.uint8)) for m in motions)
                 name = "all" if len(motions) >= 8 else "+".join(motions)
@@ -183,8 +183,8 @@ def main(argv=None):
         t = time.perf_counter()
         subprocess.run([sys.executable, "-c", WARM], env=dict(os.environ, NUMBA_CACHE_DIR=str(warm_dir)), check=True)
         t_warm = time.perf_counter() - t
-        lines += [f"Filling the cache (`fused.warm()`, 4 versions: 2D/3D x float64/float32, "
-                  f"in one new process): {t_warm:.1f} s.", ""]
+        lines += [f"Filling the cache (`fused.warm()`, 16 versions: 2D/3D x float64/float32 x the runtime-flag "
+                  f"loop and the 3 specialised motion sets, in one new process): {t_warm:.1f} s.", ""]
         header = ["| case | cache | import | numba start-up | dask start-up | first | second | loaded | compiled |",
                   "|---|---|---|---|---|---|---|---|---|"]
         rows = []
@@ -206,20 +206,28 @@ def main(argv=None):
         for k, case in enumerate(cold):
             row(case, f"cold{k}", True)
         lines += header + rows + [""]
-    speed = kernel_speed()
+    load = os.getloadavg()
+    runs = [kernel_speed(), kernel_speed()]
     lines += ["## Kernel speed: the kernels chosen at run time against the specialised closures", "",
-              "Same process, 2e6 contacts, outputs paged in, the three kernels called in turn 7 times "
-              "(best of each). M contacts/s. *old*: the closure kernels compiled per motion set "
-              "(`benchmarks/_specialised.py`, numba `prange`); *new*: what `decompose` runs now, the "
-              "cached specialisation for the motion set when it has one (`fused.SPECIALISED`), else the "
-              "runtime-flag loop; *runtime flags*: that loop alone (session 3's kernel, for comparison). "
-              "*bit-identical*: new against old, every output.", "",
-              "| dtype | dim | motions | specialised | old | new | runtime flags | new / old | flags / old | bit-identical |",
+              "Same process, 2e6 contacts, outputs paged in, the three kernels called in turn 5 times "
+              "(best of each); two runs, one after the other. M contacts/s (run 1). *old*: the closure "
+              "kernels compiled per motion set (`benchmarks/_specialised.py`, numba `prange`, as before "
+              "session 3); *new*: what `decompose` runs now, the cached specialisation for the motion set "
+              "when it has one (`fused.SPECIALISED`), else the runtime-flag loop; *runtime flags*: that "
+              "loop alone (session 3's kernel). *bit-identical*: new against the closure compiled without "
+              "`prange` (what the dask path ran), every output. "
+              f"Load average before: {load[0]:.1f}, {load[1]:.1f}, {load[2]:.1f} (2 cores, shared).", "",
+              "| dtype | dim | motions | specialised | old | new | runtime flags | new / old (run 1, run 2) "
+              "| flags / old (run 1, run 2) | bit-identical |",
               "|---|---|---|---|---|---|---|---|---|---|"]
-    for dtype, d, name, spec, r_old, r_new, r_flags, same in speed:
+    for row, again in zip(*runs):
+        dtype, d, name, spec, r_old, r_new, r_flags, same = row
         lines.append(f"| {dtype} | {d}D | {name} | {'yes' if spec else 'no'} | {r_old / 1e6:.1f} | {r_new / 1e6:.1f} | "
-                     f"{r_flags / 1e6:.1f} | **{r_new / r_old:.2f}** | {r_flags / r_old:.2f} | {same} |")
+                     f"{r_flags / 1e6:.1f} | **{r_new / r_old:.2f}, {again[5] / again[4]:.2f}** | "
+                     f"{r_flags / r_old:.2f}, {again[6] / again[4]:.2f} | {same and again[7]} |")
         print(lines[-1], flush=True)
+    lines.append("")
+    lines.append(f"Load average after: {', '.join(f'{x:.1f}' for x in os.getloadavg())}.")
     out = HERE / "results" / "first_call.md"
     out.write_text("\n".join(lines) + "\n")
     print(out)

@@ -8,20 +8,33 @@ each output once. They compute the same formulas as the reference kernels (same
 groupings, so results agree to a few ulp) for spheres and disks; general curvature
 tensors use the numpy path.
 
-One module-level kernel per dimension takes the set of motions as a
-runtime argument (a tuple of flags, order of :data:`OUTPUTS`): the kernel is bound by
-memory traffic, so the branches cost little (``benchmarks/first_call.py`` measures it),
-and an output whose flag is off is never touched. Inputs are flattened to ``(N, d)``
-vectors and ``(N,)`` scalars; threads run the one compiled loop on parts of the contacts.
+One module-level loop per dimension takes the set of motions as a runtime argument (a
+tuple of flags, order of :data:`OUTPUTS`); an output whose flag is off is never touched.
+The branches cost more than their tests: LLVM cannot schedule across them, and the loop
+runs at 0.5-0.8x of one compiled with the flags as constants. So the common motion sets
+(:data:`SPECIALISED`: every motion, ``sliding``, ``rolling_3`` with ``sliding``) have a
+loop of their own, the same code inlined with the flags and ``normalize=False`` as
+constants; any other set, or ``normalize=True``, runs the runtime-flag loop. Every
+version gives the same bits for a motion whatever else is asked for (the intermediate
+values two motion families share are computed apart from both, so that LLVM fuses the
+same multiply-adds everywhere), and the same bits as the closure kernels they replace
+(as compiled without ``prange``, for dask input).
+Inputs are flattened to ``(N, d)`` vectors and ``(N,)`` scalars; threads run the one
+compiled loop on parts of the contacts.
 
-Compilation. Each kernel has one explicit signature per dtype (float64, float32) whose
+Compilation. Each loop has one explicit signature per dtype (float64, float32) whose
 inputs are C-contiguous arrays, read-only or not (inputs a motion set does not need are
-``np.zeros``, whose pages the system maps only when read), so every motion set and
-input shares one compiled version. Versions are
-compiled on first use with ``cache=True``: numba keeps them on disk (in ``__pycache__``
-beside this module when that is writable, as in a virtual environment; otherwise in
-the user's cache directory, or in ``NUMBA_CACHE_DIR`` when set), so a new process loads
-them instead of compiling. :func:`warm` compiles (or loads) every version.
+``np.zeros``, whose pages the system maps only when read), so every input shares one
+compiled version. Versions are compiled on first use with ``cache=True``: numba keeps
+them on disk (in ``__pycache__`` beside this module when that is writable, as in a
+virtual environment; otherwise in the user's cache directory, or in ``NUMBA_CACHE_DIR``
+when set; a specialisation's constants are part of its cache key), so a new process
+loads them instead of compiling. :func:`warm` compiles (or loads) every version.
+
+Outputs. A fresh array's pages are mapped and zeroed by the system on first touch,
+which costs about as much as the kernel itself; :func:`empty` hands out buffers that
+earlier outputs' users dropped (a previous call's result, a dask chunk once consumed),
+up to :data:`POOL_BYTES` of them kept.
 """
 
 from __future__ import annotations
