@@ -12,9 +12,7 @@ other processes hits all of them alike:
   the ceiling that many concurrent streams leave, below the two-stream copy;
 * the fused numba kernel alone (outputs already paged in), without and with the value
   checks ``decompose`` asks of it (unit normals, NaN in active contacts);
-* ``fabric.decompose`` end to end on a numpy-backed dataset: in the steady state (the
-  outputs of the previous call dropped, their buffers recycled: ``fused.POOL_BYTES``)
-  and with fresh outputs every call (``POOL_BYTES = 0``, as a process's first call);
+* ``fabric.decompose`` end to end on a numpy-backed dataset (fresh outputs each call);
 * ``fabric.decompose`` on a dask-chunked dataset (threaded scheduler): the motions
   computed to numpy (dask then copies the chunks into whole arrays), the whole dataset
   computed (inputs too, as before session 4), and a streaming reduction of every motion
@@ -111,14 +109,6 @@ def main(argv=None):
     threads = numba.config.NUMBA_NUM_THREADS
     chunked = ds.chunk({"time": 1, "contact": min(args.chunk, n // n_time)})
 
-    def fresh():
-        kept, fused.POOL_BYTES = fused.POOL_BYTES, 0
-        fused.clear_pool()
-        try:
-            fabric.decompose(ds, motions)
-        finally:
-            fused.POOL_BYTES = kept
-
     with dask.config.set(scheduler="threads"):
         paths = {
             "same 18 streams, trivial kernel": same_streams(ordered, outs),
@@ -126,8 +116,7 @@ def main(argv=None):
                 kernel, ordered, no_mask, np.inf, False, flags, outs, threads),
             "fused kernel + value checks": lambda: fused.run(
                 kernel, ordered, active, 1e-6, False, flags, outs, threads),
-            "decompose, numpy, steady state": lambda: fabric.decompose(ds, motions),
-            "decompose, numpy, fresh outputs": fresh,
+            "decompose, numpy-backed": lambda: fabric.decompose(ds, motions),
             "decompose, dask, motions computed": lambda: fabric.decompose(chunked, motions)[motions].compute(),
             "decompose, dask, dataset computed": lambda: fabric.decompose(chunked, motions).compute(),
             "decompose, dask, sum of each motion": lambda: fabric.decompose(chunked, motions)[motions].sum().compute(),

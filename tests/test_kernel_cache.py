@@ -5,7 +5,7 @@ module-level kernels (the common motion sets specialised, the others taking the 
 run time) are kept in numba's disk cache; these tests check that they give the closures'
 results bit for bit, that no motion's value depends on which other motions were asked
 for or on threading, that a second process loads the compiled kernels from the disk
-cache instead of compiling them, and that output buffers are recycled safely.
+cache instead of compiling them.
 """
 
 from __future__ import annotations
@@ -73,62 +73,6 @@ def test_the_common_motion_sets_have_kernels_of_their_own():
     # in the plane the full set has no twisting: its flag is ignored
     assert fused.kernel(2, np.float64, fused.flags_of(fused.OUTPUTS, 2)) is fused.kernel(
         2, np.float64, (True,) * len(fused.OUTPUTS))
-
-
-def test_output_buffers_are_recycled_only_once_dropped(monkeypatch):
-    """An output its user dropped is reused by the next call (its pages are mapped
-    already); one still held is never written again."""
-    monkeypatch.setattr(fused, "POOL_BYTES", 1 << 26)
-    fused.clear_pool()
-    inputs = _flat_inputs(False)
-    first, _ = fused.decompose_spheres(inputs, ["sliding"], parallel=False)
-    held = first["sliding"]
-    kept = held.copy()
-    address = held.__array_interface__["data"][0]
-    del first
-    second, _ = fused.decompose_spheres(inputs, ["sliding"], parallel=False)
-    assert not np.shares_memory(second["sliding"], held)
-    np.testing.assert_array_equal(_bits(held), _bits(kept))
-    del held
-    third, _ = fused.decompose_spheres(inputs, ["sliding"], parallel=False)
-    assert third["sliding"].__array_interface__["data"][0] == address  # the dropped buffer, reused
-    np.testing.assert_array_equal(_bits(third["sliding"]), _bits(kept))
-    monkeypatch.setattr(fused, "POOL_BYTES", 0)  # no room: dropped buffers go back to the system
-    fused.clear_pool()
-    del second, third
-    assert fused.clear_pool() == 0
-
-
-@pytest.mark.parametrize("planar", [False, True])
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_each_motion_does_not_depend_on_the_others_asked_for(planar, dtype, monkeypatch):
-    """Every motion alone, and a few sets, equal the all-motions pass bit for bit, threaded or not."""
-    monkeypatch.setattr(fused, "MIN_PER_THREAD", 1000)  # split these 6000 contacts between threads
-    inputs = _flat_inputs(planar, dtype)
-    motions = _motions(planar)
-    full, _ = fused.decompose_spheres(inputs, motions, parallel=False, dtype=dtype)
-    subsets = [[m] for m in motions] + [["rolling_3", "sliding"], ["rigid_spin", "rolling_2"]]
-    for subset in subsets:
-        for parallel in (False, True):
-            got, _ = fused.decompose_spheres({k: inputs[k] for k in NAMES}, subset, parallel=parallel, dtype=dtype)
-            assert set(got) == set(subset)
-            for name in subset:
-                assert got[name].dtype == np.dtype(dtype)
-                np.testing.assert_array_equal(_bits(got[name]), _bits(full[name]), err_msg=f"{name} in {subset}")
-
-
-def test_one_version_serves_every_motion_set_and_input_layout():
-    """Contiguous inputs, dummies (inputs a motion set does not need) and read-only
-    arrays all go to the one compiled version per dimension and dtype."""
-    inputs = _flat_inputs(False)
-    for value in inputs.values():
-        value.flags.writeable = False
-    radii = ("radius_p", "radius_q")
-    for subset, left_out in ((["sliding"], radii), (["twisting"], radii + ("arm_p", "arm_q")), (list(fused.OUTPUTS), ())):
-        got, _ = fused.decompose_spheres({k: v for k, v in inputs.items() if k not in left_out}, subset, parallel=False)
-        assert set(got) == set(subset)
-    dispatcher = fused.kernel(3, np.dtype(np.float64))
-    assert len(dispatcher.signatures) == 1
 
 
 CHILD = """

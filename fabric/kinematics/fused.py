@@ -30,11 +30,6 @@ them on disk (in ``__pycache__`` beside this module when that is writable, as in
 virtual environment; otherwise in the user's cache directory, or in ``NUMBA_CACHE_DIR``
 when set; a specialisation's constants are part of its cache key), so a new process
 loads them instead of compiling. :func:`warm` compiles (or loads) every version.
-
-Outputs. A fresh array's pages are mapped and zeroed by the system on first touch,
-which costs about as much as the kernel itself; :func:`empty` hands out buffers that
-earlier outputs' users dropped (a previous call's result, a dask chunk once consumed),
-up to :data:`POOL_BYTES` of them kept.
 """
 
 from __future__ import annotations
@@ -383,64 +378,6 @@ def run(compiled, args, mask, tolerance, normalize, flags, outs, threads):
     return sum(c[0] for c in counts), sum(c[1] for c in counts)
 
 
-#: Bytes of freed output buffers kept for reuse. A fresh buffer's pages are mapped (and
-#: zeroed by the system) on first touch, which costs more than the kernel's own writes; a
-#: recycled one is mapped already. Outputs dropped by their user (a previous call's, a
-#: dask chunk's once consumed) come back here instead of to the system. 0: no reuse.
-POOL_BYTES = 1 << 30
-
-_POOL = {}  # nbytes -> list of free uint8 buffers
-_POOL_STATE = {"bytes": 0}
-_POOL_LOCK = threading.RLock()  # RLock: a buffer's owner may be freed while the lock is held
-
-
-class _Pooled:
-    """Owns one buffer: the arrays made from it (``np.asarray(owner)`` and views of that)
-    keep it alive; when the last of them goes, the buffer goes back to the pool."""
-
-    __slots__ = ("buffer",)
-
-    def __init__(self, buffer):
-        self.buffer = buffer
-
-    @property
-    def __array_interface__(self):
-        return self.buffer.__array_interface__
-
-    def __del__(self):
-        release(self.buffer)
-
-
-def release(buffer):
-    """Keep ``buffer`` (uint8, no other user) for reuse while the pool has room."""
-    with _POOL_LOCK:
-        if _POOL_STATE["bytes"] + buffer.nbytes <= POOL_BYTES:
-            _POOL.setdefault(buffer.nbytes, []).append(buffer)
-            _POOL_STATE["bytes"] += buffer.nbytes
-
-
-def empty(shape, dtype):
-    """Like ``np.empty``, from a recycled buffer of the same size when there is one."""
-    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
-    with _POOL_LOCK:
-        free = _POOL.get(nbytes)
-        buffer = free.pop() if free else None
-        if buffer is not None:
-            _POOL_STATE["bytes"] -= nbytes
-    if buffer is None:
-        buffer = np.empty(nbytes, np.uint8)
-    return np.asarray(_Pooled(buffer)).view(dtype).reshape(shape)
-
-
-def clear_pool():
-    """Give every kept buffer back to the system. Returns the bytes released."""
-    with _POOL_LOCK:
-        freed = _POOL_STATE["bytes"]
-        _POOL.clear()
-        _POOL_STATE["bytes"] = 0
-    return freed
-
-
 def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, dtype=np.float64,
                       active=None, tolerance=np.inf):
     """Run the fused kernel on sphere/disk data.
@@ -499,7 +436,7 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
     outs = []
     for name in OUTPUTS:
         shape = (size,) if _is_scalar(name, d) else (size, d)
-        outs.append(empty(shape, compute) if name in wanted else np.empty((1,) * len(shape), compute))
+        outs.append(np.empty(shape if name in wanted else (1,) * len(shape), compute))
     if active is None:
         mask = np.zeros(size, bool)
     else:
