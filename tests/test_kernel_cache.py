@@ -75,6 +75,38 @@ def test_the_common_motion_sets_have_kernels_of_their_own():
         2, np.float64, (True,) * len(fused.OUTPUTS))
 
 
+@pytest.mark.parametrize("planar", [False, True])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_each_motion_does_not_depend_on_the_others_asked_for(planar, dtype, monkeypatch):
+    """Every motion alone, and a few sets, equal the all-motions pass bit for bit, threaded or not."""
+    monkeypatch.setattr(fused, "MIN_PER_THREAD", 1000)  # split these 6000 contacts between threads
+    inputs = _flat_inputs(planar, dtype)
+    motions = _motions(planar)
+    full, _ = fused.decompose_spheres(inputs, motions, parallel=False, dtype=dtype)
+    subsets = [[m] for m in motions] + [["rolling_3", "sliding"], ["rigid_spin", "rolling_2"]]
+    for subset in subsets:
+        for parallel in (False, True):
+            got, _ = fused.decompose_spheres({k: inputs[k] for k in NAMES}, subset, parallel=parallel, dtype=dtype)
+            assert set(got) == set(subset)
+            for name in subset:
+                assert got[name].dtype == np.dtype(dtype)
+                np.testing.assert_array_equal(_bits(got[name]), _bits(full[name]), err_msg=f"{name} in {subset}")
+
+
+def test_one_version_serves_every_motion_set_and_input_layout():
+    """Contiguous inputs, dummies (inputs a motion set does not need) and read-only
+    arrays all go to the one compiled version per dimension and dtype."""
+    inputs = _flat_inputs(False)
+    for value in inputs.values():
+        value.flags.writeable = False
+    radii = ("radius_p", "radius_q")
+    for subset, left_out in ((["sliding"], radii), (["twisting"], radii + ("arm_p", "arm_q")), (list(fused.OUTPUTS), ())):
+        got, _ = fused.decompose_spheres({k: v for k, v in inputs.items() if k not in left_out}, subset, parallel=False)
+        assert set(got) == set(subset)
+    dispatcher = fused.kernel(3, np.dtype(np.float64))
+    assert len(dispatcher.signatures) == 1
+
+
 CHILD = """
 import json, numpy as np
 from fabric.kinematics import fused
