@@ -239,7 +239,7 @@ def decompose(
     for name in ("radius_p", "radius_q"):
         if name in needed and not lazy:
             radius = ds[name].values
-            bad = int(np.count_nonzero(radius <= 0))  # NaN is not counted (NaN <= 0 is False)
+            bad = int((~np.isnan(radius) & ~(radius > 0)).sum())
             if bad:
                 raise ContractError(f"variable {name!r}: {bad} radii are not positive (use inf for a flat wall)")
     with_active = "active" in ds
