@@ -24,6 +24,7 @@ COMMANDS = {
     "decompose": "fabric.pipeline",  # registers "decompose" and "summarize"
     "yade-recorder": "fabric.io.yade_setup",
     "export-vtk": "fabric.io.vtk",
+    "pack": "fabric.io.parts",
 }
 
 #: Free bytes below which a failed write is put down to a full disk.

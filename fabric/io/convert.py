@@ -40,6 +40,7 @@ Example::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import time as _time
@@ -50,10 +51,11 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from .archive import (CODECS, ArchiveError, _open_netcdf, codec_of, refuse_input_as_output, refuse_other_codec,
-                      resolve_codec, to_archive)
+from .archive import (CODECS, ArchiveError, _open_netcdf, check_series, codec_of, refuse_input_as_output,
+                      refuse_other_codec, resolve_codec, to_archive)
 from .join import replace_snapshot
 from .lammps import iter_lammps, iter_liggghts
+from .locking import archive_lock
 from .onepass import Job, RangeResult, default_workers, plan, ranges_in_order
 from .sources import expand
 from .yade import iter_yade
@@ -222,31 +224,37 @@ def convert(
     files, sources = _sources(name, atoms, contacts, reader_options)
     for path in outputs:
         refuse_input_as_output(path, files)
-    done = {path: _archived(path) if mode == "a" else None for path in outputs}
-    for path, found in done.items():
-        if found is not None:
-            refuse_other_codec(found["codec"], codec, path)  # before parsing, even if nothing is left to append
-            if found["engine"] is not None and str(found["engine"]).lower() != name:
-                raise ArchiveError(f"cannot append {name} snapshots to the archive {path}: it holds {found['engine']} data")
-    start = _resume_from(name, done)
+    # One writer from reading what is archived to the last commit: a second conversion into
+    # the same outputs waits, then appends to what this one committed (issue 12).
+    with contextlib.ExitStack() as locks:
+        for path in sorted(outputs, key=os.path.realpath):  # one order: two conversions cannot deadlock
+            locks.enter_context(archive_lock(path))
+        done = {path: _archived(path) if mode == "a" else None for path in outputs}
+        for path, found in done.items():
+            if found is not None:
+                refuse_other_codec(found["codec"], codec, path)  # before parsing, even if nothing is left to append
+                if found["engine"] is not None and str(found["engine"]).lower() != name:
+                    raise ArchiveError(f"cannot append {name} snapshots to the archive {path}: it holds "
+                                       f"{found['engine']} data")
+        start = _resume_from(name, done)
 
-    job = Job(name, sources, dict(reader_options), int(block), summary_kwargs, archive=out is not None)
-    ranges = plan(job, start)
-    n_bytes = sum(os.path.getsize(f) for f in files)
-    n_workers = _workers(workers, scheduler, len(ranges), n_bytes)
-    if n_workers != 1:
-        _refuse_unpicklable(job)
-    bar = _Progress(n_bytes, enabled=progress)
-    started = _time.perf_counter()
-    results = ranges_in_order(job, ranges, n_workers, scheduler)
-    try:
-        _write(_counted(results, bar), out, mode, checkpoint, chunks, codec,
-               archived=0 if done.get(out) is None else len(done[out]["time"]), summary=summary,
-               summarized=0 if done.get(summary) is None else len(done[summary]["time"]),
-               joins={p: found["time"][-1] for p, found in done.items() if found is not None and len(found["time"])})
-    finally:
-        results.close()
-        bar.close()
+        job = Job(name, sources, dict(reader_options), int(block), summary_kwargs, archive=out is not None)
+        ranges = plan(job, start)
+        n_bytes = sum(os.path.getsize(f) for f in files)
+        n_workers = _workers(workers, scheduler, len(ranges), n_bytes)
+        if n_workers != 1:
+            _refuse_unpicklable(job)
+        bar = _Progress(n_bytes, enabled=progress)
+        started = _time.perf_counter()
+        results = ranges_in_order(job, ranges, n_workers, scheduler)
+        try:
+            _write(_counted(results, bar), out, mode, checkpoint, chunks, codec,
+                   archived=0 if done.get(out) is None else len(done[out]["time"]), summary=summary,
+                   summarized=0 if done.get(summary) is None else len(done[summary]["time"]),
+                   joins={p: found["time"][-1] for p, found in done.items() if found is not None and len(found["time"])})
+        finally:
+            results.close()
+            bar.close()
     if progress:
         _summary(out, summary, done, bar, _time.perf_counter() - started, n_workers, scheduler)
     return out
@@ -335,6 +343,9 @@ def _archived(out: Path) -> dict[str, np.ndarray] | None:
     """Times and steps already in the archive at ``out`` (None if there is none)."""
     if not out.exists():
         return None
+    if out.is_dir():  # before parsing: the summary and provenance read one file
+        raise ArchiveError(f"{out} is a directory: fabric convert writes a single-file archive; a parts archive "
+                           "takes parts written by to_archive and committed with fabric.io.parts.commit_part")
     with _open_netcdf(out, "r", shown_as=out) as nc:
         nc.set_auto_mask(False)
         found = {"time": np.asarray(nc["time"][:]) if "time" in nc.variables else np.empty(0)}
@@ -360,6 +371,22 @@ def _counted(results: Iterator[RangeResult], bar: _Progress) -> Iterator[tuple[x
         del result
 
 
+def _refuse_another_series(first: tuple, out: Path | None, summary: Path | None) -> None:
+    """ArchiveError where the series' first block is of another series than an output it is
+    appended to (:func:`fabric.io.archive.check_series`: dt and time origin, engine, columns,
+    conventions), before anything is written."""
+    for path, ds in ((out, first[0]), (summary, first[1])):
+        if path is None or ds is None or not path.exists():
+            continue
+        with _open_netcdf(path, "r", shown_as=path) as nc:
+            check_series({k: nc.getncattr(k) for k in nc.ncattrs()}, ds.attrs, path, "the appended data")
+            for name, var in ds.variables.items():
+                if name in nc.variables:
+                    stored = nc[name]
+                    check_series({k: stored.getncattr(k) for k in stored.ncattrs()}, var.attrs, path,
+                                 "the appended data", variable=name)
+
+
 def _write(pairs: Iterator[tuple], out: Path | None, mode: str, checkpoint, chunks, codec=None,
            archived: int = 0, summary: Path | None = None, summarized: int = 0,
            joins: Mapping[Path, float] | None = None) -> list[int]:
@@ -376,6 +403,8 @@ def _write(pairs: Iterator[tuple], out: Path | None, mode: str, checkpoint, chun
     pending = next(pairs, None)
     if pending is None and mode == "w":
         raise ArchiveError("no snapshots to write: the series is empty")
+    if pending is not None and mode == "a":  # before the join logic skips or replaces anything
+        _refuse_another_series(pending, out, summary)
     joins = dict(joins or {})
     commits = []
     label = f"summarize of {out.name}" if out is not None else "fabric convert (one pass, no archive)"
