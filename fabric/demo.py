@@ -9,6 +9,7 @@ figures and a short text summary.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -40,7 +41,7 @@ def run(out: str | Path = "fabric-demo") -> Path:
     import matplotlib.pyplot as plt
 
     import fabric
-    from fabric import plot
+    from fabric import checks, plot
     from fabric.analyses import directions, rolling_sliding, tensors
     from fabric.data import load_sample
     from fabric.kinematics import fused
@@ -53,9 +54,11 @@ def run(out: str | Path = "fabric-demo") -> Path:
     ds = ds.assign_coords(shear_strain=shear_strain(ds))
     _step(1, f"decomposing {int(ds['active'].sum())} contact-snapshots (Kuhn & Bagi 2005)")
     motions = fabric.decompose(ds)
-    # Every version of the fused kernels (2D/3D, float64/float32) into numba's disk cache,
-    # so that later processes load them instead of compiling (about 20 s, once).
-    fused.warm()
+    # Every version of the fused kernels (2D/3D, float64/float32, the specialised motion
+    # sets) and of the value checks into numba's disk cache, so that later processes load
+    # them instead of compiling (~10 s a version, once; the two dimensions in parallel).
+    fused.warm(processes=os.cpu_count() or 1)
+    checks.warm()
     _step(2, "writing the netCDF archive")
     fabric.io.to_archive(motions, out / "history.nc", mode="w")
     _step(3, "rolling versus sliding, rolling directions, fabric")

@@ -337,16 +337,31 @@ def kernel(d: int, dtype, flags=None):
     return found
 
 
-def warm():
+def warm(processes: int = 1) -> int:
     """Compile (or load from the disk cache) every version of the kernels: 2D and 3D,
     float64 and float32, the runtime-flag loop and the :data:`SPECIALISED` ones. Returns
-    the number of versions."""
+    the number of versions.
+
+    ``processes`` > 1 compiles the 2D and the 3D versions in two processes at once (each
+    dimension's loops have their own cache index files, so the two never write the same
+    file); this process then loads them from the cache. Compiling costs ~10 s a version,
+    once per installation.
+    """
+    if processes > 1 and len(_LOOPS) > 1:
+        import multiprocessing
+
+        with concurrent.futures.ProcessPoolExecutor(min(processes, len(_LOOPS)),
+                                                    mp_context=multiprocessing.get_context("spawn")) as pool:
+            list(pool.map(_warm_dimension, _LOOPS))
+    return sum(_warm_dimension(d) for d in _LOOPS)
+
+
+def _warm_dimension(d: int) -> int:
     count = 0
-    for d in _LOOPS:
-        for dtype in DTYPES:
-            for flags in (None, *(flags_of(m, d) for m in SPECIALISED)):
-                kernel(d, dtype, flags)
-                count += 1
+    for dtype in DTYPES:
+        for flags in (None, *(flags_of(m, d) for m in SPECIALISED)):
+            kernel(d, dtype, flags)
+            count += 1
     return count
 
 
