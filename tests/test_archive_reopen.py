@@ -80,3 +80,27 @@ def test_a_format_1_archive_reads_and_appends(tmp_path):
     np.testing.assert_array_equal(grown["normal"].isel(time=slice(2, 4)).values, more["normal"].values)
     with netCDF4.Dataset(path) as nc:
         assert nc["i"].dtype is str  # left as it was written
+
+
+def test_close_closes_the_file(tmp_path):
+    """`open_archive(...).close()` (and leaving `with`) closes the netCDF file: before, the
+    dataset's `.chunk()` dropped xarray's close and the file stayed open until garbage
+    collection (seen as the file still in the process's open files)."""
+    import os
+
+    import fabric
+    from fabric.synthetic import random_contacts
+
+    path = fabric.io.to_archive(random_contacts(n_time=2, n_contact=5, seed=1), tmp_path / "a.nc")
+
+    def open_files():
+        return {os.path.realpath(f"/proc/self/fd/{fd}") for fd in os.listdir("/proc/self/fd")
+                if os.path.exists(f"/proc/self/fd/{fd}")}
+
+    ds = fabric.open_archive(path)
+    assert str(path.resolve()) in open_files()
+    ds.close()
+    assert str(path.resolve()) not in open_files()
+    with fabric.open_archive(path) as ds:
+        ds["normal"].values
+    assert str(path.resolve()) not in open_files()

@@ -1179,12 +1179,17 @@ def _open_file(path: Path, chunks: Mapping[str, int] | None = None, load: tuple[
     # (xarray's own open_dataset(chunks=) does the same): 4x faster to open
     stat = path.stat()
     token = f"{path.resolve()}-{stat.st_ino}-{stat.st_size}-{stat.st_mtime_ns}"
+    opened = ds
     ds = ds.chunk({**dask_chunks, **(chunks or {})}, token=token)
     # one assign each (an assign_coords costs ~20 ms: once per variable it dominated the open)
     coords = {n: v for n, v in kept.items() if n in ds.coords}
     data = {n: v for n, v in kept.items() if n not in ds.coords}
     ds = ds.assign_coords(coords) if coords else ds
-    return ds.assign(data) if data else ds
+    ds = ds.assign(data) if data else ds
+    # .chunk() and .assign() drop the file's close: without it `.close()` (and `with`) left the
+    # file open until garbage collection, and a later handle shared its HDF5 chunk cache
+    ds.set_close(opened.close)
+    return ds
 
 
 #: Default dask chunk along ``time``, ``contact`` and ``particle``: this many of the file's
