@@ -72,15 +72,16 @@ def _tree_rss(proc) -> int:
     return total
 
 
-def run_cli(directory: Path, work: Path, workers: int, archive: bool = True) -> dict:
-    """One ``fabric convert ... --summary`` in a fresh process: seconds, peak tree RSS, outputs."""
+def run_cli(directory: Path, work: Path, workers: int, archive: bool = True, parts: bool = False) -> dict:
+    """One ``fabric convert ... --summary`` in a fresh process: seconds, peak tree RSS, outputs;
+    ``parts``: the archive a parts archive (``--parts``: each worker writes its own parts)."""
     import psutil
 
     summary = work / "summary.nc"
-    archive = work / "archive.nc" if archive else None
+    archive = (work / "archive.d" if parts else work / "archive.nc") if archive else None
     argv = [*_fabric(), "convert", "lammps", "--atoms", str(directory / "atoms_*.dump"),
             "--contacts", str(directory / "pairs_*.dump"), "--dt", str(DT),
-            *(["-o", str(archive)] if archive else ["--no-archive"]),
+            *(["-o", str(archive)] if archive else ["--no-archive"]), *(["--parts"] if parts else []),
             "--summary", str(summary), "--workers", str(workers), "--no-progress"]
     start = time.perf_counter()
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
@@ -219,6 +220,9 @@ def writer_alone(directory: Path, work: Path) -> dict:
 def contact_snapshots(archive: Path) -> tuple[int, int]:
     import netCDF4
 
+    if archive.is_dir():  # a parts archive: the sum over its parts
+        counts = [contact_snapshots(part) for part in sorted(archive.glob("part-*.nc"))]
+        return sum(n for n, _ in counts), sum(c for _, c in counts)
     with netCDF4.Dataset(archive) as nc:
         active = nc["active"]
         n_t = len(nc.dimensions["time"])
@@ -309,6 +313,8 @@ def main(argv=None) -> None:
     ap.add_argument("--md", type=Path, default=RESULTS)
     ap.add_argument("--writer", action="store_true",
                     help="only the stages in one process: read + gather, summary_dataset, to_archive, timed apart")
+    ap.add_argument("--parts-archive", action="store_true",
+                    help="also run each worker count with --parts (a parts archive, each worker writing its own parts)")
     ap.add_argument("--parts", action="store_true",
                     help="only the seam: each worker writes its ranges to part files (no single writer)")
     args = ap.parse_args(argv)
@@ -339,14 +345,18 @@ def main(argv=None) -> None:
                     print(f"{size:g} GB, {workers} workers writing parts: {got['seconds']:.1f} s", flush=True)
                     shutil.rmtree(work)
                 continue
-            for workers in args.workers:
-                work = root / f"out-{size:g}-{workers}"
+            for workers, parts in [(w, p) for w in args.workers for p in ((False, True) if args.parts_archive
+                                                                          else (False,))]:
+                work = root / f"out-{size:g}-{workers}{'-parts' if parts else ''}"
                 work.mkdir()
-                got = run_cli(directory, work, workers)
+                got = run_cli(directory, work, workers, parts=parts)
                 n_t, cs = contact_snapshots(got["archive"])
-                row = {"size": size, "mb": mb, "workers": workers, "seconds": got["seconds"], "peak": got["peak_mb"],
+                size_of = (sum(f.stat().st_size for f in got["archive"].glob("part-*.nc")) if parts
+                           else got["archive"].stat().st_size)
+                row = {"size": size, "mb": mb, "workers": f"{workers}, --parts" if parts else workers,
+                       "seconds": got["seconds"], "peak": got["peak_mb"],
                        "snapshots": n_t, "contact_snapshots": cs,
-                       "archive_mb": got["archive"].stat().st_size / 1e6,
+                       "archive_mb": size_of / 1e6,
                        "rss_trace": [s for _, s in got["samples"]]}
                 print(f"{size:g} GB, {workers} workers: {got['seconds']:.1f} s, {mb / got['seconds']:.1f} MB/s, "
                       f"{cs / got['seconds']:.3g} contact-snapshots/s, peak {got['peak_mb']:.0f} MiB", flush=True)

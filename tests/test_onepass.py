@@ -18,6 +18,7 @@ import xarray as xr
 
 from fabric.cli import main
 from fabric.io import open_archive, read_lammps, read_yade, to_archive
+from fabric.io.archive import ArchiveError
 from fabric.io.convert import convert
 from fabric.io.onepass import Job, Range, convert_range, plan, write_range
 from fabric.pipeline import summarize
@@ -216,3 +217,45 @@ def test_errors_before_parsing(tmp_path):
     with pytest.raises(ValueError, match="workers must be at least 1, not 0"):
         convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", workers=0, **LAMMPS)
     assert not list(tmp_path.iterdir())
+
+
+# ----------------------------------------------------------------------------- parts archives
+
+
+def test_workers_write_their_own_parts(tmp_path, whole):
+    """--parts with 2 workers: each worker compresses and writes its ranges as parts
+    (blocks of 4: 4 parts), committed in order; opened, the directory is the single-file
+    archive of the same blocks bit for bit, column order included, and so is its pack;
+    the summary is the same as the single file's."""
+    out, summary = tmp_path / "history", tmp_path / "s.nc"
+    _lammps(out, parts=True, block=4, workers=2, summary=summary, summary_options=OPTIONS)
+    assert sorted(p.name for p in out.glob("part-*.nc")) == [f"part-{k:06d}.nc" for k in (1, 2, 3, 4)]
+    assert not list((out / ".staging").iterdir())  # every range committed, nothing left behind
+    expected = _load(whole[0], sort=False)
+    xr.testing.assert_identical(_load(out, sort=False), expected)
+    assert main(["pack", str(out), "-o", str(tmp_path / "packed.nc")]) == 0
+    xr.testing.assert_identical(_load(tmp_path / "packed.nc", sort=False), expected)
+    xr.testing.assert_identical(_load(summary), _load(whole[1]))
+
+
+def test_two_parts_into_a_parts_archive_equal_one_conversion(tmp_path, one_shot, whole):
+    """The first 6 snapshots as parts, then --append of all 13 on 2 workers: the join's
+    snapshot (the first call's last, one-sided rate) is replaced in its part, so the
+    archive equals one conversion in every variable (without the replacement cell_rate
+    and velocity_q differ there by 6.6e-5 of their scale), and so does the summary."""
+    out, summary = tmp_path / "history", tmp_path / "s.nc"
+    _lammps(out, atoms=_by_step(ATOMS)[:6], parts=True, block=4, summary=summary, summary_options=OPTIONS)
+    _lammps(out, mode="a", block=4, workers=2, summary=summary, summary_options=OPTIONS)  # a parts archive stays one
+    expected = one_shot.copy()
+    expected.attrs["source_atoms"] = _load(out).attrs["source_atoms"]  # the first call's files
+    xr.testing.assert_identical(_load(out), expected)
+    _summaries_agree(_load(summary), _load(whole[1]))
+
+
+def test_a_parts_archive_is_written_into_a_new_directory(tmp_path, whole):
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "notes.txt").write_text("mine")
+    with pytest.raises(ArchiveError, match=r"taken exists: a parts archive is written into a new or empty directory"):
+        _lammps(tmp_path / "taken", parts=True)
+    assert (tmp_path / "taken" / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in (tmp_path / "taken").iterdir()) == ["notes.txt"]

@@ -51,12 +51,16 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from .archive import (CODECS, ArchiveError, _open_netcdf, check_series, codec_of, refuse_input_as_output,
-                      refuse_other_codec, resolve_codec, to_archive)
+from .archive import (CODECS, ArchiveError, _open_netcdf, check_series, codec_of, open_archive,
+                      refuse_input_as_output, refuse_other_codec, resolve_codec, to_archive)
 from .join import replace_snapshot
 from .lammps import iter_lammps, iter_liggghts
 from .locking import archive_lock
-from .onepass import Job, RangeResult, default_workers, plan, ranges_in_order
+from .onepass import Job, RangeResult, default_workers, part_range, plan, ranges_in_order
+from .parts import codec as parts_codec
+from .parts import commit_part, is_parts_archive, require_parts_archive
+from .parts import replace_snapshot as replace_parts_snapshot
+from .parts import create as create_parts
 from .sources import expand
 from .yade import iter_yade
 
@@ -111,6 +115,7 @@ def convert(
     summary_options: Mapping[str, Any] | None = None,
     workers: int | None = None,
     scheduler=None,
+    parts: bool = False,
     **reader_options: Any,
 ) -> Path | None:
     """Convert a series of dumps (or YADE snapshots) into one archive and its summary, in one pass.
@@ -127,6 +132,11 @@ def convert(
         The ``dump local`` contact files (LAMMPS, LIGGGHTS); not for YADE.
     out : str or path-like or None
         The archive. Its directory must exist. None (with ``summary=``): the summary alone.
+        A parts archive (a directory, :mod:`fabric.io.parts`) is written as parts.
+    parts : bool
+        Write ``out`` as a parts archive (created if new; an existing one is appended to
+        with ``mode="a"``): every worker compresses and writes its own ranges, each range
+        one part committed in order, so writing runs on every core too.
     block : int
         Snapshots read, assembled and handed to the archive at a time: the memory bound.
     progress : bool
@@ -219,17 +229,24 @@ def convert(
     if len(outputs) == 2 and os.path.realpath(outputs[0]) == os.path.realpath(outputs[1]):
         raise ValueError(f"the archive and the summary are one file ({outputs[0]}): give two paths")
     out, summary = (Path(out) if out is not None else None), (Path(summary) if summary is not None else None)
+    as_parts = out is not None and (bool(parts) or is_parts_archive(out))
+    if as_parts and mode == "w" and out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ArchiveError(f"{out} exists: a parts archive is written into a new or empty directory (or give "
+                           "mode='a' / --append to add parts to it)")
     summary_kwargs = _summary_kwargs(summary_options) if summary is not None else None
 
     files, sources = _sources(name, atoms, contacts, reader_options)
     for path in outputs:
         refuse_input_as_output(path, files)
+    if as_parts:
+        create_parts(out)  # before the lock: its lock file is then inside the directory for every writer
     # One writer from reading what is archived to the last commit: a second conversion into
     # the same outputs waits, then appends to what this one committed (issue 12).
     with contextlib.ExitStack() as locks:
         for path in sorted(outputs, key=os.path.realpath):  # one order: two conversions cannot deadlock
             locks.enter_context(archive_lock(path))
-        done = {path: _archived(path) if mode == "a" else None for path in outputs}
+        done = {path: (_archived_parts(path) if as_parts and path == out else _archived(path)) if mode == "a"
+                else None for path in outputs}
         for path, found in done.items():
             if found is not None:
                 refuse_other_codec(found["codec"], codec, path)  # before parsing, even if nothing is left to append
@@ -246,12 +263,22 @@ def convert(
             _refuse_unpicklable(job)
         bar = _Progress(n_bytes, enabled=progress)
         started = _time.perf_counter()
-        results = ranges_in_order(job, ranges, n_workers, scheduler)
+        if as_parts:  # each worker compresses and writes its ranges as part files: committed in order here
+            staging = out / ".staging"  # in the archive: on its file system, the commit is a rename
+            staging.mkdir(exist_ok=True)
+            results = ranges_in_order(job, ranges, n_workers, scheduler, task=part_range,
+                                      task_args=(str(staging), {"chunks": chunks, "compression": codec}))
+        else:
+            results = ranges_in_order(job, ranges, n_workers, scheduler)
         try:
-            _write(_counted(results, bar), out, mode, checkpoint, chunks, codec,
-                   archived=0 if done.get(out) is None else len(done[out]["time"]), summary=summary,
-                   summarized=0 if done.get(summary) is None else len(done[summary]["time"]),
-                   joins={p: found["time"][-1] for p, found in done.items() if found is not None and len(found["time"])})
+            if as_parts:
+                _commit_parts(results, bar, out, summary, codec, done)
+            else:
+                _write(_counted(results, bar), out, mode, checkpoint, chunks, codec,
+                       archived=0 if done.get(out) is None else len(done[out]["time"]), summary=summary,
+                       summarized=0 if done.get(summary) is None else len(done[summary]["time"]),
+                       joins={p: found["time"][-1] for p, found in done.items()
+                              if found is not None and len(found["time"])})
         finally:
             results.close()
             bar.close()
@@ -354,6 +381,75 @@ def _archived(out: Path) -> dict[str, np.ndarray] | None:
         found["codec"] = codec_of(nc)
         found["engine"] = nc.getncattr("engine") if "engine" in nc.ncattrs() else None
     return found
+
+
+def _archived_parts(out: Path) -> dict[str, Any] | None:
+    """As :func:`_archived`, for a parts archive (times and steps from its parts, lazily)."""
+    if not out.exists():
+        return None
+    require_parts_archive(out)
+    with open_archive(out) as ds:
+        if "time" not in ds.dims:
+            return {"time": np.empty(0), "step": None, "n_contact": 0, "codec": None, "engine": None}
+        return {"time": ds["time"].values, "step": ds["step"].values if "step" in ds else None,
+                "n_contact": ds.sizes.get("contact", 0), "codec": parts_codec(out),
+                "engine": ds.attrs.get("engine")}
+
+
+def _commit_parts(results: Iterator[RangeResult], bar: _Progress, out: Path, summary: Path | None, codec,
+                  done: Mapping[Path, dict | None]) -> None:
+    """Commit each range's part (:func:`fabric.io.parts.commit_part`) and append its summary,
+    in order. An append reads from the outputs' last snapshot again (:func:`_resume_from`):
+    snapshots an output holds are left out of what is added to it, and its last one (the
+    join, now read with its successor) replaces its stored self where it differs, so an
+    archive built in parts equals one built at once."""
+    held = {path: found for path, found in done.items() if found is not None and len(found["time"])}
+    for result in results:
+        bar.snapshots(result.n_snapshots)
+        if result.part is not None:
+            part = _joined(Path(result.part), out, held.get(out))
+            if part is not None:
+                commit_part(out, part)
+        if summary is not None and result.summaries:
+            blocks = list(result.summaries)
+            if summary in held:
+                blocks = [_joined_block(b, summary, held[summary]) for b in blocks]
+                blocks = [b for b in blocks if b.sizes["time"]]
+            if blocks:
+                to_archive(iter(blocks), summary, mode="a" if summary.exists() else "w", compression=codec)
+
+
+def _joined_block(block: xr.Dataset, path: Path, held: Mapping[str, Any]) -> xr.Dataset:
+    """``block`` without the snapshots the file at ``path`` holds, its join replaced there."""
+    if held["time"][-1] in block["time"].values:
+        replace_snapshot(path, block.sel(time=[held["time"][-1]]))
+    return block.isel(time=~np.isin(block["time"].values, held["time"]))
+
+
+def _joined(part: Path, out: Path, held: Mapping[str, Any] | None) -> Path | None:
+    """The part without the snapshots the parts archive ``out`` holds (by step where both
+    have steps, else by time), after its join is replaced in ``out`` from the part; None
+    (and the file removed) if nothing is left."""
+    if held is None:
+        return part
+    with open_archive(part) as ds:
+        key = "step" if held.get("step") is not None and "step" in ds else "time"
+        keep = ~np.isin(ds[key].values, held[key])
+        if keep.all():
+            return part
+        join = np.flatnonzero(ds[key].values == held[key][-1])
+        if len(join):
+            replace_parts_snapshot(out, ds.isel(time=join[:1]).load())
+        kept = ds.isel(time=keep).load() if keep.any() else None
+    if kept is None:
+        part.unlink()
+        return None
+    with _open_netcdf(part, "r", shown_as=part) as nc:
+        own = codec_of(nc)
+    trimmed = part.with_name(part.stem + "-new.nc")
+    to_archive(kept, trimmed, compression=own)
+    part.unlink()
+    return trimmed
 
 
 def _counted(results: Iterator[RangeResult], bar: _Progress) -> Iterator[tuple[xr.Dataset | None, xr.Dataset | None]]:
@@ -462,7 +558,8 @@ def _summary(out: Path | None, summary: Path | None, before, bar: _Progress, sec
     how = (f"on the cluster {scheduler}" if scheduler is not None
            else f"{workers} worker processes" if workers > 1 else "in one process")
     for path in (p for p in (out, summary) if p is not None):
-        after = _archived(path) or {"time": np.empty(0), "n_contact": 0}
+        after = (_archived_parts(path) if is_parts_archive(path) else _archived(path)) or {"time": np.empty(0),
+                                                                                           "n_contact": 0}
         old = 0 if before.get(path) is None else len(before[path]["time"])
         new = len(after["time"]) - old
         skipped = f", {bar.n_snapshots - new} already archived" if bar.n_snapshots > new else ""
@@ -483,8 +580,12 @@ def provenance(path) -> list[str]:
     """``"name: where it came from"`` for each provenance attribute of the archive at ``path``
     (:data:`PROVENANCE` first, then any other ``*_source`` attribute): what ``fabric convert``
     prints, so that every estimate the reader made is in front of the user."""
-    with _open_netcdf(Path(path), "r", shown_as=path) as nc:
-        attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
+    if is_parts_archive(path):
+        with open_archive(path) as ds:
+            attrs = dict(ds.attrs)
+    else:
+        with _open_netcdf(Path(path), "r", shown_as=path) as nc:
+            attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
     names = [n for n in PROVENANCE if n in attrs]
     names += sorted(n for n in attrs if n.endswith("_source") and n not in names and n != "source")
     return [f"{n.replace('_source', '')}: {attrs[n]}" for n in names]
@@ -591,6 +692,9 @@ def _output_options(p: argparse.ArgumentParser) -> None:
                         "gives) while parsing, in the same pass")
     p.add_argument("--no-archive", dest="archive", action="store_false",
                    help="write the --summary alone, no archive (then no -o)")
+    p.add_argument("--parts", action="store_true",
+                   help="write OUT as a parts archive (a directory; each worker compresses and writes its own parts: "
+                        "fabric pack OUT -o FILE.nc makes one file); an existing parts archive is always written so")
     p.add_argument("--workers", type=int, metavar="N",
                    help="processes parsing and summarising ranges of the series while one writes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDRESS",
@@ -693,10 +797,10 @@ def _run(args: argparse.Namespace) -> int:
         convert(args.engine, out=out, block=args.block, progress=args.progress,
                 mode="a" if args.append else "w", checkpoint=args.checkpoint, **codec_arguments(args),
                 summary=args.summary, summary_options=_summary_arguments(args) if args.summary else None,
-                workers=args.workers, scheduler=args.scheduler, **sources, **options)
+                workers=args.workers, scheduler=args.scheduler, parts=args.parts, **sources, **options)
     except KeyboardInterrupt:
         for path in (p for p in (out, args.summary) if p is not None):
-            kept = _archived(Path(path))
+            kept = _archived_parts(Path(path)) if is_parts_archive(path) else _archived(Path(path))
             n = 0 if kept is None else len(kept["time"])
             print(f"fabric convert: interrupted; {path} holds {n} snapshots (the last checkpoint)", file=sys.stderr)
         print("fabric convert: run the same command with --append to resume", file=sys.stderr)

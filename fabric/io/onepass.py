@@ -41,7 +41,7 @@ import numpy as np
 import xarray as xr
 
 __all__ = ["Job", "Range", "RangeResult", "plan", "read_range", "convert_range", "write_range",
-           "ranges_in_order", "summary_inputs", "summarise_block"]
+           "part_range", "ranges_in_order", "summary_inputs", "summarise_block"]
 
 
 @dataclass(frozen=True)
@@ -80,9 +80,14 @@ class RangeResult:
     summaries: list = field(default_factory=list)
     files: list = field(default_factory=list)
     caught: list = field(default_factory=list)
+    #: The part file the worker wrote the blocks to (:func:`part_range`), with its snapshots.
+    part: str | None = None
+    part_snapshots: int = 0
 
     @property
     def n_snapshots(self) -> int:
+        if self.part is not None:
+            return self.part_snapshots
         return sum(s.sizes.get("time", 1) for s in (self.blocks or self.summaries))
 
 
@@ -218,6 +223,25 @@ def write_range(job: Job, rng: Range, path: str | os.PathLike, summary_path: str
     return part, written
 
 
+def part_range(job: Job, rng: Range, staging: str, archive_options: Mapping[str, Any]) -> RangeResult:
+    """:func:`convert_range`, with the blocks written by this process to one part file in
+    ``staging`` (what :func:`fabric.io.parts.commit_part` takes) instead of sent back: the
+    compression and the writing of each range run in its worker (every core), only the
+    path and the small summary return. The file is complete (written atomically by
+    :func:`fabric.io.to_archive`) or absent."""
+    import uuid
+
+    from .archive import to_archive
+
+    result = convert_range(job, rng)
+    if result.blocks:
+        path = Path(staging) / f"range-{os.getpid()}-{uuid.uuid4().hex}.nc"
+        to_archive(iter(result.blocks), path, **archive_options)
+        result.part, result.part_snapshots = str(path), sum(b.sizes.get("time", 1) for b in result.blocks)
+        result.blocks = []
+    return result
+
+
 def _raise_again(caught) -> None:
     for message, category, filename, lineno in caught:
         warnings.warn_explicit(message, category, filename, lineno)
@@ -235,21 +259,22 @@ def default_workers() -> int:
 
 
 def ranges_in_order(job: Job, ranges: list[Range], workers: int = 1, scheduler=None,
-                    in_flight: int | None = None) -> Iterator[RangeResult]:
+                    in_flight: int | None = None, task=convert_range, task_args: tuple = ()) -> Iterator[RangeResult]:
     """:func:`convert_range` of every range, yielded in order, warnings raised again.
 
     ``workers`` processes (spawned by a forkserver: no inherited state), or this process
     for 1; or the dask.distributed cluster at ``scheduler`` (an address or a Client). At
     most ``in_flight`` ranges (default twice the workers) are submitted and not yet
-    consumed, which bounds the memory.
+    consumed, which bounds the memory. ``task(job, range, *task_args)`` replaces
+    :func:`convert_range` (e.g. :func:`part_range`).
     """
     if scheduler is not None:
-        yield from _on_cluster(job, ranges, scheduler, in_flight)
+        yield from _on_cluster(job, ranges, scheduler, in_flight, task, task_args)
         return
     workers = max(1, min(int(workers), len(ranges)))
     if workers == 1:
         for rng in ranges:
-            result = convert_range(job, rng)
+            result = task(job, rng, *task_args)
             _raise_again(result.caught)
             yield result
         return
@@ -258,18 +283,18 @@ def ranges_in_order(job: Job, ranges: list[Range], workers: int = 1, scheduler=N
     if context.get_start_method() == "forkserver":
         context.set_forkserver_preload(["fabric.io.onepass", "fabric.io.convert", "fabric.pipeline"])
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
-        yield from _bounded(lambda rng: pool.submit(convert_range, job, rng), ranges,
+        yield from _bounded(lambda rng: pool.submit(task, job, rng, *task_args), ranges,
                             in_flight or 2 * workers, lambda f: f.result(), lambda f: f.cancel())
 
 
-def _on_cluster(job, ranges, scheduler, in_flight):
+def _on_cluster(job, ranges, scheduler, in_flight, task=convert_range, task_args=()):
     import distributed
 
     own = not isinstance(scheduler, distributed.Client)
     client = distributed.Client(scheduler, set_as_default=False) if own else scheduler
     try:
         n = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values()))
-        yield from _bounded(lambda rng: client.submit(convert_range, job, rng, pure=False), ranges,
+        yield from _bounded(lambda rng: client.submit(task, job, rng, *task_args, pure=False), ranges,
                             in_flight or 2 * n, lambda f: f.result(), lambda f: f.cancel())
     finally:
         if own:

@@ -391,6 +391,31 @@ def append_part(source: xr.Dataset | Iterable[xr.Dataset], directory: str | os.P
     return directory
 
 
+def replace_snapshot(directory: str | os.PathLike, snapshot: xr.Dataset) -> bool:
+    """:func:`fabric.io.join.replace_snapshot` in the part that holds ``snapshot``'s time,
+    under the archive's lock (an append's join: the archive's last snapshot read again
+    with its successor). The part is rewritten copy-on-write, its manifest entry (times,
+    steps, static values) stays true. False if no part holds that time or nothing changed."""
+    from .join import replace_snapshot as replace_in_file
+
+    directory = Path(directory)
+    require_parts_archive(directory)
+    t = float(snapshot["time"].values[0])
+    with archive_lock(directory):
+        for entry in _read_manifest(directory)["parts"]:
+            if t in entry["time"]:
+                return replace_in_file(directory / entry["file"], snapshot)
+    return False
+
+
+def codec(directory: str | os.PathLike) -> Codec | None:
+    """The codec every part of the parts archive shares (None while it has no part)."""
+    directory = Path(directory)
+    require_parts_archive(directory)
+    layout = _read_manifest(directory)["layout"]
+    return None if layout is None or layout["codec"] is None else _codec_from_text(layout["codec"])
+
+
 def _codec_from_text(text: str) -> Codec:
     words = text.replace("+", " ").split()
     if words[0] == "none":
