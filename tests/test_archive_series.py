@@ -196,10 +196,17 @@ def test_two_conversions_at_once_lose_nothing(first_ten, tmp_path):
         assert np.unique(ds["time"].values).size == 20
 
 
-def test_convert_into_a_parts_archive_is_refused_before_parsing(tmp_path):
+def test_convert_into_a_directory_that_is_no_parts_archive_is_refused_before_parsing(tmp_path):
+    """A plain directory is neither archive kind: refused, untouched; an (empty) parts
+    archive is appended to as parts."""
     from fabric.io.parts import create
 
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    (plain / "notes.txt").write_text("mine")
+    with pytest.raises(ArchiveError, match="plain is a directory but not a parts archive: give a file name"):
+        convert("lammps", *lammps_files(STEPS[:2]), plain, mode="a", progress=False, **TIME)
+    assert sorted(p.name for p in plain.iterdir()) == ["notes.txt"]
     directory = create(tmp_path / "parts")
-    with pytest.raises(ArchiveError, match="parts.* is a directory: fabric convert writes a single-file archive"):
-        convert("lammps", *lammps_files(STEPS[:2]), directory, mode="a", progress=False, **TIME)
-    assert sorted(p.name for p in directory.iterdir()) == ["fabric-parts.json"]
+    convert("lammps", *lammps_files(STEPS[:2]), directory, mode="a", progress=False, **TIME)
+    assert open_archive(directory).sizes["time"] == 2

@@ -58,7 +58,7 @@ from .lammps import iter_lammps, iter_liggghts
 from .locking import archive_lock
 from .onepass import Job, RangeResult, default_workers, part_range, plan, ranges_in_order
 from .parts import codec as parts_codec
-from .parts import commit_part, is_parts_archive, require_parts_archive
+from .parts import commit_part, is_parts_archive, n_parts
 from .parts import replace_snapshot as replace_parts_snapshot
 from .parts import create as create_parts
 from .sources import expand
@@ -371,8 +371,8 @@ def _archived(out: Path) -> dict[str, np.ndarray] | None:
     if not out.exists():
         return None
     if out.is_dir():  # before parsing: the summary and provenance read one file
-        raise ArchiveError(f"{out} is a directory: fabric convert writes a single-file archive; a parts archive "
-                           "takes parts written by to_archive and committed with fabric.io.parts.commit_part")
+        raise ArchiveError(f"{out} is a directory but not a parts archive: give a file name for a single-file "
+                           "archive, or parts=True (--parts) and a new or empty directory for a parts archive")
     with _open_netcdf(out, "r", shown_as=out) as nc:
         nc.set_auto_mask(False)
         found = {"time": np.asarray(nc["time"][:]) if "time" in nc.variables else np.empty(0)}
@@ -387,7 +387,8 @@ def _archived_parts(out: Path) -> dict[str, Any] | None:
     """As :func:`_archived`, for a parts archive (times and steps from its parts, lazily)."""
     if not out.exists():
         return None
-    require_parts_archive(out)
+    if not n_parts(out):  # created, nothing committed yet
+        return {"time": np.empty(0), "step": None, "n_contact": 0, "codec": None, "engine": None}
     with open_archive(out) as ds:
         if "time" not in ds.dims:
             return {"time": np.empty(0), "step": None, "n_contact": 0, "codec": None, "engine": None}

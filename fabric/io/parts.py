@@ -408,6 +408,13 @@ def replace_snapshot(directory: str | os.PathLike, snapshot: xr.Dataset) -> bool
     return False
 
 
+def n_parts(directory: str | os.PathLike) -> int:
+    """How many parts the manifest of the parts archive lists (0: created, nothing committed)."""
+    directory = Path(directory)
+    require_parts_archive(directory)
+    return len(_read_manifest(directory)["parts"])
+
+
 def codec(directory: str | os.PathLike) -> Codec | None:
     """The codec every part of the parts archive shares (None while it has no part)."""
     directory = Path(directory)
