@@ -42,6 +42,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import shutil
 import sys
 import time as _time
 from collections.abc import Iterable, Iterator, Mapping
@@ -58,7 +59,7 @@ from .lammps import iter_lammps, iter_liggghts
 from .locking import archive_lock
 from .onepass import Job, RangeResult, default_workers, part_range, plan, ranges_in_order
 from .parts import codec as parts_codec
-from .parts import commit_part, is_parts_archive, require_parts_archive
+from .parts import commit_part, is_parts_archive, part_count, require_parts_archive
 from .parts import replace_snapshot as replace_parts_snapshot
 from .parts import create as create_parts
 from .sources import expand
@@ -265,7 +266,9 @@ def convert(
         started = _time.perf_counter()
         if as_parts:  # each worker compresses and writes its ranges as part files: committed in order here
             staging = out / ".staging"  # in the archive: on its file system, the commit is a rename
-            staging.mkdir(exist_ok=True)
+            # under the lock no other conversion runs: anything staged is a killed one's, never committed
+            shutil.rmtree(staging, ignore_errors=True)
+            staging.mkdir()
             results = ranges_in_order(job, ranges, n_workers, scheduler, task=part_range,
                                       task_args=(str(staging), {"chunks": chunks, "compression": codec}))
         else:
@@ -384,10 +387,13 @@ def _archived(out: Path) -> dict[str, np.ndarray] | None:
 
 
 def _archived_parts(out: Path) -> dict[str, Any] | None:
-    """As :func:`_archived`, for a parts archive (times and steps from its parts, lazily)."""
+    """As :func:`_archived`, for a parts archive (times and steps from its parts, lazily);
+    None for one without parts (new, or its first writer was killed before its first commit)."""
     if not out.exists():
         return None
     require_parts_archive(out)
+    if not part_count(out):
+        return None
     with open_archive(out) as ds:
         if "time" not in ds.dims:
             return {"time": np.empty(0), "step": None, "n_contact": 0, "codec": None, "engine": None}

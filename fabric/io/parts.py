@@ -83,6 +83,11 @@ def is_parts_archive(path: str | os.PathLike) -> bool:
     return (Path(path) / MANIFEST).is_file()
 
 
+def part_count(directory: str | os.PathLike) -> int:
+    """How many parts the parts archive ``directory`` lists (0: created, nothing committed yet)."""
+    return len(_read_manifest(Path(directory))["parts"])
+
+
 def require_parts_archive(path: Path) -> None:
     """ArchiveError unless ``path`` is a parts archive (a directory with its manifest)."""
     if not path.exists():
