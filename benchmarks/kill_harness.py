@@ -34,7 +34,7 @@ def report(outcomes, durations, first_writes, args, elapsed) -> str:
         "# Kill harness (issue 12)",
         "",
         f"`PYTHONPATH=. python benchmarks/kill_harness.py --kills {args.kills} --seed {args.seed}"
-        + " --from-start" * args.from_start + "`: "
+        + " --from-start" * args.from_start + (f" --kinds {' '.join(args.kinds)}" if args.kinds else "") + "`: "
         f"{len(outcomes)} SIGKILLs (to the command's process group, workers included) at seeded uniform "
         + ("delays over each command's clean run" if args.from_start else
            "delays between the moment each command's clean run first wrote to its directory (after "
@@ -44,7 +44,7 @@ def report(outcomes, durations, first_writes, args, elapsed) -> str:
         "(convert: the same command with `--append`; decompose/summarize: run again) and compared "
         "with the clean run (`xr.testing.assert_identical` after ordering contacts by (p, q); "
         "summaries from different cuts to 1e-15 relative, `tests/test_onepass._summaries_agree`). "
-        f"Shared 2-core machine, busy (the test suite ran beside it): {elapsed / 60:.1f} min.",
+        f"Shared 2-core machine, other engineers' jobs beside it: {elapsed / 60:.1f} min.",
         "",
         "Kinds: `convert` LAMMPS servo into a new archive (`--block 2 --checkpoint 2 --workers 1`), "
         "`append` the same with `--append` onto its first 6 snapshots, `summary` with `--summary`, "
@@ -84,9 +84,12 @@ def run(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--from-start", action="store_true", help="kill moments over the whole run")
+    parser.add_argument("--kinds", nargs="+", help="only these commands (default: all)")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")  # the servo's rate warnings, printed by each command
     kinds = _kill.kinds()
+    if args.kinds:
+        kinds = {name: kind for name, kind in kinds.items() if name in args.kinds}
     rng = np.random.default_rng(args.seed)
     start = time.perf_counter()
     root = Path(tempfile.mkdtemp(prefix="kill-harness-"))
@@ -94,6 +97,9 @@ def run(argv=None) -> int:
         source = root / "input.nc"
         durations, first_writes = {}, {}
         for name, kind in kinds.items():  # "convert" first: its archive is decompose's and summarize's input
+            if not source.exists() and kind.atomic:  # decompose/summarize without convert: make their input
+                _kill.clean(_kill.kinds()["convert"], root / "clean" / "convert", source)
+                shutil.copy(root / "clean" / "convert" / "a.nc", source)
             durations[name], first_writes[name] = _kill.clean(kind, root / "clean" / name, source)
             if args.from_start:
                 first_writes[name] = 0.0
