@@ -83,6 +83,11 @@ def is_parts_archive(path: str | os.PathLike) -> bool:
     return (Path(path) / MANIFEST).is_file()
 
 
+def part_count(directory: str | os.PathLike) -> int:
+    """How many parts the parts archive ``directory`` lists (0: created, nothing committed yet)."""
+    return len(_read_manifest(Path(directory))["parts"])
+
+
 def require_parts_archive(path: Path) -> None:
     """ArchiveError unless ``path`` is a parts archive (a directory with its manifest)."""
     if not path.exists():
@@ -406,13 +411,6 @@ def replace_snapshot(directory: str | os.PathLike, snapshot: xr.Dataset) -> bool
             if t in entry["time"]:
                 return replace_in_file(directory / entry["file"], snapshot)
     return False
-
-
-def n_parts(directory: str | os.PathLike) -> int:
-    """How many parts the manifest of the parts archive lists (0: created, nothing committed)."""
-    directory = Path(directory)
-    require_parts_archive(directory)
-    return len(_read_manifest(directory)["parts"])
 
 
 def codec(directory: str | os.PathLike) -> Codec | None:
