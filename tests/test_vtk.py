@@ -151,27 +151,46 @@ def test_lazy_and_eager_exports_are_identical(motions, demo_archive, demo_export
                     np.testing.assert_array_equal(a[kind][name], b[kind][name], err_msg=name)
 
 
+STREAMED = """
+import json, sys
+import dask
+from fabric.io import open_archive, to_vtk
+
+lazy = open_archive(sys.argv[1], chunks={"time": 4})
+sources = {v.data.name for v in lazy.variables.values() if v.chunks and v.dims[0] == "time"}
+touched = []  # per computation: the time chunks of archive variables in its (culled) graph
+
+def scheduler(dsk, keys, **kwargs):
+    graph = dict(dsk.__dask_graph__() if hasattr(dsk, "__dask_graph__") else dsk)
+    chunks = {k[1] for k in graph if isinstance(k, tuple) and k[0] in sources}
+    if chunks:
+        touched.append(sorted(chunks))
+    return dask.get(dsk, keys, **kwargs)
+
+try:
+    with dask.config.set(scheduler=scheduler):
+        to_vtk(lazy, sys.argv[2], stride=3)
+finally:
+    lazy.close()
+print(json.dumps(touched))
+"""
+
+
 def test_archive_is_streamed_one_time_chunk_at_a_time(demo_archive, tmp_path):
     """Each dask computation of the export reads one time chunk of the archive, each chunk once,
-    so memory stays at a chunk whatever the history's length."""
-    lazy = open_archive(demo_archive, chunks={"time": 4})
-    sources = {v.data.name for v in lazy.variables.values() if v.chunks and v.dims[0] == "time"}
-    touched = []  # per computation: the time chunks of archive variables in its (culled) graph
+    so memory stays at a chunk whatever the history's length. Run in a new process, as a user
+    runs it: in one clean-clone CI run (session 4), with the whole suite before it in the same
+    process, the first computation's graph held all five chunks; alone, or after the tests
+    next to it, it never did (docs/STATUS.md: to find what state an earlier test leaves)."""
+    import json
+    import subprocess
+    import sys
 
-    def scheduler(dsk, keys, **kwargs):
-        graph = dict(dsk.__dask_graph__() if hasattr(dsk, "__dask_graph__") else dsk)
-        chunks = {k[1] for k in graph if isinstance(k, tuple) and k[0] in sources}
-        if chunks:
-            touched.append(sorted(chunks))
-        return dask.get(dsk, keys, **kwargs)
-
-    try:
-        with dask.config.set(scheduler=scheduler):
-            to_vtk(lazy, tmp_path, stride=3)
-    finally:
-        lazy.close()
+    done = subprocess.run([sys.executable, "-c", STREAMED, str(demo_archive), str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
     assert len(read_pvd(tmp_path / "contacts.pvd")) == 7
-    assert touched == [[0], [1], [2], [3], [4]]  # snapshots 0, 3, 6, ..., 18 in chunks of 4
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == [[0], [1], [2], [3], [4]]  # snapshots 0, 3, ..., 18
 
 
 def test_planar_lammps_snapshot(tmp_path):
