@@ -827,6 +827,19 @@ def _run_summarize(args) -> int:
     return _run(summarize, args, **kwargs)
 
 
+def classify_options(p, increments: bool = False) -> None:
+    """The classification flags of ``fabric summarize``, shared with ``fabric convert --summary``
+    (one declaration: the two cannot drift apart)."""
+    p.add_argument("--rolling", default="rolling_3", choices=("rolling_1", "rolling_2", "rolling_3"),
+                   help="rolling measure compared with sliding (default rolling_3)")
+    p.add_argument("--threshold", type=float, default=0.1, help="quiescence threshold (default 0.1)")
+    p.add_argument("--relative-to", choices=("median_sliding", "median_motion", "strain_rate", "none"),
+                   help="what the threshold is relative to (default median_sliding; none: absolute, m s-1)")
+    if increments:
+        p.add_argument("--increments", action="store_true", help="classify increments between snapshots")
+    p.add_argument("--histograms", action="store_true", help="add the |rolling|/|sliding| distribution")
+
+
 def register(subparsers) -> None:
     """Add ``fabric decompose`` and ``fabric summarize`` to the ``fabric`` command."""
     p = subparsers.add_parser(
@@ -845,12 +858,6 @@ def register(subparsers) -> None:
                     "and optionally the rolling/sliding ratio histogram, streamed to a netCDF file.",
     )
     _common(s)
-    s.add_argument("--rolling", default="rolling_3", choices=("rolling_1", "rolling_2", "rolling_3"),
-                   help="rolling measure compared with sliding (default rolling_3)")
-    s.add_argument("--threshold", type=float, default=0.1, help="quiescence threshold (default 0.1)")
-    s.add_argument("--relative-to", choices=("median_sliding", "median_motion", "strain_rate", "none"),
-                   help="what the threshold is relative to (default median_sliding; none: absolute, m s-1)")
-    s.add_argument("--increments", action="store_true", help="classify increments between snapshots")
-    s.add_argument("--histograms", action="store_true", help="add the |rolling|/|sliding| distribution")
+    classify_options(s, increments=True)
     codec_options(s, legacy=False)
     s.set_defaults(func=_run_summarize)

@@ -709,12 +709,9 @@ def _output_options(p: argparse.ArgumentParser) -> None:
     s.add_argument("--motions", nargs="+", metavar="MOTION",
                    help="motions whose mean magnitude is reported (space- or comma-separated; default sliding and the "
                         "rolling measure)")
-    s.add_argument("--rolling", default="rolling_3", choices=("rolling_1", "rolling_2", "rolling_3"),
-                   help="rolling measure compared with sliding (default rolling_3)")
-    s.add_argument("--threshold", type=float, default=0.1, help="quiescence threshold (default 0.1)")
-    s.add_argument("--relative-to", choices=("median_sliding", "median_motion", "strain_rate", "none"),
-                   help="what the threshold is relative to (default median_sliding; none: absolute, m s-1)")
-    s.add_argument("--histograms", action="store_true", help="add the |rolling|/|sliding| distribution")
+    from ..pipeline import classify_options  # (pipeline imports io: not at module level)
+
+    classify_options(s)
     s.add_argument("--no-fabric", dest="fabric", action="store_false", help="no contact-normal fabric tensor")
     p.add_argument("--append", action="store_true",
                    help="append to OUT.nc, skipping snapshots already in it (resume an interrupted conversion)")
