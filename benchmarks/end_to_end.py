@@ -72,38 +72,43 @@ def _tree_rss(proc) -> int:
     return total
 
 
+def run_sampled(argv: list[str]) -> tuple[str, float, int, list]:
+    """Run ``argv`` to its end: (stdout, wall seconds, peak summed RSS of the process and its
+    descendants in bytes, (t, rss) samples every 0.1 s); RuntimeError with its stderr if it fails."""
+    import psutil
+
+    start = time.perf_counter()
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    watched = psutil.Process(proc.pid)
+    samples, stop = [], threading.Event()
+
+    def sample():
+        while not stop.is_set():
+            samples.append((time.perf_counter() - start, _tree_rss(watched)))
+            time.sleep(0.1)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    out, err = proc.communicate()
+    seconds = time.perf_counter() - start
+    stop.set()
+    sampler.join()
+    if proc.returncode:
+        raise RuntimeError(err)
+    return out, seconds, max((rss for _, rss in samples), default=0), samples
+
+
 def run_cli(directory: Path, work: Path, workers: int, archive: bool = True, parts: bool = False) -> dict:
     """One ``fabric convert ... --summary`` in a fresh process: seconds, peak tree RSS, outputs;
     ``parts``: the archive a parts archive (``--parts``: each worker writes its own parts)."""
-    import psutil
-
     summary = work / "summary.nc"
     archive = (work / "archive.d" if parts else work / "archive.nc") if archive else None
     argv = [*_fabric(), "convert", "lammps", "--atoms", str(directory / "atoms_*.dump"),
             "--contacts", str(directory / "pairs_*.dump"), "--dt", str(DT),
             *(["-o", str(archive)] if archive else ["--no-archive"]), *(["--parts"] if parts else []),
             "--summary", str(summary), "--workers", str(workers), "--no-progress"]
-    start = time.perf_counter()
-    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
-    watched = psutil.Process(proc.pid)
-    peak, samples, stop = [0], [], threading.Event()
-
-    def sample():
-        while not stop.is_set():
-            rss = _tree_rss(watched)
-            peak[0] = max(peak[0], rss)
-            samples.append((time.perf_counter() - start, rss))
-            time.sleep(0.1)
-
-    sampler = threading.Thread(target=sample, daemon=True)
-    sampler.start()
-    _, err = proc.communicate()
-    seconds = time.perf_counter() - start
-    stop.set()
-    sampler.join()
-    if proc.returncode:
-        raise RuntimeError(err)
-    return {"seconds": seconds, "peak_mb": peak[0] / 2**20, "samples": samples, "archive": archive,
+    _, seconds, peak, samples = run_sampled(argv)
+    return {"seconds": seconds, "peak_mb": peak / 2**20, "samples": samples, "archive": archive,
             "summary": summary, "argv": argv}
 
 
@@ -133,40 +138,18 @@ def run_parts(directory: Path, work: Path, workers: int) -> dict:
     no single writer; not yet an archive a user opens as one (the directory-of-parts format)."""
     import json
 
-    import psutil
-
     script = work / "parts.py"
     script.write_text(_PARTS)
     spec = {"atoms": str(directory / "atoms_*.dump"), "contacts": str(directory / "pairs_*.dump"), "dt": DT,
             "workers": workers, "work": str(work)}
-    start = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, str(script), json.dumps(spec)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    watched = psutil.Process(proc.pid)
-    peak, samples, stop = [0], [], threading.Event()
-
-    def sample():
-        while not stop.is_set():
-            rss = _tree_rss(watched)
-            peak[0] = max(peak[0], rss)
-            samples.append((time.perf_counter() - start, rss))
-            time.sleep(0.1)
-
-    sampler = threading.Thread(target=sample, daemon=True)
-    sampler.start()
-    out, err = proc.communicate()
-    seconds = time.perf_counter() - start
-    stop.set()
-    sampler.join()
-    if proc.returncode:
-        raise RuntimeError(err)
+    out, seconds, peak, samples = run_sampled([sys.executable, str(script), json.dumps(spec)])
     parts = json.loads(out.strip().splitlines()[-1])
     n_t = cs = 0
     size = 0
     for archive, _ in parts:
         a, b = contact_snapshots(Path(archive))
         n_t, cs, size = n_t + a, cs + b, size + Path(archive).stat().st_size
-    return {"seconds": seconds, "peak_mb": peak[0] / 2**20, "samples": samples, "snapshots": n_t,
+    return {"seconds": seconds, "peak_mb": peak / 2**20, "samples": samples, "snapshots": n_t,
             "contact_snapshots": cs, "archive_mb": size / 1e6}
 
 
