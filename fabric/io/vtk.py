@@ -218,13 +218,37 @@ def _write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
         raise
 
 
-def _blocks(export: xr.Dataset, index: np.ndarray) -> list[tuple[slice | None, np.ndarray]]:
+def _derived(ds: xr.Dataset, motions, classify) -> xr.Dataset:
+    """``ds`` with contact arms (``gather``), the requested motions and ``motion_class``."""
+    if not all(n in ds for n in ("arm_p", "arm_q")):
+        ds = gather(ds)
+    return _add_class(_add_motions(ds, motions), classify)
+
+
+def _export(ds: xr.Dataset, particle_names: list[str], contact_names: list[str]) -> xr.Dataset:
+    """What the files hold, over (time, particle | contact, i): the chosen variables and each
+    contact's line, from p's centre to q's touching image (walls: to the contact point)."""
+    wall = ds["q_is_wall"] if "q_is_wall" in ds.coords else xr.zeros_like(ds["p"], dtype=bool)
+    start = ds["position"].isel(particle=particle_index(ds, ds["p"])).drop_vars("particle", errors="ignore")
+    end = start + xr.where(wall, ds["arm_p"], ds["arm_p"] - ds["arm_q"])
+    active = ds["active"] if "active" in ds else xr.ones_like(ds["p"], dtype=bool).expand_dims(time=ds["time"])
+    return xr.Dataset({
+        "position": ds["position"],
+        **{f"particle/{n}": ds[n] for n in particle_names},
+        **{f"contact/{n}": ds[n] for n in contact_names},
+        "line_start": start,
+        "line_end": end,
+        "active": active,
+    }).transpose("time", "particle", "contact", "i", "j", missing_dims="ignore")
+
+
+def _blocks(ds: xr.Dataset, index: np.ndarray) -> list[tuple[slice | None, np.ndarray]]:
     """The selected snapshots by dask time chunk: (the chunk's slice, the snapshots in it).
 
     numpy input: one group with no slice (the data are read in place). A chunk is computed
     through a slice, not a list of indices: dask culls a slice's graph to that chunk's tasks.
     """
-    var = next((v for v in export.variables.values() if v.chunks and "time" in v.dims), None)
+    var = next((v for v in ds.variables.values() if v.chunks and "time" in v.dims), None)
     if var is None:
         return [(None, index)]
     bounds = np.cumsum((0,) + tuple(var.chunks[var.dims.index("time")]))
@@ -316,14 +340,13 @@ def to_vtk(
         if lacking:
             raise ExportError("ds", "contact lines need 'arm_p' and 'arm_q', or the particle variables "
                                     f"position, velocity, spin, radius to derive them (missing: {lacking})")
-        ds = gather(ds)
     index = _time_indices(ds, time, stride)
-    ds = _add_class(_add_motions(ds, motions), classify)
+    full = _derived(ds, motions, classify)  # lazy: names and errors before anything is written
     particle_names = _choose("particle_variables", particle_variables,
-                             _entity_variables(ds, "particle"), ("position",))
+                             _entity_variables(full, "particle"), ("position",))
     always = ("p", "q", "q_is_wall", "active")
     contact_names = _choose("contact_variables", contact_variables,
-                            _entity_variables(ds, "contact"), always)
+                            _entity_variables(full, "contact"), always)
 
     targets = {s: outdir / f"{s}.pvd" for s in _SERIES if ovito or s != "ovito_particles"}
     existing = [str(p) for p in targets.values() if p.exists()]
@@ -331,27 +354,20 @@ def to_vtk(
         raise FileExistsError(f"{existing} exist: an earlier export; pass overwrite=True (--overwrite) to replace it")
     outdir.mkdir(parents=True, exist_ok=True)
 
-    # contact lines: p's centre to q's touching image (walls: to the contact point)
-    wall = ds["q_is_wall"] if "q_is_wall" in ds.coords else xr.zeros_like(ds["p"], dtype=bool)
-    start = ds["position"].isel(particle=particle_index(ds, ds["p"])).drop_vars("particle", errors="ignore")
-    end = start + xr.where(wall, ds["arm_p"], ds["arm_p"] - ds["arm_q"])
-    active = ds["active"] if "active" in ds else xr.ones_like(ds["p"], dtype=bool).expand_dims(time=ds["time"])
-    export = xr.Dataset({
-        "position": ds["position"],
-        **{f"particle/{n}": ds[n] for n in particle_names},
-        **{f"contact/{n}": ds[n] for n in contact_names},
-        "line_start": start,
-        "line_end": end,
-        "active": active,
-    }).transpose("time", "particle", "contact", "i", "j", missing_dims="ignore")
     ids = ds["particle"].values
     p, q = ds["p"].values, ds["q"].values
-    wall = wall.values.astype(np.uint8)
+    wall = (ds["q_is_wall"].values if "q_is_wall" in ds.coords else np.zeros(p.shape, bool)).astype(np.uint8)
 
     written = {s: [] for s in _SERIES}
-    for chunk, block in _blocks(export, index):
-        # lazy: one dask time chunk in memory at a time; numpy: the data as they are
-        values = None if chunk is None else export.isel(time=chunk).compute()
+    blocks = _blocks(ds, index)
+    if not blocks or blocks[0][0] is None:
+        export = _export(full, particle_names, contact_names)
+    for chunk, block in blocks:
+        # lazy: one dask time chunk in memory at a time, derived from the input's slice (deriving
+        # from the whole history and slicing after left, in ~1 of 8 runs, every chunk of a
+        # variable in the graph: dask 2026.11 did not always cull it); numpy: the data as they are
+        values = None if chunk is None else _export(_derived(ds.isel(time=chunk), motions, classify),
+                                                    particle_names, contact_names).compute()
         for t in block:
             snap = export.isel(time=t) if values is None else values.isel(time=t - chunk.start)
             moment = float(snap["time"])
