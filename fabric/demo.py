@@ -131,9 +131,3 @@ def summarize(out, fractions=None, anisotropy=None, strain=None) -> str:
         lines.append(f"contact-normal anisotropy {anisotropy.attrs.get('long_name', '')}: "
                      f"{a[0]:.3f} -> {a[-1]:.3f}{at}")
     return "\n".join(lines) + "\n"
-
-
-def register(subparsers) -> None:
-    parser = subparsers.add_parser("demo", help="run the whole pipeline on the embedded sample")
-    parser.add_argument("--out", default="fabric-demo", help="output folder (default: ./fabric-demo)")
-    parser.set_defaults(func=lambda args: run(args.out) and 0)

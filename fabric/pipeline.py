@@ -35,7 +35,6 @@ See ``docs/cluster.md`` for a SLURM cluster through dask-jobqueue.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import math
 import os
@@ -53,7 +52,6 @@ from dask.utils import format_bytes, parse_bytes
 from .decompose import ALL_MOTIONS, NEEDS
 from .io.archive import (DEFAULT_CHUNKS, compute_waiting, open_archive, refuse_input_as_output, resolve_codec,
                          to_archive)
-from .io.convert import codec_arguments, codec_options  # the codec flags of fabric convert
 from .schema import MOTIONS
 
 __all__ = [
@@ -62,7 +60,6 @@ __all__ = [
     "decompose_archive",
     "summarize",
     "summary_dataset",
-    "register",
 ]
 
 #: Default memory budget of one task.
@@ -753,111 +750,3 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
     finally:
         ds.close()
     return Path(out)
-
-
-# ---------------------------------------------------------------------------------------
-# Command line
-# ---------------------------------------------------------------------------------------
-
-
-def _motion_list(values: list[str] | None) -> list[str] | None:
-    if not values:
-        return None
-    return [m.strip() for v in values for m in v.split(",") if m.strip()]
-
-
-def _chunk_arg(text: str) -> dict[str, int]:
-    out = {}
-    for item in text.split(","):
-        key, _, value = item.partition("=")
-        if key.strip() not in ("time", "contact") or not value.strip().isdigit():
-            raise argparse.ArgumentTypeError(f"expected time=N,contact=N, got {text!r}")
-        out[key.strip()] = int(value)
-    return out
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("archive", metavar="ARCHIVE", help="a fabric archive (fabric convert, fabric.io.to_archive)")
-    p.add_argument("-o", "--out", required=True, metavar="OUT.nc", help="output file (replaced atomically when complete)")
-    p.add_argument("--motions", nargs="+", metavar="MOTION",
-                   help=f"motions (space- or comma-separated) out of {', '.join(ALL_MOTIONS)}")
-    p.add_argument("--scheduler", default="threads", metavar="ADDRESS|threads|processes",
-                   help="dask scheduler: threads (default), processes, synchronous, or a dask.distributed "
-                        "scheduler address such as tcp://10.0.0.5:8786")
-    p.add_argument("--memory-budget", default=DEFAULT_BUDGET, metavar="BYTES",
-                   help=f"memory of one dask task, e.g. 256MiB, 2GB (default {DEFAULT_BUDGET})")
-    p.add_argument("--chunks", type=_chunk_arg, metavar="time=N,contact=N", help="override the dask chunks")
-    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress output")
-
-
-def _run(func, args, **kwargs) -> int:
-    from .cli import disk_full
-
-    start = _time.perf_counter()
-    try:
-        path = func(args.archive, args.out, _motion_list(args.motions), memory_budget=args.memory_budget,
-                    chunks=args.chunks, scheduler=args.scheduler, progress=args.progress, **kwargs)
-    except (OSError, ValueError, KeyError) as err:
-        if isinstance(err, OSError) and disk_full(err, args.out):
-            raise  # fabric.cli.main says so, with what was kept
-        print(f"fabric {args.command}: error: {err}", file=sys.stderr)
-        return 1
-    except Exception as err:  # a lost worker, a failed task: the output is left as it was
-        if isinstance(err, RuntimeError) and disk_full(err, args.out):
-            raise
-        print(f"fabric {args.command}: failed ({type(err).__name__}: {err}); {args.out} was not written",
-              file=sys.stderr)
-        return 1
-    if args.progress:
-        print(f"fabric {args.command}: wrote {path} in {_time.perf_counter() - start:.1f} s", file=sys.stderr)
-    return 0
-
-
-def _run_decompose(args) -> int:
-    return _run(decompose_archive, args, **codec_arguments(args), **({"normalize": True} if args.normalize else {}))
-
-
-def _run_summarize(args) -> int:
-    kwargs = {"rolling": args.rolling, "histograms": args.histograms, "threshold": args.threshold}
-    if args.relative_to is not None:
-        kwargs["relative_to"] = None if args.relative_to == "none" else args.relative_to
-    if args.increments:
-        kwargs["increments"] = True
-    kwargs.update({k: v for k, v in codec_arguments(args).items() if k != "complevel"})
-    return _run(summarize, args, **kwargs)
-
-
-def classify_options(p, increments: bool = False) -> None:
-    """The classification flags of ``fabric summarize``, shared with ``fabric convert --summary``
-    (one declaration: the two cannot drift apart)."""
-    p.add_argument("--rolling", default="rolling_3", choices=("rolling_1", "rolling_2", "rolling_3"),
-                   help="rolling measure compared with sliding (default rolling_3)")
-    p.add_argument("--threshold", type=float, default=0.1, help="quiescence threshold (default 0.1)")
-    p.add_argument("--relative-to", choices=("median_sliding", "median_motion", "strain_rate", "none"),
-                   help="what the threshold is relative to (default median_sliding; none: absolute, m s-1)")
-    if increments:
-        p.add_argument("--increments", action="store_true", help="classify increments between snapshots")
-    p.add_argument("--histograms", action="store_true", help="add the |rolling|/|sliding| distribution")
-
-
-def register(subparsers) -> None:
-    """Add ``fabric decompose`` and ``fabric summarize`` to the ``fabric`` command."""
-    p = subparsers.add_parser(
-        "decompose", help="decompose an archive's contact motions into a new archive (out of core)",
-        description="Decompose every contact of an archived history (Kuhn & Bagi 2005) into a new "
-                    "archive, chunk by chunk in bounded memory, locally or on a dask.distributed cluster.",
-    )
-    _common(p)
-    codec_options(p)
-    p.add_argument("--normalize", action="store_true", help="renormalize the contact normals")
-    p.set_defaults(func=_run_decompose)
-    s = subparsers.add_parser(
-        "summarize", help="fractions, fabric tensor and motion magnitudes over time (out of core)",
-        description="Classify every contact (rolling, sliding, quiescent) and reduce over the contacts "
-                    "per snapshot: fractions, the contact-normal fabric tensor, mean motion magnitudes "
-                    "and optionally the rolling/sliding ratio histogram, streamed to a netCDF file.",
-    )
-    _common(s)
-    classify_options(s, increments=True)
-    codec_options(s, legacy=False)
-    s.set_defaults(func=_run_summarize)

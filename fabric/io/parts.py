@@ -42,13 +42,11 @@ rename, fsync of the directory): a part is visible once the manifest lists it, w
 
 from __future__ import annotations
 
-import argparse
 import errno
 import hashlib
 import json
 import os
 import shutil
-import sys
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -65,7 +63,7 @@ from .archive import (ArchiveError, Codec, SERIES_ATTRS, _SERIES_VAR_ATTRS, _Con
 from .locking import LOCK_TIMEOUT, archive_lock
 
 __all__ = ["MANIFEST", "PARTS_FORMAT", "create", "is_parts_archive", "commit_part", "append_part", "open_parts",
-           "pack", "register"]
+           "pack"]
 
 #: The manifest's file name, and the format version it declares.
 MANIFEST = "fabric-parts.json"
@@ -691,33 +689,3 @@ def pack(directory: str | os.PathLike, out: str | os.PathLike, *, compression: s
             return _archive._write_locked(ds, out, "w", None, codec, None, progress, history_line=False)
     finally:
         ds.close()
-
-
-# ----------------------------------------------------------------------------- the command
-
-
-def register(subparsers) -> None:
-    """Add ``fabric pack DIR -o FILE`` to the ``fabric`` command."""
-    from .convert import codec_arguments, codec_options
-
-    p = subparsers.add_parser("pack", help="pack a parts archive (a directory) into one archive file",
-                              description="Write one single-file archive of a parts archive, for sharing: "
-                                          "fabric.open_archive gives the same history from either.")
-    p.add_argument("directory", metavar="DIR", help="the parts archive")
-    p.add_argument("-o", "--out", required=True, metavar="FILE.nc", help="the archive file to write")
-    codec_options(p, legacy=False)
-    p.add_argument("--progress", action="store_true", help="a line on stderr per written time block")
-    p.set_defaults(func=_run)
-
-
-def _run(args: argparse.Namespace) -> int:
-    from .convert import codec_arguments
-
-    codec = {k: v for k, v in codec_arguments(args).items() if k != "complevel"}
-    try:
-        out = pack(args.directory, args.out, progress=args.progress, **codec)
-    except (ValueError, FileNotFoundError, OSError) as err:
-        print(f"fabric pack: error: {err}", file=sys.stderr)
-        return 1
-    print(f"fabric pack: {args.directory} -> {out}", file=sys.stderr)
-    return 0

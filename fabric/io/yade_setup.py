@@ -10,7 +10,6 @@ state is one instant (after ``InteractionLoop``, before ``NewtonIntegrator``; RE
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 from . import yade_recorder
@@ -53,31 +52,3 @@ rec = yade_recorder.Recorder({outdir!r}, prefix={prefix!r}, fields={fields!r})
 #                PyRunner(command="rec()", iterPeriod={int(every)}), NewtonIntegrator(...)]
 # Then, outside YADE:  fabric convert yade {outdir}/{prefix}_*.npz -o history.nc
 """
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "yade-recorder",
-        help="print the lines that make a YADE script record snapshots for fabric",
-        description=__doc__.split("\n\n")[0] + " Paste the printed lines into the YADE script; "
-        "--path prints only the recorder's file.",
-    )
-    p.add_argument("--path", action="store_true", help="print only the recorder module's path")
-    p.add_argument("--outdir", default="out", help="directory of the snapshots (default: out)")
-    p.add_argument("--prefix", default="snap", help="snapshot file prefix (default: snap)")
-    p.add_argument("--every", type=int, default=100, metavar="STEPS",
-                   help="record every STEPS iterations (PyRunner iterPeriod; default: 100)")
-    p.add_argument("--fields", default="full", choices=yade_recorder.FIELD_SETS,
-                   help="the recorder's field set (default: full)")
-    p.set_defaults(func=_run)
-
-
-def _run(args: argparse.Namespace) -> int:
-    if args.path:
-        print(recorder_path())
-        return 0
-    try:
-        print(snippet(args.outdir, args.prefix, args.every, args.fields), end="")
-    except ValueError as err:
-        raise SystemExit(f"fabric yade-recorder: {err}")
-    return 0

@@ -1,0 +1,32 @@
+"""``fabric summarize ARCHIVE -o OUT``: fractions, fabric tensor and motion magnitudes over
+time (:func:`fabric.pipeline.summarize`)."""
+
+from __future__ import annotations
+
+from ..pipeline import summarize
+from .flags import classify_options, codec_arguments, codec_options
+from .outofcore import pipeline_options, run_pipeline
+
+
+def register(subparsers) -> None:
+    """Add ``fabric summarize`` to the ``fabric`` command."""
+    s = subparsers.add_parser(
+        "summarize", help="fractions, fabric tensor and motion magnitudes over time (out of core)",
+        description="Classify every contact (rolling, sliding, quiescent) and reduce over the contacts "
+                    "per snapshot: fractions, the contact-normal fabric tensor, mean motion magnitudes "
+                    "and optionally the rolling/sliding ratio histogram, streamed to a netCDF file.",
+    )
+    pipeline_options(s)
+    classify_options(s, increments=True)
+    codec_options(s, legacy=False)
+    s.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    kwargs = {"rolling": args.rolling, "histograms": args.histograms, "threshold": args.threshold}
+    if args.relative_to is not None:
+        kwargs["relative_to"] = None if args.relative_to == "none" else args.relative_to
+    if args.increments:
+        kwargs["increments"] = True
+    kwargs.update({k: v for k, v in codec_arguments(args).items() if k != "complevel"})
+    return run_pipeline(summarize, args, **kwargs)
