@@ -6,9 +6,11 @@ deformation (indentation, sliding) and rotational deformation (three types of
 rolling, and twisting) exactly as Kuhn & Bagi (2005) define them; lazily over dask.
 """
 
-from . import analyses, data, io, kinematics, schema
+from . import analyses, data, errors, io, kinematics, schema
 from .accessor import FabricAccessor
-from .checks import ContractError, FabricWarning, validate
+from .checks import validate
+from .errors import (ArchiveBusy, ArchiveError, ContractError, DumpError, DumpWarning, ExportError, FabricError,
+                     FabricWarning, FrameError, LogError, MercuryError, MissingVariable, YadeError)
 from .decompose import ALL_MOTIONS, decompose
 from .engine_motions import engine_motions
 from .io import open_archive
@@ -22,8 +24,21 @@ __all__ = [
     "io",
     "analyses",
     "validate",
+    "FabricError",
     "ContractError",
+    "MissingVariable",
+    "DumpError",
+    "LogError",
+    "YadeError",
+    "MercuryError",
+    "FrameError",
+    "ArchiveError",
+    "ArchiveBusy",
+    "ExportError",
     "FabricWarning",
+    "DumpWarning",
+    "errors",
+    "data",
     "ALL_MOTIONS",
     "kinematics",
     "schema",

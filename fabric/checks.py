@@ -29,15 +29,8 @@ import numba
 import numpy as np
 import xarray as xr
 
+from .errors import ContractError, FabricWarning
 from .schema import COMPONENTS_2D, COMPONENTS_3D, MOTIONS, VARIABLES
-
-
-class ContractError(ValueError):
-    """A dataset does not follow the data contract; the message lists every problem."""
-
-
-class FabricWarning(UserWarning):
-    """Something in the data is suspicious but computable (e.g. NaN in active contacts)."""
 
 
 #: The floating dtypes the kernels compute in; any other is refused up front.

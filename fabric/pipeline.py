@@ -50,6 +50,7 @@ from dask.diagnostics import ProgressBar
 from dask.utils import format_bytes, parse_bytes
 
 from .decompose import ALL_MOTIONS, NEEDS
+from .errors import MissingVariable
 from .io.archive import (DEFAULT_CHUNKS, compute_waiting, open_archive, refuse_input_as_output, resolve_codec,
                          to_archive)
 from .schema import MOTIONS
@@ -184,7 +185,7 @@ def choose_chunks(
         variables = list(variables)
         missing = [v for v in variables if v not in cells]
         if missing:
-            raise KeyError(f"variables {missing} are not (time, contact) variables of the archive")
+            raise MissingVariable(f"variables {missing} are not (time, contact) variables of the archive", missing)
         cells = {v: cells[v] for v in variables}
     per_cell = overhead * (sum(cells.values()) + extra_bytes_per_cell)
     n_t, n_c = sizes.get("time", 1), sizes.get("contact", 1)

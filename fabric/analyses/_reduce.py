@@ -37,6 +37,8 @@ import numba
 import numpy as np
 import xarray as xr
 
+from ..errors import MissingVariable
+
 __all__ = [
     "active_mask",
     "contact_apply",
@@ -68,7 +70,8 @@ def active_mask(ds: xr.Dataset, dim: str = DIM) -> xr.DataArray:
         return ds["active"]
     if "normal" in ds:
         return ds["normal"].notnull().all("i")
-    raise KeyError("the dataset has neither 'active' nor 'normal': cannot tell which contacts exist")
+    raise MissingVariable("the dataset has neither 'active' nor 'normal': cannot tell which contacts exist",
+                          ["active"])
 
 
 def _ordered(arr: xr.DataArray, dim: str) -> xr.DataArray:

@@ -61,6 +61,7 @@ import dask.array
 import numpy as np
 import xarray as xr
 
+from ..errors import require_variables
 from ._reduce import safe_divide
 
 __all__ = [
@@ -84,12 +85,7 @@ _K = "Kuhn and Bagi (2005)"
 
 # ----------------------------------------------------------------------------- helpers
 def _require(out: xr.Dataset, names: Sequence[str], why: str) -> None:
-    missing = [n for n in names if n not in out]
-    if missing:
-        raise KeyError(
-            f"{why} needs the variables {missing}; compute them with "
-            f"fabric.decompose(ds, motions=[...]) or add them to the dataset"
-        )
+    require_variables(out, names, why)  # MissingVariable: a ContractError and a KeyError
 
 
 def _active(out: xr.Dataset) -> xr.DataArray:

@@ -39,6 +39,7 @@ import numba
 import numpy as np
 import xarray as xr
 
+from ..errors import require_variables
 from ._reduce import DIM, active_mask, contact_apply, contact_sum, masked_moments, safe_divide
 
 __all__ = [
@@ -69,6 +70,10 @@ KINDS = {
     "force_normal": ("f_n n_i n_j, f_n = force_normal . n", "N", "normal-force fabric tensor <f_n n n>"),
     "force_tangential": ("sym(f^t_i n_j)", "N", "tangential-force fabric tensor <sym(f_t n)>"),
 }
+
+#: The variables each kind of fabric tensor reads.
+_NEEDS = {"normal": ("normal",), "branch": ("arm_p", "arm_q"), "force_normal": ("normal", "force_normal"),
+          "force_tangential": ("force_tangential", "normal")}
 
 
 # ---------------------------------------------------------------------------------------
@@ -204,6 +209,8 @@ def fabric_tensor(
         raise ValueError(f"order must be 2 or 4, got {order}")
     if order == 4 and kind == "force_tangential":
         raise ValueError("order=4 is defined for one vector (normal, branch, force_normal), not force_tangential")
+    require_variables(ds, _NEEDS[kind], f"fabric_tensor(kind={kind!r})",
+                      hint=f"the dataset has {sorted(map(str, ds.data_vars))}")
     active = active_mask(ds, dim)
     w, w_units = _weight(ds, weight)
     if kind == "normal":

@@ -15,12 +15,13 @@ compressed netCDF file that opens lazily; ``fabric convert`` (``fabric.io.conver
 both from the command line.
 """
 
+from ..errors import ArchiveBusy, DumpError, DumpWarning, ExportError, LogError, YadeError
 from .archive import ArchiveError, open_archive, to_archive
 from .frames import FrameError, from_frames
 from .mercury import MercuryError, read_mercury
 from .lammps import iter_lammps, iter_liggghts, read_lammps, read_liggghts
 from .yade import iter_yade, read_yade
-from .vtk import to_vtk  # noqa: F401  (ParaView export; meshio is imported when it writes)
+from .vtk import to_vtk  # ParaView export; meshio is imported when it writes
 
 __all__ = [
     "from_frames",
@@ -36,4 +37,11 @@ __all__ = [
     "to_archive",
     "open_archive",
     "ArchiveError",
+    "ArchiveBusy",
+    "DumpError",
+    "DumpWarning",
+    "LogError",
+    "YadeError",
+    "ExportError",
+    "to_vtk",
 ]

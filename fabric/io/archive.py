@@ -73,6 +73,7 @@ import numpy as np
 import xarray as xr
 from dask.base import get_scheduler
 
+from ..errors import ArchiveError
 from ..schema import VARIABLES
 from .locking import LOCK_TIMEOUT, ArchiveBusy, archive_lock
 
@@ -102,10 +103,6 @@ DEFAULT_CHUNKS: dict[str, int] = {"time": 16, "contact": 256, "particle": 256}
 
 _INTERNAL_ATTRS = (FORMAT_ATTR,)
 _TMP = re.compile(r"^\.(?P<name>.+)\.fabric-tmp-(?P<pid>\d+)$")
-
-
-class ArchiveError(ValueError):
-    """A file is not a fabric archive, or data do not fit the archive they go into."""
 
 
 # ---------------------------------------------------------------------------------------

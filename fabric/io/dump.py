@@ -58,7 +58,7 @@ from llvmlite import ir as _ir
 from numba import types as _types
 from numba.extending import intrinsic as _intrinsic
 
-from ..checks import FabricWarning
+from ..errors import DumpError, DumpWarning
 from .damage import SKIP_HINT, Damage, natural_key, settle
 from .sources import expand
 
@@ -69,14 +69,6 @@ except ImportError:  # pragma: no cover - exercised where pyarrow is absent
     _pa = _pacsv = None
 
 AXES = ("x", "y", "z")
-
-
-class DumpError(ValueError):
-    """A dump file is unreadable, truncated (with ``strict=True``) or inconsistent."""
-
-
-class DumpWarning(FabricWarning):
-    """A dump was read with losses (e.g. an incomplete last snapshot was dropped)."""
 
 
 @dataclass

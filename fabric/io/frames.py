@@ -60,11 +60,8 @@ import pandas as pd
 import xarray as xr
 
 from .. import contacts as _contacts
+from ..errors import FrameError
 from ..schema import COMPONENTS_2D, COMPONENTS_3D, OPTIONAL, PARTICLES, WALLS
-
-
-class FrameError(ValueError):
-    """A frame handed to ``from_frames`` is missing columns or holds inconsistent rows."""
 
 
 def _require(frame: pd.DataFrame, columns, what: str, source: str):

@@ -42,7 +42,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dump import DumpError, DumpWarning, read_text
+from ..errors import LogError
+from .dump import DumpWarning, read_text
 
 #: Fix deform dimensions -> (row, column) of H (columns a, b, c of a restricted
 #: triclinic box: a = (lx, 0, 0), b = (xy, ly, 0), c = (xz, yz, lz)).
@@ -53,10 +54,6 @@ TILT_REFERENCE = {"xy": 1, "xz": 2, "yz": 2}
 _LENGTH_STYLES = {"final": 2, "delta": 2, "scale": 1, "vel": 1, "erate": 1, "trate": 1}
 _TILT_STYLES = {"final": 1, "delta": 1, "vel": 1, "erate": 1, "trate": 1}
 _NOT_DERIVED = ("volume", "wiggle", "variable", "pressure", "pressure/mean")
-
-
-class LogError(DumpError):
-    """A log that does not give the box rate (unsupported command or style, inconsistency)."""
 
 
 @dataclass(frozen=True)

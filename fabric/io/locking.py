@@ -31,6 +31,8 @@ import time as _time
 from collections.abc import Iterator
 from pathlib import Path
 
+from ..errors import ArchiveBusy
+
 __all__ = ["LOCK_TIMEOUT", "ArchiveBusy", "archive_lock", "lock_path"]
 
 #: Seconds a second writer waits for the lock before it gives up (``lock_timeout=``).
@@ -44,10 +46,6 @@ _POLL = 0.05
 #: without waiting on itself; another thread of the process waits like another process.
 _held: dict[str, tuple[int, int]] = {}
 _held_guard = threading.Lock()
-
-
-class ArchiveBusy(TimeoutError):
-    """Another writer holds an archive's lock for longer than the wait allowed."""
 
 
 def lock_path(archive: str | os.PathLike) -> Path:

@@ -50,15 +50,12 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 import pandas as pd
 
+from ..errors import MercuryError
 from .frames import FrameError, from_frames
 from .sources import expand
 
 FSTAT_COLUMNS = ("t", "i", "j", "cx", "cy", "cz", "delta", "delta_t", "fn", "ft",
                  "nx", "ny", "nz", "tx", "ty", "tz")
-
-
-class MercuryError(ValueError):
-    """A MercuryDPM file that does not follow the layout of :mod:`fabric.io.mercury`."""
 
 
 def _numbers(line: str, path, number: int):

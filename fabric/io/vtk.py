@@ -42,6 +42,7 @@ import numpy as np
 import xarray as xr
 
 from ..contacts import gather, particle_index
+from ..errors import ExportError
 from ..schema import MOTIONS
 
 __all__ = ["to_vtk", "ExportError"]
@@ -50,15 +51,6 @@ __all__ = ["to_vtk", "ExportError"]
 _MOTION_INPUTS = ("normal", "arm_p", "arm_q", "velocity_p", "velocity_q", "spin_p", "spin_q")
 _ROLLING = ("rolling_3", "rolling_1", "rolling_2")
 _SERIES = ("particles", "contacts", "ovito_particles")
-
-
-class ExportError(ValueError):
-    """Bad input to :func:`to_vtk`; ``option`` names the argument at fault."""
-
-    def __init__(self, option: str, message: str):
-        super().__init__(f"{option}: {message}")
-        self.option = option
-        self.message = message
 
 
 def _entity_variables(ds: xr.Dataset, entity: str) -> list[str]:

@@ -68,6 +68,7 @@ import numpy as np
 import pandas as pd
 
 from ..checks import FabricWarning
+from ..errors import YadeError
 from .damage import Damage, natural_key, settle
 from .frames import check_wall_policy, from_frames, with_wall_layout
 from .sources import expand
@@ -87,10 +88,10 @@ def _load(path) -> dict:
         with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:  # closed also if np.load fails
             data = {k: z[k] for k in z.files}
     except (zipfile.BadZipFile, ValueError, OSError, EOFError, zlib.error) as err:
-        raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}{FOREIGN_HINT}") from None
+        raise YadeError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}{FOREIGN_HINT}") from None
     missing = [k for k in _REQUIRED if k not in data]
     if missing:
-        raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {sorted(data)}"
+        raise YadeError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {sorted(data)}"
                          f"{FOREIGN_HINT}")
     return data
 
@@ -109,9 +110,9 @@ def _scan(path, series) -> float:
                 series.add(z)
             found = sorted(z.files)
     except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, zlib.error) as err:
-        raise ValueError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}{FOREIGN_HINT}") from None
+        raise YadeError(f"{path}: not a YADE snapshot written by fabric's recorder (.npz): {err}{FOREIGN_HINT}") from None
     if missing:
-        raise ValueError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {found}{FOREIGN_HINT}")
+        raise YadeError(f"{path}: not a complete YADE recorder snapshot; missing keys {missing}, found {found}{FOREIGN_HINT}")
     return t
 
 
@@ -140,16 +141,16 @@ def _check_finite(path, d) -> None:
         bad = ~np.isfinite(d[key]).all(axis=1)
         if bad.any():
             ids = d["id"][bad]
-            raise ValueError(f"{path}: body {int(ids[0])} has a non-finite {key} {d[key][bad][0].tolist()} "
+            raise YadeError(f"{path}: body {int(ids[0])} has a non-finite {key} {d[key][bad][0].tolist()} "
                              f"({int(bad.sum())} bodies in all, ids {ids[:10].tolist()}); expected finite values")
     sphere = d["kind"] == 0
     bad = sphere & ~(np.isfinite(d["radius"]) & (d["radius"] > 0))
     if bad.any():
-        raise ValueError(f"{path}: sphere {int(d['id'][bad][0])} has radius {float(d['radius'][bad][0])!r}; "
+        raise YadeError(f"{path}: sphere {int(d['id'][bad][0])} has radius {float(d['radius'][bad][0])!r}; "
                          "expected a finite radius > 0")
     for key in ("hSize", "velGrad", "prevHSize", "dt"):
         if key in d and not np.isfinite(d[key]).all():
-            raise ValueError(f"{path}: the cell's {key} is not finite: {np.asarray(d[key]).tolist()}")
+            raise YadeError(f"{path}: the cell's {key} is not finite: {np.asarray(d[key]).tolist()}")
 
 
 def _cell_how(keys) -> str:
@@ -226,9 +227,9 @@ def _readable(files, load, strict, paths, skip_bad=False):
             if len(files) == 1:
                 raise
             damages.append(_damage(f, err, last=f == last))
-    settle(damages, strict=strict, skip_bad=skip_bad, error=ValueError, warning=FabricWarning, stacklevel=3)
+    settle(damages, strict=strict, skip_bad=skip_bad, error=YadeError, warning=FabricWarning, stacklevel=3)
     if not out:
-        raise ValueError(f"no readable YADE snapshots in {paths!r}")
+        raise YadeError(f"no readable YADE snapshots in {paths!r}")
     return out
 
 
@@ -402,12 +403,12 @@ def _assemble(snapshots, series: _Series, *, paths, n_files: int, arms: str, wal
         if bad.any():
             odd = sorted({int(i) for i, k in zip(np.r_[d["id1"][bad], d["id2"][bad]], np.r_[k1[bad], k2[bad]])
                           if k not in (0,)})
-            raise ValueError(
+            raise YadeError(
                 f"{f}: interactions with bodies that are neither spheres nor walls/facets/boxes, or between two "
                 f"walls (ids {odd[:10]}, kinds {sorted({BODY_KINDS[k] for k in np.r_[k1[bad], k2[bad]]})})")
         on_wall = wall1 | wall2
         if on_wall.any() and walls == "keep" and "normal" not in d:
-            raise ValueError(f"{f}: contacts with walls need the interaction normals (record with "
+            raise YadeError(f"{f}: contacts with walls need the interaction normals (record with "
                              "fields='full'), or drop them with walls='drop'")
         sphere_first = ~wall1  # our id1 is the sphere; id2 the other sphere or the wall
         a = np.where(sphere_first, d["id1"], d["id2"])
@@ -634,7 +635,7 @@ def iter_yade(
             try:
                 group.append((f, _load(f)))
             except ValueError as err:  # damaged beyond the entries the scan read: corrupt
-                settle([_damage(f, err, last=False)], strict=strict, skip_bad=skip_bad, error=ValueError,
+                settle([_damage(f, err, last=False)], strict=strict, skip_bad=skip_bad, error=YadeError,
                        warning=FabricWarning, stacklevel=2)
         if not group:
             continue
