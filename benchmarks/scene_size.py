@@ -17,7 +17,6 @@ import sys
 import tracemalloc
 from pathlib import Path
 
-import numpy as np
 import xarray as xr
 
 import fabric

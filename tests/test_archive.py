@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
 import tempfile
-import textwrap
 import time
 import tracemalloc
 from pathlib import Path

@@ -102,5 +102,5 @@ def test_close_closes_the_file(tmp_path):
     ds.close()
     assert str(path.resolve()) not in open_files()
     with fabric.open_archive(path) as ds:
-        ds["normal"].values
+        ds["normal"].load()  # reads it: the file is open meanwhile
     assert str(path.resolve()) not in open_files()

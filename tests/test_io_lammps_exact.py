@@ -220,7 +220,7 @@ def test_a_branch_vector_off_the_engines_dist_is_reported(tmp_path):
     with pytest.warns(DumpWarning) as record:
         read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), columns=COLUMNS,
                     log=SERVO / "log.lammps.gz", dt=2e-6)
-    where = rf"pairs_150\.dump\.gz:20: 1 contact rows disagree with the engine beyond the printed digits on "
+    where = r"pairs_150\.dump\.gz:20: 1 contact rows disagree with the engine beyond the printed digits on "
     pair = rf"; worst at step 150, pair \({pair[0]}, {pair[1]}\)"
     messages = [str(w.message) for w in record]
     assert any(re.search(where + r"\|branch\| against dist" + pair, m) for m in messages), messages

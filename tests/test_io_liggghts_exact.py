@@ -252,7 +252,7 @@ def test_an_overlap_off_delta_and_a_normal_off_the_normal_force_are_reported(tmp
         line = lines.index(" ".join(row)) + 1
         pair = f"({int(float(row[12]))}, {int(float(row[13]))})"
         expected = f"pairs_300.dump.gz:{line}: {what}"
-        assert any(m.count(expected) and f"1 rows" in m and f"step 300, pair {pair}" in m for m in messages), messages
+        assert any(m.count(expected) and "1 rows" in m and f"step 300, pair {pair}" in m for m in messages), messages
     assert len(messages) == 2
 
 

@@ -17,7 +17,7 @@ from fabric import kinematics as kin
 from fabric.kinematics import matrices
 from fabric.kinematics.rolling_2 import _others
 
-from .strategies import normals, pairs, vectors
+from .strategies import pairs, vectors
 
 OBJECTIVE = ("deformation", "normal_deformation", "sliding", "rolling_1", "twisting", "rolling_2", "rolling_3")
 

@@ -15,7 +15,6 @@ import subprocess
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import dask
 import numpy as np
 import pytest
 from vtkmodules import vtkIOXML as vtk_xml
@@ -25,7 +24,7 @@ import fabric
 from fabric.analyses import rolling_sliding
 from fabric.cli import main
 from fabric.data import load_sample
-from fabric.io import open_archive, read_lammps, read_yade, to_archive, to_vtk
+from fabric.io import read_lammps, read_yade, to_archive, to_vtk
 from fabric.io.vtk import ExportError
 
 from .test_io_lammps import LMP, TIME, _flattened

@@ -33,5 +33,5 @@ def _run(args: argparse.Namespace) -> int:
     try:
         print(yade_setup.snippet(args.outdir, args.prefix, args.every, args.fields), end="")
     except ValueError as err:
-        raise SystemExit(f"fabric yade-recorder: {err}")
+        raise SystemExit(f"fabric yade-recorder: {err}") from None
     return 0

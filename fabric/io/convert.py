@@ -44,7 +44,7 @@ import os
 import shutil
 import sys
 import time as _time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 

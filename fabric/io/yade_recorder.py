@@ -177,7 +177,7 @@ def _yade():
     import __main__
 
     O = getattr(__main__, "O", None)
-    from yade import utils  # noqa: only available inside YADE
+    from yade import utils  # only available inside YADE
 
     if O is None:
         from yade import Omega

@@ -8,7 +8,6 @@ part is sliding.
 
 from __future__ import annotations
 
-import numpy as np
 
 from .vectors import spin_cross, tangential
 

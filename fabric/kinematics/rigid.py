@@ -25,7 +25,6 @@ of this implementation.
 
 from __future__ import annotations
 
-import numpy as np
 
 from .vectors import cross, cross_z, dot, is_planar, spin_cross
 

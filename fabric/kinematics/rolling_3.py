@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .vectors import cross, dot
+from .vectors import cross
 
 #: Relative size of the smaller tangential eigenvalue of K^p + K^q below which the
 #: sum counts as rank-deficient and Type 3 rolling is NaN.

@@ -8,7 +8,6 @@ scalar ``w^q - w^p`` and there is no twisting.
 
 from __future__ import annotations
 
-import numpy as np
 
 from .vectors import dot, tangential
 
