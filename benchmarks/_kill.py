@@ -35,7 +35,7 @@ DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
 SERVO = DATA / "lammps" / "servo"
 ATOMS = sorted(map(str, SERVO.glob("atoms_*.dump.gz")), key=lambda f: int(Path(f).name.split("_")[1].split(".")[0]))
 LAMMPS = ["lammps", "--atoms", *ATOMS, "--contacts", str(SERVO / "pairs_*.dump.gz"),
-          "--columns", "patom1,patom2,dist,force,fx,fy,fz,p1,p2,p3,p10,p11,p12", "--dt", "2e-6"]
+          "--keywords", "patom1,patom2,dist,force,fx,fy,fz,p1,p2,p3,p10,p11,p12", "--dt", "2e-6"]
 LAMMPS_STEPS = [int(Path(f).name.split("_")[1].split(".")[0]) for f in ATOMS]
 YADE = ["yade", "--snapshots", str(DATA / "yade" / "servo" / "*.npz")]
 YADE_STEPS = sorted(int(p.stem.split("_")[1]) for p in (DATA / "yade" / "servo").glob("*.npz"))

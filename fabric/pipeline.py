@@ -39,18 +39,17 @@ import contextlib
 import math
 import os
 import sys
-import time as _time
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import dask
 import numpy as np
 import xarray as xr
-from dask.diagnostics import ProgressBar
 from dask.utils import format_bytes, parse_bytes
 
 from .decompose import ALL_MOTIONS, NEEDS
 from .errors import MissingVariable
+from .progress import BlockProgress
 from .io.archive import (DEFAULT_CHUNKS, compute_waiting, open_archive, refuse_input_as_output, resolve_codec,
                          to_archive)
 from .schema import MOTIONS
@@ -219,63 +218,25 @@ def choose_chunks(
 # ---------------------------------------------------------------------------------------
 
 
-class _BlockProgress(ProgressBar):
-    """dask's ProgressBar over a run of ``n`` block computations: one bar, not ``n``."""
-
-    def __init__(self, n_blocks: int, label: str, out=None):
-        super().__init__(out=out or sys.stderr, width=30)
-        self.n_blocks, self.label, self.done = max(n_blocks, 1), label, 0
-        self.t0 = None
-
-    def _start(self, dsk):
-        super()._start(dsk)
-        if self.t0 is None:
-            self.t0 = self._start_time
-        self._start_time = self.t0  # elapsed time of the whole run
-
-    def _draw_bar(self, frac, elapsed):
-        from dask.utils import format_time
-
-        total = min(1.0, (self.done + frac) / self.n_blocks)
-        bar = "#" * int(self._width * total)
-        msg = (f"\r[{bar:<{self._width}}] | {int(100 * total):3d}% | {self.label}: block "
-               f"{min(self.done + 1, self.n_blocks)}/{self.n_blocks} | {format_time(elapsed)}")
-        with contextlib.suppress(ValueError):
-            self._file.write(msg)
-            self._file.flush()
-
-    def _finish(self, dsk, state, errored):
-        self._running = False
-        self._timer.join()
-        from timeit import default_timer
-
-        if not errored:
-            self.done += 1
-        self._draw_bar(0.0, default_timer() - self.t0)
-        if errored or self.done >= self.n_blocks:
-            self._file.write("\n")
-            self._file.flush()
-
-
 def _is_address(scheduler) -> bool:
     return isinstance(scheduler, str) and ("://" in scheduler or ":" in scheduler)
 
 
 @contextlib.contextmanager
 def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
-    """Run the enclosed computations on ``scheduler``; yields the distributed Client or None.
+    """Run the enclosed computations on ``scheduler``; yields ``(client, bar)``: the
+    distributed Client or None, and the :class:`BlockProgress` (None without ``progress``).
 
-    ``None``/``"threads"``, ``"processes"``, ``"synchronous"``: dask's local schedulers,
-    with a progress bar. A scheduler address or a ``distributed.Client``: that cluster
-    (a Client made here is closed on exit; the cluster is left running); its dashboard
-    link is printed, and one line per written block.
+    ``None``/``"threads"``, ``"processes"``, ``"synchronous"``: dask's local schedulers.
+    A scheduler address or a ``distributed.Client``: that cluster (a Client made here is
+    closed on exit; the cluster is left running); its dashboard link is printed.
     """
     local = {None: "threads", "threads": "threads", "threading": "threads",
              "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
     if scheduler in local:
-        bar = _BlockProgress(n_blocks, label) if progress else contextlib.nullcontext()
-        with dask.config.set(scheduler=local[scheduler]), bar:
-            yield None
+        bar = BlockProgress(n_blocks, label) if progress else None
+        with dask.config.set(scheduler=local[scheduler]), (bar or contextlib.nullcontext()):
+            yield None, bar
         return
     try:
         import distributed
@@ -296,7 +257,8 @@ def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
             print(f"{label}: dask.distributed scheduler {client.scheduler.address} ({n_workers} workers); "
                   f"dashboard: {client.dashboard_link}", file=sys.stderr, flush=True)
         with dask.config.set(scheduler=client):
-            yield client
+            # dask's local callbacks do not see a cluster's tasks: whole blocks only
+            yield client, (BlockProgress(n_blocks, label) if progress else None)
     finally:
         if own:
             client.close()
@@ -312,10 +274,11 @@ def _release_memory() -> None:
             ctypes.CDLL("libc.so.6").malloc_trim(0)
 
 
-def _computed_blocks(lazy: xr.Dataset, length: int, client, bar=None):
+def _computed_blocks(lazy: xr.Dataset, length: int, client, bar: BlockProgress | None = None):
     """Time blocks of ``lazy``, computed one after another (a whole number of dask time
     chunks each, so no chunk is computed twice). On a cluster the next block is computed
-    while this process writes the current one; a failure cancels it and propagates."""
+    while this process writes the current one; a failure cancels it and propagates.
+    ``bar`` advances by one per block computed."""
     n = lazy.sizes.get("time", 0)
     starts = list(range(0, n, length))
 
@@ -326,6 +289,8 @@ def _computed_blocks(lazy: xr.Dataset, length: int, client, bar=None):
         for start in starts:
             block = compute_waiting(piece(start))  # waits for every task before an error propagates
             _release_memory()
+            if bar is not None:
+                bar.advance()
             yield block
         return
     pending = client.compute(piece(starts[0])) if starts else None
@@ -336,7 +301,7 @@ def _computed_blocks(lazy: xr.Dataset, length: int, client, bar=None):
             block = current.result()
             del current
             if bar is not None:
-                bar(k + 1, len(starts))
+                bar.advance()
             yield block
             del block
             _release_memory()
@@ -374,17 +339,11 @@ def _small_chunk_cache(size: int = CHUNK_CACHE):
         netCDF4.set_chunk_cache(*old)
 
 
-def _write(lazy: xr.Dataset, out, length: int, client, progress: bool, label: str, **kwargs) -> Path:
+def _write(lazy: xr.Dataset, out, length: int, client, bar: BlockProgress | None, **kwargs) -> Path:
     """Stream ``lazy`` to the archive ``out`` in time blocks of ``length`` snapshots."""
-    start = _time.perf_counter()
-
-    def bar(k, n):
-        print(f"{label}: block {k}/{n} computed ({_time.perf_counter() - start:.1f} s)",
-              file=sys.stderr, flush=True)
-
     if client is not None:
         client.run(_set_chunk_cache, CHUNK_CACHE)  # the workers read the input
-    blocks = _computed_blocks(lazy, length, client, bar if progress and client is not None else None)
+    blocks = _computed_blocks(lazy, length, client, bar)
     with _small_chunk_cache():
         return to_archive(blocks, out, chunks={"time": length, **kwargs.pop("chunks", {})}, **kwargs)
 
@@ -476,7 +435,8 @@ def decompose_archive(
         ``"threads"`` (default), ``"processes"``, ``"synchronous"``, a dask.distributed
         scheduler address (``tcp://host:port``) or a ``distributed.Client``.
     progress : bool
-        A progress bar (local schedulers) or the dashboard link and a line per block.
+        Progress on stderr: a bar redrawn in place on a terminal, else a line per computed
+        block (and, on a cluster, its dashboard link).
     compression, level, shuffle, complevel
         The output's codec, as for :func:`fabric.io.to_archive` (default zstd 1, no
         shuffle; ``complevel=N`` is the legacy zlib N + shuffle).
@@ -533,8 +493,8 @@ def _decompose_archive(archive, out, motions, keep, memory_budget, chunks, sched
         result.attrs = {**ds.attrs, "fabric_pipeline": f"decompose_archive of {Path(archive).name}: "
                         f"{', '.join(m for m in motions if m in result)}"}
         n_blocks = math.ceil(sizes.get("time", 0) / t) if t else 0
-        with _scheduler(scheduler, progress, n_blocks, "fabric decompose") as client:
-            _write(result, out, t, client, progress, "fabric decompose",
+        with _scheduler(scheduler, progress, n_blocks, "fabric decompose") as (client, bar):
+            _write(result, out, t, client, bar,
                    chunks={"contact": file_chunks["contact"]}, compression=codec)
     finally:
         ds.close()
@@ -606,6 +566,8 @@ def summary_dataset(
     else:
         res = _composed_summary(dec, rolling, shown, fabric, histograms, bins, classify_kwargs)
     res = res.drop_vars([c for c in res.coords if "contact" in res[c].dims])
+    if classify_kwargs.get("increments") and "step" in ds.coords and ds["step"].dims == ("time",):
+        res = _interval_steps(res, ds["step"])
     res.attrs = {
         "title": "granular-fabric summary of a contact history",
         "rolling": rolling,
@@ -614,6 +576,16 @@ def summary_dataset(
         **{k: v for k, v in ds.attrs.items() if k in ("source", "engine", "engine_version")},
     }
     return res
+
+
+def _interval_steps(res: xr.Dataset, step: xr.DataArray) -> xr.Dataset:
+    """``step_start``, ``step_end`` (integers) of each snapshot interval of an increments
+    summary, in place of a ``step`` that no interval midpoint has (NaN, float64)."""
+    res = res.drop_vars("step", errors="ignore")
+    return res.assign_coords(
+        step_start=("time", step.data[:-1], {"long_name": "step at the start of the snapshot interval"}),
+        step_end=("time", step.data[1:], {"long_name": "step at the end of the snapshot interval"}),
+    )
 
 
 def _composed_summary(dec, rolling, shown, fabric, histograms, bins, classify_kwargs) -> xr.Dataset:
@@ -737,7 +709,7 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
                               bins=bins, **classify_kwargs)
         res.attrs["fabric_pipeline"] = f"summarize of {Path(archive).name}"
         n_t = sizes.get("time", 0)
-        with _scheduler(scheduler, False, 1, "") as probe:
+        with _scheduler(scheduler, False, 1, "") as (probe, _):
             k = _parallelism(probe)
         # A whole number of dask time chunks per written block (no chunk computed twice):
         # at least one per thread, and up to SUMMARY_BLOCK snapshots (the summary of a
@@ -746,8 +718,8 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
         n_chunks = math.ceil(n_t / chosen["time"]) if n_t else 1
         block = chosen["time"] * max(1, min(n_chunks, max(k, SUMMARY_BLOCK // chosen["time"])))
         n_blocks = math.ceil(n_t / block) if n_t else 0
-        with _scheduler(scheduler, progress, n_blocks, "fabric summarize") as client:
-            _write(res, out, block, client, progress, "fabric summarize", compression=codec)
+        with _scheduler(scheduler, progress, n_blocks, "fabric summarize") as (client, bar):
+            _write(res, out, block, client, bar, compression=codec)
     finally:
         ds.close()
     return Path(out)

@@ -34,4 +34,4 @@ def test_console_script_help_and_version():
     result = subprocess.run([sys.executable, "-m", "fabric.cli", "--version"], capture_output=True, text=True)
     assert result.returncode == 0 and "granular-fabric" in result.stdout
     result = subprocess.run([sys.executable, "-m", "fabric.cli"], capture_output=True, text=True)
-    assert result.returncode == 2 and "demo" in result.stdout
+    assert result.returncode == 2 and "demo" in result.stderr and result.stdout == ""  # usage on stderr

@@ -161,7 +161,7 @@ def test_timestep_from_the_log(tmp_path):
 def test_convert_cli_takes_the_rate_from_the_log(servo, tmp_path):
     out = tmp_path / "servo.nc"
     argv = ["convert", "lammps", "--atoms", str(SERVO / "atoms_*.dump.gz"), "--contacts",
-            str(SERVO / "pairs_*.dump.gz"), "--columns", ",".join(COLUMNS), "--log", str(SERVO / "log.lammps.gz"),
+            str(SERVO / "pairs_*.dump.gz"), "--keywords", ",".join(COLUMNS), "--log", str(SERVO / "log.lammps.gz"),
             "--dt", "2e-6", "-o", str(out), "--no-progress"]
     assert main(argv) == 0
     with open_archive(out) as ds:

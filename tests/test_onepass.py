@@ -184,7 +184,7 @@ def test_a_range_returns_its_warnings():
 
 
 def test_cli_one_pass_and_summary_alone(tmp_path, capsys, whole):
-    argv = ["convert", "lammps", "--atoms", ATOMS, "--contacts", PAIRS, "--columns", ",".join(COLUMNS),
+    argv = ["convert", "lammps", "--atoms", ATOMS, "--contacts", PAIRS, "--keywords", ",".join(COLUMNS),
             "--dt", "2e-6", "--block", "4", "--workers", "1", "--threshold", "0.1", "--histograms",
             "--motions", "sliding,rolling_3", "twisting"]
     assert main(argv + ["--summary", str(tmp_path / "alone.nc"), "--no-archive"]) == 0

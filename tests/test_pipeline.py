@@ -415,7 +415,8 @@ def test_cli_end_to_end_on_a_cluster(sample, sample_archive, cluster, tmp_path):
     motions = tmp_path / "motions.nc"
     summary = tmp_path / "summary.nc"
     run = subprocess.run(FABRIC + ["decompose", str(sample_archive), "-o", str(motions), "--motions", "sliding,rolling_3",
-                                   "rolling_1", "--scheduler", cluster.scheduler_address, "--memory-budget", "4MiB"],
+                                   "rolling_1", "--scheduler", cluster.scheduler_address, "--memory-budget", "4MiB",
+                                   "--progress"],  # into a pipe: lines, only when asked
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert "dashboard" in run.stderr and "block 2/2" in run.stderr

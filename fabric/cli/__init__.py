@@ -15,6 +15,7 @@ import sys
 import warnings
 
 from .failures import disk_full, file_state, kept
+from .words import in_flags
 
 #: subcommand -> module holding its ``register``
 COMMANDS = {
@@ -49,8 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
+    if not getattr(args, "func", None):  # a short usage on stderr, as for any other usage error
+        parser.print_usage(sys.stderr)
+        print(f"fabric: a COMMAND is required: {', '.join(COMMANDS)}; fabric --help says what each does, "
+              "fabric COMMAND --help how to call it", file=sys.stderr)
         return 2
     name = f"fabric {args.command}"
     out = getattr(args, "out", None)
@@ -59,8 +62,9 @@ def main(argv: list[str] | None = None) -> int:
 
     with warnings.catch_warnings():  # the library's warnings are the command's output: one line each
         warnings.simplefilter("default", FabricWarning)
+        flags = getattr(args, "flags", {})
         warnings.showwarning = lambda message, category, *rest, **kw: print(
-            f"{name}: warning: {message}", file=sys.stderr)
+            f"{name}: warning: {in_flags(str(message), flags)}", file=sys.stderr)
         try:
             return int(args.func(args) or 0)
         except KeyboardInterrupt:

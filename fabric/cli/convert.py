@@ -10,7 +10,8 @@ from typing import Any
 from ..io.convert import DEFAULT_BLOCK, DEFAULT_CHECKPOINT, _archived, _archived_parts, convert
 from ..io.parts import is_parts_archive
 from .failures import disk_full
-from .flags import classify_options, codec_arguments, codec_options, names, rates
+from .flags import classify_options, codec_arguments, codec_options, names, progress_option, rates, show_progress
+from .words import Deprecated, flag_names, in_flags
 
 
 def register(subparsers) -> None:
@@ -36,13 +37,17 @@ def register(subparsers) -> None:
                        help="fix deform erate rates [s-1] (box rate; default: from the box history)")
         p.add_argument("--erate-start", type=int, metavar="STEP", help="step at which that fix deform started")
         p.add_argument("--engine-version", dest="version", help="engine version for the attributes")
-        p.add_argument("--log", help="log.lammps (plain or gzip): the engine version and (LAMMPS) the box rate "
-                                     "from its fix deform history, preferred to --erate and the box history")
         if name == "lammps":
-            p.add_argument("--columns", type=names, metavar="KEY,KEY,...",
-                           help="keyword of every dump local column (default: patom1,patom2,dist,force,fx,fy,fz,p1..p12)")
+            p.add_argument("--log", help="log.lammps (plain or gzip): the engine version and the box rate from its "
+                                         "fix deform history, preferred to --erate and the box history")
+            p.add_argument("--keywords", type=names, metavar="KEY,KEY,...",
+                           help="keyword of every dump local column, as in the compute property/local and pair/local "
+                                "commands (default: patom1,patom2,dist,force,fx,fy,fz,p1..p12)")
+            p.add_argument("--columns", dest="keywords", type=names, action=Deprecated, new="--keywords",
+                           help=argparse.SUPPRESS)  # its name until 0.1: kept one release
             p.add_argument("--planar", action="store_true", help="a 2D run (dimension 2)")
         else:
+            p.add_argument("--log", help="the LIGGGHTS log (log.liggghts, plain or gzip): the engine version")
             p.add_argument("--keywords", type=names, metavar="KEY,KEY,...",
                            help="compute pair/gran/local keywords (default: pos,vel,id,force,torque,delta,contactPoint)")
             p.add_argument("--wall-contacts", nargs="+", metavar="PATTERN",
@@ -54,7 +59,8 @@ def register(subparsers) -> None:
                            help="compute wall/gran/local keywords (default: those of --keywords)")
             p.add_argument("--walls", choices=("keep", "drop"), default="keep",
                            help="keep the wall contacts (q = -1 - mesh index, q_is_wall) or drop them (default keep)")
-        p.set_defaults(func=_run)
+        # the readers' keyword for --keywords: read_lammps(columns=), read_liggghts(keywords=)
+        p.set_defaults(func=_run, flags=flag_names(p, out="-o", columns="--keywords"))
     p = engines.add_parser("yade", help="YADE snapshots of fabric/io/yade_recorder.py (.npz)",
                            description="Convert a series of YADE recorder snapshots (.npz).")
     p.add_argument("--snapshots", "--atoms", dest="snapshots", nargs="+", required=True, metavar="PATTERN",
@@ -63,7 +69,7 @@ def register(subparsers) -> None:
     p.add_argument("--walls", choices=("keep", "drop"), default="keep",
                    help="keep the contacts with facets, walls and boxes (q = -1 - body id, q_is_wall) or drop "
                         "them (default keep)")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=_run, flags=flag_names(p, out="-o", atoms="--snapshots"))
 
 
 def _output_options(p: argparse.ArgumentParser) -> None:
@@ -97,7 +103,7 @@ def _output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strict", action="store_true", help="errors instead of warnings on incomplete or missing snapshots")
     p.add_argument("--skip-bad", action="store_true",
                    help="warnings instead of errors on damaged snapshots before the end of the series (skipped)")
-    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar or summary")
+    progress_option(p, "progress on stderr; --no-progress: neither progress nor the closing summary")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -110,9 +116,8 @@ def _run(args: argparse.Namespace) -> int:
         sources = {"atoms": one(args.atoms), "contacts": one(args.contacts)}
         options.update(dt=args.dt, time_origin=args.time_origin, erate=args.erate, erate_start=args.erate_start,
                        version=args.version, log=args.log)
-        for key in ("columns", "keywords"):
-            if getattr(args, key, None) is not None:
-                options[key] = args.keywords if key == "keywords" else args.columns
+        if args.keywords is not None:
+            options["columns" if args.engine == "lammps" else "keywords"] = args.keywords
         if getattr(args, "planar", False):
             options["planar"] = True
         if args.engine == "liggghts":
@@ -133,7 +138,7 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     out = args.out if args.archive else None
     try:
-        convert(args.engine, out=out, block=args.block, progress=args.progress,
+        convert(args.engine, out=out, block=args.block, progress=show_progress(args), report=args.progress is not False,
                 mode="a" if args.append else "w", checkpoint=args.checkpoint, **codec_arguments(args),
                 summary=args.summary, summary_options=_summary_arguments(args) if args.summary else None,
                 workers=args.workers, scheduler=args.scheduler, parts=args.parts, **sources, **options)
@@ -147,7 +152,7 @@ def _run(args: argparse.Namespace) -> int:
     except (ValueError, FileNotFoundError, OSError) as err:  # DumpError, ArchiveError, FrameError are ValueErrors
         if isinstance(err, OSError) and disk_full(err, args.out):
             raise  # fabric.cli.main says so, with what the archive holds
-        print(f"fabric convert {args.engine}: error: {_cli_words(err)}", file=sys.stderr)
+        print(f"fabric convert {args.engine}: error: {in_flags(str(err), args.flags)}", file=sys.stderr)
         return 1
     return 0
 
@@ -161,12 +166,3 @@ def _summary_arguments(args: argparse.Namespace) -> dict[str, Any]:
     if args.relative_to is not None:
         options["relative_to"] = None if args.relative_to == "none" else args.relative_to
     return options
-
-
-def _cli_words(err: Exception) -> str:
-    """The library's message, with its keyword arguments named as the command's options."""
-    text = str(err)
-    for word, option in (("dt= (fabric convert --dt)", "--dt"), ("time_origin= (--time-origin)", "--time-origin"),
-                         ("atoms= (or snapshots=)", "--snapshots"), ("out=", "-o")):
-        text = text.replace(word, option)
-    return text

@@ -6,6 +6,7 @@ from __future__ import annotations
 from ..pipeline import decompose_archive
 from .flags import codec_arguments, codec_options
 from .outofcore import pipeline_options, run_pipeline
+from .words import flag_names
 
 
 def register(subparsers) -> None:
@@ -18,7 +19,7 @@ def register(subparsers) -> None:
     pipeline_options(p)
     codec_options(p)
     p.add_argument("--normalize", action="store_true", help="renormalize the contact normals")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=_run, flags=flag_names(p, out="-o"))
 
 
 def _run(args) -> int:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from ..io.archive import CODECS
+from ..progress import on_terminal
 
 
 def codec_options(p: argparse.ArgumentParser, legacy: bool = True) -> None:
@@ -37,6 +39,17 @@ def classify_options(p, increments: bool = False) -> None:
     if increments:
         p.add_argument("--increments", action="store_true", help="classify increments between snapshots")
     p.add_argument("--histograms", action="store_true", help="add the |rolling|/|sliding| distribution")
+
+
+def progress_option(p: argparse.ArgumentParser, what: str) -> None:
+    """``--progress`` / ``--no-progress``; by default progress only where stderr is a terminal."""
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help=f"{what} (default: on a terminal only; in a file plain lines, no bar)")
+
+
+def show_progress(args: argparse.Namespace) -> bool:
+    """Whether to show progress: ``--progress``/``--no-progress``, else whether stderr is a terminal."""
+    return args.progress if args.progress is not None else on_terminal(sys.stderr)
 
 
 def motion_list(values: list[str] | None) -> list[str] | None:

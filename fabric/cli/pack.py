@@ -6,7 +6,8 @@ import argparse
 import sys
 
 from ..io.parts import pack
-from .flags import codec_arguments, codec_options
+from .flags import codec_arguments, codec_options, progress_option, show_progress
+from .words import flag_names, in_flags
 
 
 def register(subparsers) -> None:
@@ -17,16 +18,16 @@ def register(subparsers) -> None:
     p.add_argument("directory", metavar="DIR", help="the parts archive")
     p.add_argument("-o", "--out", required=True, metavar="FILE.nc", help="the archive file to write")
     codec_options(p, legacy=False)
-    p.add_argument("--progress", action="store_true", help="a line on stderr per written time block")
-    p.set_defaults(func=_run)
+    progress_option(p, "a line on stderr per written time block")
+    p.set_defaults(func=_run, flags=flag_names(p, out="-o"))
 
 
 def _run(args: argparse.Namespace) -> int:
     codec = {k: v for k, v in codec_arguments(args).items() if k != "complevel"}
     try:
-        out = pack(args.directory, args.out, progress=args.progress, **codec)
+        out = pack(args.directory, args.out, progress=show_progress(args), **codec)
     except (ValueError, FileNotFoundError, OSError) as err:
-        print(f"fabric pack: error: {err}", file=sys.stderr)
+        print(f"fabric pack: error: {in_flags(str(err), args.flags)}", file=sys.stderr)
         return 1
     print(f"fabric pack: {args.directory} -> {out}", file=sys.stderr)
     return 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 from ..pipeline import summarize
 from .flags import classify_options, codec_arguments, codec_options
 from .outofcore import pipeline_options, run_pipeline
+from .words import flag_names
 
 
 def register(subparsers) -> None:
@@ -19,7 +20,7 @@ def register(subparsers) -> None:
     pipeline_options(s)
     classify_options(s, increments=True)
     codec_options(s, legacy=False)
-    s.set_defaults(func=_run)
+    s.set_defaults(func=_run, flags=flag_names(s, out="-o"))
 
 
 def _run(args) -> int:

@@ -808,7 +808,9 @@ class _Writer:
     def _global_attrs(self, ds_attrs: Mapping, orphans: list[str]) -> None:
         attrs = {**ds_attrs, **self.attrs}
         if "source" not in attrs and "engine" in attrs:
-            attrs["source"] = " ".join(str(attrs[k]) for k in ("engine", "engine_version") if k in attrs)
+            engine, version = str(attrs["engine"]), str(attrs.get("engine_version", ""))
+            # a version that names the engine itself ("LAMMPS (29 Sep 2021)") is not repeated after it
+            attrs["source"] = version if version.startswith(engine) else f"{engine} {version}".strip()
         attrs["Conventions"] = CONVENTIONS
         attrs[FORMAT_ATTR] = FORMAT_VERSION
         if orphans:  # coordinates no data variable names: xarray's global convention

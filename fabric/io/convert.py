@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from ..progress import on_terminal
 from .archive import (ArchiveError, _open_netcdf, check_series, codec_of, open_archive,
                       refuse_input_as_output, refuse_other_codec, resolve_codec, to_archive)
 from .join import replace_snapshot
@@ -104,6 +105,7 @@ def convert(
     *,
     block: int = DEFAULT_BLOCK,
     progress: bool = True,
+    report: bool | None = None,
     mode: str = "w",
     checkpoint: int | None = DEFAULT_CHECKPOINT,
     chunks: Mapping[str, int] | None = None,
@@ -140,8 +142,11 @@ def convert(
     block : int
         Snapshots read, assembled and handed to the archive at a time: the memory bound.
     progress : bool
-        A progress bar on stderr (tqdm if installed, else a plain line every second)
-        and a summary line at the end.
+        Progress on stderr: on a terminal a bar (tqdm if installed), elsewhere a plain
+        line every second.
+    report : bool, optional
+        The lines at the end: what was written, how fast, and where each input came from
+        (default: as ``progress``).
     mode : {"w", "a"}
         ``"w"`` writes a new archive (replacing ``out``); ``"a"`` appends to it,
         skipping snapshots already archived (resume after an interruption), or creates it.
@@ -284,7 +289,7 @@ def convert(
         finally:
             results.close()
             bar.close()
-    if progress:
+    if progress if report is None else report:
         _summary(out, summary, done, bar, _time.perf_counter() - started, n_workers, scheduler)
     return out
 
@@ -604,7 +609,7 @@ class _Progress:
         self.done = self.n_snapshots = 0
         self.start = self.last = _time.perf_counter()
         self.bar = None
-        if enabled and _tqdm is not None:
+        if enabled and _tqdm is not None and on_terminal(sys.stderr):  # tqdm redraws with \r
             self.bar = _tqdm(total=total, unit="B", unit_scale=True, desc="fabric convert", file=sys.stderr,
                              mininterval=0.5, dynamic_ncols=True)
 

@@ -942,6 +942,11 @@ def _version(log):
 
     data, _, _ = read_text(log)
     first = data[: data.find(b"\n")].decode("ascii", "replace").strip()
+    # "LAMMPS (29 Sep 2021 - Update 2)": the version is what the parentheses hold (the
+    # engine's name is attrs["engine"] already; "source" joins the two)
+    for engine in ("LAMMPS", "LIGGGHTS"):
+        if first.startswith(f"{engine} (") and first.endswith(")"):
+            return first[len(engine) + 2:-1].strip() or None
     return first or None
 
 

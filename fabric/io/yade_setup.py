@@ -50,5 +50,5 @@ rec = yade_recorder.Recorder({outdir!r}, prefix={prefix!r}, fields={fields!r})
 # PyRunner evaluates its command in __main__, so `rec` must stay a global of the script:
 #   O.engines = [ForceResetter(), InsertionSortCollider([...]), InteractionLoop([...], [...], [...]),
 #                PyRunner(command="rec()", iterPeriod={int(every)}), NewtonIntegrator(...)]
-# Then, outside YADE:  fabric convert yade {outdir}/{prefix}_*.npz -o history.nc
+# Then, outside YADE:  fabric convert yade --snapshots '{outdir}/{prefix}_*.npz' -o history.nc
 """
