@@ -256,9 +256,10 @@ def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
             n_workers = len(client.scheduler_info().get("workers", {}))
             print(f"{label}: dask.distributed scheduler {client.scheduler.address} ({n_workers} workers); "
                   f"dashboard: {client.dashboard_link}", file=sys.stderr, flush=True)
-        with dask.config.set(scheduler=client):
-            # dask's local callbacks do not see a cluster's tasks: whole blocks only
-            yield client, (BlockProgress(n_blocks, label) if progress else None)
+        # dask's local callbacks do not see a cluster's tasks: the bar moves by whole blocks
+        bar = BlockProgress(n_blocks, label) if progress else None
+        with dask.config.set(scheduler=client), (bar or contextlib.nullcontext()):
+            yield client, bar
     finally:
         if own:
             client.close()

@@ -34,6 +34,7 @@ class BlockProgress(Callback):
         self._state = None
         self._stop = threading.Event()
         self._thread = None
+        self._lock = threading.Lock()  # the redrawing thread and advance() write in turn
 
     def elapsed(self) -> float:
         """Seconds since the run started (monotonic)."""
@@ -90,7 +91,7 @@ class BlockProgress(Callback):
                     f"{min(self.done + 1, self.n_blocks)}/{self.n_blocks} | {format_time(self.elapsed())}")
 
     def _write(self, text: str) -> None:
-        with contextlib.suppress(ValueError):  # a closed stream
+        with self._lock, contextlib.suppress(ValueError):  # ValueError: a closed stream
             self.stream.write(text)
             self.stream.flush()
 

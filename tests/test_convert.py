@@ -177,10 +177,11 @@ def _cli(case, out, *extra):
 
 @pytest.mark.parametrize("case", ["lammps", "liggghts-erate", "liggghts-one-file", "liggghts-walls", "yade"])
 def test_cli_end_to_end(case, tmp_path, one_shot, capsys):
-    assert main(_cli(case, tmp_path / "cli.nc", "--block", "5")) == 0
+    assert main(_cli(case, tmp_path / "cli.nc", "--block", "5", "--progress")) == 0
     _assert_same(tmp_path / "cli.nc", one_shot[case], gradient=case == "lammps")
     err = capsys.readouterr().err
-    assert "fabric convert" in err and "100%" in err  # the bar reached the end
+    assert "fabric convert" in err and "100%" in err  # the progress reached the end
+    assert "\r" not in err  # stderr is no terminal here: plain lines, no redrawn bar
     assert f"{one_shot[case].sizes['time']} new snapshots" in err
     # where every input came from, as the archive records it
     expected = one_shot[case].attrs
@@ -190,7 +191,7 @@ def test_cli_end_to_end(case, tmp_path, one_shot, capsys):
 
 def test_cli_plain_progress_without_tqdm(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(convert_module, "_tqdm", None)
-    assert main(_cli("yade", tmp_path / "plain.nc")) == 0
+    assert main(_cli("yade", tmp_path / "plain.nc", "--progress")) == 0
     err = capsys.readouterr().err
     assert "MB (100%), 64 snapshots" in err
 

@@ -424,7 +424,8 @@ def test_cli_end_to_end_on_a_cluster(sample, sample_archive, cluster, tmp_path):
                                    "rolling_1", "--threshold", "0.2"],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
-    assert "100%" in run.stderr  # dask's progress bar on the threaded scheduler
+    # into a pipe, by default: no progress (no redrawn bar in a file), the closing line only
+    assert "\r" not in run.stderr and "block" not in run.stderr and "wrote" in run.stderr
     got = open_archive(summary).load()
     dec = fabric.decompose(sample, ["sliding", "rolling_1"])
     frac = rolling_sliding.fractions(dec, rolling="rolling_1", threshold=0.2)
