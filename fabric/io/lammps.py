@@ -99,6 +99,7 @@ from .damage import Damage, natural_key, settle
 from .dump import AXES, Dump, DumpError, DumpWarning, _read, _unique_names, cells, read_dump
 from .dump_checks import check_engine_geometry, check_inside_cell, check_planar
 from .frames import check_wall_policy, from_frames, with_wall_layout
+from .input_script import lammps_columns, liggghts_keywords, read_computes
 from .liggghts_exact import exact_images
 from .sources import expand
 
@@ -176,6 +177,7 @@ def read_lammps(
     skip_bad: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
+    input_script: str | os.PathLike | None = None,
     walls: str = "keep",
 ) -> xr.Dataset:
     """Load a LAMMPS granular run from a ``dump custom`` and a ``dump local``.
@@ -194,7 +196,10 @@ def read_lammps(
         ``["patom1", "patom2", "dist", "force", "fx", "fy", "fz", "p1", ..., "p12"]``,
         the default :data:`LAMMPS_COLUMNS`), or a mapping from header names to keywords
         (``{"c_prl[1]": "patom1", "c_prl[2]": "patom2", "c_pl[15]": "p10", ...}``).
-        Unmapped columns are ignored; ``patom1`` and ``patom2`` are required.
+        Unmapped columns are ignored; ``patom1`` and ``patom2`` are required. Without
+        it, the ``compute pair/local`` and ``property/local`` commands of ``log`` or
+        ``input_script`` that the dump's header names (``c_pl[3]``: compute ``pl``'s 3rd
+        value) give the mapping (:mod:`fabric.io.input_script`); else the default.
     pair_extra : mapping, optional
         Meaning of ``p1 ... pN`` for the pair style (default :data:`GRANULAR_EXTRA`).
         Names understood: ``ft_i_x/y/z`` (tangential force on i [N]), ``xij_x/y/z``
@@ -230,7 +235,11 @@ def read_lammps(
         every engine: :mod:`fabric.io.damage`.
     version, log : optional
         The LAMMPS version for ``attrs``, or a ``log.lammps`` (plain or gzip) whose first
-        line names it.
+        line names it; the log also gives the box rate (below) and, echoed, the computes
+        behind the dump local's columns.
+    input_script : str or path, optional
+        The run's input script, for those computes where there is no log (lines with
+        ``$`` variables are not substituted: the log's echo is).
     walls : {"keep", "drop"}
         For the readers' common signature: ``compute pair/local`` lists particle pairs
         only (``fix wall/gran`` contacts are not in it), so there is nothing to keep or drop.
@@ -253,11 +262,54 @@ def read_lammps(
     atom_dump = read_dump(atoms, strict=strict, skip_bad=skip_bad, kind="ATOMS")
     local = read_dump(contacts, strict=strict, skip_bad=skip_bad, kind="ENTRIES")
     check_wall_policy(walls)
+    columns, stated = _stated_columns(_header(local), local.files[0], columns, log, input_script)
     table, particles, described = _lammps_frames(atom_dump, local, columns, pair_extra, planar)
-    return _assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
-                     time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
-                     erate_start=erate_start, planar=planar, arms=arms, strict=strict,
-                     described=described)
+    ds = _assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
+                   time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
+                   erate_start=erate_start, planar=planar, arms=arms, strict=strict,
+                   described=described)
+    return _columns_source(ds, stated)
+
+
+def _header(local: Dump) -> list[str]:
+    return [c for c in local.rows.columns if c != "step"]
+
+
+def _stated_columns(header, file, columns, log, input_script):
+    """``(columns, source)``: the user's ``columns=``, else the computes the log or input
+    script state for the dump's header (``source`` says where), else the default."""
+    if columns is not None:
+        return columns, None
+    stated = read_computes(log, input_script)
+    found = None if stated is None else lammps_columns(stated, header, file)
+    if found is None:
+        return LAMMPS_COLUMNS, None
+    return found, _where(stated, header)
+
+
+def _stated_keywords(header, file, keywords, log, input_script, style="pair/gran/local"):
+    """``(keywords, source)`` of a LIGGGHTS dump local, as :func:`_stated_columns`."""
+    if keywords is not None:
+        return keywords, None
+    stated = read_computes(log, input_script)
+    found = None if stated is None else liggghts_keywords(stated, header, file, style=style, width=_liggghts_width)
+    if found is None:
+        return LIGGGHTS_KEYWORDS if style == "pair/gran/local" else None, None
+    return found, _where(stated, header)
+
+
+def _where(stated, header) -> str:
+    """Where the header's computes are defined, e.g. ``compute pl (log.lammps:172)``."""
+    ids = dict.fromkeys(c.split("[")[0][2:] for c in header if c.startswith("c_"))
+    return ", ".join(f"compute {i} ({d.where})" for i in ids for d in stated.definitions(i)[:1])
+
+
+def _columns_source(ds, *sources):
+    """``ds`` with ``attrs["contact_columns_source"]`` where the columns came from a log or script."""
+    said = "; ".join(s for s in sources if s)
+    if said:
+        ds.attrs["contact_columns_source"] = said
+    return ds
 
 
 def _lammps_frames(atom_dump: Dump, local: Dump, columns, pair_extra, planar):
@@ -309,7 +361,7 @@ def read_liggghts(
     atoms: Source,
     contacts: Source,
     *,
-    keywords: Sequence[str] = LIGGGHTS_KEYWORDS,
+    keywords: Sequence[str] | None = None,
     dt: float | None = None,
     time_origin: float = 0.0,
     time: Sequence[float] | Callable | None = None,
@@ -321,6 +373,7 @@ def read_liggghts(
     skip_bad: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
+    input_script: str | os.PathLike | None = None,
     wall_contacts: Source | None = None,
     wall_keywords: Sequence[str] | None = None,
     walls: str = "keep",
@@ -334,19 +387,25 @@ def read_liggghts(
         ``dump custom`` file(s), as for :func:`read_lammps`.
     contacts : str, path or list
         ``dump local`` file(s) of ``compute pair/gran/local``.
-    keywords : sequence of str
+    keywords : sequence of str, optional
         The compute's keywords, in any order (LIGGGHTS writes its groups in the fixed
-        order of :data:`LIGGGHTS_GROUPS`). Default :data:`LIGGGHTS_KEYWORDS`
-        (``pos vel id force torque delta contactPoint``: 25 columns); an empty sequence
-        means the compute's own default :data:`LIGGGHTS_NO_KEYWORDS`. ``id`` is
-        required. The width of ``history`` is what the other groups leave.
-    dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, skip_bad, version, log
-        As for :func:`read_lammps`.
+        order of :data:`LIGGGHTS_GROUPS`). Default: those of the ``compute
+        pair/gran/local`` command the dump's header names (``c_pgl[1] ...``) in ``log``
+        or ``input_script`` (:mod:`fabric.io.input_script`), else
+        :data:`LIGGGHTS_KEYWORDS` (``pos vel id force torque delta contactPoint``: 25
+        columns); an empty sequence means the compute's own default
+        :data:`LIGGGHTS_NO_KEYWORDS`. ``id`` is required. The width of ``history`` is
+        what the other groups leave.
+    dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, skip_bad, version, log, input_script
+        As for :func:`read_lammps` (the log gives the version and the computes here, not
+        the box rate: the ghosts' velocities give it).
     wall_contacts : str, path or list, optional
         ``dump local`` file(s) of ``compute wall/gran/local`` (particle-mesh contacts,
         same steps as ``contacts``); see the module docstring.
     wall_keywords : sequence of str, optional
-        That compute's keywords (default: ``keywords``); ``pos`` and ``id`` required.
+        That compute's keywords (default: the ``compute wall/gran/local`` of ``log`` or
+        ``input_script`` that the wall dump's header names, else ``keywords``); ``pos``
+        and ``id`` required.
     walls : {"keep", "drop"}
         Keep the wall contacts as contacts with a flat wall (default: ``q = -1 - mesh
         index``, coordinate ``q_is_wall``, ``radius_q = inf``) or drop them.
@@ -370,6 +429,7 @@ def read_liggghts(
     """
     local = read_dump(contacts, strict=strict, skip_bad=skip_bad, kind="ENTRIES")
     atom_dump = read_dump(atoms, strict=strict, skip_bad=skip_bad, kind="ATOMS")
+    keywords, stated = _stated_keywords(_header(local), local.files[0], keywords, log, input_script)
     table, particles, described = _liggghts_frames(atom_dump, local, keywords, dt=dt, density=density)
     rate_source = None
     if erate is not None:  # L0 from the dumped box, as iter_liggghts takes it (the fit may replace the box)
@@ -377,9 +437,11 @@ def read_liggghts(
         erate = None
     atom_dump, local, cell_rate, erate = _engine_box(table, atom_dump, local, cell_rate, erate)
     check_wall_policy(walls)
-    wall_table = wall_files = None
+    wall_table = wall_files = wall_stated = None
     if wall_contacts is not None:
         wall_local = read_dump(wall_contacts, strict=strict, skip_bad=skip_bad, kind="ENTRIES")
+        wall_keywords, wall_stated = _stated_keywords(_header(wall_local), wall_local.files[0], wall_keywords, log,
+                                                      input_script, style="wall/gran/local")
         wall_table = _liggghts_wall_frames(wall_local, keywords if wall_keywords is None else wall_keywords)
         wall_files = wall_local.files
     ds = _assemble(atom_dump, local, table, particles, engine="LIGGGHTS", version=version, log=log, dt=dt,
@@ -389,7 +451,7 @@ def read_liggghts(
                    wall_torque=_wall_torque(keywords if wall_keywords is None else wall_keywords))
     if rate_source is not None and not table.attrs["liggghts_exact"].rate_used:
         ds.attrs["cell_rate_source"] = rate_source
-    return _engine_attrs(ds, table)
+    return _columns_source(_engine_attrs(ds, table), stated, wall_stated)
 
 
 def _erate_constant(snapshots, erate, erate_start, dt, time_origin, time):
@@ -559,7 +621,9 @@ def _lammps_mapping(local: Dump, columns, pair_extra) -> dict[str, str]:
         if len(columns) != len(header):
             raise DumpError(
                 f"{local.files[0]}: the dump has {len(header)} columns ({' '.join(header)}) but columns= "
-                f"gives {len(columns)} keywords ({' '.join(map(str, columns))}); give one keyword per "
+                f"gives {len(columns)} keywords ({' '.join(map(str, columns))}); {_header_widths(header)}. "
+                "The compute pair/local and property/local commands in the run's log or input script state "
+                "them: give log= or input_script= (fabric convert lammps --log, --input), or one keyword per "
                 "dumped column, or a mapping {header name: keyword}"
             )
         pairs = list(zip(header, columns))
@@ -582,6 +646,17 @@ def _lammps_mapping(local: Dump, columns, pair_extra) -> dict[str, str]:
     return out
 
 
+def _header_widths(header) -> str:
+    """What a LAMMPS dump local header asks for, e.g. "columns= needs 2 values of compute prl,
+    then 11 of compute pl, in its command's order"."""
+    per: dict[str, int] = {}
+    for c in header:
+        cid = c.split("[")[0][2:] if c.startswith("c_") else c
+        per[cid] = per.get(cid, 0) + 1
+    parts = [f"{n} value{'s' if n > 1 else ''} of compute {cid}" if cid != "index" else "index" for cid, n in per.items()]
+    return "columns= needs " + ", then ".join(parts) + ", each in its command's order"
+
+
 def _liggghts_names(local: Dump, keywords) -> list[str | None]:
     """Internal name of every column of a pair/gran/local dump (None: not used)."""
     keywords = list(keywords) or list(LIGGGHTS_NO_KEYWORDS)
@@ -600,14 +675,44 @@ def _liggghts_names(local: Dump, keywords) -> list[str | None]:
         raise DumpError(
             f"{local.files[0]}: the dump has {len(header)} columns but compute pair/gran/local "
             f"{' '.join(keywords)} writes {fixed}{' + history' if 'history' in keywords else ''} (in its fixed "
-            f"order: {widths}); "
-            "check keywords="
+            f"order: {widths}); {_matching_keywords(len(header), keywords)}. The compute's command in the run's "
+            "log or input script states them: give log= or input_script= (fabric convert liggghts --log, "
+            "--input), or keywords="
         )
     names: list[str | None] = []
     for group, widths in LIGGGHTS_GROUPS:
         if group in keywords:
             names += list(widths) if widths else [f"history_{k + 1}" for k in range(history)]
     return names
+
+
+def _liggghts_width(keywords) -> int | None:
+    """Columns ``compute pair/gran/local`` writes with these keywords (None: any, with ``history``)."""
+    keywords = list(keywords) or list(LIGGGHTS_NO_KEYWORDS)
+    if "history" in keywords:
+        return None
+    return sum(len(w) for g, w in LIGGGHTS_GROUPS if g in keywords)
+
+
+def _matching_keywords(n_columns: int, given, shown: int = 4) -> str:
+    """A sentence listing the keyword sets (with ``id``, without ``history``) that write
+    ``n_columns`` columns, those closest to ``given`` first."""
+    import itertools
+
+    groups = [(g, len(w)) for g, w in LIGGGHTS_GROUPS if w is not None and g != "id"]
+    given = set(given)
+    sets = []
+    for k in range(len(groups) + 1):
+        for combo in itertools.combinations(groups, k):
+            if 3 + sum(w for _, w in combo) == n_columns:
+                chosen = {"id", *(g for g, _ in combo)}
+                sets.append((len(chosen ^ given), [g for g, _ in LIGGGHTS_GROUPS if g in chosen]))
+    if not sets:
+        return f"no keyword set without history writes {n_columns} columns"
+    sets.sort(key=lambda s: s[0])
+    listed = "; ".join(" ".join(s) for _, s in sets[:shown])
+    more = f" (closest {shown} of {len(sets)})" if len(sets) > shown else ""
+    return f"keyword sets that write {n_columns} columns{more}: {listed}"
 
 
 def _minimum_image(d: np.ndarray, cell: np.ndarray, periodic: np.ndarray) -> np.ndarray:
@@ -1156,6 +1261,7 @@ def iter_lammps(
     skip_bad: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
+    input_script: str | os.PathLike | None = None,
 ) -> Iterator[xr.Dataset]:
     """Read a LAMMPS run block by block: :func:`read_lammps` in bounded memory.
 
@@ -1173,8 +1279,8 @@ def iter_lammps(
         box differences: a range's rates are those of the whole series, wherever it is cut.
     on_file : callable, optional
         ``on_file(path, n_bytes)`` after each file is parsed (progress reporting).
-    columns, pair_extra, dt, time_origin, cell_rate, erate, erate_start, planar, arms, strict, skip_bad, version, log
-        As for :func:`read_lammps`, except that ``cell_rate`` must be one constant
+    columns, pair_extra, dt, time_origin, cell_rate, erate, erate_start, planar, arms, strict, skip_bad, version, log, input_script
+        As for :func:`read_lammps` (``columns`` from the first contacts file's header), except that ``cell_rate`` must be one constant
         (3, 3) matrix and ``erate=`` needs ``dt=``.
     time : callable, optional
         ``f(step) -> time`` [s] (a sequence cannot be split into blocks).
@@ -1192,11 +1298,37 @@ def iter_lammps(
     differences of the box history, each block is read with one neighbour snapshot on
     either side, so the central differences equal those of the one-shot reader.
     """
+    stated = None
+    if columns is None and (log is not None or input_script is not None):
+        file, header = _local_header(contacts)
+        columns, stated = _stated_columns(header, file, columns, log, input_script)
     options = {"columns": columns, "pair_extra": pair_extra, "planar": planar}
-    yield from _iter_dumps("LAMMPS", _lammps_frames, options, atoms, contacts, block=block, start_step=start_step,
-                           stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time, cell_rate=cell_rate,
-                           erate=erate, erate_start=erate_start, planar=planar, arms=arms, strict=strict,
-                           skip_bad=skip_bad, version=version, log=log)
+    for ds in _iter_dumps("LAMMPS", _lammps_frames, options, atoms, contacts, block=block, start_step=start_step,
+                          stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,
+                          cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=planar, arms=arms,
+                          strict=strict, skip_bad=skip_bad, version=version, log=log):
+        yield _columns_source(ds, stated)
+
+
+def _local_header(source, what: str = "contacts") -> tuple[str, list[str]]:
+    """``(file, column names)`` of the first ``ITEM: ENTRIES`` line of a dump series' first file,
+    read from its start only (a one-file series may be large)."""
+    import bz2
+    import gzip
+    import lzma
+
+    from .dump import _MAGIC
+
+    file = str(expand(source, f"{what} dump files")[0])
+    with open(file, "rb") as f:
+        head = f.read(8)
+    kind = next((name for magic, name in _MAGIC if head.startswith(magic)), "plain")
+    opener = {"gzip": gzip.open, "bz2": bz2.open, "xz": lzma.open}.get(kind, open)
+    with opener(file, "rb") as f:
+        for _, line in zip(range(1 << 16), f):
+            if line.startswith(b"ITEM: ENTRIES"):
+                return file, _unique_names(tuple(line.decode("utf-8", "replace").split()[2:]), 0)
+    raise DumpError(f"{file}: no 'ITEM: ENTRIES' line in its first snapshot: not a dump local")
 
 
 def iter_liggghts(
@@ -1207,7 +1339,7 @@ def iter_liggghts(
     start_step: int | None = None,
     stop_step: int | None = None,
     on_file: Callable[[str, int], None] | None = None,
-    keywords: Sequence[str] = LIGGGHTS_KEYWORDS,
+    keywords: Sequence[str] | None = None,
     dt: float | None = None,
     time_origin: float = 0.0,
     time: Callable | None = None,
@@ -1219,6 +1351,7 @@ def iter_liggghts(
     skip_bad: bool = False,
     version: str | None = None,
     log: str | os.PathLike | None = None,
+    input_script: str | os.PathLike | None = None,
     wall_contacts: Source | None = None,
     wall_keywords: Sequence[str] | None = None,
     walls: str = "keep",
@@ -1230,8 +1363,8 @@ def iter_liggghts(
     ----------
     atoms, contacts, block, start_step, stop_step, on_file, dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, skip_bad, version, log
         As for :func:`iter_lammps`.
-    keywords, wall_keywords, walls, density
-        As for :func:`read_liggghts`.
+    keywords, wall_keywords, walls, density, input_script
+        As for :func:`read_liggghts` (from the first file's header of each series).
     wall_contacts : str, path or list, optional
         The ``compute wall/gran/local`` dump files, as for :func:`read_liggghts`; like the
         other two series, each file must hold consecutive snapshots. Each block reads the
@@ -1247,15 +1380,26 @@ def iter_liggghts(
         their identity ``(p, q = -1 - mesh index)`` across blocks.
     """
     check_wall_policy(walls)
+    stated = wall_stated = None
+    if keywords is None and (log is not None or input_script is not None):
+        file, header = _local_header(contacts)
+        keywords, stated = _stated_keywords(header, file, keywords, log, input_script)
+    keywords = LIGGGHTS_KEYWORDS if keywords is None else keywords
     options = {"keywords": keywords, "dt": dt, "density": density}
     wall_options = None
     if wall_contacts is not None:
+        if wall_keywords is None and (log is not None or input_script is not None):
+            file, header = _local_header(wall_contacts, "wall contacts")
+            wall_keywords, wall_stated = _stated_keywords(header, file, wall_keywords, log, input_script,
+                                                          style="wall/gran/local")
         wall_options = {"source": wall_contacts, "keywords": keywords if wall_keywords is None else wall_keywords,
                         "walls": walls}
-    yield from _iter_dumps("LIGGGHTS", _liggghts_frames, options, atoms, contacts, block=block,
-                           start_step=start_step, stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,
-                           cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=False, arms=arms,
-                           strict=strict, skip_bad=skip_bad, version=version, log=log, wall_options=wall_options)
+    for ds in _iter_dumps("LIGGGHTS", _liggghts_frames, options, atoms, contacts, block=block,
+                          start_step=start_step, stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin,
+                          time=time, cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=False,
+                          arms=arms, strict=strict, skip_bad=skip_bad, version=version, log=log,
+                          wall_options=wall_options):
+        yield _columns_source(ds, stated, wall_stated)
 
 
 def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_step, stop_step=None, on_file, dt,
