@@ -663,6 +663,9 @@ def register(subparsers) -> None:
         p.add_argument("--engine-version", dest="version", help="engine version for the attributes")
         p.add_argument("--log", help="log.lammps (plain or gzip): the engine version and (LAMMPS) the box rate "
                                      "from its fix deform history, preferred to --erate and the box history")
+        p.add_argument("--input", dest="input_script", metavar="SCRIPT",
+                       help="the run's input script: the dump local's columns from its compute commands (as from "
+                            "--log; default for --columns/--keywords)")
         if name == "lammps":
             p.add_argument("--columns", type=_names, metavar="KEY,KEY,...",
                            help="keyword of every dump local column (default: patom1,patom2,dist,force,fx,fy,fz,p1..p12)")
@@ -773,7 +776,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         sources = {"atoms": one(args.atoms), "contacts": one(args.contacts)}
         options.update(dt=args.dt, time_origin=args.time_origin, erate=args.erate, erate_start=args.erate_start,
-                       version=args.version, log=args.log)
+                       version=args.version, log=args.log, input_script=args.input_script)
         for key in ("columns", "keywords"):
             if getattr(args, key, None) is not None:
                 options[key] = args.keywords if key == "keywords" else args.columns
