@@ -60,6 +60,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +69,7 @@ import xarray as xr
 import fabric
 import fabric.data
 from fabric.analyses import rolling_sliding as rs
+from fabric.cautions import SparseIncrementsWarning
 from fabric.analyses.tensors import anisotropy, fabric_tensor
 
 HERE = Path(__file__).resolve().parent
@@ -168,9 +170,9 @@ def window_metrics(h: dict, o: int, W: int, s: int, ref: dict | None = None) -> 
     )  # contacts classified at every step of the window
     share = _trapz((codes[:, steady] == ROLLING).astype(float), t[idx], axis=0) / T
     inc_codes, inc = window_classes(h["out"], idx)
-    naive = (
-        rs.fractions(h["out"].isel(time=list(idx)), increments=True).sel(motion="rolling").values
-    )
+    with warnings.catch_warnings():  # the study measures sparse increments on purpose
+        warnings.simplefilter("ignore", SparseIncrementsWarning)
+        naive = rs.fractions(h["out"].isel(time=list(idx)), increments=True).sel(motion="rolling").values
     a_sub = h["a"][idx]
     a_interp = np.interp(t[full], t[idx], a_sub)
     val = {
@@ -248,7 +250,9 @@ def _steps_per_snapshot(h: dict) -> int:
 def check_window_rule(h: dict, o: int, W: int) -> None:
     """The window classification at s = W is the library's increment classification."""
     mine, _ = window_classes(h["out"], [o, o + W])
-    lib = rs.classify(h["out"].isel(time=[o, o + W]), increments=True).values[0]
+    with warnings.catch_warnings():  # a window of W steps: sparse on purpose
+        warnings.simplefilter("ignore", SparseIncrementsWarning)
+        lib = rs.classify(h["out"].isel(time=[o, o + W]), increments=True).values[0]
     if not np.array_equal(mine, lib):
         raise AssertionError(
             f"window classes differ from classify(increments=True) in {int((mine != lib).sum())} contacts"

@@ -734,6 +734,8 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
         header.close()
     ds = open_archive(archive, chunks=chosen)
     try:
+        if classify_kwargs.get("increments") and "step" in ds.coords:  # for the stride check (fabric.cautions)
+            ds = ds.assign_coords(step=ds["step"].compute())
         keep_vars = [v for v in ds.data_vars if "contact" in ds[v].dims and v in reads]
         res = summary_dataset(ds[keep_vars], motions, rolling=rolling, fabric=fabric, histograms=histograms,
                               bins=bins, **classify_kwargs)

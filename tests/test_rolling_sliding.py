@@ -9,6 +9,7 @@ import xarray as xr
 import fabric
 import fabric.data
 from fabric.analyses import rolling_sliding as rs
+from fabric.cautions import SparseIncrementsWarning
 from fabric.kinematics.vectors import spin_cross
 from fabric.synthetic import random_contacts
 
@@ -207,7 +208,8 @@ def test_yade_sample_gives_plausible_fractions(sample):
     assert (f["rolling_3"].sel(motion="sliding") > 0.3).all()
     for r in ("rolling_1", "rolling_2"):
         np.testing.assert_allclose(f[r].sel(motion="rolling"), roll, atol=0.05)
-    inc = rs.fractions(sample, increments=True)
+    with pytest.warns(SparseIncrementsWarning):  # 508 steps apart (fabric.cautions)
+        inc = rs.fractions(sample, increments=True)
     assert inc.sizes["time"] == sample.sizes["time"] - 1
     np.testing.assert_allclose(inc.sum("motion"), 1.0)
     # imposed shear: velGrad[0, 1] = 2 s-1 after the first snapshot, mean radius ~1 mm

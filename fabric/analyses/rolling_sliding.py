@@ -61,6 +61,7 @@ import dask.array
 import numpy as np
 import xarray as xr
 
+from ..cautions import check_increment_stride
 from ._reduce import safe_divide
 
 __all__ = [
@@ -269,6 +270,8 @@ def motion_magnitudes(
         (``(t_{k+1} - t_k) (v_k + v_{k+1}) / 2``, the rotation of the contact frame
         within the interval neglected), defined where the contact is active at both
         ends; ``time`` is then the interval midpoint, with ``time_start``/``time_end``.
+        Snapshots more than 4 steps apart warn
+        (:class:`fabric.cautions.SparseIncrementsWarning`, with the stride study's figures).
     rolling_2 : {"norm", "spheres"}
         Reduction of the three Type 2 scalars (module docstring).
     length : float or xarray.DataArray, optional
@@ -287,6 +290,7 @@ def motion_magnitudes(
     if increments:
         if "time" not in out.dims or out.sizes["time"] < 2:
             raise ValueError("increments need at least two snapshots along 'time'")
+        check_increment_stride(out)  # warns where the snapshots are sparser than the stride study supports
         vec, sliding = _increment(vec), _increment(sliding)
         if isinstance(extra, xr.DataArray) and "time" in extra.dims:
             # mean of the effective radius at the two ends of the interval
