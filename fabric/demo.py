@@ -12,10 +12,13 @@ from __future__ import annotations
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
+
+from .cautions import SUPPORTED_STRIDE, SparseIncrementsWarning
 
 STEPS = 6
 
@@ -41,7 +44,7 @@ def run(out: str | Path = "fabric-demo") -> Path:
     import matplotlib.pyplot as plt
 
     import fabric
-    from fabric import checks, plot
+    from fabric import checks
     from fabric.analyses import directions, rolling_sliding, tensors
     from fabric.data import load_sample
     from fabric.kinematics import fused
@@ -63,7 +66,9 @@ def run(out: str | Path = "fabric-demo") -> Path:
     fabric.io.to_archive(motions, out / "history.nc", mode="w")
     _step(3, "rolling versus sliding, rolling directions, fabric")
     instantaneous = rolling_sliding.fractions(motions, rolling="rolling_3")
-    increments = rolling_sliding.fractions(motions, rolling="rolling_3", increments=True)
+    with warnings.catch_warnings():  # 508 steps apart: the figure's title says so instead
+        warnings.simplefilter("ignore", SparseIncrementsWarning)
+        increments = rolling_sliding.fractions(motions, rolling="rolling_3", increments=True)
     normal_fabric = tensors.fabric_tensor(motions, kind="normal")
     anisotropy = tensors.anisotropy(normal_fabric)
     rolling_dirs = directions.rolling_direction(motions, "rolling_3")
@@ -78,17 +83,7 @@ def run(out: str | Path = "fabric-demo") -> Path:
     })
     results.to_netcdf(out / "analyses.nc")
     _step(4, "drawing the figures")
-    figures = {}
-    ax = plot.fractions_timeseries(instantaneous, x="shear_strain", title="instantaneous rates (rolling_3 vs sliding)")
-    figures["fractions.png"] = ax.figure
-    ax = plot.fractions_timeseries(increments, title="over snapshot increments")
-    figures["fractions_increments.png"] = ax.figure
-    ax = plot.rose_normals(motions, time=-1, axial=True, title=f"contact normals, shear strain {float(ds.shear_strain[-1]):.3f}")
-    figures["rose_normals.png"] = ax.figure
-    ax = plot.anisotropy_timeseries(normal_fabric, x="shear_strain", title="contact-normal fabric <n n>")
-    figures["fabric.png"] = ax.figure
-    ax = plot.lambert(rolling_dirs.where(motions["active"]), axial=False, title="directions of Type 3 rolling (all snapshots)")
-    figures["rolling_directions.png"] = ax.figure
+    figures = draw(motions, instantaneous, increments, normal_fabric, rolling_dirs)
     for name, fig in figures.items():
         fig.savefig(out / name, dpi=110, bbox_inches="tight")
         plt.close(fig)
@@ -99,6 +94,49 @@ def run(out: str | Path = "fabric-demo") -> Path:
     _step(6, f"done in {time.perf_counter() - start:.1f} s: {out}/ (history.nc, analyses.nc, "
              f"summary.txt, {', '.join(figures)})")
     return out
+
+
+def draw(motions: xr.Dataset, instantaneous, increments, normal_fabric, rolling_dirs) -> dict:
+    """The demo's figures, ``{file name: matplotlib Figure}``.
+
+    Both fraction plots are drawn against the cell's shear strain over the same range
+    (the increments at their intervals' midpoints), so they can be read side by side;
+    the increments' title cautions where the snapshots are sparser than
+    :data:`fabric.cautions.SUPPORTED_STRIDE` steps.
+    """
+    from fabric import plot
+
+    strain = motions["shear_strain"]
+    span = (float(strain[0]), float(strain[-1]))
+    # the shear strain at each interval's midpoint (it grows linearly in time here)
+    mid = np.interp(increments["time"].values, motions["time"].values, strain.values)
+    increments = increments.assign_coords(shear_strain=("time", mid, strain.attrs))
+    figures = {}
+    ax = plot.fractions_timeseries(instantaneous.assign_coords(shear_strain=strain), x="shear_strain",
+                                   title="Contacts rolling or sliding, from the instantaneous rates\n"
+                                         "(Type 3 rolling against sliding, Kuhn and Bagi 2005)")
+    ax.set_xlim(*span)
+    figures["fractions.png"] = ax.figure
+    gaps = np.diff(motions["step"].values)
+    steps = int(np.median(gaps))
+    sparse = gaps.max() > SUPPORTED_STRIDE
+    said = f"; caution: the stride study supports at most {SUPPORTED_STRIDE} steps" if sparse else ""
+    ax = plot.fractions_timeseries(increments, x="shear_strain",
+                                   title="Contacts rolling or sliding, over the increments between snapshots\n"
+                                         f"(snapshots {steps} steps apart{said})")
+    ax.set_xlim(*span)
+    figures["fractions_increments.png"] = ax.figure
+    ax = plot.rose_normals(motions, time=-1, axial=True,
+                           title=f"Contact normals at shear strain {span[1]:.3f}")
+    figures["rose_normals.png"] = ax.figure
+    ax = plot.anisotropy_timeseries(normal_fabric.assign_coords(shear_strain=strain), x="shear_strain",
+                                    title="Contact-normal fabric tensor: principal values")
+    ax.set_xlim(*span)
+    figures["fabric.png"] = ax.figure
+    ax = plot.lambert(rolling_dirs.where(motions["active"]), axial=False,
+                      title="Directions of Type 3 rolling, all snapshots pooled")
+    figures["rolling_directions.png"] = ax.figure
+    return figures
 
 
 def summarize(out, fractions=None, anisotropy=None, strain=None) -> str:

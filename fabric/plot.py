@@ -22,6 +22,18 @@ __all__ = [
 ]
 
 _COLOURS = {"rolling": "tab:orange", "sliding": "tab:blue", "quiescent": "0.75"}
+#: Legend words for the classes of :func:`fabric.analyses.rolling_sliding.classify`.
+_CLASS_WORDS = {"rolling": "predominantly rolling", "sliding": "predominantly sliding",
+                "quiescent": "quiescent (both below the threshold)"}
+#: Words and units of the coordinates the plots put on an axis where the data carry none.
+_QUANTITIES = {"time": ("time", "s"), "shear_strain": ("shear strain", "1"), "step": ("step", "1")}
+#: Classes below this fraction in every snapshot are not drawn (an empty legend entry otherwise).
+_VISIBLE = 0.005
+
+
+def _unit(units: str) -> str:
+    """An axis label's unit: ``[s]``, and ``[-]`` for a dimensionless quantity (UDUNITS ``1``)."""
+    return "[-]" if units in ("1", "") else f"[{units}]"
 
 
 def _pyplot():
@@ -87,7 +99,10 @@ def rose(
     -------
     matplotlib.axes.Axes
         Polar Axes with one bar per sector; the bar height is the fraction of the
-        (weighted) directions in the sector.
+        (weighted) directions in the sector. The x label names the azimuth and the radial
+        quantity and, for 3D vectors, how they are projected (each counts once at its
+        azimuth in ``plane``, whatever its third component); the radial tick labels sit
+        along the shortest sector.
     """
     from .analyses.directions import circular_histogram
 
@@ -101,13 +116,23 @@ def rose(
     total = float(counts.sum())
     frac = counts.values / total if total > 0 else np.zeros(bins)
     width = 2 * np.pi / bins
-    ax.bar(counts["angle"].values, frac, width=width, bottom=0.0, color=color,
+    angles = counts["angle"].values
+    ax.bar(angles, frac, width=width, bottom=0.0, color=color,
            edgecolor="k", linewidth=0.4, align="center", **bar_kwargs)
     ax.set_theta_zero_location("E")
     ax.set_theta_direction(1)
-    ax.set_rlabel_position(100)
-    ax.set_xlabel(f"azimuth from {plane[0]} toward {plane[1]}")
+    # the radial tick labels along the shortest sector, so that no bar hides them
+    ax.set_rlabel_position(float(np.degrees(angles[int(np.argmin(frac))])))
+    for label in ax.get_yticklabels():
+        label.set_bbox({"facecolor": "white", "edgecolor": "none", "alpha": 0.7, "pad": 1})
     ax.set_ylim(0, max(frac.max(), 1e-12) * 1.05)
+    sector = f"{360 / bins:.3g}°"
+    projected = ""
+    if "i" in data.dims and data.sizes["i"] == 3:
+        projected = (f"\n3D directions projected onto the {plane[0]}-{plane[1]} plane: each counted once at its "
+                     f"azimuth, whatever its {next(a for a in 'xyz' if a not in plane)} component")
+    ax.set_xlabel(f"azimuth from {plane[0]} toward {plane[1]} [°]; radius: fraction of "
+                  f"{'contacts' if weights is None else 'the weight'} per {sector} sector [-]{projected}")
     if title is not None:
         ax.set_title(title)
     return ax
@@ -206,7 +231,7 @@ def lambert(
     # cos_theta increases outward-in; flip so the radius increases
     mesh = ax.pcolormesh(pe, r_edges[::-1], density[::-1], cmap=cmap, shading="flat")
     rmax = np.sqrt(2.0) if axial else 2.0
-    if not axial:
+    if not axial:  # directed data fill both hemispheres: mark where the near one ends
         th = np.linspace(0, 2 * np.pi, 200)
         ax.plot(th, np.full_like(th, np.sqrt(2.0)), "w--", lw=0.8)
     if points:
@@ -221,21 +246,28 @@ def lambert(
     ax.set_yticklabels([])
     ax.grid(False)
     ax.set_theta_zero_location("E")
-    ax.set_xlabel(f"centre: {order[2]}; azimuth from {order[0]} toward {order[1]}")
+    hemispheres = (f"axial: folded onto {order[2]} > 0" if axial else
+                   f"dashed circle: the equator {order[2]} = 0; inside {order[2]} > 0, outside {order[2]} < 0")
+    ax.set_xlabel(f"Lambert equal-area map, centre: {order[2]}; azimuth from {order[0]} toward {order[1]} [°]\n"
+                  f"{hemispheres}")
     if colorbar:
-        ax.figure.colorbar(mesh, ax=ax, shrink=0.7, pad=0.1, label="density / uniform")
+        ax.figure.colorbar(mesh, ax=ax, shrink=0.7, pad=0.1, label="density relative to uniform [-] (1: isotropic)")
     if title is not None:
         ax.set_title(title)
     return ax
 
 
 def _x_values(data: xr.DataArray, x: str | None):
-    if x is None:
-        return data["time"].values, "time [s]"
-    coord = data[x]
-    units = coord.attrs.get("units", "")
-    label = coord.attrs.get("long_name", x)
-    return coord.values, f"{label} [{units}]" if units else label
+    """The horizontal axis' values and its label, quantity [unit] (the coordinate's attrs,
+    else :data:`_QUANTITIES`; a coordinate with neither is refused)."""
+    name = "time" if x is None else x
+    coord = data[name]
+    words, units = _QUANTITIES.get(name, (None, None))
+    label = coord.attrs.get("long_name", words)
+    units = coord.attrs.get("units", units)
+    if label is None or units is None:
+        raise ValueError(f"coordinate {name!r} has no long_name and units attributes to label the axis with")
+    return coord.values, f"{label} {_unit(units)}"
 
 
 def fractions_timeseries(
@@ -262,24 +294,31 @@ def fractions_timeseries(
     Returns
     -------
     matplotlib.axes.Axes
-        y limits (0, 1); one artist per class, labelled with the class name.
+        y limits (0, 1); one artist per class, labelled in words ("predominantly
+        rolling", ...). A class below 0.5 % in every snapshot is not drawn (it would be
+        an empty legend entry): the legend's title says so, with its largest fraction.
     """
     ax = _axes(ax, figsize=(6, 3.5))
     f = fractions.compute()
     xs, xlabel = _x_values(f, x)
     motions = [str(m) for m in f["motion"].values]
-    ys = [f.sel(motion=m).values for m in motions]
-    colours = [_COLOURS.get(m, None) for m in motions]
+    peak = {m: float(np.nanmax(f.sel(motion=m).values, initial=0.0)) for m in motions}
+    hidden = [m for m in motions if peak[m] < _VISIBLE]
+    shown = [m for m in motions if m not in hidden]
+    ys = [f.sel(motion=m).values for m in shown]
+    colours = [_COLOURS.get(m, None) for m in shown]
+    labels = [_CLASS_WORDS.get(m, m) for m in shown]
     if stacked:
-        ax.stackplot(xs, np.nan_to_num(ys), labels=motions, colors=colours, alpha=0.9)
+        ax.stackplot(xs, np.nan_to_num(ys), labels=labels, colors=colours, alpha=0.9)
     else:
-        for m, y, c in zip(motions, ys, colours):
-            ax.plot(xs, y, label=m, color=c, marker=".")
+        for label, y, c in zip(labels, ys, colours):
+            ax.plot(xs, y, label=label, color=c, marker=".")
     ax.set_ylim(0, 1)
     ax.set_xlim(xs[0], xs[-1]) if len(xs) > 1 else None
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("fraction of contacts")
-    ax.legend(loc="upper right", fontsize="small")
+    ax.set_ylabel("fraction of contacts [-]")
+    note = "; ".join(f"{_CLASS_WORDS.get(m, m)}: at most {100 * peak[m]:.1f}%, not drawn" for m in hidden)
+    ax.legend(loc="upper right", fontsize="small", title=note or None, title_fontsize="x-small")
     ax.set_title(title if title is not None else fractions.attrs.get("over", ""))
     return ax
 
@@ -315,12 +354,15 @@ def anisotropy_timeseries(
     ax = _axes(ax, figsize=(6, 3.5))
     lam = principal_axes(tensor)["eigenvalue"].compute()
     xs, xlabel = _x_values(lam, x)
+    n = lam.sizes["principal"]
+    rank = {1: " (largest)", n: " (smallest)"}
     for k in lam["principal"].values:
-        ax.plot(xs, lam.sel(principal=k).values, marker=".", label=f"{label}$\\lambda_{k}$")
+        ax.plot(xs, lam.sel(principal=k).values, marker=".",
+                label=f"{label}principal value $\\lambda_{k}${rank.get(int(k), '')}")
     ax.plot(xs, (lam.isel(principal=0) - lam.isel(principal=-1)).values, "k--",
-            label=f"{label}anisotropy $\\lambda_1 - \\lambda_{lam.sizes['principal']}$")
+            label=f"{label}anisotropy $\\lambda_1 - \\lambda_{n}$")
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("principal value")
+    ax.set_ylabel("principal value [-]")
     ax.legend(fontsize="small", ncol=2)
     if title is not None:
         ax.set_title(title)
@@ -361,9 +403,9 @@ def ratio_timeseries(
     ax.set_yscale("log")
     ax.axhline(1.0, color="w", lw=0.8, ls="--")
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("|rolling| / |sliding|")
+    ax.set_ylabel("ratio |rolling| / |sliding| [-]")
     if colorbar:
-        ax.figure.colorbar(mesh, ax=ax, label="fraction of contacts")
+        ax.figure.colorbar(mesh, ax=ax, label="fraction of contacts [-]")
     if title is not None:
         ax.set_title(title)
     return ax

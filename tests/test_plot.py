@@ -1,5 +1,6 @@
 """``fabric.plot``: every plot renders to PNG with the Agg backend and holds what it should."""
 
+import re
 import subprocess
 import sys
 
@@ -16,6 +17,7 @@ import fabric.data
 from fabric import plot as fp
 from fabric.analyses import directions as dr
 from fabric.analyses import rolling_sliding as rs
+from fabric.cautions import SparseIncrementsWarning
 from fabric.synthetic import random_contacts
 
 
@@ -82,13 +84,23 @@ def test_lambert(out, tmp_path, axial):
 def test_fractions_timeseries(out, tmp_path):
     f = rs.fractions(out)
     ax = fp.fractions_timeseries(f)
-    assert sum(isinstance(c, PolyCollection) for c in ax.collections) == 3
+    # quiescent is at most 0.3 % here: not drawn, and said so, instead of an empty legend entry
+    assert float(f.sel(motion="quiescent").max()) < 0.005
+    assert sum(isinstance(c, PolyCollection) for c in ax.collections) == 2
     assert ax.get_ylim() == (0, 1)
-    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["rolling", "sliding", "quiescent"]
-    assert ax.get_xlabel() == "time [s]"
+    legend = ax.get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == ["predominantly rolling", "predominantly sliding"]
+    assert legend.get_title().get_text() == "quiescent (both below the threshold): at most 0.3%, not drawn"
+    assert ax.get_xlabel() == "time [s]" and ax.get_ylabel() == "fraction of contacts [-]"
     _save(ax, tmp_path, "fractions")
-    ax2 = fp.fractions_timeseries(rs.fractions(out, increments=True), stacked=False)
-    assert len(ax2.lines) == 3 and len(ax2.lines[0].get_xdata()) == out.sizes["time"] - 1
+    drawn = fp.fractions_timeseries(f.where(f["motion"] != "quiescent", 0.1))  # visible: drawn and listed
+    assert len(drawn.get_legend().get_texts()) == 3 and drawn.get_legend().get_title().get_text() == ""
+    with pytest.warns(SparseIncrementsWarning):
+        inc = rs.fractions(out, increments=True)
+    ax2 = fp.fractions_timeseries(inc, stacked=False)
+    assert len(ax2.lines) == 2 and len(ax2.lines[0].get_xdata()) == out.sizes["time"] - 1
+    with pytest.raises(ValueError, match="'unlabelled' has no long_name and units"):
+        fp.fractions_timeseries(f.assign_coords(unlabelled=("time", np.arange(f.sizes["time"]))), x="unlabelled")
 
 
 def test_anisotropy_timeseries(out, tmp_path):
@@ -107,3 +119,93 @@ def test_ratio_timeseries(out, tmp_path):
     assert len(meshes) == 1 and meshes[0].get_array().shape == (8, out.sizes["time"])
     assert ax.get_yscale() == "log"
     _save(ax, tmp_path, "ratio")
+
+
+# ------------------------------------------------------------------ labels a reviewer accepts
+_UNIT = re.compile(r"\[[^\]]+\]")
+
+
+def _words(text: str) -> str:
+    """``text`` without its math (``$\\lambda_1$``): what must read as words."""
+    return re.sub(r"\$[^$]*\$", "", text)
+
+
+def _check_figure(fig, name, titled=True):
+    """Every axis with a quantity and a unit, titles (``titled``: required) and legends in
+    words, no empty legend entry."""
+    texts = []
+    for ax in fig.axes:
+        title, xlabel, ylabel = ax.get_title(), ax.get_xlabel(), ax.get_ylabel()
+        texts += [title, xlabel, ylabel]
+        colorbar = ax.get_label() == "<colorbar>"
+        if colorbar:
+            assert _UNIT.search(ylabel), (name, "colorbar", ylabel)
+            continue
+        assert title or not titled, (name, "no title")
+        if ax.name == "polar":  # the angle and the radial quantity are both stated, with units
+            assert "[°]" in xlabel, (name, xlabel)
+            has_colorbar = any(a.get_label() == "<colorbar>" for a in fig.axes)
+            assert "radius:" in xlabel or has_colorbar, (name, "no radial quantity", xlabel)
+        else:
+            assert _UNIT.search(xlabel) and _UNIT.search(ylabel), (name, xlabel, ylabel)
+        legend = ax.get_legend()
+        if legend is not None:
+            entries = [t.get_text() for t in legend.get_texts()]
+            assert all(entries), (name, "empty legend entry", entries)
+            texts += entries + [legend.get_title().get_text()]
+    for text in texts:
+        assert "_" not in _words(text), (name, "a variable name in", text)
+
+
+@pytest.fixture(scope="module")
+def demo_figures(out):
+    """The figures of ``fabric demo``, as it draws them (``fabric.demo.draw``)."""
+    from fabric import demo
+    from fabric.analyses import tensors
+
+    motions = out.assign_coords(shear_strain=demo.shear_strain(out))
+    with pytest.warns(SparseIncrementsWarning):
+        increments = rs.fractions(motions, rolling="rolling_3", increments=True)
+    rolling_dirs = dr.rolling_direction(motions, "rolling_3")
+    return demo.draw(motions, rs.fractions(motions, rolling="rolling_3"), increments,
+                     tensors.fabric_tensor(motions, kind="normal"), rolling_dirs)
+
+
+def test_demo_figures_have_labels_units_and_words(demo_figures):
+    assert set(demo_figures) == {"fractions.png", "fractions_increments.png", "rose_normals.png", "fabric.png",
+                                 "rolling_directions.png"}
+    for name, fig in demo_figures.items():
+        _check_figure(fig, name)
+    # the sibling fraction plots share their x axis: the cell's shear strain over the same range
+    a, b = (demo_figures[n].axes[0] for n in ("fractions.png", "fractions_increments.png"))
+    assert a.get_xlabel() == b.get_xlabel() == "shear strain of the cell [-]"
+    assert a.get_xlim() == b.get_xlim() and a.get_xlim()[1] == pytest.approx(0.0402, abs=1e-3)
+    increments_x = b.collections[0].get_paths()[0].vertices[:, 0]
+    assert increments_x.min() > 0.0 and increments_x.max() < a.get_xlim()[1]  # at the intervals' midpoints
+    assert "508 steps apart; caution: the stride study supports at most 4 steps" in b.get_title()
+    rose = demo_figures["rose_normals.png"].axes[0]
+    assert "radius: fraction of contacts per 10° sector [-]" in rose.get_xlabel()
+    assert "3D directions projected onto the x-y plane" in rose.get_xlabel()
+    heights = np.array([p.get_height() for p in rose.patches])
+    angles = np.array([p.get_x() + p.get_width() / 2 for p in rose.patches])
+    # the radial tick labels run along the shortest bar, not across the others
+    assert rose.get_rlabel_position() % 360 == pytest.approx(np.degrees(angles[np.argmin(heights)]) % 360)
+    lam = demo_figures["rolling_directions.png"].axes[0]
+    assert "dashed circle: the equator z = 0; inside z > 0, outside z < 0" in lam.get_xlabel()
+
+
+def test_every_plot_function_labels_its_axes(out):
+    t = dr.orientation_tensor(dr.rolling_direction(out))
+    drawn = {
+        "rose_normals": fp.rose_normals(out),
+        "rose_rolling": fp.rose_rolling(out),
+        "rose_2d": fp.rose_rolling(fabric.decompose(random_contacts(2, 30, planar=True, seed=1)), bins=8),
+        "lambert_axial": fp.lambert(out["normal"].where(out["active"])),
+        "lambert_directed": fp.lambert(dr.rolling_direction(out), axial=False, title="rolling directions"),
+        "fractions": fp.fractions_timeseries(rs.fractions(out)),
+        "anisotropy": fp.anisotropy_timeseries(t, title="rolling directions"),
+        "ratio": fp.ratio_timeseries(rs.ratio_distribution(out), title="ratio of rolling to sliding"),
+    }
+    for name, ax in drawn.items():
+        _check_figure(ax.figure, name, titled=False)  # a title is the caller's; the defaults are words
+    assert "projected" not in drawn["rose_2d"].get_xlabel()  # 2D: nothing projected
