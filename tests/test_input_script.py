@@ -89,9 +89,9 @@ def test_liggghts_width_error_lists_the_matching_keyword_sets():
 def test_liggghts_wall_keywords_from_the_log():
     kw = dict(dt=2e-6, density=2650.0)
     atoms, pairs, walls = (_files(WALLS, n, (0, 500, 1000)) for n in ("atoms", "pairs", "walls"))
-    given = read_liggghts(atoms, pairs, wall_contacts=walls, keywords=["pos", "vel", "id", "force", "torque", "delta",
-                                                                        "contactPoint"], wall_keywords=["pos", "vel", "id", "force", "torque", "delta",
-                                                                        "contactPoint"], log=WALLS / "log.liggghts.gz", **kw)
+    keywords = ["pos", "vel", "id", "force", "torque", "delta", "contactPoint"]  # in.walls, both computes
+    given = read_liggghts(atoms, pairs, wall_contacts=walls, keywords=keywords, wall_keywords=keywords,
+                          log=WALLS / "log.liggghts.gz", **kw)
     ds = read_liggghts(atoms, pairs, wall_contacts=walls, log=WALLS / "log.liggghts.gz", **kw)
     _same_but_source(ds, given)
     assert "compute pgl" in ds.attrs["contact_columns_source"]
@@ -144,7 +144,8 @@ def test_unresolved_and_ambiguous_computes_are_named(tmp_path):
 
 def test_cli_converts_the_liggghts_servo_run_from_its_log(tmp_path, liggghts_given):
     out = tmp_path / "servo.nc"
-    rc = main(["convert", "liggghts", "--atoms", *_files(LIG, "atoms"), "--contacts", *_files(LIG, "pairs"), "--dt", "2e-6", "--log", str(LIG / "log.liggghts.gz"), "-o", str(out)])
+    rc = main(["convert", "liggghts", "--atoms", *_files(LIG, "atoms"), "--contacts", *_files(LIG, "pairs"),
+               "--dt", "2e-6", "--log", str(LIG / "log.liggghts.gz"), "-o", str(out)])
     assert rc == 0
     with open_archive(out) as ds:
         assert ds.attrs["contact_columns"] == liggghts_given.attrs["contact_columns"]
@@ -153,8 +154,8 @@ def test_cli_converts_the_liggghts_servo_run_from_its_log(tmp_path, liggghts_giv
 
 def test_cli_takes_an_input_script(tmp_path):
     out = tmp_path / "servo.nc"
-    rc = main(["convert", "lammps", "--atoms", *_files(LMP, "atoms"), "--contacts", *_files(LMP, "pairs"), "--dt", "2e-6", "--input", str(ROOT / "fixtures" / "lammps" / "in.servo"),
-               "-o", str(out)])
+    rc = main(["convert", "lammps", "--atoms", *_files(LMP, "atoms"), "--contacts", *_files(LMP, "pairs"),
+               "--dt", "2e-6", "--input", str(ROOT / "fixtures" / "lammps" / "in.servo"), "-o", str(out)])
     assert rc == 0
     with open_archive(out) as ds:
         assert "c_pl[11]=xij_z" in ds.attrs["contact_columns"]
