@@ -668,18 +668,20 @@ def register(subparsers) -> None:
                             "--log; default for --columns/--keywords)")
         if name == "lammps":
             p.add_argument("--columns", type=_names, metavar="KEY,KEY,...",
-                           help="keyword of every dump local column (default: patom1,patom2,dist,force,fx,fy,fz,p1..p12)")
+                           help="keyword of every dump local column (default: from --log/--input, else "
+                                "patom1,patom2,dist,force,fx,fy,fz,p1..p12)")
             p.add_argument("--planar", action="store_true", help="a 2D run (dimension 2)")
         else:
             p.add_argument("--keywords", type=_names, metavar="KEY,KEY,...",
-                           help="compute pair/gran/local keywords (default: pos,vel,id,force,torque,delta,contactPoint)")
+                           help="compute pair/gran/local keywords (default: from --log/--input, else "
+                                "pos,vel,id,force,torque,delta,contactPoint)")
             p.add_argument("--wall-contacts", nargs="+", metavar="PATTERN",
                            help="dump local files of compute wall/gran/local (particle-mesh contacts, same steps)")
             p.add_argument("--density", type=float, metavar="KG_M3",
                            help="particle density, for the masses where the atoms dump has no 'mass' column: with "
                                 "--dt they take the half kick off the ghosts' velocities (exact box rate)")
             p.add_argument("--wall-keywords", type=_names, metavar="KEY,KEY,...",
-                           help="compute wall/gran/local keywords (default: those of --keywords)")
+                           help="compute wall/gran/local keywords (default: from --log/--input, else those of --keywords)")
             p.add_argument("--walls", choices=("keep", "drop"), default="keep",
                            help="keep the wall contacts (q = -1 - mesh index, q_is_wall) or drop them (default keep)")
         p.set_defaults(func=_run)
