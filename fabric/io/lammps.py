@@ -1311,24 +1311,31 @@ def iter_lammps(
 
 
 def _local_header(source, what: str = "contacts") -> tuple[str, list[str]]:
-    """``(file, column names)`` of the first ``ITEM: ENTRIES`` line of a dump series' first file,
-    read from its start only (a one-file series may be large)."""
+    """``(file, column names)`` of the first ``ITEM: ENTRIES`` line of a dump series, read
+    from a file's start only (a one-file series may be large); a file that cannot be read
+    (damaged: the series' reader reports it by its policy) passes to the next, and no
+    header at all gives no names."""
     import bz2
     import gzip
     import lzma
+    import zlib
 
     from .dump import _MAGIC
 
-    file = str(expand(source, f"{what} dump files")[0])
-    with open(file, "rb") as f:
-        head = f.read(8)
-    kind = next((name for magic, name in _MAGIC if head.startswith(magic)), "plain")
-    opener = {"gzip": gzip.open, "bz2": bz2.open, "xz": lzma.open}.get(kind, open)
-    with opener(file, "rb") as f:
-        for _, line in zip(range(1 << 16), f):
-            if line.startswith(b"ITEM: ENTRIES"):
-                return file, _unique_names(tuple(line.decode("utf-8", "replace").split()[2:]), 0)
-    raise DumpError(f"{file}: no 'ITEM: ENTRIES' line in its first snapshot: not a dump local")
+    files = [str(f) for f in expand(source, f"{what} dump files")]
+    for file in files:
+        with open(file, "rb") as f:
+            head = f.read(8)
+        kind = next((name for magic, name in _MAGIC if head.startswith(magic)), "plain")
+        opener = {"gzip": gzip.open, "bz2": bz2.open, "xz": lzma.open}.get(kind, open)
+        try:
+            with opener(file, "rb") as f:
+                for _, line in zip(range(1 << 16), f):
+                    if line.startswith(b"ITEM: ENTRIES"):
+                        return file, _unique_names(tuple(line.decode("utf-8", "replace").split()[2:]), 0)
+        except (OSError, EOFError, lzma.LZMAError, zlib.error):
+            continue
+    return files[0], []  # no header to read: the defaults, and the series' reader says what is wrong
 
 
 def iter_liggghts(
