@@ -153,7 +153,7 @@ def rose_rolling(out: xr.Dataset, rolling: str = "rolling_3", **kwargs):
     :func:`fabric.analyses.directions.rolling_direction`."""
     from .analyses.directions import rolling_direction
 
-    kwargs.setdefault("title", f"{rolling.replace('_', ' ')} directions")
+    kwargs.setdefault("title", f"directions of Type {rolling.rsplit('_', 1)[-1]} rolling")
     kwargs.setdefault("color", "tab:orange")
     return rose(rolling_direction(out, rolling), **kwargs)
 
