@@ -37,26 +37,32 @@ def register(subparsers) -> None:
                        help="fix deform erate rates [s-1] (box rate; default: from the box history)")
         p.add_argument("--erate-start", type=int, metavar="STEP", help="step at which that fix deform started")
         p.add_argument("--engine-version", dest="version", help="engine version for the attributes")
+        p.add_argument("--input", dest="input_script", metavar="SCRIPT",
+                       help="the run's input script: the dump local's columns from its compute commands (as from "
+                            "--log; default for --keywords)")
         if name == "lammps":
-            p.add_argument("--log", help="log.lammps (plain or gzip): the engine version and the box rate from its "
-                                         "fix deform history, preferred to --erate and the box history")
+            p.add_argument("--log", help="log.lammps (plain or gzip): the engine version, the dump local's columns "
+                                         "and the box rate from its fix deform history, preferred to --erate and "
+                                         "the box history")
             p.add_argument("--keywords", type=names, metavar="KEY,KEY,...",
                            help="keyword of every dump local column, as in the compute property/local and pair/local "
-                                "commands (default: patom1,patom2,dist,force,fx,fy,fz,p1..p12)")
+                                "commands (default: from --log/--input, else patom1,patom2,dist,force,fx,fy,fz,p1..p12)")
             p.add_argument("--columns", dest="keywords", type=names, action=Deprecated, new="--keywords",
                            help=argparse.SUPPRESS)  # its name until 0.1: kept one release
             p.add_argument("--planar", action="store_true", help="a 2D run (dimension 2)")
         else:
-            p.add_argument("--log", help="the LIGGGHTS log (log.liggghts, plain or gzip): the engine version")
+            p.add_argument("--log", help="the LIGGGHTS log (log.liggghts, plain or gzip): the engine version and the "
+                                         "dump local's columns")
             p.add_argument("--keywords", type=names, metavar="KEY,KEY,...",
-                           help="compute pair/gran/local keywords (default: pos,vel,id,force,torque,delta,contactPoint)")
+                           help="compute pair/gran/local keywords (default: from --log/--input, else "
+                                "pos,vel,id,force,torque,delta,contactPoint)")
             p.add_argument("--wall-contacts", nargs="+", metavar="PATTERN",
                            help="dump local files of compute wall/gran/local (particle-mesh contacts, same steps)")
             p.add_argument("--density", type=float, metavar="KG_M3",
                            help="particle density, for the masses where the atoms dump has no 'mass' column: with "
                                 "--dt they take the half kick off the ghosts' velocities (exact box rate)")
             p.add_argument("--wall-keywords", type=names, metavar="KEY,KEY,...",
-                           help="compute wall/gran/local keywords (default: those of --keywords)")
+                           help="compute wall/gran/local keywords (default: from --log/--input, else those of --keywords)")
             p.add_argument("--walls", choices=("keep", "drop"), default="keep",
                            help="keep the wall contacts (q = -1 - mesh index, q_is_wall) or drop them (default keep)")
         # the readers' keyword for --keywords: read_lammps(columns=), read_liggghts(keywords=)
@@ -115,7 +121,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         sources = {"atoms": one(args.atoms), "contacts": one(args.contacts)}
         options.update(dt=args.dt, time_origin=args.time_origin, erate=args.erate, erate_start=args.erate_start,
-                       version=args.version, log=args.log)
+                       version=args.version, log=args.log, input_script=args.input_script)
         if args.keywords is not None:
             options["columns" if args.engine == "lammps" else "keywords"] = args.keywords
         if getattr(args, "planar", False):
