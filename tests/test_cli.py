@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import fabric
+from fabric.cautions import SparseIncrementsWarning
 from fabric.cli import main
 from fabric.cli.words import in_flags
 from fabric.io.damage import SKIP_HINT
@@ -134,7 +135,8 @@ def test_source_names_the_engine_once_and_increment_steps_stay_integers(tmp_path
     with fabric.open_archive(tmp_path / "one.nc") as back:
         assert back.attrs["source"] == "LAMMPS 29 Sep 2021 - Update 2"
     sample = fabric.data.load_sample().isel(time=slice(0, 4))
-    summary = summary_dataset(fabric.decompose(sample, ["sliding", "rolling_3"]), increments=True)
+    with pytest.warns(SparseIncrementsWarning):  # the sample's snapshots are 508 steps apart
+        summary = summary_dataset(fabric.decompose(sample, ["sliding", "rolling_3"]), increments=True)
     assert "step" not in summary.coords
     np.testing.assert_array_equal(summary["step_start"], sample["step"][:-1])
     np.testing.assert_array_equal(summary["step_end"], sample["step"][1:])
