@@ -147,7 +147,7 @@ def main() -> None:
             _summary.covers = lambda *a: False  # the composed path, for comparison
         try:
             ds = fabric.open_archive(dec, chunks=sum_chunks)
-            with pipeline._small_chunk_cache(), dask.config.set(scheduler="threads"):
+            with pipeline.small_chunk_cache(), dask.config.set(scheduler="threads"):
                 return pipeline.summary_dataset(ds[[v for v in ds.data_vars if v in sum_reads]]).compute()
         finally:
             _summary.covers = covers

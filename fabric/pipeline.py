@@ -60,6 +60,7 @@ __all__ = [
     "decompose_archive",
     "summarize",
     "summary_dataset",
+    "small_chunk_cache",
 ]
 
 #: Default memory budget of one task.
@@ -322,7 +323,7 @@ def _set_chunk_cache(size: int) -> None:
 
 
 @contextlib.contextmanager
-def _small_chunk_cache(size: int = CHUNK_CACHE):
+def small_chunk_cache(size: int = CHUNK_CACHE):
     """A small HDF5 chunk cache for files opened meanwhile in this process.
 
     The writer writes whole chunks, each once, and the dask tasks read whole chunks: a
@@ -345,7 +346,7 @@ def _write(lazy: xr.Dataset, out, length: int, client, bar: BlockProgress | None
     if client is not None:
         client.run(_set_chunk_cache, CHUNK_CACHE)  # the workers read the input
     blocks = _computed_blocks(lazy, length, client, bar)
-    with _small_chunk_cache():
+    with small_chunk_cache():
         return to_archive(blocks, out, chunks={"time": length, **kwargs.pop("chunks", {})}, **kwargs)
 
 
@@ -461,7 +462,7 @@ def decompose_archive(
     motions = _resolve(motions)
     codec = resolve_codec(compression, level, shuffle, complevel)
     refuse_input_as_output(out, [archive])
-    with _small_chunk_cache():
+    with small_chunk_cache():
         return _decompose_archive(archive, out, motions, keep, memory_budget, chunks, scheduler, progress,
                                   codec, decompose_kwargs)
 
@@ -678,7 +679,7 @@ def summarize(
     """
     codec = resolve_codec(compression, level, shuffle)
     refuse_input_as_output(out, [archive])
-    with _small_chunk_cache():
+    with small_chunk_cache():
         return _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks,
                           scheduler, progress, codec, classify_kwargs)
 

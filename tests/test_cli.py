@@ -141,3 +141,26 @@ def test_source_names_the_engine_once_and_increment_steps_stay_integers(tmp_path
     np.testing.assert_array_equal(summary["step_start"], sample["step"][:-1])
     np.testing.assert_array_equal(summary["step_end"], sample["step"][1:])
     assert summary["step_start"].dtype == sample["step"].dtype == np.int64
+
+
+def test_an_interrupted_conversion_says_what_the_archive_holds(tmp_path, capsys, monkeypatch):
+    """Ctrl-C at the 4th block of 3 snapshots, checkpoints every 6: the archive holds 6, and says so."""
+    import fabric.io.convert as convert_module
+
+    reader = convert_module.ENGINES["yade"]
+    count = [0]  # blocks read, over the ranges of the series (one reader call each)
+
+    def interrupted(*args, **kwargs):
+        for ds in reader(*args, **kwargs):
+            count[0] += 1
+            if count[0] == 4:
+                raise KeyboardInterrupt
+            yield ds
+
+    monkeypatch.setitem(convert_module.ENGINES, "yade", interrupted)
+    out = tmp_path / "cut.nc"
+    rc = main(["convert", "yade", "--snapshots", str(DATA / "yade" / "dense" / "*.npz"), "-o", str(out),
+               "--block", "3", "--checkpoint", "6", "--workers", "1"])
+    err = capsys.readouterr().err
+    assert rc == 130 and f"fabric convert: interrupted; {out} holds 6 snapshots (the last checkpoint)" in err
+    assert "run the same command with --append to resume" in err

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any
 
-from ..io.convert import DEFAULT_BLOCK, DEFAULT_CHECKPOINT, _archived, _archived_parts, convert
-from ..io.parts import is_parts_archive
+from ..io.convert import DEFAULT_BLOCK, DEFAULT_CHECKPOINT, archived_snapshots, convert
 from .failures import disk_full
 from .flags import classify_options, codec_arguments, codec_options, names, progress_option, rates, show_progress
 from .words import Deprecated, flag_names, in_flags
@@ -150,8 +148,7 @@ def _run(args: argparse.Namespace) -> int:
                 workers=args.workers, scheduler=args.scheduler, parts=args.parts, **sources, **options)
     except KeyboardInterrupt:
         for path in (p for p in (out, args.summary) if p is not None):
-            kept = _archived_parts(Path(path)) if is_parts_archive(path) else _archived(Path(path))
-            n = 0 if kept is None else len(kept["time"])
+            n = archived_snapshots(path)
             print(f"fabric convert: interrupted; {path} holds {n} snapshots (the last checkpoint)", file=sys.stderr)
         print("fabric convert: run the same command with --append to resume", file=sys.stderr)
         return 130

@@ -17,12 +17,12 @@ def _names(words: list[str] | None) -> list[str] | str | None:
 
 
 def _run(args) -> int:
-    from ..pipeline import _small_chunk_cache
+    from ..pipeline import small_chunk_cache
 
     motions = _names(args.motions)
     # No HDF5 chunk cache: each file chunk is read once, so a cache only grows with the history
     # (4 MiB a variable: +80 MiB over 320 snapshots of the demo, benchmarks/results/export_vtk.md)
-    with _small_chunk_cache(0):
+    with small_chunk_cache(0):
         ds = open_archive(args.archive)
     try:
         targets = to_vtk(

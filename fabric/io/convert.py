@@ -70,7 +70,7 @@ try:  # optional: a nicer progress bar where tqdm is installed (not a dependency
 except ImportError:  # pragma: no cover - exercised where tqdm is absent
     _tqdm = None
 
-__all__ = ["ENGINES", "convert"]
+__all__ = ["ENGINES", "convert", "archived_snapshots"]
 
 #: engine name -> streaming reader (yields time blocks of the one-shot reader's dataset)
 ENGINES = {"lammps": iter_lammps, "liggghts": iter_liggghts, "yade": iter_yade}
@@ -371,6 +371,13 @@ def _sources(name, atoms, contacts, options) -> tuple[list[str], tuple]:
                              "separate wall dumps")
         files += [str(f) for f in expand(options["wall_contacts"], "wall contacts dump files")]
     return files, (atoms, contacts)
+
+
+def archived_snapshots(path: str | os.PathLike) -> int:
+    """The number of snapshots the archive at ``path`` (a file or a parts directory) holds; 0 if none."""
+    path = Path(path)
+    kept = _archived_parts(path) if is_parts_archive(path) else _archived(path)
+    return 0 if kept is None else len(kept["time"])
 
 
 def _archived(out: Path) -> dict[str, np.ndarray] | None:
