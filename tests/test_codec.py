@@ -210,7 +210,9 @@ def test_cli_codec_flags(tmp_path, capsys, few):
     assert main([*snapshots, "-o", str(tmp_path / "x.nc"), "--compression", "zstd", "--shuffle"]) == 1
     assert "shuffle is available with zlib only" in capsys.readouterr().err
     assert main([*snapshots, "-o", str(tmp_path / "x.nc"), "--complevel", "4", "--compression", "zlib"]) == 1
-    assert "complevel= is the legacy spelling" in capsys.readouterr().err
+    err = capsys.readouterr().err  # the library's keywords named as the command's flags
+    assert "--complevel is the legacy spelling of --compression zlib, --level N, --shuffle" in err
+    assert "complevel=" not in err
     assert main(["decompose", str(raw), "-o", str(tmp_path / "x.nc"), "--level", "30", "--no-progress"]) == 1
     assert "zstd level must be an integer 1-22, not 30" in capsys.readouterr().err
     with pytest.raises(SystemExit):
