@@ -41,6 +41,8 @@ LMP, LIG, YADE = DATA / "lammps" / "series", DATA / "liggghts" / "series", DATA 
 TIME = {"dt": 2e-6, "time_origin": 0.08}
 STEPS = (0, 160, 320, 480)  # the first four snapshots of the LAMMPS and LIGGGHTS series
 SKIP = re.escape("skip_bad=True (fabric convert --skip-bad) skips a damaged snapshot with a warning")
+#: the same, as the command says it (its flags, not the library's keywords)
+SKIP_CLI = re.escape("--skip-bad skips a damaged snapshot with a warning")
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -121,7 +123,7 @@ def test_strict_makes_the_truncated_last_file_an_error(tmp_path, capsys):
     assert main(_cli_lammps(folder, tmp_path / "o.nc", "--strict")) == 1
     err = capsys.readouterr().err
     assert re.search(rf"{re.escape(str(last))}:1: the last snapshot \(step 480\) is incomplete: \d+ lines from line 1 "
-                     r"on \(strict=True, fabric convert --strict: an incomplete last snapshot is an error, else a "
+                     r"on \(--strict: an incomplete last snapshot is an error, else a "
                      r"warning\)", err)
     assert "dropped" not in err  # an error does not say it dropped anything (it used to)
     assert not (tmp_path / "o.nc").exists()
@@ -138,7 +140,7 @@ def test_a_truncated_file_before_the_end_is_an_error(tmp_path, capsys, archive):
     assert main(_cli_lammps(folder, out, "--append")) == 1
     err = capsys.readouterr().err
     assert re.search(rf"{re.escape(str(middle))}:1: the snapshot \(step 320\) is incomplete: \d+ lines from line 1 on: "
-                     rf"a damaged snapshot before the end of the series; {SKIP}", err)
+                     rf"a damaged snapshot before the end of the series; {SKIP_CLI}", err)
     assert _digest(folder, out) == before
 
 
@@ -149,7 +151,7 @@ def test_skip_bad_skips_a_truncated_file_before_the_end(tmp_path, capsys):
     before = _digest(folder)
     assert main(_cli_lammps(folder, tmp_path / "o.nc", "--skip-bad")) == 0
     err = capsys.readouterr().err
-    assert re.search(rf"warning: skipped 1 damaged snapshot\(s\) \(skip_bad=True\): {re.escape(str(middle))}:1: the "
+    assert re.search(rf"warning: skipped 1 damaged snapshot\(s\) \(--skip-bad\): {re.escape(str(middle))}:1: the "
                      r"snapshot \(step 160\) is incomplete \(\d+ lines from line 1 on\)", err)
     assert _steps_of(tmp_path / "o.nc") == [0, 320, 480]
     assert _digest(folder) == before
@@ -279,7 +281,7 @@ def test_a_corrupt_gzip_is_named_as_such_not_as_an_empty_file(tmp_path, capsys, 
     assert main(_cli_lammps(folder, out, "--append")) == 1
     err = capsys.readouterr().err
     assert f"{bad}: corrupt gzip member at byte 0 (Error -3 while decompressing data: " in err
-    assert "empty" not in err and SKIP.replace("\\", "") in err
+    assert "empty" not in err and SKIP_CLI.replace("\\", "") in err
     assert _digest(folder, out) == before
 
 
