@@ -33,12 +33,13 @@ def _help(capsys, *argv) -> str:
     return capsys.readouterr().out
 
 
-def test_no_command_prints_a_short_usage_on_stderr():
-    run = subprocess.run([sys.executable, "-m", "fabric"], capture_output=True, text=True, env=ENV, timeout=300)
-    assert run.returncode == 2 and run.stdout == ""
-    lines = run.stderr.splitlines()
+def test_no_command_prints_a_short_usage_on_stderr(capsys):
+    assert main([]) == 2  # (python -m fabric: the terminal test below runs it)
+    out, err = capsys.readouterr()
+    assert out == ""
+    lines = err.splitlines()
     assert lines[0].startswith("usage: fabric") and len(lines) <= 3  # a usage, not the whole help
-    assert "a COMMAND is required: demo, convert, decompose, summarize" in run.stderr
+    assert "a COMMAND is required: demo, convert, decompose, summarize" in err
 
 
 def test_help_says_what_the_options_are(capsys):
