@@ -8,15 +8,15 @@ adds them to a contact dataset as further variables, computed by the pure kernel
 in the engine's source and its sign convention), so that an engine's rolling resistance
 can be related to ``rolling_1`` and ``rolling_3`` on the same contacts.
 
-=====================  ===========  =====================================================
-variable               units        definition (n from p to q, w_rel = w^q - w^p)
-=====================  ===========  =====================================================
-``rolling_lammps``     m s-1        R_eff w_rel x n  (rate; = rolling_3 without sliding)
-``rolling_mercurydpm`` m s-1        2 R_eff w_rel x n  (rate)
-``rolling_liggghts``   rad s-1      w_rel - (w_rel . n) n  (rate; = rolling_1)
-``bending_yade``       rad          increment of the tangential relative rotation
-``twist_yade``         rad          increment of the relative rotation about n (3D only)
-=====================  ===========  =====================================================
+======================  ===========  =====================================================
+variable                units        definition (n from p to q, w_rel = w^q - w^p)
+======================  ===========  =====================================================
+``rolling_lammps``      m s-1        R_eff w_rel x n  (rate; = rolling_3 without sliding)
+``rolling_mercurydpm``  m s-1        2 R_eff w_rel x n  (rate)
+``rolling_liggghts``    rad s-1      w_rel - (w_rel . n) n  (rate; = rolling_1)
+``bending_yade``        rad          increment of the tangential relative rotation
+``twist_yade``          rad          increment of the relative rotation about n (3D only)
+======================  ===========  =====================================================
 
 The YADE variables are increments, as YADE's incremental moment law uses them: per
 engine time step (``yade="step"``, ``dt rolling_1``), or accumulated over each snapshot
