@@ -5,20 +5,17 @@ Build (offline, warnings as errors; `.ci/run` runs the same)::
     pip install ".[docs]"
     python -m sphinx -W --keep-going -b html docs docs/_build/html
 
-The API pages are generated at each build (``docs/_generated/api``, not committed) from the
-package itself: one page per public module (walked with :mod:`pkgutil`, so modules that move
-or appear need no edit here), each documenting the objects *defined* in that module once; a
-package page lists what the package exports, linked to those definitions. The notebooks are
-copied from ``notebooks/`` into ``docs/_generated/notebooks`` and executed by myst-nb (they
-are committed without outputs); ``FABRIC_DOCS_EXECUTE=0`` renders them without running them.
+The API pages are generated at each build into ``docs/_generated/api`` (not committed) by
+``docs/apipages.py``. The notebooks are
+copied from ``notebooks/`` into ``docs/_generated/notebooks`` (see "Notebooks" below for where
+their outputs come from).
 """
 
 from __future__ import annotations
 
-import importlib
 import inspect
+import json
 import os
-import pkgutil
 import re
 import shutil
 import sys
@@ -27,8 +24,9 @@ from pathlib import Path
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
 GENERATED = DOCS / "_generated"
-sys.path.insert(0, str(ROOT))  # document this checkout, not an installed copy
+sys.path[:0] = [str(ROOT), str(DOCS)]  # document this checkout, not an installed copy
 
+import apipages  # noqa: E402
 import fabric  # noqa: E402
 
 project = "granular-fabric"
@@ -65,114 +63,58 @@ myst_heading_anchors = 3
 # title: "## Section" then "### Subsection" reads as a jump from H1 to H3.
 suppress_warnings = ["myst.header"]
 
-# Notebooks: committed stripped of outputs (tests/test_notebooks.py), so they are run here,
-# in a temporary working directory, as the tests run them; a failing cell fails the build.
-EXECUTE = os.environ.get("FABRIC_DOCS_EXECUTE", "1") != "0"
+# Notebooks: committed without outputs (tests/test_notebooks.py checks it), rendered with them.
+# FABRIC_NOTEBOOK_OUTPUTS=DIR: the notebooks tests/test_notebooks.py executed into DIR (.ci/run:
+# the test run of the same checkout) are rendered as they are, not run again; each must be there,
+# with the committed notebook's cells. Otherwise myst-nb runs them here, in a temporary working
+# directory, with this interpreter (FABRIC_DOCS_EXECUTE=0: rendered without outputs).
+EXECUTED = os.environ.get("FABRIC_NOTEBOOK_OUTPUTS")
+EXECUTE = not EXECUTED and os.environ.get("FABRIC_DOCS_EXECUTE", "1") != "0"
+KERNEL = "granular-fabric-docs"
 nb_execution_mode = "force" if EXECUTE else "off"
 nb_execution_timeout = 300
 nb_execution_raise_on_error = True
 nb_execution_in_temp = True
+nb_kernel_rgx_aliases = {".*": KERNEL}
 nb_merge_streams = True
 os.environ.setdefault("FABRIC_REPO", str(ROOT))
 os.environ.setdefault("MPLBACKEND", "module://matplotlib_inline.backend_inline")
 
 
-# -- API pages -------------------------------------------------------------------------------
+# -- Notebooks and API pages, written at each build -------------------------------------------
 
-def _public_modules() -> list[str]:
-    """Every importable module of the package whose dotted name has no private part."""
-    names = ["fabric"]
-    for info in pkgutil.walk_packages(fabric.__path__, "fabric."):
-        if not any(part.startswith("_") for part in info.name.split(".")):
-            names.append(info.name)
-    return sorted(names)
-
-
-def _defines(module, name: str) -> bool:
-    """Whether ``module`` itself defines ``name`` (not imports it)."""
-    obj = getattr(module, name)
-    if inspect.ismodule(obj):
-        return False
-    if inspect.isclass(obj) or inspect.isroutine(obj):
-        return getattr(obj, "__module__", None) == module.__name__
-    source = inspect.getsource(module)
-    return re.search(rf"^{re.escape(name)}\s*(:[^=\n]*)?=", source, re.M) is not None
-
-
-def _own_names(module) -> list[str]:
-    """The public objects defined in ``module``, in ``__all__`` order when it has one."""
-    names = getattr(module, "__all__", None)
-    if names is None:
-        names = [n for n in vars(module) if not n.startswith("_")]
-    return [n for n in names if hasattr(module, n) and _defines(module, n)]
-
-
-def _directive(module, name: str) -> str:
-    obj = getattr(module, name)
-    full = f"{module.__name__}.{name}"
-    if inspect.isclass(obj):
-        kind = "autoexception" if issubclass(obj, BaseException) else "autoclass"
-        return f".. {kind}:: {full}\n   :members:\n   :show-inheritance:\n"
-    if inspect.isroutine(obj):
-        return f".. autofunction:: {full}\n"
-    return f".. autodata:: {full}\n   :no-value:\n"
-
-
-def _canonical(package, name: str, documented: set[str]) -> str | None:
-    """The documented dotted name of what ``package`` exports as ``name``, if any."""
-    obj = getattr(package, name)
-    if inspect.ismodule(obj):
-        return obj.__name__ if obj.__name__ in documented else None
-    for modname in sorted(documented, key=len, reverse=True):
-        if modname.startswith(package.__name__ + ".") or modname == package.__name__:
-            module = sys.modules[modname]
-            if getattr(module, name, None) is obj and _defines(module, name):
-                return f"{modname}.{name}"
-    return None
-
-
-def _title(text: str) -> str:
-    return f"{text}\n{'=' * len(text)}\n"
-
-
-def write_api_pages() -> None:
-    out = GENERATED / "api"
-    shutil.rmtree(out, ignore_errors=True)
-    out.mkdir(parents=True)
-    modules = _public_modules()
-    for modname in modules:
-        importlib.import_module(modname)
-    documented = set(modules)
-    for modname in modules:
-        module = importlib.import_module(modname)
-        lines = [_title(f"``{modname}``"), f".. automodule:: {modname}\n   :no-members:\n"]
-        children = [m for m in modules if m.rpartition(".")[0] == modname]
-        if hasattr(module, "__path__"):  # a package: what it exports, linked to where it is defined
-            exported = getattr(module, "__all__", [])
-            linked = [(n, _canonical(module, n, documented)) for n in exported]
-            objects = [c for n, c in linked if c and c not in children and c not in documented]
-            if objects:
-                lines += ["Exported names\n--------------\n", ".. currentmodule:: None\n",
-                          ".. autosummary::\n   :nosignatures:\n\n"
-                          + "".join(f"   ~{c}\n" for c in objects)]
-            if children:
-                lines += ["Modules\n-------\n", ".. toctree::\n   :maxdepth: 1\n\n"
-                          + "".join(f"   {c}\n" for c in children)]
-            undocumented = [n for n, c in linked if c is None]
-            own = _own_names(module) + [n for n in undocumented if n not in _own_names(module)]
-        else:
-            own = _own_names(module)
-        if own:
-            lines += ["Reference\n---------\n"] + [_directive(module, n) for n in own]
-        (out / f"{modname}.rst").write_text("\n".join(lines))
+def _cells(path: Path) -> list[tuple[str, str]]:
+    cells = json.loads(path.read_text())["cells"]
+    return [(c["cell_type"], "".join(c["source"])) for c in cells]
 
 
 def copy_notebooks() -> None:
+    """The notebooks into the source tree: the executed copies where given, else as committed."""
     out = GENERATED / "notebooks"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
     for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
-        shutil.copy2(path, out / path.name)
+        source = path
+        if EXECUTED:
+            source = Path(EXECUTED) / path.name
+            if not source.is_file():
+                raise RuntimeError(f"FABRIC_NOTEBOOK_OUTPUTS={EXECUTED}: no executed {path.name} there "
+                                   "(tests/test_notebooks.py writes it when that variable is set)")
+            if _cells(source) != _cells(path):
+                raise RuntimeError(f"{source}: its cells differ from notebooks/{path.name}: executed "
+                                   "from another version of the notebook")
+        shutil.copy2(source, out / path.name)
+
+
+def write_kernelspec() -> None:
+    """A kernel of this very interpreter, so that no ``python3`` of another environment runs them."""
+    spec = GENERATED / "jupyter" / "kernels" / KERNEL
+    spec.mkdir(parents=True, exist_ok=True)
+    (spec / "kernel.json").write_text(json.dumps({
+        "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+        "display_name": "granular-fabric docs", "language": "python"}))
+    os.environ["JUPYTER_PATH"] = os.pathsep.join(
+        [str(GENERATED / "jupyter"), *filter(None, [os.environ.get("JUPYTER_PATH")])])
 
 
 # -- Docstrings written as plain text ---------------------------------------------------------
@@ -203,14 +145,24 @@ def escape_bars(app, what, name, obj, options, lines):
         if "|" in line and not text.startswith((">>>", "...")):
             lines[k] = "".join(part if part.startswith("`") else part.replace("|", r"\|")
                                for part in _INLINE.split(line))
-        if line.rstrip().endswith("::"):
-            block = indent
+        if line.rstrip().endswith("::") or (text.startswith(".. ") and "::" in text):
+            block = indent  # a literal block or a directive's content follows
+
+
+def no_type_docstring(app, what, name, obj, options, lines):
+    """A constant without a ``#:`` comment: autodoc offers its type's docstring (str, dict)."""
+    if what in ("data", "attribute") and lines:
+        inherited = inspect.getdoc(type(obj)) or ""
+        if " ".join("\n".join(lines).split()) == " ".join(inherited.split()):
+            lines.clear()
 
 
 def setup(app):
+    app.connect("autodoc-process-docstring", no_type_docstring, priority=50)  # before numpydoc
     app.connect("autodoc-process-docstring", verbatim_docstring, priority=100)  # before numpydoc
     app.connect("autodoc-process-docstring", escape_bars, priority=900)  # after numpydoc
 
 
-write_api_pages()
+apipages.write_api_pages(GENERATED / "api")
 copy_notebooks()
+write_kernelspec()

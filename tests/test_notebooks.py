@@ -4,13 +4,16 @@ Each notebook is executed with nbclient in a fresh kernel of *this* interpreter 
 written to a temporary folder, so that a ``python3`` kernel of another environment can never be
 picked up), with a temporary working directory; any cell error fails the test with the cell's
 traceback. Nothing is skipped: without nbclient, nbformat or ipykernel the tests fail and say
-what to install. The committed notebooks must also be stripped of outputs.
+what to install. The committed notebooks must also be stripped of outputs. With
+``FABRIC_NOTEBOOK_OUTPUTS=DIR`` the executed notebooks are also written into DIR, for the
+documentation build to render without running them again (``.ci/run``, ``docs/conf.py``).
 """
 
 from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import re
 import sys
 import time
@@ -93,3 +96,5 @@ def test_notebook_runs(path, kernel_dir, tmp_path, monkeypatch, record_property)
     assert not errors, f"{path.name}: error outputs {[e.get('ename') for e in errors]}"
     # no bound on the time: a loaded machine would fail it (notebook run times are reported, not tested)
     record_property("seconds", round(elapsed, 1))
+    if os.environ.get("FABRIC_NOTEBOOK_OUTPUTS"):  # kept for the docs build (docs/conf.py), which renders them
+        nbformat.write(nb, Path(os.environ["FABRIC_NOTEBOOK_OUTPUTS"]) / path.name)
