@@ -123,6 +123,7 @@ def write_kernelspec() -> None:
 #: users in the file itself): shown verbatim after their summary line.
 VERBATIM_DOCSTRINGS = {"fabric.io.yade_recorder"}
 _INLINE = re.compile(r"(``.+?``|`[^`]+`)")
+_STAR = re.compile(r"(?<![\w*\\])\*(?=[A-Za-z_])")  # a star opening a word: (..., *core), *args
 
 
 def verbatim_docstring(app, what, name, obj, options, lines):
@@ -131,8 +132,17 @@ def verbatim_docstring(app, what, name, obj, options, lines):
         lines[1:] = ["", "::", ""] + [f"    {line}" if line else "" for line in body]
 
 
-def escape_bars(app, what, name, obj, options, lines):
-    """Read ``|x|`` in docstrings as the norm it means, not a reST substitution."""
+def _plain(text: str) -> str:
+    """``|x|`` as the norm it means, not a substitution; a star with no closing one, as a star."""
+    text = text.replace("|", r"\|")
+    for match in reversed(list(_STAR.finditer(text))):
+        if "*" not in text[match.end():]:
+            text = text[:match.start()] + "\\" + text[match.start():]
+    return text
+
+
+def escape_plain_text(app, what, name, obj, options, lines):
+    """Docstrings use ``|v|`` for norms and ``(..., *core)`` for shapes: keep them as written."""
     block = None  # the indentation of the line that opened a literal block
     for k, line in enumerate(lines):
         text = line.lstrip()
@@ -142,9 +152,8 @@ def escape_bars(app, what, name, obj, options, lines):
                 block = None
             else:
                 continue
-        if "|" in line and not text.startswith((">>>", "...")):
-            lines[k] = "".join(part if part.startswith("`") else part.replace("|", r"\|")
-                               for part in _INLINE.split(line))
+        if ("|" in line or "*" in line) and not text.startswith((">>>", "...")):
+            lines[k] = "".join(part if part.startswith("`") else _plain(part) for part in _INLINE.split(line))
         if line.rstrip().endswith("::") or (text.startswith(".. ") and "::" in text):
             block = indent  # a literal block or a directive's content follows
 
@@ -160,7 +169,7 @@ def no_type_docstring(app, what, name, obj, options, lines):
 def setup(app):
     app.connect("autodoc-process-docstring", no_type_docstring, priority=50)  # before numpydoc
     app.connect("autodoc-process-docstring", verbatim_docstring, priority=100)  # before numpydoc
-    app.connect("autodoc-process-docstring", escape_bars, priority=900)  # after numpydoc
+    app.connect("autodoc-process-docstring", escape_plain_text, priority=900)  # after numpydoc
 
 
 apipages.write_api_pages(GENERATED / "api")
