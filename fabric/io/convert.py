@@ -57,7 +57,7 @@ from .archive import (CODECS, ArchiveError, _open_netcdf, check_series, codec_of
 from .join import replace_snapshot
 from .lammps import iter_lammps, iter_liggghts
 from .locking import archive_lock
-from .onepass import Job, RangeResult, default_workers, part_range, plan, ranges_in_order
+from .onepass import Job, RangeResult, default_workers, listed, part_range, plan, ranges_in_order
 from .parts import codec as parts_codec
 from .parts import commit_part, is_parts_archive, part_count, require_parts_archive
 from .parts import replace_snapshot as replace_parts_snapshot
@@ -256,7 +256,7 @@ def convert(
                                        f"{found['engine']} data")
         start = _resume_from(name, done)
 
-        job = Job(name, sources, dict(reader_options), int(block), summary_kwargs, archive=out is not None)
+        job = listed(Job(name, sources, dict(reader_options), int(block), summary_kwargs, archive=out is not None))
         ranges = plan(job, start)
         n_bytes = sum(os.path.getsize(f) for f in files)
         n_workers = _workers(workers, scheduler, len(ranges), n_bytes)

@@ -84,6 +84,7 @@ of the run that defined the fix (``erate_start``), not erate L(t).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import warnings
@@ -1388,6 +1389,30 @@ def _first_header_of(path: str, size: int, mtime_ns: int, limit: int) -> tuple[i
     return step, b"ITEM: TIME\n" in text[:at]
 
 
+@dataclasses.dataclass(frozen=True)
+class Listing:
+    """A dump series' files, listed once: each file and its ``(first TIMESTEP, has ITEM: TIME)``.
+
+    A source like a pattern or a list (the readers take it where they take those), that
+    skips the listing: the ranges of one conversion (:mod:`fabric.io.onepass`) each read a
+    few files of the series, and listing all of them (a glob and a ``stat`` a file) for
+    every range made a conversion quadratic in the series' length. Picklable (sent to
+    the workers). Made by :func:`listing`.
+    """
+
+    files: tuple[str, ...]
+    heads: tuple[tuple[int, bool], ...]
+
+
+def listing(source, kind: str, what: str, strict: bool = False, skip_bad: bool = False) -> Listing:
+    """The :class:`Listing` of a dump series (damaged files left out, or an error raised, as
+    the readers do with ``strict`` and ``skip_bad``)."""
+    if isinstance(source, Listing):
+        return source
+    series = _Series(source, kind, what, strict, None, skip_bad)
+    return Listing(tuple(series.files), tuple(series.heads))
+
+
 class _Series:
     """The files of one dump series in step order, parsed unit by unit and cached briefly.
 
@@ -1396,9 +1421,13 @@ class _Series:
     """
 
     def __init__(self, source, kind: str, what: str, strict: bool, on_file, skip_bad: bool = False):
-        self.files = [str(p) for p in expand(source, f"{what} dump files")]
         self.what, self.kind, self.strict, self.on_file, self.skip_bad = what, kind, strict, on_file, skip_bad
-        heads = self._first_headers()
+        if isinstance(source, Listing):  # listed once for the whole conversion (fabric.io.onepass)
+            self.files, heads = list(source.files), list(source.heads)
+        else:
+            self.files = [str(p) for p in expand(source, f"{what} dump files")]
+            heads = self._first_headers()
+        self.heads = heads
         self.has_time = heads[0][1]
         units: dict[int, list[str]] = {}
         for f, (step, _) in sorted(zip(self.files, heads), key=lambda fh: fh[1][0]):  # stable: name order

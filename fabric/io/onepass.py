@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-__all__ = ["Job", "Range", "RangeResult", "plan", "read_range", "convert_range", "write_range",
+__all__ = ["Job", "Range", "RangeResult", "listed", "plan", "read_range", "convert_range", "write_range",
            "part_range", "ranges_in_order", "summary_inputs", "summarise_block"]
 
 
@@ -92,6 +92,27 @@ class RangeResult:
 
 
 # ----------------------------------------------------------------------------- the cut
+
+
+def listed(job: Job) -> Job:
+    """``job`` with its LAMMPS/LIGGGHTS dump series listed once (:class:`fabric.io.lammps.Listing`):
+    every range then reads its own files without globbing and ``stat``-ing the whole series
+    again (which made a conversion quadratic in the series' length). Damaged or empty files
+    are left out (or refused, with ``strict``) here, once, as a read of the whole series does.
+    """
+    if job.engine == "yade":
+        return job
+    from dataclasses import replace
+
+    from .lammps import listing
+
+    strict, skip_bad = bool(job.options.get("strict")), bool(job.options.get("skip_bad"))
+    atoms, contacts = job.sources
+    options = dict(job.options)
+    if options.get("wall_contacts") is not None:
+        options["wall_contacts"] = listing(options["wall_contacts"], "ENTRIES", "wall contacts", strict, skip_bad)
+    return replace(job, sources=(listing(atoms, "ATOMS", "atoms", strict, skip_bad),
+                                 listing(contacts, "ENTRIES", "contacts", strict, skip_bad)), options=options)
 
 
 def plan(job: Job, start: float | None = None) -> list[Range]:
