@@ -43,9 +43,17 @@ import xarray as xr
 from .schema import INPUTS, OPTIONAL
 
 
-def _matvec(matrix: xr.DataArray, vector: xr.DataArray) -> xr.DataArray:
-    """``M @ v`` over the labelled dims: ``matrix (..., i, j)``, ``vector (..., i)`` -> ``(..., i)``."""
-    return xr.dot(matrix, vector.rename(i="j"), dim="j")
+def _matvec(matrix, vector):
+    """``M @ v`` over the labelled dims: ``matrix (..., i, j)``, ``vector (..., i)`` -> ``(..., i)``
+    (DataArrays or Variables)."""
+    return xr.dot(matrix, _renamed(vector, "i", "j"), dim="j")
+
+
+def _renamed(array, old: str, new: str):
+    """``array`` (a DataArray or a Variable) with its dim ``old`` called ``new``."""
+    if isinstance(array, xr.Variable):
+        return xr.Variable(tuple(new if d == old else d for d in array.dims), array.data, array.attrs)
+    return array.rename({old: new})
 
 
 def particle_index(ds: xr.Dataset, ids: xr.DataArray) -> xr.DataArray:
@@ -116,30 +124,35 @@ def gather(
         missing = [v for v in ("wall_point", "wall_normal") if v not in ds]
         if missing:
             raise ValueError(f"contacts with walls (q_is_wall) need the variables {missing}")
-    index_p = particle_index(ds, ds["p"])
-    index_q = particle_index(ds, ds["q"] if wall is None else ds["q"].where(~wall, ds["p"]))
-    active = ds["active"] if "active" in ds else True
+    # Variables (labelled by dims, no coordinates): the same arithmetic as DataArrays, without
+    # aligning coordinates at every step (most of the time of a block of a few snapshots)
+    variables = ds.variables
+    index_p = particle_index(ds, ds["p"]).variable
+    index_q = particle_index(ds, ds["q"] if wall is None else ds["q"].where(~wall, ds["p"])).variable
+    if wall is not None:
+        wall = wall.variable
+    active = variables["active"] if "active" in ds else True
 
     def on(name, index):
-        out = ds[name].isel(particle=index).drop_vars(["particle"], errors="ignore")
-        return out.where(active)
+        return variables[name].isel(particle=index).where(active)
 
     position_p, position_q = on("position", index_p), on("position", index_q)
     velocity_q = on("velocity", index_q)
     shift_velocity = None  # velocity of q's touching image less q's own
     if "image" in ds:
-        image = ds["image"].fillna(0.0)
+        image = variables["image"].fillna(0.0)
         if "cell" not in ds:
             raise ValueError("variable 'image' needs the cell matrix 'cell' (time, i, j)")
-        position_q = position_q + _matvec(ds["cell"], image)
+        position_q = position_q + _matvec(variables["cell"], image)
         if "cell_rate" in ds:
-            shift_velocity = _matvec(ds["cell_rate"], image)
+            shift_velocity = _matvec(variables["cell_rate"], image)
     if image_velocity is not None:
+        image_velocity = getattr(image_velocity, "variable", image_velocity)
         given = image_velocity.notnull().all("i")
         shift_velocity = xr.where(given, image_velocity, 0.0 if shift_velocity is None else shift_velocity)
     if shift_velocity is not None:
         velocity_q = velocity_q + shift_velocity
-    engine_branch, branch = branch, position_q - position_p
+    engine_branch, branch = getattr(branch, "variable", branch), position_q - position_p
     if engine_branch is not None:
         # the engine's own branch vector: exact where positions and the cell are rounded
         branch = xr.where(engine_branch.notnull().all("i"), engine_branch.where(active), branch)
@@ -150,18 +163,18 @@ def gather(
     spin_q = on("spin", index_q)
     if wall is not None:
         # the wall's reference point plays q's centre; the plane, not the centre distance, gives the overlap
-        wall_normal = ds["wall_normal"].where(active)
-        branch = xr.where(wall, ds["wall_point"].where(active) - position_p, branch)
+        wall_normal = variables["wall_normal"].where(active)
+        branch = xr.where(wall, variables["wall_point"].where(active) - position_p, branch)
         normal = xr.where(wall, -wall_normal, normal)
         distance = -(branch * wall_normal).sum("i", skipna=False)
         overlap = xr.where(wall, radius_p - distance, overlap)
         radius_q = xr.where(wall, np.inf, radius_q).where(active)
         if "wall_velocity" in ds:
-            velocity_q = xr.where(wall, ds["wall_velocity"], velocity_q).where(active)
+            velocity_q = xr.where(wall, variables["wall_velocity"], velocity_q).where(active)
         else:
             velocity_q = xr.where(wall, 0.0, velocity_q).where(active)
         if "wall_spin" in ds:
-            spin_q = xr.where(wall, ds["wall_spin"], spin_q).where(active)
+            spin_q = xr.where(wall, variables["wall_spin"], spin_q).where(active)
         else:
             spin_q = xr.where(wall, 0.0, spin_q).where(active)
     if arms == "spheres":
@@ -171,13 +184,14 @@ def gather(
     else:
         if "contact_point" not in ds:
             raise ValueError("arms='contact_point' needs the variable 'contact_point'")
-        arm_p = ds["contact_point"] - position_p
+        arm_p = variables["contact_point"] - position_p
         if "cell" in ds and "periodic" in ds and bool(ds["periodic"].any()):
             # the engine may have wrapped the contact point: take the image nearest p
-            fractional = xr.dot(xr.apply_ufunc(np.linalg.inv, ds["cell"], input_core_dims=[["i", "j"]],
-                                               output_core_dims=[["i", "j"]]), arm_p.rename(i="j"), dim="j")
-            shift = np.round(fractional).where(ds["periodic"], 0.0)
-            arm_p = arm_p - _matvec(ds["cell"], shift)
+            cell = variables["cell"]
+            fractional = xr.dot(xr.apply_ufunc(np.linalg.inv, cell, input_core_dims=[["i", "j"]],
+                                               output_core_dims=[["i", "j"]]), _renamed(arm_p, "i", "j"), dim="j")
+            shift = np.round(fractional).where(variables["periodic"], 0.0)
+            arm_p = arm_p - _matvec(cell, shift)
     arm_q = arm_p - branch
     out = {
         "normal": normal,
@@ -194,7 +208,9 @@ def gather(
     specs = {**INPUTS, **OPTIONAL}
     for name, value in out.items():
         dims = [d for d in ("time", "contact", "i") if d in value.dims]
-        out[name] = value.transpose(*dims).assign_attrs(specs[name].attrs())
+        value = value.transpose(*dims)
+        value.attrs = {**value.attrs, **specs[name].attrs()}  # (a new Variable: its attrs are its own)
+        out[name] = value
     out["arm_p"].attrs["contact_point"] = (
         "point dividing the centre distance in the ratio R^p : R^q" if arms == "spheres"
         else "the engine's contact point"

@@ -170,13 +170,16 @@ def from_frames(
         "spin": grid(spin[:, 0] if planar else spin),
         "radius": grid(particles["radius"].to_numpy(dtype=np.float64)),
     }
-    ds = xr.Dataset(
-        {k: (PARTICLES[k].dims_for(planar), v, PARTICLES[k].attrs()) for k, v in data.items()},
-        coords={"time": ("time", times, {"units": "s", "long_name": "time"}), "particle": ids, "i": list(axes)},
-    )
+    coords = {"time": ("time", times, {"units": "s", "long_name": "time"}), "particle": ids, "i": list(axes)}
     if "step" in particles.columns:
-        steps = particles.groupby("time")["step"].first().reindex(times).to_numpy()
-        ds = ds.assign_coords(step=("time", steps.astype(np.int64)))
+        step = particles["step"].to_numpy()
+        if np.issubdtype(step.dtype, np.integer):  # each time's first row (what groupby().first() gives)
+            steps = step[np.unique(t_index, return_index=True)[1]]
+        else:
+            steps = particles.groupby("time")["step"].first().reindex(times).to_numpy()
+        coords["step"] = ("time", steps.astype(np.int64))
+    ds = xr.Dataset({k: (PARTICLES[k].dims_for(planar), v, PARTICLES[k].attrs()) for k, v in data.items()},
+                    coords=coords)
 
     check_wall_policy(wall_policy)
     is_wall = (contacts["id2_is_wall"].eq(True).to_numpy() if "id2_is_wall" in contacts.columns  # NaN: no wall
@@ -217,8 +220,7 @@ def from_frames(
     q = np.where(is_wall, -1 - id2, q).astype(p.dtype if np.issubdtype(p.dtype, np.integer) else np.int64)
     if ((p == q) & ~is_wall).any():
         raise FrameError(f"{source}: a contact of particle {p[p == q][0]} with itself")
-    pairs, column = np.unique(np.stack([p, q], axis=1), axis=0, return_inverse=True)
-    column = column.reshape(-1)
+    pairs, column = _unique_pairs(p, q)
     cell_key = ct_index * len(pairs) + column
     if len(np.unique(cell_key)) != len(cell_key):
         k = pd.Series(cell_key).duplicated().to_numpy().nonzero()[0][0]
@@ -232,13 +234,20 @@ def from_frames(
 
     active = np.zeros((len(times), len(pairs)), bool)
     active[ct_index, column] = True
-    ds = ds.assign_coords(p=("contact", pairs[:, 0]), q=("contact", pairs[:, 1]))
-    ds["active"] = (("time", "contact"), active, OPTIONAL["active"].attrs())
+    # the contact variables and coordinates, added to the dataset at once (each addition
+    # aligns and copies the whole dataset: most of the time of a block of a few snapshots)
+    new_coords = {"p": ("contact", pairs[:, 0]), "q": ("contact", pairs[:, 1])}
+    new = {"active": (("time", "contact"), active, OPTIONAL["active"].attrs())}
+    new_attrs = {}
     if is_wall.any():
         column_is_wall = np.zeros(len(pairs), bool)
         column_is_wall[column[is_wall]] = True
-        ds = ds.assign_coords(q_is_wall=("contact", column_is_wall, dict(_Q_IS_WALL_ATTRS)))
-        ds = _add_walls(ds, contacts, is_wall, walls, ct_index, column, axes, spin_axes, planar, source)
+        new_coords["q_is_wall"] = ("contact", column_is_wall, dict(_Q_IS_WALL_ATTRS))
+        walled, kinds = _wall_variables(data["position"], ids, len(pairs), contacts, is_wall, walls, ct_index,
+                                        column, axes, spin_axes, planar, source)
+        new.update(walled)
+        if kinds is not None:
+            new_attrs["wall_kinds"] = kinds
 
     engine_branch = None
     if _has(contacts, "branch_", axes):
@@ -246,29 +255,32 @@ def from_frames(
         engine_branch[is_wall] = np.nan  # a wall contact's geometry is the plane's
     periodic = None
     if box is not None:
-        ds, periodic = _add_box(ds, box, axes, source)
+        boxed, periodic, new_attrs["cell_rate_source"] = _box_variables(box, times, axes, source)
+        new.update(boxed)
+        new_coords["j"] = list(axes)
     if periodic is not None and periodic.any():
         if _has(contacts, "image_", axes):
             image = _vector(contacts, "image_", axes) * sign
             image[is_wall] = 0.0
         else:
-            x1 = ds["position"].values[ct_index, np.searchsorted(ids, p)]
-            x2 = ds["position"].values[ct_index, np.clip(np.searchsorted(ids, np.where(is_wall, p, q)), 0,
-                                                         len(ids) - 1)]
-            cell = ds["cell"].values[ct_index]
+            x1 = data["position"][ct_index, np.searchsorted(ids, p)]
+            x2 = data["position"][ct_index, np.clip(np.searchsorted(ids, np.where(is_wall, p, q)), 0, len(ids) - 1)]
+            cell = new["cell"][1][ct_index]
             gap = x2 - x1
             target = np.zeros_like(gap) if engine_branch is None else np.nan_to_num(engine_branch)  # 0: minimum image
             image = np.linalg.solve(cell, (target - gap)[..., None])[..., 0]
             image = np.where(periodic, np.round(image), 0.0)
             image[is_wall] = 0.0  # a wall has no periodic image: it is met where it is
-        ds["image"] = (("time", "contact", "i"), contact_grid(image),
-                       {"long_name": "cells added to q's position to reach the image touching p", "units": "1"})
+        new["image"] = (("time", "contact", "i"), contact_grid(image),
+                        {"long_name": "cells added to q's position to reach the image touching p", "units": "1"})
     for stem, flip in (("contact_point_", False), ("force_normal_", True), ("force_tangential_", True)):
         if _has(contacts, stem, axes):
             values = _vector(contacts, stem, axes)
             if flip:  # force on id2 -> force on q
                 values = values * sign
-            ds[stem[:-1]] = (("time", "contact", "i"), contact_grid(values), OPTIONAL[stem[:-1]].attrs())
+            new[stem[:-1]] = (("time", "contact", "i"), contact_grid(values), OPTIONAL[stem[:-1]].attrs())
+    ds = ds.assign_coords(new_coords).assign(new)
+    ds.attrs.update(new_attrs)
     given = {}
     if engine_branch is not None:
         given["branch"] = xr.DataArray(contact_grid(engine_branch), dims=("time", "contact", "i"))
@@ -284,10 +296,11 @@ def from_frames(
         ds.attrs["image_velocity_source"] = (
             "the engine's per-contact image velocities (contact columns image_velocity_*)"
             if "image_velocity" in given else "cell_rate @ image (dH/dt k)")
-    for name, values in _resistance(contacts, axes, planar, sign[:, 0]).items():
-        dims = OPTIONAL[name].dims_for(planar)
-        ds[name] = (dims, contact_grid(values), OPTIONAL[name].attrs())
-    bad = (ds["active"] & ds["normal"].isnull().any("i")).values
+    resistance = {name: (OPTIONAL[name].dims_for(planar), contact_grid(values), OPTIONAL[name].attrs())
+                  for name, values in _resistance(contacts, axes, planar, sign[:, 0]).items()}
+    if resistance:
+        ds = ds.assign(resistance)
+    bad = active & np.isnan(ds["normal"].values).any(axis=-1)
     if bad.any():
         t, c = np.argwhere(bad)[0]
         raise FrameError(
@@ -488,8 +501,11 @@ _WALL_STATE = (("wall_point_", "", "wall_point"), ("wall_normal_", "n", "wall_no
                ("wall_v", "v", "wall_velocity"), ("wall_w", "w", "wall_spin"))
 
 
-def _add_walls(ds, contacts, is_wall, walls, ct_index, column, axes, spin_axes, planar, source):
-    """Per-contact wall state (``wall_point``, ``wall_normal``, ``wall_velocity``, ``wall_spin``)."""
+def _wall_variables(position, ids, n_contacts, contacts, is_wall, walls, ct_index, column, axes, spin_axes, planar,
+                    source):
+    """Per-contact wall state (``wall_point``, ``wall_normal``, ``wall_velocity``, ``wall_spin``):
+    ``({name: (dims, values, attrs)}, the "wall_kinds" attribute or None)``; ``position``
+    the particles' ``(time, particle, i)`` grid, ``ids`` theirs (sorted)."""
     rows = contacts[is_wall]
     n = len(rows)
     looked_up = None
@@ -526,47 +542,65 @@ def _add_walls(ds, contacts, is_wall, walls, ct_index, column, axes, spin_axes, 
         raise FrameError(f"{source}: wall normals of zero length or not finite")
     normal = normal / length
     # two-sided: turn the normal toward the particle
-    x_p = ds["position"].values[ct_index[is_wall], np.searchsorted(ds["particle"].values, rows["id1"].to_numpy())]
+    x_p = position[ct_index[is_wall], np.searchsorted(ids, rows["id1"].to_numpy())]
     side = np.sum((x_p - values["wall_point"]) * normal, axis=1, keepdims=True)
     values["wall_normal"] = np.where(side < 0, -normal, normal)
     t_index, c_index = ct_index[is_wall], column[is_wall]
+    out_vars = {}
     for name, v in values.items():
-        out = np.full((len(ds["time"]), ds.sizes["contact"], v.shape[1]), np.nan)
+        out = np.full((len(position), n_contacts, v.shape[1]), np.nan)
         out[t_index, c_index] = v
         if planar and name == "wall_spin":
-            ds[name] = (("time", "contact"), out[..., 0], WALLS[name].attrs())
+            out_vars[name] = (("time", "contact"), out[..., 0], WALLS[name].attrs())
         else:
-            ds[name] = (("time", "contact", "i"), out, WALLS[name].attrs())
+            out_vars[name] = (("time", "contact", "i"), out, WALLS[name].attrs())
+    kinds = None
     if looked_up is not None and "kind" in looked_up:
         kinds = dict(zip(rows["id2"].to_numpy().tolist(), looked_up["kind"].astype(str).tolist()))
-        ds.attrs["wall_kinds"] = ", ".join(f"{k}: {v}" for k, v in sorted(kinds.items()))
-    return ds
+        kinds = ", ".join(f"{k}: {v}" for k, v in sorted(kinds.items()))
+    return out_vars, kinds
 
 
-def _add_box(ds, box, axes, source):
+def _box_variables(box, times, axes, source):
+    """The box's variables (``cell``, ``origin``, ``periodic``, ``cell_rate``) at ``times`` [s]:
+    ``({name: (dims, values, attrs)}, periodic, the "cell_rate_source" attribute)``."""
     _require(box, ["time", *(f"cell_{a}{b}" for a in axes for b in axes)], "box", source)
-    box = box.drop_duplicates("time").set_index("time").reindex(ds["time"].values)
+    box = box.drop_duplicates("time").set_index("time").reindex(times)
     if box.isnull().any().any():
         missing = box.index[box.isnull().any(axis=1)].tolist()
         raise FrameError(f"{source}: no box for the times {missing[:10]}")
     cell = np.stack([[box[f"cell_{a}{b}"].to_numpy(dtype=float) for b in axes] for a in axes]).transpose(2, 0, 1)
-    ds["cell"] = (("time", "i", "j"), cell, {"units": "m", "long_name": "periodic cell: component i of base vector j"})
-    ds = ds.assign_coords(j=list(axes))
+    out = {"cell": (("time", "i", "j"), cell, {"units": "m", "long_name": "periodic cell: component i of base vector j"})}
     if _has(box, "origin_", axes):
-        ds["origin"] = (("time", "i"), _vector(box, "origin_", axes), {"units": "m", "long_name": "lower corner of the cell"})
+        out["origin"] = (("time", "i"), _vector(box, "origin_", axes), {"units": "m", "long_name": "lower corner of the cell"})
     periodic = np.array([bool(box[f"periodic_{a}"].iloc[0]) if f"periodic_{a}" in box else False for a in axes])
-    ds["periodic"] = ("i", periodic, {"long_name": "periodic in this direction"})
+    out["periodic"] = ("i", periodic, {"long_name": "periodic in this direction"})
     if _has(box, "cell_rate_", [f"{a}{b}" for a in axes for b in axes]):
         rate = np.stack([[box[f"cell_rate_{a}{b}"].to_numpy(dtype=float) for b in axes] for a in axes]).transpose(2, 0, 1)
-        ds.attrs["cell_rate_source"] = "given with the box"
-    elif len(ds["time"]) > 1:
-        rate = _differenced_rate(cell, ds["time"].values, source)
-        ds.attrs["cell_rate_source"] = DIFFERENCED
+        rate_source = "given with the box"
+    elif len(times) > 1:
+        rate = _differenced_rate(cell, times, source)
+        rate_source = DIFFERENCED
     else:
         rate = np.zeros_like(cell)
-        ds.attrs["cell_rate_source"] = "one snapshot: the cell is taken as fixed"
-    ds["cell_rate"] = (("time", "i", "j"), rate, {"units": "m s-1", "long_name": "rate of change of the cell matrix"})
-    return ds, periodic
+        rate_source = "one snapshot: the cell is taken as fixed"
+    out["cell_rate"] = (("time", "i", "j"), rate, {"units": "m s-1", "long_name": "rate of change of the cell matrix"})
+    return out, periodic, rate_source
+
+
+def _unique_pairs(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(np.stack([p, q], axis=1), axis=0, return_inverse=True)`` (rows sorted by p,
+    then q), through one integer key where the ids allow it: the row-wise unique sorts
+    structured rows, several times slower."""
+    if len(p) and np.issubdtype(p.dtype, np.integer) and np.issubdtype(q.dtype, np.integer):
+        p0, q0 = int(p.min()), int(q.min())
+        span_p, span_q = int(p.max()) - p0 + 1, int(q.max()) - q0 + 1
+        if span_p * span_q < 2**62:
+            key = (p.astype(np.int64) - p0) * span_q + (q.astype(np.int64) - q0)
+            _, first, column = np.unique(key, return_index=True, return_inverse=True)
+            return np.stack([p[first], q[first]], axis=1), column.reshape(-1)
+    pairs, column = np.unique(np.stack([p, q], axis=1), axis=0, return_inverse=True)
+    return pairs, column.reshape(-1)
 
 
 def check_wall_policy(walls: str) -> None:
