@@ -431,10 +431,23 @@ def refuse_input_as_output(out: str | os.PathLike, inputs) -> None:
         The files it is computed from.
     """
     out = Path(out)
+    try:
+        out_file = os.stat(out)
+    except OSError:
+        out_file = None
+    out_resolved = None
     for source in inputs:
         source = Path(source)
-        same = (out.exists() and source.exists() and os.path.samefile(out, source)) or (
-            out.resolve() == source.resolve())
+        try:
+            source_file = os.stat(source)
+        except OSError:
+            source_file = None
+        if source_file is not None:  # an existing input is the output iff it is the same file (a missing
+            # output resolves to a path that does not exist, never to an existing input's)
+            same = out_file is not None and os.path.samestat(out_file, source_file)
+        else:
+            out_resolved = out.resolve() if out_resolved is None else out_resolved
+            same = out_resolved == source.resolve()
         if same:
             raise ArchiveError(f"the output {out} is the input {source} (the same file): writing it would replace "
                                "the input; choose another output path")

@@ -300,6 +300,12 @@ class ExactImages:
     stale: str | None = None
     rate_used: bool = False
 
+    def __deepcopy__(self, memo):
+        # It rides on the contact table's DataFrame.attrs (the reader's hook), which pandas
+        # deep-copies at every operation on the table: its (rows, 3) arrays each time. One
+        # object, shared: the reader sets rate_used on it once, and no copy is changed.
+        return self
+
     def cell_rate_at(self, steps) -> np.ndarray | None:
         """``cell_rate`` at these steps, or None if any entry is unknown there."""
         if self.cell_rate is None:
