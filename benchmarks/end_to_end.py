@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import os
 import platform
 import shutil
@@ -177,6 +178,114 @@ def writer_alone(directory: Path, work: Path) -> dict:
             "raw MB": raw / 1e6, "archive MB": (work / "alone.nc").stat().st_size / 1e6}
 
 
+_STAGES = r"""
+import collections, functools, json, sys, time, warnings
+from pathlib import Path
+warnings.simplefilter("ignore")
+import pandas as pd
+import fabric.contacts as C
+import fabric.io.lammps as L
+from fabric.io import onepass
+from fabric.io.archive import to_archive
+spent = collections.Counter()
+
+
+def timed(module, name, label):  # CPU seconds inside module.name, by label (inclusive)
+    inner = getattr(module, name)
+
+    @functools.wraps(inner)
+    def outer(*a, **k):
+        t = time.process_time()
+        try:
+            return inner(*a, **k)
+        finally:
+            spent[label] += time.process_time() - t
+    setattr(module, name, outer)
+
+
+for module, name, label in ((L, "_read", "parse (read_dump)"), (L, "_lammps_frames", "frames (columns, checks)"),
+                            (L, "from_frames", "from_frames"), (C, "gather", "of which gather")):
+    timed(module, name, label)
+spec = json.loads(sys.argv[1])
+job = onepass.Job("lammps", (spec["atoms"], spec["contacts"]), {"dt": spec["dt"]}, 64, {})
+if hasattr(onepass, "listed"):
+    job = onepass.listed(job)
+ranges = onepass.plan(job)
+rng = ranges[len(ranges) // 2]
+
+
+def one_range():
+    spent.clear()
+    t0 = time.process_time()
+    blocks = list(onepass.read_range(job, rng))
+    t1 = time.process_time()
+    for b in blocks:
+        onepass.summarise_block(b, {})
+    t2 = time.process_time()
+    to_archive(iter(blocks), spec["work"] + "/stages.nc", mode="w")
+    t3 = time.process_time()
+    return blocks, {"read + gather (all)": t1 - t0, **spent, "summary_dataset": t2 - t1, "to_archive": t3 - t2,
+                    "the range, end to end": t3 - t0}
+
+
+one_range()  # imports, kernels loaded
+best = None
+for _ in range(spec["repeat"]):
+    blocks, got = one_range()
+    best = got if best is None else {k: min(v, got[k]) for k, v in best.items()}
+steps = {int(s) for b in blocks for s in b["step"].values}
+files = [f for f in sorted(Path(spec["directory"]).glob("*.dump")) if int(f.stem.split("_")[1]) in steps]
+seconds = float("inf")
+for _ in range(spec["repeat"]):
+    t = time.process_time()
+    for f in files:
+        pd.read_csv(f, sep=" ", header=None, skiprows=9, engine="c")
+    seconds = min(seconds, time.process_time() - t)
+print(json.dumps({"snapshots": len(steps), "mb": sum(f.stat().st_size for f in files) / 1e6, "pandas": seconds,
+                  "stages": best}))
+"""
+
+
+def stages(directory: Path, work: Path, roots: list[Path], repeat: int) -> list[dict]:
+    """The stages of one 64-snapshot range (the series' middle one) in one process, CPU seconds,
+    best of ``repeat``, beside pandas.read_csv of the same files, for the code of each checkout
+    in ``roots`` (its ``PYTHONPATH``), one after the other in this run: before and after."""
+    script = work / "stages.py"
+    script.write_text(_STAGES)
+    spec = {"atoms": str(directory / "atoms_*.dump"), "contacts": str(directory / "pairs_*.dump"), "dt": DT,
+            "directory": str(directory), "work": str(work), "repeat": repeat}
+    rows = []
+    for root in roots:
+        env = {**os.environ, "PYTHONPATH": str(root)}
+        run = subprocess.run([sys.executable, str(script), json.dumps(spec)], capture_output=True, text=True,
+                             env=env, check=False)
+        if run.returncode:
+            raise RuntimeError(run.stderr)
+        rows.append({"root": str(root), **json.loads(run.stdout.strip().splitlines()[-1])})
+        print(rows[-1], flush=True)
+    return rows
+
+
+def stages_report(rows, command, started, machine) -> str:
+    order = ["read + gather (all)", "parse (read_dump)", "frames (columns, checks)", "from_frames", "of which gather",
+             "summary_dataset", "to_archive", "the range, end to end"]
+    names = [n for n in order if any(n in r["stages"] for r in rows)]
+    lines = [f"`{command}`, {started}; {machine}. One 64-snapshot range of the series (its middle one: "
+             f"{rows[0]['snapshots']} snapshots, {rows[0]['mb']:.1f} MB of text) through "
+             "`onepass.read_range`, `summarise_block` and `to_archive` in one process, CPU seconds (best of the "
+             "repeats; inclusive: `from_frames` holds `gather`), beside pandas.read_csv of the same files, for the "
+             "code of each checkout, one after the other in this run.", "",
+             "| stage | " + " | ".join(Path(r["root"]).name for r in rows) + " |",
+             "|---|" + "---|" * len(rows)]
+    for name in names:
+        lines.append(f"| {name} | " + " | ".join(f"{r['stages'].get(name, float('nan')):.3f}" for r in rows) + " |")
+    lines.append("| pandas.read_csv (same files) | " + " | ".join(f"{r['pandas']:.3f}" for r in rows) + " |")
+    lines.append("| **x pandas.read_csv** (its seconds / the range's) | " + " | ".join(
+        f"**{r['pandas'] / r['stages']['the range, end to end']:.2f}**" for r in rows) + " |")
+    return "\n".join(lines) + "\n"
+
+
+
 def contact_snapshots(archive: Path) -> tuple[int, int]:
     import netCDF4
 
@@ -271,6 +380,11 @@ def main(argv=None) -> None:
     ap.add_argument("--repeat", type=int, default=2, help="runs of the side-by-side measurements (best kept)")
     ap.add_argument("--dir", type=Path, default=None, help="where the series is written (default: a temporary dir)")
     ap.add_argument("--md", type=Path, default=RESULTS)
+    ap.add_argument("--series", type=Path, default=None,
+                    help="a series written before by make_series (atoms_<step>.dump, pairs_<step>.dump): not written again")
+    ap.add_argument("--stages", type=Path, nargs="*", default=None, metavar="CHECKOUT",
+                    help="only the stages of one range in one process, CPU seconds, for the code of each CHECKOUT "
+                         "(default: this one), e.g. --stages /work/main . for before and after")
     ap.add_argument("--writer", action="store_true",
                     help="only the stages in one process: read + gather, summary_dataset, to_archive, timed apart")
     ap.add_argument("--parts-archive", action="store_true",
@@ -278,15 +392,26 @@ def main(argv=None) -> None:
     ap.add_argument("--parts", action="store_true",
                     help="only the seam: each worker writes its ranges to part files (no single writer)")
     args = ap.parse_args(argv)
+    if args.stages is not None and args.md == RESULTS:
+        args.md = RESULTS.with_name("end_to_end_stages.md")
     started = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     machine = _machine()
     root = Path(tempfile.mkdtemp(dir=args.dir, prefix="fabric-e2e-"))
     rows, side = [], None
     try:
         (root / "all").mkdir()
-        files = make_series(root / "all", max(args.sizes))
+        if args.series is not None:
+            steps = sorted(int(f.stem.split("_")[1]) for f in args.series.glob("atoms_*.dump"))
+            files = [(args.series / f"atoms_{k}.dump", args.series / f"pairs_{k}.dump") for k in steps]
+        else:
+            files = make_series(root / "all", max(args.sizes))
         for size in sorted(args.sizes):
             directory, mb = subset(files, size, root / f"{size:g}GB")
+            if args.stages is not None:
+                work = root / f"stages-{size:g}"
+                work.mkdir()
+                rows = stages(directory, work, args.stages or [HERE.parent], args.repeat)
+                break
             if args.writer:
                 work = root / f"writer-{size:g}"
                 work.mkdir()
@@ -336,7 +461,9 @@ def main(argv=None) -> None:
     finally:
         shutil.rmtree(root, ignore_errors=True)
     command = "python benchmarks/end_to_end.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    if args.writer:
+    if args.stages is not None:
+        args.md.write_text(stages_report(rows, command.strip(), started, machine))
+    elif args.writer:
         args.md.write_text(writer_report(rows, command.strip(), started, machine))
     elif args.parts:
         args.md.write_text(parts_report(rows, command.strip(), started, machine))
