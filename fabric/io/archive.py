@@ -612,8 +612,8 @@ def compute_waiting(block: xr.Dataset) -> xr.Dataset:
     shut down, waiting, before an error propagates. When a task fails, dask raises at once
     while other threads may still be reading netCDF files; closing our file under them
     would enter HDF5 from two threads at once, which crashes the process."""
-    if get_scheduler(collections=[block]) is not dask.threaded.get:
-        return block.compute()
+    if not dask.is_dask_collection(block) or get_scheduler(collections=[block]) is not dask.threaded.get:
+        return block.compute()  # (numpy-backed: nothing runs, no pool to start)
     pool = concurrent.futures.ThreadPoolExecutor(os.cpu_count() or 1)
     try:
         with dask.config.set(pool=pool):
