@@ -20,7 +20,7 @@ from fabric.cli import main
 from fabric.io import open_archive, read_lammps, read_yade, to_archive
 from fabric.io.archive import ArchiveError
 from fabric.io.convert import convert
-from fabric.io.onepass import Job, Range, convert_range, plan, write_range
+from fabric.io.onepass import Job, Range, convert_range, listed, plan, write_range
 from fabric.pipeline import summarize
 
 DATA = Path(__file__).parent / "data"
@@ -181,6 +181,25 @@ def test_a_range_returns_its_warnings():
     result = convert_range(Job("lammps", (ATOMS, PAIRS), LAMMPS, block=13), Range(None, None))
     assert any("rate was not constant" in message for message, *_ in result.caught)
     assert [b.sizes["time"] for b in result.blocks] == [13]
+
+
+def test_a_listed_series_reads_as_its_patterns():
+    """``listed`` lists the dump series once for the whole conversion (each range globbed and
+    stat-ed the whole series again: quadratic in its length); the listed job is picklable (it
+    goes to the workers), plans the same ranges and reads the same blocks, bit for bit."""
+    import pickle
+
+    job = Job("lammps", (ATOMS, PAIRS), LAMMPS, block=4)
+    once = listed(job)
+    assert [list(s.files) for s in once.sources] == [sorted(_by_step(ATOMS)), sorted(_by_step(PAIRS))]
+    assert pickle.loads(pickle.dumps(once)) == once and listed(once) == once
+    ranges = plan(job)
+    assert plan(once) == ranges
+    for rng in ranges[1:3]:
+        a, b = convert_range(job, rng), convert_range(once, rng)
+        assert a.files == b.files and len(a.blocks) == len(b.blocks) > 0
+        for x, y in zip(a.blocks, b.blocks):
+            xr.testing.assert_identical(x, y)
 
 
 def test_cli_one_pass_and_summary_alone(tmp_path, capsys, whole):
