@@ -1323,7 +1323,8 @@ def _local_header(source, what: str = "contacts") -> tuple[str, list[str]]:
 
     from .dump import _MAGIC
 
-    files = [str(f) for f in expand(source, f"{what} dump files")]
+    files = (list(source.files) if isinstance(source, Listing)  # one conversion's ranges: listed once
+             else [str(f) for f in expand(source, f"{what} dump files")])
     for file in files:
         with open(file, "rb") as f:
             head = f.read(8)
