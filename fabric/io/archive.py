@@ -428,10 +428,23 @@ def refuse_input_as_output(out: str | os.PathLike, inputs) -> None:
         The files it is computed from.
     """
     out = Path(out)
+    try:
+        out_file = os.stat(out)
+    except OSError:
+        out_file = None
+    out_resolved = None
     for source in inputs:
         source = Path(source)
-        same = (out.exists() and source.exists() and os.path.samefile(out, source)) or (
-            out.resolve() == source.resolve())
+        try:
+            source_file = os.stat(source)
+        except OSError:
+            source_file = None
+        if source_file is not None:  # an existing input is the output iff it is the same file (a missing
+            # output resolves to a path that does not exist, never to an existing input's)
+            same = out_file is not None and os.path.samestat(out_file, source_file)
+        else:
+            out_resolved = out.resolve() if out_resolved is None else out_resolved
+            same = out_resolved == source.resolve()
         if same:
             raise ArchiveError(f"the output {out} is the input {source} (the same file): writing it would replace "
                                "the input; choose another output path")
@@ -596,8 +609,8 @@ def compute_waiting(block: xr.Dataset) -> xr.Dataset:
     shut down, waiting, before an error propagates. When a task fails, dask raises at once
     while other threads may still be reading netCDF files; closing our file under them
     would enter HDF5 from two threads at once, which crashes the process."""
-    if get_scheduler(collections=[block]) is not dask.threaded.get:
-        return block.compute()
+    if not dask.is_dask_collection(block) or get_scheduler(collections=[block]) is not dask.threaded.get:
+        return block.compute()  # (numpy-backed: nothing runs, no pool to start)
     pool = concurrent.futures.ThreadPoolExecutor(os.cpu_count() or 1)
     try:
         with dask.config.set(pool=pool):
