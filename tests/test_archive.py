@@ -408,10 +408,9 @@ def test_sigkill_during_append_keeps_the_committed_archive(tmp_path):
     ds = random_contacts(n_time=4000, n_contact=300, seed=3).isel(time=slice(0, 10), contact=slice(0, 150))
     path = to_archive(ds, tmp_path / "a.nc", chunks={"time": 4, "contact": 64})
     committed = open_archive(path).load()
-    for delay in (0.0, 0.15):
-        kill_writer(path, "a", delay)
-        assert any(p.name.startswith(".a.nc.fabric-tmp-") for p in tmp_path.iterdir())
-        xr.testing.assert_identical(open_archive(path).load(), committed)
+    kill_writer(path, "a", 0.15)  # mid-append: one kill (benchmarks/kill_harness.py kills at random moments)
+    assert any(p.name.startswith(".a.nc.fabric-tmp-") for p in tmp_path.iterdir())
+    xr.testing.assert_identical(open_archive(path).load(), committed)
     # Resume: appending from the start again skips the 10 archived snapshots.
     full = random_contacts(n_time=4000, n_contact=300, seed=3).isel(time=slice(0, 14), contact=slice(0, 150))
     to_archive((full.isel(time=[k]) for k in range(14)), path, mode="a")

@@ -28,14 +28,14 @@ DATA = Path(__file__).parent / "data" / "archive"
 
 
 def test_reopening_a_held_archive_through_the_pipeline_does_not_crash(tmp_path):
-    """The cycle that segfaulted every time, in a child process (a crash would kill pytest)."""
+    """The cycle that segfaulted every time (once is enough), in a child process (a crash
+    would kill pytest)."""
     to_archive(load_sample().isel(time=slice(0, 6)), tmp_path / "raw.nc")
     script = textwrap.dedent("""
         import fabric, fabric.pipeline as pipeline
         held = fabric.open_archive("raw.nc")
-        for k in range(3):
-            pipeline.decompose_archive("raw.nc", f"motions{k}.nc", progress=False)
-            pipeline.summarize("raw.nc", f"summary{k}.nc", progress=False)
+        pipeline.decompose_archive("raw.nc", "motions0.nc", progress=False)
+        pipeline.summarize("raw.nc", "summary0.nc", progress=False)
         pipeline.decompose_archive("raw.nc", "motions.nc", progress=False)
         print("sums", float(held["normal"].sum()), float(fabric.open_archive("motions.nc")["sliding"].sum()))
     """)

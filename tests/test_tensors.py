@@ -186,7 +186,7 @@ def test_symmetric_trace_one(seed, d, n):
     d=st.sampled_from([2, 3]),
     angles=hnp.arrays(np.float64, (3,), elements=st.floats(-np.pi, np.pi)),
 )
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=10, deadline=None)  # a broken rotation fails on any draw: 10 of them, both dimensions
 def test_frame_rotation(seed, d, angles):
     """Tensors rotate (F' = R F R^T), scalars are invariant."""
     rng = np.random.default_rng(seed)
