@@ -30,8 +30,7 @@ def test_demo_writes_archive_analyses_figures_and_summary(tmp_path, capsys):
     assert "predominantly rolling" in captured.out
 
 
-def test_console_script_help_and_version():
+def test_console_script_help_and_version(capsys):
     result = subprocess.run([sys.executable, "-m", "fabric.cli", "--version"], capture_output=True, text=True)
     assert result.returncode == 0 and "granular-fabric" in result.stdout
-    result = subprocess.run([sys.executable, "-m", "fabric.cli"], capture_output=True, text=True)
-    assert result.returncode == 2 and "demo" in result.stdout
+    assert main([]) == 2 and "demo" in capsys.readouterr().out  # no command: the help (the exit code of the script)

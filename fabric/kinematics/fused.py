@@ -342,17 +342,24 @@ def warm(processes: int = 1) -> int:
     float64 and float32, the runtime-flag loop and the :data:`SPECIALISED` ones. Returns
     the number of versions.
 
-    ``processes`` > 1 compiles the 2D and the 3D versions in two processes at once (each
-    dimension's loops have their own cache index files, so the two never write the same
-    file); this process then loads them from the cache. Compiling costs ~10 s a version,
-    once per installation.
+    ``processes`` > 1, on a cold cache: this process compiles the first dimension while
+    new processes compile the others (each dimension's loops have their own cache index
+    files, so no two write the same file); this process then loads those from the cache.
+    Compiling costs ~10 s a version, once per installation. The cache is taken as warm
+    when the version this function compiles last in the first dimension loads from it
+    (starting processes only to load a warm cache costs seconds of imports); versions
+    still missing then compile here, one after another.
     """
-    if processes > 1 and len(_LOOPS) > 1:
+    first, *others = _LOOPS
+    probe = kernel(first, DTYPES[-1], flags_of(SPECIALISED[-1], first))
+    if processes > 1 and others and sum(probe.stats.cache_misses.values()):
         import multiprocessing
 
-        with concurrent.futures.ProcessPoolExecutor(min(processes, len(_LOOPS)),
+        with concurrent.futures.ProcessPoolExecutor(min(processes - 1, len(others)),
                                                     mp_context=multiprocessing.get_context("spawn")) as pool:
-            list(pool.map(_warm_dimension, _LOOPS))
+            compiled = pool.map(_warm_dimension, others)
+            _warm_dimension(first)
+            list(compiled)
     return sum(_warm_dimension(d) for d in _LOOPS)
 
 
