@@ -30,3 +30,17 @@ def raise_if_dask_computes(max_computes: int = 0):
     with dask.config.set(scheduler=scheduler):
         yield scheduler
 
+
+@contextlib.contextmanager
+def allowed_failures(client, n: int):
+    """The scheduler's ``allowed-failures`` (how often a task may lose its worker) set to ``n``
+    on the running cluster, restored after."""
+    def set_to(value, dask_scheduler=None):
+        old, dask_scheduler.allowed_failures = dask_scheduler.allowed_failures, value
+        return old
+
+    old = client.run_on_scheduler(set_to, n)
+    try:
+        yield
+    finally:
+        client.run_on_scheduler(set_to, old)

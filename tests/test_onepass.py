@@ -142,14 +142,12 @@ def test_summary_equals_fabric_summarize_of_the_archive(tmp_path, whole):
     assert _load(summary)["mean_twisting"].notnull().any() and "ratio_fraction" in _load(summary)
 
 
-def test_yade_ranges_on_a_dask_cluster(tmp_path):
-    """YADE (every value per snapshot): ranges of 3 on a dask.distributed LocalCluster equal
-    the one-shot read; the summary has a row per snapshot."""
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
-        out = convert("yade", YADE, out=tmp_path / "y.nc", summary=tmp_path / "s.nc", summary_options=SUMMARY,
-                      block=3, scheduler=client, progress=False)
+def test_yade_ranges_on_a_dask_cluster(tmp_path, dask_client):
+    """YADE (every value per snapshot): ranges of 3 on a dask.distributed LocalCluster (the
+    session's, tests/conftest.py: two worker processes) equal the one-shot read; the
+    summary has a row per snapshot."""
+    out = convert("yade", YADE, out=tmp_path / "y.nc", summary=tmp_path / "s.nc", summary_options=SUMMARY,
+                  block=3, scheduler=dask_client, progress=False)
     expected = _load(to_archive(read_yade(YADE), tmp_path / "one.nc"))
     xr.testing.assert_identical(_load(out), expected)
     summary = _load(tmp_path / "s.nc")

@@ -26,6 +26,8 @@ from fabric.data import load_sample
 from fabric.io import open_archive, to_archive
 from fabric.synthetic import random_contacts
 
+from . import allowed_failures
+
 distributed = pytest.importorskip("distributed")
 
 FABRIC = [sys.executable, "-m", "fabric.cli"]
@@ -65,13 +67,6 @@ def sample_archive(tmp_path_factory, sample):
 def big_archive(tmp_path_factory):
     """64 snapshots x 4096 contacts (~50 MB raw): many tasks, a run of a few seconds."""
     return to_archive(_history(64, 4096), tmp_path_factory.mktemp("big") / "big.nc")
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=":0",
-                                  processes=True) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")
@@ -339,8 +334,8 @@ def test_peak_memory_depends_on_the_chunks_not_the_history(tmp_path):
 
 
 # ------------------------------------------------------------------------ distributed
-def test_cluster_gives_the_same_results_as_threads(big_archive, big_reference, cluster, tmp_path):
-    address = cluster.scheduler_address
+def test_cluster_gives_the_same_results_as_threads(big_archive, big_reference, dask_cluster, tmp_path):
+    address = dask_cluster.scheduler_address
     assert address.startswith("tcp://127.0.0.1:")
     shutil.copyfile(big_reference, tmp_path / "t.motions.nc")
     pipeline.decompose_archive(big_archive, tmp_path / "c.motions.nc", memory_budget="32MiB", scheduler=address)
@@ -352,7 +347,7 @@ def test_cluster_gives_the_same_results_as_threads(big_archive, big_reference, c
     _equal(open_archive(tmp_path / "t.summary.nc").load(), open_archive(tmp_path / "c.summary.nc").load())
 
 
-def _kill_a_worker_mid_run(cluster, proc, client):
+def _kill_a_worker_mid_run(proc, client):
     """SIGKILL one worker process while it has tasks; True if it was killed mid-run."""
     pids = client.run(os.getpid)
     deadline = time.monotonic() + 600  # a loaded machine may take minutes to start the run (numba compiles)
@@ -365,20 +360,18 @@ def _kill_a_worker_mid_run(cluster, proc, client):
     return False
 
 
-@pytest.mark.parametrize("allowed_failures", [3, 0], ids=["retried", "fails-cleanly"])
-def test_killed_worker_never_leaves_a_partial_file(big_archive, big_reference, tmp_path, allowed_failures):
+@pytest.mark.parametrize("allowed", [3, 0], ids=["retried", "fails-cleanly"])
+def test_killed_worker_never_leaves_a_partial_file(big_archive, big_reference, dask_client, tmp_path, allowed):
     reference = big_reference
     previous = to_archive(load_sample(), tmp_path / "previous.nc")
     out = tmp_path / "out.nc"
     shutil.copyfile(previous, out)
-    with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures}):
-        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=":0",
-                                      processes=True) as cluster, distributed.Client(cluster) as client:
-            proc = subprocess.Popen(FABRIC + ["decompose", str(big_archive), "-o", str(out), "--memory-budget",
-                                              "16MiB", "--scheduler", cluster.scheduler_address],
-                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            killed = _kill_a_worker_mid_run(cluster, proc, client)
-            _, err = proc.communicate(timeout=120)
+    with allowed_failures(dask_client, allowed):  # the shared cluster; its nanny restarts the killed worker
+        proc = subprocess.Popen(FABRIC + ["decompose", str(big_archive), "-o", str(out), "--memory-budget",
+                                          "16MiB", "--scheduler", dask_client.scheduler.address],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        killed = _kill_a_worker_mid_run(proc, dask_client)
+        _, err = proc.communicate(timeout=120)
     assert killed, "the run ended before a worker could be killed"
     if proc.returncode == 0:  # dask recomputed what the lost worker held
         _equal(open_archive(out).load(), open_archive(reference).load())
@@ -386,9 +379,9 @@ def test_killed_worker_never_leaves_a_partial_file(big_archive, big_reference, t
         assert "was not written" in err, err
         assert out.read_bytes() == previous.read_bytes()
     assert not list(tmp_path.glob(".out.nc.fabric-tmp-*"))
-    if allowed_failures == 3:
+    if allowed == 3:
         assert proc.returncode == 0, err
-    print(f"allowed-failures={allowed_failures}: rc={proc.returncode}; {err.strip().splitlines()[-1]}")
+    print(f"allowed-failures={allowed}: rc={proc.returncode}; {err.strip().splitlines()[-1]}")
 
 
 def test_killed_client_leaves_the_previous_file(big_archive, tmp_path):
@@ -411,27 +404,27 @@ def test_killed_client_leaves_the_previous_file(big_archive, tmp_path):
 
 
 # ------------------------------------------------------------------------ CLI
-def test_cli_end_to_end_on_a_cluster(sample, sample_archive, cluster, tmp_path):
+def test_cli_end_to_end_on_a_cluster(sample, sample_archive, dask_cluster, tmp_path, capsys):
+    """The commands in this process (``fabric.cli.main``; the console script itself:
+    test_demo, the kill tests above)."""
+    from fabric.cli import main
+
     motions = tmp_path / "motions.nc"
     summary = tmp_path / "summary.nc"
-    run = subprocess.run(FABRIC + ["decompose", str(sample_archive), "-o", str(motions), "--motions", "sliding,rolling_3",
-                                   "rolling_1", "--scheduler", cluster.scheduler_address, "--memory-budget", "4MiB"],
-                         capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    assert "dashboard" in run.stderr and "block 2/2" in run.stderr
-    run = subprocess.run(FABRIC + ["summarize", str(motions), "-o", str(summary), "--histograms", "--rolling",
-                                   "rolling_1", "--threshold", "0.2"],
-                         capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    assert "100%" in run.stderr  # dask's progress bar on the threaded scheduler
+    assert main(["decompose", str(sample_archive), "-o", str(motions), "--motions", "sliding,rolling_3",
+                 "rolling_1", "--scheduler", dask_cluster.scheduler_address, "--memory-budget", "4MiB"]) == 0
+    err = capsys.readouterr().err
+    assert "dashboard" in err and "block 2/2" in err
+    assert main(["summarize", str(motions), "-o", str(summary), "--histograms", "--rolling",
+                 "rolling_1", "--threshold", "0.2"]) == 0
+    assert "100%" in capsys.readouterr().err  # dask's progress bar on the threaded scheduler
     got = open_archive(summary).load()
     dec = fabric.decompose(sample, ["sliding", "rolling_1"])
     frac = rolling_sliding.fractions(dec, rolling="rolling_1", threshold=0.2)
     np.testing.assert_array_equal(got["fraction"].values, frac.values)
     assert "ratio_fraction" in got
-    bad = subprocess.run(FABRIC + ["summarize", str(tmp_path / "missing.nc"), "-o", str(summary)],
-                         capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 1 and "missing.nc" in bad.stderr
+    assert main(["summarize", str(tmp_path / "missing.nc"), "-o", str(summary)]) == 1
+    assert "missing.nc" in capsys.readouterr().err
     assert summary.exists()
 
 
