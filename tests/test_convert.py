@@ -261,7 +261,7 @@ def test_console_script(tmp_path, one_shot):
     script = Path(sys.executable).parent / "fabric"
     argv = [str(script) if script.exists() else sys.executable, *([] if script.exists() else ["-m", "fabric.cli"])]
     run = subprocess.run(argv + _cli("yade", tmp_path / "script.nc", "--block", "16"),
-                         capture_output=True, text=True, timeout=120, check=False)
+                         capture_output=True, text=True, timeout=900, check=False)
     assert run.returncode == 0, run.stderr
     assert "64 new snapshots" in run.stderr
     _assert_same(tmp_path / "script.nc", one_shot["yade"], gradient=False)

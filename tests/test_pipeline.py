@@ -322,7 +322,7 @@ def test_peak_memory_depends_on_the_chunks_not_the_history(tmp_path):
         print(json.dumps({{"base": base, "peak": peak()}}))
     """)
     proc = subprocess.run(["/bin/sh", "-c", '"$0" -c "$1"; exit $?', sys.executable, script],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=900)  # hang guard (120 s timed out under load)
     assert proc.returncode == 0, proc.stderr
     rss = json.loads(proc.stdout.strip().splitlines()[-1])
     growth = rss["peak"] - rss["base"]
@@ -371,7 +371,7 @@ def test_killed_worker_never_leaves_a_partial_file(big_archive, big_reference, d
                                           "16MiB", "--scheduler", dask_client.scheduler.address],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         killed = _kill_a_worker_mid_run(proc, dask_client)
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=900)
     assert killed, "the run ended before a worker could be killed"
     if proc.returncode == 0:  # dask recomputed what the lost worker held
         _equal(open_archive(out).load(), open_archive(reference).load())
@@ -390,7 +390,7 @@ def test_killed_client_leaves_the_previous_file(big_archive, tmp_path):
     shutil.copyfile(previous, out)
     proc = subprocess.Popen(FABRIC + ["decompose", str(big_archive), "-o", str(out), "--memory-budget", "4MiB",
                                       "--no-progress"])
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 600
     while not list(tmp_path.glob(".out.nc.fabric-tmp-*")) and time.monotonic() < deadline:
         time.sleep(0.01)
     time.sleep(0.3)

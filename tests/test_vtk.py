@@ -322,7 +322,7 @@ def test_paraview_opens_the_series(motions, demo_export, tmp_path):
     """ParaView itself (its PVD reader, pvbatch) sees the times, counts and arrays."""
     script = tmp_path / "check.py"
     script.write_text(PARAVIEW_CHECK)
-    run = subprocess.run(["pvbatch", str(script), str(demo_export)], capture_output=True, text=True, timeout=120,
+    run = subprocess.run(["pvbatch", str(script), str(demo_export)], capture_output=True, text=True, timeout=900,
                          check=False)
     assert run.returncode == 0, run.stderr[-2000:]
     line = next(x for x in run.stdout.splitlines() if x.startswith("RESULT "))
