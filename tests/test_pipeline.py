@@ -334,15 +334,21 @@ def test_peak_memory_depends_on_the_chunks_not_the_history(tmp_path):
 
 
 # ------------------------------------------------------------------------ distributed
-def test_cluster_gives_the_same_results_as_threads(big_archive, big_reference, dask_cluster, tmp_path):
+def test_cluster_gives_the_same_results_as_threads(sample_archive, dask_cluster, tmp_path):
+    """The embedded history in blocks of one file chunk (16 snapshots x 256 contacts: 2 x 2
+    blocks), decomposed and summarised on the cluster and on threads: bit for bit (the
+    size does not matter to this; the kill tests below run the 64 x 4096 archive)."""
     address = dask_cluster.scheduler_address
     assert address.startswith("tcp://127.0.0.1:")
-    shutil.copyfile(big_reference, tmp_path / "t.motions.nc")
-    pipeline.decompose_archive(big_archive, tmp_path / "c.motions.nc", memory_budget="32MiB", scheduler=address)
+    blocks = {"time": 16, "contact": 256}
     for where in ("threads", address):
         tag = "t" if where == "threads" else "c"
+        pipeline.decompose_archive(sample_archive, tmp_path / f"{tag}.motions.nc", chunks=blocks, scheduler=where,
+                                   progress=False)
         pipeline.summarize(tmp_path / f"{tag}.motions.nc", tmp_path / f"{tag}.summary.nc", histograms=True,
-                           motions=list(fabric.ALL_MOTIONS), scheduler=where, progress=False)
+                           motions=list(fabric.ALL_MOTIONS), chunks=blocks, scheduler=where, progress=False)
+    sizes = open_archive(sample_archive).sizes
+    assert sizes["time"] > 16 and sizes["contact"] > 256  # more than one block along both dims
     _equal(open_archive(tmp_path / "t.motions.nc").load(), open_archive(tmp_path / "c.motions.nc").load())
     _equal(open_archive(tmp_path / "t.summary.nc").load(), open_archive(tmp_path / "c.summary.nc").load())
 
