@@ -98,11 +98,8 @@ def summary_inputs(path: Path, **kw):
 
     header = fabric.open_archive(path)
     try:
-        needed = ("sliding", "rolling_3")
-        present = [m for m in needed if m in header]
-        reads = sorted(set(pipeline._inputs_of(header, [m for m in needed if m not in present])) | set(present)
-                       | ({"normal", "active"} & set(header.data_vars)))
-        extra = sum(pipeline._MOTION_BYTES[m] for m in needed if m not in present)
+        reads = pipeline.summary_variables(header)
+        extra = pipeline.motion_bytes([m for m in ("sliding", "rolling_3") if m not in header])
     finally:
         header.close()
     chunks = pipeline.choose_chunks(path, pipeline.DEFAULT_BUDGET, variables=reads, extra_bytes_per_cell=extra)

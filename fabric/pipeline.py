@@ -50,11 +50,12 @@ import xarray as xr
 from dask.diagnostics import ProgressBar
 from dask.utils import format_bytes, parse_bytes
 
-from .decompose import ALL_MOTIONS, NEEDS
+from .checks import is_planar
+from .decompose import ALL_MOTIONS, variables_read
 from .io.archive import (DEFAULT_CHUNKS, compute_waiting, open_archive, refuse_input_as_output, resolve_codec,
                          to_archive)
 from .io.convert import codec_arguments, codec_options  # the codec flags of fabric convert
-from .schema import MOTIONS
+from .schema import MOTIONS, motion_list
 
 __all__ = [
     "DEFAULT_BUDGET",
@@ -74,7 +75,12 @@ DEFAULT_BUDGET = "256MiB"
 OVERHEAD = 2.0
 
 #: Bytes per (time, contact) cell of each motion (float64).
-_MOTION_BYTES = {m: 8 * (3 if "i" in MOTIONS[m].dims_for(False)[2:] else 1) for m in ALL_MOTIONS}
+_MOTION_BYTES = {m: 8 * (3 if MOTIONS[m].core_dims(False) else 1) for m in ALL_MOTIONS}
+
+
+def motion_bytes(motions: Iterable[str]) -> int:
+    """Bytes per (time, contact) cell of the motions in float64 (3D: a vector is 24)."""
+    return sum(_MOTION_BYTES[m] for m in motions)
 
 #: Variables kept beside the motions in a decomposed archive (where the input has them):
 #: what ``summarize`` and the fabric tensors need without going back to the input.
@@ -402,33 +408,11 @@ def _parallelism(client) -> int:
 # ---------------------------------------------------------------------------------------
 
 
-def _resolve(motions) -> tuple[str, ...]:
-    if motions is None:
-        return ALL_MOTIONS
-    if isinstance(motions, str):
-        motions = [m.strip() for m in motions.split(",") if m.strip()]
-    motions = tuple(dict.fromkeys(motions))
-    unknown = [m for m in motions if m not in MOTIONS]
-    if unknown:
-        raise ValueError(f"unknown motions {unknown}; choose from {list(ALL_MOTIONS)}")
-    return motions
-
-
-def _inputs_of(ds: xr.Dataset, motions: Sequence[str]) -> list[str]:
-    """The (time, contact) variables the decomposition of ``motions`` reads."""
-    names = {n for m in motions for n in NEEDS[m]}
-    if "rolling_3" in motions:
-        names |= {"radius_p", "radius_q", "overlap"} if "radius_p" in ds else {"curvature_p", "curvature_q"}
-    names |= {"active"}
-    return [n for n in ds.data_vars if n in names]
-
-
 def _decomposed(ds: xr.Dataset, motions: Sequence[str], **decompose_kwargs) -> xr.Dataset:
     """``ds`` with ``motions`` added: those already in it (a decomposed archive) kept."""
     from .decompose import decompose
 
-    planar = ds.sizes.get("i", 3) == 2
-    missing = [m for m in motions if m not in ds and not (planar and m == "twisting")]
+    missing = [m for m in motions if m not in ds]
     if not missing:
         return ds
     return decompose(ds, missing, **decompose_kwargs)
@@ -499,7 +483,7 @@ def decompose_archive(
     output's time chunk and the dask time chunk. It does not grow with the number of
     snapshots.
     """
-    motions = _resolve(motions)
+    motion_list(motions)  # unknown names: an error before anything is opened
     codec = resolve_codec(compression, level, shuffle, complevel)
     refuse_input_as_output(out, [archive])
     with _small_chunk_cache():
@@ -512,9 +496,11 @@ def _decompose_archive(archive, out, motions, keep, memory_budget, chunks, sched
     sizes, file_chunks, _ = _layout(archive)
     header = open_archive(archive)  # lazy: to know the variables and their sizes
     try:
-        reads = _inputs_of(header, motions)
+        motions = motion_list(motions, is_planar(header))
+        reads = variables_read(header, motions, **{k: v for k, v in decompose_kwargs.items()
+                                                   if k in ("geometry", "effective_radii")})
         keep = [k for k in keep if k in header.data_vars and k not in motions]
-        extra = sum(_MOTION_BYTES[m] for m in motions)
+        extra = motion_bytes(motions)
         t = min(file_chunks["time"], max(sizes.get("time", 1), 1))
         # The writer holds one output time block of every contact (and a copy of it while
         # it is written): halve the block (a divisor of the file's time chunk, so the
@@ -554,6 +540,27 @@ def _magnitude(v: xr.DataArray, name: str) -> xr.DataArray:
     if name == "rolling_2":  # three scalars, not a vector: the finite ones (as rolling_sliding)
         return np.sqrt((v * v).sum("i", skipna=True))
     return np.sqrt((v * v).sum("i", skipna=False))
+
+
+def _summary_motions(ds: xr.Dataset, motions, rolling: str) -> tuple[str, ...]:
+    """The motions a summary computes: sliding, the rolling measure and those shown."""
+    shown = motion_list(motions, is_planar(ds)) if motions is not None else ()
+    return tuple(dict.fromkeys(["sliding", rolling, *shown]))
+
+
+def summary_variables(ds: xr.Dataset, motions: Iterable[str] | str | None = None,
+                      rolling: str = "rolling_3") -> list[str]:
+    """The contact variables of ``ds`` that :func:`summary_dataset` reads, in the order of ``ds``.
+
+    The motions already in ``ds``, the inputs of the others (:func:`fabric.decompose.variables_read`),
+    ``normal`` and ``active``, and the radii for ``rolling="rolling_1"`` (its length R*).
+    """
+    needed = _summary_motions(ds, motions, rolling)
+    present = {m for m in needed if m in ds}
+    reads = (set(variables_read(ds, [m for m in needed if m not in present])) | present
+             | ({"normal", "active"} & set(ds.data_vars))
+             | ({"radius_p", "radius_q"} & set(ds.data_vars) if rolling == "rolling_1" else set()))
+    return [v for v in ds.data_vars if "contact" in ds[v].dims and v in reads]
 
 
 def summary_dataset(
@@ -599,7 +606,7 @@ def summary_dataset(
     """
     from .analyses import _summary
 
-    shown = _resolve(motions) if motions is not None else ("sliding", rolling)
+    shown = motion_list(motions, is_planar(ds)) if motions is not None else ("sliding", rolling)
     needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
     dec = _decomposed(ds, needed)
     if _summary.covers(dec, rolling, shown, classify_kwargs):
@@ -635,8 +642,6 @@ def _composed_summary(dec, rolling, shown, fabric, histograms, bins, classify_kw
         res["n_contacts"] = F["n_contacts"].reset_coords(drop=True)
     count = active.sum("contact")
     for m in shown:
-        if m not in dec:
-            continue  # twisting in 2D
         mag = _magnitude(dec[m], m).where(active)
         mean = mag.sum("contact") / count.where(count > 0)
         units = dec[m].attrs.get("units", "")
@@ -721,21 +726,15 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
     sizes, file_chunks, _ = _layout(archive)
     header = open_archive(archive)
     try:
-        shown = _resolve(motions) if motions is not None else ("sliding", rolling)
-        needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
-        present = [m for m in needed if m in header]
-        reads = sorted(set(_inputs_of(header, [m for m in needed if m not in present])) | set(present)
-                       | ({"normal", "active"} & set(header.data_vars))
-                       | ({"radius_p", "radius_q"} & set(header.data_vars) if rolling == "rolling_1" else set()))
-        extra = sum(_MOTION_BYTES[m] for m in needed if m not in present)
+        reads = summary_variables(header, motions, rolling)
+        extra = motion_bytes(m for m in _summary_motions(header, motions, rolling) if m not in header)
         chosen = choose_chunks(archive, memory_budget, variables=reads, extra_bytes_per_cell=extra,
                                **dict(chunks or {}))
     finally:
         header.close()
     ds = open_archive(archive, chunks=chosen)
     try:
-        keep_vars = [v for v in ds.data_vars if "contact" in ds[v].dims and v in reads]
-        res = summary_dataset(ds[keep_vars], motions, rolling=rolling, fabric=fabric, histograms=histograms,
+        res = summary_dataset(ds[reads], motions, rolling=rolling, fabric=fabric, histograms=histograms,
                               bins=bins, **classify_kwargs)
         res.attrs["fabric_pipeline"] = f"summarize of {Path(archive).name}"
         n_t = sizes.get("time", 0)

@@ -4,6 +4,13 @@ This table is the single source of the names used across the package (readers,
 ``fabric.decompose``, the analyses, the archive). ``fabric.validate`` checks a dataset
 against it. Dims are given for 3D scenes; in the plane (``i = ("x", "y")``) rotation
 rates are scalar z rates (their ``i`` dim is dropped) and twisting does not exist.
+
+Each motion of :data:`MOTIONS` also declares, once, the inputs it reads (``inputs``;
+``curvature=True``: also the surface curvature of :data:`GEOMETRIES`), its units and the
+paper's equation. Core dims (the dims of one contact's value, ``i`` and ``j``) follow
+from the dims (:func:`core_dims`). ``fabric.decompose``, its diagnostics, the pipeline
+and the fused kernels read these; nothing else lists them. Plain data and functions of
+it, no imports: the kernels (``fabric.kinematics``) may read it too.
 """
 
 from __future__ import annotations
@@ -32,6 +39,10 @@ class Variable:
     long_name: str
     reference: str = ""
     planar: str = "same"
+    #: Motions only: the contract inputs the motion reads (before the surface curvature).
+    inputs: tuple[str, ...] = ()
+    #: Motions only: the motion also reads the surface curvature (:data:`GEOMETRIES`).
+    curvature: bool = False
 
     def dims_for(self, planar: bool) -> tuple[str, ...] | None:
         """Expected dims in a 3D (``planar=False``) or 2D scene; None if absent there."""
@@ -41,6 +52,12 @@ class Variable:
             return tuple(d for d in self.dims if d != "i")
         return None
 
+    def core_dims(self, planar: bool) -> tuple[str, ...] | None:
+        """The dims of one contact's value (``()``, ``("i",)`` or ``("i", "j")``) in a 3D
+        or 2D scene; None if absent there."""
+        dims = self.dims_for(planar)
+        return None if dims is None else tuple(d for d in dims if d not in _LOOP_DIMS)
+
     def attrs(self) -> dict[str, str]:
         """CF-style attributes for a DataArray holding this variable."""
         out = {"units": self.units, "long_name": self.long_name}
@@ -48,6 +65,9 @@ class Variable:
             out["reference"] = self.reference
         return out
 
+
+#: The dims a kernel loops over (chunked freely); every other dim is a core dim.
+_LOOP_DIMS = ("time", "contact", "particle")
 
 _TC, _TCI, _TCIJ = ("time", "contact"), ("time", "contact", "i"), ("time", "contact", "i", "j")
 
@@ -111,24 +131,39 @@ WALLS = {
     )
 }
 
-#: Outputs of ``fabric.decompose``; names fixed by the contract.
+#: The kinematic inputs: velocities, spins and arms of both particles (in the kernels' order).
+KINEMATIC = ("velocity_p", "spin_p", "arm_p", "velocity_q", "spin_q", "arm_q")
+_KN = KINEMATIC + ("normal",)
+
+#: The surface curvature Type 3 rolling reads, per geometry: spheres and disks (radii;
+#: inf for a flat wall), or general surfaces (curvature tensors).
+GEOMETRIES = {"spheres": ("radius_p", "radius_q"), "curvature": ("curvature_p", "curvature_q")}
+
+#: Optional input of the ``spheres`` geometry: with it, ``fabric.decompose`` takes the
+#: effective radii of overlapping spheres (:func:`fabric.kinematics.vectors.contact_radii`).
+OVERLAP = "overlap"
+
+#: Outputs of ``fabric.decompose``; names fixed by the contract. Each declares its inputs.
 MOTIONS = {
     v.name: v
     for v in (
         _v("rigid_velocity", _TCI, "m s-1", "rigid translation of the pair at the contact point",
-           f"{PAPER}, eq. 24 and 26, rows 1-3"),
+           f"{PAPER}, eq. 24 and 26, rows 1-3", inputs=KINEMATIC),
         _v("rigid_spin", _TCI, "rad s-1", "rigid rotation rate of the pair",
-           f"{PAPER}, eq. 24 and 26, rows 4-6", planar="scalar"),
+           f"{PAPER}, eq. 24 and 26, rows 4-6", planar="scalar", inputs=KINEMATIC),
         _v("deformation", _TCI, "m s-1", "translational contact deformation rate v^def",
-           f"{PAPER}, eq. 29-31"),
+           f"{PAPER}, eq. 29-31", inputs=KINEMATIC),
         _v("normal_deformation", _TC, "m s-1", "normal deformation rate v^def . n (positive: separating)",
-           f"{PAPER}, eq. 29-31 and 45"),
-        _v("sliding", _TCI, "m s-1", "sliding rate, tangential part of v^def", f"{PAPER}, eq. 45"),
-        _v("rolling_1", _TCI, "rad s-1", "Type 1 rolling rate", f"{PAPER}, eq. 33", planar="scalar"),
-        _v("twisting", _TC, "rad s-1", "twisting rate", f"{PAPER}, eq. 34", planar="absent"),
+           f"{PAPER}, eq. 29-31 and 45", inputs=_KN),
+        _v("sliding", _TCI, "m s-1", "sliding rate, tangential part of v^def", f"{PAPER}, eq. 45", inputs=_KN),
+        _v("rolling_1", _TCI, "rad s-1", "Type 1 rolling rate", f"{PAPER}, eq. 33", planar="scalar",
+           inputs=("spin_p", "spin_q", "normal")),
+        _v("twisting", _TC, "rad s-1", "twisting rate", f"{PAPER}, eq. 34", planar="absent",
+           inputs=("spin_p", "spin_q", "normal")),
         _v("rolling_2", _TCI, "m s-1",
-           "Type 2 rolling rate, one scalar per global axis (not a vector)", f"{PAPER}, eq. 38-43"),
-        _v("rolling_3", _TCI, "m s-1", "Type 3 rolling rate", f"{PAPER}, eq. 44-46"),
+           "Type 2 rolling rate, one scalar per global axis (not a vector)", f"{PAPER}, eq. 38-43",
+           inputs=KINEMATIC),
+        _v("rolling_3", _TCI, "m s-1", "Type 3 rolling rate", f"{PAPER}, eq. 44-46", inputs=_KN, curvature=True),
     )
 }
 
@@ -144,6 +179,63 @@ PARTICLES = {
 }
 
 VARIABLES: dict[str, Variable] = {**INPUTS, **OPTIONAL, **MOTIONS, **PARTICLES}
+
+
+def core_dims(name: str, planar: bool = False) -> tuple[str, ...] | None:
+    """The core dims of contract variable ``name`` (:meth:`Variable.core_dims`)."""
+    return variable(name).core_dims(planar)
+
+
+def motion_list(motions=None, planar: bool = False) -> tuple[str, ...]:
+    """The motions asked for, checked: the one reading of a ``motions=`` argument.
+
+    Parameters
+    ----------
+    motions : iterable of str, str or None
+        Names of :data:`MOTIONS`; a string is one name or several, comma-separated.
+        None: every motion of the scene (in 2D all but twisting).
+    planar : bool
+        A 2D scene, where twisting does not exist.
+
+    Returns
+    -------
+    tuple of str
+        The names in the order given, each once.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, or ``twisting`` asked for in a 2D scene.
+    """
+    if motions is None:
+        return tuple(m for m, v in MOTIONS.items() if v.dims_for(planar) is not None)
+    if isinstance(motions, str):
+        motions = [m.strip() for m in motions.split(",") if m.strip()]
+    motions = tuple(dict.fromkeys(motions))
+    unknown = [m for m in motions if m not in MOTIONS]
+    if unknown:
+        raise ValueError(f"unknown motions {unknown}; choose from {list(MOTIONS)}")
+    absent = [m for m in motions if MOTIONS[m].dims_for(planar) is None]
+    if absent:
+        raise ValueError(f"{absent[0]!r} does not exist in a 2D scene (the relative spin is tangential)")
+    return motions
+
+
+def inputs_of(motions, geometry: str | None = None) -> tuple[str, ...]:
+    """The contract inputs the motions read, in contract order (:data:`INPUTS`).
+
+    Parameters
+    ----------
+    motions : iterable of str
+        Names of :data:`MOTIONS`.
+    geometry : {"spheres", "curvature"}, optional
+        The surface curvature of the motions that read it (:data:`GEOMETRIES`); None:
+        left out (the caller adds it).
+    """
+    names = {n for m in motions for n in MOTIONS[m].inputs}
+    if geometry is not None and any(MOTIONS[m].curvature for m in motions):
+        names |= set(GEOMETRIES[geometry])
+    return tuple(n for n in INPUTS if n in names)
 
 
 def variable(name: str) -> Variable:

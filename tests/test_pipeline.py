@@ -23,6 +23,7 @@ import fabric
 from fabric import pipeline
 from fabric.analyses import rolling_sliding, tensors
 from fabric.data import load_sample
+from fabric.decompose import variables_read
 from fabric.io import open_archive, to_archive
 from fabric.synthetic import random_contacts
 
@@ -118,7 +119,7 @@ def test_task_memory_within_budget(big_archive):
 
     budget = 16 << 20
     motions = list(fabric.ALL_MOTIONS)
-    ch = pipeline.choose_chunks(big_archive, budget, variables=pipeline._inputs_of(open_archive(big_archive), motions),
+    ch = pipeline.choose_chunks(big_archive, budget, variables=variables_read(open_archive(big_archive), motions),
                                 extra_bytes_per_cell=sum(pipeline._MOTION_BYTES.values()), time=16)
     ds = open_archive(big_archive, chunks=ch)
     dec = fabric.decompose(ds, motions)[motions].isel(time=slice(0, ch["time"]), contact=slice(0, ch["contact"]))
@@ -175,7 +176,7 @@ def _composed(dec, **kwargs):
     """summary_dataset through the composed analyses (the reference for the one-pass path)."""
     from fabric.analyses import _summary
 
-    shown = pipeline._resolve(kwargs.pop("motions", None) or ("sliding", kwargs.get("rolling", "rolling_3")))
+    shown = fabric.schema.motion_list(kwargs.pop("motions", None) or ("sliding", kwargs.get("rolling", "rolling_3")))
     rolling = kwargs.pop("rolling", "rolling_3")
     fabric_, histograms, bins = kwargs.pop("fabric", True), kwargs.pop("histograms", False), kwargs.pop("bins", None)
     assert _summary.covers(dec, rolling, shown, kwargs)  # the one-pass path is the one compared

@@ -292,7 +292,7 @@ def convert(
 
 def _summary_kwargs(options: Mapping[str, Any] | None) -> dict[str, Any]:
     """``summary_options`` checked against :func:`fabric.pipeline.summary_dataset`'s keywords."""
-    from ..pipeline import _resolve
+    from ..schema import motion_list
 
     options = dict(options or {})
     if options.get("increments"):
@@ -300,7 +300,7 @@ def _summary_kwargs(options: Mapping[str, Any] | None) -> dict[str, Any]:
                          "one-pass summary does not (it reduces each snapshot on its own): run fabric summarize "
                          "--increments on the archive")
     if options.get("motions") is not None:
-        _resolve(options["motions"])  # unknown motions: an error before parsing
+        motion_list(options["motions"])  # unknown motions: an error before parsing
     return options
 
 

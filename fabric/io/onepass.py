@@ -148,17 +148,9 @@ def summary_inputs(ds: xr.Dataset, summary: Mapping[str, Any]) -> list[str]:
     """The contact variables ``fabric summarize`` reads of an archive like ``ds`` for
     these options (what :func:`fabric.pipeline.summarize` selects before
     :func:`~fabric.pipeline.summary_dataset`)."""
-    from ..pipeline import _inputs_of, _resolve
+    from ..pipeline import summary_variables
 
-    rolling = summary.get("rolling", "rolling_3")
-    motions = summary.get("motions")
-    shown = _resolve(motions) if motions is not None else ("sliding", rolling)
-    needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
-    present = [m for m in needed if m in ds]
-    reads = (set(_inputs_of(ds, [m for m in needed if m not in present])) | set(present)
-             | ({"normal", "active"} & set(ds.data_vars))
-             | ({"radius_p", "radius_q"} & set(ds.data_vars) if rolling == "rolling_1" else set()))
-    return [v for v in ds.data_vars if "contact" in ds[v].dims and v in reads]
+    return summary_variables(ds, summary.get("motions"), summary.get("rolling", "rolling_3"))
 
 
 def summarise_block(block: xr.Dataset, summary: Mapping[str, Any]) -> xr.Dataset:

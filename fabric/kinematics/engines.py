@@ -44,26 +44,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .radii import effective_radius
 from .vectors import spin_cross, tangential
-
-
-def effective_radius(radius_p, radius_q):
-    """``R^p R^q / (R^p + R^q)``, written ``1 / (1/R^p + 1/R^q)`` so that a flat wall
-    (``R = inf``) gives the other radius; NaN where both are flat.
-
-    Parameters
-    ----------
-    radius_p, radius_q : (...) array
-        Radii [m]; ``inf`` for a flat surface.
-
-    Returns
-    -------
-    (...) array
-        The effective (reduced) radius [m].
-    """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        curvature = 1.0 / np.asarray(radius_p) + 1.0 / np.asarray(radius_q)
-        return np.where(curvature > 0, 1.0 / curvature, np.nan)
 
 
 def _relative_spin_cross_normal(spin_p, spin_q, normal):

@@ -43,6 +43,11 @@ import numba
 from numba import types
 import numpy as np
 
+from ..schema import core_dims  # (a table of plain data: no import beyond the standard library)
+
+#: Order of the kernels' inputs.
+_INPUTS = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
+
 #: Order of the flags and of the outputs.
 OUTPUTS = (
     "rigid_velocity",
@@ -426,9 +431,7 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
         ``tolerance`` (NaN normals are not counted), and active contacts with NaN inputs.
     """
     d = next(v.shape[-1] for k, v in inputs.items() if k in ("normal", "arm_p", "velocity_p"))
-    vector_names = {"normal", "arm_p", "arm_q", "velocity_p", "velocity_q"}
-    if d == 3:
-        vector_names |= {"spin_p", "spin_q"}
+    vector_names = {k for k in _INPUTS if core_dims(k, d == 2)}  # (the schema's: spins are scalars in 2D)
     lead = np.broadcast_shapes(
         *(np.shape(v)[:-1] if k in vector_names else np.shape(v) for k, v in inputs.items())
     )
@@ -444,8 +447,7 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
         value = np.asarray(inputs[name], dtype=compute)
         return np.ascontiguousarray(np.broadcast_to(value, lead + core)).reshape((size,) + core)
 
-    names = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
-    args = [flat(k) for k in names]
+    args = [flat(k) for k in _INPUTS]
     wanted = set(motions)
     flags = tuple(name in wanted for name in OUTPUTS)
     outs = []

@@ -22,6 +22,16 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def norm(a: np.ndarray) -> np.ndarray:
+    """Euclidean length over the last axis, ``sqrt(a . a)``: ``(..., d) -> (...)``.
+
+    The one norm of the package: NaN in any component gives NaN (the
+    ``fabric.analyses`` wrappers keep that, ``skipna=False``); the sum in component
+    order, so that every caller gets the same bits.
+    """
+    return np.sqrt(dot(a, a))
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of 3-vectors: ``(..., 3), (..., 3) -> (..., 3)``."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
