@@ -29,7 +29,7 @@ import xarray as xr
 from fabric.cli import main
 from fabric.io import open_archive
 from fabric.io.parts import is_parts_archive, part_count
-from tests.test_onepass import _summaries_agree
+from fabric.testing import assert_summaries_agree
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
 SERVO = DATA / "lammps" / "servo"
@@ -220,7 +220,7 @@ def _steps_held(kind: Kind, path: Path, outcome: Outcome) -> list[int] | None:
 def _compare(kind: Kind, name: str, got: Path, expected: Path) -> str | None:
     try:
         if name in kind.summaries:
-            _summaries_agree(load(got), load(expected))
+            assert_summaries_agree(load(got), load(expected))
         else:
             xr.testing.assert_identical(load(got), load(expected))
     except AssertionError as error:

@@ -16,7 +16,7 @@ import math
 import numba
 import numpy as np
 
-from fabric.kinematics.fused import OUTPUTS, _JIT, _is_scalar, _sphere_factors, _type2
+from fabric.kinematics.fused import OUTPUTS, JIT_OPTIONS, is_scalar, sphere_factors, type2_component
 
 
 def _make_3d(flags, normalize, parallel):
@@ -95,7 +95,7 @@ def _make_3d(flags, normalize, parallel):
                 if f_r1:
                     o_r1[c, 0], o_r1[c, 1], o_r1[c, 2] = r1x, r1y, r1z
                 if f_r3:
-                    inv, inv_spread = _sphere_factors(rad_p[c], rad_q[c])
+                    inv, inv_spread = sphere_factors(rad_p[c], rad_q[c])
                     # (v_roll1 x n + (k^q - k^p) v_t / 2) / (k^p + k^q), eq. 44
                     o_r3[c, 0] = inv * (r1y * nz - r1z * ny) + inv_spread * slx
                     o_r3[c, 1] = inv * (r1z * nx - r1x * nz) + inv_spread * sly
@@ -107,14 +107,14 @@ def _make_3d(flags, normalize, parallel):
                 xx, yy, zz = lx * lx, ly * ly, lz * lz
                 ppx, ppy, ppz = px * lx, py * ly, pz * lz
                 qqx, qqy, qqz = qx * lx, qy * ly, qz * lz
-                o_r2[c, 0] = _type2(yy + zz, ppy + ppz, qqy + qqz, apx, aqx, dvx)
-                o_r2[c, 1] = _type2(xx + zz, ppx + ppz, qqx + qqz, apy, aqy, dvy)
-                o_r2[c, 2] = _type2(xx + yy, ppx + ppy, qqx + qqy, apz, aqz, dvz)
+                o_r2[c, 0] = type2_component(yy + zz, ppy + ppz, qqy + qqz, apx, aqx, dvx)
+                o_r2[c, 1] = type2_component(xx + zz, ppx + ppz, qqx + qqz, apy, aqy, dvy)
+                o_r2[c, 2] = type2_component(xx + yy, ppx + ppy, qqx + qqy, apz, aqz, dvz)
 
 
         return bad_normals, nan_active
 
-    return numba.njit(parallel=parallel, **_JIT)(kernel)
+    return numba.njit(parallel=parallel, **JIT_OPTIONS)(kernel)
 
 
 def _make_2d(flags, normalize, parallel):
@@ -169,18 +169,18 @@ def _make_2d(flags, normalize, parallel):
             if f_r1:
                 o_r1[c] = r1
             if f_r3:
-                inv, inv_spread = _sphere_factors(rad_p[c], rad_q[c])
+                inv, inv_spread = sphere_factors(rad_p[c], rad_q[c])
                 o_r3[c, 0] = inv * (-r1 * ny) + inv_spread * slx
                 o_r3[c, 1] = inv * (r1 * nx) + inv_spread * sly
             if f_r2:
                 # w e_z x l = w (-l_y, l_x)
-                o_r2[c, 0] = _type2(ly * ly, py * ly, qy * ly, -a * ly, -b * ly, dvx)
-                o_r2[c, 1] = _type2(lx * lx, px * lx, qx * lx, a * lx, b * lx, dvy)
+                o_r2[c, 0] = type2_component(ly * ly, py * ly, qy * ly, -a * ly, -b * ly, dvx)
+                o_r2[c, 1] = type2_component(lx * lx, px * lx, qx * lx, a * lx, b * lx, dvy)
 
 
         return bad_normals, nan_active
 
-    return numba.njit(parallel=parallel, **_JIT)(kernel)
+    return numba.njit(parallel=parallel, **JIT_OPTIONS)(kernel)
 
 
 @functools.lru_cache(maxsize=None)
@@ -200,7 +200,7 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
     flags = tuple(name in wanted for name in OUTPUTS)
     outs = []
     for name in OUTPUTS:
-        shape = (size,) if _is_scalar(name, d) else (size, d)
+        shape = (size,) if is_scalar(name, d) else (size, d)
         outs.append(np.empty(shape if name in wanted else (1,) * len(shape), dtype))
     mask = np.broadcast_to(np.zeros(1, bool), (size,))
     kernel(d, flags, bool(normalize), bool(parallel))(*(inputs[k] for k in names), mask, np.inf, *outs)

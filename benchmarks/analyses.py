@@ -93,7 +93,7 @@ def main() -> None:
         return
 
     import fabric
-    from fabric.analyses._reduce import masked_moments
+    from fabric.analyses.reductions import masked_moments
     from fabric.analyses.tensors import fabric_tensor
 
     rows = []

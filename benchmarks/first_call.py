@@ -139,8 +139,8 @@ def kernel_speed(n=2_000_000, rounds=5):
                 flags = fused.flags_of(motions, d)
 
                 def outputs():
-                    return [np.zeros(((n,) if fused._is_scalar(m, d) else (n, d)) if m in motions else
-                                     ((1,) if fused._is_scalar(m, d) else (1, 1)), dtype) for m in fused.OUTPUTS]
+                    return [np.zeros(((n,) if fused.is_scalar(m, d) else (n, d)) if m in motions else
+                                     ((1,) if fused.is_scalar(m, d) else (1, 1)), dtype) for m in fused.OUTPUTS]
 
                 o_old, o_new, o_flags = outputs(), outputs(), outputs()
                 old = _specialised.kernel(d, flags, False, True)

@@ -43,7 +43,7 @@ def report(outcomes, durations, first_writes, args, elapsed) -> str:
         "single file, the snapshots archived before the run kept), then the command is resumed "
         "(convert: the same command with `--append`; decompose/summarize: run again) and compared "
         "with the clean run (`xr.testing.assert_identical` after ordering contacts by (p, q); "
-        "summaries from different cuts to 1e-15 relative, `tests/test_onepass._summaries_agree`). "
+        "summaries from different cuts to 1e-15 relative, `fabric.testing.assert_summaries_agree`). "
         f"Shared 2-core machine, other engineers' jobs beside it: {elapsed / 60:.1f} min.",
         "",
         "Kinds: `convert` LAMMPS servo into a new archive (`--block 2 --checkpoint 2 --workers 1`), "

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import gzip
+import importlib.util
 import os
 import sys
 import tempfile
@@ -37,7 +38,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fabric.io.dump import _pacsv, read_dump  # noqa: E402
+from fabric.io.dump import read_dump  # noqa: E402
 
 SERIES = ROOT / "tests" / "data" / "lammps" / "series"
 
@@ -121,7 +122,7 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "parse.md")
     args = ap.parse_args(argv)
     n = os.cpu_count() or 1
-    lines = [f"pandas {pd.__version__}; fabric: numba kernel (fallback {'pyarrow.csv' if _pacsv else 'pandas'})",
+    lines = [f"pandas {pd.__version__}; fabric: numba kernel (fallback {'pyarrow.csv' if importlib.util.find_spec('pyarrow') else 'pandas'})",
              f"pandas: 1 thread; fabric: 1 thread and {n} threads (os.cpu_count()); best of {args.repeat} "
              "rounds, the three taking turns in each round", "",
              f"| file | MB | fabric 1t MB/s | fabric {n}t MB/s | pandas MB/s | ratio 1t | ratio {n}t |",

@@ -121,7 +121,8 @@ def main() -> None:
 
     import fabric
     from fabric import pipeline
-    from fabric.analyses import _summary
+    from fabric.analyses import summary as _summary
+    from fabric.io import memory
     from fabric.analyses.tensors import fabric_tensor
 
     raw, dec = make_archives(folder, n_t, n_c)
@@ -144,7 +145,7 @@ def main() -> None:
             _summary.covers = lambda *a: False  # the composed path, for comparison
         try:
             ds = fabric.open_archive(dec, chunks=sum_chunks)
-            with pipeline._small_chunk_cache(), dask.config.set(scheduler="threads"):
+            with memory.small_chunk_cache(), dask.config.set(scheduler="threads"):
                 return pipeline.summary_dataset(ds[[v for v in ds.data_vars if v in sum_reads]]).compute()
         finally:
             _summary.covers = covers

@@ -54,6 +54,7 @@ from .checks import is_planar
 from .decompose import ALL_MOTIONS, variables_read
 from .io.archive import (DEFAULT_CHUNKS, compute_waiting, open_archive, refuse_input_as_output, resolve_codec,
                          to_archive)
+from .io.memory import CHUNK_CACHE, release_memory, set_chunk_cache, small_chunk_cache
 from .io.convert import codec_arguments, codec_options  # the codec flags of fabric convert
 from .schema import MOTIONS, motion_list
 
@@ -310,16 +311,6 @@ def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
             client.close()
 
 
-def _release_memory() -> None:
-    """Give the heap freed by a block back to the OS (glibc keeps it per thread arena
-    otherwise, and the resident size creeps up block after block)."""
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            import ctypes
-
-            ctypes.CDLL("libc.so.6").malloc_trim(0)
-
-
 def _computed_blocks(lazy: xr.Dataset, length: int, client, bar=None):
     """Time blocks of ``lazy``, computed one after another (a whole number of dask time
     chunks each, so no chunk is computed twice). On a cluster the next block is computed
@@ -333,7 +324,7 @@ def _computed_blocks(lazy: xr.Dataset, length: int, client, bar=None):
     if client is None:
         for start in starts:
             block = compute_waiting(piece(start))  # waits for every task before an error propagates
-            _release_memory()
+            release_memory()
             yield block
         return
     pending = client.compute(piece(starts[0])) if starts else None
@@ -347,39 +338,10 @@ def _computed_blocks(lazy: xr.Dataset, length: int, client, bar=None):
                 bar(k + 1, len(starts))
             yield block
             del block
-            _release_memory()
+            release_memory()
     finally:
         if pending is not None:
             pending.cancel()
-
-
-#: HDF5 chunk cache per variable while a pipeline runs (netCDF-C's default: 64 MiB).
-CHUNK_CACHE = 4 << 20
-
-
-def _set_chunk_cache(size: int) -> None:
-    import netCDF4
-
-    netCDF4.set_chunk_cache(size, 1009, netCDF4.get_chunk_cache()[2])
-
-
-@contextlib.contextmanager
-def _small_chunk_cache(size: int = CHUNK_CACHE):
-    """A small HDF5 chunk cache for files opened meanwhile in this process.
-
-    The writer writes whole chunks, each once, and the dask tasks read whole chunks: a
-    cache buys little, while netCDF-C's default (64 MiB *per variable*, for every
-    variable of the input and of the output) measured 0.7 GB of resident memory on an
-    archive of 10^5 contacts per snapshot. It applies to files opened meanwhile.
-    """
-    import netCDF4
-
-    old = netCDF4.get_chunk_cache()
-    netCDF4.set_chunk_cache(size, 1009, old[2])
-    try:
-        yield
-    finally:
-        netCDF4.set_chunk_cache(*old)
 
 
 def _write(lazy: xr.Dataset, out, length: int, client, progress: bool, label: str, **kwargs) -> Path:
@@ -391,9 +353,9 @@ def _write(lazy: xr.Dataset, out, length: int, client, progress: bool, label: st
               file=sys.stderr, flush=True)
 
     if client is not None:
-        client.run(_set_chunk_cache, CHUNK_CACHE)  # the workers read the input
+        client.run(set_chunk_cache, CHUNK_CACHE)  # the workers read the input
     blocks = _computed_blocks(lazy, length, client, bar if progress and client is not None else None)
-    with _small_chunk_cache():
+    with small_chunk_cache():
         return to_archive(blocks, out, chunks={"time": length, **kwargs.pop("chunks", {})}, **kwargs)
 
 
@@ -486,7 +448,7 @@ def decompose_archive(
     motion_list(motions)  # unknown names: an error before anything is opened
     codec = resolve_codec(compression, level, shuffle, complevel)
     refuse_input_as_output(out, [archive])
-    with _small_chunk_cache():
+    with small_chunk_cache():
         return _decompose_archive(archive, out, motions, keep, memory_budget, chunks, scheduler, progress,
                                   codec, decompose_kwargs)
 
@@ -535,11 +497,10 @@ def _decompose_archive(archive, out, motions, keep, memory_budget, chunks, sched
 
 
 def _magnitude(v: xr.DataArray, name: str) -> xr.DataArray:
-    if "i" not in v.dims:
-        return abs(v)
-    if name == "rolling_2":  # three scalars, not a vector: the finite ones (as rolling_sliding)
-        return np.sqrt((v * v).sum("i", skipna=True))
-    return np.sqrt((v * v).sum("i", skipna=False))
+    from .analyses.common import norm
+
+    # rolling_2: three scalars, not a vector: the finite ones (as rolling_sliding)
+    return norm(v, skipna=name == "rolling_2")
 
 
 def _summary_motions(ds: xr.Dataset, motions, rolling: str) -> tuple[str, ...]:
@@ -604,7 +565,7 @@ def summary_dataset(
         partial results, so no task needs a whole snapshot, except the median sliding rate
         of the default threshold, which gathers one float per contact of a time chunk.
     """
-    from .analyses import _summary
+    from .analyses import summary as _summary
 
     shown = motion_list(motions, is_planar(ds)) if motions is not None else ("sliding", rolling)
     needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
@@ -627,10 +588,10 @@ def summary_dataset(
 
 def _composed_summary(dec, rolling, shown, fabric, histograms, bins, classify_kwargs) -> xr.Dataset:
     """:func:`summary_dataset` composed from the analyses, for every option (the one-pass
-    path of ``fabric.analyses._summary`` gives the same numbers where it applies)."""
-    from .analyses import rolling_sliding, tensors
+    path of ``fabric.analyses.summary`` gives the same numbers where it applies)."""
+    from .analyses import active_mask, rolling_sliding, tensors
 
-    active = dec["active"].astype(bool) if "active" in dec else rolling_sliding._active(dec)
+    active = active_mask(dec)
     res = xr.Dataset()
     frac = rolling_sliding.fractions(dec, rolling=rolling, **classify_kwargs)
     res["fraction"] = frac.reset_coords("count", drop=True)
@@ -712,7 +673,7 @@ def summarize(
     """
     codec = resolve_codec(compression, level, shuffle)
     refuse_input_as_output(out, [archive])
-    with _small_chunk_cache():
+    with small_chunk_cache():
         return _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_budget, chunks,
                           scheduler, progress, codec, classify_kwargs)
 

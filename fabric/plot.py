@@ -310,13 +310,13 @@ def anisotropy_timeseries(
         One line per principal value (largest first) and a dashed line for the
         anisotropy ``a = lambda_1 - lambda_d`` (largest minus smallest).
     """
-    from .analyses.directions import principal_axes
+    from .analyses.common import eigh
 
     ax = _axes(ax, figsize=(6, 3.5))
-    lam = principal_axes(tensor)["eigenvalue"].compute()
+    lam = eigh(tensor)["eigenvalue"].compute()
     xs, xlabel = _x_values(lam, x)
     for k in lam["principal"].values:
-        ax.plot(xs, lam.sel(principal=k).values, marker=".", label=f"{label}$\\lambda_{k}$")
+        ax.plot(xs, lam.sel(principal=k).values, marker=".", label=f"{label}$\\lambda_{k + 1}$")
     ax.plot(xs, (lam.isel(principal=0) - lam.isel(principal=-1)).values, "k--",
             label=f"{label}anisotropy $\\lambda_1 - \\lambda_{lam.sizes['principal']}$")
     ax.set_xlabel(xlabel)

@@ -79,9 +79,9 @@ def test_velocity_gradient_of_the_sample():
     ds = fabric.data.load_sample()
     grad = dr.velocity_gradient(ds)
     np.testing.assert_allclose(grad.isel(time=slice(1, None)).sel(i="x", j="y"), 2.0, rtol=1e-6)
-    p = dr.principal_axes(grad.isel(time=5))
+    p = fabric.analyses.eigh(grad.isel(time=5))
     np.testing.assert_allclose(p["eigenvalue"], [1, 0, -1], atol=1e-9)
-    np.testing.assert_allclose(abs(p["eigenvector"].sel(principal=1)), [2 ** -0.5, 2 ** -0.5, 0], atol=1e-9)
+    np.testing.assert_allclose(abs(p["eigenvector"].sel(principal=0)), [2 ** -0.5, 2 ** -0.5, 0], atol=1e-9)
 
 
 @st.composite
@@ -111,8 +111,8 @@ def test_frame_rotation_keeps_angles_and_eigenvalues(q):
     for rolling in ("rolling_3", "rolling_1"):
         np.testing.assert_allclose(dr.angle_to(b, "sliding", rolling), dr.angle_to(a, "sliding", rolling), atol=1e-7)
         np.testing.assert_allclose(dr.angle_to(b, grad_b, rolling), dr.angle_to(a, _GRAD, rolling), atol=1e-7)
-    ta = dr.principal_axes(dr.orientation_tensor(dr.rolling_direction(a)))["eigenvalue"]
-    tb = dr.principal_axes(dr.orientation_tensor(dr.rolling_direction(b)))["eigenvalue"]
+    ta = fabric.analyses.eigh(dr.orientation_tensor(dr.rolling_direction(a)))["eigenvalue"]
+    tb = fabric.analyses.eigh(dr.orientation_tensor(dr.rolling_direction(b)))["eigenvalue"]
     np.testing.assert_allclose(tb, ta, atol=1e-12)
 
 
@@ -164,9 +164,9 @@ def test_orientation_tensor_and_eigen():
     np.testing.assert_allclose(t[0], np.eye(3) / 3, atol=0.01)
     np.testing.assert_allclose(t[1], np.diag([1.0, 0, 0]))
     np.testing.assert_allclose(t.values.trace(axis1=1, axis2=2), 1.0)
-    p = dr.principal_axes(t)
+    p = fabric.analyses.eigh(t)
     np.testing.assert_allclose(p["eigenvalue"][1], [1, 0, 0], atol=1e-12)
-    np.testing.assert_allclose(p["eigenvector"][1].sel(principal=1), [1, 0, 0])
+    np.testing.assert_allclose(p["eigenvector"][1].sel(principal=0), [1, 0, 0])
 
 
 @pytest.mark.parametrize("axial", [False, True])
@@ -192,7 +192,7 @@ def test_empty_snapshot_quietly_nan():
         warnings.simplefilter("error")
         d = dr.rolling_direction(out)
         t = dr.orientation_tensor(d)
-        e = dr.principal_axes(t)
+        e = fabric.analyses.eigh(t)
         h = dr.spherical_histogram(d)
         f = dr.von_mises_fit(out["normal"], axial=True)
     assert t[1].isnull().all() and e["eigenvalue"][1].isnull().all() and h[1].isnull().all()
@@ -212,7 +212,7 @@ def test_lazy_and_equal_to_eager(planar):
             "sliding": dr.angle_to(o, "sliding"),
             "grad": dr.angle_to(o, grad),
             "tensor": dr.orientation_tensor(d),
-            "eig": dr.principal_axes(dr.orientation_tensor(d))["eigenvalue"],
+            "eig": fabric.analyses.eigh(dr.orientation_tensor(d))["eigenvalue"],
             "rose": dr.circular_histogram(d),
             "vm": dr.von_mises_fit(o["normal"], axial=True)["kappa"],
         }

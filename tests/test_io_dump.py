@@ -101,7 +101,7 @@ def _one_file(tmp_path, paths, name="all.dump", transform=lambda text, k: text) 
 def _same(a, b):
     assert a.rows.equals(b.rows)
     assert a.snapshots.equals(b.snapshots)
-    for x, y in zip(a._headers, b._headers, strict=True):
+    for x, y in zip(a.headers, b.headers, strict=True):
         assert (x.line, x.step, x.count, x.body, x.body_line, x.columns, x.units, x.kind) == \
                (y.line, y.step, y.count, y.body, y.body_line, y.columns, y.units, y.kind)
         assert np.array_equal(x.time, y.time, equal_nan=True)
@@ -121,7 +121,7 @@ def test_runs_of_headers_equal_the_line_by_line_scan(tmp_path, monkeypatch, seri
     path = _one_file(tmp_path, series)
     fast, slow = _both(monkeypatch, path)
     _same(fast, slow)
-    assert len(fast._headers) == len(series)
+    assert len(fast.headers) == len(series)
 
 
 def test_runs_with_time_units_triclinic_boxes_and_a_change_of_columns(tmp_path, monkeypatch):

@@ -22,6 +22,7 @@ from fabric.io.archive import ArchiveError
 from fabric.io.convert import convert
 from fabric.io.onepass import Job, Range, convert_range, plan, write_range
 from fabric.pipeline import summarize
+from fabric.testing import assert_summaries_agree
 
 DATA = Path(__file__).parent / "data"
 SERVO = DATA / "lammps" / "servo"
@@ -83,20 +84,7 @@ def test_the_rate_differs_at_a_cut_on_this_fixture(one_shot):
     assert abs(box - rate[k]) > 1e-3 * abs(rate).max()
 
 
-def _summaries_agree(got: xr.Dataset, expected: xr.Dataset) -> None:
-    """Same variables, attrs, counts and fractions bit for bit; sums over contacts in
-    another order or grouping (the archive's dask chunks, a block's columns) to rounding:
-    means to 1e-15 relative, the fabric tensor to 4e-15 of its largest component."""
-    assert got.attrs == expected.attrs
-    assert set(got.variables) == set(expected.variables)
-    rounded = [v for v in expected.data_vars if v.startswith("mean_") or v == "fabric_normal"]
-    xr.testing.assert_identical(got.drop_vars(rounded), expected.drop_vars(rounded))
-    for name in rounded:
-        a, b = got[name].values, expected[name].values
-        assert np.array_equal(np.isnan(a), np.isnan(b)), name
-        scale = np.abs(b).max(axis=(1, 2), keepdims=True) if name == "fabric_normal" else np.abs(b)
-        bound = 4e-15 if name == "fabric_normal" else 1e-15
-        assert np.nanmax(np.abs(a - b) / scale) <= bound, name
+_summaries_agree = assert_summaries_agree
 
 
 def test_two_parts_equal_one_conversion(tmp_path, one_shot, whole):

@@ -174,7 +174,7 @@ def test_decompose_archive_equals_eager_and_summarize_reads_it(sample, sample_ar
 
 def _composed(dec, **kwargs):
     """summary_dataset through the composed analyses (the reference for the one-pass path)."""
-    from fabric.analyses import _summary
+    from fabric.analyses import summary as _summary
 
     shown = fabric.schema.motion_list(kwargs.pop("motions", None) or ("sliding", kwargs.get("rolling", "rolling_3")))
     rolling = kwargs.pop("rolling", "rolling_3")
@@ -248,7 +248,7 @@ def test_one_pass_summary_without_active_is_the_composed_one(planar):
 def test_one_pass_kernels_match_numpy():
     """The fused path's numba kernels against numpy's own: row medians (numpy.nanmedian, odd
     and even counts, ties, NaN rows, the < 600 and >= 600 paths) and vector norms."""
-    from fabric.analyses import _summary
+    from fabric.analyses import summary as _summary
 
     rng = np.random.default_rng(5)
     for n in (1, 2, 3, 4, 599, 600, 601, 1000):
@@ -270,7 +270,7 @@ def test_one_pass_kernels_match_numpy():
 
 
 def test_options_the_one_pass_does_not_cover_take_the_composed_path(hard_motions):
-    from fabric.analyses import _summary
+    from fabric.analyses import summary as _summary
 
     assert not _summary.covers(hard_motions, "rolling_3", ("sliding",), {"increments": True})
     assert not _summary.covers(hard_motions, "rolling_3", ("sliding",), {"relative_to": "median_motion"})

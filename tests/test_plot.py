@@ -95,7 +95,7 @@ def test_anisotropy_timeseries(out, tmp_path):
     t = dr.orientation_tensor(dr.rolling_direction(out))
     ax = fp.anisotropy_timeseries(t, title="rolling")
     assert len(ax.lines) == 4 and ax.get_title() == "rolling"
-    lam = dr.principal_axes(t)["eigenvalue"].values
+    lam = fabric.analyses.eigh(t)["eigenvalue"].values
     np.testing.assert_allclose(ax.lines[3].get_ydata(), lam[:, 0] - lam[:, -1])
     _save(ax, tmp_path, "anisotropy")
 

@@ -23,7 +23,7 @@ from hypothesis.extra import numpy as hnp
 import fabric
 import fabric.data
 from fabric.analyses import tensors as T
-from fabric.analyses._reduce import contact_sum, masked_moments
+from fabric.analyses.reductions import contact_sum, masked_moments
 
 from . import raise_if_dask_computes
 
@@ -203,7 +203,7 @@ def test_frame_rotation(seed, d, angles):
         np.testing.assert_allclose(Fr, R @ F @ R.T, atol=1e-12 * max(1.0, np.abs(F).max()))
     F, Fr = T.fabric_tensor(ds), T.fabric_tensor(dr)
     np.testing.assert_allclose(T.anisotropy(Fr).values, T.anisotropy(F).values, atol=1e-12)
-    np.testing.assert_allclose(T.principal_values(Fr)["value"].values, T.principal_values(F)["value"].values, atol=1e-12)
+    np.testing.assert_allclose(T.eigh(Fr)["eigenvalue"].values, T.eigh(F)["eigenvalue"].values, atol=1e-12)
     c, cr = T.anisotropy_coefficients(ds), T.anisotropy_coefficients(dr)
     for name in ("a", "a_l", "a_n", "a_t"):
         np.testing.assert_allclose(cr[name].values, c[name].values, atol=1e-9)
@@ -291,12 +291,12 @@ def test_normalization_conventions():
 def test_principal_values(d):
     rng = np.random.default_rng(6)
     F = T.fabric_tensor(contacts(random_normals(rng, (4, 100), d)))
-    pv = T.principal_values(F)
-    w, v = pv["value"].values, pv["direction"].transpose("time", "i", "principal").values
+    pv = T.eigh(F)
+    w, v = pv["eigenvalue"].values, pv["eigenvector"].transpose("time", "i", "principal").values
     assert (np.diff(w, axis=-1) <= 0).all()
     np.testing.assert_allclose(np.einsum("tij,tjk->tik", F.values, v), v * w[:, None, :], atol=1e-14)
     np.testing.assert_allclose(np.einsum("tji,tjk->tik", v, v), np.broadcast_to(np.eye(d), (4, d, d)), atol=1e-14)
-    assert pv["value"].attrs["units"] == "1"
+    assert pv["eigenvalue"].attrs["units"] == "1"
 
 
 # ---------------------------------------------------------------------------------------
@@ -397,15 +397,15 @@ def test_lazy_equals_eager(d):
         out["lammps"] = T.normalize_fabric(out["normal"], "lammps")
         out["kanatani4"] = T.kanatani_second_kind(out["order4"])
         out["a"] = T.anisotropy(out["normal"])
-        pv = T.principal_values(out["normal"])
+        pv = T.eigh(out["normal"])
         coef = T.anisotropy_coefficients(lazy)
         coef_l = T.anisotropy_coefficients(lazy, "lammps")
-    for v in [*out.values(), pv["value"], pv["direction"], *coef.data_vars.values()]:
+    for v in [*out.values(), pv["eigenvalue"], pv["eigenvector"], *coef.data_vars.values()]:
         assert v.chunks is not None
     for k in T.KINDS:
         xr.testing.assert_allclose(out[k], T.fabric_tensor(ds, k), rtol=1e-12, atol=1e-15)
     xr.testing.assert_allclose(out["order4"], T.fabric_tensor(ds, order=4), rtol=1e-12, atol=1e-15)
-    xr.testing.assert_allclose(pv.compute(), T.principal_values(T.fabric_tensor(ds)), atol=1e-12)
+    xr.testing.assert_allclose(pv.compute(), T.eigh(T.fabric_tensor(ds)), atol=1e-12)
     xr.testing.assert_allclose(coef.compute(), T.anisotropy_coefficients(ds), atol=1e-12)
     xr.testing.assert_allclose(coef_l.compute(), T.anisotropy_coefficients(ds, "lammps"), atol=1e-12)
 
@@ -428,7 +428,7 @@ def test_empty_and_inactive_snapshots(d, chunked):
             np.testing.assert_array_equal(np.isnan(F.values).all((-2, -1)), bad)
             np.testing.assert_array_equal(np.isnan(T.fabric_tensor(data, order=4).values).all((-4, -3, -2, -1)), bad)
             np.testing.assert_array_equal(np.isnan(T.anisotropy(F).values), bad)
-            np.testing.assert_array_equal(np.isnan(T.principal_values(F)["value"].values).all(-1), bad)
+            np.testing.assert_array_equal(np.isnan(T.eigh(F)["eigenvalue"].values).all(-1), bad)
             np.testing.assert_array_equal(np.isnan(T.normalize_fabric(F, "lammps").values).all((-2, -1)), bad)
             coef = T.anisotropy_coefficients(data).compute()
             for name in ("a", "a_n", "a_l"):

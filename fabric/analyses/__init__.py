@@ -5,9 +5,12 @@ where ``active``, in 2D and 3D.
   (``classify``, ``fractions``, ``ratio_distribution``); the module is callable:
   ``rolling_sliding(out, rolling="rolling_3")`` is ``fractions``;
 - :mod:`~fabric.analyses.directions`: rolling-direction statistics;
-- :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination.
+- :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination;
+- :mod:`~fabric.analyses.common`: one definition each of what they share (the active
+  contacts, a vector's length, the cell's velocity gradient, ``eigh``, R*).
 """
 
+from .common import active_mask, effective_radius, eigh, norm, velocity_gradient
 from .directions import (
     angle_to,
     azimuth,
@@ -17,15 +20,13 @@ from .directions import (
     principal_axes,
     rolling_direction,
     spherical_histogram,
-    velocity_gradient,
     von_mises_fit,
 )
-from . import directions, rolling_sliding, tensors
+from . import common, directions, rolling_sliding, tensors
 from .rolling_sliding import (
     CLASSES,
     characteristic_rate,
     classify,
-    effective_radius,
     fractions,
     motion_magnitudes,
     orientation_groups,
@@ -52,4 +53,5 @@ __all__ = [
     "fabric_tensor", "deviator", "normalize_fabric", "anisotropy", "kanatani_second_kind",
     "principal_values", "anisotropy_coefficients", "coordination_number",
     "mechanical_coordination_number", "directions", "tensors",
+    "active_mask", "eigh", "norm", "common",
 ]

@@ -41,12 +41,15 @@ Sci. 22, 149-164.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import xarray as xr
 
 from ..kinematics.vectors import spin_cross
-from ._reduce import safe_divide
-from .rolling_sliding import _active, _norm, _plain_coords, _require, binned_sum
+from .reductions import safe_divide
+from .common import active_mask, eigh, norm, plain_coords, require, velocity_gradient
+from .rolling_sliding import binned_sum
 
 __all__ = [
     "angle_to",
@@ -66,7 +69,7 @@ _K = "Kuhn and Bagi (2005)"
 
 def _unit(v: xr.DataArray) -> xr.DataArray:
     """``v / |v|`` over ``i``; NaN where ``|v| = 0`` or NaN (no warning)."""
-    length = _norm(v)
+    length = norm(v)
     return v / length.where(length > 0)
 
 
@@ -92,10 +95,10 @@ def rolling_direction(out: xr.Dataset, rolling: str = "rolling_3", *, axis: bool
         raise ValueError("rolling_2 is three scalars per global axis, not a vector: it has no direction")
     if rolling not in ("rolling_1", "rolling_3"):
         raise ValueError(f"rolling must be 'rolling_1' or 'rolling_3', not {rolling!r}")
-    _require(out, [rolling], "rolling_direction")
+    require(out, [rolling], "rolling_direction")
     v = out[rolling]
     if rolling == "rolling_1" and not (axis and "i" in v.dims):
-        _require(out, ["normal"], "the direction of rolling_1")
+        require(out, ["normal"], "the direction of rolling_1")
         core = [[] if "i" not in v.dims else ["i"], ["i"]]
         v = xr.apply_ufunc(spin_cross, v, out["normal"], input_core_dims=core, output_core_dims=[["i"]],
                            dask="parallelized", output_dtypes=[v.dtype])
@@ -104,7 +107,7 @@ def rolling_direction(out: xr.Dataset, rolling: str = "rolling_3", *, axis: bool
         how = "rotation axis v_roll1 / |v_roll1|"
     else:
         how = "v_roll3 / |v_roll3|"
-    d = _unit(v).where(_active(out))
+    d = _unit(v).where(active_mask(out))
     d.name = f"{rolling}_direction"
     return d.transpose(*[x for x in ("time", "contact", "i") if x in d.dims], ...).assign_attrs(
         units="1", long_name=f"direction of {rolling.replace('_', ' ')}", definition=how,
@@ -112,64 +115,16 @@ def rolling_direction(out: xr.Dataset, rolling: str = "rolling_3", *, axis: bool
     )
 
 
-def velocity_gradient(out: xr.Dataset) -> xr.DataArray:
-    """Velocity gradient ``L = dH/dt H^-1`` [s-1] of a periodic cell (``cell``, ``cell_rate``).
-
-    Returns
-    -------
-    (time, i, j) xarray.DataArray
-        ``L_ij = d v_i / d x_j``.
-    """
-    _require(out, ["cell", "cell_rate"], "the velocity gradient of the periodic cell")
-    h, hdot = out["cell"].transpose(..., "i", "j"), out["cell_rate"].transpose(..., "i", "j")
-    grad = xr.apply_ufunc(lambda a, b: a @ np.linalg.inv(b), hdot, h,
-                          input_core_dims=[["i", "j"], ["i", "j"]], output_core_dims=[["i", "j"]],
-                          dask="parallelized", output_dtypes=[float])
-    return grad.assign_attrs(units="s-1", long_name="velocity gradient dH/dt H^-1 of the cell")
-
-
-def _eigh_desc(m):
-    w, v = np.linalg.eigh(np.nan_to_num(m))
-    bad = ~np.isfinite(m).all(axis=(-1, -2))
-    w, v = w[..., ::-1], v[..., ::-1]
-    # a deterministic sign: the largest component of each eigenvector positive
-    idx = np.argmax(np.abs(v), axis=-2)[..., None, :]
-    sign = np.sign(np.take_along_axis(v, idx, axis=-2))
-    v = v * np.where(sign == 0, 1.0, sign)
-    w[bad] = np.nan
-    v[bad] = np.nan
-    return w, v
-
-
 def principal_axes(tensor: xr.DataArray) -> xr.Dataset:
-    """Eigen-decomposition of the symmetric part of a tensor, largest eigenvalue first.
+    """Deprecated: :func:`fabric.analyses.eigh`, whose ``principal`` is numbered from 0.
 
-    Parameters
-    ----------
-    tensor : (..., i, j) xarray.DataArray
-        E.g. a velocity gradient (its symmetric part, the strain rate) or an orientation
-        tensor; the ``j`` dim may be called ``j`` or be a second ``i``-like dim.
-
-    Returns
-    -------
-    xarray.Dataset
-        ``eigenvalue`` (..., principal) and ``eigenvector`` (..., i, principal), with
-        ``principal = 1 .. d`` in decreasing order of the eigenvalue; lazy on dask input.
+    The same ``eigenvalue`` and ``eigenvector`` with ``principal = 1 .. d`` (the old
+    numbering); warns ``DeprecationWarning``. Removed in the release after next.
     """
-    t = tensor.transpose(..., "i", "j")
-    sym = 0.5 * (t + t.rename(i="j", j="i").transpose(..., "i", "j"))
-    w, v = xr.apply_ufunc(
-        _eigh_desc, sym, input_core_dims=[["i", "j"]], output_core_dims=[["principal"], ["i", "principal"]],
-        dask="parallelized", output_dtypes=[float, float],
-        dask_gufunc_kwargs={"output_sizes": {"principal": t.sizes["i"]}},
-    )
-    d = t.sizes["i"]
-    units = tensor.attrs.get("units", "")
-    return xr.Dataset(
-        {"eigenvalue": w.assign_attrs(units=units, long_name="principal value (decreasing)"),
-         "eigenvector": v.assign_attrs(units="1", long_name="principal direction (unit)")},
-        coords={"principal": np.arange(1, d + 1)},
-    )
+    warnings.warn("fabric.analyses.principal_axes is deprecated: use fabric.analyses.eigh (the same eigenvalue "
+                  "and eigenvector, with principal numbered from 0)", DeprecationWarning, stacklevel=2)
+    out = eigh(tensor)
+    return out.assign_coords(principal=out["principal"] + 1)
 
 
 def _angle(a: xr.DataArray, b: xr.DataArray, axial: bool) -> xr.DataArray:
@@ -222,7 +177,7 @@ def angle_to(
     d = rolling_direction(out, rolling)
     planar = out.sizes["i"] == 2
     if isinstance(reference, str) and reference == "sliding":
-        _require(out, ["sliding"], "angle_to('sliding')")
+        require(out, ["sliding"], "angle_to('sliding')")
         ang = _angle(d, _unit(out["sliding"]), bool(axial))
         what = "the sliding direction"
     else:
@@ -233,7 +188,7 @@ def angle_to(
         axial = True if axial is None else axial
         project = (not planar) if project is None else project
         if "j" in reference.dims:
-            e = principal_axes(reference)["eigenvector"]
+            e = eigh(reference)["eigenvector"]
             what = "the principal axes of the strain rate"
         elif "i" in reference.dims:
             e = reference
@@ -244,7 +199,7 @@ def angle_to(
             n = out["normal"]
             e = e - (e * n).sum("i") * n
         ang = _angle(d, _unit(e), axial)
-    ang = ang.where(_active(out))
+    ang = ang.where(active_mask(out))
     ang.name = f"angle_{rolling}_to_reference"
     return ang.assign_attrs(units="rad", long_name=f"angle between the {rolling.replace('_', ' ')} direction and {what}",
                             axial=int(bool(axial)))
@@ -525,7 +480,7 @@ def spherical_histogram(
         counts = safe_divide(counts, counts.sum("_cell"))
     dims = counts.dims[:-1] + ("cos_theta", "phi")
     counts = xr.DataArray(counts.data.reshape(counts.shape[:-1] + (n_polar, n_azimuth)), dims=dims,
-                          coords=_plain_coords(counts, "_cell"))
+                          coords=plain_coords(counts, "_cell"))
     ze = np.linspace(lo, 1.0, n_polar + 1)
     pe = np.linspace(-np.pi, np.pi, n_azimuth + 1)
     counts = counts.assign_coords(

@@ -61,7 +61,8 @@ import dask.array
 import numpy as np
 import xarray as xr
 
-from ._reduce import safe_divide
+from .reductions import safe_divide
+from .common import active_mask, effective_radius, norm, plain_coords, require, velocity_gradient
 
 __all__ = [
     "CLASSES",
@@ -83,36 +84,6 @@ _K = "Kuhn and Bagi (2005)"
 
 
 # ----------------------------------------------------------------------------- helpers
-def _require(out: xr.Dataset, names: Sequence[str], why: str) -> None:
-    missing = [n for n in names if n not in out]
-    if missing:
-        raise KeyError(
-            f"{why} needs the variables {missing}; compute them with "
-            f"fabric.decompose(ds, motions=[...]) or add them to the dataset"
-        )
-
-
-def _active(out: xr.Dataset) -> xr.DataArray:
-    """``active`` (time, contact), or True everywhere the sliding rate is defined."""
-    if "active" in out:
-        return out["active"].astype(bool)
-    ref = out["sliding"] if "sliding" in out else out[next(v for v in out.data_vars if "contact" in out[v].dims)]
-    if "i" in ref.dims:
-        ref = ref.isel(i=0, drop=True)
-    return ref.notnull()
-
-
-def _norm(v: xr.DataArray) -> xr.DataArray:
-    """Euclidean length over ``i``; NaN stays NaN (``skipna=False``)."""
-    if "i" not in v.dims:
-        return abs(v)
-    return np.sqrt((v * v).sum("i", skipna=False))
-
-
-def _plain_coords(a: xr.DataArray, drop_dim: str = "contact") -> dict:
-    return {k: c for k, c in a.coords.items() if drop_dim not in c.dims and "i" not in c.dims}
-
-
 def _bincount_block(codes, weights, nbins):
     t = codes.shape[0]
     ok = codes >= 0
@@ -171,7 +142,7 @@ def binned_sum(
         data = parts.sum(axis=1)
     else:
         data = _bincount_block(np.asarray(c), None if weights is None else np.asarray(weights.data), nbins)
-    result = xr.DataArray(data, dims=("time", dim), coords=_plain_coords(codes))
+    result = xr.DataArray(data, dims=("time", dim), coords=plain_coords(codes))
     return result.isel(time=0, drop=True) if squeeze else result
 
 
@@ -209,24 +180,15 @@ def _interval_active(active: xr.DataArray) -> xr.DataArray:
     return both.assign_coords(_interval_coords(active["time"]))
 
 
-def effective_radius(out: xr.Dataset) -> xr.DataArray:
-    """``R* = R^p R^q / (R^p + R^q)`` [m] per contact (``R^p`` when ``R^q = inf``)."""
-    _require(out, ["radius_p", "radius_q"], "the effective radius R*")
-    rp, rq = out["radius_p"], out["radius_q"]
-    # 1 / (1/Rp + 1/Rq) keeps a wall (R = inf) finite
-    r = 1.0 / (1.0 / rp + 1.0 / rq)
-    return r.assign_attrs(units="m", long_name="effective radius R^p R^q / (R^p + R^q)")
-
-
 def _rolling_vector(out, rolling, rolling_2, length):
     """The rolling measure as a vector (or 3-tuple, or 2D scalar) in m s-1, and a note."""
     if rolling not in _ROLLINGS:
         raise ValueError(f"rolling must be one of {_ROLLINGS}, not {rolling!r}")
     if rolling == "rolling_3":
-        _require(out, ["rolling_3"], "rolling='rolling_3'")
+        require(out, ["rolling_3"], "rolling='rolling_3'")
         return out["rolling_3"], "|rolling_3| (eq. 44)", None
     if rolling == "rolling_1":
-        _require(out, ["rolling_1"], "rolling='rolling_1'")
+        require(out, ["rolling_1"], "rolling='rolling_1'")
         r = effective_radius(out) if length is None else length
         if not isinstance(r, xr.DataArray):
             r = xr.DataArray(float(r))
@@ -234,12 +196,12 @@ def _rolling_vector(out, rolling, rolling_2, length):
                 else "length |rolling_1| with a user-given length (eq. 33)")
         return out["rolling_1"], note, r
     if rolling_2 == "norm":
-        _require(out, ["rolling_2"], "rolling='rolling_2'")
+        require(out, ["rolling_2"], "rolling='rolling_2'")
         return out["rolling_2"], "sqrt of the sum of squares of the finite rolling_2 components (eq. 43)", "norm"
     if rolling_2 == "spheres":
-        _require(out, ["rolling_3", "normal_deformation", "normal", "arm_p", "arm_q"], "rolling_2='spheres'")
-        a, b = _norm(out["arm_p"]), _norm(out["arm_q"])
-        length_l = _norm(out["arm_p"] - out["arm_q"])
+        require(out, ["rolling_3", "normal_deformation", "normal", "arm_p", "arm_q"], "rolling_2='spheres'")
+        a, b = norm(out["arm_p"]), norm(out["arm_q"])
+        length_l = norm(out["arm_p"] - out["arm_q"])
         v2 = -out["rolling_3"] - ((a - b) / (2 * length_l) * out["normal_deformation"]) * out["normal"]
         return v2, "|v_roll2| of the spheres' collapse of eq. 43 (ERRATA 3)", None
     raise ValueError(f"rolling_2 must be 'norm' or 'spheres', not {rolling_2!r}")
@@ -280,8 +242,8 @@ def motion_magnitudes(
         ``rolling`` and ``sliding`` (time, contact) [m s-1, or m for increments], NaN
         where inactive.
     """
-    _require(out, ["sliding"], "comparing rolling with sliding")
-    active = _active(out)
+    require(out, ["sliding"], "comparing rolling with sliding")
+    active = active_mask(out)
     vec, note, extra = _rolling_vector(out, rolling, rolling_2, length)
     sliding = out["sliding"]
     if increments:
@@ -293,9 +255,9 @@ def motion_magnitudes(
             extra = _increment(extra) / xr.DataArray(np.diff(out["time"].values), dims="time")
         active = _interval_active(active)
     if isinstance(extra, str) and extra == "norm":
-        mag = np.sqrt((vec * vec).sum("i", skipna=True))
+        mag = norm(vec, skipna=True)
     else:
-        mag = _norm(vec)
+        mag = norm(vec)
         if isinstance(extra, xr.DataArray):
             mag = mag * extra
     units = "m" if increments else "m s-1"
@@ -304,7 +266,7 @@ def motion_magnitudes(
         units=units, long_name=f"rolling {what} magnitude", definition=note, rolling=rolling,
         reference=f"{_K}; Kuhn and Bagi (2004)",
     )
-    slide = _norm(sliding).where(active).assign_attrs(
+    slide = norm(sliding).where(active).assign_attrs(
         units=units, long_name=f"sliding {what} magnitude", definition="|sliding| (eq. 45)",
         reference=f"{_K}, eq. 45",
     )
@@ -314,17 +276,8 @@ def motion_magnitudes(
 def _strain_rate_norm(out: xr.Dataset, strain_rate) -> xr.DataArray:
     """Equivalent shear rate ``sqrt(2 D:D)`` [s-1] (= gamma-dot in simple shear)."""
     if strain_rate is None:
-        _require(out, ["cell", "cell_rate"], "relative_to='strain_rate' without a strain_rate")
-        h = out["cell"].transpose(..., "i", "j")
-        hdot = out["cell_rate"].transpose(..., "i", "j")
-
-        def grad(hdot_, h_):
-            return hdot_ @ np.linalg.inv(h_)  # L = dH/dt H^-1
-
-        strain_rate = xr.apply_ufunc(
-            grad, hdot, h, input_core_dims=[["i", "j"], ["i", "j"]], output_core_dims=[["i", "j"]],
-            dask="parallelized", output_dtypes=[float],
-        )
+        require(out, ["cell", "cell_rate"], "relative_to='strain_rate' without a strain_rate")
+        strain_rate = velocity_gradient(out)
     if not isinstance(strain_rate, xr.DataArray) or strain_rate.ndim == 0:
         return xr.DataArray(float(strain_rate))
     jt = strain_rate.rename(i="_a", j="_b")
@@ -379,8 +332,8 @@ def characteristic_rate(
         if "radius" in out:
             r = out["radius"].mean("particle")
         else:
-            _require(out, ["radius_p", "radius_q"], "relative_to='strain_rate'")
-            act = _active(out)
+            require(out, ["radius_p", "radius_q"], "relative_to='strain_rate'")
+            act = active_mask(out)
             r = (0.5 * (out["radius_p"] + out["radius_q"])).where(act).mean("contact")
         rate = gamma * r
         if increments:
@@ -498,7 +451,7 @@ def orientation_groups(
         Bin codes (-1 where undefined), with attrs ``group_labels`` (bin centres) and
         ``group_name``; pass it to :func:`fractions` as ``by``.
     """
-    _require(out, ["normal"], "orientation groups")
+    require(out, ["normal"], "orientation groups")
     n = out["normal"]
     if kind == "azimuth":
         a, b = n.sel(i=plane[0], drop=True), n.sel(i=plane[1], drop=True)
@@ -516,7 +469,7 @@ def orientation_groups(
     else:
         raise ValueError(f"kind must be 'azimuth' or 'polar', not {kind!r}")
     code = np.floor(x * bins).clip(0, bins - 1)
-    code = xr.where(x.notnull() & _active(out), code, -1).astype(np.int64)
+    code = xr.where(x.notnull() & active_mask(out), code, -1).astype(np.int64)
     code.attrs = {"group_labels": labels, "group_name": name, "group_units": units}
     return code
 
@@ -558,9 +511,9 @@ def _weights(out, weights, like):
     if weights is None:
         return None
     if isinstance(weights, str):
-        _require(out, [weights], f"weights={weights!r}")
+        require(out, [weights], f"weights={weights!r}")
         w = out[weights]
-        w = _norm(w) if "i" in w.dims else w
+        w = norm(w) if "i" in w.dims else w
     else:
         w = weights
     if "time" in w.dims and "time" in like.dims and w.sizes["time"] == like.sizes["time"] + 1:

@@ -31,6 +31,7 @@ Thornton, C. (2000). Numerical simulations of deviatoric shear deformation of gr
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Hashable
 
 import dask
@@ -39,7 +40,8 @@ import numba
 import numpy as np
 import xarray as xr
 
-from ._reduce import DIM, active_mask, contact_apply, contact_sum, masked_moments, safe_divide
+from .reductions import DIM, contact_apply, contact_sum, masked_moments, safe_divide
+from .common import active_mask, component_labels, eigh
 
 __all__ = [
     "CONVENTIONS",
@@ -81,12 +83,6 @@ def _index_dims(F: xr.DataArray) -> tuple[str, ...]:
     if len(dims) not in (2, 4):
         raise ValueError(f"expected a tensor with dims ('i', 'j') or ('i', 'j', 'k', 'l'), got {F.dims}")
     return dims
-
-
-def _labels(ds_or_da, d: int) -> list[str]:
-    if "i" in ds_or_da.coords:
-        return [str(v) for v in ds_or_da["i"].values]
-    return ["x", "y", "z"][:d]
 
 
 def _identity(F: xr.DataArray, a: str = "i", b: str = "j") -> xr.DataArray:
@@ -217,7 +213,7 @@ def fabric_tensor(
     else:
         a, b = ds["force_tangential"], ds["normal"]
     d = a.sizes["i"]
-    labels = _labels(ds, d)
+    labels = component_labels(ds, d)
     inputs = [a] + ([b] if b is not None else []) + ([w] if w is not None else [])
     has_b, has_w = b is not None, w is not None
 
@@ -455,49 +451,20 @@ def anisotropy(F: xr.DataArray, convention: str = "rb") -> xr.DataArray:
     return _attrs(out, "1", long_name, RB if convention == "rb" else "")
 
 
-def _eigh_sorted(F: np.ndarray):
-    F = np.asarray(F, dtype=np.float64)
-    bad = ~np.isfinite(F).all(axis=(-2, -1))
-    safe = np.where(bad[..., None, None], np.eye(F.shape[-1]), F)
-    w, v = np.linalg.eigh(0.5 * (safe + np.swapaxes(safe, -1, -2)))
-    w, v = w[..., ::-1], v[..., ::-1]  # major first
-    # Deterministic sign: the largest component of each eigenvector is positive.
-    big = np.take_along_axis(v, np.abs(v).argmax(axis=-2)[..., None, :], axis=-2)
-    v = v * np.where(big < 0, -1.0, 1.0)
-    w = np.where(bad[..., None], np.nan, w)
-    v = np.where(bad[..., None, None], np.nan, v)
-    return w, v
-
-
 def principal_values(F: xr.DataArray) -> xr.Dataset:
-    """Principal values and directions of a symmetric second-order tensor, over time (lazy).
+    """Deprecated: :func:`fabric.analyses.eigh`, whose variables are named ``eigenvalue``, ``eigenvector``.
 
-    Parameters
-    ----------
-    F : (..., i, j) xarray.DataArray
-
-    Returns
-    -------
-    xarray.Dataset
-        ``value`` (..., principal): eigenvalues, major first, in F's units;
-        ``direction`` (..., i, principal): unit eigenvectors (column k goes with value k),
-        each signed so that its largest component is positive. NaN where F is not finite.
+    The same numbers as ``value`` (..., principal) and ``direction`` (..., i, principal),
+    ``principal`` from 0; warns ``DeprecationWarning``. Removed in the release after next.
     """
+    warnings.warn("fabric.analyses.principal_values is deprecated: use fabric.analyses.eigh (the same numbers, "
+                  "named eigenvalue and eigenvector)", DeprecationWarning, stacklevel=2)
     _index_dims(F)
-    d = F.sizes["i"]
-    w, v = xr.apply_ufunc(
-        _eigh_sorted, F,
-        input_core_dims=[["i", "j"]],
-        output_core_dims=[["principal"], ["i", "principal"]],
-        dask="parallelized",
-        output_dtypes=[np.float64, np.float64],
-        dask_gufunc_kwargs={"output_sizes": {"principal": d}},
-    )
-    w = w.assign_coords(principal=np.arange(d))
-    v = v.assign_coords(principal=np.arange(d))
     name = F.attrs.get("long_name", "tensor")
-    _attrs(w, F.attrs.get("units", "1"), f"principal values of {name} (major first)", F.attrs.get("reference", ""))
-    _attrs(v, "1", f"principal directions of {name}", F.attrs.get("reference", ""))
+    out = eigh(F)
+    w = _attrs(out["eigenvalue"].copy(), F.attrs.get("units", "1"), f"principal values of {name} (major first)",
+               F.attrs.get("reference", ""))
+    v = _attrs(out["eigenvector"].copy(), "1", f"principal directions of {name}", F.attrs.get("reference", ""))
     return xr.Dataset({"value": w, "direction": v})
 
 
@@ -628,7 +595,7 @@ def anisotropy_coefficients(
     active = active_mask(ds, dim)
     normal = ds["normal"]
     d = normal.sizes["i"]
-    labels = _labels(ds, d)
+    labels = component_labels(ds, d)
     c2 = 7.5 if (lammps or d == 3) else 4.0
     ct = 5.0 if d == 3 else 4.0
 

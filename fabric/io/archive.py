@@ -383,10 +383,10 @@ def to_archive(
     if not path.parent.is_dir():
         raise FileNotFoundError(f"cannot write archive {path}: directory {path.parent} does not exist")
     with archive_lock(path, lock_timeout):
-        return _write_locked(source, path, mode, chunks, codec, attrs, progress)
+        return write_archive_locked(source, path, mode, chunks, codec, attrs, progress)
 
 
-def _write_locked(source, path: Path, mode: str, chunks, codec, attrs, progress, history_line: bool = True) -> Path:
+def write_archive_locked(source, path: Path, mode: str, chunks, codec, attrs, progress, history_line: bool = True) -> Path:
     """to_archive's body, under the archive's lock; ``history_line=False`` adds no line to
     ``history`` (:func:`fabric.io.parts.pack` copies a history as it is)."""
     _remove_stale_temporaries(path)
@@ -397,7 +397,7 @@ def _write_locked(source, path: Path, mode: str, chunks, codec, attrs, progress,
             # Only the copy is opened with netCDF4 directly: opening and closing a file that
             # xarray also holds open (a live open_archive) crashes netCDF-C 4.10/HDF5 2.2.
             shutil.copyfile(path, tmp)
-            nc = _open_netcdf(tmp, "a", shown_as=path)
+            nc = open_netcdf(tmp, "a", shown_as=path)
         else:
             nc = netCDF4.Dataset(tmp, "w", format="NETCDF4")
         with nc:
@@ -409,7 +409,7 @@ def _write_locked(source, path: Path, mode: str, chunks, codec, attrs, progress,
         if written == 0 and appending:
             tmp.unlink()  # nothing new: leave the archive untouched
             return path
-        _commit(tmp, path)
+        replace_atomically(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -440,7 +440,7 @@ def refuse_input_as_output(out: str | os.PathLike, inputs) -> None:
                                "the input; choose another output path")
 
 
-def _commit(tmp: Path, path: Path) -> None:
+def replace_atomically(tmp: Path, path: Path) -> None:
     """Make ``tmp`` durable, then atomically replace ``path`` with it."""
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
@@ -500,19 +500,19 @@ class _Var:
 
 
 @dataclass
-class _Layout:
+class ArchiveLayout:
     variables: dict[str, _Var] = field(default_factory=dict)
     coords: set[str] = field(default_factory=set)
 
     @classmethod
-    def from_dataset(cls, ds: xr.Dataset) -> _Layout:
+    def from_dataset(cls, ds: xr.Dataset) -> ArchiveLayout:
         layout = cls({n: _Var(n, v.dims, v.dtype) for n, v in ds.variables.items()}, set(ds.coords))
         for var in layout.variables.values():
             _check_storable(var)
         return layout
 
     @classmethod
-    def from_netcdf(cls, nc: netCDF4.Dataset) -> _Layout:
+    def from_netcdf(cls, nc: netCDF4.Dataset) -> ArchiveLayout:
         variables = {}
         for name, v in nc.variables.items():
             if _is_chars(v):
@@ -527,13 +527,13 @@ class _Layout:
         return cls(variables, coords)
 
 
-def _has_steps(layout: _Layout) -> bool:
+def _has_steps(layout: ArchiveLayout) -> bool:
     """Snapshots numbered by an integer ``step`` on ``time`` (the engines' readers)."""
     var = layout.variables.get("step")
     return var is not None and var.dims == ("time",) and var.dtype.kind in "iu"
 
 
-def _steps_of(nc: netCDF4.Dataset) -> np.ndarray | None:
+def archived_steps(nc: netCDF4.Dataset) -> np.ndarray | None:
     """The archive's steps, in its order (None where it has none)."""
     if "step" not in nc.variables or nc["step"].dimensions != ("time",) or nc["step"].dtype.kind not in "iu":
         return None
@@ -568,7 +568,7 @@ def _check_storable(var: _Var) -> None:
 # ---------------------------------------------------------------------------------------
 
 
-def _as_block(snapshot: xr.Dataset, layout: _Layout | None) -> xr.Dataset:
+def as_time_block(snapshot: xr.Dataset, layout: ArchiveLayout | None) -> xr.Dataset:
     """A snapshot with a ``time`` dim: given one, or built from a scalar ``time`` coord.
 
     Without a ``time`` dim, the variables that get one are those the archive holds on
@@ -613,7 +613,7 @@ def _blocks(source, writer: _Writer) -> Iterator[xr.Dataset]:
     """Time blocks of the source, each computed (numpy-backed), sized to fill a chunk."""
     if isinstance(source, xr.Dataset):
         if "time" not in source.dims:
-            yield compute_waiting(_as_block(source, writer.layout))
+            yield compute_waiting(as_time_block(source, writer.layout))
             return
         start, n = 0, source.sizes["time"]
         while start < n:
@@ -622,10 +622,10 @@ def _blocks(source, writer: _Writer) -> Iterator[xr.Dataset]:
             start = stop
     else:
         for snapshot in source:
-            yield compute_waiting(_as_block(snapshot, writer.layout))
+            yield compute_waiting(as_time_block(snapshot, writer.layout))
 
 
-class _ContactIndex:
+class ContactIndex:
     """Column of each archived pair, looked up by ``(p, q)`` without Python loops."""
 
     _dtype = np.dtype([("p", "i8"), ("q", "i8")])
@@ -680,7 +680,7 @@ class _Writer:
         self.codec = codec or DEFAULT_CODEC
         self.chunk = {**DEFAULT_CHUNKS, **(chunks or {})}
         self.attrs, self.progress = dict(attrs or {}), progress
-        self.layout: _Layout | None = None
+        self.layout: ArchiveLayout | None = None
         self.buffer: list[tuple[np.ndarray, np.ndarray | None, xr.Dataset]] = []
         self.n_buffered = self.written = 0
         self.last_in = None  # last incoming time, skipped or not
@@ -695,14 +695,14 @@ class _Writer:
         for var in nc.variables.values():
             if var.chunking() != "contiguous":
                 var.set_var_chunk_cache(size=_WRITE_CACHE_BYTES)
-        self.layout = _Layout.from_netcdf(nc)
+        self.layout = ArchiveLayout.from_netcdf(nc)
         self.n_time = len(nc.dimensions["time"])
         self.times = np.asarray(nc["time"][:])
-        self.steps = _steps_of(nc)
+        self.steps = archived_steps(nc)
         self.chunk["time"] = _chunk_of(nc, "time") or self.chunk["time"]
         self.contacts = None
         if "contact" in nc.dimensions:
-            self.contacts = _ContactIndex(np.asarray(nc["p"][:]), np.asarray(nc["q"][:]))
+            self.contacts = ContactIndex(np.asarray(nc["p"][:]), np.asarray(nc["q"][:]))
 
     def _keep_codec(self, asked: Codec | None, shown_as) -> None:
         """On append: the archive's own codec; one asked for must be the same (no mixing)."""
@@ -749,7 +749,7 @@ class _Writer:
     def _create(self, block: xr.Dataset) -> None:
         if "time" not in block.variables:
             raise ArchiveError("the source has a 'time' dim but no 'time' coordinate")
-        layout = _Layout.from_dataset(block)
+        layout = ArchiveLayout.from_dataset(block)
         _check_contact_identity(block)
         nc = self.nc
         for dim, size in block.sizes.items():
@@ -766,9 +766,9 @@ class _Writer:
                 _put(nc[name], (), block.variables[name].values, var.dtype)
         self.layout, self.n_time, self.times = layout, 0, np.empty(0)
         self.steps = np.empty(0, np.int64) if _has_steps(layout) else None
-        self.contacts = _ContactIndex(np.empty(0), np.empty(0)) if "contact" in block.dims else None
+        self.contacts = ContactIndex(np.empty(0), np.empty(0)) if "contact" in block.dims else None
 
-    def _create_variable(self, name: str, v: xr.Variable, layout: _Layout) -> set[str]:
+    def _create_variable(self, name: str, v: xr.Variable, layout: ArchiveLayout) -> set[str]:
         """Defines one netCDF variable; returns the coordinates its attributes name."""
         nc, dtype = self.nc, v.dtype
         if dtype.kind in "UO":
@@ -782,11 +782,11 @@ class _Writer:
             out = nc.createVariable(name, "S1", v.dims + (chars,))
             out.setncattr("_Encoding", "utf-8")  # netCDF4 and xarray turn the characters back into str
         elif not v.dims:  # scalars cannot be chunked or compressed
-            out = nc.createVariable(name, "i1" if dtype == bool else dtype, (), fill_value=_fill(dtype))
+            out = nc.createVariable(name, "i1" if dtype == bool else dtype, (), fill_value=fill_value(dtype))
         else:
             disk = np.dtype("i1") if dtype == bool else dtype
             chunks = tuple(self._chunk_len(d, v.sizes[d]) for d in v.dims) or None
-            out = nc.createVariable(name, disk, v.dims, chunksizes=chunks, fill_value=_fill(dtype),
+            out = nc.createVariable(name, disk, v.dims, chunksizes=chunks, fill_value=fill_value(dtype),
                                     **self.codec.netcdf4_kwargs())
             out.set_var_chunk_cache(size=_WRITE_CACHE_BYTES)
         attrs = {**_schema_attrs(name), **v.attrs}
@@ -921,7 +921,7 @@ class _Writer:
     def _scatter(parts, cols, var: _Var, n_col: int) -> np.ndarray:
         """Block values placed in their archive columns; fill where a pair is absent."""
         n_t = sum(len(p) for p in parts)
-        out = np.full((n_t, n_col) + parts[0].shape[2:], _fill(var.dtype, raw=True), var.dtype)
+        out = np.full((n_t, n_col) + parts[0].shape[2:], fill_value(var.dtype, raw=True), var.dtype)
         row = 0
         for values, c in zip(parts, cols):
             out[row : row + len(values), c] = values
@@ -962,7 +962,7 @@ def _put(target: netCDF4.Variable, region: tuple, values: np.ndarray, dtype: np.
     target[region if region else slice(None)] = values
 
 
-def _fill(dtype: np.dtype, raw: bool = False):
+def fill_value(dtype: np.dtype, raw: bool = False):
     """The fill value: NaN for floats, False (0) for bool, netCDF's default for ints."""
     if dtype.kind == "f":
         return dtype.type(np.nan)
@@ -1004,7 +1004,7 @@ def _check_contact_identity(block: xr.Dataset) -> None:
         raise ArchiveError("contacts need their identity: coordinates 'p' and 'q' on dim 'contact'")
 
 
-def _check_matches(block: xr.Dataset, layout: _Layout, nc: netCDF4.Dataset, static: dict) -> None:
+def _check_matches(block: xr.Dataset, layout: ArchiveLayout, nc: netCDF4.Dataset, static: dict) -> None:
     """Clear error if a block's variables, dims, sizes, dtypes or static values differ."""
     _check_contact_identity(block)
     missing = sorted(set(layout.variables) - set(block.variables))
@@ -1052,7 +1052,7 @@ SERIES_ATTRS: dict[str, str] = {
 }
 
 #: Variable attributes that define a series: the contact arm convention (``arms=``) and units.
-_SERIES_VAR_ATTRS = ("contact_point", "units")
+SERIES_VAR_ATTRS = ("contact_point", "units")
 
 #: The wall dump files named in ``contact_columns`` are provenance, not the columns.
 _FROM_FILES = re.compile(r" from [^;]*")
@@ -1077,7 +1077,7 @@ def check_series(archived: Mapping, incoming: Mapping, archive_name, incoming_na
     archive_name, incoming_name : str or path-like
         What to call each in the message (a path, or "the appended data").
     variable : str, optional
-        Compare the attributes of this variable (:data:`_SERIES_VAR_ATTRS`) instead of the
+        Compare the attributes of this variable (:data:`SERIES_VAR_ATTRS`) instead of the
         global ones (:data:`SERIES_ATTRS`).
 
     Raises
@@ -1085,7 +1085,7 @@ def check_series(archived: Mapping, incoming: Mapping, archive_name, incoming_na
     ArchiveError
         Naming the attribute, what it means, and both values.
     """
-    keys = _SERIES_VAR_ATTRS if variable else SERIES_ATTRS
+    keys = SERIES_VAR_ATTRS if variable else SERIES_ATTRS
     for key in keys:
         if key in archived and key in incoming and _series_value(key, archived[key]) != _series_value(
                 key, incoming[key]):
@@ -1144,10 +1144,10 @@ def open_archive(path: str | os.PathLike, chunks: Mapping[str, int] | None = Non
 
         parts.require_parts_archive(path)
         return parts.open_parts(path, chunks)
-    return _open_file(path, chunks)
+    return open_archive_file(path, chunks)
 
 
-def _open_file(path: Path, chunks: Mapping[str, int] | None = None, load: tuple[str, ...] = ()) -> xr.Dataset:
+def open_archive_file(path: Path, chunks: Mapping[str, int] | None = None, load: tuple[str, ...] = ()) -> xr.Dataset:
     """open_archive of a single file; the variables ``load`` read into memory (numpy), not chunked."""
     try:
         # No masking: floats hold NaN already, and masking would turn bool and int
@@ -1215,7 +1215,7 @@ def _require_format(attrs: Mapping, path: Path) -> None:
         raise ArchiveError(f"{path} has archive format {version}; this fabric reads format {FORMAT_VERSION}")
 
 
-def _open_netcdf(file: Path, mode: str, shown_as: Path) -> netCDF4.Dataset:
+def open_netcdf(file: Path, mode: str, shown_as: Path) -> netCDF4.Dataset:
     """netCDF4 handle on a fabric archive; errors name ``shown_as`` (the user's path)."""
     try:
         nc = netCDF4.Dataset(file, mode)

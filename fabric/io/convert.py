@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from .archive import (CODECS, ArchiveError, _open_netcdf, check_series, codec_of, open_archive,
+from .archive import (CODECS, ArchiveError, check_series, codec_of, open_archive, open_netcdf,
                       refuse_input_as_output, refuse_other_codec, resolve_codec, to_archive)
 from .join import replace_snapshot
 from .lammps import iter_lammps, iter_liggghts
@@ -376,7 +376,7 @@ def _archived(out: Path) -> dict[str, np.ndarray] | None:
     if out.is_dir():  # before parsing: the summary and provenance read one file
         raise ArchiveError(f"{out} is a directory but not a parts archive: give a file name for a single-file "
                            "archive, or parts=True (--parts) and a new or empty directory for a parts archive")
-    with _open_netcdf(out, "r", shown_as=out) as nc:
+    with open_netcdf(out, "r", shown_as=out) as nc:
         nc.set_auto_mask(False)
         found = {"time": np.asarray(nc["time"][:]) if "time" in nc.variables else np.empty(0)}
         found["step"] = np.asarray(nc["step"][:]) if "step" in nc.variables else None
@@ -450,7 +450,7 @@ def _joined(part: Path, out: Path, held: Mapping[str, Any] | None) -> Path | Non
     if kept is None:
         part.unlink()
         return None
-    with _open_netcdf(part, "r", shown_as=part) as nc:
+    with open_netcdf(part, "r", shown_as=part) as nc:
         own = codec_of(nc)
     trimmed = part.with_name(part.stem + "-new.nc")
     to_archive(kept, trimmed, compression=own)
@@ -480,7 +480,7 @@ def _refuse_another_series(first: tuple, out: Path | None, summary: Path | None)
     for path, ds in ((out, first[0]), (summary, first[1])):
         if path is None or ds is None or not path.exists():
             continue
-        with _open_netcdf(path, "r", shown_as=path) as nc:
+        with open_netcdf(path, "r", shown_as=path) as nc:
             check_series({k: nc.getncattr(k) for k in nc.ncattrs()}, ds.attrs, path, "the appended data")
             for name, var in ds.variables.items():
                 if name in nc.variables:
@@ -590,7 +590,7 @@ def provenance(path) -> list[str]:
         with open_archive(path) as ds:
             attrs = dict(ds.attrs)
     else:
-        with _open_netcdf(Path(path), "r", shown_as=path) as nc:
+        with open_netcdf(Path(path), "r", shown_as=path) as nc:
             attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
     names = [n for n in PROVENANCE if n in attrs]
     names += sorted(n for n in attrs if n.endswith("_source") and n not in names and n != "source")

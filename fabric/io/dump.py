@@ -116,6 +116,10 @@ class Dump:
         ``dump custom`` (atoms) or ``dump local`` (entries).
     units : str or None
         The ``ITEM: UNITS`` style (e.g. ``"si"``) where written.
+    headers : list of Snapshot
+        Each snapshot's header, in snapshot order (where its rows came from).
+    offsets : ndarray of int
+        Row index of each snapshot's first row in ``rows``, and the row count at the end.
     """
 
     rows: pd.DataFrame
@@ -123,24 +127,24 @@ class Dump:
     files: list[str]
     kind: str
     units: str | None = None
-    _headers: list[Snapshot] = field(default_factory=list, repr=False)
-    _offsets: np.ndarray | None = field(default=None, repr=False)
+    headers: list[Snapshot] = field(default_factory=list, repr=False)
+    offsets: np.ndarray | None = field(default=None, repr=False)
 
     def where(self, row: int) -> str:
         """``"file:line"`` of the row with position ``row`` in :attr:`rows`."""
-        k = int(np.searchsorted(self._offsets, row, side="right") - 1)
-        head = self._headers[k]
-        return f"{self.files[head.file]}:{head.body_line + row - self._offsets[k]}"
+        k = int(np.searchsorted(self.offsets, row, side="right") - 1)
+        head = self.headers[k]
+        return f"{self.files[head.file]}:{head.body_line + row - self.offsets[k]}"
 
     def snapshot_index(self) -> np.ndarray:
         """For every row, the position of its snapshot in :attr:`snapshots`."""
-        return np.repeat(np.arange(len(self._headers)), np.diff(self._offsets))
+        return np.repeat(np.arange(len(self.headers)), np.diff(self.offsets))
 
 
 # ----------------------------------------------------------------------------- files
 
 
-_MAGIC = ((b"\x1f\x8b", "gzip"), (b"BZh", "bz2"), (b"\xfd7zXZ\x00", "xz"))
+COMPRESSION_MAGIC = ((b"\x1f\x8b", "gzip"), (b"BZh", "bz2"), (b"\xfd7zXZ\x00", "xz"))
 
 
 def read_text(path: str | os.PathLike) -> tuple[bytes, str, bool]:
@@ -159,7 +163,7 @@ def read_text(path: str | os.PathLike) -> tuple[bytes, str, bool]:
     """
     with open(path, "rb") as f:
         head = f.read(8)
-        kind = next((name for magic, name in _MAGIC if head.startswith(magic)), "plain")
+        kind = next((name for magic, name in COMPRESSION_MAGIC if head.startswith(magic)), "plain")
         size = os.fstat(f.fileno()).st_size
         if kind == "plain" and size >= max(_MAP_BYTES, 1):  # (an empty file cannot be mapped)
             return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ), kind, False
@@ -210,13 +214,13 @@ def _gunzip(raw: bytes, path="") -> tuple[bytes, str, bool]:
     return b"".join(parts), "gzip", False
 
 
-def _is_blank(data: bytes) -> bool:
+def is_blank(data: bytes) -> bool:
     return not data[:4096].strip() and not bytes(data).strip()
 
 
-def _check_text(data: bytes, path: str) -> None:
+def check_text(data: bytes, path: str) -> None:
     """Clear errors for files that are not text dumps at all."""
-    if _is_blank(data):
+    if is_blank(data):
         raise DumpError(f"{path}: the file is empty")
     if b"ITEM: TIMESTEP".startswith(bytes(data[:14]).lstrip()):  # cut inside its first header line
         return
@@ -963,7 +967,7 @@ def _locate(buf, names, where):
 # ----------------------------------------------------------------------------- read
 
 
-def _unique_names(names: tuple[str, ...], count: int) -> list[str]:
+def unique_names(names: tuple[str, ...], count: int) -> list[str]:
     if not names:  # very old dumps: no column names in the header
         names = tuple(f"col{k + 1}" for k in range(count))
     out, seen = [], {}
@@ -1016,15 +1020,15 @@ def read_dump(
         Nothing matches ``source``.
     """
     files = [str(p) for p in expand(source, "dump files")]
-    dump, damages = _read(files, strict=strict, skip_bad=skip_bad, kind=kind, threads=threads, series_end=True)
+    dump, damages = read_files(files, strict=strict, skip_bad=skip_bad, kind=kind, threads=threads, series_end=True)
     if dump is None:
         found = f": {damages[0].what}" if damages else ""
         raise DumpError(f"{source}: no complete snapshot in {len(files)} file(s){found}")
     return dump
 
 
-def _read(files: list[str], *, strict: bool, skip_bad: bool, kind: str | None, threads: int | None,
-          series_end: bool) -> tuple[Dump | None, list]:
+def read_files(files: list[str], *, strict: bool, skip_bad: bool, kind: str | None, threads: int | None,
+               series_end: bool) -> tuple[Dump | None, list]:
     """:func:`read_dump` of ``files`` (None if no snapshot is complete), with the damage
     found; ``series_end``: the series ends with these files (its last snapshot is theirs)."""
     texts, headers, damages, tails = [], [], [], []
@@ -1034,13 +1038,13 @@ def _read(files: list[str], *, strict: bool, skip_bad: bool, kind: str | None, t
             if not skip_bad:
                 raise DumpError(f"{corrupt}: {SKIP_HINT}")
             damages.append(Damage(f"{corrupt}; the rest of the file is not read", cut=False, last=False))
-        if _is_blank(data):
+        if is_blank(data):
             if corrupt is None:
                 if len(files) == 1:
                     raise DumpError(f"{path}: the file is empty")
                 tails.append((index, {"step": None, "line": 1, "lines": 0, "empty": True}, compression, cut))
             continue
-        _check_text(data, path)
+        check_text(data, path)
         try:
             snaps, tail, skipped = scan(data, path, index, skip_bad=skip_bad)
         except DumpError as err:
@@ -1069,7 +1073,7 @@ def _read(files: list[str], *, strict: bool, skip_bad: bool, kind: str | None, t
         raise DumpError(f"{err}; {SKIP_HINT}") from None
     units = next((h.units for h in headers if h.units), None)
     return Dump(rows=rows, snapshots=_snapshot_table(headers, files), files=files, kind=kinds[0],
-                units=units, _headers=headers, _offsets=offsets), damages
+                units=units, headers=headers, offsets=offsets), damages
 
 
 def _placed(tails, headers, files, series_end: bool) -> list[Damage]:
@@ -1188,7 +1192,7 @@ def _bodies(headers, texts, files, threads=None):
         groups.setdefault(h.columns, []).append(k)
     frames = []
     for columns, members in groups.items():
-        names = _unique_names(columns, _count_tokens(texts[headers[members[0]].file], headers[members[0]].body))
+        names = unique_names(columns, _count_tokens(texts[headers[members[0]].file], headers[members[0]].body))
         local = np.concatenate([[0], np.cumsum([headers[k].count for k in members])])
         by_file: dict[int, list[int]] = {}
         for j, k in enumerate(members):

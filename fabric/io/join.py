@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from .archive import ArchiveError, _commit, _Layout, _open_netcdf
+from .archive import ArchiveError, ArchiveLayout, open_netcdf, replace_atomically
 
 __all__ = ["replace_snapshot"]
 
@@ -54,7 +54,7 @@ def replace_snapshot(path: str | os.PathLike, snapshot: xr.Dataset) -> bool:
     if snapshot.sizes.get("time") != 1:
         raise ValueError(f"replace_snapshot takes one snapshot, not {snapshot.sizes.get('time')}")
     t = float(snapshot["time"].values[0])
-    with _open_netcdf(path, "r", shown_as=path) as nc:
+    with open_netcdf(path, "r", shown_as=path) as nc:
         nc.set_auto_maskandscale(False)
         row, changes = _changes(nc, snapshot, t, path)
     if not changes:
@@ -62,11 +62,11 @@ def replace_snapshot(path: str | os.PathLike, snapshot: xr.Dataset) -> bool:
     tmp = path.parent / f".{path.name}.fabric-tmp-{os.getpid()}"
     try:
         shutil.copyfile(path, tmp)
-        with _open_netcdf(tmp, "a", shown_as=path) as nc:
+        with open_netcdf(tmp, "a", shown_as=path) as nc:
             nc.set_auto_maskandscale(False)
             for name, values in changes.items():
                 nc[name][row:row + 1] = values  # raw: int8 for bool, as the file stores it
-        _commit(tmp, path)
+        replace_atomically(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -80,7 +80,7 @@ def _changes(nc, snapshot: xr.Dataset, t: float, path: Path):
     if len(rows) != 1:
         raise ArchiveError(f"{path}: time {t!r} s is not in the archive: nothing to replace")
     row = int(rows[0])
-    layout = _Layout.from_netcdf(nc)
+    layout = ArchiveLayout.from_netcdf(nc)
     columns = order = None
     if "contact" in nc.dimensions and "contact" in snapshot.dims:
         columns, order = _columns(nc, snapshot, path, t)

@@ -96,7 +96,7 @@ import xarray as xr
 from ..kinematics.engines import effective_radius
 from ..kinematics.vectors import cross, cross_z
 from .damage import Damage, natural_key, settle
-from .dump import AXES, Dump, DumpError, DumpWarning, _read, _unique_names, cells, read_dump
+from .dump import AXES, Dump, DumpError, DumpWarning, cells, read_dump, read_files, unique_names
 from .dump_checks import check_engine_geometry, check_inside_cell, check_planar
 from .frames import check_wall_policy, from_frames, with_wall_layout
 from .liggghts_exact import exact_images
@@ -769,8 +769,8 @@ def _check_finite(frame, dump: Dump, columns: Mapping[str, str]):
 def _missing_columns(dump: Dump, row: int, used: Sequence[str]) -> None:
     """Raise if the snapshot of ``row`` lacks some of the ``used`` header columns (the
     union of a series' columns is NaN there): missing columns, not values."""
-    head = dump._headers[int(np.searchsorted(dump._offsets, row, side="right") - 1)]
-    own = set(_unique_names(head.columns, len(head.columns)))
+    head = dump.headers[int(np.searchsorted(dump.offsets, row, side="right") - 1)]
+    own = set(unique_names(head.columns, len(head.columns)))
     missing = [c for c in dict.fromkeys(used) if c not in own]
     if missing:
         raise DumpError(f"{dump.files[head.file]}:{head.line}: the snapshot at step {head.step} lacks the columns "
@@ -1270,11 +1270,11 @@ def _iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_
                          f"{np.shape(cell_rate)}")
     if erate is not None and dt is None:
         raise ValueError("reading in blocks, erate= needs dt= (to place erate_start in time)")
-    atom_series = _Series(atoms, "ATOMS", "atoms", strict, on_file, skip_bad)
-    local_series = _Series(contacts, "ENTRIES", "contacts", strict, on_file, skip_bad)
+    atom_series = DumpSeries(atoms, "ATOMS", "atoms", strict, on_file, skip_bad)
+    local_series = DumpSeries(contacts, "ENTRIES", "contacts", strict, on_file, skip_bad)
     wall_series = None
     if wall_options is not None:
-        wall_series = _Series(wall_options["source"], "ENTRIES", "wall contacts", strict, on_file, skip_bad)
+        wall_series = DumpSeries(wall_options["source"], "ENTRIES", "wall contacts", strict, on_file, skip_bad)
     if dt is None and time is None and engine == "LAMMPS" and not atom_series.has_time:
         dt = _log_timestep(log)
     if dt is None and time is None and not atom_series.has_time:
@@ -1339,11 +1339,11 @@ def _first_header(path: str, limit: int = 1 << 20) -> tuple[int, bool] | None:
 
 @functools.lru_cache(maxsize=1 << 16)
 def _first_header_of(path: str, size: int, mtime_ns: int, limit: int) -> tuple[int, bool] | None:
-    from .dump import _MAGIC, CorruptStream, _check_text, _is_blank
+    from .dump import COMPRESSION_MAGIC, CorruptStream, check_text, is_blank
 
     with open(path, "rb") as f:
         head = f.read(4)
-        kind = next((name for magic, name in _MAGIC if head.startswith(magic[:4])), "plain")
+        kind = next((name for magic, name in COMPRESSION_MAGIC if head.startswith(magic[:4])), "plain")
         f.seek(0)
         ended = True  # the text read is all there is
         if kind == "plain":
@@ -1374,9 +1374,9 @@ def _first_header_of(path: str, size: int, mtime_ns: int, limit: int) -> tuple[i
                     break
             else:
                 ended = False
-    if _is_blank(text) and ended:
+    if is_blank(text) and ended:
         return None
-    _check_text(text, path)
+    check_text(text, path)
     at = text.find(b"ITEM: TIMESTEP")
     line = text[at:].split(b"\n", 2)[1:2] if at >= 0 else []
     try:
@@ -1388,7 +1388,7 @@ def _first_header_of(path: str, size: int, mtime_ns: int, limit: int) -> tuple[i
     return step, b"ITEM: TIME\n" in text[:at]
 
 
-class _Series:
+class DumpSeries:
     """The files of one dump series in step order, parsed unit by unit and cached briefly.
 
     A unit is the files sharing a first step (read together: ``read_dump`` resolves
@@ -1450,8 +1450,8 @@ class _Series:
         milliseconds of tables and frames: most of the time of a one-snapshot-a-file
         series), their steps checked against their units' ranges, and cached."""
         files = [f for u in range(u0, u1) for f in self.units[u]]
-        dump, _ = _read(files, strict=self.strict, skip_bad=self.skip_bad, kind=self.kind, threads=None,
-                        series_end=u1 == len(self.units))
+        dump, _ = read_files(files, strict=self.strict, skip_bad=self.skip_bad, kind=self.kind, threads=None,
+                             series_end=u1 == len(self.units))
         if dump is None:  # every snapshot of these files was damaged (and dropped or skipped)
             if self.on_file is not None:
                 for f in files:
@@ -1539,13 +1539,13 @@ def _concat(dumps: list[Dump]) -> Dump:
 
     files, headers = [], []
     for d in dumps:
-        headers += [dataclasses.replace(h, file=h.file + len(files)) for h in d._headers]
+        headers += [dataclasses.replace(h, file=h.file + len(files)) for h in d.headers]
         files += d.files
     return Dump(
         rows=pd.concat([d.rows for d in dumps], ignore_index=True),
         snapshots=pd.concat([d.snapshots for d in dumps], ignore_index=True),
         files=files, kind=dumps[0].kind, units=next((d.units for d in dumps if d.units), None),
-        _headers=headers, _offsets=np.concatenate([[0], np.cumsum([h.count for h in headers])]),
+        headers=headers, offsets=np.concatenate([[0], np.cumsum([h.count for h in headers])]),
     )
 
 
@@ -1557,10 +1557,10 @@ def _subset(dump: Dump, lo: int, hi: int) -> Dump | None:
         return dump
     if k1 <= k0:
         return None
-    r0, r1 = int(dump._offsets[k0]), int(dump._offsets[k1])
+    r0, r1 = int(dump.offsets[k0]), int(dump.offsets[k1])
     return Dump(
         rows=dump.rows.iloc[r0:r1].reset_index(drop=True),
         snapshots=dump.snapshots.iloc[k0:k1].reset_index(drop=True),
         files=dump.files, kind=dump.kind, units=dump.units,
-        _headers=dump._headers[k0:k1], _offsets=dump._offsets[k0:k1 + 1] - r0,
+        headers=dump.headers[k0:k1], offsets=dump.offsets[k0:k1 + 1] - r0,
     )

@@ -103,19 +103,18 @@ def plan(job: Job, start: float | None = None) -> list[Range]:
     """
     if job.engine == "yade":
         from .sources import expand
-        from .yade import _scanned, _stamp
+        from .yade import snapshot_times
 
         files = expand(job.sources[0], "YADE snapshots")
-        timed, _ = _scanned(tuple((str(f), *_stamp(f)) for f in files), bool(job.options.get("strict")),
-                            job.sources[0])
+        timed = snapshot_times(files, bool(job.options.get("strict")), job.sources[0])
         times = [t for t, _ in timed if start is None or t >= start]
         cuts = times[::max(1, int(job.block))]
         return [Range(float(a), float(b) if b is not None else None)
                 for a, b in zip(cuts, [*cuts[1:], None])] or [Range(start, None)]
     from .dump import read_text
-    from .lammps import _Series
+    from .lammps import DumpSeries
 
-    series = _Series(job.sources[0], "ATOMS", "atoms", bool(job.options.get("strict")), None)
+    series = DumpSeries(job.sources[0], "ATOMS", "atoms", bool(job.options.get("strict")), None)
     firsts = series.firsts
     if len(firsts) == 1:
         return [Range(start, None)]

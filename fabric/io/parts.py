@@ -60,8 +60,8 @@ from dask.highlevelgraph import HighLevelGraph
 import xarray as xr
 
 from . import archive as _archive
-from .archive import (ArchiveError, Codec, SERIES_ATTRS, _SERIES_VAR_ATTRS, _ContactIndex, _fill, _Layout,
-                      _open_netcdf, _steps_of, check_series, codec_of, refuse_input_as_output, resolve_codec)
+from .archive import (SERIES_ATTRS, SERIES_VAR_ATTRS, ArchiveError, ArchiveLayout, Codec, ContactIndex, archived_steps,
+                      check_series, codec_of, fill_value, open_netcdf, refuse_input_as_output, resolve_codec)
 from .locking import LOCK_TIMEOUT, archive_lock
 
 __all__ = ["MANIFEST", "PARTS_FORMAT", "create", "is_parts_archive", "commit_part", "append_part", "open_parts",
@@ -175,9 +175,9 @@ def _jsonable(value) -> Any:
 def _describe_part(file: Path) -> tuple[dict, dict]:
     """The manifest entry of the archive ``file`` and the layout it brings (netCDF4 metadata,
     its times and steps, and its static values' digests)."""
-    with _open_netcdf(file, "r", shown_as=file) as nc:
+    with open_netcdf(file, "r", shown_as=file) as nc:
         nc.set_auto_maskandscale(False)
-        layout = _Layout.from_netcdf(nc)
+        layout = ArchiveLayout.from_netcdf(nc)
         variables = {}
         for name, var in layout.variables.items():
             kind = "bool" if var.dtype == bool else "str" if var.dtype.kind == "U" else var.dtype.str
@@ -191,12 +191,12 @@ def _describe_part(file: Path) -> tuple[dict, dict]:
         attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
         var_attrs = {}
         for name in nc.variables:
-            found = {k: _jsonable(nc[name].getncattr(k)) for k in _SERIES_VAR_ATTRS if k in nc[name].ncattrs()}
+            found = {k: _jsonable(nc[name].getncattr(k)) for k in SERIES_VAR_ATTRS if k in nc[name].ncattrs()}
             if found:
                 var_attrs[name] = found
         codec = codec_of(nc)
         times = np.asarray(nc["time"][:]) if "time" in nc.variables else np.empty(0)
-        steps = _steps_of(nc)
+        steps = archived_steps(nc)
         sizes = {d: len(v) for d, v in nc.dimensions.items() if d not in ("time", "contact")}
     if not len(times):
         raise ArchiveError(f"{file} holds no snapshots: a part needs at least one")
@@ -432,13 +432,13 @@ def _snapshot_blocks(source) -> Iterator[xr.Dataset]:
     """Blocks of the source with a ``time`` dim (a dask history in blocks of 64 snapshots)."""
     if isinstance(source, xr.Dataset):
         if "time" not in source.dims:
-            yield _archive._as_block(source, None)
+            yield _archive.as_time_block(source, None)
             return
         for start in range(0, source.sizes["time"], 64):
             yield source.isel(time=slice(start, start + 64))
         return
     for snapshot in source:
-        yield _archive._as_block(snapshot, None)
+        yield _archive.as_time_block(snapshot, None)
 
 
 def _runs(blocks: Iterator[xr.Dataset], parts: list[dict], directory: Path, manifest: dict) -> Iterator[Iterator]:
@@ -534,7 +534,7 @@ def open_parts(directory: str | os.PathLike, chunks: Mapping[str, int] | None = 
             path = directory / entry["file"]
             if not path.is_file():
                 raise ArchiveError(f"part {path} of the parts archive {directory} is missing")
-            opened.append(_archive._open_file(path, chunks, load=("p", "q")))  # the join needs them
+            opened.append(_archive.open_archive_file(path, chunks, load=("p", "q")))  # the join needs them
         combined = _combine(opened, chunks)
     except BaseException:
         for ds in opened:
@@ -548,7 +548,7 @@ def open_parts(directory: str | os.PathLike, chunks: Mapping[str, int] | None = 
 
 def _combine(opened: list[xr.Dataset], chunks: Mapping[str, int] | None) -> xr.Dataset:
     first = opened[0]
-    index = _ContactIndex(np.empty(0), np.empty(0)) if "contact" in first.dims else None
+    index = ContactIndex(np.empty(0), np.empty(0)) if "contact" in first.dims else None
     columns, new = [], []
     for ds in opened:
         if index is None:
@@ -605,7 +605,7 @@ def _aligned(var: xr.Variable, cols: np.ndarray, n_contact: int, chunk: int):
     data = _dask(var)
     if any(len(c) > 1 for c in data.chunks[2:]):
         data = data.rechunk({axis: -1 for axis in range(2, data.ndim)})
-    fill = var.dtype.type(_fill(var.dtype, raw=True))
+    fill = var.dtype.type(fill_value(var.dtype, raw=True))
     n_own = data.shape[1]
     if np.array_equal(cols, np.arange(n_own)):  # the part's columns come first, in order: pad, no gather
         if n_contact > n_own:
@@ -688,7 +688,7 @@ def pack(directory: str | os.PathLike, out: str | os.PathLike, *, compression: s
     try:
         codec = codec or (None if layout is None or layout["codec"] is None else _codec_from_text(layout["codec"]))
         with archive_lock(out, lock_timeout):
-            return _archive._write_locked(ds, out, "w", None, codec, None, progress, history_line=False)
+            return _archive.write_archive_locked(ds, out, "w", None, codec, None, progress, history_line=False)
     finally:
         ds.close()
 

@@ -317,7 +317,7 @@ def to_vtk(
     FileExistsError
         If ``outdir`` holds an export and ``overwrite`` is False.
     """
-    from ..pipeline import _release_memory
+    from .memory import release_memory
 
     outdir = Path(outdir)
     try:
@@ -402,7 +402,7 @@ def to_vtk(
                        np.stack([np.arange(m), np.arange(m, 2 * m)], axis=1), {}, cell_data)
             written["contacts"].append((moment, name))
         del values
-        _release_memory()  # glibc keeps a block's freed heap otherwise: the resident size creeps up
+        release_memory()  # glibc keeps a block's freed heap otherwise: the resident size creeps up
     for series, path in targets.items():
         _write_pvd(path, written[series])
     return targets
@@ -419,13 +419,13 @@ def _names(words: list[str] | None) -> list[str] | str | None:
 def _run(args) -> int:
     import sys
 
-    from ..pipeline import _small_chunk_cache
+    from .memory import small_chunk_cache
     from .archive import open_archive
 
     motions = _names(args.motions)
     # No HDF5 chunk cache: each file chunk is read once, so a cache only grows with the history
     # (4 MiB a variable: +80 MiB over 320 snapshots of the demo, benchmarks/results/export_vtk.md)
-    with _small_chunk_cache(0):
+    with small_chunk_cache(0):
         ds = open_archive(args.archive)
     try:
         targets = to_vtk(

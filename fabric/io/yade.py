@@ -546,6 +546,12 @@ def _stamp(path) -> tuple[int, int]:
     return st.st_size, st.st_mtime_ns
 
 
+def snapshot_times(files, strict: bool, paths, skip_bad: bool = False) -> list:
+    """``[(time, file), ...]`` of the snapshot files, in time order; scanned once per process
+    and file set (the ranges of a parallel conversion share one scan)."""
+    return _scanned(tuple((str(f), *_stamp(f)) for f in files), bool(strict), paths, skip_bad)[0]
+
+
 #: (files with sizes and times, strict) -> the scan of :func:`_scanned` (a few series per process)
 _SCANS: dict = {}
 

@@ -36,13 +36,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rolling_2 import _others
 from .rolling_3 import tangent_pinv
-from .vectors import dot, spin_cross
+from .vectors import dot, norm, others_sum, spin_cross
 
 
 def _norm(v, vector=True):
-    return np.sqrt(dot(v, v)) if vector else np.abs(v)
+    return norm(v) if vector else np.abs(v)  # (a 2D spin is a scalar)
 
 
 def deformation_condition(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
@@ -65,7 +64,7 @@ def rolling_2_amplification(arm_p, arm_q):
     (inf on an axis)."""
     branch = arm_p - arm_q
     with np.errstate(all="ignore"):
-        return np.sqrt(dot(branch, branch) / _others(branch * branch).min(axis=-1))
+        return np.sqrt(dot(branch, branch) / others_sum(branch * branch).min(axis=-1))
 
 
 def rolling_2_condition(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):

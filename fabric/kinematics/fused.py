@@ -85,9 +85,9 @@ def _type2_py(perp2, lever_p, lever_q, turn_p, turn_q, dv):
 #: numpy's error model: x/0 gives inf/nan (inactive contacts), not an exception.
 #: "contract" lets LLVM fuse multiply-adds (a few ulp from the numpy reference, and
 #: about 1.3x faster); no other fast-math flag, so NaN and inf keep their meaning.
-_JIT = dict(nogil=True, error_model="numpy", fastmath={"contract"})
-_type2 = numba.njit(inline="always", **_JIT)(_type2_py)
-_sphere_factors = numba.njit(inline="always", **_JIT)(_sphere_factors_py)
+JIT_OPTIONS = dict(nogil=True, error_model="numpy", fastmath={"contract"})
+type2_component = numba.njit(inline="always", **JIT_OPTIONS)(_type2_py)
+sphere_factors = numba.njit(inline="always", **JIT_OPTIONS)(_sphere_factors_py)
 
 
 # The loops: one per dimension. Threads split the contacts between calls of this one
@@ -172,7 +172,7 @@ def _loop_3d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, a
             if f_r1:
                 o_r1[c, 0], o_r1[c, 1], o_r1[c, 2] = r1x, r1y, r1z
             if f_r3:
-                inv, inv_spread = _sphere_factors(rad_p[c], rad_q[c])
+                inv, inv_spread = sphere_factors(rad_p[c], rad_q[c])
                 # (v_roll1 x n + (k^q - k^p) v_t / 2) / (k^p + k^q), eq. 44
                 o_r3[c, 0] = inv * (r1y * nz - r1z * ny) + inv_spread * slx
                 o_r3[c, 1] = inv * (r1z * nx - r1x * nz) + inv_spread * sly
@@ -183,9 +183,9 @@ def _loop_3d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, a
             aqx, aqy, aqz = by * lz - bz * ly, bz * lx - bx * lz, bx * ly - by * lx
             ppx, ppy, ppz = px * lx, py * ly, pz * lz
             qqx, qqy, qqz = qx * lx, qy * ly, qz * lz
-            o_r2[c, 0] = _type2(yy + zz, ppy + ppz, qqy + qqz, apx, aqx, dvx)
-            o_r2[c, 1] = _type2(xx + zz, ppx + ppz, qqx + qqz, apy, aqy, dvy)
-            o_r2[c, 2] = _type2(xx + yy, ppx + ppy, qqx + qqy, apz, aqz, dvz)
+            o_r2[c, 0] = type2_component(yy + zz, ppy + ppz, qqy + qqz, apx, aqx, dvx)
+            o_r2[c, 1] = type2_component(xx + zz, ppx + ppz, qqx + qqz, apy, aqy, dvy)
+            o_r2[c, 2] = type2_component(xx + yy, ppx + ppy, qqx + qqy, apz, aqz, dvz)
     return bad_normals, nan_active
 
 
@@ -240,21 +240,21 @@ def _loop_2d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, a
         if f_r1:
             o_r1[c] = r1
         if f_r3:
-            inv, inv_spread = _sphere_factors(rad_p[c], rad_q[c])
+            inv, inv_spread = sphere_factors(rad_p[c], rad_q[c])
             o_r3[c, 0] = inv * (-r1 * ny) + inv_spread * slx
             o_r3[c, 1] = inv * (r1 * nx) + inv_spread * sly
         if f_r2:
             # w e_z x l = w (-l_y, l_x)
-            o_r2[c, 0] = _type2(yy, py * ly, qy * ly, -a * ly, -b * ly, dvx)
-            o_r2[c, 1] = _type2(xx, px * lx, qx * lx, a * lx, b * lx, dvy)
+            o_r2[c, 0] = type2_component(yy, py * ly, qy * ly, -a * ly, -b * ly, dvx)
+            o_r2[c, 1] = type2_component(xx, px * lx, qx * lx, a * lx, b * lx, dvy)
     return bad_normals, nan_active
 
 
 _LOOPS = {3: _loop_3d, 2: _loop_2d}
 
 # The same loops inlined into the specialisations below, where the flags are constants.
-_inline_3d = numba.njit(inline="always", **_JIT)(_loop_3d)
-_inline_2d = numba.njit(inline="always", **_JIT)(_loop_2d)
+_inline_3d = numba.njit(inline="always", **JIT_OPTIONS)(_loop_3d)
+_inline_2d = numba.njit(inline="always", **JIT_OPTIONS)(_loop_2d)
 
 
 # Specialisations: the loop with the motion flags (a closure constant) and normalize=False
@@ -295,9 +295,10 @@ def flags_of(motions, d: int) -> tuple:
 DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
 
 
-def _is_scalar(name, d):
-    """Whether output ``name`` is one number per contact in dimension ``d``."""
-    return name in ("normal_deformation", "twisting") or (d == 2 and name in ("rigid_spin", "rolling_1"))
+def is_scalar(name, d):
+    """Whether output ``name`` is one number per contact in dimension ``d`` (the schema's
+    core dims; twisting, absent in the plane, has a scalar dummy there)."""
+    return not core_dims(name, d == 2)
 
 
 def signature(d: int, dtype) -> tuple:
@@ -308,7 +309,7 @@ def signature(d: int, dtype) -> tuple:
     vec_in = types.Array(t, 2, "C", readonly=True)
     sca_in = types.Array(t, 1, "C", readonly=True)
     spin_in = vec_in if d == 3 else sca_in
-    outs = [types.Array(t, 1 if _is_scalar(name, d) else 2, "C") for name in OUTPUTS]
+    outs = [types.Array(t, 1 if is_scalar(name, d) else 2, "C") for name in OUTPUTS]
     return (vec_in, vec_in, vec_in, vec_in, spin_in, vec_in, spin_in, sca_in, sca_in,
             types.Array(types.boolean, 1, "C", readonly=True), types.float64, types.boolean,
             types.UniTuple(types.boolean, len(OUTPUTS)), *outs)
@@ -338,7 +339,7 @@ def kernel(d: int, dtype, flags=None):
             found = _KERNELS.get(key)
             if found is None:
                 loop = _LOOPS[d] if key[2] is None else _SPECIALISE[d](key[2])
-                found = _KERNELS[key] = numba.njit(signature(d, key[1]), cache=True, **_JIT)(loop)
+                found = _KERNELS[key] = numba.njit(signature(d, key[1]), cache=True, **JIT_OPTIONS)(loop)
     return found
 
 
@@ -452,7 +453,7 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
     flags = tuple(name in wanted for name in OUTPUTS)
     outs = []
     for name in OUTPUTS:
-        shape = (size,) if _is_scalar(name, d) else (size, d)
+        shape = (size,) if is_scalar(name, d) else (size, d)
         outs.append(np.empty(shape if name in wanted else (1,) * len(shape), compute))
     if active is None:
         mask = np.zeros(size, bool)

@@ -136,16 +136,16 @@ def rigid_matrix(arm_p, arm_q):
 
 def rolling_2_matrix(arm_p, arm_q):
     """``[A_roll,2]`` (eq. 43, A.18-A.23): ``(..., d, 12|6)``; rows of NaN where l is parallel to that axis."""
-    from .rolling_2 import _others
+    from .vectors import others_sum
 
     d, _ = _sizes(arm_p)
     branch = arm_p - arm_q
-    perp_length2 = _others(branch * branch)
+    perp_length2 = others_sum(branch * branch)
     with np.errstate(all="ignore"):  # a subnormal il^2 overflows: that row does not exist either
         inv = 0.5 / perp_length2
     inv = np.where((perp_length2 > 0) & np.isfinite(inv), inv, np.nan)
-    lever_p = _others(arm_p * branch) * inv  # (r^p . il) / (2 il^2), A.21-A.23
-    lever_q = _others(arm_q * branch) * inv
+    lever_p = others_sum(arm_p * branch) * inv  # (r^p . il) / (2 il^2), A.21-A.23
+    lever_q = others_sum(arm_q * branch) * inv
     # (w x l)_i = -(W(l) w)_i
     if d == 3:
         turn = -skew(branch)

@@ -24,15 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .vectors import spin_cross
-
-
-def _others(product: np.ndarray) -> np.ndarray:
-    """For each component i, the sum of the products over the components j != i."""
-    if product.shape[-1] == 2:
-        return product[..., ::-1]
-    p0, p1, p2 = product[..., 0], product[..., 1], product[..., 2]
-    return np.stack((p1 + p2, p0 + p2, p0 + p1), axis=-1)
+from .vectors import others_sum, spin_cross
 
 
 def rolling_2(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
@@ -55,9 +47,9 @@ def rolling_2(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
     """
     branch = arm_p - arm_q
     relative_velocity = velocity_q - velocity_p
-    perp_length2 = _others(branch * branch)
-    arm_p_proj = _others(arm_p * branch)
-    arm_q_proj = _others(arm_q * branch)
+    perp_length2 = others_sum(branch * branch)
+    arm_p_proj = others_sum(arm_p * branch)
+    arm_q_proj = others_sum(arm_q * branch)
     numerator = arm_p_proj * (spin_cross(spin_p, branch) - relative_velocity) + arm_q_proj * (
         spin_cross(spin_q, branch) - relative_velocity
     )

@@ -32,6 +32,18 @@ def norm(a: np.ndarray) -> np.ndarray:
     return np.sqrt(dot(a, a))
 
 
+def others_sum(product: np.ndarray) -> np.ndarray:
+    """For each component i, the sum over the other components ``j != i``: ``(..., d) -> (..., d)``.
+
+    Applied to ``l * l`` it gives each axis's squared distance of ``l`` from it (Type 2
+    rolling, eq. 43; its matrix form A.21-A.23 and its conditioning).
+    """
+    if product.shape[-1] == 2:
+        return product[..., ::-1]
+    p0, p1, p2 = product[..., 0], product[..., 1], product[..., 2]
+    return np.stack((p1 + p2, p0 + p2, p0 + p1), axis=-1)
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of 3-vectors: ``(..., 3), (..., 3) -> (..., 3)``."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]

@@ -35,8 +35,9 @@ import numpy as np
 import xarray as xr
 
 from . import rolling_sliding as rs
-from ._reduce import DIM, active_mask, masked_moments, one_block, safe_divide
-from .tensors import KINDS, SATAKE, _labels
+from .reductions import DIM, masked_moments, one_block, safe_divide
+from .common import active_mask, component_labels
+from .tensors import KINDS, SATAKE
 
 #: classify_kwargs the fused path handles (others: the composed path).
 _HANDLED = {"threshold", "relative_to", "ratio"}
@@ -237,7 +238,7 @@ def _added(partial, cols) -> np.ndarray:
 def one_pass(dec: xr.Dataset, *, rolling: str, shown: Sequence[str], fabric: bool, histograms: bool,
              bins, threshold: float = 0.1, relative_to="median_sliding", ratio: float = 1.0) -> xr.Dataset:
     """The summary variables of :func:`fabric.pipeline.summary_dataset`, in two passes."""
-    active = dec["active"].astype(bool) if "active" in dec else rs._active(dec)
+    active = active_mask(dec)
     active = _ordered(active)
     sliding, roll = dec["sliding"], dec[rolling]
     skipna_r = rolling == "rolling_2"
@@ -322,7 +323,7 @@ def one_pass(dec: xr.Dataset, *, rolling: str, shown: Sequence[str], fabric: boo
         d = dec.sizes["i"]
         packed = _added(partial, slice(lo, hi))
         n_c = over_time(packed[:, 0])
-        labels = _labels(dec, d)
+        labels = component_labels(dec, d)
         total_f = over_time(packed[:, 1:].reshape(packed.shape[:1] + (d, d)), ("i", "j"))
         F = safe_divide(total_f, n_c).assign_coords(i=labels, j=labels)
         what, units, long_name = KINDS["normal"]

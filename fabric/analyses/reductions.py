@@ -4,7 +4,7 @@ Every analysis of a contact history reduces ``(time, contact, ...)`` data over t
 ``contact`` dim, counting only the contacts that exist (``active``). The helpers here do
 that once, for all analyses:
 
-* :func:`active_mask` -- the ``active`` variable, or finite normals where it is absent;
+* which contacts exist: :func:`fabric.analyses.common.active_mask`;
 * :func:`contact_sum` -- a *sum-decomposable* reduction over ``contact``: a numpy (or
   numba) kernel returns per-snapshot partial sums over the contacts of one block; the
   partial sums of the blocks along ``contact`` are added. On numpy input the kernel runs
@@ -48,27 +48,6 @@ __all__ = [
 ]
 
 DIM = "contact"
-
-
-def active_mask(ds: xr.Dataset, dim: str = DIM) -> xr.DataArray:
-    """The contacts that exist: ``ds["active"]``, else where every ``normal`` component is finite.
-
-    Parameters
-    ----------
-    ds : xarray.Dataset
-        Contact data per the data contract.
-    dim : str
-        The contact dim.
-
-    Returns
-    -------
-    xarray.DataArray of bool, dims ``(time, contact)`` (lazy if ``ds`` is).
-    """
-    if "active" in ds:
-        return ds["active"]
-    if "normal" in ds:
-        return ds["normal"].notnull().all("i")
-    raise KeyError("the dataset has neither 'active' nor 'normal': cannot tell which contacts exist")
 
 
 def _ordered(arr: xr.DataArray, dim: str) -> xr.DataArray:
