@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from fabric import kinematics as kin
 from fabric.kinematics import matrices
-from fabric.kinematics.rolling_2 import _others
+from fabric.kinematics.vectors import others_sum
 
 from .strategies import normals, pairs, vectors
 
@@ -42,7 +42,7 @@ def motions(c):
 def branch_conditioning(c):
     """Largest amplification 1 / sin(angle to an axis) that Type 2 rolling suffers (inf on an axis)."""
     branch = c["arm_p"] - c["arm_q"]
-    perp = _others(branch * branch).min()
+    perp = others_sum(branch * branch).min()
     with np.errstate(over="ignore"):  # a subnormal perp: as good as on the axis
         return np.sqrt(branch @ branch / perp) if perp > 0 else np.inf
 

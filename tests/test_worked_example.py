@@ -67,9 +67,9 @@ def test_table_2_intermediate_terms():
     np.testing.assert_array_equal(branch, [2 * r, 0])  # [l] = [2r, 0]
     np.testing.assert_array_equal(centre_sum, [0, 0])  # [s] = [0, 0]
     # 1l = 0, 2l = 2r (A.4-A.5); in the plane 3l = |l| = 2r
-    from fabric.kinematics.rolling_2 import _others
+    from fabric.kinematics.vectors import others_sum
 
-    np.testing.assert_allclose(np.sqrt(_others(branch * branch)), [0, 2 * r])
+    np.testing.assert_allclose(np.sqrt(others_sum(branch * branch)), [0, 2 * r])
     assert branch @ branch + 4 == pytest.approx(4 * r**2 + 4)  # G
     assert branch @ centre_sum == 0  # a = l . s
     # [Wp] = [0, -r], [Wq] = [0, r]: the sign the extraction lost (erratum)

@@ -2,8 +2,7 @@
 where ``active``, in 2D and 3D.
 
 - :mod:`~fabric.analyses.rolling_sliding`: predominantly rolling versus sliding contacts
-  (``classify``, ``fractions``, ``ratio_distribution``); the module is callable:
-  ``rolling_sliding(out, rolling="rolling_3")`` is ``fractions``;
+  (``classify``, ``fractions``, ``ratio_distribution``);
 - :mod:`~fabric.analyses.directions`: rolling-direction statistics;
 - :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination;
 - :mod:`~fabric.analyses.common`: one definition each of what they share (the active

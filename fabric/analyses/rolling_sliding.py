@@ -53,8 +53,6 @@ assembly. Mech. Res. Commun. 32, 463-480.
 
 from __future__ import annotations
 
-import sys
-import types
 from collections.abc import Sequence
 
 import dask.array
@@ -655,15 +653,3 @@ def ratio_distribution(
     dist.attrs = {"units": "1", "long_name": f"fraction of contacts by |{rolling}| / |sliding|",
                   "rolling_definition": r.attrs["definition"]}
     return dist
-
-
-class _CallableModule(types.ModuleType):
-    """Calling the module is calling :func:`fractions`, so that both the data contract's
-    ``fabric.analyses.rolling_sliding(out, rolling="rolling_3")`` and
-    ``fabric.analyses.rolling_sliding.classify(...)`` work."""
-
-    def __call__(self, out: xr.Dataset, rolling: str = "rolling_3", **kwargs) -> xr.DataArray:
-        return fractions(out, rolling=rolling, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
