@@ -1,7 +1,5 @@
 """One definition of each shared concept (``fabric.analyses.common``, ``fabric.kinematics.radii``)."""
 
-import warnings
-
 import numpy as np
 import pytest
 import xarray as xr

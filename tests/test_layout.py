@@ -22,21 +22,21 @@ def _private(name: str) -> bool:
     return name.startswith("_") and not name.startswith("__")
 
 
-def _module_of(path: Path) -> list[str]:
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+def _module_of(path: Path, root: Path) -> list[str]:
+    parts = list(path.relative_to(root).with_suffix("").parts)
     return parts[:-1] if parts[-1] == "__init__" else parts
 
 
-def _is_module(parts: list[str]) -> bool:
-    base = ROOT.joinpath(*parts)
+def _is_module(parts: list[str], root: Path) -> bool:
+    base = root.joinpath(*parts)
     return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
 
 
-def _imported(node: ast.ImportFrom, path: Path) -> list[str]:
+def _imported(node: ast.ImportFrom, path: Path, root: Path) -> list[str]:
     """The absolute module path of a ``from ... import`` (relative imports resolved)."""
     if not node.level:
         return (node.module or "").split(".")
-    package = _module_of(path) if path.name == "__init__.py" else _module_of(path)[:-1]
+    package = _module_of(path, root) if path.name == "__init__.py" else _module_of(path, root)[:-1]
     base = package[: len(package) - (node.level - 1)]
     return base + (node.module.split(".") if node.module else [])
 
@@ -49,25 +49,26 @@ def _outside(importer: list[str], module: list[str]) -> str | None:
     return None
 
 
-def private_uses(path: Path) -> list[str]:
-    """Every use in ``path`` of another module's private name, as ``file:line: what``."""
+def private_uses(path: Path, root: Path = ROOT) -> list[str]:
+    """Every use in ``path`` (a file under ``root``) of another module's private name, as
+    ``file:line: what``."""
     tree = ast.parse(path.read_text(), str(path))
-    me = _module_of(path)
+    me = _module_of(path, root)
     found = []
 
     def report(node, what):
-        found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {what}")
+        found.append(f"{path.relative_to(root)}:{node.lineno}: {what}")
 
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
-            module = _imported(node, path)
+            module = _imported(node, path, root)
             if module and module[0] == "tests" and me[0] != "tests":
                 report(node, f"imports the tests ({'.'.join(module)})")
             part = _outside(me, module)
             if part:
                 report(node, f"imports from the private module {'.'.join(module)}")
             for alias in node.names:
-                if _private(alias.name) and not _is_module(module + [alias.name]):
+                if _private(alias.name) and not _is_module(module + [alias.name], root):
                     report(node, f"imports {'.'.join(module)}.{alias.name}")
                 elif _private(alias.name) and _outside(me, module + [alias.name]):
                     report(node, f"imports the private module {'.'.join(module + [alias.name])}")
@@ -93,24 +94,21 @@ def test_no_module_uses_another_modules_private_name():
     assert not uses, "private names used across modules:\n  " + "\n  ".join(uses)
 
 
-def test_the_check_sees_each_kind_of_use():
+def test_the_check_sees_each_kind_of_use(tmp_path):
     """The scan finds what it is for: a private name imported or read, a private module
     imported from outside its package (not from inside), the tests imported."""
-    private_module = ROOT / "fabric" / "io" / "_layout_probe_module.py"
-    probe = ROOT / "fabric" / "kinematics" / "_layout_probe.py"
-    sibling = ROOT / "fabric" / "io" / "_layout_probe_sibling.py"
-    private_module.write_text("thing = 1\n")
+    for package in ("fabric", "fabric/io", "fabric/kinematics"):
+        (tmp_path / package).mkdir(exist_ok=True)
+        (tmp_path / package / "__init__.py").write_text("")
+    (tmp_path / "fabric" / "io" / "_layout_probe_module.py").write_text("thing = 1\n")
+    probe = tmp_path / "fabric" / "kinematics" / "probe.py"
     probe.write_text("from ..io.archive import _open_netcdf\nfrom ..io import _layout_probe_module\n"
                      "from ..io._layout_probe_module import thing\nfrom .. import pipeline\n"
                      "import tests.test_layout\n"
                      "def f(d):\n    return pipeline._release_memory, d._offsets, self_._x, self._y, super()._z\n")
+    sibling = tmp_path / "fabric" / "io" / "sibling.py"
     sibling.write_text("from . import _layout_probe_module\nfrom ._layout_probe_module import thing\n")
-    try:
-        uses, inside = private_uses(probe), private_uses(sibling)
-    finally:
-        for path in (private_module, probe, sibling):
-            path.unlink()
-    assert [u.split(": ", 1)[1] for u in uses] == [
+    assert [u.split(": ", 1)[1] for u in private_uses(probe, tmp_path)] == [
         "imports fabric.io.archive._open_netcdf",
         "imports the private module fabric.io._layout_probe_module",
         "imports from the private module fabric.io._layout_probe_module",
@@ -119,4 +117,4 @@ def test_the_check_sees_each_kind_of_use():
         "reads d._offsets",
         "reads self_._x",
     ]
-    assert inside == []
+    assert private_uses(sibling, tmp_path) == []
