@@ -98,11 +98,8 @@ def summary_inputs(path: Path, **kw):
 
     header = fabric.open_archive(path)
     try:
-        needed = ("sliding", "rolling_3")
-        present = [m for m in needed if m in header]
-        reads = sorted(set(pipeline._inputs_of(header, [m for m in needed if m not in present])) | set(present)
-                       | ({"normal", "active"} & set(header.data_vars)))
-        extra = sum(pipeline._MOTION_BYTES[m] for m in needed if m not in present)
+        reads = pipeline.summary_variables(header)
+        extra = pipeline.motion_bytes([m for m in ("sliding", "rolling_3") if m not in header])
     finally:
         header.close()
     chunks = pipeline.choose_chunks(path, pipeline.DEFAULT_BUDGET, variables=reads, extra_bytes_per_cell=extra)
@@ -124,7 +121,8 @@ def main() -> None:
 
     import fabric
     from fabric import pipeline
-    from fabric.analyses import _summary
+    from fabric.analyses import summary as _summary
+    from fabric.io import memory
     from fabric.analyses.tensors import fabric_tensor
 
     raw, dec = make_archives(folder, n_t, n_c)
@@ -147,7 +145,7 @@ def main() -> None:
             _summary.covers = lambda *a: False  # the composed path, for comparison
         try:
             ds = fabric.open_archive(dec, chunks=sum_chunks)
-            with pipeline.small_chunk_cache(), dask.config.set(scheduler="threads"):
+            with memory.small_chunk_cache(), dask.config.set(scheduler="threads"):
                 return pipeline.summary_dataset(ds[[v for v in ds.data_vars if v in sum_reads]]).compute()
         finally:
             _summary.covers = covers

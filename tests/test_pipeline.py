@@ -23,6 +23,7 @@ import fabric
 from fabric import pipeline
 from fabric.analyses import rolling_sliding, tensors
 from fabric.data import load_sample
+from fabric.decompose import variables_read
 from fabric.io import open_archive, to_archive
 from fabric.synthetic import random_contacts
 
@@ -113,7 +114,7 @@ def test_task_memory_within_budget(big_archive):
 
     budget = 16 << 20
     motions = list(fabric.ALL_MOTIONS)
-    ch = pipeline.choose_chunks(big_archive, budget, variables=pipeline._inputs_of(open_archive(big_archive), motions),
+    ch = pipeline.choose_chunks(big_archive, budget, variables=variables_read(open_archive(big_archive), motions),
                                 extra_bytes_per_cell=sum(pipeline._MOTION_BYTES.values()), time=16)
     ds = open_archive(big_archive, chunks=ch)
     dec = fabric.decompose(ds, motions)[motions].isel(time=slice(0, ch["time"]), contact=slice(0, ch["contact"]))
@@ -168,9 +169,9 @@ def test_decompose_archive_equals_eager_and_summarize_reads_it(sample, sample_ar
 
 def _composed(dec, **kwargs):
     """summary_dataset through the composed analyses (the reference for the one-pass path)."""
-    from fabric.analyses import _summary
+    from fabric.analyses import summary as _summary
 
-    shown = pipeline._resolve(kwargs.pop("motions", None) or ("sliding", kwargs.get("rolling", "rolling_3")))
+    shown = fabric.schema.motion_list(kwargs.pop("motions", None) or ("sliding", kwargs.get("rolling", "rolling_3")))
     rolling = kwargs.pop("rolling", "rolling_3")
     fabric_, histograms, bins = kwargs.pop("fabric", True), kwargs.pop("histograms", False), kwargs.pop("bins", None)
     assert _summary.covers(dec, rolling, shown, kwargs)  # the one-pass path is the one compared
@@ -242,7 +243,7 @@ def test_one_pass_summary_without_active_is_the_composed_one(planar):
 def test_one_pass_kernels_match_numpy():
     """The fused path's numba kernels against numpy's own: row medians (numpy.nanmedian, odd
     and even counts, ties, NaN rows, the < 600 and >= 600 paths) and vector norms."""
-    from fabric.analyses import _summary
+    from fabric.analyses import summary as _summary
 
     rng = np.random.default_rng(5)
     for n in (1, 2, 3, 4, 599, 600, 601, 1000):
@@ -264,7 +265,7 @@ def test_one_pass_kernels_match_numpy():
 
 
 def test_options_the_one_pass_does_not_cover_take_the_composed_path(hard_motions):
-    from fabric.analyses import _summary
+    from fabric.analyses import summary as _summary
 
     assert not _summary.covers(hard_motions, "rolling_3", ("sliding",), {"increments": True})
     assert not _summary.covers(hard_motions, "rolling_3", ("sliding",), {"relative_to": "median_motion"})

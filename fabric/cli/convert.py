@@ -148,7 +148,8 @@ def _run(args: argparse.Namespace) -> int:
                 workers=args.workers, scheduler=args.scheduler, parts=args.parts, **sources, **options)
     except KeyboardInterrupt:
         for path in (p for p in (out, args.summary) if p is not None):
-            n = archived_snapshots(path)
+            kept = archived_snapshots(path)
+            n = 0 if kept is None else len(kept["time"])
             print(f"fabric convert: interrupted; {path} holds {n} snapshots (the last checkpoint)", file=sys.stderr)
         print("fabric convert: run the same command with --append to resume", file=sys.stderr)
         return 130

@@ -17,7 +17,7 @@ def _names(words: list[str] | None) -> list[str] | str | None:
 
 
 def _run(args) -> int:
-    from ..pipeline import small_chunk_cache
+    from ..io.memory import small_chunk_cache
 
     motions = _names(args.motions)
     # No HDF5 chunk cache: each file chunk is read once, so a cache only grows with the history

@@ -52,7 +52,7 @@ import numpy as np
 import xarray as xr
 
 from ..progress import on_terminal
-from .archive import (ArchiveError, _open_netcdf, check_series, codec_of, open_archive,
+from .archive import (ArchiveError, check_series, codec_of, open_archive, open_netcdf,
                       refuse_input_as_output, refuse_other_codec, resolve_codec, to_archive)
 from .join import replace_snapshot
 from .lammps import iter_lammps, iter_liggghts
@@ -296,7 +296,7 @@ def convert(
 
 def _summary_kwargs(options: Mapping[str, Any] | None) -> dict[str, Any]:
     """``summary_options`` checked against :func:`fabric.pipeline.summary_dataset`'s keywords."""
-    from ..pipeline import _resolve
+    from ..schema import motion_list
 
     options = dict(options or {})
     if options.get("increments"):
@@ -304,7 +304,7 @@ def _summary_kwargs(options: Mapping[str, Any] | None) -> dict[str, Any]:
                          "one-pass summary does not (it reduces each snapshot on its own): run fabric summarize "
                          "--increments on the archive")
     if options.get("motions") is not None:
-        _resolve(options["motions"])  # unknown motions: an error before parsing
+        motion_list(options["motions"])  # unknown motions: an error before parsing
     return options
 
 
@@ -373,11 +373,11 @@ def _sources(name, atoms, contacts, options) -> tuple[list[str], tuple]:
     return files, (atoms, contacts)
 
 
-def archived_snapshots(path: str | os.PathLike) -> int:
-    """The number of snapshots the archive at ``path`` (a file or a parts directory) holds; 0 if none."""
+def archived_snapshots(path) -> dict[str, Any] | None:
+    """Times and steps already in the archive at ``path``, a file or a parts archive (None if
+    there is none): what a resumed conversion keeps."""
     path = Path(path)
-    kept = _archived_parts(path) if is_parts_archive(path) else _archived(path)
-    return 0 if kept is None else len(kept["time"])
+    return _archived_parts(path) if is_parts_archive(path) else _archived(path)
 
 
 def _archived(out: Path) -> dict[str, np.ndarray] | None:
@@ -387,7 +387,7 @@ def _archived(out: Path) -> dict[str, np.ndarray] | None:
     if out.is_dir():  # before parsing: the summary and provenance read one file
         raise ArchiveError(f"{out} is a directory but not a parts archive: give a file name for a single-file "
                            "archive, or parts=True (--parts) and a new or empty directory for a parts archive")
-    with _open_netcdf(out, "r", shown_as=out) as nc:
+    with open_netcdf(out, "r", shown_as=out) as nc:
         nc.set_auto_mask(False)
         found = {"time": np.asarray(nc["time"][:]) if "time" in nc.variables else np.empty(0)}
         found["step"] = np.asarray(nc["step"][:]) if "step" in nc.variables else None
@@ -461,7 +461,7 @@ def _joined(part: Path, out: Path, held: Mapping[str, Any] | None) -> Path | Non
     if kept is None:
         part.unlink()
         return None
-    with _open_netcdf(part, "r", shown_as=part) as nc:
+    with open_netcdf(part, "r", shown_as=part) as nc:
         own = codec_of(nc)
     trimmed = part.with_name(part.stem + "-new.nc")
     to_archive(kept, trimmed, compression=own)
@@ -491,7 +491,7 @@ def _refuse_another_series(first: tuple, out: Path | None, summary: Path | None)
     for path, ds in ((out, first[0]), (summary, first[1])):
         if path is None or ds is None or not path.exists():
             continue
-        with _open_netcdf(path, "r", shown_as=path) as nc:
+        with open_netcdf(path, "r", shown_as=path) as nc:
             check_series({k: nc.getncattr(k) for k in nc.ncattrs()}, ds.attrs, path, "the appended data")
             for name, var in ds.variables.items():
                 if name in nc.variables:
@@ -575,8 +575,7 @@ def _summary(out: Path | None, summary: Path | None, before, bar: _Progress, sec
     how = (f"on the cluster {scheduler}" if scheduler is not None
            else f"{workers} worker processes" if workers > 1 else "in one process")
     for path in (p for p in (out, summary) if p is not None):
-        after = (_archived_parts(path) if is_parts_archive(path) else _archived(path)) or {"time": np.empty(0),
-                                                                                           "n_contact": 0}
+        after = archived_snapshots(path) or {"time": np.empty(0), "n_contact": 0}
         old = 0 if before.get(path) is None else len(before[path]["time"])
         new = len(after["time"]) - old
         skipped = f", {bar.n_snapshots - new} already archived" if bar.n_snapshots > new else ""
@@ -601,7 +600,7 @@ def provenance(path) -> list[str]:
         with open_archive(path) as ds:
             attrs = dict(ds.attrs)
     else:
-        with _open_netcdf(Path(path), "r", shown_as=path) as nc:
+        with open_netcdf(Path(path), "r", shown_as=path) as nc:
             attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
     names = [n for n in PROVENANCE if n in attrs]
     names += sorted(n for n in attrs if n.endswith("_source") and n not in names and n != "source")

@@ -124,19 +124,18 @@ def plan(job: Job, start: float | None = None) -> list[Range]:
     """
     if job.engine == "yade":
         from .sources import expand
-        from .yade import _scanned, _stamp
+        from .yade import snapshot_times
 
         files = expand(job.sources[0], "YADE snapshots")
-        timed, _ = _scanned(tuple((str(f), *_stamp(f)) for f in files), bool(job.options.get("strict")),
-                            job.sources[0])
+        timed = snapshot_times(files, bool(job.options.get("strict")), job.sources[0])
         times = [t for t, _ in timed if start is None or t >= start]
         cuts = times[::max(1, int(job.block))]
         return [Range(float(a), float(b) if b is not None else None)
                 for a, b in zip(cuts, [*cuts[1:], None])] or [Range(start, None)]
     from .dump import read_text
-    from .lammps import _Series
+    from .lammps import DumpSeries
 
-    series = _Series(job.sources[0], "ATOMS", "atoms", bool(job.options.get("strict")), None)
+    series = DumpSeries(job.sources[0], "ATOMS", "atoms", bool(job.options.get("strict")), None)
     firsts = series.firsts
     if len(firsts) == 1:
         return [Range(start, None)]
@@ -169,17 +168,9 @@ def summary_inputs(ds: xr.Dataset, summary: Mapping[str, Any]) -> list[str]:
     """The contact variables ``fabric summarize`` reads of an archive like ``ds`` for
     these options (what :func:`fabric.pipeline.summarize` selects before
     :func:`~fabric.pipeline.summary_dataset`)."""
-    from ..pipeline import _inputs_of, _resolve
+    from ..pipeline import summary_variables
 
-    rolling = summary.get("rolling", "rolling_3")
-    motions = summary.get("motions")
-    shown = _resolve(motions) if motions is not None else ("sliding", rolling)
-    needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
-    present = [m for m in needed if m in ds]
-    reads = (set(_inputs_of(ds, [m for m in needed if m not in present])) | set(present)
-             | ({"normal", "active"} & set(ds.data_vars))
-             | ({"radius_p", "radius_q"} & set(ds.data_vars) if rolling == "rolling_1" else set()))
-    return [v for v in ds.data_vars if "contact" in ds[v].dims and v in reads]
+    return summary_variables(ds, summary.get("motions"), summary.get("rolling", "rolling_3"))
 
 
 def summarise_block(block: xr.Dataset, summary: Mapping[str, Any]) -> xr.Dataset:

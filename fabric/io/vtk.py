@@ -309,7 +309,7 @@ def to_vtk(
     FileExistsError
         If ``outdir`` holds an export and ``overwrite`` is False.
     """
-    from ..pipeline import _release_memory
+    from .memory import release_memory
 
     outdir = Path(outdir)
     try:
@@ -394,7 +394,7 @@ def to_vtk(
                        np.stack([np.arange(m), np.arange(m, 2 * m)], axis=1), {}, cell_data)
             written["contacts"].append((moment, name))
         del values
-        _release_memory()  # glibc keeps a block's freed heap otherwise: the resident size creeps up
+        release_memory()  # glibc keeps a block's freed heap otherwise: the resident size creeps up
     for series, path in targets.items():
         _write_pvd(path, written[series])
     return targets
