@@ -16,6 +16,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SCANNED = ("fabric", "benchmarks")
+#: Another library's private attributes with no public equivalent, each said where it is read.
+FOREIGN = {"parser._actions"}  # argparse: no public list of a parser's actions (fabric/cli/words.py)
 
 
 def _private(name: str) -> bool:
@@ -85,6 +87,8 @@ def private_uses(path: Path, root: Path = ROOT) -> list[str]:
                 continue  # its own
             if isinstance(owner, ast.Call) and isinstance(owner.func, ast.Name) and owner.func.id == "super":
                 continue  # its own, inherited
+            if ast.unparse(node) in FOREIGN:
+                continue
             report(node, f"reads {ast.unparse(node)}")
     return found
 
