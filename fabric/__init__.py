@@ -9,8 +9,9 @@ rolling, and twisting) exactly as Kuhn & Bagi (2005) define them; lazily over da
 from . import analyses, data, errors, io, kinematics, schema
 from .accessor import FabricAccessor
 from .checks import validate
-from .errors import (ArchiveBusy, ArchiveError, ContractError, DumpError, DumpWarning, ExportError, FabricError,
-                     FabricWarning, FrameError, LogError, MercuryError, MissingVariable, YadeError)
+from .errors import (ArchiveBusy, ArchiveError, ContractError, DumpError, DumpWarning, ExportError,  # noqa: F401
+                     FabricError, FabricWarning, FrameError, LogError, MercuryError, MissingVariable,  # noqa: F401
+                     YadeError)  # noqa: F401  (exported: __all__ takes the classes of errors.__all__)
 from .decompose import ALL_MOTIONS, decompose
 from .engine_motions import engine_motions
 from .io import open_archive
@@ -24,19 +25,6 @@ __all__ = [
     "io",
     "analyses",
     "validate",
-    "FabricError",
-    "ContractError",
-    "MissingVariable",
-    "DumpError",
-    "LogError",
-    "YadeError",
-    "MercuryError",
-    "FrameError",
-    "ArchiveError",
-    "ArchiveBusy",
-    "ExportError",
-    "FabricWarning",
-    "DumpWarning",
     "errors",
     "data",
     "ALL_MOTIONS",
@@ -44,3 +32,4 @@ __all__ = [
     "schema",
     "FabricAccessor",
 ]
+__all__ += [name for name in errors.__all__ if name[0].isupper()]  # the exception and warning classes

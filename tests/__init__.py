@@ -44,3 +44,22 @@ def allowed_failures(client, n: int):
         yield
     finally:
         client.run_on_scheduler(set_to, old)
+
+
+def interrupt_reader(monkeypatch, engine: str, at_block: int = 4) -> None:
+    """Make ``fabric convert``'s reader for ``engine`` raise KeyboardInterrupt (a user's
+    Ctrl-C) when it is about to hand over its ``at_block``-th block, counted over all the
+    ranges of the series (one reader call each); the real reader reads everything before."""
+    import fabric.io.convert as convert_module
+
+    reader = convert_module.ENGINES[engine]
+    count = [0]
+
+    def interrupted(*args, **kwargs):
+        for ds in reader(*args, **kwargs):
+            count[0] += 1
+            if count[0] == at_block:
+                raise KeyboardInterrupt
+            yield ds
+
+    monkeypatch.setitem(convert_module.ENGINES, engine, interrupted)

@@ -20,6 +20,8 @@ from fabric.cli.words import in_flags
 from fabric.io.damage import SKIP_HINT
 from fabric.pipeline import summary_dataset
 
+from . import interrupt_reader
+
 DATA = Path(__file__).parent / "data"
 SERIES = DATA / "lammps" / "series"
 ROOT = Path(__file__).parent.parent
@@ -146,19 +148,7 @@ def test_source_names_the_engine_once_and_increment_steps_stay_integers(tmp_path
 
 def test_an_interrupted_conversion_says_what_the_archive_holds(tmp_path, capsys, monkeypatch):
     """Ctrl-C at the 4th block of 3 snapshots, checkpoints every 6: the archive holds 6, and says so."""
-    import fabric.io.convert as convert_module
-
-    reader = convert_module.ENGINES["yade"]
-    count = [0]  # blocks read, over the ranges of the series (one reader call each)
-
-    def interrupted(*args, **kwargs):
-        for ds in reader(*args, **kwargs):
-            count[0] += 1
-            if count[0] == 4:
-                raise KeyboardInterrupt
-            yield ds
-
-    monkeypatch.setitem(convert_module.ENGINES, "yade", interrupted)
+    interrupt_reader(monkeypatch, "yade", at_block=4)
     out = tmp_path / "cut.nc"
     rc = main(["convert", "yade", "--snapshots", str(DATA / "yade" / "dense" / "*.npz"), "-o", str(out),
                "--block", "3", "--checkpoint", "6", "--workers", "1"])

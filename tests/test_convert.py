@@ -19,6 +19,7 @@ from fabric.cli import main
 from fabric.io import open_archive, read_lammps, read_liggghts, read_yade, to_archive
 from fabric.io.convert import convert
 
+from . import interrupt_reader
 from .test_io_lammps import liggghts_one_file
 
 
@@ -125,17 +126,7 @@ def test_resume_after_interruption(case, tmp_path, one_shot, monkeypatch):
     out = tmp_path / "resumed.nc"
     engine = CASES[case][0]
     reader = convert_module.ENGINES[engine]
-
-    count = [0]  # blocks read, over the ranges of the series (one reader call each)
-
-    def interrupted(*args, **kwargs):
-        for ds in reader(*args, **kwargs):
-            count[0] += 1
-            if count[0] == 4:
-                raise KeyboardInterrupt
-            yield ds
-
-    monkeypatch.setitem(convert_module.ENGINES, engine, interrupted)
+    interrupt_reader(monkeypatch, engine, at_block=4)
     with pytest.raises(KeyboardInterrupt):
         _convert(case, out, block=3, checkpoint=6)
     assert open_archive(out).sizes["time"] == 6  # the checkpoint after 6 snapshots survives
