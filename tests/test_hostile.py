@@ -11,7 +11,6 @@ snapshot *before the end* is an error (``skip_bad``: skipped with a warning).
 from __future__ import annotations
 
 import bz2
-import gc
 import gzip
 import hashlib
 import os
@@ -20,7 +19,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -641,20 +639,6 @@ print("rc", rc, rc2)
     assert _digest(archive) == before
 
 
-def _interrupt_when(path_glob: str, parent: Path):
-    """Send this process SIGINT as soon as a file matching ``path_glob`` appears in ``parent``."""
-
-    def watch():
-        deadline = time.monotonic() + 120
-        while not list(parent.glob(path_glob)) and time.monotonic() < deadline:
-            time.sleep(0.001)
-        os.kill(os.getpid(), signal.SIGINT)
-
-    thread = threading.Thread(target=watch, daemon=True)
-    thread.start()
-    return thread
-
-
 @pytest.fixture(scope="module")
 def long_archive(tmp_path_factory):
     """An archive long enough that a decompose takes a while after it has begun writing."""
@@ -662,21 +646,24 @@ def long_archive(tmp_path_factory):
     return to_archive(ds, tmp_path_factory.mktemp("long") / "long.nc")
 
 
-def test_ctrl_c_during_decompose_leaves_the_output_unchanged(tmp_path, long_archive, capsys):
+def test_ctrl_c_during_decompose_leaves_the_output_unchanged(tmp_path, long_archive):
+    # A user's Ctrl-C ends their `fabric decompose` process, so the test interrupts a real one,
+    # as soon as its temporary output exists. (Sent to this process instead, the SIGINT could
+    # land inside netCDF4's or xarray's bookkeeping between two C calls and leave state that
+    # crashes a later test: seen once as an HDF5 abort at a later close.)
     out = tmp_path / "motions.nc"
     shutil.copy(long_archive, out)  # a previous result, to be kept
     before = _digest(out, long_archive)
-    # An interrupt that lands in a garbage-collector callback (hypothesis installs one once its
-    # tests have run) is lost: Python reports it as unraisable and goes on.
-    callbacks = gc.callbacks[:]
-    gc.callbacks.clear()
-    try:
-        watcher = _interrupt_when(".motions.nc.fabric-tmp-*", tmp_path)
-        rc = main(["decompose", str(long_archive), "-o", str(out), "--chunks", "time=2,contact=600", "--no-progress"])
-        watcher.join()
-    finally:
-        gc.callbacks[:] = callbacks
-    assert rc == 130
-    assert capsys.readouterr().err.strip().endswith(f"fabric decompose: interrupted; {out} unchanged")
+    command = [sys.executable, "-m", "fabric", "decompose", str(long_archive), "-o", str(out),
+               "--chunks", "time=2,contact=600", "--no-progress"]
+    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 900  # a hang guard, not a timer
+    while not list(tmp_path.glob(".motions.nc.fabric-tmp-*")) and process.poll() is None:
+        assert time.monotonic() < deadline, "fabric decompose never began writing"
+        time.sleep(0.001)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=900)
+    assert process.returncode == 130, err
+    assert err.strip().endswith(f"fabric decompose: interrupted; {out} unchanged")
     assert _digest(out, long_archive) == before
     assert not list(tmp_path.glob(".motions.nc.fabric-tmp-*"))
