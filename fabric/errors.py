@@ -15,7 +15,8 @@ always had (``ValueError`` for bad input, ``KeyError`` for a missing variable,
     ├── FrameError (ValueError)           a frame handed to from_frames
     ├── ArchiveError (ValueError)         a fabric archive
     ├── ArchiveBusy (TimeoutError)        an archive's lock held by another writer
-    └── ExportError (ValueError)          bad input to the VTK export
+    ├── ExportError (ValueError)          bad input to the VTK export
+    └── BandError (ValueError)            a profile without exactly one shear band
 
     FabricWarning (UserWarning)           suspicious but computable data
     └── DumpWarning                       a dump read with losses
@@ -40,6 +41,7 @@ __all__ = [
     "ArchiveError",
     "ArchiveBusy",
     "ExportError",
+    "BandError",
     "FabricWarning",
     "DumpWarning",
     "require_variables",
@@ -111,6 +113,10 @@ class ExportError(FabricError, ValueError):
 
     def __reduce__(self):
         return type(self), (self.option, self.message)
+
+
+class BandError(FabricError, ValueError):
+    """A profile given to :func:`fabric.analyses.shear_band` has no band, or two."""
 
 
 class FabricWarning(UserWarning):

@@ -25,6 +25,7 @@ BASES = {
     "ArchiveError": ValueError,
     "ArchiveBusy": TimeoutError,
     "ExportError": ValueError,
+    "BandError": ValueError,
 }
 
 #: where each class was defined before fabric.errors, and must still be found

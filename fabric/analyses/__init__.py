@@ -5,6 +5,8 @@ where ``active``, in 2D and 3D.
   (``classify``, ``fractions``, ``ratio_distribution``);
 - :mod:`~fabric.analyses.directions`: rolling-direction statistics;
 - :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination;
+- :mod:`~fabric.analyses.bands`: a shear band's centre and width per snapshot, fitted
+  to a profile across it, with uncertainties;
 - :mod:`~fabric.analyses.common`: one definition each of what they share (the active
   contacts, a vector's length, the cell's velocity gradient, ``eigh``, R*).
 """
@@ -21,7 +23,8 @@ from .directions import (
     spherical_histogram,
     von_mises_fit,
 )
-from . import common, directions, rolling_sliding, tensors
+from . import bands, common, directions, rolling_sliding, tensors
+from .bands import fit_band, shear_band
 from .rolling_sliding import (
     CLASSES,
     characteristic_rate,
@@ -52,5 +55,5 @@ __all__ = [
     "fabric_tensor", "deviator", "normalize_fabric", "anisotropy", "kanatani_second_kind",
     "principal_values", "anisotropy_coefficients", "coordination_number",
     "mechanical_coordination_number", "directions", "tensors",
-    "active_mask", "eigh", "norm", "common",
+    "active_mask", "eigh", "norm", "common", "bands", "shear_band", "fit_band",
 ]

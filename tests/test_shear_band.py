@@ -1,0 +1,206 @@
+"""Shear-band detection (issue 16, item 4) on constructed profiles, and on the split-bottom
+LAMMPS fixture (item 7): a band the engine made, found from the engine's own velocities."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.special import ndtr
+
+import fabric
+from fabric.analyses import shear_band
+from fabric.analyses.bands import FIT_FIELDS, VERDICTS, fit_band
+
+from . import raise_if_dask_computes
+
+BAND = Path(__file__).parent / "data" / "lammps" / "band"
+Y = np.linspace(0.0, 0.04, 41)  # m: positions across a 40 mm gap
+
+
+def _profile(values, y=Y, times=None):
+    values = np.atleast_2d(values)
+    times = np.arange(values.shape[0]) * 0.01 if times is None else times
+    return xr.DataArray(values, dims=("time", "y"), coords={"time": times, "y": ("y", y, {"units": "m"})},
+                        attrs={"units": "m s-1"})
+
+
+def _erf(y, baseline, amplitude, centre, width):
+    return baseline + amplitude * ndtr((y - centre) / width)
+
+
+def _gauss(y, baseline, amplitude, centre, width):
+    return baseline + amplitude * np.exp(-0.5 * ((y - centre) / width) ** 2)
+
+
+# ------------------------------------------------------------------ constructed profiles
+
+@settings(max_examples=40, deadline=None)
+@given(centre=st.floats(0.3, 0.7), width=st.floats(0.02, 0.1), amplitude=st.floats(-2.0, 2.0).filter(
+    lambda a: abs(a) > 0.05), baseline=st.floats(-1.0, 1.0), kind=st.sampled_from(["velocity", "rate"]))
+def test_a_noiseless_band_is_found_where_it_was_put(centre, width, amplitude, baseline, kind):
+    """The fit recovers the centre and width of an exact profile. Tolerance: curve_fit stops
+    when a step changes the parameters by less than xtol = 1.5e-8 of their size (scaled to
+    the span and the profile's range); 1e-6 of the span leaves a margin of 60."""
+    span = Y[-1] - Y[0]
+    amplitude = abs(amplitude) if kind == "rate" else amplitude
+    model = _erf if kind == "velocity" else _gauss
+    values = model(Y, baseline, amplitude, centre * span, width * span)
+    band = shear_band(_profile(values), kind=kind)
+    assert int(band.verdict[0]) == VERDICTS.index("one_band")
+    assert abs(float(band.centre[0]) - centre * span) < 1e-6 * span
+    assert abs(float(band.width[0]) - width * span) < 1e-6 * span
+    assert abs(float(band.amplitude[0]) - amplitude) < 1e-6 * max(abs(amplitude), 1.0)
+    assert band.centre.attrs["units"] == "m" and band.amplitude.attrs["units"] == "m s-1"
+
+
+@pytest.mark.parametrize("known_sigma", [False, True])
+def test_the_standard_errors_cover_the_truth_at_their_rate(known_sigma):
+    """Over 300 noisy profiles (independent Gaussian noise, 4 % of the velocity jump), the
+    true centre and width lie within 1.96 standard errors of the fit at the rate a t
+    distribution gives: 95 % with the noise's sigma given, 94.2 % (37 residual degrees of
+    freedom) with sigma estimated. Tolerance: 3.5 binomial standard deviations of the
+    fraction (0.044 at n = 300; the seed is fixed, so the test is deterministic)."""
+    rng = np.random.default_rng(16)
+    n, noise, centre, width = 300, 0.0012, 0.021, 0.0025
+    values = _erf(Y, 0.0, 0.03, centre, width) + rng.normal(0.0, noise, (n, Y.size))
+    sigma = np.full(Y.size, noise) if known_sigma else None
+    fitted = fit_band(Y, values, sigma)
+    expected = 0.95 if known_sigma else 0.942
+    bound = 3.5 * np.sqrt(expected * (1 - expected) / n)
+    for name, truth in (("centre", centre), ("width", width)):
+        value, error = fitted[:, FIT_FIELDS.index(name)], fitted[:, FIT_FIELDS.index(name + "_error")]
+        covered = np.mean(np.abs(value - truth) <= 1.96 * error)
+        assert abs(covered - expected) <= bound, (name, covered)
+
+
+def test_a_wrong_sigma_shows_in_the_errors():
+    """With ``sigma`` given the errors scale with it (absolute sigma), unlike curve_fit's
+    default that would rescale them by the residuals."""
+    rng = np.random.default_rng(3)
+    values = _erf(Y, 0.0, 0.03, 0.02, 0.003) + rng.normal(0.0, 0.001, Y.size)
+    small = fit_band(Y, values, np.full(Y.size, 0.001))
+    large = fit_band(Y, values, np.full(Y.size, 0.002))
+    k = FIT_FIELDS.index("centre_error")
+    assert large[k] == pytest.approx(2 * small[k], rel=1e-6)
+
+
+@pytest.mark.parametrize("case, values, kind, why", [
+    ("flat", np.zeros_like(Y), "velocity", "no band"),
+    ("linear", 0.03 * Y / Y[-1], "velocity", "no band"),
+    ("two steps", _erf(Y, 0, 0.015, 0.01, 0.001) + _erf(Y, 0, 0.015, 0.03, 0.001), "velocity", "two bands"),
+    ("a plug", _erf(Y, 0, 0.03, 0.01, 0.001) - _erf(Y, 0, 0.03, 0.03, 0.001), "velocity", "two bands"),
+    ("two peaks", _gauss(Y, 0, 1.0, 0.01, 0.002) + _gauss(Y, 0, 0.8, 0.03, 0.002), "rate", "two bands"),
+    ("a dip", _gauss(Y, 1.0, -0.5, 0.02, 0.003), "rate", "no band"),
+])
+def test_a_profile_without_one_band_is_a_clear_error(case, values, kind, why):
+    rng = np.random.default_rng(7)
+    noisy = values + rng.normal(0.0, 0.01 * max(np.ptp(values), 0.03), Y.size)
+    profile = _profile(np.stack([noisy, noisy]), times=np.array([0.5, 0.75]))
+    with pytest.raises(fabric.BandError, match=rf"profile time=0.5: {why}"):
+        shear_band(profile, kind=kind)
+    band = shear_band(profile, kind=kind, errors="nan")
+    assert np.isnan(band.centre).all() and np.isnan(band.width).all()
+    expected = VERDICTS.index("two_bands" if why == "two bands" else "no_band")
+    assert (band.verdict == expected).all()
+    assert band.verdict.attrs["flag_meanings"] == " ".join(VERDICTS)
+
+
+def test_too_few_points_and_bad_arguments():
+    values = _erf(Y, 0, 0.03, 0.02, 0.003)
+    sparse = np.where(np.arange(Y.size) % 6 == 0, values, np.nan)  # 7 finite points
+    band = shear_band(_profile(sparse), errors="nan")
+    assert int(band.verdict[0]) == VERDICTS.index("too_few_points")
+    with pytest.raises(fabric.BandError, match="7 finite points, at least 8 needed"):
+        shear_band(_profile(sparse))
+    with pytest.raises(fabric.ContractError, match="dim 'x' is not a dim of the profile"):
+        shear_band(_profile(values), dim="x")
+    with pytest.raises(ValueError, match="kind='speed'"):
+        shear_band(_profile(values), kind="speed")
+    with pytest.raises(ValueError, match="must increase strictly"):
+        fit_band(Y[::-1], values)
+
+
+def test_lazy_on_dask_and_equal_to_eager():
+    rng = np.random.default_rng(5)
+    values = _erf(Y, 0.0, 0.03, 0.02, 0.003) + rng.normal(0.0, 0.001, (6, Y.size))
+    profile = _profile(values)
+    with raise_if_dask_computes():
+        lazy = shear_band(profile.chunk({"time": 2}))
+    assert lazy.centre.chunks is not None
+    eager = shear_band(profile)
+    xr.testing.assert_identical(lazy.compute(), eager)
+
+
+# ------------------------------------------------------------------ the split-bottom fixture
+
+FLOOR = 100  # particle ids 1-100: the frozen floor (1-50 still, 51-100 sliding), fixtures/lammps/in.band
+LX, V = 0.040, 0.03  # m, m s-1 (in.band)
+
+
+@pytest.fixture(scope="module")
+def split_bottom():
+    ds = fabric.io.read_lammps(atoms=sorted(BAND.glob("atoms_*.dump.gz")), contacts=sorted(BAND.glob("pairs_*.dump.gz")),
+                               log=BAND / "log.lammps.gz")
+    return ds
+
+
+def _velocity_profile(ds, bins=20):
+    """Mean v_y of the grains in bins of x, and its standard error, per snapshot (numpy
+    binning of the engine's particle velocities)."""
+    grains = ds.particle.values > FLOOR
+    x = ds.position.sel(i="x").values[:, grains]
+    vy = ds.velocity.sel(i="y").values[:, grains]
+    edges = np.linspace(0.0, LX, bins + 1)
+    which = np.clip(np.digitize(x, edges) - 1, 0, bins - 1)
+    mean = np.full((ds.sizes["time"], bins), np.nan)
+    error = np.full_like(mean, np.nan)
+    for t in range(ds.sizes["time"]):
+        count = np.bincount(which[t], minlength=bins)
+        total = np.bincount(which[t], vy[t], minlength=bins)
+        square = np.bincount(which[t], vy[t] ** 2, minlength=bins)
+        mean[t] = total / count
+        variance = (square - count * mean[t] ** 2) / (count - 1)
+        error[t] = np.sqrt(np.clip(variance, 0, None) / count)
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    coords = {"time": ds.time.values, "x": ("x", centres, {"units": "m"})}
+    return (xr.DataArray(mean, dims=("time", "x"), coords=coords, attrs={"units": "m s-1"}),
+            xr.DataArray(error, dims=("time", "x"), coords=coords))
+
+
+def test_the_fixture_reads_and_validates(split_bottom):
+    ds = split_bottom
+    fabric.validate(ds)
+    assert ds.sizes["time"] == 14 and ds.sizes["particle"] == 804 and ds.sizes["i"] == 3
+    floor_vy = ds.velocity.sel(i="y").values[:, 50:100]
+    assert np.all(floor_vy[1:] == V) and np.all(floor_vy[0] == 0)  # the sliding half, as dumped
+
+
+def test_the_engines_velocity_profile_has_a_band_at_the_split(split_bottom):
+    """The band from the grains' own v_y, binned in 1 mm slices of x (numpy): at rest (step
+    0) no band; from step 1000 on (the floor slid 0.15 mm) one band in every snapshot, far
+    from the linear profile of homogeneous shear (somewhere by more than 0.2 V plus three of
+    that bin's standard errors). The fit agrees with the engine's profile: from
+    step 2221 on, the profile interpolated at centre -+ 2 widths is within 0.1 V of the
+    plateaus (an exact error function gives 0.023 and 0.977 of the jump). By symmetry (the
+    mirror x -> Lx - x in the frame sliding with the floor swaps its halves) the mean centre
+    of the snapshots after 0.05 s is the split, Lx/2, within 3 standard errors of that mean."""
+    profile, error = _velocity_profile(split_bottom, bins=40)
+    band = shear_band(profile, dim="x", sigma=error, min_amplitude=0.1 * V, errors="nan")
+    assert int(band.verdict[0]) == VERDICTS.index("no_band")
+    assert (band.verdict[1:] == VERDICTS.index("one_band")).all()
+    departure = (np.abs(profile / V - profile.x / LX) - 3 * error / V).max("x")
+    assert float(departure[1:].min()) > 0.2
+    x = profile.x.values
+    for t in range(3, band.sizes["time"]):
+        centre, width = float(band.centre[t]), float(band.width[t])
+        low, high = np.interp([centre - 2 * width, centre + 2 * width], x, profile.values[t] / V)
+        assert low < 0.1 and high > 0.9, (t, low, high)
+    steady = band.centre.where(band.time > 0.05, drop=True).values
+    assert steady.size == 7
+    assert abs(steady.mean() - LX / 2) < 3 * steady.std(ddof=1) / np.sqrt(steady.size)
+    assert float(band.amplitude[3:].mean()) == pytest.approx(V, abs=3 * float(band.amplitude_error[3:].max()))
