@@ -346,8 +346,9 @@ def shear_band(profile: xr.DataArray, dim: str = "y", *, kind: str = "velocity",
     Examples
     --------
     >>> import numpy as np, xarray as xr, fabric
-    >>> y = np.linspace(0.0, 0.04, 41)
-    >>> v = 0.03 * 0.5 * (1 + np.vectorize(__import__("math").erf)((y - 0.02) / (0.003 * 2 ** 0.5)))
+    >>> from scipy.special import ndtr
+    >>> y = np.linspace(0.0, 0.04, 41)                      # m, across a 40 mm gap
+    >>> v = 0.03 * ndtr((y - 0.02) / 0.003)                 # m s-1: a band at 20 mm, w = 3 mm
     >>> band = fabric.analyses.shear_band(xr.DataArray(v[None], dims=("time", "y"), coords={"y": y}))
     >>> round(float(band.centre[0]), 6), round(float(band.width[0]), 6)
     (0.02, 0.003)
