@@ -58,18 +58,42 @@ def test_a_noiseless_band_is_found_where_it_was_put(centre, width, amplitude, ba
     assert band.centre.attrs["units"] == "m" and band.amplitude.attrs["units"] == "m s-1"
 
 
-@pytest.mark.parametrize("known_sigma", [False, True])
-def test_the_standard_errors_cover_the_truth_at_their_rate(known_sigma):
-    """Over 300 noisy profiles (independent Gaussian noise, 4 % of the velocity jump), the
-    true centre and width lie within 1.96 standard errors of the fit at the rate a t
-    distribution gives: 95 % with the noise's sigma given, 94.2 % (37 residual degrees of
-    freedom) with sigma estimated. Tolerance: 3.5 binomial standard deviations of the
-    fraction (0.044 at n = 300; the seed is fixed, so the test is deterministic)."""
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2 ** 32 - 1), shift=st.floats(-1.0, 1.0), gain=st.floats(0.01, 100.0))
+def test_mirrored_shifted_and_scaled_profiles_give_the_same_band(seed, shift, gain):
+    """Metamorphic: a noisy profile read from the other side (y -> -y, v -> -v), moved by
+    ``shift`` metres and scaled by ``gain`` has its centre mirrored and moved, its width and
+    errors unchanged, its amplitude scaled. Tolerance: 1e-6 of the span, the fit's xtol
+    (1.5e-8 of the parameters in the scaled problem) with a margin, and the same for the
+    relative amplitude."""
+    rng = np.random.default_rng(seed)
+    values = _erf(Y, 0.0, 0.03, 0.021, 0.0025) + rng.normal(0.0, 0.0012, Y.size)
+    span = Y[-1] - Y[0]
+    base = fit_band(Y, values)
+    other = fit_band(shift - Y[::-1], -gain * values[::-1])
+    f = {name: k for k, name in enumerate(FIT_FIELDS)}
+    assert abs(other[f["centre"]] - (shift - base[f["centre"]])) < 1e-6 * span
+    for name in ("width", "centre_error", "width_error"):
+        assert abs(other[f[name]] - base[f[name]]) < 1e-6 * span, name
+    assert other[f["amplitude"]] == pytest.approx(gain * base[f["amplitude"]], rel=1e-6)
+
+
+@pytest.mark.parametrize("kind, known_sigma", [("velocity", False), ("velocity", True), ("rate", False)])
+def test_the_standard_errors_cover_the_truth_at_their_rate(kind, known_sigma):
+    """Over 300 noisy profiles (independent Gaussian noise, 4 % of the velocity jump or 5 %
+    of the peak), the true centre and width lie within 1.96 standard errors of the fit at the
+    rate a t distribution gives: 95 % with the noise's sigma given, 94.2 % (37 residual
+    degrees of freedom) with sigma estimated. Tolerance: 3.5 binomial standard deviations of
+    the fraction (0.044 at n = 300; the seed is fixed, so the test is deterministic)."""
     rng = np.random.default_rng(16)
-    n, noise, centre, width = 300, 0.0012, 0.021, 0.0025
-    values = _erf(Y, 0.0, 0.03, centre, width) + rng.normal(0.0, noise, (n, Y.size))
+    n, centre, width = 300, 0.021, 0.0025
+    if kind == "velocity":
+        noise, values = 0.0012, _erf(Y, 0.0, 0.03, centre, width)
+    else:
+        noise, values = 0.5, _gauss(Y, 1.0, 10.0, centre, width)
+    values = values + rng.normal(0.0, noise, (n, Y.size))
     sigma = np.full(Y.size, noise) if known_sigma else None
-    fitted = fit_band(Y, values, sigma)
+    fitted = fit_band(Y, values, sigma, kind=kind)
     expected = 0.95 if known_sigma else 0.942
     bound = 3.5 * np.sqrt(expected * (1 - expected) / n)
     for name, truth in (("centre", centre), ("width", width)):
@@ -96,6 +120,8 @@ def test_a_wrong_sigma_shows_in_the_errors():
     ("a plug", _erf(Y, 0, 0.03, 0.01, 0.001) - _erf(Y, 0, 0.03, 0.03, 0.001), "velocity", "two bands"),
     ("two peaks", _gauss(Y, 0, 1.0, 0.01, 0.002) + _gauss(Y, 0, 0.8, 0.03, 0.002), "rate", "two bands"),
     ("a dip", _gauss(Y, 1.0, -0.5, 0.02, 0.003), "rate", "no band"),
+    ("beyond the edge", _erf(Y, 0, 0.03, 0.046, 0.004), "velocity", "no band"),
+    ("wider than the gap", _erf(Y, 0, 0.03, 0.02, 0.02), "velocity", "no band"),
 ])
 def test_a_profile_without_one_band_is_a_clear_error(case, values, kind, why):
     rng = np.random.default_rng(7)
@@ -204,3 +230,40 @@ def test_the_engines_velocity_profile_has_a_band_at_the_split(split_bottom):
     assert steady.size == 7
     assert abs(steady.mean() - LX / 2) < 3 * steady.std(ddof=1) / np.sqrt(steady.size)
     assert float(band.amplitude[3:].mean()) == pytest.approx(V, abs=3 * float(band.amplitude_error[3:].max()))
+
+
+def _contact_profile(ds, out, motion, bins=20):
+    """Mean |motion| of the active contacts in bins of their contact point's x, and its
+    standard error, per snapshot (numpy binning; fabric.analyses.fields will do this with
+    kernels of any width)."""
+    x = ds.position.sel(i="x").sel(particle=ds.p).values + ds.arm_p.sel(i="x").values
+    size = np.sqrt((out[motion] ** 2).sum("i")).values
+    edges = np.linspace(0.0, LX, bins + 1)
+    mean = np.full((ds.sizes["time"], bins), np.nan)
+    error = np.full_like(mean, np.nan)
+    for t in range(ds.sizes["time"]):
+        keep = ds.active.values[t] & np.isfinite(size[t])
+        which = np.clip(np.digitize(x[t, keep], edges) - 1, 0, bins - 1)
+        count = np.bincount(which, minlength=bins)
+        mean[t] = np.bincount(which, size[t, keep], minlength=bins) / count
+        square = np.bincount(which, size[t, keep] ** 2, minlength=bins)
+        error[t] = np.sqrt(np.clip((square - count * mean[t] ** 2) / (count - 1), 0, None) / count)
+    coords = {"time": ds.time.values, "x": ("x", 0.5 * (edges[1:] + edges[:-1]), {"units": "m"})}
+    return (xr.DataArray(mean, dims=("time", "x"), coords=coords, attrs={"units": "m s-1"}),
+            xr.DataArray(error, dims=("time", "x"), coords=coords))
+
+
+@pytest.mark.parametrize("motion", ["sliding", "rolling_3"])
+def test_sliding_and_rolling_concentrate_in_the_band(split_bottom, motion):
+    """The contacts' mean sliding and Type 3 rolling rates, binned in 2 mm slices of x, peak
+    in the band: one band (a Gaussian peak) in every snapshot after 0.05 s, whose centres
+    average to the split within 3 standard errors of their mean (the symmetry argument
+    above); the peak rate is at least 0.01 V (the grains at rest at step 0 are 1e-5 m/s)."""
+    out = fabric.decompose(split_bottom, motions=[motion])
+    profile, error = _contact_profile(split_bottom, out, motion)
+    band = shear_band(profile, dim="x", kind="rate", sigma=error, min_amplitude=0.01 * V, errors="nan")
+    assert int(band.verdict[0]) == VERDICTS.index("no_band")
+    steady = band.where(band.time > 0.05, drop=True)
+    assert (steady.verdict == VERDICTS.index("one_band")).all()
+    centres = steady.centre.values
+    assert abs(centres.mean() - LX / 2) < 3 * centres.std(ddof=1) / np.sqrt(centres.size)

@@ -39,7 +39,8 @@ shear) by more than ``evidence`` (default 10: "very strong" on Kass & Raftery's 
 centre must lie inside the profile and :math:`4w` within its span. Where a model of two
 bands (two steps, or two peaks, separated by more than twice the sum of their widths, each
 of at least a quarter of the larger one's amplitude) beats it by ``evidence`` too, the
-snapshot has two bands. Otherwise (``errors="raise"``, default) a
+snapshot has two bands (that model is tried where the one-band residuals run in fewer
+sign runs than noise would: a Wald-Wolfowitz runs test at 1 %). Otherwise (``errors="raise"``, default) a
 :class:`fabric.errors.BandError` names the snapshot and what was found; with
 ``errors="nan"`` its values are NaN and ``verdict`` says why.
 """
@@ -76,14 +77,37 @@ def _gauss_peak(y, baseline, amplitude, centre, width):
     return baseline + amplitude * np.exp(-0.5 * ((y - centre) / width) ** 2)
 
 
-def _two(model):
+def _erf_step_jac(y, baseline, amplitude, centre, width):
+    s = (y - centre) / width
+    out = np.empty(y.shape + (4,))
+    out[:, 0] = 1.0
+    out[:, 1] = ndtr(s)
+    out[:, 2] = -amplitude / width / np.sqrt(2 * np.pi) * np.exp(-0.5 * s ** 2)
+    out[:, 3] = out[:, 2] * s
+    return out
+
+
+def _gauss_peak_jac(y, baseline, amplitude, centre, width):
+    s = (y - centre) / width
+    out = np.empty(y.shape + (4,))
+    out[:, 0] = 1.0
+    out[:, 1] = np.exp(-0.5 * s ** 2)
+    out[:, 2] = amplitude / width * out[:, 1] * s
+    out[:, 3] = out[:, 2] * s
+    return out
+
+
+def _two(model, jac):
     def both(y, baseline, a1, c1, w1, a2, c2, w2):
         return model(y, baseline, a1, c1, w1) + model(y, 0.0, a2, c2, w2)
-    return both
+
+    def both_jac(y, baseline, a1, c1, w1, a2, c2, w2):
+        return np.concatenate([jac(y, baseline, a1, c1, w1), jac(y, 0.0, a2, c2, w2)[:, 1:]], -1)
+    return both, both_jac
 
 
-_MODELS = {"velocity": _erf_step, "rate": _gauss_peak}
-_TWO = {kind: _two(model) for kind, model in _MODELS.items()}
+_MODELS = {"velocity": (_erf_step, _erf_step_jac), "rate": (_gauss_peak, _gauss_peak_jac)}
+_TWO = {kind: _two(*pair) for kind, pair in _MODELS.items()}
 
 
 def _bic(residual, sigma, k):
@@ -96,19 +120,22 @@ def _bic(residual, sigma, k):
 
 
 def _fit(model, y, v, sigma, p0):
-    """``(params, covariance, residual)``, or None where the fit fails. Levenberg-Marquardt
-    without bounds (10x faster than bounded trust-region fits here); the widths enter the
-    models squared or divided by, and are made positive after."""
+    """``(params, covariance, residual)``, or None where the fit fails. ``model`` is the
+    pair (function, its Jacobian). Levenberg-Marquardt without bounds (10x faster than
+    bounded trust-region fits here); the widths enter the models squared or divided by, and
+    are made positive after."""
+    function, jac = model
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", OptimizeWarning)
         warnings.simplefilter("ignore", RuntimeWarning)
         try:
-            p, cov = curve_fit(model, y, v, p0=p0, sigma=sigma, absolute_sigma=sigma is not None, maxfev=2000)
+            p, cov = curve_fit(function, y, v, p0=p0, sigma=sigma, absolute_sigma=sigma is not None, jac=jac,
+                               maxfev=400)
         except (RuntimeError, ValueError):
             return None
     if not np.all(np.isfinite(cov)):
         return None
-    return p, cov, v - model(y, *p)
+    return p, cov, v - function(y, *p)
 
 
 def _guess(kind, t, u, su=None):
@@ -236,7 +263,9 @@ def _fit_one(kind, y, v, sigma, evidence, min_amplitude):
     margin = simpler - bic_one
     fields = np.array([y0 + span * p[2], span * err[2], span * p[3], span * err[3], scale * p[1],
                        scale * err[1], mid + scale * p[0], margin, np.nan])
-    two = _best_two(kind, t, u, su, p)
+    # a second band leaves the one-band residuals in long runs of one sign; where they are
+    # not (runs test), the seven-parameter fit is not tried
+    two = _best_two(kind, t, u, su, p) if one is None or _few_runs(residual) else None
     if two is not None:
         q, residual2 = two
         (a1, c1, w1), (a2, c2, w2) = q[1:4], q[4:7]
@@ -264,6 +293,20 @@ def _fit_one(kind, y, v, sigma, evidence, min_amplitude):
             f"no band inside the profile: centre {fields[0]:.6g}, width {fields[2]:.6g} for positions "
             f"{y[0]:.6g} to {y[-1]:.6g} (needs the centre inside and 4 widths within the span)")
     return fields, "one_band", ""
+
+
+def _few_runs(residual, z=-2.33):
+    """Whether the residuals' signs form fewer runs than independent noise would, at the 1 %
+    level (Wald-Wolfowitz runs test, normal approximation)."""
+    positive = residual > 0
+    n1, n2 = int(positive.sum()), int((~positive).sum())
+    if n1 == 0 or n2 == 0:
+        return True
+    runs = 1 + int(np.count_nonzero(positive[1:] != positive[:-1]))
+    n = n1 + n2
+    mean = 2.0 * n1 * n2 / n + 1
+    variance = (mean - 1) * (mean - 2) / (n - 1)
+    return variance <= 0 or (runs - mean) / np.sqrt(variance) < z
 
 
 def _with_nan(fields):
