@@ -136,6 +136,18 @@ def test_a_profile_without_one_band_is_a_clear_error(case, values, kind, why):
     assert band.verdict.attrs["flag_meanings"] == " ".join(VERDICTS)
 
 
+def test_a_band_narrower_than_the_sampling_is_unresolved():
+    """A step between two points 1 mm apart (w = 0.1 mm): the centre is given, with an error
+    of at least 1 mm / sqrt(12), and the width is NaN; verdict "unresolved", no error."""
+    rng = np.random.default_rng(11)
+    values = _erf(Y, 0.0, 0.03, 0.0205, 0.0001) + rng.normal(0.0, 0.0003, Y.size)
+    band = shear_band(_profile(values))
+    assert int(band.verdict[0]) == VERDICTS.index("unresolved")
+    assert np.isnan(band.width[0]) and np.isnan(band.width_error[0])
+    assert float(band.centre_error[0]) >= 0.001 / np.sqrt(12)
+    assert abs(float(band.centre[0]) - 0.0205) <= 0.0005
+
+
 def test_too_few_points_and_bad_arguments():
     values = _erf(Y, 0, 0.03, 0.02, 0.003)
     sparse = np.where(np.arange(Y.size) % 6 == 0, values, np.nan)  # 7 finite points

@@ -42,7 +42,9 @@ of at least a quarter of the larger one's amplitude) beats it by ``evidence`` to
 snapshot has two bands (that model is tried where the one-band residuals run in fewer
 sign runs than noise would: a Wald-Wolfowitz runs test at 1 %). Otherwise (``errors="raise"``, default) a
 :class:`fabric.errors.BandError` names the snapshot and what was found; with
-``errors="nan"`` its values are NaN and ``verdict`` says why.
+``errors="nan"`` its values are NaN and ``verdict`` says why. A band narrower than half
+the spacing of the profile's points is ``"unresolved"``: its width is NaN and its centre's
+error at least the spacing over :math:`\\sqrt{12}` (the step lies anywhere between two points).
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ from ..errors import BandError
 __all__ = ["shear_band", "fit_band", "VERDICTS", "FIT_FIELDS"]
 
 #: Values of ``verdict``: what a snapshot's profile holds.
-VERDICTS = ("one_band", "no_band", "two_bands", "too_few_points")
+VERDICTS = ("one_band", "no_band", "two_bands", "too_few_points", "unresolved")
 
 #: The last axis of :func:`fit_band`'s result, in order.
 FIT_FIELDS = ("centre", "centre_error", "width", "width_error", "amplitude", "amplitude_error", "baseline",
@@ -225,7 +227,7 @@ def fit_band(y, values, sigma=None, *, kind: str = "velocity", evidence: float =
                                         min_amplitude)
         out[index] = result
         out[index + (-1,)] = VERDICTS.index(verdict)
-        if verdict != "one_band" and errors == "raise":
+        if verdict not in ("one_band", "unresolved") and errors == "raise":
             label = index if labels is None else np.asarray(labels)[index]
             raise BandError(f"profile {label}: {why} (kind={kind!r}; errors='nan' gives NaN for such "
                             "snapshots, with the reason in 'verdict')")
@@ -292,6 +294,13 @@ def _fit_one(kind, y, v, sigma, evidence, min_amplitude):
         return _with_nan(fields), "no_band", (
             f"no band inside the profile: centre {fields[0]:.6g}, width {fields[2]:.6g} for positions "
             f"{y[0]:.6g} to {y[-1]:.6g} (needs the centre inside and 4 widths within the span)")
+    gap = np.diff(y)[min(max(np.searchsorted(y, fields[0]) - 1, 0), y.size - 2)]
+    if fields[2] < gap / 2:
+        # the whole step lies between two neighbouring points: its width is not measured, and
+        # the centre is anywhere between them (the standard deviation of a uniform position)
+        fields[[2, 3]] = np.nan
+        fields[1] = max(fields[1], gap / np.sqrt(12)) if np.isfinite(fields[1]) else gap / np.sqrt(12)
+        return fields, "unresolved", ""
     return fields, "one_band", ""
 
 
