@@ -646,24 +646,41 @@ def long_archive(tmp_path_factory):
     return to_archive(ds, tmp_path_factory.mktemp("long") / "long.nc")
 
 
-def test_ctrl_c_during_decompose_leaves_the_output_unchanged(tmp_path, long_archive):
-    # A user's Ctrl-C ends their `fabric decompose` process, so the test interrupts a real one,
-    # as soon as its temporary output exists. (Sent to this process instead, the SIGINT could
-    # land inside netCDF4's or xarray's bookkeeping between two C calls and leave state that
-    # crashes a later test: seen once as an HDF5 abort at a later close.)
-    out = tmp_path / "motions.nc"
-    shutil.copy(long_archive, out)  # a previous result, to be kept
-    before = _digest(out, long_archive)
-    command = [sys.executable, "-m", "fabric", "decompose", str(long_archive), "-o", str(out),
+def _interrupted_decompose(archive: Path, out: Path) -> subprocess.CompletedProcess:
+    """Run ``fabric decompose archive -o out`` in a new process and send it SIGINT as soon as
+    its temporary output exists."""
+    command = [sys.executable, "-m", "fabric", "decompose", str(archive), "-o", str(out),
                "--chunks", "time=2,contact=600", "--no-progress"]
     process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 900  # a hang guard, not a timer
-    while not list(tmp_path.glob(".motions.nc.fabric-tmp-*")) and process.poll() is None:
+    while not list(out.parent.glob(f".{out.name}.fabric-tmp-*")) and process.poll() is None:
         assert time.monotonic() < deadline, "fabric decompose never began writing"
         time.sleep(0.001)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=900)
-    assert process.returncode == 130, err
-    assert err.strip().endswith(f"fabric decompose: interrupted; {out} unchanged")
-    assert _digest(out, long_archive) == before
-    assert not list(tmp_path.glob(".motions.nc.fabric-tmp-*"))
+    return subprocess.CompletedProcess(command, process.returncode, "", err)
+
+
+def test_ctrl_c_during_decompose_leaves_the_output_unchanged(tmp_path, long_archive):
+    # A user's Ctrl-C ends their `fabric decompose` process, so the test interrupts a real one.
+    # (Sent to this process instead, the SIGINT could land inside netCDF4's or xarray's
+    # bookkeeping and leave state that crashes a later test: seen once as an HDF5 abort at a
+    # later close.) Python loses a SIGINT whose KeyboardInterrupt is raised inside a __del__ or a
+    # gc callback (reported as unraisable): the command then finishes, and must have written a
+    # whole result; the user presses Ctrl-C again, and so does this test, up to 3 times.
+    out = tmp_path / "motions.nc"
+    for attempt in range(3):
+        shutil.copy(long_archive, out)  # a previous result, to be kept
+        before = _digest(out, long_archive)
+        done = _interrupted_decompose(long_archive, out)
+        assert not list(tmp_path.glob(".motions.nc.fabric-tmp-*"))
+        if done.returncode == 0:  # the interrupt was lost: a complete result, then try again
+            with fabric.open_archive(out) as result:
+                assert "sliding" in result and result.sizes["time"] == 150
+            continue
+        assert done.returncode == 130, done.stderr
+        assert done.stderr.strip().endswith(f"fabric decompose: interrupted; {out} unchanged")
+        assert _digest(out, long_archive) == before
+        break
+    else:
+        pytest.fail("three SIGINTs in a row were lost: fabric decompose never stopped")
