@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dump import AXES, DumpWarning
+from .dump_tables import Lookup, has_axes
 
 #: Significant digits of LIGGGHTS's ``ITEM: BOX BOUNDS`` (also in custom atom dumps).
 BOX_DIGITS = 6
@@ -84,25 +85,6 @@ def half_unit(values: np.ndarray, digits: int) -> np.ndarray:
     with np.errstate(divide="ignore"):
         exponent = np.floor(np.log10(np.where(a > 0, a, 1.0)))
     return np.where(a > 0, 0.5 * 10.0 ** (exponent - digits + 1), 0.0)
-
-
-@dataclass
-class Lookup:
-    """Row of the atoms table of ``(step, id)`` pairs: ``at(steps, ids)`` -> indices (-1: unknown)."""
-
-    keys: np.ndarray
-    order: np.ndarray
-    width: int
-
-    @classmethod
-    def of(cls, steps: np.ndarray, ids: np.ndarray, width: int) -> "Lookup":
-        keys = steps.astype(np.int64) * width + ids.astype(np.int64)
-        return cls(keys, np.argsort(keys, kind="stable"), width)
-
-    def at(self, steps: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        k = steps.astype(np.int64) * self.width + ids.astype(np.int64)
-        at = self.order[np.clip(np.searchsorted(self.keys, k, sorter=self.order), 0, len(self.order) - 1)]
-        return np.where(self.keys[at] == k, at, -1)
 
 
 @dataclass
@@ -321,10 +303,6 @@ def _vec(table, stem):
     return table[[f"{stem}{a}" for a in AXES]].to_numpy(dtype=np.float64)
 
 
-def _has(table, stem):
-    return all(f"{stem}{a}" in table for a in AXES)
-
-
 def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -> ExactImages:
     """The engine's periodic images, box and box rate of every snapshot of a pair/gran/local table.
 
@@ -363,7 +341,7 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
     branch = rows.xj + np.einsum("nij,nj->ni", cell[rows.snap], rows.image) - rows.xi
     branch[~rows.ok] = np.nan
     rate = setup = velocity = note = stale = None
-    if _has(table, "vj_") and rows.periodic.any():
+    if has_axes(table, "vj_") and rows.periodic.any():
         rate, setup, note, stale = _fit_rate(rows, table, atom_dump, dt, density)
         velocity = np.einsum("nij,nj->ni", np.nan_to_num(rate[rows.snap]), rows.image)
         unknown = np.einsum("nij,nj->ni", np.isnan(rate[rows.snap]).astype(float), np.abs(rows.image)) > 0
@@ -412,10 +390,8 @@ class _Rows:
         steps = snaps["step"].to_numpy()
         rounded = cells(snaps)
         periodic = snaps[[f"periodic_{a}" for a in AXES]].to_numpy(bool).all(axis=0)
-        ids = particles["id"].to_numpy()
         id1, id2, rstep = (table[c].to_numpy().astype(np.int64) for c in ("id1", "id2", "step"))
-        width = int(max(ids.max(initial=0), id1.max(initial=0), id2.max(initial=0))) + 1
-        lookup = Lookup.of(particles["step"].to_numpy(), ids, width)
+        lookup = Lookup.of_particles(particles, id1, id2)
         at_i, at_j = lookup.at(rstep, id1), lookup.at(rstep, id2)
         snap = np.clip(np.searchsorted(steps, rstep), 0, len(steps) - 1)
         ok = (at_i >= 0) & (at_j >= 0) & (steps[snap] == rstep)  # others: reported by the reader
@@ -449,7 +425,7 @@ class _Rows:
 def _fit_box(rows: _Rows, table):
     """``(CellFit or None, "contactPoint" | "delta" | None)``: the box the images were placed with."""
     ri, rj, xi, xj = rows.ri, rows.rj, rows.xi, rows.xj
-    if _has(table, "cp_"):
+    if has_axes(table, "cp_"):
         cp = _vec(table, "cp_")
         # x_j,img = ((r_i + r_j) cp - r_j x_i) / r_i, with the digits of cp, x_i, x_j and the radii
         target = ((ri + rj)[:, None] * cp - rj[:, None] * xi) / ri[:, None] - xj
@@ -613,7 +589,7 @@ def _check_overlaps(rows: _Rows, table, branch, fit):
 
 def _check_normals(rows: _Rows, table, branch, fit):
     """Warn where the normal (from id1 to id2) is not along minus the normal force on i."""
-    if not _has(table, "fn_i_"):
+    if not has_axes(table, "fn_i_"):
         return
     fn = -_vec(table, "fn_i_")  # on j: along the normal from i to j
     size, length = np.linalg.norm(fn, axis=1), np.linalg.norm(branch, axis=1)

@@ -95,7 +95,7 @@ class RangeResult:
 
 
 def listed(job: Job) -> Job:
-    """``job`` with its LAMMPS/LIGGGHTS dump series listed once (:class:`fabric.io.lammps.Listing`):
+    """``job`` with its LAMMPS/LIGGGHTS dump series listed once (:class:`fabric.io.dump_series.Listing`):
     every range then reads its own files without globbing and ``stat``-ing the whole series
     again (which made a conversion quadratic in the series' length). Damaged or empty files
     are left out (or refused, with ``strict``) here, once, as a read of the whole series does.
@@ -104,7 +104,7 @@ def listed(job: Job) -> Job:
         return job
     from dataclasses import replace
 
-    from .lammps import listing
+    from .dump_series import listing
 
     strict, skip_bad = bool(job.options.get("strict")), bool(job.options.get("skip_bad"))
     atoms, contacts = job.sources
@@ -133,7 +133,7 @@ def plan(job: Job, start: float | None = None) -> list[Range]:
         return [Range(float(a), float(b) if b is not None else None)
                 for a, b in zip(cuts, [*cuts[1:], None])] or [Range(start, None)]
     from .dump import read_text
-    from .lammps import DumpSeries
+    from .dump_series import DumpSeries
 
     series = DumpSeries(job.sources[0], "ATOMS", "atoms", bool(job.options.get("strict")), None)
     firsts = series.firsts

@@ -7,6 +7,9 @@ import os
 from collections.abc import Iterable
 from pathlib import Path
 
+#: What the readers take as a file argument: a path, a glob pattern, or a list of either.
+Source = "str | os.PathLike | Iterable[str | os.PathLike]"
+
 
 def expand(paths: str | os.PathLike | Iterable[str | os.PathLike], what: str = "files") -> list[Path]:
     """Files named by a path, a glob pattern, or a list of either; sorted by name.
@@ -28,3 +31,9 @@ def expand(paths: str | os.PathLike | Iterable[str | os.PathLike], what: str = "
     if not out:
         raise FileNotFoundError(f"no {what} given")
     return out
+
+
+def describe(files) -> str:
+    """The files of a series for a message or an attribute: all of them up to four, else the
+    first and last and their count."""
+    return ", ".join(files) if len(files) <= 4 else f"{files[0]} ... {files[-1]} ({len(files)} files)"
