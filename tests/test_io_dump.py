@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fabric.io import dump
+from fabric.io import dump, dump_scan, dump_text
 from fabric.io.dump import DumpError, DumpWarning, parse_numbers, read_dump
 
 DATA = Path(__file__).parent / "data"
@@ -109,9 +109,9 @@ def _same(a, b):
 
 
 def _both(monkeypatch, path, **kw):
-    monkeypatch.setattr(dump, "_RUNS", True)
+    monkeypatch.setattr(dump_scan, "_RUNS", True)
     fast = read_dump(path, **kw)
-    monkeypatch.setattr(dump, "_RUNS", False)
+    monkeypatch.setattr(dump_scan, "_RUNS", False)
     slow = read_dump(path, **kw)
     return fast, slow
 
@@ -150,7 +150,7 @@ def test_a_snapshot_cut_short_inside_a_run(tmp_path, monkeypatch):
     path.write_bytes(text[: len(text) * 2 // 3])
     with pytest.warns(DumpWarning, match="is incomplete"):
         fast = read_dump(path)
-    monkeypatch.setattr(dump, "_RUNS", False)
+    monkeypatch.setattr(dump_scan, "_RUNS", False)
     with pytest.warns(DumpWarning, match="is incomplete"):
         slow = read_dump(path)
     _same(fast, slow)
@@ -172,17 +172,17 @@ def test_a_count_that_lies_inside_a_run_names_the_line(tmp_path):
 
 def test_mapped_and_read_files_give_the_same_dump(tmp_path, monkeypatch):
     path = _one_file(tmp_path, SERIES)
-    monkeypatch.setattr(dump, "_MAP_BYTES", 0)
+    monkeypatch.setattr(dump_text, "_MAP_BYTES", 0)
     mapped = read_dump(path)
     assert type(dump.read_text(path)[0]).__name__ == "mmap"
-    monkeypatch.setattr(dump, "_MAP_BYTES", 1 << 60)
+    monkeypatch.setattr(dump_text, "_MAP_BYTES", 1 << 60)
     read = read_dump(path)
     assert isinstance(dump.read_text(path)[0], bytes)
     _same(mapped, read)
 
 
 def test_mapped_files_keep_their_errors(tmp_path, monkeypatch):
-    monkeypatch.setattr(dump, "_MAP_BYTES", 0)
+    monkeypatch.setattr(dump_text, "_MAP_BYTES", 0)
     (tmp_path / "empty.dump").write_text("")
     with pytest.raises(DumpError, match="empty.dump: the file is empty"):
         read_dump(tmp_path / "empty.dump")

@@ -508,11 +508,11 @@ def test_long_numbers_and_irregular_spacing_fall_back_exactly(tmp_path):
 
 def test_threads_give_identical_rows(monkeypatch):
     """Bodies split across threads (also inside one snapshot) parse bit for bit as in one pass."""
-    from fabric.io import dump
+    from fabric.io import dump_parse
 
     files = sorted((Path(__file__).parent / "data" / "lammps" / "series").glob("atoms_*.dump.gz"))
     one = read_dump(files, threads=1)
-    monkeypatch.setattr(dump, "_MIN_TASK_ROWS", 7)  # many small stretches, cut mid-snapshot
+    monkeypatch.setattr(dump_parse, "_MIN_TASK_ROWS", 7)  # many small stretches, cut mid-snapshot
     for threads in (2, 3, 8):
         many = read_dump(files, threads=threads)
         assert list(many.rows.columns) == list(one.rows.columns)

@@ -19,6 +19,7 @@ import pandas as pd
 
 from .damage import Damage, natural_key, settle
 from .dump import Dump, DumpError, DumpWarning, read_files, unique_names
+from .dump_text import COMPRESSION_MAGIC, CorruptStream, check_text, is_blank
 from .sources import describe, expand
 
 
@@ -35,8 +36,6 @@ def first_header(path: str, limit: int = 1 << 20) -> tuple[int, bool] | None:
 
 @functools.lru_cache(maxsize=1 << 16)
 def _first_header_of(path: str, size: int, mtime_ns: int, limit: int) -> tuple[int, bool] | None:
-    from .dump import COMPRESSION_MAGIC, CorruptStream, check_text, is_blank
-
     with open(path, "rb") as f:
         head = f.read(4)
         kind = next((name for magic, name in COMPRESSION_MAGIC if head.startswith(magic[:4])), "plain")
@@ -135,8 +134,6 @@ class DumpSeries:
         """:func:`first_header` of every file; files without a first step (empty, cut
         inside their first header) or corrupt from their first byte are left out per the
         damage policy (:mod:`fabric.io.damage`)."""
-        from .dump import CorruptStream
-
         heads, damages, kept = [], [], []
         last = max(self.files, key=natural_key)
         for f in self.files:
@@ -259,7 +256,6 @@ def _concat(dumps: list[Dump]) -> Dump:
     """One :class:`Dump` of several, in the given (step) order."""
     if len(dumps) == 1:
         return dumps[0]
-    import dataclasses
 
     files, headers = [], []
     for d in dumps:
@@ -299,8 +295,6 @@ def local_header(source, what: str = "contacts") -> tuple[str, list[str]]:
     import gzip
     import lzma
     import zlib
-
-    from .dump import COMPRESSION_MAGIC
 
     files = (list(source.files) if isinstance(source, Listing)  # one conversion's ranges: listed once
              else [str(f) for f in expand(source, f"{what} dump files")])

@@ -147,7 +147,7 @@ def erate_constant(snapshots, erate, erate_start, dt, time_origin, time):
 def engine_version(log):
     if log is None:
         return None
-    from .dump import read_text
+    from .dump_text import read_text
 
     data, _, _ = read_text(log)
     first = data[: data.find(b"\n")].decode("ascii", "replace").strip()

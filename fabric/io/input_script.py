@@ -31,7 +31,8 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from .dump import DumpError, read_text
+from ..errors import DumpError
+from .dump_text import read_text
 
 __all__ = ["Compute", "StatedComputes", "liggghts_keywords", "lammps_columns", "read_computes"]
 

@@ -43,7 +43,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import LogError
-from .dump import DumpWarning, read_text
+from ..errors import DumpWarning
+from .dump_text import read_text
 
 #: Fix deform dimensions -> (row, column) of H (columns a, b, c of a restricted
 #: triclinic box: a = (lx, 0, 0), b = (xy, ly, 0), c = (xz, yz, lz)).

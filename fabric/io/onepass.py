@@ -132,7 +132,7 @@ def plan(job: Job, start: float | None = None) -> list[Range]:
         cuts = times[::max(1, int(job.block))]
         return [Range(float(a), float(b) if b is not None else None)
                 for a, b in zip(cuts, [*cuts[1:], None])] or [Range(start, None)]
-    from .dump import read_text
+    from .dump_text import read_text
     from .dump_series import DumpSeries
 
     series = DumpSeries(job.sources[0], "ATOMS", "atoms", bool(job.options.get("strict")), None)
