@@ -100,7 +100,7 @@ def test_liggghts_wall_keywords_from_the_log():
 
 def test_lammps_columns_from_the_log_alone():
     # the old reader took the default 19 columns and refused the 13-column dump
-    given = _lammps(columns=LMP_COLUMNS, log=LMP / "log.lammps.gz")
+    given = _lammps(keywords=LMP_COLUMNS, log=LMP / "log.lammps.gz")
     ds = _lammps(log=LMP / "log.lammps.gz")
     _same_but_source(ds, given)
     with pytest.warns(FabricWarning, match="cell_rate estimated from differences"):  # no log: no engine rate
@@ -109,7 +109,7 @@ def test_lammps_columns_from_the_log_alone():
 
 
 def test_lammps_width_error_says_what_the_header_needs():
-    with pytest.raises(DumpError, match=r"columns= needs 2 values of compute prl, then 11 values of compute pl"):
+    with pytest.raises(DumpError, match=r"keywords= needs 2 values of compute prl, then 11 values of compute pl"):
         _lammps(dt=2e-6)
 
 

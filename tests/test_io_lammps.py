@@ -391,8 +391,8 @@ def test_missing_columns_are_named_with_the_columns_found(tmp_path, plain):
     bad = _edit(plain.lammps / "atoms_0.dump", tmp_path / "atoms.dump", [(" omegax ", " wx ")])
     with pytest.raises(DumpError, match=r"atoms\.dump: the atoms dump lacks the columns \['omegax'\]; found \['id', 'type'"):
         read_lammps(bad, plain.lammps / "pairs_0.dump", **TIME)
-    with pytest.raises(DumpError, match=r"has 19 columns .* columns= gives 17 keywords"):
-        read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", columns=LMP_COLUMNS[:17], **TIME)
+    with pytest.raises(DumpError, match=r"has 19 columns .* keywords= gives 17 keywords"):
+        read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", keywords=LMP_COLUMNS[:17], **TIME)
     with pytest.raises(DumpError, match=r"the dump has 25 columns but compute pair/gran/local force id vel pos writes 18 \(in its fixed order: pos 6, vel 6, id 3, force 3\)"):
         read_liggghts(plain.liggghts / "atoms_0.dump", plain.liggghts / "pairs_0.dump", keywords=("force", "id", "vel", "pos"), **TIME)
     with pytest.raises(DumpError, match=r"unknown compute pair/gran/local keywords \['contact_point'\]"):
@@ -401,6 +401,21 @@ def test_missing_columns_are_named_with_the_columns_found(tmp_path, plain):
 
 
 LMP_COLUMNS = ("patom1", "patom2", "dist", "force", "fx", "fy", "fz", *(f"p{k}" for k in range(1, 13)))
+
+
+def test_the_old_columns_name_still_reads_and_says_it_goes(plain):
+    """``columns=`` is the old name of ``keywords=`` (one release): the same dataset, a
+    DeprecationWarning, and an error when both are given."""
+    files = (plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump")
+    new = read_lammps(*files, keywords=LMP_COLUMNS, **TIME)
+    with pytest.warns(DeprecationWarning, match=r"read_lammps\(columns=\) is now keywords="):
+        old = read_lammps(*files, columns=LMP_COLUMNS, **TIME)
+    xr.testing.assert_identical(old, new)
+    with pytest.warns(DeprecationWarning, match=r"iter_lammps\(columns=\) is now keywords="):
+        (block,) = fabric.io.iter_lammps(*files, columns=LMP_COLUMNS, **TIME)
+    assert block.attrs["contact_columns"] == new.attrs["contact_columns"]
+    with pytest.raises(TypeError, match="not both"):
+        read_lammps(*files, keywords=LMP_COLUMNS, columns=LMP_COLUMNS, **TIME)
 
 
 def test_keywords_in_another_order_give_the_same_liggghts_dataset(plain):
@@ -623,12 +638,12 @@ def test_only_the_mapped_columns_give_rolling_and_twisting(plain):
     full = dict(zip(header, LMP_COLUMNS))
     without = {h: k for h, k in full.items() if k not in ("p5", "p6", "p7", "p8", "p9")}
     names = ("force_rolling", "torque_rolling", "torque_twisting")
-    ds = read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", columns=without, **TIME)
+    ds = read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", keywords=without, **TIME)
     assert not any(n in ds for n in names) and "force_tangential" in ds
     only_twist = read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump",
-                             columns={**without, "c_pl[14]": "p9"}, **TIME)
+                             keywords={**without, "c_pl[14]": "p9"}, **TIME)
     assert "torque_twisting" in only_twist and "force_rolling" not in only_twist
-    everything = read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", columns=full, **TIME)
+    everything = read_lammps(plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump", keywords=full, **TIME)
     assert all(n in everything for n in names)
     _same(everything.drop_vars(list(names)), ds)
 

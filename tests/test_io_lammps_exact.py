@@ -34,7 +34,7 @@ DIGITS = 10  # dump_modify ... format float %.10g
 
 def _read(**kw):
     # dt as the old reader needed it (the log also gives it: see the tests of impossible input)
-    return read_lammps(str(SERVO / "atoms_*.dump.gz"), str(SERVO / "pairs_*.dump.gz"), columns=COLUMNS,
+    return read_lammps(str(SERVO / "atoms_*.dump.gz"), str(SERVO / "pairs_*.dump.gz"), keywords=COLUMNS,
                        log=SERVO / "log.lammps.gz", dt=2e-6, **kw)
 
 
@@ -141,7 +141,7 @@ def test_time_level_and_sources_are_stated(servo):
 
 
 def test_iter_lammps_equals_read_lammps(servo):
-    blocks = list(iter_lammps(str(SERVO / "atoms_*.dump.gz"), str(SERVO / "pairs_*.dump.gz"), columns=COLUMNS,
+    blocks = list(iter_lammps(str(SERVO / "atoms_*.dump.gz"), str(SERVO / "pairs_*.dump.gz"), keywords=COLUMNS,
                               log=SERVO / "log.lammps.gz", dt=2e-6, block=4))
     assert sum(b.sizes["time"] for b in blocks) == servo.sizes["time"]
     for b in blocks:
@@ -153,7 +153,7 @@ def test_iter_lammps_equals_read_lammps(servo):
 
 def test_timestep_from_the_log(tmp_path):
     d = _two_snapshots(tmp_path)  # the dumps have no ITEM: TIME; the log's timestep is 2e-6 s
-    ds = read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), columns=COLUMNS,
+    ds = read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), keywords=COLUMNS,
                      log=SERVO / "log.lammps.gz")
     np.testing.assert_array_equal(ds["time"].values, [0.0, 150 * 2e-6])
 
@@ -203,7 +203,7 @@ def test_an_atom_far_outside_the_cell_is_an_error(tmp_path):
 
     _edit(d / "atoms_150.dump.gz", 14, away)
     with pytest.raises(DumpError, match=r"atoms_150\.dump\.gz:14: atom 5 at step 150 is 57\.\d* box lengths outside"):
-        read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), columns=COLUMNS,
+        read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), keywords=COLUMNS,
                     log=SERVO / "log.lammps.gz", dt=2e-6)
 
 
@@ -218,7 +218,7 @@ def test_a_branch_vector_off_the_engines_dist_is_reported(tmp_path):
     _edit(d / "pairs_150.dump.gz", 20, stretch)
     pair = tuple(int(x) for x in gzip.open(d / "pairs_150.dump.gz", "rt").read().splitlines()[19].split()[:2])
     with pytest.warns(DumpWarning) as record:
-        read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), columns=COLUMNS,
+        read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), keywords=COLUMNS,
                     log=SERVO / "log.lammps.gz", dt=2e-6)
     where = r"pairs_150\.dump\.gz:20: 1 contact rows disagree with the engine beyond the printed digits on "
     pair = rf"; worst at step 150, pair \({pair[0]}, {pair[1]}\)"
@@ -324,7 +324,7 @@ def test_log_without_the_rate_falls_back_with_a_warning(tmp_path):
     log = tmp_path / "log.lammps"
     log.write_text(HEAD + "fix f all deform 1 x wiggle 0.1 1.0 remap v units box\n")
     with pytest.warns(DumpWarning, match="the log does not give the box rate .* wiggle"):
-        ds = read_lammps(str(SERVO / "atoms_0.dump.gz"), str(SERVO / "pairs_0.dump.gz"), columns=COLUMNS, log=log,
+        ds = read_lammps(str(SERVO / "atoms_0.dump.gz"), str(SERVO / "pairs_0.dump.gz"), keywords=COLUMNS, log=log,
                          dt=2e-6, cell_rate=np.zeros((3, 3)))
     # the next source is used: the user's rate
     assert not ds["cell_rate"].values.any()
@@ -346,7 +346,7 @@ def test_a_box_1_km_from_the_origin_keeps_the_engines_overlaps(tmp_path, engine)
             lines[k] = " ".join(v)
         with gzip.open(d / name, "wt") as f:
             f.write("\n".join(lines) + "\n")
-    ds = read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), columns=COLUMNS,
+    ds = read_lammps(str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz"), keywords=COLUMNS,
                      log=SERVO / "log.lammps.gz", dt=2e-6)
     for step in (0, 150):
         t, c, _ = _rows(ds, engine, step)

@@ -28,7 +28,7 @@ DATA = Path(__file__).parent / "data"
 SERVO = DATA / "lammps" / "servo"
 COLUMNS = ["patom1", "patom2", "dist", "force", "fx", "fy", "fz", "p1", "p2", "p3", "p10", "p11", "p12"]
 #: no log: the cell rate from box differences, which the servo makes change (warned: FabricWarning)
-LAMMPS = {"columns": COLUMNS, "dt": 2e-6}
+LAMMPS = {"keywords": COLUMNS, "dt": 2e-6}
 ATOMS, PAIRS = str(SERVO / "atoms_*.dump.gz"), str(SERVO / "pairs_*.dump.gz")
 YADE = str(DATA / "yade" / "servo" / "*.npz")
 SUMMARY = {"threshold": 0.1}
@@ -217,7 +217,7 @@ def test_errors_before_parsing(tmp_path):
         convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", summary=tmp_path / "s.nc",
                 summary_options={"increments": True}, **LAMMPS)
     with pytest.raises(ValueError, match="time=<function .*> cannot be sent to the worker processes .*workers=1"):
-        convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", workers=2, block=4, columns=COLUMNS,
+        convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", workers=2, block=4, keywords=COLUMNS,
                 time=lambda step: 2e-6 * step)
     with pytest.raises(ValueError, match="workers must be at least 1, not 0"):
         convert("lammps", ATOMS, PAIRS, tmp_path / "a.nc", workers=0, **LAMMPS)

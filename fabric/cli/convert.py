@@ -63,8 +63,7 @@ def register(subparsers) -> None:
                            help="compute wall/gran/local keywords (default: from --log/--input, else those of --keywords)")
             p.add_argument("--walls", choices=("keep", "drop"), default="keep",
                            help="keep the wall contacts (q = -1 - mesh index, q_is_wall) or drop them (default keep)")
-        # the readers' keyword for --keywords: read_lammps(columns=), read_liggghts(keywords=)
-        p.set_defaults(func=_run, flags=flag_names(p, out="-o", columns="--keywords"))
+        p.set_defaults(func=_run, flags=flag_names(p, out="-o"))
     p = engines.add_parser("yade", help="YADE snapshots of fabric/io/yade_recorder.py (.npz)",
                            description="Convert a series of YADE recorder snapshots (.npz).")
     p.add_argument("--snapshots", "--atoms", dest="snapshots", nargs="+", required=True, metavar="PATTERN",
@@ -121,7 +120,7 @@ def _run(args: argparse.Namespace) -> int:
         options.update(dt=args.dt, time_origin=args.time_origin, erate=args.erate, erate_start=args.erate_start,
                        version=args.version, log=args.log, input_script=args.input_script)
         if args.keywords is not None:
-            options["columns" if args.engine == "lammps" else "keywords"] = args.keywords
+            options["keywords"] = args.keywords
         if getattr(args, "planar", False):
             options["planar"] = True
         if args.engine == "liggghts":

@@ -1,7 +1,7 @@
 """The library's words in the command's terms: keyword arguments named as flags, and
 deprecated flag spellings.
 
-The library's messages name its keyword arguments (``columns=``, ``dt=``,
+The library's messages name its keyword arguments (``keywords=``, ``dt=``,
 ``skip_bad=True``); a command's user typed flags. :func:`in_flags` rewrites the first into
 the second with the map :func:`flag_names` reads off the command's own parser, so a new
 flag needs no entry anywhere.
@@ -22,7 +22,7 @@ _TWICE = re.compile(r"(--[a-z][a-z-]*|-o)((?: [^\s(),]+)?) ?[(,] ?(?:or )?(?:fab
 
 def flag_names(parser: argparse.ArgumentParser, **extra: str) -> dict[str, str]:
     """``{dest: flag}`` of every optional argument of ``parser`` (its first long option),
-    plus ``extra`` (library keywords under another name, e.g. ``columns="--keywords"``)."""
+    plus ``extra`` (library keywords under another name, e.g. ``out="-o"``)."""
     names = {}
     for action in parser._actions:  # argparse has no public list of a parser's actions
         longs = [o for o in action.option_strings if o.startswith("--")]

@@ -177,8 +177,8 @@ def convert(
         Run the ranges on this dask.distributed cluster (an address such as
         ``tcp://10.0.0.5:8786``, or a Client) instead of local processes.
     **reader_options
-        Passed to the reader: e.g. ``dt``, ``time_origin``, ``erate``, ``columns``,
-        ``keywords``, ``arms``, ``strict`` (see :func:`fabric.io.lammps.iter_lammps`);
+        Passed to the reader: e.g. ``dt``, ``time_origin``, ``erate``, ``keywords``,
+        ``arms``, ``strict`` (see :func:`fabric.io.lammps.iter_lammps`);
         for LIGGGHTS ``wall_contacts`` (the ``compute wall/gran/local`` dump files, counted
         in the progress bar), ``wall_keywords`` and ``walls`` (``"keep"`` or ``"drop"``), as
         for :func:`fabric.io.read_liggghts`; for YADE ``walls`` (``"keep"`` or ``"drop"``,

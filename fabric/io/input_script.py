@@ -4,7 +4,7 @@ A ``dump local`` header names only compute columns (``c_pl[3]``, ``c_pgl[12]``);
 hold is in the ``compute`` command that defined them, which is in the input script and,
 echoed after variable substitution, in the log (``log.lammps``, ``log.liggghts``).
 :func:`read_computes` collects those commands; :func:`lammps_columns` and
-:func:`liggghts_keywords` turn a dump's header into the ``columns=`` / ``keywords=`` of
+:func:`liggghts_keywords` turn a dump's header into the ``keywords=`` of
 :func:`fabric.io.read_lammps` / :func:`fabric.io.read_liggghts`.
 
 What counts as a column (LAMMPS ``compute_pair_local.cpp``, ``compute_property_local.cpp``;
@@ -15,7 +15,7 @@ LIGGGHTS-PUBLIC 3.8 ``compute_pair_gran_local.cpp``):
 * ``compute ID group property/local a1 a2 ... [cutoff type|radius]``: the same;
 * ``compute ID group pair/gran/local kw ...`` and ``wall/gran/local``: every argument is a
   keyword; LIGGGHTS writes their groups in a fixed order
-  (:data:`fabric.io.lammps.LIGGGHTS_GROUPS`), so the keywords, not the columns, are returned.
+  (:data:`fabric.io.liggghts.LIGGGHTS_GROUPS`), so the keywords, not the columns, are returned.
 
 Lines are read as LAMMPS reads them: ``#`` starts a comment, a trailing ``&`` continues the
 line. A line holding ``$`` is skipped: in a log, LAMMPS echoes it again with the variables

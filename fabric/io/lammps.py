@@ -52,6 +52,7 @@ log's fix deform history (:mod:`fabric.io.lammps_log`); else ``cell_rate=`` (dH/
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 
 import pandas as pd
@@ -76,7 +77,7 @@ __all__ = [
     "LIGGGHTS_NO_KEYWORDS", "DumpSeries", "Listing", "listing", "Source",
 ]
 
-#: Default ``columns=`` of :func:`read_lammps`: ``compute property/local patom1 patom2``
+#: Default ``keywords=`` of :func:`read_lammps`: ``compute property/local patom1 patom2``
 #: then ``compute pair/local dist force fx fy fz p1 ... p12`` (the fixture's dump).
 LAMMPS_COLUMNS = ("patom1", "patom2", "dist", "force", "fx", "fy", "fz", *(f"p{k}" for k in range(1, 13)))
 
@@ -101,7 +102,7 @@ def read_lammps(
     atoms: Source,
     contacts: Source,
     *,
-    columns: Sequence[str] | Mapping[str, str] | None = None,
+    keywords: Sequence[str] | Mapping[str, str] | None = None,
     pair_extra: Mapping[str, str] | None = None,
     dt: float | None = None,
     time_origin: float = 0.0,
@@ -117,6 +118,7 @@ def read_lammps(
     log: str | os.PathLike | None = None,
     input_script: str | os.PathLike | None = None,
     walls: str = "keep",
+    columns: Sequence[str] | Mapping[str, str] | None = None,
 ) -> xr.Dataset:
     """Load a LAMMPS granular run from a ``dump custom`` and a ``dump local``.
 
@@ -129,7 +131,7 @@ def read_lammps(
     contacts : str, path or list
         ``dump local`` file(s) of ``compute property/local patom1 patom2`` and
         ``compute pair/local`` (same rows; use ``cutoff radius`` for touching pairs).
-    columns : sequence of str, or mapping, optional
+    keywords : sequence of str, or mapping, optional
         The keyword of every dumped column, in the dump's order (e.g.
         ``["patom1", "patom2", "dist", "force", "fx", "fy", "fz", "p1", ..., "p12"]``,
         the default :data:`LAMMPS_COLUMNS`), or a mapping from header names to keywords
@@ -181,6 +183,9 @@ def read_lammps(
     walls : {"keep", "drop"}
         For the readers' common signature: ``compute pair/local`` lists particle pairs
         only (``fix wall/gran`` contacts are not in it), so there is nothing to keep or drop.
+    columns : sequence of str, or mapping, optional
+        The old name of ``keywords`` (as :func:`fabric.io.read_liggghts` and ``fabric convert
+        --keywords`` say): warns ``DeprecationWarning``; goes in the next release.
 
     Returns
     -------
@@ -197,11 +202,12 @@ def read_lammps(
     DumpError
         Unreadable or inconsistent input, naming the file and the line or column.
     """
+    keywords = _renamed_columns(keywords, columns, "read_lammps")
     atom_dump = read_dump(atoms, strict=strict, skip_bad=skip_bad, kind="ATOMS")
     local = read_dump(contacts, strict=strict, skip_bad=skip_bad, kind="ENTRIES")
     check_wall_policy(walls)
-    columns, stated = _stated_columns(header_names(local), local.files[0], columns, log, input_script)
-    table, particles, described = _lammps_frames(atom_dump, local, columns, pair_extra, planar)
+    keywords, stated = _stated_keywords(header_names(local), local.files[0], keywords, log, input_script)
+    table, particles, described = _lammps_frames(atom_dump, local, keywords, pair_extra, planar)
     ds = assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
                    time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
                    erate_start=erate_start, planar=planar, arms=arms, strict=strict,
@@ -209,11 +215,22 @@ def read_lammps(
     return with_columns_source(ds, stated)
 
 
-def _stated_columns(header, file, columns, log, input_script):
-    """``(columns, source)``: the user's ``columns=``, else the computes the log or input
+def _renamed_columns(keywords, columns, reader: str):
+    """``keywords=``, or the deprecated ``columns=`` (its name until session 6), with a warning."""
+    if columns is None:
+        return keywords
+    if keywords is not None:
+        raise TypeError(f"{reader}: give keywords= (columns= is its old name), not both")
+    warnings.warn(f"{reader}(columns=) is now keywords= (as read_liggghts and fabric convert --keywords say); "
+                  "columns= goes in the next release", DeprecationWarning, stacklevel=3)
+    return columns
+
+
+def _stated_keywords(header, file, keywords, log, input_script):
+    """``(keywords, source)``: the user's ``keywords=``, else the computes the log or input
     script state for the dump's header (``source`` says where), else the default."""
-    if columns is not None:
-        return columns, None
+    if keywords is not None:
+        return keywords, None
     stated = read_computes(log, input_script)
     found = None if stated is None else lammps_columns(stated, header, file)
     if found is None:
@@ -221,9 +238,9 @@ def _stated_columns(header, file, columns, log, input_script):
     return found, computes_where(stated, header)
 
 
-def _lammps_frames(atom_dump: Dump, local: Dump, columns, pair_extra, planar):
+def _lammps_frames(atom_dump: Dump, local: Dump, keywords, pair_extra, planar):
     """The contact table, the particle frame and the column description of a LAMMPS run."""
-    mapping = _lammps_mapping(local, columns, pair_extra)
+    mapping = _lammps_mapping(local, keywords, pair_extra)
     table = pd.DataFrame({name: local.rows[col].to_numpy() for col, name in mapping.items()})
     table["step"] = local.rows["step"].to_numpy()
     _require_contact(table, local, ("id1", "id2"), "compute property/local patom1 patom2", mapping)
@@ -266,29 +283,29 @@ def _lammps_time_level(engine_branch: bool) -> dict:
     }
 
 
-def _lammps_mapping(local: Dump, columns, pair_extra) -> dict[str, str]:
+def _lammps_mapping(local: Dump, keywords, pair_extra) -> dict[str, str]:
     """Header name -> internal name for a LAMMPS dump local."""
     header = [c for c in local.rows.columns if c != "step"]
     extra = GRANULAR_EXTRA if pair_extra is None else dict(pair_extra)
-    if columns is None:
-        columns = LAMMPS_COLUMNS
-    if isinstance(columns, Mapping):
-        unknown = [c for c in columns if c not in header]
+    if keywords is None:
+        keywords = LAMMPS_COLUMNS
+    if isinstance(keywords, Mapping):
+        unknown = [c for c in keywords if c not in header]
         if unknown:
-            raise DumpError(f"{local.files[0]}: columns= names header columns {unknown} that the dump "
+            raise DumpError(f"{local.files[0]}: keywords= names header columns {unknown} that the dump "
                             f"does not have; its columns are {header}")
-        pairs = list(columns.items())
+        pairs = list(keywords.items())
     else:
-        columns = list(columns)
-        if len(columns) != len(header):
+        keywords = list(keywords)
+        if len(keywords) != len(header):
             raise DumpError(
-                f"{local.files[0]}: the dump has {len(header)} columns ({' '.join(header)}) but columns= "
-                f"gives {len(columns)} keywords ({' '.join(map(str, columns))}); {_header_widths(header)}. "
+                f"{local.files[0]}: the dump has {len(header)} columns ({' '.join(header)}) but keywords= "
+                f"gives {len(keywords)} keywords ({' '.join(map(str, keywords))}); {_header_widths(header)}. "
                 "The compute pair/local and property/local commands in the run's log or input script state "
                 "them: give log= or input_script= (fabric convert lammps --log, --input), or one keyword per "
                 "dumped column, or a mapping {header name: keyword}"
             )
-        pairs = list(zip(header, columns))
+        pairs = list(zip(header, keywords))
     out = {}
     for col, key in pairs:
         if key is None or key == "skip":
@@ -309,14 +326,14 @@ def _lammps_mapping(local: Dump, columns, pair_extra) -> dict[str, str]:
 
 
 def _header_widths(header) -> str:
-    """What a LAMMPS dump local header asks for, e.g. "columns= needs 2 values of compute prl,
+    """What a LAMMPS dump local header asks for, e.g. "keywords= needs 2 values of compute prl,
     then 11 of compute pl, in its command's order"."""
     per: dict[str, int] = {}
     for c in header:
         cid = c.split("[")[0][2:] if c.startswith("c_") else c
         per[cid] = per.get(cid, 0) + 1
     parts = [f"{n} value{'s' if n > 1 else ''} of compute {cid}" if cid != "index" else "index" for cid, n in per.items()]
-    return "columns= needs " + ", then ".join(parts) + ", each in its command's order"
+    return "keywords= needs " + ", then ".join(parts) + ", each in its command's order"
 
 
 def _require_contact(table, local, names, what, mapping):
@@ -334,7 +351,7 @@ def iter_lammps(
     start_step: int | None = None,
     stop_step: int | None = None,
     on_file: Callable[[str, int], None] | None = None,
-    columns: Sequence[str] | Mapping[str, str] | None = None,
+    keywords: Sequence[str] | Mapping[str, str] | None = None,
     pair_extra: Mapping[str, str] | None = None,
     dt: float | None = None,
     time_origin: float = 0.0,
@@ -349,6 +366,7 @@ def iter_lammps(
     version: str | None = None,
     log: str | os.PathLike | None = None,
     input_script: str | os.PathLike | None = None,
+    columns: Sequence[str] | Mapping[str, str] | None = None,
 ) -> Iterator[xr.Dataset]:
     """Read a LAMMPS run block by block: :func:`read_lammps` in bounded memory.
 
@@ -366,8 +384,8 @@ def iter_lammps(
         box differences: a range's rates are those of the whole series, wherever it is cut.
     on_file : callable, optional
         ``on_file(path, n_bytes)`` after each file is parsed (progress reporting).
-    columns, pair_extra, dt, time_origin, cell_rate, erate, erate_start, planar, arms, strict, skip_bad, version, log, input_script
-        As for :func:`read_lammps` (``columns`` from the first contacts file's header), except that ``cell_rate`` must be one constant
+    keywords, pair_extra, dt, time_origin, cell_rate, erate, erate_start, planar, arms, strict, skip_bad, version, log, input_script, columns
+        As for :func:`read_lammps` (``keywords`` from the first contacts file's header), except that ``cell_rate`` must be one constant
         (3, 3) matrix and ``erate=`` needs ``dt=``.
     time : callable, optional
         ``f(step) -> time`` [s] (a sequence cannot be split into blocks).
@@ -385,11 +403,12 @@ def iter_lammps(
     differences of the box history, each block is read with one neighbour snapshot on
     either side, so the central differences equal those of the one-shot reader.
     """
+    keywords = _renamed_columns(keywords, columns, "iter_lammps")
     stated = None
-    if columns is None and (log is not None or input_script is not None):
+    if keywords is None and (log is not None or input_script is not None):
         file, header = local_header(contacts)
-        columns, stated = _stated_columns(header, file, columns, log, input_script)
-    options = {"columns": columns, "pair_extra": pair_extra, "planar": planar}
+        keywords, stated = _stated_keywords(header, file, keywords, log, input_script)
+    options = {"keywords": keywords, "pair_extra": pair_extra, "planar": planar}
     for ds in iter_dumps("LAMMPS", _lammps_frames, options, atoms, contacts, block=block, start_step=start_step,
                           stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,
                           cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=planar, arms=arms,
