@@ -41,6 +41,7 @@ from fabric.kinematics import fused, matrices
 from fabric.synthetic import random_contacts
 
 from _bandwidth import best_time, copy_bandwidth, same_streams
+from _timing import interleaved_best
 
 INPUTS = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
 BYTES_PER_CONTACT = (7 * 3 + 2) * 8 + (7 * 3 + 2) * 8  # read + write, float64
@@ -65,19 +66,6 @@ def matrix_form(ds):
     )
     m = matrices.motion_vector(v["velocity_p"], v["spin_p"], v["velocity_q"], v["spin_q"])
     return np.einsum("...ij,...j->...i", a, m)
-
-
-def interleaved_best(funcs, rounds):
-    """Best wall time of each function, called in turn ``rounds`` times after one warm-up."""
-    best = {k: np.inf for k in funcs}
-    for f in funcs.values():
-        f()
-    for _ in range(rounds):
-        for k, f in funcs.items():
-            start = time.perf_counter()
-            f()
-            best[k] = min(best[k], time.perf_counter() - start)
-    return best
 
 
 def main(argv=None):

@@ -503,29 +503,31 @@ def report(rows, side, command, started, machine) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _report(intro: str, columns: list[str], cells: list[list[str]]) -> str:
+    """``intro``, then a markdown table with ``columns`` and one row of ``cells`` a run."""
+    lines = [intro, "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in cells]) + "\n"
+
+
 def writer_report(rows, command, started, machine) -> str:
-    lines = [f"`{command}`, {started}; {machine} (shared, loaded). The stages of one process timed apart "
-             "(the blocks held in memory between them).", "",
-             "| text | read + gather s | summary_dataset s | to_archive s | raw MB | to_archive raw MB/s | "
-             "archive MB |", "|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['mb']:.0f} MB | {r['read + gather s']:.1f} | {r['summary_dataset s']:.1f} | "
-                     f"{r['to_archive s']:.1f} | {r['raw MB']:.0f} | {r['raw MB'] / r['to_archive s']:.1f} | "
-                     f"{r['archive MB']:.0f} |")
-    return "\n".join(lines) + "\n"
+    return _report(f"`{command}`, {started}; {machine} (shared, loaded). The stages of one process timed apart "
+                   "(the blocks held in memory between them).",
+                   ["text", "read + gather s", "summary_dataset s", "to_archive s", "raw MB", "to_archive raw MB/s",
+                    "archive MB"],
+                   [[f"{r['mb']:.0f} MB", f"{r['read + gather s']:.1f}", f"{r['summary_dataset s']:.1f}",
+                     f"{r['to_archive s']:.1f}", f"{r['raw MB']:.0f}", f"{r['raw MB'] / r['to_archive s']:.1f}",
+                     f"{r['archive MB']:.0f}"] for r in rows])
 
 
 def parts_report(rows, command, started, machine) -> str:
-    lines = [f"`{command}`, {started}; {machine} (shared, loaded). Each worker writes whole ranges to part "
-             "files with `fabric.io.onepass.write_range` (archive + summary per range): the seam for the "
-             "directory-of-parts archive, without its format.", "",
-             "| text | workers | snapshots | wall s | MB/s | contact-snapshots/s | peak RSS MiB (all processes) | "
-             "parts MB |", "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['mb']:.0f} MB | {r['workers']} | {r['snapshots']} | {r['seconds']:.1f} | "
-                     f"{r['mb'] / r['seconds']:.1f} | {r['contact_snapshots'] / r['seconds']:.3g} | {r['peak']:.0f} | "
-                     f"{r['archive_mb']:.0f} |")
-    return "\n".join(lines) + "\n"
+    return _report(f"`{command}`, {started}; {machine} (shared, loaded). Each worker writes whole ranges to part "
+                   "files with `fabric.io.onepass.write_range` (archive + summary per range): the seam for the "
+                   "directory-of-parts archive, without its format.",
+                   ["text", "workers", "snapshots", "wall s", "MB/s", "contact-snapshots/s",
+                    "peak RSS MiB (all processes)", "parts MB"],
+                   [[f"{r['mb']:.0f} MB", str(r["workers"]), str(r["snapshots"]), f"{r['seconds']:.1f}",
+                     f"{r['mb'] / r['seconds']:.1f}", f"{r['contact_snapshots'] / r['seconds']:.3g}",
+                     f"{r['peak']:.0f}", f"{r['archive_mb']:.0f}"] for r in rows])
 
 
 if __name__ == "__main__":

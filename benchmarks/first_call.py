@@ -27,6 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _timing import interleaved_best
+
 HERE = Path(__file__).parent
 
 #: What one fresh process does; prints one JSON line.
@@ -97,22 +99,6 @@ def label(case):
     return f"{name:18s} {d}D {dtype:7s} {backend:5s}"
 
 
-def _interleaved_best(funcs, rounds):
-    """Best wall time of each function, called in turn ``rounds`` times after one warm-up
-    call each: on a shared machine a burst of load then hits all of them alike."""
-    import time as _time
-
-    best = {k: float("inf") for k in funcs}
-    for f in funcs.values():
-        f()
-    for _ in range(rounds):
-        for k, f in funcs.items():
-            start = _time.perf_counter()
-            f()
-            best[k] = min(best[k], _time.perf_counter() - start)
-    return best
-
-
 def kernel_speed(n=2_000_000, rounds=5):
     """The kernels chosen at run time against the specialised closures (and the
     runtime-flag loop alone): rates and bit identity, float64 and float32, 2D and 3D."""
@@ -146,7 +132,7 @@ def kernel_speed(n=2_000_000, rounds=5):
                 old = _specialised.kernel(d, flags, False, True)
                 new = fused.kernel(d, np.dtype(dtype), flags)
                 runtime = fused.kernel(d, np.dtype(dtype))
-                best = _interleaved_best({
+                best = interleaved_best({
                     "old": lambda: old(*args, mask, np.inf, *o_old),
                     "new": lambda: fused.run(new, args, mask, np.inf, False, flags, o_new, threads),
                     "flags": lambda: fused.run(runtime, args, mask, np.inf, False, flags, o_flags, threads),

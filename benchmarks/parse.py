@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fabric.io.dump import read_dump  # noqa: E402
+from _timing import interleaved_best  # noqa: E402
 
 SERIES = ROOT / "tests" / "data" / "lammps" / "series"
 
@@ -98,18 +99,6 @@ def build_files(directory: Path, megabytes: float) -> list[Path]:
     return out
 
 
-def _interleaved(contenders: dict, repeat: int) -> dict[str, float]:
-    """Best time of each contender over ``repeat`` rounds, the contenders taking turns
-    within each round (a noisy phase of a shared machine then hits all of them)."""
-    best = dict.fromkeys(contenders, float("inf"))
-    for _ in range(repeat):
-        for name, fn in contenders.items():
-            t = time.perf_counter()
-            fn()
-            best[name] = min(best[name], time.perf_counter() - t)
-    return best
-
-
 def _pandas_files(files):
     return pd.concat([pd.read_csv(f, sep=" ", header=None, skiprows=9, engine="c") for f in files],
                      ignore_index=True)
@@ -157,7 +146,8 @@ def main(argv=None):
                                           lambda: _pandas_files(zipped))
         for name, (mb, ours, theirs) in cases.items():
             ours(1)  # compile / warm the page cache
-            best = _interleaved({"1t": lambda: ours(1), "nt": lambda: ours(n), "pandas": theirs}, args.repeat)
+            best = interleaved_best({"1t": lambda: ours(1), "nt": lambda: ours(n), "pandas": theirs}, args.repeat,
+                                   warm_up=False)
             row = (f"| {name} | {mb:.0f} | {mb / best['1t']:.0f} | {mb / best['nt']:.0f} | {mb / best['pandas']:.0f} "
                    f"| {best['pandas'] / best['1t']:.2f} | {best['pandas'] / best['nt']:.2f} |")
             print(row)

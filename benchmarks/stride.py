@@ -306,33 +306,16 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
             ax.set_ylim(*ylim)
         ax.legend(fontsize=8.5, loc=legend, framealpha=0.9)
 
+    def rolling_curves(ax, data, steps):
+        """The rolling/sliding errors of increments and rates (panels a and d)."""
+        curve(ax, data, "inc_changed", steps, "increments: share of contacts whose class changes", color="C3")
+        curve(ax, data, "inc_fraction", steps, "increments: |rolling fraction error|", color="C1")
+        curve(ax, data, "inst_fraction", steps, "rates: |window-mean rolling fraction error|", color="C0")
+        curve(ax, data, "inst_share_rms", steps, "rates: RMS error of each contact's rolling share", color="C9",
+              ls="--")
+
     ax = axes[0, 0]
-    curve(
-        ax,
-        dense,
-        "inc_changed",
-        steps_d,
-        "increments: share of contacts whose class changes",
-        color="C3",
-    )
-    curve(ax, dense, "inc_fraction", steps_d, "increments: |rolling fraction error|", color="C1")
-    curve(
-        ax,
-        dense,
-        "inst_fraction",
-        steps_d,
-        "rates: |window-mean rolling fraction error|",
-        color="C0",
-    )
-    curve(
-        ax,
-        dense,
-        "inst_share_rms",
-        steps_d,
-        "rates: RMS error of each contact's rolling share",
-        color="C9",
-        ls="--",
-    )
+    rolling_curves(ax, dense, steps_d)
     curve(
         ax,
         dense,
@@ -449,32 +432,7 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
     )
 
     ax = axes[1, 1]
-    curve(
-        ax,
-        sample,
-        "inc_changed",
-        steps_s,
-        "increments: share of contacts whose class changes",
-        color="C3",
-    )
-    curve(ax, sample, "inc_fraction", steps_s, "increments: |rolling fraction error|", color="C1")
-    curve(
-        ax,
-        sample,
-        "inst_fraction",
-        steps_s,
-        "rates: |window-mean rolling fraction error|",
-        color="C0",
-    )
-    curve(
-        ax,
-        sample,
-        "inst_share_rms",
-        steps_s,
-        "rates: RMS error of each contact's rolling share",
-        color="C9",
-        ls="--",
-    )
+    rolling_curves(ax, sample, steps_s)
     curve(
         ax,
         sample,

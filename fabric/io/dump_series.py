@@ -174,12 +174,7 @@ class DumpSeries:
         dump, _ = read_files(files, strict=self.strict, skip_bad=self.skip_bad, kind=self.kind, threads=None,
                              series_end=u1 == len(self.units))
         if dump is None:  # every snapshot of these files was damaged (and dropped or skipped)
-            if self.on_file is not None:
-                for f in files:
-                    self.on_file(f, os.path.getsize(f))
-            group = (u0, u1, None)
-            self.cache.append(group)
-            return group
+            return self._parsed(files, (u0, u1, None))
         unit_of = {f: u for u in range(u0, u1) for f in self.units[u]}
         units = np.array([unit_of[f] for f in dump.snapshots["file"]], dtype=np.int64)
         steps = dump.snapshots["step"].to_numpy()
@@ -195,10 +190,13 @@ class DumpSeries:
                 "reading in blocks needs every file to hold consecutive steps; read such a series whole "
                 "(read_lammps / read_liggghts, then to_archive)"
             )
+        return self._parsed(files, (u0, u1, dump))
+
+    def _parsed(self, files: list[str], group: tuple[int, int, Dump | None]) -> tuple[int, int, Dump | None]:
+        """``group`` cached, its files reported to ``on_file``."""
         if self.on_file is not None:
             for f in files:
                 self.on_file(f, os.path.getsize(f))
-        group = (u0, u1, dump)
         self.cache.append(group)
         return group
 
