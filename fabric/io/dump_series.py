@@ -10,16 +10,19 @@ first ``dump local`` header.
 
 from __future__ import annotations
 
+import bz2
 import dataclasses
 import functools
+import lzma
 import os
+import zlib
 
 import numpy as np
 import pandas as pd
 
 from .damage import Damage, natural_key, settle
 from .dump import Dump, DumpError, DumpWarning, read_files, unique_names
-from .dump_text import COMPRESSION_MAGIC, CorruptStream, check_text, is_blank
+from .dump_text import COMPRESSION_MAGIC, CorruptStream, check_text, is_blank, open_stream
 from .sources import describe, expand
 
 
@@ -49,10 +52,6 @@ def _first_header_of(path: str, size: int, mtime_ns: int, limit: int) -> tuple[i
                 text += f.read(limit - len(text))
                 ended = len(text) < limit
         else:
-            import bz2
-            import lzma
-            import zlib
-
             d = {"gzip": lambda: zlib.decompressobj(wbits=31), "bz2": bz2.BZ2Decompressor,
                  "xz": lzma.LZMADecompressor}[kind]()
             text = b""
@@ -289,20 +288,11 @@ def local_header(source, what: str = "contacts") -> tuple[str, list[str]]:
     from a file's start only (a one-file series may be large); a file that cannot be read
     (damaged: the series' reader reports it by its policy) passes to the next, and no
     header at all gives no names."""
-    import bz2
-    import gzip
-    import lzma
-    import zlib
-
     files = (list(source.files) if isinstance(source, Listing)  # one conversion's ranges: listed once
              else [str(f) for f in expand(source, f"{what} dump files")])
     for file in files:
-        with open(file, "rb") as f:
-            head = f.read(8)
-        kind = next((name for magic, name in COMPRESSION_MAGIC if head.startswith(magic)), "plain")
-        opener = {"gzip": gzip.open, "bz2": bz2.open, "xz": lzma.open}.get(kind, open)
         try:
-            with opener(file, "rb") as f:
+            with open_stream(file) as f:
                 for _, line in zip(range(1 << 16), f):
                     if line.startswith(b"ITEM: ENTRIES"):
                         return file, unique_names(tuple(line.decode("utf-8", "replace").split()[2:]), 0)

@@ -4,6 +4,7 @@ by their first bytes), and checked to be text."""
 from __future__ import annotations
 
 import bz2
+import gzip
 import lzma
 import mmap
 import os
@@ -13,6 +14,15 @@ from ..errors import DumpError
 
 
 COMPRESSION_MAGIC = ((b"\x1f\x8b", "gzip"), (b"BZh", "bz2"), (b"\xfd7zXZ\x00", "xz"))
+
+
+def open_stream(path: str | os.PathLike):
+    """``path`` opened for reading in binary, decompressed as it is read where its first
+    bytes say gzip, bzip2 or xz: for the first lines of a file without reading all of it."""
+    with open(path, "rb") as f:
+        head = f.read(8)
+    kind = next((name for magic, name in COMPRESSION_MAGIC if head.startswith(magic)), "plain")
+    return {"gzip": gzip.open, "bz2": bz2.open, "xz": lzma.open}.get(kind, open)(path, "rb")
 
 
 def read_text(path: str | os.PathLike) -> tuple[bytes, str, bool]:

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from .dump import AXES, DumpError, DumpWarning, cells
+from .dump_text import open_stream
 
 
 def snapshot_times(snaps, dt, time_origin, time, dump):
@@ -147,10 +148,8 @@ def erate_constant(snapshots, erate, erate_start, dt, time_origin, time):
 def engine_version(log):
     if log is None:
         return None
-    from .dump_text import read_text
-
-    data, _, _ = read_text(log)
-    first = data[: data.find(b"\n")].decode("ascii", "replace").strip()
+    with open_stream(log) as f:  # its first line only: the log is read whole once, by fabric.io.lammps_log
+        first = f.readline().decode("ascii", "replace").strip()
     # "LAMMPS (29 Sep 2021 - Update 2)": the version is what the parentheses hold (the
     # engine's name is attrs["engine"] already; "source" joins the two)
     for engine in ("LAMMPS", "LIGGGHTS"):
