@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fabric.kinematics.fused import is_scalar
+from fabric.kinematics.fused import output_buffers
 
 REVISION = "028d990"
 _PATH = "fabric/kinematics/fused.py"
@@ -38,7 +38,7 @@ def _module_at(revision: str, path: str) -> types.ModuleType:
 
 
 _OLD = _module_at(REVISION, _PATH)
-OUTPUTS = _OLD.OUTPUTS
+OUTPUTS = _OLD.OUTPUTS  # their order: the flags' and the buffers' (the same today)
 
 
 def kernel(d: int, flags: tuple, normalize: bool, parallel: bool):
@@ -54,11 +54,7 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
     names = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
     size = inputs["normal"].shape[0]
     wanted = set(motions)
-    flags = tuple(name in wanted for name in OUTPUTS)
-    outs = []
-    for name in OUTPUTS:
-        shape = (size,) if is_scalar(name, d) else (size, d)
-        outs.append(np.empty(shape if name in wanted else (1,) * len(shape), dtype))
+    flags, outs = output_buffers(motions, size, d, dtype)
     mask = np.broadcast_to(np.zeros(1, bool), (size,))
     kernel(d, flags, bool(normalize), bool(parallel))(*(inputs[k] for k in names), mask, np.inf, *outs)
     return {name: out for name, out in zip(OUTPUTS, outs) if name in wanted}

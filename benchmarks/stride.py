@@ -358,22 +358,9 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
     )
     ax2 = ax.twinx()
     lags = np.array(list(meta["corr"]["sliding"]))
-    ax2.plot(
-        lags * steps_d,
-        [meta["corr"]["sliding"][k] for k in lags],
-        color="C2",
-        ls=":",
-        marker="x",
-        label="sliding",
-    )
-    ax2.plot(
-        lags * steps_d,
-        [meta["corr"]["rolling_3"][k] for k in lags],
-        color="C4",
-        ls=":",
-        marker="x",
-        label="rolling_3",
-    )
+    for motion, color in (("sliding", "C2"), ("rolling_3", "C4")):
+        ax2.plot(lags * steps_d, [meta["corr"][motion][k] for k in lags], color=color, ls=":", marker="x",
+                 label=motion)
     ax2.set_ylim(0, 1.05)
     ax2.set_ylabel("dotted: correlation of the rate vectors at lag = stride", fontsize=9)
     dress(

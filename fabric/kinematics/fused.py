@@ -295,6 +295,17 @@ def flags_of(motions, d: int) -> tuple:
 DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
 
 
+def output_buffers(motions, size: int, d: int, dtype) -> tuple[tuple[bool, ...], list[np.ndarray]]:
+    """The kernels' output flags (order of :data:`OUTPUTS`) and buffers: ``(size,)`` or
+    ``(size, d)`` for each motion asked for, a one-element placeholder for the others."""
+    wanted = set(motions)
+    outs = []
+    for name in OUTPUTS:
+        shape = (size,) if is_scalar(name, d) else (size, d)
+        outs.append(np.empty(shape if name in wanted else (1,) * len(shape), dtype))
+    return tuple(name in wanted for name in OUTPUTS), outs
+
+
 def is_scalar(name, d):
     """Whether output ``name`` is one number per contact in dimension ``d`` (the schema's
     core dims; twisting, absent in the plane, has a scalar dummy there)."""
@@ -457,11 +468,7 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
 
     args = [flat(k) for k in _INPUTS]
     wanted = set(motions)
-    flags = tuple(name in wanted for name in OUTPUTS)
-    outs = []
-    for name in OUTPUTS:
-        shape = (size,) if is_scalar(name, d) else (size, d)
-        outs.append(np.empty(shape if name in wanted else (1,) * len(shape), compute))
+    flags, outs = output_buffers(wanted, size, d, compute)
     if active is None:
         mask = np.zeros(size, bool)
     else:
