@@ -27,8 +27,11 @@ _PATH = "fabric/kinematics/fused.py"
 def _module_at(revision: str, path: str) -> types.ModuleType:
     """The module ``path`` as it was at ``revision`` of this repository (``git show``)."""
     root = Path(__file__).resolve().parents[1]
-    source = subprocess.run(["git", "-C", str(root), "show", f"{revision}:{path}"], check=True,
-                            capture_output=True, text=True).stdout
+    shown = subprocess.run(["git", "-C", str(root), "show", f"{revision}:{path}"], capture_output=True, text=True)
+    if shown.returncode:
+        raise RuntimeError(f"benchmarks/_specialised.py builds the old kernels from {path} at commit {revision}, "
+                           f"read with git: this needs a git checkout with that commit ({shown.stderr.strip()})")
+    source = shown.stdout
     name = f"fused_at_{revision}"
     module = types.ModuleType(name)
     module.__file__ = f"{revision}:{path}"

@@ -64,14 +64,14 @@ def _unchanged(out: Path, before: bytes) -> None:
      r"\(dt = 2e-06 s, time_origin = 0\.08 s\)', the appended data 'time_origin \+ step \* dt \(dt = 4e-06 s"),
     ({"dt": 2e-6, "time_origin": 0.0}, r"'time_source' .* differs: .*time_origin = 0\.08 s\)', the appended data "
                                        r"'time_origin \+ step \* dt \(dt = 2e-06 s, time_origin = 0\.0 s\)'"),
-    ({**TIME, "columns": "patom1,patom2,dist,force,fy,fx,fz,p1,p2,p3,p4,p5,p6,p7,p8,p9,p10,p11,p12".split(",")},
+    ({**TIME, "keywords": "patom1,patom2,dist,force,fy,fx,fz,p1,p2,p3,p4,p5,p6,p7,p8,p9,p10,p11,p12".split(",")},
      r"attribute 'contact_columns' \(the contact dump's columns\) differs: .*c_pl\[3\]=fn_i_x, c_pl\[4\]=fn_i_y.*, "
      r"the appended data '.*c_pl\[3\]=fn_i_y, c_pl\[4\]=fn_i_x"),
 ], ids=["dt", "time_origin", "columns"])
 def test_append_of_another_series_is_refused(first_ten, tmp_path, options, message):
     out = _copy(first_ten, tmp_path)
     # fx and fy swapped: the reader's own check warns that the normals disagree with the forces
-    warned = pytest.warns(DumpWarning, match="disagree") if "columns" in options else contextlib.nullcontext()
+    warned = pytest.warns(DumpWarning, match="disagree") if "keywords" in options else contextlib.nullcontext()
     with warned, pytest.raises(ArchiveError, match=message):
         convert("lammps", *lammps_files(STEPS[8:14]), out, mode="a", progress=False, **options)
     _unchanged(out, first_ten[1])
