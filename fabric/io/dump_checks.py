@@ -1,7 +1,9 @@
 """Read-time checks of LAMMPS/LIGGGHTS dumps against themselves and the engine's own values.
 
 * :func:`printed_digits`: the significant digits a column was printed with (``%g`` is 6,
-  ``%.10g`` 10), and :func:`half_unit` the rounding of each value printed so.
+  ``%.10g`` 10), and :func:`half_unit` the rounding of each value printed so;
+  :func:`warn_beyond_digits` the one warning for rows beyond them (here and in
+  :mod:`fabric.io.liggghts_exact`).
 * :func:`check_planar`: ``planar=True`` on data with a z extent or z motion is an error.
 * :func:`check_inside_cell`: wrapped positions far outside the cell are an error.
 * :func:`check_engine_geometry`: the branch vector against the engine's ``dist`` and the
@@ -26,25 +28,59 @@ from .frames import planar_violation
 OUTSIDE_CELL = 0.5
 
 
-def printed_digits(values: np.ndarray, sample: int = 2000) -> int:
-    """The fewest significant digits (6..17) that reproduce every (sampled) value exactly."""
+def printed_digits(values: np.ndarray, sample: int = 2000, least: int = 6) -> int:
+    """Significant digits the values were printed with: the most that a (sampled) value's
+    shortest repr shows, at least ``least`` (LAMMPS's ``%g`` writes 6: a value printed
+    ``0.5`` was rounded to 6 digits), at most 17 (float64 printed in full).
+
+    Parameters
+    ----------
+    values : array_like
+        Numbers parsed from a text dump (float64).
+    sample : int
+        How many nonzero finite values to look at (evenly spaced).
+    least : int
+        The fewest digits the format is known to print (1: trust the values alone).
+
+    Returns
+    -------
+    int
+        17 where there is no nonzero finite value.
+    """
     v = np.asarray(values, dtype=np.float64).ravel()
     v = v[np.isfinite(v) & (v != 0)]
     if v.size == 0:
         return 17
-    if v.size > sample:
-        v = v[np.linspace(0, v.size - 1, sample).astype(np.int64)]
-    for d in range(6, 17):
-        if all(float(f"{x:.{d}g}") == x for x in v.tolist()):
-            return d
-    return 17
+    v = v[np.linspace(0, v.size - 1, min(sample, v.size)).astype(np.int64)]
+    digits = max(len(np.format_float_scientific(x, unique=True, trim="-").split("e")[0].replace("-", "")
+                     .replace(".", "").lstrip("0")) for x in v)
+    return min(max(digits, least), 17)
 
 
 def half_unit(values: np.ndarray, digits: int) -> np.ndarray:
-    """Half a unit in the last printed place of each value [same units]."""
+    """Half a unit in the last of ``digits`` significant digits of each value (same units).
+
+    A value printed as 0 is exact (0 is returned for it); float64 values (17 digits) get
+    their own rounding, ~1.1e-16 relative.
+    """
     a = np.abs(np.asarray(values, dtype=np.float64))
+    if digits >= 17:
+        return a * np.finfo(np.float64).eps / 2
     exponent = np.floor(np.log10(np.where(a > 0, a, 1.0)))
-    return np.where(a > 0, 0.5 * 10.0 ** (exponent - (digits - 1)), 0.0)
+    return np.where(a > 0, 0.5 * 10.0 ** (exponent - digits + 1), 0.0)
+
+
+def warn_beyond_digits(bad: np.ndarray, excess: np.ndarray, where, steps, id1, id2, say, stacklevel: int) -> None:
+    """One :class:`~fabric.errors.DumpWarning` for the contact rows ``bad`` (a mask) whose values
+    miss what their printed digits allow: the file and line, step and pair of the worst (largest
+    ``excess``, error over allowance), ``say(n_rows, worst) -> (what, how much)`` the words."""
+    if not bad.any():
+        return
+    r = np.flatnonzero(bad)
+    worst = int(r[np.argmax(excess[r])])
+    what, much = say(len(r), worst)
+    warnings.warn(f"{where(worst)}: {what}; worst at step {int(steps[worst])}, pair ({int(id1[worst])}, "
+                  f"{int(id2[worst])}): {much}", DumpWarning, stacklevel=stacklevel + 1)
 
 
 def check_planar(dump: Dump, xyz: np.ndarray, velocity_z: np.ndarray, spin_xy: np.ndarray) -> None:
@@ -110,12 +146,9 @@ def check_engine_geometry(local: Dump, table, branch: str, dist: str | None, for
         excess = np.where(ok, off / np.maximum(tol, np.finfo(float).tiny), 0.0)
         worst["normal"] = float(excess.max(initial=0.0))
         problems.append(("the normal against the normal force's direction", excess))
+    steps, id1, id2 = (table[c].to_numpy() for c in ("step", "id1", "id2"))
     for what, excess in problems:
-        bad = np.flatnonzero(excess > 1.0)
-        if bad.size:
-            r = int(bad[np.argmax(excess[bad])])
-            warnings.warn(
-                f"{local.where(r)}: {bad.size} contact rows disagree with the engine beyond the printed digits on "
-                f"{what}; worst at step {int(table['step'].iloc[r])}, pair ({int(table['id1'].iloc[r])}, "
-                f"{int(table['id2'].iloc[r])}): {excess[r]:.3g} times the tolerance", DumpWarning, stacklevel=4)
+        warn_beyond_digits(excess > 1.0, excess, local.where, steps, id1, id2, stacklevel=4, say=lambda n, w: (
+            f"{n} contact rows disagree with the engine beyond the printed digits on {what}",
+            f"{excess[w]:.3g} times the tolerance"))
     return worst

@@ -35,56 +35,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dump import AXES, DumpWarning
+from .dump_checks import half_unit, printed_digits, warn_beyond_digits
 from .dump_tables import Lookup, has_axes
 
 #: Significant digits of LIGGGHTS's ``ITEM: BOX BOUNDS`` (also in custom atom dumps).
 BOX_DIGITS = 6
 
 
-def printed_digits(values: np.ndarray, sample: int = 2000) -> int:
-    """Significant digits the values were printed with (the longest shortest repr of a sample).
-
-    Parameters
-    ----------
-    values : array_like
-        Numbers parsed from a text dump (float64).
-    sample : int
-        How many nonzero finite values to look at (evenly spaced).
-
-    Returns
-    -------
-    int
-        At most 17 (float64 printed in full).
-    """
-    v = np.asarray(values, dtype=np.float64).ravel()
-    v = v[np.isfinite(v) & (v != 0)]
-    if v.size == 0:
-        return 17
-    v = v[np.linspace(0, v.size - 1, min(sample, v.size)).astype(int)]
-    digits = max(len(np.format_float_scientific(x, unique=True, trim="-").split("e")[0].replace("-", "")
-                     .replace(".", "").lstrip("0")) for x in v)
-    return min(digits, 17)
-
-
 def dump_digits(dump) -> int:
     """Significant digits of a dump's numbers: the most any column shows (``%g`` drops trailing
     zeros, so a column of round values, e.g. radii, shows fewer than it was printed with)."""
     cols = [c for c in dump.rows.columns if c != "step"]
-    return max(printed_digits(dump.rows[c].to_numpy(), sample=200) for c in cols)
-
-
-def half_unit(values: np.ndarray, digits: int) -> np.ndarray:
-    """Half a unit in the last of ``digits`` significant digits of each value (same units).
-
-    A value printed as 0 is exact (0 is returned for it); float64 values (17 digits) get
-    their own rounding, ~1.1e-16 relative.
-    """
-    a = np.abs(np.asarray(values, dtype=np.float64))
-    if digits >= 17:
-        return a * np.finfo(np.float64).eps / 2
-    with np.errstate(divide="ignore"):
-        exponent = np.floor(np.log10(np.where(a > 0, a, 1.0)))
-    return np.where(a > 0, 0.5 * 10.0 ** (exponent - digits + 1), 0.0)
+    return max(printed_digits(dump.rows[c].to_numpy(), sample=200, least=1) for c in cols)
 
 
 @dataclass
@@ -222,14 +184,10 @@ def fit_from_delta(snapshot, image, xi, xj, distance, limit, fallback, periodic,
 def warn_outliers(what: str, fit: CellFit, rows_where, steps, id1, id2, stacklevel=4) -> np.ndarray:
     """Warn (DumpWarning) about rows whose misfit exceeds what the digits allow; their mask."""
     bad = np.any(np.abs(fit.residual) > fit.limit, axis=1)
-    if bad.any():
-        r = np.flatnonzero(bad)
-        worst = r[np.argmax(np.max(np.abs(fit.residual[r]) / np.maximum(fit.limit[r], 1e-300), axis=1))]
-        warnings.warn(
-            f"{rows_where(int(worst))}: {what}: {int(bad.sum())} boundary rows miss the fit by more than their "
-            f"printed digits allow; worst at step {int(steps[worst])}, pair ({int(id1[worst])}, {int(id2[worst])}): "
-            f"misfit {np.abs(fit.residual[worst]).max():.3g} against {fit.limit[worst].max():.3g} allowed "
-            "(refitted without them)", DumpWarning, stacklevel=stacklevel)
+    excess = np.max(np.abs(fit.residual) / np.maximum(fit.limit, 1e-300), axis=1)
+    warn_beyond_digits(bad, excess, rows_where, steps, id1, id2, stacklevel=stacklevel, say=lambda n, w: (
+        f"{what}: {n} boundary rows miss the fit by more than their printed digits allow",
+        f"misfit {np.abs(fit.residual[w]).max():.3g} against {fit.limit[w].max():.3g} allowed (refitted without them)"))
     return bad
 
 
@@ -602,11 +560,7 @@ def _check_normals(rows: _Rows, table, branch, fit):
 
 
 def _warn_rows(rows: _Rows, what, error, limit, use, unit):
-    bad = use & (error > limit)
-    if bad.any():
-        r = np.flatnonzero(bad)
-        worst = int(r[np.argmax(error[r] / np.maximum(limit[r], np.finfo(float).tiny))])
-        warnings.warn(
-            f"{rows.where(worst)}: {what}: {len(r)} rows beyond their printed digits; worst at step "
-            f"{int(rows.rstep[worst])}, pair ({int(rows.id1[worst])}, {int(rows.id2[worst])}): {error[worst]:.3g} "
-            f"{unit} against {limit[worst]:.3g} {unit} allowed", DumpWarning, stacklevel=6)
+    warn_beyond_digits(use & (error > limit), error / np.maximum(limit, np.finfo(float).tiny), rows.where, rows.rstep,
+                       rows.id1, rows.id2, stacklevel=6, say=lambda n, w: (
+                           f"{what}: {n} rows beyond their printed digits",
+                           f"{error[w]:.3g} {unit} against {limit[w]:.3g} {unit} allowed"))
