@@ -166,19 +166,20 @@ def _wall_rows(wall_table, particles, steps, to_time, strict):
     return rows.assign(time=lambda f: f["step"].map(to_time))
 
 
-def engine_box(table, atom_dump: Dump, local: Dump, cell_rate, erate):
+def engine_box(table, atom_dump: Dump, local: Dump, cell_rate):
     """The dumps with the box the images were placed with, and the box rate their ghosts carried.
 
-    Returns ``(atom_dump, local, cell_rate, erate)``: unchanged without the engine's images
+    Returns ``(atom_dump, local, cell_rate)``: unchanged without the engine's images
     (LAMMPS, or LIGGGHTS without ``contactPoint``/``delta``/``vel``); the ghosts' rate
-    replaces the user's ``cell_rate=``/``erate=`` where it is known for every snapshot,
+    replaces the user's ``cell_rate=`` (an ``erate=`` is one by now: :func:`erate_constant`)
+    where it is known for every snapshot,
     unless their half kick could not be removed (then it is used only without a user's
     rate, with a warning).
     """
 
     exact = table.attrs.get("liggghts_exact")
     if exact is None:
-        return atom_dump, local, cell_rate, erate
+        return atom_dump, local, cell_rate
     common = np.intersect1d(atom_dump.snapshots["step"].to_numpy(), local.snapshots["step"].to_numpy())
     check_boxes(atom_dump, local, common)  # the boxes as written: both dumps get the fitted one below
     cols = [f"cell_{a}{b}" for a in AXES for b in AXES]
@@ -191,7 +192,7 @@ def engine_box(table, atom_dump: Dump, local: Dump, cell_rate, erate):
             snaps.loc[known, cols] = cell.reshape(-1, 9)
         dumps.append(dataclasses.replace(dump, snapshots=snaps))
     rate = exact.cell_rate_at(common)
-    user = cell_rate is not None or erate is not None
+    user = cell_rate is not None
     exact.rate_used = rate is not None and not (user and exact.stale)
     if exact.rate_used:
         if exact.stale:
@@ -199,8 +200,8 @@ def engine_box(table, atom_dump: Dump, local: Dump, cell_rate, erate):
         elif user:
             warnings.warn("the ghosts' velocities give the box rate of every snapshot: cell_rate=/erate= not used",
                           DumpWarning, stacklevel=3)
-        cell_rate, erate = rate, None
-    return dumps[0], dumps[1], cell_rate, erate
+        cell_rate = rate
+    return dumps[0], dumps[1], cell_rate
 
 
 def engine_attrs(ds, table):
@@ -254,7 +255,7 @@ def iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_s
             continue
         found = True
         table, particles, described = frames(atom_dump, local, **frame_options)
-        atom_dump, local, block_rate, block_erate = engine_box(table, atom_dump, local, cell_rate, erate)
+        atom_dump, local, block_rate = engine_box(table, atom_dump, local, cell_rate)
         walled = {}
         if wall_series is not None:
             wall_local = wall_series.read(lo, hi)
@@ -262,7 +263,7 @@ def iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_s
                       "wall_torque": wall_options["torque"],
                       "wall_table": None if wall_local is None else wall_options["frames"](wall_local)}
         ds = assemble(atom_dump, local, table, particles, engine=engine, version=version, log=log, dt=dt,
-                       time_origin=time_origin, time=time, cell_rate=block_rate, erate=block_erate,
+                       time_origin=time_origin, time=time, cell_rate=block_rate, erate=None,
                        erate_start=erate_start, planar=planar, arms=arms, strict=strict, described=described,
                        **walled)
         ds = ds.isel(time=np.flatnonzero(np.isin(ds["step"].values, core)))

@@ -186,7 +186,7 @@ def read_liggghts(
     if erate is not None:  # L0 from the dumped box, as iter_liggghts takes it (the fit may replace the box)
         cell_rate, rate_source = erate_constant(atom_dump.snapshots, erate, erate_start, dt, time_origin, time)
         erate = None
-    atom_dump, local, cell_rate, erate = engine_box(table, atom_dump, local, cell_rate, erate)
+    atom_dump, local, cell_rate = engine_box(table, atom_dump, local, cell_rate)
     check_wall_policy(walls)
     wall_table = wall_files = wall_stated = None
     if wall_contacts is not None:
