@@ -18,6 +18,7 @@ import pandas as pd
 
 from .dump import AXES, Dump, DumpError, DumpWarning, cells, unique_names
 from .dump_checks import check_inside_cell, check_planar
+from .input_script import read_computes
 from .sources import describe
 
 
@@ -207,6 +208,19 @@ def check_boxes(atom_dump, local, steps):
 
 def header_names(local: Dump) -> list[str]:
     return [c for c in local.rows.columns if c != "step"]
+
+
+def stated_keywords(keywords, log, input_script, header, find, default):
+    """``(keywords, source)`` of a dump local: the user's ``keywords``, else what the computes
+    of ``log`` or ``input_script`` state for the dump's ``header`` (``find(stated)``, None
+    where they do not say; ``source`` says where they are), else ``default``."""
+    if keywords is not None:
+        return keywords, None
+    stated = read_computes(log, input_script)
+    found = None if stated is None else find(stated)
+    if found is None:
+        return default, None
+    return found, computes_where(stated, header)
 
 
 def computes_where(stated, header) -> str:

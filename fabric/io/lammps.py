@@ -62,10 +62,10 @@ from .dump import AXES, Dump, DumpError, read_dump
 from .dump_assembly import assemble, iter_dumps
 from .dump_checks import check_engine_geometry
 from .dump_series import DumpSeries, Listing, listing, local_header
-from .dump_tables import (USED_STEMS, check_finite, computes_where, has_axes, header_names, particle_frame,
+from .dump_tables import (USED_STEMS, check_finite, has_axes, header_names, particle_frame, stated_keywords,
                           with_columns_source)
 from .frames import check_wall_policy
-from .input_script import lammps_columns, read_computes
+from .input_script import lammps_columns
 from .liggghts import (LIGGGHTS_GROUPS, LIGGGHTS_KEYWORDS, LIGGGHTS_NO_KEYWORDS, LIGGGHTS_WALL_GROUPS, iter_liggghts,
                        read_liggghts)
 from .sources import Source
@@ -227,15 +227,10 @@ def _renamed_columns(keywords, columns, reader: str):
 
 
 def _stated_keywords(header, file, keywords, log, input_script):
-    """``(keywords, source)``: the user's ``keywords=``, else the computes the log or input
-    script state for the dump's header (``source`` says where), else the default."""
-    if keywords is not None:
-        return keywords, None
-    stated = read_computes(log, input_script)
-    found = None if stated is None else lammps_columns(stated, header, file)
-    if found is None:
-        return LAMMPS_COLUMNS, None
-    return found, computes_where(stated, header)
+    """``(keywords, source)`` of a LAMMPS dump local (:func:`fabric.io.dump_tables.stated_keywords`;
+    default :data:`LAMMPS_COLUMNS`)."""
+    return stated_keywords(keywords, log, input_script, header, lambda stated: lammps_columns(stated, header, file),
+                           LAMMPS_COLUMNS)
 
 
 def _lammps_frames(atom_dump: Dump, local: Dump, keywords, pair_extra, planar):

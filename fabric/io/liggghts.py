@@ -60,11 +60,11 @@ import xarray as xr
 from .dump import AXES, Dump, DumpError, cells, read_dump
 from .dump_assembly import assemble, engine_attrs, engine_box, iter_dumps
 from .dump_series import local_header
-from .dump_tables import (USED_STEMS, Lookup, check_finite, check_ids, computes_where, has_axes, header_names,
-                          particle_frame, radius_of, with_columns_source)
+from .dump_tables import (USED_STEMS, Lookup, check_finite, check_ids, has_axes, header_names,
+                          particle_frame, radius_of, stated_keywords, with_columns_source)
 from .dump_time import erate_constant
 from .frames import check_wall_policy
-from .input_script import liggghts_keywords, read_computes
+from .input_script import liggghts_keywords
 from .liggghts_exact import exact_images
 from .sources import Source
 
@@ -206,14 +206,11 @@ def read_liggghts(
 
 
 def _stated_keywords(header, file, keywords, log, input_script, style="pair/gran/local"):
-    """``(keywords, source)`` of a LIGGGHTS dump local, as :func:`_stated_columns`."""
-    if keywords is not None:
-        return keywords, None
-    stated = read_computes(log, input_script)
-    found = None if stated is None else liggghts_keywords(stated, header, file, style=style, width=_liggghts_width)
-    if found is None:
-        return LIGGGHTS_KEYWORDS if style == "pair/gran/local" else None, None
-    return found, computes_where(stated, header)
+    """``(keywords, source)`` of a LIGGGHTS dump local of ``compute <style>``
+    (:func:`fabric.io.dump_tables.stated_keywords`; default :data:`LIGGGHTS_KEYWORDS` for pairs)."""
+    return stated_keywords(keywords, log, input_script, header,
+                           lambda stated: liggghts_keywords(stated, header, file, style=style, width=_liggghts_width),
+                           LIGGGHTS_KEYWORDS if style == "pair/gran/local" else None)
 
 
 def _wall_torque(keywords) -> bool:
