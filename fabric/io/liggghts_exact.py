@@ -35,74 +35,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dump import AXES, DumpWarning
+from .dump_checks import half_unit, printed_digits, warn_beyond_digits
+from .dump_tables import Lookup, has_axes
 
 #: Significant digits of LIGGGHTS's ``ITEM: BOX BOUNDS`` (also in custom atom dumps).
 BOX_DIGITS = 6
-
-
-def printed_digits(values: np.ndarray, sample: int = 2000) -> int:
-    """Significant digits the values were printed with (the longest shortest repr of a sample).
-
-    Parameters
-    ----------
-    values : array_like
-        Numbers parsed from a text dump (float64).
-    sample : int
-        How many nonzero finite values to look at (evenly spaced).
-
-    Returns
-    -------
-    int
-        At most 17 (float64 printed in full).
-    """
-    v = np.asarray(values, dtype=np.float64).ravel()
-    v = v[np.isfinite(v) & (v != 0)]
-    if v.size == 0:
-        return 17
-    v = v[np.linspace(0, v.size - 1, min(sample, v.size)).astype(int)]
-    digits = max(len(np.format_float_scientific(x, unique=True, trim="-").split("e")[0].replace("-", "")
-                     .replace(".", "").lstrip("0")) for x in v)
-    return min(digits, 17)
 
 
 def dump_digits(dump) -> int:
     """Significant digits of a dump's numbers: the most any column shows (``%g`` drops trailing
     zeros, so a column of round values, e.g. radii, shows fewer than it was printed with)."""
     cols = [c for c in dump.rows.columns if c != "step"]
-    return max(printed_digits(dump.rows[c].to_numpy(), sample=200) for c in cols)
-
-
-def half_unit(values: np.ndarray, digits: int) -> np.ndarray:
-    """Half a unit in the last of ``digits`` significant digits of each value (same units).
-
-    A value printed as 0 is exact (0 is returned for it); float64 values (17 digits) get
-    their own rounding, ~1.1e-16 relative.
-    """
-    a = np.abs(np.asarray(values, dtype=np.float64))
-    if digits >= 17:
-        return a * np.finfo(np.float64).eps / 2
-    with np.errstate(divide="ignore"):
-        exponent = np.floor(np.log10(np.where(a > 0, a, 1.0)))
-    return np.where(a > 0, 0.5 * 10.0 ** (exponent - digits + 1), 0.0)
-
-
-@dataclass
-class Lookup:
-    """Row of the atoms table of ``(step, id)`` pairs: ``at(steps, ids)`` -> indices (-1: unknown)."""
-
-    keys: np.ndarray
-    order: np.ndarray
-    width: int
-
-    @classmethod
-    def of(cls, steps: np.ndarray, ids: np.ndarray, width: int) -> "Lookup":
-        keys = steps.astype(np.int64) * width + ids.astype(np.int64)
-        return cls(keys, np.argsort(keys, kind="stable"), width)
-
-    def at(self, steps: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        k = steps.astype(np.int64) * self.width + ids.astype(np.int64)
-        at = self.order[np.clip(np.searchsorted(self.keys, k, sorter=self.order), 0, len(self.order) - 1)]
-        return np.where(self.keys[at] == k, at, -1)
+    return max(printed_digits(dump.rows[c].to_numpy(), sample=200, least=1) for c in cols)
 
 
 @dataclass
@@ -240,14 +184,10 @@ def fit_from_delta(snapshot, image, xi, xj, distance, limit, fallback, periodic,
 def warn_outliers(what: str, fit: CellFit, rows_where, steps, id1, id2, stacklevel=4) -> np.ndarray:
     """Warn (DumpWarning) about rows whose misfit exceeds what the digits allow; their mask."""
     bad = np.any(np.abs(fit.residual) > fit.limit, axis=1)
-    if bad.any():
-        r = np.flatnonzero(bad)
-        worst = r[np.argmax(np.max(np.abs(fit.residual[r]) / np.maximum(fit.limit[r], 1e-300), axis=1))]
-        warnings.warn(
-            f"{rows_where(int(worst))}: {what}: {int(bad.sum())} boundary rows miss the fit by more than their "
-            f"printed digits allow; worst at step {int(steps[worst])}, pair ({int(id1[worst])}, {int(id2[worst])}): "
-            f"misfit {np.abs(fit.residual[worst]).max():.3g} against {fit.limit[worst].max():.3g} allowed "
-            "(refitted without them)", DumpWarning, stacklevel=stacklevel)
+    excess = np.max(np.abs(fit.residual) / np.maximum(fit.limit, 1e-300), axis=1)
+    warn_beyond_digits(bad, excess, rows_where, steps, id1, id2, stacklevel=stacklevel, say=lambda n, w: (
+        f"{what}: {n} boundary rows miss the fit by more than their printed digits allow",
+        f"misfit {np.abs(fit.residual[w]).max():.3g} against {fit.limit[w].max():.3g} allowed (refitted without them)"))
     return bad
 
 
@@ -321,10 +261,6 @@ def _vec(table, stem):
     return table[[f"{stem}{a}" for a in AXES]].to_numpy(dtype=np.float64)
 
 
-def _has(table, stem):
-    return all(f"{stem}{a}" in table for a in AXES)
-
-
 def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -> ExactImages:
     """The engine's periodic images, box and box rate of every snapshot of a pair/gran/local table.
 
@@ -363,7 +299,7 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
     branch = rows.xj + np.einsum("nij,nj->ni", cell[rows.snap], rows.image) - rows.xi
     branch[~rows.ok] = np.nan
     rate = setup = velocity = note = stale = None
-    if _has(table, "vj_") and rows.periodic.any():
+    if has_axes(table, "vj_") and rows.periodic.any():
         rate, setup, note, stale = _fit_rate(rows, table, atom_dump, dt, density)
         velocity = np.einsum("nij,nj->ni", np.nan_to_num(rate[rows.snap]), rows.image)
         unknown = np.einsum("nij,nj->ni", np.isnan(rate[rows.snap]).astype(float), np.abs(rows.image)) > 0
@@ -412,10 +348,8 @@ class _Rows:
         steps = snaps["step"].to_numpy()
         rounded = cells(snaps)
         periodic = snaps[[f"periodic_{a}" for a in AXES]].to_numpy(bool).all(axis=0)
-        ids = particles["id"].to_numpy()
         id1, id2, rstep = (table[c].to_numpy().astype(np.int64) for c in ("id1", "id2", "step"))
-        width = int(max(ids.max(initial=0), id1.max(initial=0), id2.max(initial=0))) + 1
-        lookup = Lookup.of(particles["step"].to_numpy(), ids, width)
+        lookup = Lookup.of_particles(particles, id1, id2)
         at_i, at_j = lookup.at(rstep, id1), lookup.at(rstep, id2)
         snap = np.clip(np.searchsorted(steps, rstep), 0, len(steps) - 1)
         ok = (at_i >= 0) & (at_j >= 0) & (steps[snap] == rstep)  # others: reported by the reader
@@ -449,7 +383,7 @@ class _Rows:
 def _fit_box(rows: _Rows, table):
     """``(CellFit or None, "contactPoint" | "delta" | None)``: the box the images were placed with."""
     ri, rj, xi, xj = rows.ri, rows.rj, rows.xi, rows.xj
-    if _has(table, "cp_"):
+    if has_axes(table, "cp_"):
         cp = _vec(table, "cp_")
         # x_j,img = ((r_i + r_j) cp - r_j x_i) / r_i, with the digits of cp, x_i, x_j and the radii
         target = ((ri + rj)[:, None] * cp - rj[:, None] * xi) / ri[:, None] - xj
@@ -613,7 +547,7 @@ def _check_overlaps(rows: _Rows, table, branch, fit):
 
 def _check_normals(rows: _Rows, table, branch, fit):
     """Warn where the normal (from id1 to id2) is not along minus the normal force on i."""
-    if not _has(table, "fn_i_"):
+    if not has_axes(table, "fn_i_"):
         return
     fn = -_vec(table, "fn_i_")  # on j: along the normal from i to j
     size, length = np.linalg.norm(fn, axis=1), np.linalg.norm(branch, axis=1)
@@ -626,11 +560,7 @@ def _check_normals(rows: _Rows, table, branch, fit):
 
 
 def _warn_rows(rows: _Rows, what, error, limit, use, unit):
-    bad = use & (error > limit)
-    if bad.any():
-        r = np.flatnonzero(bad)
-        worst = int(r[np.argmax(error[r] / np.maximum(limit[r], np.finfo(float).tiny))])
-        warnings.warn(
-            f"{rows.where(worst)}: {what}: {len(r)} rows beyond their printed digits; worst at step "
-            f"{int(rows.rstep[worst])}, pair ({int(rows.id1[worst])}, {int(rows.id2[worst])}): {error[worst]:.3g} "
-            f"{unit} against {limit[worst]:.3g} {unit} allowed", DumpWarning, stacklevel=6)
+    warn_beyond_digits(use & (error > limit), error / np.maximum(limit, np.finfo(float).tiny), rows.where, rows.rstep,
+                       rows.id1, rows.id2, stacklevel=6, say=lambda n, w: (
+                           f"{what}: {n} rows beyond their printed digits",
+                           f"{error[w]:.3g} {unit} against {limit[w]:.3g} {unit} allowed"))
