@@ -2,15 +2,17 @@
 
 Until issue 13 each motion set compiled its own closure kernel in every process. The
 module-level kernels (the common motion sets specialised, the others taking the flags at
-run time) are kept in numba's disk cache; these tests check that they give the closures'
-results bit for bit, that no motion's value depends on which other motions were asked
-for or on threading, that a second process loads the compiled kernels from the disk
-cache instead of compiling them.
+run time) are kept in numba's disk cache; these tests check that no motion's value depends
+on which other motions were asked for or on threading, and that a second process loads the
+compiled kernels from the disk cache instead of compiling them. (That they equal the old
+closure kernels bit for bit was tested in sessions 4 and 5; the closures now live only in git
+history, commit 028d990, so the comparison is `benchmarks/first_call.py`'s, not a test's: a
+test must not need a checkout's history. The compiled kernels are tested against the
+independent numpy reference kernels in test_decompose.py and test_hostile.py.)
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -27,14 +29,6 @@ ROOT = Path(__file__).resolve().parents[1]
 NAMES = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
 
 
-def _specialised():
-    """``benchmarks/_specialised.py``: the closure kernels of commit 028d990."""
-    spec = importlib.util.spec_from_file_location("specialised_kernels", ROOT / "benchmarks" / "_specialised.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def _flat_inputs(planar, dtype="float64", n_contact=3000):
     ds = random_contacts(2, n_contact, planar=planar, seed=7, dtype=dtype)
     n = 2 * n_contact
@@ -48,21 +42,6 @@ def _motions(planar):
 def _bits(a):
     """The raw bits of a float array, so that equality is bit for bit (NaN included)."""
     return a.view(np.uint64 if a.dtype == np.float64 else np.uint32)
-
-
-@pytest.mark.parametrize("planar", [False, True])
-def test_the_cached_kernels_match_the_specialised_closures(planar):
-    """Bit for bit, every output. Each closure compiles for seconds: float64 and the full
-    set only here (the other sets equal it bit for bit in the test below; float32 and the
-    other sets against their closures: benchmarks/first_call.py, column bit-identical)."""
-    old = _specialised()
-    inputs = _flat_inputs(planar)
-    motions = _motions(planar)
-    expected = old.decompose_spheres(inputs, motions, parallel=False)
-    got, counts = fused.decompose_spheres(inputs, motions, parallel=False)
-    assert counts == (0, 0)
-    for name in motions:
-        np.testing.assert_array_equal(_bits(got[name]), _bits(expected[name]), err_msg=name)
 
 
 def test_the_common_motion_sets_have_kernels_of_their_own():
