@@ -58,7 +58,7 @@ Keys: scalars / cell
                 NaN if it could not be computed (e.g. no contacts).
 ``yadeVersion`` yade.config.version (0-d unicode string).
 ``recorderVersion`` version of this module's format (0-d int): 1 the first; 2 adds
-                ``prevHSize``.
+                ``prevHSize``; 3 writes ``ori`` in "full" (before: "extra" only).
 ``bodyKindNames`` names of the codes in ``kind`` (1-d unicode array).
 
 Keys: bodies (one row per body of O.bodies, in id order)
@@ -68,14 +68,21 @@ Keys: bodies (one row per body of O.bodies, in id order)
                 0 sphere, 1 facet, 2 wall, 3 box, 4 clump (master body),
                 5 other/unknown, 6 no shape. Walls/facets/boxes are usually
                 fixed boundaries: select spheres with ``kind == 0``.
-``clumpId``     id of the clump a member belongs to, -1 otherwise
+``clumpId``     id of the clump a member belongs to, -1 otherwise. A clump is a
+                body of its own (kind 4, no shape): its ``pos`` is its centre of
+                mass, ``vel``/``angVel`` its rigid motion, ``ori`` its orientation;
+                YADE moves every member with it (Clump::moveMembers) and makes
+                no interactions between members of one clump.
 ``dynamic``     b.dynamic (bool)
 ``pos``         (n,3) b.state.pos [m]; in a periodic cell positions are NOT
                 wrapped (YADE lets them leave the base cell).
 ``vel``         (n,3) b.state.vel [m/s]: absolute velocity (includes the
                 homogeneous field velGrad @ pos in a deforming cell).
 ``angVel``      (n,3) b.state.angVel [rad/s], global frame.
-``ori``         (n,4) b.state.ori quaternion as (w, x, y, z).      [extra]
+``ori``         (n,4) b.state.ori, YADE's Quaternion as (w, x, y, z), scalar
+                first (Eigen stores x, y, z, w): the active rotation from the
+                body's frame to the lab frame (x_lab = pos + ori * x_body).
+                Written by "full" since version 3 ("extra" only before).
 ``radius``      sphere radius [m]; NaN for non-spheres.
 ``mass``        b.state.mass [kg]                                  [extra]
 
@@ -159,7 +166,7 @@ import os
 
 import numpy as np
 
-RECORDER_VERSION = 2  # 2: prevHSize
+RECORDER_VERSION = 3  # 2: prevHSize; 3: ori in "full"
 BODY_KINDS = ("sphere", "facet", "wall", "box", "clump", "other", "none")
 _KIND_CODE = {"Sphere": 0, "Facet": 1, "Wall": 2, "Box": 3, "Clump": 4}
 
@@ -194,7 +201,7 @@ def _yade():
 
 # keys written only with fields="extra" (derivable or redundant for spheres;
 # they roughly double the file size)
-EXTRA_KEYS = ("ori", "mass", "twist", "bending", "incidentVelRatchet", "relAngVel", "kn", "ks")
+EXTRA_KEYS = ("mass", "twist", "bending", "incidentVelRatchet", "relAngVel", "kn", "ks")
 # interaction keys dropped by fields="kinematics" (only the topology id1, id2,
 # cellDist is kept; normals etc. follow from positions for spheres)
 CONTACT_DETAIL_KEYS = (
