@@ -252,7 +252,7 @@ def check_values(
     names = [n for n in arrays if n in VARIABLES]
     if not names:
         return [], {}
-    cores = {n: sum(d in ("i", "j") for d in (VARIABLES[n].dims_for(planar) or ())) for n in names}
+    cores = {n: len(VARIABLES[n].core_dims(planar) or ()) for n in names}
     values = {n: np.asarray(arrays[n]) for n in names}
     dtype = np.result_type(*(v.dtype for v in values.values()))
     dtype = dtype if dtype in SUPPORTED_DTYPES else np.dtype(np.float64)

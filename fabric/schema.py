@@ -178,7 +178,23 @@ PARTICLES = {
     )
 }
 
-VARIABLES: dict[str, Variable] = {**INPUTS, **OPTIONAL, **MOTIONS, **PARTICLES}
+#: Components of ``orientation`` (dim ``quaternion``): scalar first, as YADE's Quaternion.
+QUATERNION = ("w", "x", "y", "z")
+#: What an ``orientation`` means (also its ``convention`` attribute).
+ORIENTATION_CONVENTION = (
+    "unit quaternion (w, x, y, z), scalar first: the active rotation from the body frame to the lab frame, "
+    "x_lab = position + R(q) x_body (YADE's state.ori)")
+
+#: Optional particle variables, where the source has them.
+PARTICLES_OPTIONAL = {
+    v.name: v
+    for v in (
+        _v("orientation", ("time", "particle", "quaternion"), "1",
+           "orientation of the particle, a unit quaternion (w, x, y, z): active rotation body -> lab frame"),
+    )
+}
+
+VARIABLES: dict[str, Variable] = {**INPUTS, **OPTIONAL, **MOTIONS, **PARTICLES, **PARTICLES_OPTIONAL}
 
 
 def core_dims(name: str, planar: bool = False) -> tuple[str, ...] | None:

@@ -72,6 +72,7 @@ from ..errors import YadeError
 from .damage import Damage, natural_key, settle
 from .frames import check_wall_policy, from_frames, with_wall_layout
 from .sources import expand
+from .yade_clumps import add_orientation, as_bodies, internal, membership, warn_internal
 
 AXES = ("x", "y", "z")
 #: Recorder body kinds: names, and the codes read as flat walls (facet, wall, box).
@@ -385,9 +386,12 @@ _WALLS_DROPPED = "contacts with walls (facets, walls, boxes) dropped (walls='dro
 def _assemble(snapshots, series: _Series, *, paths, n_files: int, arms: str, walls: str):
     """The dataset of loaded snapshots ``[(path, dict), ...]`` (time order) of ``series``."""
     particles, contacts, boxes, extras, cell_notes = [], [], [], [], []
+    clump_of = membership(snapshots)
     for f, d in snapshots:
         t = float(d["time"])
         _check_finite(f, d)
+        if clump_of:
+            d = _without_internal(f, d, clump_of)
         spheres = d["kind"] == 0
         ids = d["id"]
         particles.append(pd.DataFrame({
@@ -462,8 +466,26 @@ def _assemble(snapshots, series: _Series, *, paths, n_files: int, arms: str, wal
     ds["cell_rate"].attrs["long_name"] = "rate of change of the cell matrix over the step before the snapshot"
     if series.walls:
         ds = _wall_layout(ds, series, walls)
+    named = [(f, d) for (f, _), d in zip(snapshots, extras)]
+    ds = add_orientation(ds, named)
+    if clump_of:
+        ds = as_bodies(ds, named, clump_of)
     _add_engine_variables(ds, extras)
     return ds
+
+
+def _without_internal(path, d, clump_of: dict):
+    """The snapshot without its interactions between members of one clump (warned: YADE makes none)."""
+    inside = internal(d, clump_of)
+    if not inside.any():
+        return d
+    warn_internal(path, int(inside.sum()))
+    m = len(inside)
+    return {k: (v[~inside] if k not in _BODY_KEYS and np.ndim(v) and len(v) == m else v) for k, v in d.items()}
+
+
+#: Snapshot keys with one row per body (the others with m rows are per interaction).
+_BODY_KEYS = ("id", "kind", "clumpId", "dynamic", "pos", "vel", "angVel", "ori", "radius", "mass")
 
 
 def _moments(d, flip, series: _Series) -> dict:

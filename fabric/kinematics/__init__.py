@@ -19,11 +19,15 @@ kernel                    motion                       paper
 ``rolling_3``             Type 3 rolling, any shape    eq. 44
 ========================  ===========================  ==========
 
+``move_reference`` gives the arm and velocity of a body measured at another reference
+point (rigid-body kinematics: clumps measured at their centres of mass).
+
 The matrix form ([T] and the [A(.)] blocks) is in :mod:`fabric.kinematics.matrices`.
 """
 
 from . import matrices
 from .deformation import deformation, split_deformation
+from .reference import move_reference
 from .rigid import rigid_motion
 from .rolling_2 import rolling_2
 from .rolling_3 import rolling_3, rolling_3_spheres, tangent_pinv
@@ -40,4 +44,5 @@ __all__ = [
     "rolling_3",
     "rolling_3_spheres",
     "tangent_pinv",
+    "move_reference",
 ]

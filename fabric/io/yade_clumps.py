@@ -1,0 +1,159 @@
+"""YADE clumps as rigid bodies, and every body's orientation, for :func:`fabric.io.read_yade`.
+
+A YADE clump is a body of its own (recorder kind 4, no shape) whose ``state.pos`` is its
+centre of mass and whose ``vel``, ``angVel``, ``ori`` are its rigid motion; YADE moves
+every member sphere with it (``Clump::moveMembers``: the member's velocity is the clump's
+``vel + angVel x (x_member - pos)``, its spin the clump's) and collides only member
+spheres, never two members of one clump. The recorder writes each sphere's ``clumpId``.
+
+Here a contact between members of two bodies stays one contact (labelled by the two
+member spheres ``p``, ``q``: two clumps may touch at several points at once) and becomes
+a contact between the two rigid bodies (coordinates ``body_p``, ``body_q``): its
+reference points are the bodies' centres of mass, ``arm_p``/``arm_q`` run from them to
+the contact point (no longer along the normal), ``velocity_p``/``velocity_q`` are the
+centres' velocities (q's periodic image velocity included) and the spins the bodies'
+(:func:`fabric.kinematics.move_reference`). ``radius_p``/``radius_q`` stay the member
+spheres' radii: the surface's curvature at the contact point, which Type 3 rolling
+reads. The objective motions do not change (Kuhn and Bagi 2005, Table 1); Type 2
+rolling and the rigid motion do, as they depend on the reference points.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import xarray as xr
+
+from ..checks import FabricWarning
+from ..contacts import particle_index
+from ..errors import YadeError
+from ..kinematics import move_reference
+from ..schema import ORIENTATION_CONVENTION, PARTICLES_OPTIONAL, QUATERNION
+
+_CLUMP_KIND = 4
+
+
+def membership(snapshots) -> dict:
+    """``{sphere id: clump id}`` of the clump members of a series; the same in every snapshot.
+
+    Raises
+    ------
+    YadeError
+        Where a sphere's clump differs between two snapshots (naming both files).
+    """
+    found, first = {}, {}
+    for f, d in snapshots:
+        if "clumpId" not in d:
+            continue
+        sphere = d["kind"] == 0
+        for i, c in zip(d["id"][sphere].tolist(), d["clumpId"][sphere].tolist()):
+            if c < 0:
+                c = None
+            if i in found and found[i] != c:
+                raise YadeError(f"{f}: sphere {i} belongs to clump {c}, in {first[i]} to clump {found[i]}; "
+                                "expected clumps that keep their members")
+            found.setdefault(i, c)
+            first.setdefault(i, f)
+    return {i: c for i, c in found.items() if c is not None}
+
+
+def internal(d, clump_of: dict) -> np.ndarray:
+    """(m,) bool: the interactions of snapshot ``d`` between two members of one clump."""
+    c1 = np.array([clump_of.get(i, -1) for i in d["id1"].tolist()], dtype=np.int64)
+    c2 = np.array([clump_of.get(i, -2) for i in d["id2"].tolist()], dtype=np.int64)
+    return c1 == c2
+
+
+def warn_internal(path, n: int) -> None:
+    """FabricWarning: ``n`` interactions inside one clump dropped (YADE itself makes none)."""
+    warnings.warn(f"{path}: {n} interaction(s) between members of one clump dropped: a clump is one rigid body, "
+                  "its members do not touch each other (YADE's collider makes no such interactions)",
+                  FabricWarning, stacklevel=5)
+
+
+def add_orientation(ds: xr.Dataset, snapshots) -> xr.Dataset:
+    """``ds`` with ``orientation`` (time, particle, quaternion), where every snapshot has ``ori``."""
+    if not all("ori" in d for _, d in snapshots):
+        return ds
+    ids = ds["particle"].values
+    values = np.stack([_rows(f, d, ids)[1]["ori"] for f, d in snapshots])
+    spec = PARTICLES_OPTIONAL["orientation"]
+    ds["orientation"] = (spec.dims, values, {**spec.attrs(), "convention": ORIENTATION_CONVENTION})
+    return ds.assign_coords(quaternion=list(QUATERNION))
+
+
+def _rows(f, d, ids):
+    """(positions of ``ids`` in the snapshot's body rows, the snapshot)."""
+    at = np.searchsorted(d["id"], ids)
+    at = np.clip(at, 0, len(d["id"]) - 1)
+    if (d["id"][at] != ids).any():
+        missing = ids[d["id"][at] != ids]
+        raise YadeError(f"{f}: bodies {missing[:10].tolist()} of the series are missing from this snapshot")
+    return at, {k: d[k][at] for k in ("pos", "vel", "angVel", "ori") if k in d}
+
+
+def as_bodies(ds: xr.Dataset, snapshots, clump_of: dict) -> xr.Dataset:
+    """``ds`` (spheres, contacts between spheres) with the clumps' members measured as rigid bodies.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        What :func:`fabric.io.from_frames` made of the snapshots: contacts between member
+        spheres, arms from the spheres' centres.
+    snapshots : list of (path, dict)
+        The snapshots, in the order of ``ds.time``.
+    clump_of : dict
+        :func:`membership`.
+
+    Returns
+    -------
+    xarray.Dataset
+        With the particle coordinate ``body`` (the rigid body of each sphere: its clump's
+        id, or its own), the contact coordinates ``body_p``, ``body_q`` (``q`` for a wall),
+        the clumps' ``clump_position``, ``clump_velocity``, ``clump_spin`` (time, clump, i)
+        and ``clump_orientation`` (time, clump, quaternion) where recorded, and
+        ``arm_p``, ``velocity_p`` (and q's) measured at the bodies' centres of mass.
+    """
+    ids = ds["particle"].values
+    body = np.array([clump_of.get(int(i), int(i)) for i in ids], dtype=np.int64)
+    clumps = np.unique(body[body != ids])
+    states = [_rows(f, d, clumps)[1] for f, d in snapshots]
+    for (f, d), s in zip(snapshots, states):
+        kind = d["kind"][np.searchsorted(d["id"], clumps)]
+        if (kind != _CLUMP_KIND).any():
+            raise YadeError(f"{f}: clump ids {clumps[kind != _CLUMP_KIND][:10].tolist()} are no clump bodies")
+    out = ds.assign_coords(body=("particle", body), clump=clumps)
+    units = {"pos": "m", "vel": "m s-1", "angVel": "rad s-1"}
+    names = {"pos": "position of the clump's centre of mass (YADE state.pos)",
+             "vel": "velocity of the clump's centre of mass", "angVel": "angular velocity of the clump"}
+    for key, name in (("pos", "clump_position"), ("vel", "clump_velocity"), ("angVel", "clump_spin")):
+        out[name] = (("time", "clump", "i"), np.stack([s[key] for s in states]), {"units": units[key],
+                                                                                "long_name": names[key]})
+    if all("ori" in s for s in states):
+        out["clump_orientation"] = (("time", "clump", "quaternion"), np.stack([s["ori"] for s in states]),
+                                    {"units": "1", "long_name": "orientation of the clump",
+                                     "convention": ORIENTATION_CONVENTION})
+    # each sphere's body's centre of mass minus its own centre: zero for a free sphere
+    centre = ds["position"].values.copy()
+    member = body != ids
+    at = np.searchsorted(clumps, body[member])
+    centre[:, member] = out["clump_position"].values[:, at]
+    offset = xr.Variable(("time", "particle", "i"), centre - ds["position"].values)
+    wall = ds["q_is_wall"].values if "q_is_wall" in ds.coords else np.zeros(ds.sizes["contact"], bool)
+    q_ids = np.where(wall, ds["p"].values, ds["q"].values)
+    at_q = particle_index(ds, xr.DataArray(q_ids, dims="contact")).values
+    at_p = particle_index(ds, ds["p"]).values
+    for side, at, keep in (("p", at_p, np.ones_like(wall)), ("q", at_q, ~wall)):
+        d = offset.values[:, at] * keep[None, :, None]
+        arm, velocity = move_reference(out[f"velocity_{side}"].values, out[f"spin_{side}"].values,
+                                       out[f"arm_{side}"].values, d)
+        out[f"arm_{side}"] = out[f"arm_{side}"].copy(data=arm)
+        out[f"velocity_{side}"] = out[f"velocity_{side}"].copy(data=velocity)
+    out = out.assign_coords(body_p=("contact", body[at_p]),
+                            body_q=("contact", np.where(wall, ds["q"].values, body[at_q])))
+    out.attrs["clumps"] = (f"{len(clumps)} YADE clumps as rigid bodies: arm_p, arm_q from the body's centre of mass "
+                           "(clump_position) to the contact point, velocity_p, velocity_q the centre's velocity, "
+                           "spins the body's; radius_p, radius_q the member sphere's (its curvature at the contact); "
+                           "contacts labelled by the member spheres p, q and the bodies body_p, body_q")
+    return out
