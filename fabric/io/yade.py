@@ -41,6 +41,14 @@ attributes ``wall_contacts`` (what was done, without counts) and ``wall_kinds`` 
 wall body of the series, ``"0-1: facet, 2-5: wall"``), so that the blocks of a series fit
 one archive and equal the one-shot reader's slices.
 
+Clumps and orientations. Each sphere that is a clump member (the recorder's
+``clumpId``) is read as part of a rigid body: a contact between members of two clumps
+is a contact between the two bodies, measured at their centres of mass (coordinates
+``body_p``, ``body_q``; the clumps' state ``clump_position``, ``clump_velocity``,
+``clump_spin``, ``clump_orientation``), see :mod:`fabric.io.yade_clumps`. Where every
+snapshot has ``ori`` (recorder version 3, or ``fields="extra"``), the particles'
+``orientation`` (w, x, y, z) is read too.
+
 Moments. Where the physics has them (``CohFrictPhys``: rolling and twisting moments of
 ``Law2_ScGeom6D_CohFrictPhys_CohesionMoment``), the recorder stores ``momentBending`` and
 ``momentTwist``, the moments YADE applies on id2 (id1 gets minus them; verified by the
@@ -292,13 +300,20 @@ def read_yade(
         docstring), ``yade_incident_velocity`` (YADE's exact relative
         velocity at its contact point, q minus p), ``yade_fabric_tensor`` (time, i, j:
         ``utils.fabricTensor()``), ``yade_stress`` (``utils.getStress()``, negative in
-        compression) where the snapshots have them. Units are the scene's (SI).
+        compression) where the snapshots have them; ``orientation`` (time, particle,
+        quaternion: w, x, y, z, body -> lab) where every snapshot has ``ori``. Clump
+        members are parts of rigid bodies (module docstring): contacts between them have
+        arms and velocities of the bodies' centres of mass, coordinates ``body_p``,
+        ``body_q`` (and ``body`` on ``particle``), and the clumps' ``clump_position``,
+        ``clump_velocity``, ``clump_spin``, ``clump_orientation`` (time, clump, ...).
+        Units are the scene's (SI).
 
     Raises
     ------
     ValueError
         A file that is not a recorder snapshot (with its name); interactions with bodies
-        that are neither spheres nor walls (clumps, other shapes), or between two walls;
+        that are neither spheres (clump members included) nor walls, or between two walls;
+        a sphere whose clump changes between snapshots;
         a body with a non-finite position, velocity or spin, or a sphere whose radius is
         not finite and positive (with the file and body id).
 
@@ -306,7 +321,8 @@ def read_yade(
     -----
     FabricWarning
         A recorded ``prevHSize`` that does not follow from YADE's cell update, or a
-        snapshot without ``dt`` to rebuild it: with the bound on the image velocity.
+        snapshot without ``dt`` to rebuild it: with the bound on the image velocity. An
+        interaction between two members of one clump (dropped; YADE makes none).
     """
     check_wall_policy(walls)
     files = expand(paths, "YADE snapshots")
