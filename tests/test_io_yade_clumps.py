@@ -246,3 +246,27 @@ def test_an_interaction_inside_one_clump_is_dropped_with_a_warning(tmp_path, raw
     plain = read_yade(tmp_path / "plain.npz")
     assert ds.sizes["contact"] == plain.sizes["contact"]
     np.testing.assert_array_equal(ds["arm_p"].values, plain["arm_p"].values)
+
+
+def test_a_sphere_changing_clump_is_an_error(tmp_path, raw):
+    for k, d in enumerate((raw[0], raw[1])):
+        d = dict(d)
+        if k:
+            d["clumpId"] = d["clumpId"].copy()
+            first = int(np.flatnonzero(d["clumpId"] >= 0)[0])
+            others = np.unique(d["clumpId"][d["clumpId"] >= 0])
+            d["clumpId"][first] = others[others != d["clumpId"][first]][0]
+        np.savez_compressed(tmp_path / f"snap_{k}.npz", **d)
+    with pytest.raises(fabric.errors.YadeError, match=r"snap_1.npz: sphere \d+ belongs to clump \d+, in .*snap_0"):
+        read_yade(tmp_path / "snap_*.npz")
+
+
+def test_archive_keeps_orientations_and_bodies(tmp_path, clumps):
+    path = tmp_path / "clumps.nc"
+    fabric.io.to_archive(clumps, path)
+    with fabric.io.open_archive(path) as back:
+        for name in ("orientation", "clump_orientation", "clump_position", "arm_p", "velocity_q"):
+            np.testing.assert_array_equal(back[name].values, clumps[name].values, err_msg=name)
+        for name in ("body", "body_p", "body_q", "clump", "quaternion"):
+            np.testing.assert_array_equal(back[name].values, clumps[name].values, err_msg=name)
+        assert back["orientation"].attrs["convention"] == clumps["orientation"].attrs["convention"]
