@@ -3,7 +3,7 @@
 The reader is VTK's ``vtkXMLUnstructuredGridReader`` (what ParaView uses), independent of the
 writer (meshio); the ``.pvd`` collections are parsed with ``xml.etree`` (VTK's Python wheel
 has no ``.pvd`` reader: it is ParaView's), and by ParaView itself where ``pvbatch`` is installed. Data: the embedded YADE history (3D periodic
-simple shear), its archive opened lazily, the YADE walls fixture and a planar LAMMPS
+simple shear), its archive opened lazily, the YADE walls and clumps fixtures and a planar LAMMPS
 snapshot (the real series' step 0 with the out-of-plane columns zeroed, as a 2D run writes).
 """
 
@@ -347,3 +347,24 @@ def test_cli_options_choose_snapshots_and_variables(motions, demo_archive, tmp_p
     np.testing.assert_array_equal(lines["cell"]["motion_class"],
                                   rolling_sliding.classify(motions, rolling="rolling_1").values[3, on])
     assert set(read_vtu(read_pvd(tmp_path / "particles.pvd")[0][1])["point"]) == {"id"}
+
+
+def test_clump_contacts_join_the_member_spheres(tmp_path):
+    """Clumps: the arms start at the bodies' centres of mass, the lines at the spheres' centres."""
+    ds = read_yade(str(HERE / "data" / "yade" / "clumps" / "clumps_*.npz"))
+    to_vtk(ds, tmp_path, stride=7)
+    for k, (_, path) in enumerate(read_pvd(tmp_path / "contacts.pvd")):
+        t = 7 * k
+        lines = read_vtu(path)
+        on = ds["active"].values[t]
+        ends = lines["points"][lines["connectivity"].reshape(-1, 2)]
+        ids = ds["particle"].values
+        x_p = ds["position"].values[t][np.searchsorted(ids, ds["p"].values[on])]
+        x_q = ds["position"].values[t][np.searchsorted(ids, ds["q"].values[on])]
+        q_image = x_q + ds["image"].values[t, on] @ ds["cell"].values[t].T
+        scale = float(np.abs(ds["position"]).max())
+        np.testing.assert_allclose(ends[:, 0], x_p, rtol=0, atol=1e-15 * scale)
+        np.testing.assert_allclose(ends[:, 1], q_image, rtol=0, atol=16 * np.finfo(float).eps * scale)
+        length = np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1)
+        np.testing.assert_allclose(length, ds["radius_p"].values[t, on] + ds["radius_q"].values[t, on]
+                                   - ds["overlap"].values[t, on], rtol=1e-12)

@@ -10,7 +10,8 @@ through meshio):
   touching periodic image, ``x^p + (arm_p - arm_q)``: the dataset's own branch vector
   (``fabric.contacts.gather``), so a contact across the boundary ends at q's image, not at
   q on the other side of the cell. A wall contact (``q_is_wall``) ends at its contact
-  point, ``x^p + arm_p``. Every contact variable is cell data: the geometry and
+  point, ``x^p + arm_p``. With clumps (YADE: arms from the bodies' centres of mass) the
+  line still joins the two spheres' centres (:func:`fabric.io.yade_clumps.reference_offset`). Every contact variable is cell data: the geometry and
   velocities, forces and torques, the motions of ``fabric.decompose`` and the class of
   ``fabric.analyses.rolling_sliding.classify`` (``motion_class``: 0 rolling, 1 sliding,
   2 quiescent, -1 undefined), with ``p``, ``q`` and ``q_is_wall``;
@@ -44,6 +45,7 @@ import xarray as xr
 from ..contacts import gather, particle_index
 from ..errors import ExportError
 from ..schema import MOTIONS
+from .yade_clumps import reference_offset
 
 __all__ = ["to_vtk", "ExportError"]
 
@@ -221,8 +223,15 @@ def _export(ds: xr.Dataset, particle_names: list[str], contact_names: list[str])
     """What the files hold, over (time, particle | contact, i): the chosen variables and each
     contact's line, from p's centre to q's touching image (walls: to the contact point)."""
     wall = ds["q_is_wall"] if "q_is_wall" in ds.coords else xr.zeros_like(ds["p"], dtype=bool)
-    start = ds["position"].isel(particle=particle_index(ds, ds["p"])).drop_vars("particle", errors="ignore")
-    end = start + xr.where(wall, ds["arm_p"], ds["arm_p"] - ds["arm_q"])
+    start = ds["position"].isel(particle=particle_index(ds, ds["p"])).drop_vars(["particle", "body"], errors="ignore")
+    offset = reference_offset(ds)  # clumps: the arms start at the bodies' centres of mass, not at the spheres'
+    if offset is None:
+        end = start + xr.where(wall, ds["arm_p"], ds["arm_p"] - ds["arm_q"])
+    else:
+        at_q = particle_index(ds, ds["q"].where(~wall, ds["p"]))
+        off_p = offset.isel(particle=particle_index(ds, ds["p"])).drop_vars("particle", errors="ignore")
+        off_q = offset.isel(particle=at_q).drop_vars("particle", errors="ignore")
+        end = start + off_p + xr.where(wall, ds["arm_p"], ds["arm_p"] - ds["arm_q"] - off_q)
     active = ds["active"] if "active" in ds else xr.ones_like(ds["p"], dtype=bool).expand_dims(time=ds["time"])
     return xr.Dataset({
         "position": ds["position"],

@@ -157,3 +157,21 @@ def as_bodies(ds: xr.Dataset, snapshots, clump_of: dict) -> xr.Dataset:
                            "spins the body's; radius_p, radius_q the member sphere's (its curvature at the contact); "
                            "contacts labelled by the member spheres p, q and the bodies body_p, body_q")
     return out
+
+
+def reference_offset(ds: xr.Dataset) -> xr.DataArray | None:
+    """(time, particle, i) [m]: each sphere's body's reference point (its clump's centre of
+    mass) minus the sphere's centre, 0 for a free sphere; None for a dataset without clumps.
+
+    ``arm_p - arm_q`` of a contact is then the branch between the bodies' centres; the
+    spheres' branch is ``arm_p - arm_q + offset_p - offset_q``. Lazy data stay lazy (only
+    the coordinates ``body`` and ``clump`` are read).
+    """
+    if "clump_position" not in ds or "body" not in ds.coords:
+        return None
+    body, particle = np.asarray(ds["body"].values), np.asarray(ds["particle"].values)
+    member = body != particle
+    clumps = np.asarray(ds["clump"].values)
+    at = np.where(member, np.searchsorted(clumps, np.where(member, body, clumps[0])), 0)
+    centre = ds["clump_position"].isel(clump=xr.DataArray(at, dims="particle")).drop_vars("clump")
+    return (centre - ds["position"]).where(xr.DataArray(member, dims="particle"), 0.0).reset_coords(drop=True)
