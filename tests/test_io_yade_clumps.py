@@ -23,6 +23,8 @@ from fabric.checks import FabricWarning
 from fabric.io import iter_yade, read_yade
 from fabric.kinematics import move_reference
 
+from .strategies import vectors
+
 DATA = os.path.join(os.path.dirname(__file__), "data", "yade", "clumps")
 PATTERN = os.path.join(DATA, "*.npz")
 EPS = np.finfo(float).eps
@@ -217,6 +219,19 @@ def test_only_type_2_rolling_depends_on_where_a_clumps_reference_point_is(clumps
             assert change <= bound, (name, change / bound)
         else:  # far beyond rounding (the rigid spin only weakly: l.l + 4 in eq. 24 mixes m^2 and 1)
             assert change > 1e3 * bound, (name, change / bound)
+
+
+@settings(max_examples=50, deadline=None)
+@given(d=st.sampled_from([2, 3]), data=st.data())
+def test_move_reference_keeps_the_material_velocity_at_the_contact_point(d, data):
+    """v + w x r at the contact point is the same whichever reference point measures it; the
+    new arm ends at the same point. 2D: the spin is a scalar z rate."""
+    velocity, arm, offset = (data.draw(vectors(d)) for _ in range(3))
+    spin = data.draw(vectors(3)) if d == 3 else np.float64(data.draw(st.floats(-1, 1)))
+    new_arm, new_velocity = move_reference(velocity, spin, arm, offset)
+    np.testing.assert_allclose(offset + new_arm, arm, rtol=0, atol=4 * EPS)
+    np.testing.assert_allclose(fabric.kinematics.vectors.spin_cross(spin, new_arm) + new_velocity,
+                               fabric.kinematics.vectors.spin_cross(spin, arm) + velocity, rtol=0, atol=16 * EPS)
 
 
 def test_iter_yade_blocks_equal_read_yade(clumps):

@@ -42,27 +42,49 @@ def membership(snapshots) -> dict:
     YadeError
         Where a sphere's clump differs between two snapshots (naming both files).
     """
-    found, first = {}, {}
+    first = None
     for f, d in snapshots:
         if "clumpId" not in d:
             continue
         sphere = d["kind"] == 0
-        for i, c in zip(d["id"][sphere].tolist(), d["clumpId"][sphere].tolist()):
-            if c < 0:
-                c = None
-            if i in found and found[i] != c:
-                raise YadeError(f"{f}: sphere {i} belongs to clump {c}, in {first[i]} to clump {found[i]}; "
-                                "expected clumps that keep their members")
-            found.setdefault(i, c)
-            first.setdefault(i, f)
-    return {i: c for i, c in found.items() if c is not None}
+        ids, clump = d["id"][sphere], d["clumpId"][sphere]
+        if first is None:
+            first = (f, ids, clump)
+            continue
+        f0, ids0, clump0 = first
+        common, at0, at = np.intersect1d(ids0, ids, assume_unique=True, return_indices=True)
+        moved = clump0[at0] != clump[at]
+        if moved.any():
+            k = int(np.flatnonzero(moved)[0])
+            raise YadeError(f"{f}: sphere {int(common[k])} belongs to clump {_clump(clump[at][k])}, in {f0} to clump "
+                            f"{_clump(clump0[at0][k])} ({int(moved.sum())} spheres changed); expected clumps that keep "
+                            "their members")
+        extra = ~np.isin(ids, ids0)  # spheres that appear later (a series starts with all of them as a rule)
+        if extra.any():
+            first = (f0, np.r_[ids0, ids[extra]], np.r_[clump0, clump[extra]])
+    if first is None:
+        return {}
+    _, ids, clump = first
+    member = clump >= 0
+    return dict(zip(ids[member].tolist(), clump[member].tolist()))
+
+
+def _clump(c) -> str:
+    return str(int(c)) if c >= 0 else "none"
 
 
 def internal(d, clump_of: dict) -> np.ndarray:
     """(m,) bool: the interactions of snapshot ``d`` between two members of one clump."""
-    c1 = np.array([clump_of.get(i, -1) for i in d["id1"].tolist()], dtype=np.int64)
-    c2 = np.array([clump_of.get(i, -2) for i in d["id2"].tolist()], dtype=np.int64)
-    return c1 == c2
+    ids = np.fromiter(clump_of, dtype=np.int64, count=len(clump_of))
+    clumps = np.fromiter(clump_of.values(), dtype=np.int64, count=len(clump_of))
+    order = np.argsort(ids)
+    ids, clumps = ids[order], clumps[order]
+
+    def clump(body, missing):
+        at = np.clip(np.searchsorted(ids, body), 0, len(ids) - 1)
+        return np.where(ids[at] == body, clumps[at], missing)
+
+    return clump(d["id1"], -1) == clump(d["id2"], -2)
 
 
 def warn_internal(path, n: int) -> None:
