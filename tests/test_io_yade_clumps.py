@@ -285,3 +285,11 @@ def test_archive_keeps_orientations_and_bodies(tmp_path, clumps):
         for name in ("body", "body_p", "body_q", "clump", "quaternion"):
             np.testing.assert_array_equal(back[name].values, clumps[name].values, err_msg=name)
         assert back["orientation"].attrs["convention"] == clumps["orientation"].attrs["convention"]
+
+
+def test_the_spheres_collapse_of_type_2_rolling_is_refused_for_clumps(clumps):
+    """rolling_2='spheres' reads |arm| as a radius: wrong for arms from a clump's centre."""
+    out = fabric.decompose(clumps.isel(time=[0]))
+    with pytest.raises(fabric.ContractError, match="body_p"):
+        fabric.analyses.classify(out, rolling="rolling_2", rolling_2="spheres")
+    assert fabric.analyses.classify(out, rolling="rolling_2", rolling_2="norm").notnull().any()

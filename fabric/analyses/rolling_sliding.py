@@ -60,6 +60,7 @@ import numpy as np
 import xarray as xr
 
 from ..cautions import check_increment_stride
+from ..errors import ContractError
 from .common import active_mask, effective_radius, norm, plain_coords, require, velocity_gradient
 from .reductions import safe_divide
 
@@ -199,6 +200,12 @@ def _rolling_vector(out, rolling, rolling_2, length):
         return out["rolling_2"], "sqrt of the sum of squares of the finite rolling_2 components (eq. 43)", "norm"
     if rolling_2 == "spheres":
         require(out, ["rolling_3", "normal_deformation", "normal", "arm_p", "arm_q"], "rolling_2='spheres'")
+        if "body_p" in out.coords:
+            # the collapse reads |arm_p|, |arm_q| as the radii: arms from a clump's centre of
+            # mass are neither radii nor along the normal
+            raise ContractError("rolling_2='spheres' holds for spheres with centre reference points; "
+                                "these contacts are between rigid bodies (coordinate 'body_p': clumps), "
+                                "whose arms are not radii: use rolling_2='norm'")
         a, b = norm(out["arm_p"]), norm(out["arm_q"])
         length_l = norm(out["arm_p"] - out["arm_q"])
         v2 = -out["rolling_3"] - ((a - b) / (2 * length_l) * out["normal_deformation"]) * out["normal"]
