@@ -335,6 +335,22 @@ def test_peak_memory_depends_on_the_chunks_not_the_history(tmp_path):
 
 
 # ------------------------------------------------------------------------ distributed
+def test_tasks_carry_no_compiled_kernel_by_value(sample_archive):
+    """What a worker process (distributed, dask's processes scheduler) unpickles names the
+    library's functions by module, so that it calls the module's kernels, loaded from
+    numba's disk cache. A numba kernel pickled by value (the global of a lambda or a
+    closure) is rebuilt there without the cache and compiled in every worker: the summary's
+    row medians cost each cluster worker ~10 s of CPU so. Every task of decompose and of
+    the summary, all motions."""
+    import cloudpickle
+
+    ds = open_archive(sample_archive, chunks={"time": 16, "contact": 256})
+    summary = pipeline.summary_dataset(fabric.decompose(ds), list(fabric.ALL_MOTIONS), histograms=True)
+    graph = dict(summary.__dask_graph__())
+    carried = sorted(str(key) for key, task in graph.items() if b"CPUDispatcher" in cloudpickle.dumps(task))
+    assert len(graph) > 100 and not carried, carried
+
+
 def test_cluster_gives_the_same_results_as_threads(sample_archive, dask_cluster, tmp_path):
     """The embedded history in blocks of one file chunk (16 snapshots x 256 contacts: 2 x 2
     blocks), decomposed and summarised on the cluster and on threads: bit for bit (the

@@ -159,13 +159,19 @@ def _row_medians(x):
     return out
 
 
+def _row_medians_of_block(block: np.ndarray) -> np.ndarray:
+    # A module-level function, not a lambda: a dask worker process looks it up by name and
+    # calls the module's kernel, loaded from numba's disk cache; a lambda is pickled by value
+    # with a copy of the kernel, which each worker compiled again (~10 s of CPU).
+    return _row_medians(np.ascontiguousarray(block))
+
+
 def _median_rate(s: xr.DataArray) -> xr.DataArray:
     """``rolling_sliding``'s median sliding rate of each snapshot (NaN where none)."""
     if not isinstance(s.data, dsa.Array):
         return s[:, 0].copy(data=_row_medians(np.ascontiguousarray(s.data)))
     whole = s.data.rechunk({1: -1})
-    data = whole.map_blocks(lambda b: _row_medians(np.ascontiguousarray(b)), drop_axis=1, dtype=np.float64,
-                            meta=np.empty((0,)))
+    data = whole.map_blocks(_row_medians_of_block, drop_axis=1, dtype=np.float64, meta=np.empty((0,)))
     return s[:, 0].copy(data=data)
 
 
