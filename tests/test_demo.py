@@ -1,9 +1,7 @@
 """``fabric demo`` and the ``fabric`` command, end to end on the embedded sample."""
 
-import subprocess
-import sys
-
 import numpy as np
+import pytest
 import xarray as xr
 
 import fabric
@@ -30,9 +28,13 @@ def test_demo_writes_archive_analyses_figures_and_summary(tmp_path, capsys):
     assert "predominantly rolling" in captured.out
 
 
-def test_console_script_help_and_version(capsys):
-    result = subprocess.run([sys.executable, "-m", "fabric.cli", "--version"], capture_output=True, text=True)
-    assert result.returncode == 0 and "granular-fabric" in result.stdout
+def test_version_and_usage(capsys):
+    """In this process: the commands in a new one are run by test_convert (the console
+    script) and test_pipeline's kill tests (``python -m fabric.cli``)."""
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.strip() == f"granular-fabric {fabric.__version__}"
     assert main([]) == 2  # no command: a short usage on stderr, nothing on stdout
     out = capsys.readouterr()
     assert "demo" in out.err and out.out == ""
