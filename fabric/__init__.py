@@ -6,7 +6,11 @@ deformation (indentation, sliding) and rotational deformation (three types of
 rolling, and twisting) exactly as Kuhn & Bagi (2005) define them; lazily over dask.
 """
 
-from . import analyses, data, errors, io, kinematics, schema
+# Eager: what costs little (numpy, xarray and fabric's own light modules), the accessor
+# (``ds.fabric`` is registered by ``import fabric``), and the functions named like their
+# own modules (``fabric.lazy``). The rest is imported on first use: ``fabric.analyses``
+# and ``fabric.io`` (dask.array, netCDF4, scipy), numba by the first ``decompose``.
+from . import data, errors, kinematics, schema
 from .accessor import FabricAccessor
 from .checks import validate
 from .errors import (ArchiveBusy, ArchiveError, ContractError, DumpError, DumpWarning, ExportError,  # noqa: F401
@@ -14,7 +18,10 @@ from .errors import (ArchiveBusy, ArchiveError, ContractError, DumpError, DumpWa
                      YadeError)  # noqa: F401  (exported: __all__ takes the classes of errors.__all__)
 from .decompose import ALL_MOTIONS, decompose
 from .engine_motions import engine_motions
-from .io import open_archive
+from .lazy import attach
+
+__getattr__, __dir__ = attach(__name__, {"open_archive": "io"}, submodules=("analyses", "io"))
+del attach
 
 __version__ = "0.1.0.dev0"
 

@@ -21,11 +21,9 @@ The value rules:
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Iterable, Mapping
 
-import numba
 import numpy as np
 import xarray as xr
 
@@ -219,7 +217,7 @@ def check_values(
 ) -> tuple[list[str], dict[str, int]]:
     """The value rules of the contract (module docstring) on one chunk of numpy arrays.
 
-    One compiled pass over every entry (:func:`_count`): a numpy expression a rule makes
+    One compiled pass over every entry (:func:`fabric.value_counts.count`): a numpy expression a rule makes
     several passes and temporaries, which cost 2.5 times the fused kernel itself
     (``benchmarks/results/checks.md``).
 
@@ -304,8 +302,11 @@ _MIN_PART = 100_000
 
 
 def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
-    """:func:`_count` over ``threads`` parts of the entries at once (it releases the GIL),
+    """:func:`fabric.value_counts.count` over ``threads`` parts of the entries at once (it releases the GIL),
     :data:`_SLOTS` variables a call; counts summed, worst values the largest."""
+    from .kinematics.compiled import ready  # (numba: imported on first use, not with fabric)
+    from .value_counts import count
+
     size = mask.shape[0]
     cuts = np.linspace(0, size, threads + 1).astype(np.int64)
     dtype = flats[0].dtype
@@ -321,8 +322,10 @@ def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
             batch_kinds = np.full(_SLOTS, _PLAIN, np.int64)
             batch_kinds[:n] = kinds[b:b + n]
             c, w = np.zeros((_SLOTS, 4), np.int64), np.zeros(_SLOTS)
-            _count(tuple(batch + [empty] * (_SLOTS - n)), batch_kinds, mask[lo:hi], tolerance,
-                   *(_read_only(r[lo:hi]) if wide else r for r in radii), c, w)
+            arguments = (tuple(batch + [empty] * (_SLOTS - n)), batch_kinds, mask[lo:hi], tolerance,
+                         *(_read_only(r[lo:hi]) if wide else r for r in radii), c, w)
+            ready(count, *arguments)  # (from numba's cache without its compiler's start-up)
+            count(*arguments)
             counts[b:b + n], worst[b:b + n] = c[:n], w[:n]
         return counts, worst
 
@@ -355,80 +358,6 @@ def warm() -> None:
 
 _PLAIN, _NORMAL, _NORMAL_ANY_LENGTH, _RADIUS, _OVERLAP = range(5)
 _KINDS = {"normal": _NORMAL, "radius_p": _RADIUS, "radius_q": _RADIUS, "radius": _RADIUS, "overlap": _OVERLAP}
-
-
-@numba.njit(cache=True, nogil=True)
-def _count(flats, kinds, active, tolerance, radius_p, radius_q, counts, worst):  # pragma: no cover - compiled
-    """Per variable (one stream at a time): entries with NaN where active, with inf,
-    breaking their rule (normal off unit length, radius not positive, overlap >= R_p +
-    R_q), zero normals; and the worst |n| - 1 and overlap ratio."""
-    j = 0
-    for a in flats:
-        _count_one(a, kinds[j], active, tolerance, radius_p, radius_q, counts[j], worst, j)
-        j += 1
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _row(a, c, width):  # pragma: no cover - compiled
-    """Sum, sum of squares and "some component is inf" of row ``c``."""
-    if width == 3:  # spelled out: a loop of runtime length costs 2x here
-        x, y, z = a[c, 0], a[c, 1], a[c, 2]
-        return x + y + z, x * x + y * y + z * z, (abs(x) == math.inf) | (abs(y) == math.inf) | (abs(z) == math.inf)
-    total = 0.0
-    square = 0.0
-    infinite = False
-    for k in range(width):
-        x = a[c, k]
-        total += x
-        square += x * x
-        infinite |= abs(x) == math.inf
-    return total, square, infinite
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _count_one(a, kind, active, tolerance, radius_p, radius_q, count, worst, j):  # pragma: no cover - compiled
-    # Branch-free counting (the kind is tested outside the loops): LLVM vectorizes these.
-    width = a.shape[1]
-    nan = 0
-    inf = 0
-    bad = 0
-    zero = 0
-    most = worst[j]
-    if kind == 3:  # radius: positive, inf (a wall) or NaN
-        for c in range(a.shape[0]):
-            r = a[c, 0]
-            nan += (r != r) & active[c]
-            bad += r <= 0  # (False for NaN)
-    elif kind == 1:  # normal: of unit length
-        for c in range(a.shape[0]):
-            total, square, infinite = _row(a, c, width)
-            nan += (total != total) & ~infinite & active[c]
-            inf += infinite
-            error = abs(math.sqrt(square) - 1.0)
-            off = (error > tolerance) & ~infinite  # (False for NaN)
-            bad += off
-            most = max(most, error if off else 0.0)
-    elif kind == 4:  # overlap: below R_p + R_q
-        for c in range(a.shape[0]):
-            total = a[c, 0]
-            infinite = abs(total) == math.inf
-            nan += (total != total) & active[c]
-            inf += infinite
-            reach = radius_p[c] + radius_q[c]
-            over = (total >= reach) & ~infinite  # (False for NaN radii, and for a wall: reach inf)
-            bad += over
-            most = max(most, total / reach if over else 0.0)
-    else:  # any other (kind 2: a normal to renormalize, which must not be zero)
-        for c in range(a.shape[0]):
-            total, square, infinite = _row(a, c, width)
-            nan += (total != total) & ~infinite & active[c]
-            inf += infinite
-            zero += (square == 0.0) & (kind == 2)
-    count[0] += nan
-    count[1] += inf
-    count[2] += bad
-    count[3] += zero
-    worst[j] = most
 
 
 def warn_nan(nan: Mapping[str, int], stacklevel: int = 2, particles: Mapping[str, int] | None = None) -> int:

@@ -12,15 +12,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
-import dask.array
-import numba
+import sys
+
 import numpy as np
 import xarray as xr
 
 from . import kinematics as kin
-from .blockwise import map_blocks_multi
 from .checks import ContractError, check_values, dtype_problem, is_planar, validate, warn_nan
-from .kinematics.fused import decompose_spheres
 from .kinematics.radii import contact_radii
 from .schema import GEOMETRIES, KINEMATIC, MOTIONS, OVERLAP, core_dims, inputs_of, motion_list
 
@@ -261,7 +259,7 @@ def decompose_arrays(
     values = [inputs[n] for n in names] + ([] if active is None else [active])
     cores = [len(core_dims(n, planar)) for n in names] + ([] if active is None else [0])
     out_cores = [core_dims(m, planar) for m in motions]
-    lazy = any(isinstance(v, dask.array.Array) for v in values)
+    lazy = any(_is_dask_array(v) for v in values)
     options = dict(motions=motions, planar=planar, engine=engine, geometry=geometry, normalize=normalize,
                    dtype=dtype, lazy=lazy)
 
@@ -270,6 +268,8 @@ def decompose_arrays(
         return _motions_of_chunk(arrays, blocks[-1] if active is not None else None, **options)
 
     if lazy:
+        from .blockwise import map_blocks_multi  # (dask.array: imported by dask input, not with fabric)
+
         d = 2 if planar else 3
         return dict(zip(motions, map_blocks_multi(lambda *b: chunk(*b)[0], values, cores,
                                                   [(d,) * len(c) for c in out_cores], dtype)))
@@ -278,13 +278,21 @@ def decompose_arrays(
     return dict(zip(motions, results))
 
 
+def _is_dask_array(value) -> bool:
+    """Whether ``value`` is a dask array (none is before dask.array is imported)."""
+    module = sys.modules.get("dask.array")
+    return module is not None and isinstance(value, module.Array)
+
+
 def _motions_of_chunk(inputs: dict, active, *, motions, planar, engine, geometry, normalize, dtype, lazy):
     """One chunk of numpy arrays: the checks, then the engine. Returns (outputs, NaN counts)."""
     inputs = {name: np.asarray(v, dtype=dtype) for name, v in inputs.items()}
     active = None if active is None else np.asarray(active)
     # The contract's values, checked alike for both engines (fabric.checks), in the chunk
     # itself: on dask input nothing computes before the motions do.
-    threads = 1 if lazy else numba.config.NUMBA_NUM_THREADS  # (dask tasks are parallel already)
+    from numba import config  # (imported on the first call, not with fabric)
+
+    threads = 1 if lazy else config.NUMBA_NUM_THREADS  # (dask tasks are parallel already)
     problems, nan = check_values(inputs, active=active, planar=planar, normalize=normalize,
                                  effective_radii=OVERLAP in inputs, threads=threads)
     if problems:
@@ -296,6 +304,8 @@ def _motions_of_chunk(inputs: dict, active, *, motions, planar, engine, geometry
                                                                inputs.pop(OVERLAP))
     with np.errstate(all="ignore"):
         if engine == "numba":
+            from .kinematics.fused import decompose_spheres
+
             result, _ = decompose_spheres(inputs, motions, normalize=normalize, parallel=not lazy, dtype=dtype)
         else:
             result = _numpy_chunk(inputs, motions, geometry, normalize)

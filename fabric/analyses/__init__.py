@@ -9,40 +9,22 @@ where ``active``, in 2D and 3D.
   contacts, a vector's length, the cell's velocity gradient, ``eigh``, R*).
 """
 
-from .common import active_mask, effective_radius, eigh, norm, velocity_gradient
-from .directions import (
-    angle_to,
-    azimuth,
-    circular_histogram,
-    circular_mean,
-    orientation_tensor,
-    principal_axes,
-    rolling_direction,
-    spherical_histogram,
-    von_mises_fit,
-)
-from . import common, directions, rolling_sliding, tensors
-from .rolling_sliding import (
-    CLASSES,
-    characteristic_rate,
-    classify,
-    fractions,
-    motion_magnitudes,
-    orientation_groups,
-    particle_pair_groups,
-    ratio_distribution,
-)
-from .tensors import (
-    anisotropy,
-    anisotropy_coefficients,
-    coordination_number,
-    deviator,
-    fabric_tensor,
-    kanatani_second_kind,
-    mechanical_coordination_number,
-    normalize_fabric,
-    principal_values,
-)
+from ..lazy import attach
+
+# Imported on first use (dask.array, numba, scipy are not imported with fabric): each
+# name, by the module that defines it.
+_DEFINED_IN = {
+    **dict.fromkeys(["active_mask", "effective_radius", "eigh", "norm", "velocity_gradient"], "common"),
+    **dict.fromkeys(["angle_to", "azimuth", "circular_histogram", "circular_mean", "orientation_tensor",
+                     "principal_axes", "rolling_direction", "spherical_histogram", "von_mises_fit"], "directions"),
+    **dict.fromkeys(["CLASSES", "characteristic_rate", "classify", "fractions", "motion_magnitudes",
+                     "orientation_groups", "particle_pair_groups", "ratio_distribution"], "rolling_sliding"),
+    **dict.fromkeys(["anisotropy", "anisotropy_coefficients", "coordination_number", "deviator", "fabric_tensor",
+                     "kanatani_second_kind", "mechanical_coordination_number", "normalize_fabric",
+                     "principal_values"], "tensors"),
+}
+__getattr__, __dir__ = attach(__name__, _DEFINED_IN, submodules=("common", "directions", "rolling_sliding", "tensors"))
+del attach
 
 __all__ = [
     "rolling_sliding", "fractions", "classify", "ratio_distribution", "motion_magnitudes",

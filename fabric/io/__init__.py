@@ -15,13 +15,22 @@ compressed netCDF file that opens lazily; ``fabric convert`` (``fabric.io.conver
 both from the command line.
 """
 
-from ..errors import ArchiveBusy, DumpError, DumpWarning, ExportError, LogError, YadeError
-from .archive import ArchiveError, open_archive, to_archive
-from .frames import FrameError, from_frames
-from .mercury import MercuryError, read_mercury
-from .lammps import iter_lammps, iter_liggghts, read_lammps, read_liggghts
-from .yade import iter_yade, read_yade
-from .vtk import to_vtk  # ParaView export; meshio is imported when it writes
+from ..errors import (ArchiveBusy, ArchiveError, DumpError, DumpWarning, ExportError, FrameError, LogError,
+                      MercuryError, YadeError)
+from ..lazy import attach
+
+# Imported on first use (netCDF4, numba, dask are not imported with fabric): each name, by
+# the module that defines it.
+_DEFINED_IN = {
+    **dict.fromkeys(["open_archive", "to_archive"], "archive"),
+    "from_frames": "frames",
+    "read_mercury": "mercury",
+    **dict.fromkeys(["iter_lammps", "iter_liggghts", "read_lammps", "read_liggghts"], "lammps"),
+    **dict.fromkeys(["iter_yade", "read_yade"], "yade"),
+    "to_vtk": "vtk",  # ParaView export; meshio is imported when it writes
+}
+__getattr__, __dir__ = attach(__name__, _DEFINED_IN)
+del attach
 
 __all__ = [
     "from_frames",

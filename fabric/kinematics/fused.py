@@ -43,6 +43,7 @@ import numba
 from numba import types
 import numpy as np
 
+from . import compiled
 from ..schema import core_dims  # (a table of plain data: no import beyond the standard library)
 
 #: Order of the kernels' inputs.
@@ -322,7 +323,8 @@ _KERNELS_LOCK = threading.Lock()  # dask threads ask for a kernel at once: compi
 def kernel(d: int, dtype, flags=None):
     """The compiled kernel for a dimension and a dtype (:data:`DTYPES`), called as
     ``kernel(*inputs, active, tolerance, normalize, flags, *outputs)``; compiled on first
-    use, or loaded from numba's disk cache.
+    use, or loaded from numba's disk cache (:func:`fabric.kinematics.compiled.load`: without
+    numba's compiler start-up).
 
     With ``flags`` (:func:`flags_of`) of a set in :data:`SPECIALISED`: the loop
     specialised for it, which ignores its ``normalize`` and ``flags`` arguments (it is
@@ -339,7 +341,7 @@ def kernel(d: int, dtype, flags=None):
             found = _KERNELS.get(key)
             if found is None:
                 loop = _LOOPS[d] if key[2] is None else _SPECIALISE[d](key[2])
-                found = _KERNELS[key] = numba.njit(signature(d, key[1]), cache=True, **JIT_OPTIONS)(loop)
+                found = _KERNELS[key] = compiled.njit([signature(d, key[1])], **JIT_OPTIONS)(loop)
     return found
 
 
