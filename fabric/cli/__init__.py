@@ -29,7 +29,16 @@ COMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_in(argv: list[str] | None) -> str | None:
+    """The command ``argv`` names (its first word not an option), or None."""
+    word = next((a for a in argv or () if not a.startswith("-")), None)
+    return word if word in COMMANDS else None
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The ``fabric`` parser. Where ``argv`` names a command, only that command is
+    registered: its module alone is imported (``fabric summarize`` does not import the
+    dump readers of ``fabric convert``); otherwise every command."""
     from .. import __version__
 
     parser = argparse.ArgumentParser(
@@ -38,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"granular-fabric {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for module in dict.fromkeys(COMMANDS.values()):
+    chosen = command_in(argv)
+    for module in dict.fromkeys(COMMANDS.values()) if chosen is None else [COMMANDS[chosen]]:
         try:
             importlib.import_module(module).register(sub)
         except ModuleNotFoundError as err:
@@ -48,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):  # a short usage on stderr, as for any other usage error
         parser.print_usage(sys.stderr)
