@@ -18,10 +18,10 @@ from .errors import (ArchiveBusy, ArchiveError, ContractError, DumpError, DumpWa
                      YadeError)  # noqa: F401  (exported: __all__ takes the classes of errors.__all__)
 from .decompose import ALL_MOTIONS, decompose
 from .engine_motions import engine_motions
-from .lazy import attach
+from .lazy import attach, submodules_of
 
-__getattr__, __dir__ = attach(__name__, {"open_archive": "io"}, submodules=("analyses", "io"))
-del attach
+__getattr__, __dir__ = attach(__name__, {"open_archive": "io"}, submodules=submodules_of(__path__))
+del attach, submodules_of
 
 __version__ = "0.1.0.dev0"
 

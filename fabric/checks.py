@@ -217,9 +217,9 @@ def check_values(
 ) -> tuple[list[str], dict[str, int]]:
     """The value rules of the contract (module docstring) on one chunk of numpy arrays.
 
-    One compiled pass over every entry (:func:`fabric.value_counts.count`): a numpy expression a rule makes
-    several passes and temporaries, which cost 2.5 times the fused kernel itself
-    (``benchmarks/results/checks.md``).
+    One compiled pass over every entry (:func:`fabric.value_counts.count`): a numpy
+    expression a rule makes several passes and temporaries, which cost 2.5 times the fused
+    kernel itself (``benchmarks/results/checks.md``).
 
     Parameters
     ----------
@@ -302,8 +302,8 @@ _MIN_PART = 100_000
 
 
 def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
-    """:func:`fabric.value_counts.count` over ``threads`` parts of the entries at once (it releases the GIL),
-    :data:`_SLOTS` variables a call; counts summed, worst values the largest."""
+    """:func:`fabric.value_counts.count` over ``threads`` parts of the entries at once (it
+    releases the GIL), :data:`_SLOTS` variables a call; counts summed, worst values the largest."""
     from .kinematics.compiled import ready  # (numba: imported on first use, not with fabric)
     from .value_counts import count
 

@@ -10,8 +10,14 @@ package attribute, which the lazy hook then never sees. Such names stay eager.
 from __future__ import annotations
 
 import importlib
+import pkgutil
 import sys
 from collections.abc import Iterable, Mapping
+
+
+def submodules_of(path: Iterable[str]) -> list[str]:
+    """The public submodules (modules and packages) in a package's ``__path__``."""
+    return [m.name for m in pkgutil.iter_modules(path) if not m.name.startswith("_")]
 
 
 def attach(package: str, attributes: Mapping[str, str], submodules: Iterable[str] = ()):
@@ -24,7 +30,9 @@ def attach(package: str, attributes: Mapping[str, str], submodules: Iterable[str
     attributes : mapping of str to str
         Each lazy name, to the submodule (relative to ``package``, dotted) defining it.
     submodules : iterable of str
-        Submodules imported on first use of their name.
+        Submodules imported on first use of their name (:func:`submodules_of`: all of them,
+        so that ``fabric.io.archive`` is there after ``import fabric``, as when every
+        submodule was imported with it).
 
     Returns
     -------

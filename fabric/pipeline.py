@@ -230,7 +230,7 @@ def _is_address(scheduler) -> bool:
     return isinstance(scheduler, str) and ("://" in scheduler or ":" in scheduler)
 
 
-def local_get(name: str):
+def _local_get(name: str):
     """dask's function for its local scheduler ``name`` ("threads", "processes",
     "synchronous"): the same scheduler as the name, but given by name dask's
     ``get_scheduler`` first imports dask.distributed to look for a Client (0.4-0.6 s of a
@@ -258,7 +258,7 @@ def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
              "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
     if scheduler in local:
         bar = BlockProgress(n_blocks, label) if progress else None
-        with dask.config.set(scheduler=local_get(local[scheduler])), (bar or contextlib.nullcontext()):
+        with dask.config.set(scheduler=_local_get(local[scheduler])), (bar or contextlib.nullcontext()):
             yield None, bar
         return
     try:

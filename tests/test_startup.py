@@ -19,7 +19,7 @@ import pytest
 
 import fabric
 from fabric.kinematics import fused
-from fabric.lazy import attach
+from fabric.lazy import attach, submodules_of
 from fabric.synthetic import random_contacts
 
 #: Not imported by ``import fabric`` (each costs 0.1-0.6 s of a new process).
@@ -77,6 +77,7 @@ def test_a_new_process_imports_little_and_loads_the_cached_kernels_as_numba_does
 @pytest.mark.parametrize("package", [fabric, fabric.io, fabric.analyses])
 def test_every_public_name_resolves_and_is_listed(package):
     listed = dir(package)
+    assert set(submodules_of(package.__path__)) <= set(listed)  # (each reached on first use, as package.name)
     for name in package.__all__:
         assert name in listed
         assert getattr(package, name) is not None

@@ -9,7 +9,7 @@ where ``active``, in 2D and 3D.
   contacts, a vector's length, the cell's velocity gradient, ``eigh``, R*).
 """
 
-from ..lazy import attach
+from ..lazy import attach, submodules_of
 
 # Imported on first use (dask.array, numba, scipy are not imported with fabric): each
 # name, by the module that defines it.
@@ -23,8 +23,8 @@ _DEFINED_IN = {
                      "kanatani_second_kind", "mechanical_coordination_number", "normalize_fabric",
                      "principal_values"], "tensors"),
 }
-__getattr__, __dir__ = attach(__name__, _DEFINED_IN, submodules=("common", "directions", "rolling_sliding", "tensors"))
-del attach
+__getattr__, __dir__ = attach(__name__, _DEFINED_IN, submodules=submodules_of(__path__))
+del attach, submodules_of
 
 __all__ = [
     "rolling_sliding", "fractions", "classify", "ratio_distribution", "motion_magnitudes",

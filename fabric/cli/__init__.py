@@ -29,7 +29,7 @@ COMMANDS = {
 }
 
 
-def command_in(argv: list[str] | None) -> str | None:
+def _command_in(argv: list[str] | None) -> str | None:
     """The command ``argv`` names (its first word not an option), or None."""
     word = next((a for a in argv or () if not a.startswith("-")), None)
     return word if word in COMMANDS else None
@@ -47,7 +47,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"granular-fabric {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    chosen = command_in(argv)
+    chosen = _command_in(argv)
     for module in dict.fromkeys(COMMANDS.values()) if chosen is None else [COMMANDS[chosen]]:
         try:
             importlib.import_module(module).register(sub)

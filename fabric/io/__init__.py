@@ -17,7 +17,7 @@ both from the command line.
 
 from ..errors import (ArchiveBusy, ArchiveError, DumpError, DumpWarning, ExportError, FrameError, LogError,
                       MercuryError, YadeError)
-from ..lazy import attach
+from ..lazy import attach, submodules_of
 
 # Imported on first use (netCDF4, numba, dask are not imported with fabric): each name, by
 # the module that defines it.
@@ -29,8 +29,8 @@ _DEFINED_IN = {
     **dict.fromkeys(["iter_yade", "read_yade"], "yade"),
     "to_vtk": "vtk",  # ParaView export; meshio is imported when it writes
 }
-__getattr__, __dir__ = attach(__name__, _DEFINED_IN)
-del attach
+__getattr__, __dir__ = attach(__name__, _DEFINED_IN, submodules=submodules_of(__path__))
+del attach, submodules_of
 
 __all__ = [
     "from_frames",
