@@ -95,7 +95,7 @@ def child(case, cache_dir, tree=None):
     if tree:
         env["PYTHONPATH"] = str(tree)
     out = subprocess.run([sys.executable, "-c", CHILD, json.dumps(case)], env=env, check=True,
-                         capture_output=True, text=True)
+                         capture_output=True, text=True, cwd=Path(cache_dir).parent)  # (no tree: "-c" puts the cwd first)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -193,8 +193,8 @@ def startup_tables(quick, compare, runs, tmp):
     for name, tree in trees:
         warm[name] = Path(tmp) / f"warm-{name}"
         t = time.perf_counter()
-        subprocess.run([sys.executable, "-c", WARM_QUICK if quick else WARM], env=dict(os.environ, NUMBA_CACHE_DIR=str(warm[name]),
-                                                              PYTHONPATH=str(tree)), check=True)
+        subprocess.run([sys.executable, "-c", WARM_QUICK if quick else WARM], check=True, cwd=tmp,
+                       env=dict(os.environ, NUMBA_CACHE_DIR=str(warm[name]), PYTHONPATH=str(tree)))
         what = "the 8 versions the cases use" if quick else "`fused.warm()`, 16 versions"
         lines.append(f"Filling the cache of the {name} tree ({tree}; {what}, and `checks.warm()`, in one new "
                      f"process): {time.perf_counter() - t:.1f} s.")
