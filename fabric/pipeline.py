@@ -245,6 +245,15 @@ def _local_get(name: str):
     return dask.threaded.get if name == "threads" else dask.local.get_sync
 
 
+def _local_graph(scheduler):
+    """Where ``scheduler`` is one of dask's local schedulers: its rechunks are "tasks" (the
+    only method they run; asked to choose, dask imports dask.distributed to look for a
+    Client, 0.4-0.6 s and ~15 MiB of a new process)."""
+    if _is_address(scheduler) or type(scheduler).__name__ == "Client":
+        return contextlib.nullcontext()
+    return dask.config.set({"array.rechunk.method": "tasks"})
+
+
 @contextlib.contextmanager
 def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
     """Run the enclosed computations on ``scheduler``; yields ``(client, bar)``: the
@@ -684,8 +693,9 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
     try:
         if classify_kwargs.get("increments") and "step" in ds.coords:  # for the stride check (fabric.cautions)
             ds = ds.assign_coords(step=ds["step"].compute())
-        res = summary_dataset(ds[reads], motions, rolling=rolling, fabric=fabric, histograms=histograms,
-                              bins=bins, **classify_kwargs)
+        with _local_graph(scheduler):
+            res = summary_dataset(ds[reads], motions, rolling=rolling, fabric=fabric, histograms=histograms,
+                                  bins=bins, **classify_kwargs)
         res.attrs["fabric_pipeline"] = f"summarize of {Path(archive).name}"
         n_t = sizes.get("time", 0)
         with _scheduler(scheduler, False, 1, "") as (probe, _):
