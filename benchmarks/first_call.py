@@ -221,6 +221,7 @@ def startup_tables(quick, compare, runs, tmp):
                 line, r = row(case, tree_name, "warm", False)
                 lines.append(line)
                 firsts.setdefault((tree_name, case[3]), []).append(r["first"][0])
+                firsts.setdefault((tree_name, "`import fabric`"), []).append(r["import"][0])
         lines += ["", f"Load average: {', '.join(f'{x:.1f}' for x in os.getloadavg())}.", ""]
     lines += ["### The start-ups timed apart (new tree): `import numba`, then dask's first compute, then the "
               "first `decompose`", ""] + header
@@ -229,7 +230,7 @@ def startup_tables(quick, compare, runs, tmp):
     cold = [all_cases[0], all_cases[4]] if quick else [all_cases[0], all_cases[4], all_cases[13], all_cases[23]]
     for k, case in enumerate(cold):
         lines.append(row(case, "new", f"cold{k}", True)[0])
-    summary = ["| tree | input | first `decompose`, CPU s: min, median, max over the cases and runs |",
+    summary = ["| tree | input | first `decompose` (or `import fabric`), CPU s: min, median, max over the cases and runs |",
                "|---|---|---|"]
     for (tree_name, backend), values in firsts.items():
         values = sorted(values)
