@@ -10,9 +10,8 @@ each motion reads, its core dims, units and equation are declared once, in
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
-
 import sys
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 import xarray as xr

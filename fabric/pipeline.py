@@ -230,10 +230,15 @@ def _is_address(scheduler) -> bool:
     return isinstance(scheduler, str) and ("://" in scheduler or ":" in scheduler)
 
 
+#: The ``scheduler=`` values that name dask's local schedulers.
+_LOCAL = {None: "threads", "threads": "threads", "threading": "threads",
+          "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
+
+
 def _local_get(name: str):
     """dask's function for its local scheduler ``name`` ("threads", "processes",
     "synchronous"): the same scheduler as the name, but given by name dask's
-    ``get_scheduler`` first imports dask.distributed to look for a Client (0.4-0.6 s of a
+    ``get_scheduler`` first imports dask.distributed to look for a Client (0.3-0.6 s of a
     new process, as of dask 2026.11)."""
     if name == "processes":
         import dask.multiprocessing
@@ -248,10 +253,10 @@ def _local_get(name: str):
 def _local_graph(scheduler):
     """Where ``scheduler`` is one of dask's local schedulers: its rechunks are "tasks" (the
     only method they run; asked to choose, dask imports dask.distributed to look for a
-    Client, 0.4-0.6 s and ~15 MiB of a new process)."""
-    if _is_address(scheduler) or type(scheduler).__name__ == "Client":
-        return contextlib.nullcontext()
-    return dask.config.set({"array.rechunk.method": "tasks"})
+    Client, 0.3-0.6 s and ~15 MiB of a new process)."""
+    if isinstance(scheduler, str | None) and scheduler in _LOCAL:
+        return dask.config.set({"array.rechunk.method": "tasks"})
+    return contextlib.nullcontext()
 
 
 @contextlib.contextmanager
@@ -263,11 +268,9 @@ def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
     A scheduler address or a ``distributed.Client``: that cluster (a Client made here is
     closed on exit; the cluster is left running); its dashboard link is printed.
     """
-    local = {None: "threads", "threads": "threads", "threading": "threads",
-             "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
-    if scheduler in local:
+    if scheduler in _LOCAL:
         bar = BlockProgress(n_blocks, label) if progress else None
-        with dask.config.set(scheduler=_local_get(local[scheduler])), (bar or contextlib.nullcontext()):
+        with dask.config.set(scheduler=_local_get(_LOCAL[scheduler])), (bar or contextlib.nullcontext()):
             yield None, bar
         return
     try:
