@@ -230,6 +230,35 @@ def _is_address(scheduler) -> bool:
     return isinstance(scheduler, str) and ("://" in scheduler or ":" in scheduler)
 
 
+#: The ``scheduler=`` values that name dask's local schedulers.
+_LOCAL = {None: "threads", "threads": "threads", "threading": "threads",
+          "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
+
+
+def _local_get(name: str):
+    """dask's function for its local scheduler ``name`` ("threads", "processes",
+    "synchronous"): the same scheduler as the name, but given by name dask's
+    ``get_scheduler`` first imports dask.distributed to look for a Client (0.3-0.6 s of a
+    new process, as of dask 2026.11)."""
+    if name == "processes":
+        import dask.multiprocessing
+
+        return dask.multiprocessing.get
+    import dask.local
+    import dask.threaded
+
+    return dask.threaded.get if name == "threads" else dask.local.get_sync
+
+
+def _local_graph(scheduler):
+    """Where ``scheduler`` is one of dask's local schedulers: its rechunks are "tasks" (the
+    only method they run; asked to choose, dask imports dask.distributed to look for a
+    Client, 0.3-0.6 s and ~15 MiB of a new process)."""
+    if isinstance(scheduler, str | None) and scheduler in _LOCAL:
+        return dask.config.set({"array.rechunk.method": "tasks"})
+    return contextlib.nullcontext()
+
+
 @contextlib.contextmanager
 def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
     """Run the enclosed computations on ``scheduler``; yields ``(client, bar)``: the
@@ -239,11 +268,9 @@ def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
     A scheduler address or a ``distributed.Client``: that cluster (a Client made here is
     closed on exit; the cluster is left running); its dashboard link is printed.
     """
-    local = {None: "threads", "threads": "threads", "threading": "threads",
-             "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
-    if scheduler in local:
+    if scheduler in _LOCAL:
         bar = BlockProgress(n_blocks, label) if progress else None
-        with dask.config.set(scheduler=local[scheduler]), (bar or contextlib.nullcontext()):
+        with dask.config.set(scheduler=_local_get(_LOCAL[scheduler])), (bar or contextlib.nullcontext()):
             yield None, bar
         return
     try:
@@ -669,8 +696,9 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
     try:
         if classify_kwargs.get("increments") and "step" in ds.coords:  # for the stride check (fabric.cautions)
             ds = ds.assign_coords(step=ds["step"].compute())
-        res = summary_dataset(ds[reads], motions, rolling=rolling, fabric=fabric, histograms=histograms,
-                              bins=bins, **classify_kwargs)
+        with _local_graph(scheduler):
+            res = summary_dataset(ds[reads], motions, rolling=rolling, fabric=fabric, histograms=histograms,
+                                  bins=bins, **classify_kwargs)
         res.attrs["fabric_pipeline"] = f"summarize of {Path(archive).name}"
         n_t = sizes.get("time", 0)
         with _scheduler(scheduler, False, 1, "") as (probe, _):
