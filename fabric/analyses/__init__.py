@@ -5,6 +5,8 @@ where ``active``, in 2D and 3D.
   (``classify``, ``fractions``, ``ratio_distribution``);
 - :mod:`~fabric.analyses.directions`: rolling-direction statistics;
 - :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination;
+- :mod:`~fabric.analyses.fields`: coarse-grained fields over space (densities, profiles, maps),
+  on the array core :mod:`~fabric.analyses.coarse_graining`;
 - :mod:`~fabric.analyses.common`: one definition each of what they share (the active
   contacts, a vector's length, the cell's velocity gradient, ``eigh``, R*).
 """
@@ -21,7 +23,7 @@ from .directions import (
     spherical_histogram,
     von_mises_fit,
 )
-from . import common, directions, rolling_sliding, tensors
+from . import coarse_graining, common, directions, fields, rolling_sliding, tensors
 from .rolling_sliding import (
     CLASSES,
     characteristic_rate,
@@ -52,5 +54,5 @@ __all__ = [
     "fabric_tensor", "deviator", "normalize_fabric", "anisotropy", "kanatani_second_kind",
     "principal_values", "anisotropy_coefficients", "coordination_number",
     "mechanical_coordination_number", "directions", "tensors",
-    "active_mask", "eigh", "norm", "common",
+    "active_mask", "eigh", "norm", "common", "fields", "coarse_graining",
 ]

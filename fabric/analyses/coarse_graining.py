@@ -1,0 +1,173 @@
+"""Coarse-graining kernels: point quantities spread onto a grid over the cell (array core).
+
+``Q(x) = sum_c Q_c W(x - x_c)`` with a *separable* kernel
+``W(s) = prod_a W_1(s_a) / V``-style in the cell's fractional coordinates ``s = H^-1 (x - o)``
+(``H`` the cell matrix, columns the cell vectors, ``o`` its origin): one 1D kernel along
+each cell axis. What the grid holds is each voxel's *integral* of the kernel, computed
+exactly as a difference of the 1D kernel's cumulative distribution function at the voxel's
+faces, so the weights of one point sum to one up to rounding (the differences telescope).
+No xarray here: plain arrays in, plain arrays out (the labelled layer is
+:mod:`fabric.analyses.fields`).
+
+Kernels (``u = (s - s_c) / w``, ``w`` the width as a fraction of the cell axis):
+
+* ``"heaviside"``: the voxel's indicator, direct binning (each point's whole weight in the
+  voxel that holds it; ``w`` is the voxel).
+* ``"lucy"``: ``W_1(u) = (1 - 6u^2 + 8|u|^3 - 3u^4) / (0.8 w)`` on ``|u| <= 1`` (Lucy 1977, the
+  1D form of MercuryCG's): support ``w`` either side, standard deviation
+  ``sqrt(2/21) w = 0.309 w`` (:data:`STD`).
+* ``"gaussian"``: normal with standard deviation ``w``, truncated at ``CUTOFF w`` = 3 w and
+  renormalised (MercuryCG's default cutoff).
+
+Boundaries, per axis: ``"periodic"`` (the window wraps: indices modulo the bin count, so a
+sheared triclinic cell wraps exactly, the kernel living in cell coordinates); a wall with
+``"mirror"`` (the mass beyond the wall reflected back into the domain, exact because the
+wall is a voxel face), ``"renormalize"`` (each point's weights divided by their sum inside
+the domain) or ``"truncate"`` (the mass beyond the wall is lost: the field is the plain
+convolution, and does not conserve). The first two conserve.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.special import erf
+
+__all__ = ["BOUNDARIES", "CUTOFF", "KERNELS", "STD", "axis_weights", "cdf", "deposit", "half_support"]
+
+KERNELS = ("heaviside", "lucy", "gaussian")
+BOUNDARIES = ("periodic", "mirror", "renormalize", "truncate")
+
+#: Truncation of the Gaussian, in standard deviations.
+CUTOFF = 3.0
+
+#: Standard deviation of each smooth 1D kernel, in units of the width ``w``
+#: (Lucy: ``int u^2 W_1 du = 2/21``).
+STD = {"lucy": float(np.sqrt(2 / 21)), "gaussian": 1.0}
+
+
+def half_support(kernel: str) -> float:
+    """Half the support of the 1D kernel in units of the width (Lucy 1, Gaussian ``CUTOFF``)."""
+    return {"lucy": 1.0, "gaussian": CUTOFF}[kernel]
+
+
+def cdf(kernel: str, u: np.ndarray) -> np.ndarray:
+    """Cumulative distribution ``F(u) = int_-inf^u W_1`` of the 1D kernel; exactly 0 and 1
+    outside the support (so that the voxel weights of a point telescope to exactly 1 - 0)."""
+    u = np.asarray(u, dtype=np.float64)
+    if kernel == "lucy":
+        a = np.clip(np.abs(u), 0.0, 1.0)
+        # int_0^a (1 - 6r^2 + 8r^3 - 3r^4) dr / 0.8, odd in u
+        half = (a - 2 * a**3 + 2 * a**4 - 0.6 * a**5) / 0.8
+        return 0.5 + np.sign(u) * half
+    if kernel == "gaussian":
+        c = CUTOFF
+        v = np.clip(u, -c, c)
+        return (erf(v / np.sqrt(2)) + erf(c / np.sqrt(2))) / (2 * erf(c / np.sqrt(2)))
+    raise ValueError(f"kernel must be one of {KERNELS[1:]} here, got {kernel!r}")
+
+
+def axis_weights(s: np.ndarray, n: int, kernel: str, width: float, boundary: str):
+    """Voxel integrals of the 1D kernel along one cell axis.
+
+    Parameters
+    ----------
+    s : (N,) ndarray
+        Fractional coordinates of the points along the axis (wrapped into ``[0, 1)`` here
+        for a periodic axis, moved onto the nearest face for a wall).
+    n : int
+        Voxels along the axis (voxel ``k`` is ``[k/n, (k+1)/n)``).
+    kernel : {"heaviside", "lucy", "gaussian"}
+    width : float
+        ``w`` as a fraction of the axis (ignored for ``"heaviside"``).
+    boundary : {"periodic", "mirror", "renormalize", "truncate"}
+
+    Returns
+    -------
+    index : (N, K) ndarray of int
+        Voxel of each weight, in ``0 .. n-1``.
+    weight : (N, K) ndarray
+        ``int_voxel W_1``; each row sums to 1 (up to rounding) except with ``"truncate"``.
+    """
+    s = np.asarray(s, dtype=np.float64)
+    if boundary == "periodic":
+        s = s - np.floor(s)
+        s = np.where(s >= 1.0, 0.0, s)  # -tiny - floor(-tiny) rounds to 1.0
+    else:
+        s = np.clip(s, 0.0, 1.0)
+    if kernel == "heaviside":
+        index = np.minimum((s * n).astype(np.int64), n - 1)[:, None]
+        return index, np.ones(index.shape)
+    half = half_support(kernel) * width
+    if boundary == "mirror" and half > 1.0:
+        raise ValueError(f"the kernel reaches {half:.3g} of the axis beyond a wall: mirror needs at most 1")
+    first = np.floor((s - half) * n).astype(np.int64)
+    k = int(np.ceil(2 * half * n)) + 2
+    index = first[:, None] + np.arange(k)
+    edges = np.concatenate([index, index[:, -1:] + 1], axis=1) / n
+    big = cdf(kernel, (edges - s[:, None]) / width)
+    weight = np.diff(big, axis=1)
+    if boundary == "periodic":
+        return index % n, weight
+    outside = (index < 0) | (index >= n)
+    if boundary == "mirror":
+        index = np.where(index < 0, -index - 1, index)
+        index = np.where(index >= n, 2 * n - 1 - index, index)
+        # the window's last voxels may lie past the support (weight exactly 0) and past a
+        # second reflection: park them anywhere in range
+        return np.clip(index, 0, n - 1), weight
+    weight = np.where(outside, 0.0, weight)
+    index = np.clip(index, 0, n - 1)
+    if boundary == "renormalize":
+        weight = weight / weight.sum(axis=1, keepdims=True)
+    elif boundary != "truncate":
+        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
+    return index, weight
+
+
+def deposit(
+    s: np.ndarray,
+    values: np.ndarray,
+    shape: Sequence[int],
+    kernel: str,
+    widths: Sequence[float],
+    boundaries: Sequence[str],
+) -> np.ndarray:
+    """``sum_c values_c prod_a weight_a(c)``: points spread onto a grid of voxels.
+
+    Parameters
+    ----------
+    s : (N, D) ndarray
+        Fractional coordinates of the points along the D gridded axes.
+    values : (N, M) ndarray
+        M quantities per point (rows of NaN must be dropped before: NaN spreads).
+    shape : sequence of D int
+        Voxels per gridded axis.
+    kernel : str
+    widths, boundaries : sequences of D
+        Per gridded axis (see :func:`axis_weights`).
+
+    Returns
+    -------
+    (*shape, M) ndarray
+        The voxel sums (not yet divided by the voxel volume).
+    """
+    s = np.asarray(s, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64)
+    n_points, m = values.shape
+    total = int(np.prod(shape))
+    out = np.zeros((total, m))
+    if n_points == 0:
+        return out.reshape(*shape, m)
+    flat = np.zeros((n_points, 1), np.int64)
+    weight = np.ones((n_points, 1))
+    for a, n in enumerate(shape):
+        idx, w = axis_weights(s[:, a], n, kernel, widths[a], boundaries[a])
+        # the window of the points grows one axis at a time: (N, K_0 * ... * K_a)
+        flat = (flat[:, :, None] * n + idx[:, None, :]).reshape(n_points, -1)
+        weight = (weight[:, :, None] * w[:, None, :]).reshape(n_points, -1)
+    flat = flat.ravel()
+    for j in range(m):
+        out[:, j] = np.bincount(flat, weights=(weight * values[:, j:j + 1]).ravel(), minlength=total)
+    return out.reshape(*shape, m)
