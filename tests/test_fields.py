@@ -214,3 +214,26 @@ def test_mask_blanks_the_outside_and_moving_coordinates_follow_the_cell():
 def test_bad_arguments_say_what_was_expected(bad, match):
     with pytest.raises(ValueError, match=match):
         fields.number_density(points(), **bad)
+
+
+def test_width_scan_finds_the_plateau_between_noise_and_smoothing():
+    from fabric.analyses.field_width import width_scan
+
+    # one snapshot of 40 000 points whose density along y is 1 + 0.6 sin(2 pi s_y): noise at
+    # small w, the sine flattened at large w, a plateau between
+    rng = np.random.default_rng(3)
+    s = rng.uniform(size=(200_000, 3))
+    keep = rng.uniform(size=200_000) < (1 + 0.6 * np.sin(2 * np.pi * s[:, 1])) / 1.6
+    s = s[keep][:40_000]
+    ds = points(n_time=1, n=len(s))
+    ds["contact_point"] = (("time", "contact", "i"), np.einsum("ij,cj->ci", ds["cell"].values[0], s)[None]
+                           + ds["origin"].values[:, None])
+    ds["active"][:] = True
+    widths = np.geomspace(0.005, 0.4, 12)
+    scan = width_scan(ds, fields.number_density, widths, along="y", bins=64, tolerance=0.1)
+    assert scan["noise"].dims == ("width",) and bool((scan["noise"].diff("width") < 0).all())
+    low, high = scan.attrs["plateau_low"], scan.attrs["plateau_high"]
+    assert widths[0] < low < high < widths[-1]
+    assert scan["resolution"].attrs["units"] == "m" and (scan["cpu_seconds"] >= 0).all()
+    with pytest.raises(ValueError, match="widths"):
+        width_scan(ds, fields.number_density, [0.1, 0.05, 0.2])

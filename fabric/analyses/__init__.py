@@ -23,7 +23,7 @@ from .directions import (
     spherical_histogram,
     von_mises_fit,
 )
-from . import coarse_graining, common, directions, fields, rolling_sliding, tensors
+from . import coarse_graining, common, directions, field_width, fields, rolling_sliding, tensors
 from .rolling_sliding import (
     CLASSES,
     characteristic_rate,
@@ -54,5 +54,5 @@ __all__ = [
     "fabric_tensor", "deviator", "normalize_fabric", "anisotropy", "kanatani_second_kind",
     "principal_values", "anisotropy_coefficients", "coordination_number",
     "mechanical_coordination_number", "directions", "tensors",
-    "active_mask", "eigh", "norm", "common", "fields", "coarse_graining",
+    "active_mask", "eigh", "norm", "common", "fields", "coarse_graining", "field_width",
 ]

@@ -95,6 +95,7 @@ __all__ = [
     "class_fractions",
     "coarse_grain",
     "coordination_field",
+    "face_spacing",
     "fabric_density",
     "fabric_field",
     "mean_field",
@@ -152,6 +153,17 @@ def _frame(ds: xr.Dataset, box, d: int):
     else:
         periodic = xr.DataArray(np.full(d, box is None), dims=("i",))
     return cell, origin, periodic
+
+
+def face_spacing(ds: xr.Dataset, box: Mapping[str, tuple[float, float]] | None = None) -> xr.DataArray:
+    """Distance ``h_a = 1 / |row a of H^-1|`` [m] between the two faces of the cell (or ``box``)
+    across each cell axis, dims ``(time, i)``; the voxel spacing of a grid of n bins is ``h_a / n``."""
+    d = ds["contact_point"].sizes["i"] if "contact_point" in ds else ds.sizes["i"]
+    cell, _, _ = _frame(ds, box, d)
+    hinv = xr.apply_ufunc(np.linalg.inv, cell.transpose(..., "i", "j"), input_core_dims=[["i", "j"]],
+                          output_core_dims=[["i", "j"]], dask="parallelized", output_dtypes=[float])
+    h = 1 / norm(hinv.rename(i="_row", j="i")).rename(_row="i")
+    return h.assign_attrs(units="m", long_name="distance between the cell's faces across each cell axis")
 
 
 def _block_kernel(axes_index, shape, kernel, width, wall, m):
