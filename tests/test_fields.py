@@ -237,3 +237,17 @@ def test_width_scan_finds_the_plateau_between_noise_and_smoothing():
     assert scan["resolution"].attrs["units"] == "m" and (scan["cpu_seconds"] >= 0).all()
     with pytest.raises(ValueError, match="widths"):
         width_scan(ds, fields.number_density, [0.1, 0.05, 0.2])
+
+
+@settings(max_examples=30, deadline=None)
+@given(kernel=st.sampled_from(cg.KERNELS), wall=st.sampled_from(cg.BOUNDARIES[1:]),
+       shape=st.tuples(st.integers(1, 9), st.integers(1, 9)), widths=st.tuples(st.floats(0.01, 0.3),
+                                                                               st.floats(0.01, 0.3)),
+       seed=st.integers(0, 2**16))
+def test_the_numba_deposit_equals_the_numpy_reference(kernel, wall, shape, widths, seed):
+    rng = np.random.default_rng(seed)
+    s = rng.uniform(-0.5, 1.5, size=(300, 2))
+    v = rng.normal(size=(300, 3))
+    args = (shape, kernel, widths, ("periodic", wall))
+    np.testing.assert_allclose(cg.deposit(s, v, *args), cg.deposit_reference(s, v, *args),
+                               rtol=0, atol=1e-13 * np.abs(v).sum())

@@ -31,10 +31,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import math
+
+import numba
 import numpy as np
 from scipy.special import erf
 
-__all__ = ["BOUNDARIES", "CUTOFF", "KERNELS", "STD", "axis_weights", "cdf", "deposit", "half_support"]
+__all__ = ["BOUNDARIES", "CUTOFF", "KERNELS", "STD", "axis_weights", "cdf", "deposit", "deposit_reference", "half_support"]
 
 KERNELS = ("heaviside", "lucy", "gaussian")
 BOUNDARIES = ("periodic", "mirror", "renormalize", "truncate")
@@ -126,6 +129,91 @@ def axis_weights(s: np.ndarray, n: int, kernel: str, width: float, boundary: str
     return index, weight
 
 
+_KERNEL_CODE = {"heaviside": 0, "lucy": 1, "gaussian": 2}
+_BOUNDARY_CODE = {"periodic": 0, "mirror": 1, "renormalize": 2, "truncate": 3}
+
+
+@numba.njit(nogil=True, cache=True)
+def _cdf1(code: int, u: float) -> float:
+    if code == 1:
+        a = min(abs(u), 1.0)
+        half = (a - 2 * a**3 + 2 * a**4 - 0.6 * a**5) / 0.8
+        return 0.5 + half if u >= 0 else 0.5 - half
+    c = CUTOFF
+    v = min(max(u, -c), c)
+    return (math.erf(v / math.sqrt(2.0)) + math.erf(c / math.sqrt(2.0))) / (2 * math.erf(c / math.sqrt(2.0)))
+
+
+@numba.njit(nogil=True, cache=True)
+def _deposit(s, values, shape, code, widths, bounds, kmax, out):
+    # One point at a time: its window along each axis (voxel, CDF difference), then the
+    # product of the windows accumulated into ``out`` -- no (N, K^D) temporaries.
+    n_points, d = s.shape
+    m = values.shape[1]
+    idx = np.zeros((d, kmax), np.int64)
+    wts = np.zeros((d, kmax))
+    count = np.zeros(d, np.int64)
+    for c in range(n_points):
+        for a in range(d):
+            n = shape[a]
+            x = s[c, a]
+            if bounds[a] == 0:
+                x = x - math.floor(x)
+                if x >= 1.0:
+                    x = 0.0
+            else:
+                x = min(max(x, 0.0), 1.0)
+            if code == 0:
+                idx[a, 0] = min(int(x * n), n - 1)
+                wts[a, 0] = 1.0
+                count[a] = 1
+                continue
+            w = widths[a]
+            half = (1.0 if code == 1 else CUTOFF) * w
+            first = math.floor((x - half) * n)
+            k_n = int(math.ceil(2 * half * n)) + 2
+            total = 0.0
+            lo = _cdf1(code, (first / n - x) / w)
+            for k in range(k_n):
+                j = first + k
+                hi = _cdf1(code, ((j + 1) / n - x) / w)
+                wk = hi - lo
+                lo = hi
+                if bounds[a] == 0:
+                    j = j % n
+                elif bounds[a] == 1:
+                    if j < 0:
+                        j = -j - 1
+                    if j >= n:
+                        j = 2 * n - 1 - j
+                    j = min(max(j, 0), n - 1)
+                elif j < 0 or j >= n:
+                    wk = 0.0
+                    j = 0
+                idx[a, k] = j
+                wts[a, k] = wk
+                total += wk
+            if bounds[a] == 2:
+                for k in range(k_n):
+                    wts[a, k] /= total
+            count[a] = k_n
+        n_window = 1
+        for a in range(d):
+            n_window *= count[a]
+        for f in range(n_window):
+            rest = f
+            flat = 0
+            weight = 1.0
+            for a in range(d):
+                k = rest % count[a]
+                rest //= count[a]
+                flat = flat * shape[a] + idx[a, k]
+                weight *= wts[a, k]
+            if weight != 0.0:
+                for q in range(m):
+                    out[flat, q] += weight * values[c, q]
+
+
 def deposit(
     s: np.ndarray,
     values: np.ndarray,
@@ -141,18 +229,39 @@ def deposit(
     s : (N, D) ndarray
         Fractional coordinates of the points along the D gridded axes.
     values : (N, M) ndarray
-        M quantities per point (rows of NaN must be dropped before: NaN spreads).
+        M quantities per point (zero the NaN ones before: NaN spreads).
     shape : sequence of D int
         Voxels per gridded axis.
     kernel : str
     widths, boundaries : sequences of D
-        Per gridded axis (see :func:`axis_weights`).
+        Per gridded axis (see :func:`axis_weights`, the numpy reference this numba kernel
+        is tested against: :func:`deposit_reference`).
 
     Returns
     -------
     (*shape, M) ndarray
         The voxel sums (not yet divided by the voxel volume).
     """
+    s = np.ascontiguousarray(s, dtype=np.float64)
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    shape_arr = np.asarray(shape, np.int64)
+    widths_arr = np.asarray(widths, np.float64)
+    code = _KERNEL_CODE[kernel]
+    bounds = np.asarray([_BOUNDARY_CODE[b] for b in boundaries], np.int64)
+    if code:
+        half = half_support(kernel) * widths_arr
+        if ((bounds == 1) & (half > 1.0)).any():
+            raise ValueError(f"the kernel reaches {half.max():.3g} of the axis beyond a wall: mirror needs at most 1")
+        kmax = int(np.ceil(2 * half.max() * shape_arr.max())) + 2
+    else:
+        kmax = 1
+    out = np.zeros((int(np.prod(shape_arr)), values.shape[1]))
+    _deposit(s, values, shape_arr, code, widths_arr, bounds, kmax, out)
+    return out.reshape(*shape, values.shape[1])
+
+
+def deposit_reference(s, values, shape, kernel, widths, boundaries) -> np.ndarray:
+    """:func:`deposit` in plain numpy (window arrays and ``bincount``): the reference."""
     s = np.asarray(s, dtype=np.float64)
     values = np.asarray(values, dtype=np.float64)
     n_points, m = values.shape
