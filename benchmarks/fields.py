@@ -11,7 +11,7 @@ warm, so the cost is decompression and compute):
 * **read**: ``contact_point``, ``normal``, ``sliding``, ``active`` read into memory with
   ``netCDF4`` (one thread), in the dask chunks the fields use;
 * **profile**: a 1D profile along y (64 voxels, Lucy, w = 2 voxels) of three fields in one
-  pass (``fabric.analyses.fields.coarse_grain`` of 1, ``n n`` and ``|sliding|``: the contact
+  pass (``fabric.analyses.fields.coarse_grain`` of 1, ``(normal, normal)`` and ``|sliding|``: the contact
   number density, the local fabric, the mean |sliding|) over ``fabric.open_archive``,
   ``.compute()``, dask threads; its peak resident memory beside the archive's size;
 * **64^3**: a 3D grid of 64^3 voxels (number density, Lucy, w = 1 voxel) over the first
@@ -135,8 +135,7 @@ def main() -> None:
 
     def profile():
         ds = fabric.open_archive(path, chunks=chunks)
-        n = ds["normal"]
-        q = {"count": None, "nn": (n * n.rename(i="j")).assign_attrs(units="1"), "sliding": norm(ds["sliding"])}
+        q = {"count": None, "nn": ("normal", "normal"), "sliding": norm(ds["sliding"])}
         dens = fields.coarse_grain(ds, q, along="y", bins=64, kernel="lucy", width=2 * 0.01 / 64)
         with dask.config.set(scheduler="threads"):
             out = dens.compute()

@@ -37,7 +37,7 @@ import numba
 import numpy as np
 from scipy.special import erf
 
-__all__ = ["BOUNDARIES", "CUTOFF", "KERNELS", "STD", "axis_weights", "cdf", "deposit", "deposit_reference", "half_support"]
+__all__ = ["BOUNDARIES", "CUTOFF", "KERNELS", "STD", "axis_weights", "cdf", "deposit", "deposit_reference", "deposit_snapshots", "half_support"]
 
 KERNELS = ("heaviside", "lucy", "gaussian")
 BOUNDARIES = ("periodic", "mirror", "renormalize", "truncate")
@@ -133,85 +133,212 @@ _KERNEL_CODE = {"heaviside": 0, "lucy": 1, "gaussian": 2}
 _BOUNDARY_CODE = {"periodic": 0, "mirror": 1, "renormalize": 2, "truncate": 3}
 
 
-@numba.njit(nogil=True, cache=True)
+@numba.njit(nogil=True, cache=True, error_model="numpy", inline="always")
 def _cdf1(code: int, u: float) -> float:
     if code == 1:
         a = min(abs(u), 1.0)
-        half = (a - 2 * a**3 + 2 * a**4 - 0.6 * a**5) / 0.8
+        b = a * a
+        half = a * (1.25 + b * (-2.5 + a * (2.5 - 0.75 * a)))  # (a - 2a^3 + 2a^4 - 0.6a^5) / 0.8
         return 0.5 + half if u >= 0 else 0.5 - half
     c = CUTOFF
     v = min(max(u, -c), c)
     return (math.erf(v / math.sqrt(2.0)) + math.erf(c / math.sqrt(2.0))) / (2 * math.erf(c / math.sqrt(2.0)))
 
 
-@numba.njit(nogil=True, cache=True)
+@numba.njit(nogil=True, cache=True, error_model="numpy", inline="always")
+def _window(x, n, code, w, bound, idx, wts, a):
+    """The voxels and weights of one point along one axis into ``idx``, ``wts``; their count."""
+    if bound == 0:
+        x = x - math.floor(x)
+        if x >= 1.0:
+            x = 0.0
+    else:
+        x = min(max(x, 0.0), 1.0)
+    if code == 0:
+        idx[a, 0] = min(int(x * n), n - 1)
+        wts[a, 0] = 1.0
+        return 1
+    half = (1.0 if code == 1 else CUTOFF) * w
+    first = math.floor((x - half) * n)
+    k_n = int(math.ceil(2 * half * n)) + 2
+    total = 0.0
+    step = 1.0 / (n * w)  # the voxel in units of w
+    u0 = (first / n - x) / w
+    lo = _cdf1(code, u0)
+    for k in range(k_n):
+        j = first + k
+        hi = _cdf1(code, u0 + (k + 1) * step)
+        wk = hi - lo
+        lo = hi
+        if bound == 0:
+            if j < 0:
+                j += n * ((-j) // n + 1)
+            if j >= n:
+                j = j % n
+        elif bound == 1:
+            if j < 0:
+                j = -j - 1
+            if j >= n:
+                j = 2 * n - 1 - j
+            j = min(max(j, 0), n - 1)
+        elif j < 0 or j >= n:
+            wk = 0.0
+            j = 0
+        idx[a, k] = j
+        wts[a, k] = wk
+        total += wk
+    if bound == 2:
+        for k in range(k_n):
+            wts[a, k] /= total
+    return k_n
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy", inline="always")
+def _add(values_row, weight, flat, out):
+    if weight != 0.0:
+        for q in range(values_row.shape[0]):
+            v = values_row[q]
+            if v == v:  # a NaN value does not count
+                out[flat, q] += weight * v
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy", inline="always")
+def _accumulate(values_row, shape, idx, wts, count, out):
+    # The product of the axes' windows, loops written out per dimension (the generic
+    # odometer's integer divisions cost more than the kernel itself).
+    d = len(shape)
+    if d == 1:
+        for k0 in range(count[0]):
+            _add(values_row, wts[0, k0], idx[0, k0], out)
+    elif d == 2:
+        for k0 in range(count[0]):
+            base = idx[0, k0] * shape[1]
+            for k1 in range(count[1]):
+                _add(values_row, wts[0, k0] * wts[1, k1], base + idx[1, k1], out)
+    else:
+        for k0 in range(count[0]):
+            for k1 in range(count[1]):
+                base = (idx[0, k0] * shape[1] + idx[1, k1]) * shape[2]
+                w01 = wts[0, k0] * wts[1, k1]
+                for k2 in range(count[2]):
+                    _add(values_row, w01 * wts[2, k2], base + idx[2, k2], out)
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy")
 def _deposit(s, values, shape, code, widths, bounds, kmax, out):
     # One point at a time: its window along each axis (voxel, CDF difference), then the
     # product of the windows accumulated into ``out`` -- no (N, K^D) temporaries.
     n_points, d = s.shape
-    m = values.shape[1]
     idx = np.zeros((d, kmax), np.int64)
     wts = np.zeros((d, kmax))
     count = np.zeros(d, np.int64)
     for c in range(n_points):
         for a in range(d):
-            n = shape[a]
-            x = s[c, a]
-            if bounds[a] == 0:
-                x = x - math.floor(x)
-                if x >= 1.0:
-                    x = 0.0
-            else:
-                x = min(max(x, 0.0), 1.0)
-            if code == 0:
-                idx[a, 0] = min(int(x * n), n - 1)
-                wts[a, 0] = 1.0
-                count[a] = 1
+            count[a] = _window(s[c, a], shape[a], code, widths[a], bounds[a], idx, wts, a)
+        _accumulate(values[c], shape, idx, wts, count, out)
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy")
+def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, shape, code, widths, bounds, kmax,
+                       out):
+    # Snapshot t, point c: s = H^-1 (x - o) along the gridded axes; the point's row of
+    # quantities built from the recipe (1, a plain column, or a product of two vector
+    # columns: no (t, c, i, j) temporaries); then as _deposit.
+    n_t, n_c, dim = pos.shape
+    d = len(axes)
+    m = recipe.shape[0]
+    idx = np.zeros((d, kmax), np.int64)
+    wts = np.zeros((d, kmax))
+    count = np.zeros(d, np.int64)
+    row = np.zeros(m)
+    for t in range(n_t):
+        grid = out[t]
+        for c in range(n_c):
+            if not mask[t, c]:
                 continue
-            w = widths[a]
-            half = (1.0 if code == 1 else CUTOFF) * w
-            first = math.floor((x - half) * n)
-            k_n = int(math.ceil(2 * half * n)) + 2
             total = 0.0
-            lo = _cdf1(code, (first / n - x) / w)
-            for k in range(k_n):
-                j = first + k
-                hi = _cdf1(code, ((j + 1) / n - x) / w)
-                wk = hi - lo
-                lo = hi
-                if bounds[a] == 0:
-                    j = j % n
-                elif bounds[a] == 1:
-                    if j < 0:
-                        j = -j - 1
-                    if j >= n:
-                        j = 2 * n - 1 - j
-                    j = min(max(j, 0), n - 1)
-                elif j < 0 or j >= n:
-                    wk = 0.0
-                    j = 0
-                idx[a, k] = j
-                wts[a, k] = wk
-                total += wk
-            if bounds[a] == 2:
-                for k in range(k_n):
-                    wts[a, k] /= total
-            count[a] = k_n
-        n_window = 1
-        for a in range(d):
-            n_window *= count[a]
-        for f in range(n_window):
-            rest = f
-            flat = 0
-            weight = 1.0
+            for i in range(dim):
+                total += pos[t, c, i]
+            if not math.isfinite(total):  # a NaN or infinite coordinate: no position
+                continue
+            for q in range(m):
+                kind = recipe[q, 0]
+                if kind == 0:
+                    row[q] = 1.0
+                elif kind == 1:
+                    row[q] = plain[t, c, recipe[q, 1]]
+                else:
+                    row[q] = vectors[t, c, recipe[q, 1]] * vectors[t, c, recipe[q, 2]]
             for a in range(d):
-                k = rest % count[a]
-                rest //= count[a]
-                flat = flat * shape[a] + idx[a, k]
-                weight *= wts[a, k]
-            if weight != 0.0:
-                for q in range(m):
-                    out[flat, q] += weight * values[c, q]
+                r = axes[a]
+                x = 0.0
+                for i in range(dim):
+                    x += hinv[t, r, i] * (pos[t, c, i] - origin[t, i])
+                count[a] = _window(x, shape[a], code, widths[t, a], bounds[a], idx, wts, a)
+            _accumulate(row, shape, idx, wts, count, grid)
+
+
+def _codes(kernel, shape, widths, boundaries):
+    shape_arr = np.asarray(shape, np.int64)
+    widths_arr = np.asarray(widths, np.float64)
+    code = _KERNEL_CODE[kernel]
+    bounds = np.asarray([_BOUNDARY_CODE[b] for b in boundaries], np.int64)
+    if code:
+        half = half_support(kernel) * widths_arr
+        if ((bounds == 1) & (half > 1.0)).any():
+            raise ValueError(f"the kernel reaches {half.max():.3g} of the axis beyond a wall: mirror needs at most 1")
+        kmax = int(np.ceil(2 * half.max() * shape_arr.max())) + 2
+    else:
+        kmax = 1
+    return shape_arr, widths_arr, code, bounds, kmax
+
+
+def deposit_snapshots(mask, pos, cell, origin, axes, shape, kernel, widths, boundaries, *,
+                      plain=None, vectors=None, recipe=None) -> np.ndarray:
+    """:func:`deposit` of the points of several snapshots in their cells (the block kernel).
+
+    Parameters
+    ----------
+    mask : (T, N) bool ndarray
+        The points that exist.
+    pos : (T, N, d) ndarray
+        Positions [m]; a point with a NaN coordinate is skipped.
+    cell, origin : (T, d, d), (T, d) ndarray
+        Cell matrices (columns the cell vectors) and origins.
+    axes : sequence of D int
+        The gridded cell axes.
+    shape, boundaries
+        As :func:`deposit`.
+    widths : (T, D) ndarray
+        ``w`` as a fraction of each gridded axis, per snapshot.
+    plain : (T, N, P) ndarray, optional
+        Quantities; a NaN one does not count.
+    vectors : (T, N, V) ndarray, optional
+        Components whose pairwise products are spread (e.g. ``n_i n_j``).
+    recipe : (M, 3) int ndarray, optional
+        Output column ``q``: ``(0, -, -)`` 1 (a count), ``(1, k, -)`` ``plain[..., k]``,
+        ``(2, a, b)`` ``vectors[..., a] * vectors[..., b]``. Default: every plain column.
+
+    Returns
+    -------
+    (T, *shape, M) ndarray
+        Voxel sums divided by the voxel volume ``|det H| / prod(shape)``: densities.
+    """
+    shape_arr, widths_arr, code, bounds, kmax = _codes(kernel, shape, np.asarray(widths).max(axis=0), boundaries)
+    n_t, n_c = mask.shape
+    plain = np.zeros((n_t, n_c, 0)) if plain is None else plain
+    vectors = np.zeros((n_t, n_c, 0)) if vectors is None else vectors
+    if recipe is None:
+        recipe = np.array([(1, k, 0) for k in range(plain.shape[-1])], np.int64).reshape(-1, 3)
+    recipe = np.asarray(recipe, np.int64)
+    hinv = np.linalg.inv(cell)
+    out = np.zeros((n_t, int(np.prod(shape_arr)), recipe.shape[0]))
+    c = np.ascontiguousarray
+    _deposit_snapshots(c(mask, bool), c(pos, np.float64), c(plain, np.float64), c(vectors, np.float64), recipe,
+                       c(hinv), c(origin, np.float64), np.asarray(axes, np.int64), shape_arr, code,
+                       c(widths, np.float64), bounds, kmax, out)
+    out *= (np.prod(shape_arr) / np.abs(np.linalg.det(cell)))[:, None, None]
+    return out.reshape(n_t, *shape, recipe.shape[0])
 
 
 def deposit(
@@ -229,7 +356,7 @@ def deposit(
     s : (N, D) ndarray
         Fractional coordinates of the points along the D gridded axes.
     values : (N, M) ndarray
-        M quantities per point (zero the NaN ones before: NaN spreads).
+        M quantities per point; a NaN one does not count.
     shape : sequence of D int
         Voxels per gridded axis.
     kernel : str
@@ -244,17 +371,7 @@ def deposit(
     """
     s = np.ascontiguousarray(s, dtype=np.float64)
     values = np.ascontiguousarray(values, dtype=np.float64)
-    shape_arr = np.asarray(shape, np.int64)
-    widths_arr = np.asarray(widths, np.float64)
-    code = _KERNEL_CODE[kernel]
-    bounds = np.asarray([_BOUNDARY_CODE[b] for b in boundaries], np.int64)
-    if code:
-        half = half_support(kernel) * widths_arr
-        if ((bounds == 1) & (half > 1.0)).any():
-            raise ValueError(f"the kernel reaches {half.max():.3g} of the axis beyond a wall: mirror needs at most 1")
-        kmax = int(np.ceil(2 * half.max() * shape_arr.max())) + 2
-    else:
-        kmax = 1
+    shape_arr, widths_arr, code, bounds, kmax = _codes(kernel, shape, widths, boundaries)
     out = np.zeros((int(np.prod(shape_arr)), values.shape[1]))
     _deposit(s, values, shape_arr, code, widths_arr, bounds, kmax, out)
     return out.reshape(*shape, values.shape[1])

@@ -166,30 +166,32 @@ def face_spacing(ds: xr.Dataset, box: Mapping[str, tuple[float, float]] | None =
     return h.assign_attrs(units="m", long_name="distance between the cell's faces across each cell axis")
 
 
-def _block_kernel(axes_index, shape, kernel, width, wall, m):
-    def kernel_fn(mask, pos, values, cell, origin, periodic):
-        # mask (t, c); pos (t, c, i); values (t, c, m); cell (t, i, j); origin (t, i); periodic (i,)
-        # (the flags come as data, not read here: reading them would compute a lazy dataset)
+def _block_kernel(axes_index, shape, kernel, width, wall, recipe, has_plain, has_vectors):
+    def kernel_fn(mask, pos, cell, origin, periodic, *quantities):
+        # mask (t, c); pos (t, c, i); cell (t, i, j); origin (t, i); periodic (i,); then
+        # plain (t, c, p) and/or vectors (t, c, v). The flags come as data, not read in
+        # coarse_grain: reading them would compute a lazy dataset.
         boundaries = ["periodic" if periodic[a] else wall for a in axes_index]
-        out = np.zeros((mask.shape[0], *shape, m))
-        for t in range(mask.shape[0]):
-            h = cell[t] if cell.ndim == 3 else cell
-            o = origin[t] if origin.ndim == 2 else origin
-            hinv = np.linalg.inv(h)
-            keep = mask[t] & np.isfinite(pos[t]).all(axis=-1)
-            s = (pos[t][keep] - o) @ hinv.T
-            q = values[t][keep]
-            finite = np.isfinite(q)
-            q = np.where(finite, q, 0.0)  # a NaN value does not count for that value
-            if width is None:
-                widths = [1.0 / n for n in shape]
-            else:
-                spacing = 1.0 / np.linalg.norm(hinv, axis=1)  # h_a: distance between faces
-                widths = [width / spacing[a] for a in axes_index]
-            grid = cg.deposit(s[:, list(axes_index)], q, shape, kernel, widths, boundaries)
-            out[t] = grid * (np.prod(shape) / abs(np.linalg.det(h)))
-        return out
+        n_t = mask.shape[0]
+        cell = np.broadcast_to(cell, (n_t, *cell.shape[-2:]))
+        origin = np.broadcast_to(origin, (n_t, origin.shape[-1]))
+        if width is None:
+            widths = np.broadcast_to(1.0 / np.asarray(shape, float), (n_t, len(shape)))
+        else:  # w across the faces: h_a = 1 / |row a of H^-1|
+            spacing = 1.0 / np.linalg.norm(np.linalg.inv(cell), axis=-1)
+            widths = width / spacing[:, axes_index]
+        rest = list(quantities)
+        plain = rest.pop(0) if has_plain else None
+        vectors = rest.pop(0) if has_vectors else None
+        return cg.deposit_snapshots(mask, pos, cell, origin, axes_index, shape, kernel, widths, boundaries,
+                                    plain=plain, vectors=vectors, recipe=recipe)
     return kernel_fn
+
+
+def _plain(v: xr.DataArray, dim: str) -> xr.DataArray:
+    rest = [x for x in v.dims if x not in ("time", dim)]
+    flat = v.stack(_m=rest) if rest else v.expand_dims(_m=1)
+    return flat.drop_vars([c for c in flat.coords if c not in ("time", dim)]).astype(np.float64).transpose(..., "_m")
 
 
 def coarse_grain(
@@ -217,7 +219,10 @@ def coarse_grain(
     values : DataArray, str, mapping of them, or None
         ``Q_c`` on ``(time, dim[, ...])`` (further dims, e.g. ``i, j``, are kept), a variable
         name, or a mapping ``{name: Q}`` (all spread in one pass: a Dataset back). None: 1
-        per point (the number density). A NaN ``Q_c`` at an existing point does not count.
+        per point (the number density). A pair ``(a, b)`` of vectors (names or DataArrays on
+        ``(time, dim, i)``): the outer product ``a_i b_j`` (dims ``i, j``), formed in the
+        kernel without a ``(time, contact, i, j)`` temporary. A NaN ``Q_c`` at an existing
+        point does not count.
     along : str or sequence of {"x", "y", "z"}
         The gridded cell axes; the others are averaged over.
     bins : int or mapping
@@ -268,34 +273,62 @@ def coarse_grain(
 
     single = not isinstance(values, Mapping)
     named = {"density": values} if single else dict(values)
-    arrays, extras, units = {}, {}, {}
-    for name, v in named.items():
-        if v is None:
-            v = xr.ones_like(pos.isel(i=0, drop=True)).assign_attrs(units="1")
-        elif isinstance(v, str):
+    plains, vectors, recipe, extras, units = [], [], [], {}, {}
+    n_plain = n_vector = 0
+
+    def variable(v):
+        if isinstance(v, str):
             require(ds, [v], "the quantity to coarse-grain")
             v = ds[v]
-        if dim not in v.dims:
-            raise ValueError(f"{name}: the quantity must have the point dim {dim!r}, got {v.dims}")
-        rest = [x for x in v.dims if x not in ("time", dim)]
-        extras[name] = (rest, {x: v.sizes[x] for x in rest}, {x: v[x] for x in rest if x in v.coords})
-        units[name] = v.attrs.get("units", "1")
-        flat = v.stack(_m=rest) if rest else v.expand_dims(_m=1)
-        arrays[name] = flat.drop_vars([c for c in flat.coords if c not in ("time", dim)]).astype(np.float64)
-    sizes = [a.sizes["_m"] for a in arrays.values()]
-    stacked = xr.concat([a.transpose(..., "_m") for a in arrays.values()], dim="_m") if len(arrays) > 1 \
-        else next(iter(arrays.values()))
+        if not isinstance(v, xr.DataArray) or dim not in v.dims:
+            raise ValueError(f"{name}: the quantity must be a DataArray with the point dim {dim!r}, got "
+                             f"{getattr(v, 'dims', type(v).__name__)}")
+        return v
+
+    for name, v in named.items():
+        if v is None:  # a count: 1 per point, made in the kernel
+            recipe.append((0, 0, 0))
+            extras[name], units[name] = ([], {}, {}), "1"
+        elif isinstance(v, tuple):  # an outer product a_i b_j, made in the kernel
+            a, b = (variable(x) for x in v)
+            if "i" not in a.dims or "i" not in b.dims or len(a.dims) != 3 or len(b.dims) != 3:
+                raise ValueError(f"{name}: an outer product takes two vectors on (time, {dim}, i)")
+            na, nb = a.sizes["i"], b.sizes["i"]
+            vectors += [a.drop_vars([c for c in a.coords if c not in ("time", dim)]).transpose(..., "i"),
+                        b.drop_vars([c for c in b.coords if c not in ("time", dim)]).transpose(..., "i")]
+            recipe += [(2, n_vector + i, n_vector + na + j) for i in range(na) for j in range(nb)]
+            n_vector += na + nb
+            labels_a, labels_b = component_labels(a, na), component_labels(b, nb)
+            extras[name] = (["i", "j"], {"i": na, "j": nb}, {"i": labels_a, "j": labels_b})
+            units[name] = " ".join(u for u in (a.attrs.get("units", "1"), b.attrs.get("units", "1")) if u != "1") or "1"
+        else:
+            v = variable(v)
+            rest = [x for x in v.dims if x not in ("time", dim)]
+            extras[name] = (rest, {x: v.sizes[x] for x in rest}, {x: v[x] for x in rest if x in v.coords})
+            units[name] = v.attrs.get("units", "1")
+            flat = _plain(v, dim)
+            recipe += [(1, n_plain + k, 0) for k in range(flat.sizes["_m"])]
+            n_plain += flat.sizes["_m"]
+            plains.append(flat)
+    sizes = [int(np.prod(list(e[1].values()))) if e[0] else 1 for e in extras.values()]
+    inputs = []
+    if plains:
+        inputs.append(xr.concat(plains, dim="_m") if len(plains) > 1 else plains[0])
+    if vectors:
+        inputs.append(xr.concat([x.rename(i="_v") for x in vectors], dim="_v") if len(vectors) > 1
+                      else vectors[0].rename(i="_v"))
     active = active_mask(ds, dim) if dim == "contact" else pos.notnull().all("i")
     if "time" not in active.dims:
         active = active.expand_dims(time=pos["time"]) if "time" in pos.dims else active
     pos = pos.transpose(..., "i")
-    kern = _block_kernel(axes_index, shape, kernel, width, boundary, int(sum(sizes)))
-    grid_dims = tuple(axes) + ("_m",)
-    out_sizes = dict(zip(axes, shape), _m=int(sum(sizes)))
+    kern = _block_kernel(axes_index, shape, kernel, width, boundary, np.array(recipe, np.int64), bool(plains),
+                         bool(vectors))
+    grid_dims = tuple(axes) + ("_out",)
+    out_sizes = dict(zip(axes, shape), _out=len(recipe))
     cell_in = cell.transpose(..., "i", "j").rename(i="_ci", j="_cj")
     origin_in = origin.rename(i="_ci")
     periodic_in = periodic.drop_vars(list(periodic.coords)).rename(i="_ci")
-    total = contact_sum(kern, [pos, stacked, cell_in, origin_in, periodic_in], active, grid_dims, out_sizes,
+    total = contact_sum(kern, [pos, cell_in, origin_in, periodic_in, *inputs], active, grid_dims, out_sizes,
                         dim=dim)
     coords = {a: (a, (np.arange(n) + 0.5) / n,
                   {"units": "1", "long_name": f"position along cell axis {a}, fraction of the cell"})
@@ -311,13 +344,13 @@ def coarse_grain(
         total = total.where(mask)
     out, start = {}, 0
     for (name, (rest, rsizes, rcoords)), m in zip(extras.items(), sizes):
-        part = total.isel(_m=slice(start, start + m))
+        part = total.isel(_out=slice(start, start + m))
         start += m
         if rest:
             part = xr.DataArray(part.data.reshape(part.shape[:-1] + tuple(rsizes.values())),
                                 dims=part.dims[:-1] + tuple(rest), coords=part.coords).assign_coords(rcoords)
         else:
-            part = part.isel(_m=0, drop=True)
+            part = part.isel(_out=0, drop=True)
         vol = f"{length_units}-{d}"
         u = vol if units[name] in ("1", "") else f"{units[name]} {vol}"
         out[name] = part.assign_attrs(units=u, long_name=f"density of {name}", **attrs)
@@ -371,9 +404,7 @@ def fabric_density(ds: xr.Dataset, **grid) -> xr.DataArray:
     ``(time, *along, i, j)``; its integral over the cell divided by ``N_c`` is the
     :func:`fabric.analyses.tensors.fabric_tensor` of kind ``"normal"`` (Satake 1982)."""
     require(ds, ["normal"], "the contact-normal fabric density")
-    n = ds["normal"]
-    nn = n * n.rename(i="j")
-    out = coarse_grain(ds, nn.assign_attrs(units="1"), **grid)
+    out = coarse_grain(ds, {"nn": ("normal", "normal")}, **grid)["nn"]
     return out.assign_attrs(long_name="contact-normal fabric tensor density sum n n W")
 
 
@@ -382,8 +413,7 @@ def fabric_field(ds: xr.Dataset, **grid) -> xr.DataArray:
     density [1], dims ``(time, *along, i, j)``, trace 1; NaN where there are no contacts.
     Its anisotropy: ``fabric.analyses.tensors.anisotropy(fabric_field(ds))``."""
     require(ds, ["normal"], "the contact-normal fabric field")
-    n = ds["normal"]
-    both = coarse_grain(ds, {"nn": (n * n.rename(i="j")).assign_attrs(units="1"), "count": None}, **grid)
+    both = coarse_grain(ds, {"nn": ("normal", "normal"), "count": None}, **grid)
     return _ratio(both["nn"], both["count"], "1", "local contact-normal fabric tensor <n n>",
                   reference="Satake (1982), coarse-grained")
 
@@ -479,7 +509,6 @@ def rolling_direction_tensor(out: xr.Dataset, rolling: str = "rolling_3", **grid
     (:func:`fabric.analyses.directions.rolling_direction`) [1], dims ``(time, *along, i, j)``,
     over the contacts whose direction is defined; NaN where there are none."""
     dirs = rolling_direction(out, rolling)
-    dd = (dirs * dirs.rename(i="j")).assign_attrs(units="1")
     defined = dirs.notnull().all("i").astype(float).assign_attrs(units="1")
-    both = coarse_grain(out, {"dd": dd, "n": defined}, **grid)
+    both = coarse_grain(out, {"dd": (dirs, dirs), "n": defined}, **grid)
     return _ratio(both["dd"], both["n"], "1", f"local orientation tensor of {rolling} directions")
