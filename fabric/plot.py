@@ -1,4 +1,4 @@
-"""Plots: rose diagrams, Lambert equal-area projections, time series.
+"""Plots: rose diagrams, Lambert equal-area projections, time series, fields over space.
 
 matplotlib is imported inside each function, so ``import fabric`` does not need it
 (install the ``plots`` extra). Every function takes an optional ``ax`` and returns the
@@ -13,6 +13,10 @@ import xarray as xr
 
 __all__ = [
     "anisotropy_timeseries",
+    "fabric_ellipses",
+    "field_map",
+    "field_spacetime",
+    "width_chart",
     "fractions_timeseries",
     "lambert",
     "ratio_timeseries",
@@ -408,4 +412,247 @@ def ratio_timeseries(
         ax.figure.colorbar(mesh, ax=ax, label="fraction of contacts [-]")
     if title is not None:
         ax.set_title(title)
+    return ax
+
+
+# ----------------------------------------------------------------------------- fields over space
+def _label(da: xr.DataArray, fallback: str = "") -> str:
+    """``long_name [units]`` of a variable or coordinate; one without units is refused."""
+    if "units" not in da.attrs:
+        raise ValueError(f"{da.name or fallback!r} has no units attribute to label the axis with")
+    return f"{da.attrs.get('long_name', da.name or fallback)} {_unit(da.attrs['units'])}"
+
+
+def _edges(centres: np.ndarray) -> np.ndarray:
+    if len(centres) == 1:
+        return np.array([centres[0] - 0.5, centres[0] + 0.5])
+    mid = 0.5 * (centres[1:] + centres[:-1])
+    return np.concatenate([[2 * centres[0] - mid[0]], mid, [2 * centres[-1] - mid[-1]]])
+
+
+def field_spacetime(
+    profile: xr.DataArray,
+    *,
+    ax=None,
+    x: str | None = None,
+    cmap: str = "viridis",
+    title: str | None = None,
+    colorbar: bool = True,
+    **mesh_kwargs,
+):
+    """A space-time map of profiles: a field ``(time, axis)`` of :mod:`fabric.analyses.fields`.
+
+    Parameters
+    ----------
+    profile : (time, axis) xarray.DataArray
+        E.g. ``class_fractions(out, grid=dict(along="y")).sel(motion="rolling")``. With the
+        ``<axis>_position`` coordinate (``moving=True``) the vertical axis is that distance
+        [m], moving with the cell; else the cell-fixed fraction of the cell.
+    x : str, optional
+        Coordinate along ``time`` for the horizontal axis (e.g. a shear strain).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        One ``QuadMesh``; the colour bar is labelled with the field's long name and units.
+    """
+    ax = _axes(ax, figsize=(6, 3.5))
+    f = profile.compute()
+    space = [d for d in f.dims if d != "time"]
+    if len(space) != 1 or "time" not in f.dims:
+        raise ValueError(f"expected a profile with dims (time, axis), got {f.dims}")
+    axis = space[0]
+    f = f.transpose("time", axis)
+    xs, xlabel = _x_values(f, x)
+    xe = _edges(np.asarray(xs, float))
+    moving = f"{axis}_position"
+    if moving in f.coords:
+        pos = f[moving].transpose("time", axis).values
+        ylabel = _label(f[moving])
+        # cell edges from centres per snapshot, then corners shared between snapshots
+        ye = np.stack([_edges(p) for p in pos])
+        ye = np.concatenate([ye, ye[-1:]], axis=0)
+        xe2 = np.broadcast_to(xe[:, None], ye.shape)
+        mesh = ax.pcolormesh(xe2, ye, f.values, cmap=cmap, shading="flat", **mesh_kwargs)
+    else:
+        ylabel = _label(f[axis])
+        mesh = ax.pcolormesh(xe, _edges(f[axis].values), f.values.T, cmap=cmap, shading="flat", **mesh_kwargs)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if colorbar:
+        ax.figure.colorbar(mesh, ax=ax, label=_label(f, "field"))
+    if title is not None:
+        ax.set_title(title)
+    return ax
+
+
+def _map_corners(f: xr.DataArray, dims, cell, origin):
+    """Voxel corners in cell fractions, or in the lab frame [m] given the cell."""
+    a, b = dims
+    sa, sb = (np.linspace(0, 1, f.sizes[d] + 1) for d in dims)
+    if cell is None:
+        return np.meshgrid(sa, sb, indexing="ij"), (_label(f[a]), _label(f[b]))
+    h = np.asarray(cell, float)
+    o = np.zeros(h.shape[-1]) if origin is None else np.asarray(origin, float)
+    ia, ib = ("xyz".index(a), "xyz".index(b))
+    A, B = np.meshgrid(sa, sb, indexing="ij")
+    X = o[ia] + h[ia, ia] * A + h[ia, ib] * B
+    Y = o[ib] + h[ib, ia] * A + h[ib, ib] * B
+    return (X, Y), (f"{a} [m]", f"{b} [m]")
+
+
+def field_map(
+    field: xr.DataArray,
+    *,
+    time: int = -1,
+    ax=None,
+    cell: xr.DataArray | None = None,
+    origin: xr.DataArray | None = None,
+    cmap: str = "viridis",
+    title: str | None = None,
+    colorbar: bool = True,
+    **mesh_kwargs,
+):
+    """A 2D map of a field ``(time, a, b)`` at one snapshot (``along=("x", "y")``).
+
+    Parameters
+    ----------
+    field : (time, a, b) xarray.DataArray
+    time : int
+        The snapshot (position).
+    cell, origin : xarray.DataArray, optional
+        The dataset's ``cell`` (time, i, j) and ``origin``: voxels drawn where they are in
+        the lab frame [m] (sheared cells as parallelograms); without, in cell fractions.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        One ``QuadMesh``, equal aspect, colour bar labelled with long name and units.
+    """
+    ax = _axes(ax, figsize=(5, 4.5))
+    f = field.isel(time=time) if "time" in field.dims else field
+    f = f.compute()
+    if f.ndim != 2:
+        raise ValueError(f"expected a map with two grid dims after time, got {field.dims}")
+    dims = f.dims
+    c = None if cell is None else (cell.isel(time=time) if "time" in cell.dims else cell).values
+    o = None if origin is None else (origin.isel(time=time) if "time" in origin.dims else origin).values
+    (X, Y), (xl, yl) = _map_corners(f, dims, c, o)
+    mesh = ax.pcolormesh(X, Y, f.values, cmap=cmap, shading="flat", **mesh_kwargs)
+    ax.set_aspect("equal")
+    ax.set_xlabel(xl)
+    ax.set_ylabel(yl)
+    if colorbar:
+        ax.figure.colorbar(mesh, ax=ax, label=_label(f, "field"))
+    if title is not None:
+        ax.set_title(title)
+    return ax
+
+
+def fabric_ellipses(
+    tensor: xr.DataArray,
+    *,
+    time: int = -1,
+    plane: tuple[str, str] = ("x", "y"),
+    ax=None,
+    title: str | None = None,
+    color: str = "tab:blue",
+):
+    """A field of fabric ellipses: the in-plane part of a local tensor at each voxel.
+
+    Parameters
+    ----------
+    tensor : (time, axis[, axis2], i, j) xarray.DataArray
+        E.g. :func:`fabric.analyses.fields.fabric_field` (trace 1) on a profile or a map.
+        A profile (one grid dim) is drawn along the vertical axis at the cell's middle.
+    time : int
+    plane : (str, str)
+        The components ``i`` drawn (horizontal, vertical).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        One ``EllipseCollection``: per voxel, semi-axes along the eigenvectors of the
+        ``plane`` block, proportional to its eigenvalues (the largest ellipse spans 90 % of
+        a voxel's width); a line along each major axis (the principal direction). Voxels without
+        contacts (NaN) are left empty. Positions in cell fractions.
+    """
+    from matplotlib.collections import EllipseCollection, LineCollection
+
+    ax = _axes(ax, figsize=(5, 5))
+    t = tensor.isel(time=time) if "time" in tensor.dims else tensor
+    t = t.sel(i=list(plane), j=list(plane)).compute()
+    grid = [d for d in t.dims if d not in ("i", "j")]
+    if len(grid) not in (1, 2):
+        raise ValueError(f"expected one or two grid dims besides i, j, got {tensor.dims}")
+    t = t.transpose(*grid, "i", "j")
+    if len(grid) == 1:
+        ys = t[grid[0]].values
+        xs = np.full_like(ys, 0.5)
+        spacing = 1.0 / len(ys)
+        xlabel, ylabel = "none: a profile, averaged over the other cell axes", _label(t[grid[0]])
+        vals = t.values
+    else:
+        X, Y = np.meshgrid(t[grid[0]].values, t[grid[1]].values, indexing="ij")
+        xs, ys = X.ravel(), Y.ravel()
+        spacing = 1.0 / max(t.sizes[grid[0]], t.sizes[grid[1]])
+        xlabel, ylabel = _label(t[grid[0]]), _label(t[grid[1]])
+        vals = t.values.reshape(-1, 2, 2)
+    vals = vals.reshape(-1, 2, 2)
+    ok = np.isfinite(vals).all(axis=(1, 2))
+    w, v = np.linalg.eigh(np.where(ok[:, None, None], 0.5 * (vals + np.swapaxes(vals, 1, 2)), np.eye(2)))
+    scale = 0.45 * spacing / np.nanmax(w[ok, -1]) if ok.any() else 1.0  # semi-axis: 0.45 voxel
+    angle = np.degrees(np.arctan2(v[:, 1, -1], v[:, 0, -1]))
+    offsets = np.column_stack([xs, ys])[ok]
+    ell = EllipseCollection(2 * scale * w[ok, -1], 2 * scale * np.clip(w[ok, 0], 0, None), angle[ok],
+                            units="xy", offsets=offsets, offset_transform=ax.transData,
+                            facecolors="none", edgecolors=color)
+    ax.add_collection(ell)
+    major = scale * w[ok, -1, None] * v[ok, :, -1]
+    ax.add_collection(LineCollection(np.stack([offsets - major, offsets + major], axis=1), colors=color, lw=0.8))
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+    ax.set_xlabel(xlabel)
+    if len(grid) == 1:
+        ax.set_xticks([])
+    ax.set_ylabel(ylabel)
+    ax.set_title(title if title is not None else
+                 f"{tensor.attrs.get('long_name', 'tensor')}, {plane[0]}-{plane[1]} part:\n"
+                 "ellipse axes along its eigenvectors, in proportion to its eigenvalues")
+    return ax
+
+
+def width_chart(scan: xr.Dataset, *, ax=None, title: str | None = None):
+    """Resolution against noise and cost of a coarse-graining width scan.
+
+    Parameters
+    ----------
+    scan : xarray.Dataset
+        Output of :func:`fabric.analyses.field_width.width_scan`.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        Noise and sensitivity against the resolution (log-log), the plateau shaded, and
+        on a twin axis (``ax.figure.axes[1]``) the CPU time of each width.
+    """
+    ax = _axes(ax, figsize=(6, 3.5))
+    res = scan["resolution"].values
+    ax.loglog(res, scan["noise"].values, "o-", color="tab:blue", label=_label(scan["noise"]).rsplit(" [", 1)[0])
+    ax.loglog(res, scan["sensitivity"].values, "s--", color="tab:green",
+              label=_label(scan["sensitivity"]).rsplit(" [", 1)[0])
+    inside = scan["plateau"].values
+    if inside.any():
+        ax.axvspan(res[inside].min(), res[inside].max(), color="0.9", zorder=0,
+                   label=f"plateau (sensitivity <= {scan.attrs['tolerance']})")
+    ax.set_xlabel(_label(scan["resolution"]))
+    ax.set_ylabel("relative noise, sensitivity [-]")
+    twin = ax.twinx()
+    twin.plot(res, scan["cpu_seconds"].values, "^:", color="tab:red", label=_label(scan["cpu_seconds"]).rsplit(" [", 1)[0])
+    twin.set_ylabel(_label(scan["cpu_seconds"]))
+    lines = ax.get_legend_handles_labels()
+    more = twin.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize="small")
+    ax.set_title(title if title is not None else "coarse-graining width: resolution against noise and cost")
     return ax

@@ -251,3 +251,17 @@ def test_the_numba_deposit_equals_the_numpy_reference(kernel, wall, shape, width
     args = (shape, kernel, widths, ("periodic", wall))
     np.testing.assert_allclose(cg.deposit(s, v, *args), cg.deposit_reference(s, v, *args),
                                rtol=0, atol=1e-13 * np.abs(v).sum())
+
+
+def test_one_voxel_fields_are_the_whole_cell_analyses():
+    # with a single voxel the local fabric, its anisotropy and the mean |sliding| are the
+    # cell's: tensors.fabric_tensor / anisotropy and the contact mean
+    out = fabric.decompose(fabric.data.load_sample(), motions=["sliding"])
+    grid = dict(along="y", bins=1, kernel="heaviside")
+    F = fields.fabric_field(out, **grid).isel(y=0, drop=True)
+    np.testing.assert_allclose(F, tensors.fabric_tensor(out), rtol=1e-12)
+    a = fields.fabric_anisotropy(out, **grid).isel(y=0, drop=True)
+    np.testing.assert_allclose(a, tensors.anisotropy(tensors.fabric_tensor(out)), rtol=1e-10)
+    s = fields.motion_fields(out, ["sliding"], **grid)["mean_abs_sliding"].isel(y=0, drop=True)
+    mag = np.linalg.norm(out["sliding"].values, axis=-1)
+    np.testing.assert_allclose(s, np.nanmean(np.where(out["active"].values, mag, np.nan), axis=1), rtol=1e-12)

@@ -8,7 +8,7 @@ densities:
 * :func:`number_density`, :func:`coordination_field` (``2 n_c / n_p``);
 * :func:`fabric_density` (the contact-normal fabric tensor density, whose integral over the
   cell over ``N_c`` is :func:`fabric.analyses.tensors.fabric_tensor`), :func:`fabric_field`
-  (the local ``<n n>``) and its :func:`fabric.analyses.tensors.anisotropy`;
+  (the local ``<n n>``) and its anisotropy :func:`fabric_anisotropy`;
 * :func:`class_fractions` (the predominantly rolling / sliding / quiescent fractions of
   :func:`fabric.analyses.rolling_sliding.classify`, a ratio of two densities);
 * :func:`mean_field` (the contact mean of any variable) and :func:`motion_fields`
@@ -96,6 +96,7 @@ __all__ = [
     "coarse_grain",
     "coordination_field",
     "face_spacing",
+    "fabric_anisotropy",
     "fabric_density",
     "fabric_field",
     "mean_field",
@@ -416,6 +417,17 @@ def fabric_field(ds: xr.Dataset, **grid) -> xr.DataArray:
     both = coarse_grain(ds, {"nn": ("normal", "normal"), "count": None}, **grid)
     return _ratio(both["nn"], both["count"], "1", "local contact-normal fabric tensor <n n>",
                   reference="Satake (1982), coarse-grained")
+
+
+def fabric_anisotropy(ds: xr.Dataset, convention: str = "rb", **grid) -> xr.DataArray:
+    """The scalar anisotropy [1] of the local contact-normal fabric :func:`fabric_field`
+    (:func:`fabric.analyses.tensors.anisotropy`, ``convention`` as there), dims
+    ``(time, *along)``; NaN where there are no contacts."""
+    from .tensors import anisotropy
+
+    F = fabric_field(ds, **grid)
+    keep = {k: v for k, v in F.attrs.items() if k in ("kernel", "width", "bins", "boundary")}
+    return anisotropy(F, convention).assign_attrs(**keep)
 
 
 def mean_field(ds: xr.Dataset, values: xr.DataArray | str, **grid) -> xr.DataArray:
