@@ -370,7 +370,7 @@ def _positions(cell, origin, axes, shape, units) -> dict:
                 else normal * origin).sum("i")
         frac = xr.DataArray((np.arange(n) + 0.5) / n, dims=(a,))
         coords[f"{a}_position"] = (base + frac / length).assign_attrs(
-            units=units, long_name=f"distance of the voxel centre from the origin across cell axis {a}")
+            units=units, long_name=f"distance from the origin across cell axis {a}")
     return coords
 
 
