@@ -145,105 +145,15 @@ def _cdf1(code: int, u: float) -> float:
     return (math.erf(v / math.sqrt(2.0)) + math.erf(c / math.sqrt(2.0))) / (2 * math.erf(c / math.sqrt(2.0)))
 
 
-@numba.njit(nogil=True, cache=True, error_model="numpy", inline="always")
-def _window(x, n, code, w, bound, idx, wts, a):
-    """The voxels and weights of one point along one axis into ``idx``, ``wts``; their count."""
-    if bound == 0:
-        x = x - math.floor(x)
-        if x >= 1.0:
-            x = 0.0
-    else:
-        x = min(max(x, 0.0), 1.0)
-    if code == 0:
-        idx[a, 0] = min(int(x * n), n - 1)
-        wts[a, 0] = 1.0
-        return 1
-    half = (1.0 if code == 1 else CUTOFF) * w
-    first = math.floor((x - half) * n)
-    k_n = int(math.ceil(2 * half * n)) + 2
-    total = 0.0
-    step = 1.0 / (n * w)  # the voxel in units of w
-    u0 = (first / n - x) / w
-    lo = _cdf1(code, u0)
-    for k in range(k_n):
-        j = first + k
-        hi = _cdf1(code, u0 + (k + 1) * step)
-        wk = hi - lo
-        lo = hi
-        if bound == 0:
-            if j < 0:
-                j += n * ((-j) // n + 1)
-            if j >= n:
-                j = j % n
-        elif bound == 1:
-            if j < 0:
-                j = -j - 1
-            if j >= n:
-                j = 2 * n - 1 - j
-            j = min(max(j, 0), n - 1)
-        elif j < 0 or j >= n:
-            wk = 0.0
-            j = 0
-        idx[a, k] = j
-        wts[a, k] = wk
-        total += wk
-    if bound == 2:
-        for k in range(k_n):
-            wts[a, k] /= total
-    return k_n
-
-
-@numba.njit(nogil=True, cache=True, error_model="numpy", inline="always")
-def _add(values_row, weight, flat, out):
-    if weight != 0.0:
-        for q in range(values_row.shape[0]):
-            v = values_row[q]
-            if v == v:  # a NaN value does not count
-                out[flat, q] += weight * v
-
-
-@numba.njit(nogil=True, cache=True, error_model="numpy", inline="always")
-def _accumulate(values_row, shape, idx, wts, count, out):
-    # The product of the axes' windows, loops written out per dimension (the generic
-    # odometer's integer divisions cost more than the kernel itself).
-    d = len(shape)
-    if d == 1:
-        for k0 in range(count[0]):
-            _add(values_row, wts[0, k0], idx[0, k0], out)
-    elif d == 2:
-        for k0 in range(count[0]):
-            base = idx[0, k0] * shape[1]
-            for k1 in range(count[1]):
-                _add(values_row, wts[0, k0] * wts[1, k1], base + idx[1, k1], out)
-    else:
-        for k0 in range(count[0]):
-            for k1 in range(count[1]):
-                base = (idx[0, k0] * shape[1] + idx[1, k1]) * shape[2]
-                w01 = wts[0, k0] * wts[1, k1]
-                for k2 in range(count[2]):
-                    _add(values_row, w01 * wts[2, k2], base + idx[2, k2], out)
-
-
-@numba.njit(nogil=True, cache=True, error_model="numpy")
-def _deposit(s, values, shape, code, widths, bounds, kmax, out):
-    # One point at a time: its window along each axis (voxel, CDF difference), then the
-    # product of the windows accumulated into ``out`` -- no (N, K^D) temporaries.
-    n_points, d = s.shape
-    idx = np.zeros((d, kmax), np.int64)
-    wts = np.zeros((d, kmax))
-    count = np.zeros(d, np.int64)
-    for c in range(n_points):
-        for a in range(d):
-            count[a] = _window(s[c, a], shape[a], code, widths[a], bounds[a], idx, wts, a)
-        _accumulate(values[c], shape, idx, wts, count, out)
-
-
 @numba.njit(nogil=True, cache=True, error_model="numpy")
 def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, shape, code, widths, bounds, kmax,
                        out):
     # Snapshot t, point c: s = H^-1 (x - o) along the gridded axes; the point's row of
-    # quantities built from the recipe (1, a plain column, or a product of two vector
-    # columns: no (t, c, i, j) temporaries); then as _deposit.
+    # quantities from the recipe (1, a plain column, or a product of two vector columns:
+    # no (t, c, i, j) temporaries; NaN -> 0, a NaN value does not count); its window along
+    # each axis (voxels, CDF differences); the product of the windows added to ``out``.
+    # One function, no calls taking arrays: each such call costs reference counting, and
+    # cost more than the arithmetic here.
     n_t, n_c, dim = pos.shape
     d = len(axes)
     m = recipe.shape[0]
@@ -264,18 +174,91 @@ def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, sh
             for q in range(m):
                 kind = recipe[q, 0]
                 if kind == 0:
-                    row[q] = 1.0
+                    v = 1.0
                 elif kind == 1:
-                    row[q] = plain[t, c, recipe[q, 1]]
+                    v = plain[t, c, recipe[q, 1]]
                 else:
-                    row[q] = vectors[t, c, recipe[q, 1]] * vectors[t, c, recipe[q, 2]]
+                    v = vectors[t, c, recipe[q, 1]] * vectors[t, c, recipe[q, 2]]
+                row[q] = v if v == v else 0.0
             for a in range(d):
                 r = axes[a]
                 x = 0.0
                 for i in range(dim):
                     x += hinv[t, r, i] * (pos[t, c, i] - origin[t, i])
-                count[a] = _window(x, shape[a], code, widths[t, a], bounds[a], idx, wts, a)
-            _accumulate(row, shape, idx, wts, count, grid)
+                n = shape[a]
+                bound = bounds[a]
+                if bound == 0:
+                    x = x - math.floor(x)
+                    if x >= 1.0:
+                        x = 0.0
+                else:
+                    x = min(max(x, 0.0), 1.0)
+                if code == 0:
+                    idx[a, 0] = min(int(x * n), n - 1)
+                    wts[a, 0] = 1.0
+                    count[a] = 1
+                    continue
+                w = widths[t, a]
+                half = (1.0 if code == 1 else CUTOFF) * w
+                first = math.floor((x - half) * n)
+                k_n = min(math.floor((x + half) * n) - first + 1, kmax)  # the voxels the support touches
+                step = 1.0 / (n * w)  # the voxel in units of w
+                u0 = (first / n - x) / w
+                lo = _cdf1(code, u0)
+                norm = 0.0
+                for k in range(k_n):
+                    j = first + k
+                    hi = _cdf1(code, u0 + (k + 1) * step)
+                    wk = hi - lo
+                    lo = hi
+                    if bound == 0:
+                        if j < 0:
+                            j += n * ((-j) // n + 1)
+                        if j >= n:
+                            j = j % n
+                    elif bound == 1:  # mirror: reflect about the wall (a voxel face)
+                        if j < 0:
+                            j = -j - 1
+                        if j >= n:
+                            j = 2 * n - 1 - j
+                        j = min(max(j, 0), n - 1)
+                    elif j < 0 or j >= n:
+                        wk = 0.0
+                        j = 0
+                    idx[a, k] = j
+                    wts[a, k] = wk
+                    norm += wk
+                if bound == 2:
+                    for k in range(k_n):
+                        wts[a, k] /= norm
+                count[a] = k_n
+            if d == 1:
+                for k0 in range(count[0]):
+                    w0 = wts[0, k0]
+                    if w0 != 0.0:
+                        f = idx[0, k0]
+                        for q in range(m):
+                            grid[f, q] += w0 * row[q]
+            elif d == 2:
+                for k0 in range(count[0]):
+                    base = idx[0, k0] * shape[1]
+                    for k1 in range(count[1]):
+                        w01 = wts[0, k0] * wts[1, k1]
+                        if w01 != 0.0:
+                            f = base + idx[1, k1]
+                            for q in range(m):
+                                grid[f, q] += w01 * row[q]
+            else:
+                for k0 in range(count[0]):
+                    for k1 in range(count[1]):
+                        base = (idx[0, k0] * shape[1] + idx[1, k1]) * shape[2]
+                        w01 = wts[0, k0] * wts[1, k1]
+                        for k2 in range(count[2]):
+                            w012 = w01 * wts[2, k2]
+                            if w012 != 0.0:
+                                f = base + idx[2, k2]
+                                for q in range(m):
+                                    grid[f, q] += w012 * row[q]
 
 
 def _codes(kernel, shape, widths, boundaries):
@@ -372,9 +355,15 @@ def deposit(
     s = np.ascontiguousarray(s, dtype=np.float64)
     values = np.ascontiguousarray(values, dtype=np.float64)
     shape_arr, widths_arr, code, bounds, kmax = _codes(kernel, shape, widths, boundaries)
-    out = np.zeros((int(np.prod(shape_arr)), values.shape[1]))
-    _deposit(s, values, shape_arr, code, widths_arr, bounds, kmax, out)
-    return out.reshape(*shape, values.shape[1])
+    n_points, d = s.shape
+    m = values.shape[1]
+    out = np.zeros((1, int(np.prod(shape_arr)), m))
+    # the points as one snapshot in the unit cell: s is its own fractional coordinate
+    _deposit_snapshots(np.ones((1, n_points), bool), s[None], values[None], np.zeros((1, n_points, 0)),
+                       np.array([(1, k, 0) for k in range(m)], np.int64).reshape(-1, 3), np.eye(d)[None],
+                       np.zeros((1, d)), np.arange(d, dtype=np.int64), shape_arr, code, widths_arr[None], bounds,
+                       kmax, out)
+    return out.reshape(*shape, m)
 
 
 def deposit_reference(s, values, shape, kernel, widths, boundaries) -> np.ndarray:
