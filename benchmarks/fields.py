@@ -9,9 +9,10 @@ process and interleaved (best of ``--repeats`` rounds after a warm-up; the page 
 warm, so the cost is decompression and compute):
 
 * **read**: ``contact_point``, ``normal``, ``sliding``, ``active`` read into memory with
-  ``netCDF4`` (one thread), in the dask chunks the fields use;
+  ``netCDF4`` (one thread), in the dask chunks the fields use: the archive's own, and those
+  ``fabric.pipeline.choose_chunks`` picks for the default memory budget (as ``summarize``);
 * **profile**: a 1D profile along y (64 voxels, Lucy, w = 2 voxels) of three fields in one
-  pass (``fabric.analyses.fields.coarse_grain`` of 1, ``(normal, normal)`` and ``|sliding|``: the contact
+  pass (``fabric.analyses.fields.coarse_grain`` of 1, ``(normal, normal)`` and ``Magnitude(sliding)``: the contact
   number density, the local fabric, the mean |sliding|) over ``fabric.open_archive``,
   ``.compute()``, dask threads; its peak resident memory beside the archive's size;
 * **64^3**: a 3D grid of 64^3 voxels (number density, Lucy, w = 1 voxel) over the first
@@ -117,7 +118,6 @@ def main() -> None:
     args = ap.parse_args()
     import fabric
     from fabric.analyses import fields
-    from fabric.analyses.common import norm
     from fabric.io import to_archive
     from reduce import fresh
 
@@ -133,9 +133,13 @@ def main() -> None:
     probe.close()
     del probe
 
-    def profile():
+    from fabric import pipeline
+
+    big = pipeline.choose_chunks(path, pipeline.DEFAULT_BUDGET, variables=NAMES)
+
+    def profile(chunks=chunks):
         ds = fabric.open_archive(path, chunks=chunks)
-        q = {"count": None, "nn": ("normal", "normal"), "sliding": norm(ds["sliding"])}
+        q = {"count": None, "nn": ("normal", "normal"), "sliding": fields.Magnitude("sliding")}
         dens = fields.coarse_grain(ds, q, along="y", bins=64, kernel="lucy", width=2 * 0.01 / 64)
         with dask.config.set(scheduler="threads"):
             out = dens.compute()
@@ -150,13 +154,14 @@ def main() -> None:
         ds.close()
         return out
 
-    cases = {"read": lambda: raw_read(path, chunks), "profile": profile}
+    cases = {"read": lambda: raw_read(path, chunks), "profile": profile,
+             "read, budget chunks": lambda: raw_read(path, big), "profile, budget chunks": lambda: profile(big)}
     best = {k: np.inf for k in cases}
     cpu = {k: np.inf for k in cases}
     for f in cases.values():  # warm-up
         fresh()
         f()
-    rss = 0
+    rss = {}
     for _ in range(args.repeats):
         for name, f in cases.items():
             fresh()
@@ -166,8 +171,8 @@ def main() -> None:
             f()
             best[name] = min(best[name], time.perf_counter() - t0)
             cpu[name] = min(cpu[name], time.process_time() - c0)
-            if name == "profile":
-                rss = max(rss, vm_hwm() - base)
+            if name.startswith("profile"):
+                rss[name] = max(rss.get(name, 0), vm_hwm() - base)
     fresh()
     t0, c0 = time.perf_counter(), time.process_time()
     grid = grid64()
@@ -195,11 +200,14 @@ def main() -> None:
     lines += [
         "",
         f"Profile (three fields, one pass) at **{best['read'] / best['profile']:.2f} x** the read rate "
-        f"(wall; CPU {cpu['read'] / cpu['profile']:.2f} x); peak resident memory of the profile "
-        f"{rss / 1e6:.0f} MB above the process's before it, against {size / 1e6:.0f} MB of archive "
-        f"({total * 10 * 8 / 1e6:.0f} MB decompressed).",
+        f"(wall; CPU {cpu['read'] / cpu['profile']:.2f} x) in the archive's chunks; in the chunks "
+        f"`pipeline.choose_chunks` picks for the default memory budget ({big}) at "
+        f"**{best['read, budget chunks'] / best['profile, budget chunks']:.2f} x** (CPU "
+        f"{cpu['read, budget chunks'] / cpu['profile, budget chunks']:.2f} x). Peak resident memory above the "
+        f"process's before each: {rss['profile'] / 1e6:.0f} MB and {rss['profile, budget chunks'] / 1e6:.0f} MB "
+        f"(set by the chunks), against {size / 1e6:.0f} MB of archive ({total * 10 * 8 / 1e6:.0f} MB decompressed).",
         "",
-        f"64^3 grid (number density, Lucy, w = one voxel: 4^3 voxels per contact) over {args.grid_snapshots} "
+        f"64^3 grid (number density, Lucy, w = one voxel: at most 3^3 voxels per contact) over {args.grid_snapshots} "
         f"snapshots ({n_grid:.3g} active contacts): {g_wall:.2f} s wall, {g_cpu:.2f} s CPU, "
         f"{g_cpu / max(n_grid, 1) * 1e6:.2f} us CPU per contact-snapshot; the grid "
         f"{grid.nbytes / 1e6:.0f} MB.",

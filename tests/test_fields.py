@@ -265,3 +265,15 @@ def test_one_voxel_fields_are_the_whole_cell_analyses():
     s = fields.motion_fields(out, ["sliding"], **grid)["mean_abs_sliding"].isel(y=0, drop=True)
     mag = np.linalg.norm(out["sliding"].values, axis=-1)
     np.testing.assert_allclose(s, np.nanmean(np.where(out["active"].values, mag, np.nan), axis=1), rtol=1e-12)
+
+
+def test_magnitudes_and_outer_products_formed_in_the_kernel_equal_the_precomputed_ones():
+    ds = points(planar=False)
+    ds["sliding"] = ds["velocity_p"].assign_attrs(units="m s-1")
+    grid = dict(along=("x", "y"), bins=4, width=0.2)
+    both = fields.coarse_grain(ds, {"s": fields.Magnitude("sliding"), "nv": ("normal", "sliding")}, **grid)
+    s = fields.coarse_grain(ds, np.sqrt((ds["sliding"] ** 2).sum("i")).assign_attrs(units="m s-1"), **grid)
+    nv = fields.coarse_grain(ds, (ds["normal"] * ds["sliding"].rename(i="j")).assign_attrs(units="m s-1"), **grid)
+    np.testing.assert_allclose(both["s"], s, rtol=1e-12)
+    np.testing.assert_allclose(both["nv"], nv.transpose(*both["nv"].dims), rtol=1e-12, atol=1e-12 * float(abs(nv).max()))
+    assert both["s"].attrs["units"] == "m s-1 m-3" and both["nv"].dims[-2:] == ("i", "j")

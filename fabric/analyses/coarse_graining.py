@@ -177,8 +177,13 @@ def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, sh
                     v = 1.0
                 elif kind == 1:
                     v = plain[t, c, recipe[q, 1]]
-                else:
+                elif kind == 2:
                     v = vectors[t, c, recipe[q, 1]] * vectors[t, c, recipe[q, 2]]
+                else:  # the length of vector columns recipe[q, 1] .. recipe[q, 2] - 1
+                    v = 0.0
+                    for k in range(recipe[q, 1], recipe[q, 2]):
+                        v += vectors[t, c, k] * vectors[t, c, k]
+                    v = math.sqrt(v)
                 row[q] = v if v == v else 0.0
             for a in range(d):
                 r = axes[a]
@@ -300,7 +305,8 @@ def deposit_snapshots(mask, pos, cell, origin, axes, shape, kernel, widths, boun
         Components whose pairwise products are spread (e.g. ``n_i n_j``).
     recipe : (M, 3) int ndarray, optional
         Output column ``q``: ``(0, -, -)`` 1 (a count), ``(1, k, -)`` ``plain[..., k]``,
-        ``(2, a, b)`` ``vectors[..., a] * vectors[..., b]``. Default: every plain column.
+        ``(2, a, b)`` ``vectors[..., a] * vectors[..., b]``, ``(3, a, b)`` the length of
+        ``vectors[..., a:b]``. Default: every plain column.
 
     Returns
     -------

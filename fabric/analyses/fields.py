@@ -92,6 +92,7 @@ from .directions import rolling_direction
 from .reductions import contact_sum, safe_divide
 
 __all__ = [
+    "Magnitude",
     "class_fractions",
     "coarse_grain",
     "coordination_field",
@@ -189,6 +190,23 @@ def _block_kernel(axes_index, shape, kernel, width, wall, recipe, has_plain, has
     return kernel_fn
 
 
+class Magnitude:
+    """A vector's length ``|a|`` as a quantity of :func:`coarse_grain`, formed in the kernel
+    (``coarse_grain(out, {"s": Magnitude("sliding")})``): no ``|a|`` array is made first.
+
+    Parameters
+    ----------
+    vector : str or xarray.DataArray
+        A vector on ``(time, contact, i)``; NaN components give NaN (which does not count).
+    """
+
+    def __init__(self, vector: str | xr.DataArray):
+        self.vector = vector
+
+    def __repr__(self) -> str:
+        return f"Magnitude({getattr(self.vector, 'name', self.vector)!r})"
+
+
 def _plain(v: xr.DataArray, dim: str) -> xr.DataArray:
     rest = [x for x in v.dims if x not in ("time", dim)]
     flat = v.stack(_m=rest) if rest else v.expand_dims(_m=1)
@@ -222,8 +240,8 @@ def coarse_grain(
         name, or a mapping ``{name: Q}`` (all spread in one pass: a Dataset back). None: 1
         per point (the number density). A pair ``(a, b)`` of vectors (names or DataArrays on
         ``(time, dim, i)``): the outer product ``a_i b_j`` (dims ``i, j``), formed in the
-        kernel without a ``(time, contact, i, j)`` temporary. A NaN ``Q_c`` at an existing
-        point does not count.
+        kernel without a ``(time, contact, i, j)`` temporary; :class:`Magnitude` ``(a)``
+        its length. A NaN ``Q_c`` at an existing point does not count.
     along : str or sequence of {"x", "y", "z"}
         The gridded cell axes; the others are averaged over.
     bins : int or mapping
@@ -286,19 +304,40 @@ def coarse_grain(
                              f"{getattr(v, 'dims', type(v).__name__)}")
         return v
 
+    seen: list[tuple[xr.DataArray, int]] = []
+
+    def column(a):
+        # the first vector column of ``a`` among the kernel's vectors (each vector passed once)
+        nonlocal n_vector
+        for b, start in seen:
+            # the same data (comparing values would compute a lazy dataset)
+            same = a.data is b.data or (isinstance(a.data, dsa.Array) and isinstance(b.data, dsa.Array)
+                                         and a.data.name == b.data.name)
+            if same and a.dims == b.dims:
+                return start
+        vectors.append(a.drop_vars([c for c in a.coords if c not in ("time", dim)]).transpose(..., "i"))
+        seen.append((a, n_vector))
+        n_vector += a.sizes["i"]
+        return seen[-1][1]
+
     for name, v in named.items():
         if v is None:  # a count: 1 per point, made in the kernel
             recipe.append((0, 0, 0))
             extras[name], units[name] = ([], {}, {}), "1"
+        elif isinstance(v, Magnitude):  # |a|, made in the kernel
+            a = variable(v.vector)
+            if a.dims[-1:] != ("i",) and ("i" not in a.dims or len(a.dims) != 3):
+                raise ValueError(f"{name}: Magnitude takes a vector on (time, {dim}, i)")
+            start = column(a)
+            recipe.append((3, start, start + a.sizes["i"]))
+            extras[name], units[name] = ([], {}, {}), a.attrs.get("units", "1")
         elif isinstance(v, tuple):  # an outer product a_i b_j, made in the kernel
             a, b = (variable(x) for x in v)
             if "i" not in a.dims or "i" not in b.dims or len(a.dims) != 3 or len(b.dims) != 3:
                 raise ValueError(f"{name}: an outer product takes two vectors on (time, {dim}, i)")
             na, nb = a.sizes["i"], b.sizes["i"]
-            vectors += [a.drop_vars([c for c in a.coords if c not in ("time", dim)]).transpose(..., "i"),
-                        b.drop_vars([c for c in b.coords if c not in ("time", dim)]).transpose(..., "i")]
-            recipe += [(2, n_vector + i, n_vector + na + j) for i in range(na) for j in range(nb)]
-            n_vector += na + nb
+            sa, sb = column(a), column(b)
+            recipe += [(2, sa + i, sb + j) for i in range(na) for j in range(nb)]
             labels_a, labels_b = component_labels(a, na), component_labels(b, nb)
             extras[name] = (["i", "j"], {"i": na, "j": nb}, {"i": labels_a, "j": labels_b})
             units[name] = " ".join(u for u in (a.attrs.get("units", "1"), b.attrs.get("units", "1")) if u != "1") or "1"
@@ -466,9 +505,10 @@ def motion_fields(
         raise ValueError(f"none of the motions {list(motions)} is in the dataset")
     sums = {}
     for m in have:
-        mag = norm(out[m])
-        sums[m] = mag
-        sums[m + "/n"] = mag.notnull().astype(float).assign_attrs(units="1")
+        v = out[m]
+        sums[m] = Magnitude(v) if "i" in v.dims else abs(v)
+        defined = v.notnull().all("i") if "i" in v.dims else v.notnull()
+        sums[m + "/n"] = defined.astype(float).assign_attrs(units="1")
     both = coarse_grain(out, sums, **grid)
     return xr.Dataset({f"mean_abs_{m}": _ratio(both[m], both[m + "/n"], out[m].attrs.get("units", "1"),
                                                f"local mean |{m}|", reference=out[m].attrs.get("reference", ""))
