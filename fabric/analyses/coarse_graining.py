@@ -209,11 +209,13 @@ def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, sh
                 k_n = min(math.floor((x + half) * n) - first + 1, kmax)  # the voxels the support touches
                 step = 1.0 / (n * w)  # the voxel in units of w
                 u0 = (first / n - x) / w
-                lo = _cdf1(code, u0)
+                # the first face is at or before the support, the last at or after it: F = 0
+                # and 1 there, exactly (so the weights telescope to exactly 1)
+                lo = 0.0
                 norm = 0.0
                 for k in range(k_n):
                     j = first + k
-                    hi = _cdf1(code, u0 + (k + 1) * step)
+                    hi = 1.0 if k == k_n - 1 else _cdf1(code, u0 + (k + 1) * step)
                     wk = hi - lo
                     lo = hi
                     if bound == 0:
