@@ -143,6 +143,7 @@ def test_fields_are_lazy_and_equal_the_eager_ones():
             "motions": fields.motion_fields(lazy, **grid),
             "fractions": fields.class_fractions(lazy, relative_to=None, threshold=1e-5, grid=grid),
             "directions": fields.rolling_direction_tensor(lazy, **grid),
+            "branch": fields.branch_coarse_grain(lazy, "overlap", **grid),
         }
     assert all(v.chunks is not None for v in built.values())
     eager = {
@@ -152,6 +153,7 @@ def test_fields_are_lazy_and_equal_the_eager_ones():
         "motions": fields.motion_fields(out, **grid),
         "fractions": fields.class_fractions(out, relative_to=None, threshold=1e-5, grid=grid),
         "directions": fields.rolling_direction_tensor(out, **grid),
+        "branch": fields.branch_coarse_grain(out, "overlap", **grid),
     }
     for k in built:
         xr.testing.assert_allclose(built[k].compute(), eager[k], rtol=1e-12)
@@ -277,3 +279,36 @@ def test_magnitudes_and_outer_products_formed_in_the_kernel_equal_the_precompute
     np.testing.assert_allclose(both["s"], s, rtol=1e-12)
     np.testing.assert_allclose(both["nv"], nv.transpose(*both["nv"].dims), rtol=1e-12, atol=1e-12 * float(abs(nv).max()))
     assert both["s"].attrs["units"] == "m s-1 m-3" and both["nv"].dims[-2:] == ("i", "j")
+
+
+@pytest.mark.parametrize("kernel", ["lucy", "gaussian"])
+def test_branch_lines_conserve_across_the_boundary_of_a_sheared_cell(kernel):
+    ds = points(spread=(-0.1, 1.1))
+    ds["arm_p"] = ds["arm_p"] * 100.0  # branches of ~0.1-1 cell: many cross the boundary
+    ds["arm_q"] = ds["arm_q"] * 100.0
+    q = ds["radius_p"].where(ds["active"]).assign_attrs(units="m")
+    dens = fields.branch_coarse_grain(ds.assign(quantity=q), "quantity", along=("x", "y"), bins=5,
+                                      kernel=kernel, width=0.1)
+    np.testing.assert_allclose(integral(dens, ds, ("x", "y")), q.sum("contact"), rtol=1e-12)
+    assert "Gauss-Legendre" in dens.attrs["branch"]
+
+
+def test_a_branch_of_zero_length_is_the_point_and_a_long_one_spreads_by_length():
+    ds = points(n_time=1, n=1)
+    ds["active"][:] = True
+    ds["arm_p"][:] = 0.0
+    ds["arm_q"][:] = 0.0
+    grid = dict(along="y", bins=4, width=0.1)
+    np.testing.assert_allclose(fields.branch_coarse_grain(ds, None, **grid), fields.number_density(ds, **grid),
+                               rtol=1e-12)
+    # one branch from s_y = 0.1 to 0.6 in a cube: 0.15, 0.25, 0.1 of its length in voxels 0-2
+    cube = points(cell=np.eye(3), n_time=1, n=1)
+    cube["cell"][:] = np.eye(3)
+    cube["origin"][:] = 0.0
+    cube["active"][:] = True
+    cube["contact_point"][:] = [[[0.5, 0.6, 0.5]]]
+    cube["arm_p"][:] = [[[0.0, 0.5, 0.0]]]  # x_p = contact point - arm_p: s_y = 0.1
+    cube["arm_q"][:] = 0.0
+    line = fields.branch_coarse_grain(cube, None, nodes=200, along="y", bins=4, kernel="heaviside")
+    # Gauss-Legendre samples the segment: off by at most the largest node weight (< 0.008)
+    np.testing.assert_allclose(line.isel(time=0) * 0.25, [0.3, 0.5, 0.2, 0.0], atol=0.008)

@@ -13,7 +13,8 @@ densities:
   :func:`fabric.analyses.rolling_sliding.classify`, a ratio of two densities);
 * :func:`mean_field` (the contact mean of any variable) and :func:`motion_fields`
   (mean ``|sliding|``, ``|rolling_1|``, ``|rolling_3|``, ``|twisting|``);
-* :func:`rolling_direction_tensor` (the local orientation tensor of rolling directions).
+* :func:`rolling_direction_tensor` (the local orientation tensor of rolling directions);
+* :func:`branch_coarse_grain`: quantities spread along the branch, not at the contact point.
 
 The grid
 --------
@@ -63,8 +64,8 @@ mass deposited there is not moved (the sum over the region is then the contact s
 what fell outside: conservation holds only over the whole grid). Ratios of densities
 (fractions, means, coordination) are unaffected by the kernel's normalisation near a wall.
 
-Left: the branch-line variant (Goldhirsch's line integral along ``x_p .. x_q``, for
-quantities living on the branch such as the contact stress) is not built.
+Quantities that live on the branch (the contact stress ``f_i l_j``, Goldhirsch 2010) are spread
+along it, from p's reference point to q's touching image, by :func:`branch_coarse_grain`.
 
 References
 ----------
@@ -93,6 +94,7 @@ from .reductions import contact_sum, safe_divide
 
 __all__ = [
     "Magnitude",
+    "branch_coarse_grain",
     "class_fractions",
     "coarse_grain",
     "coordination_field",
@@ -395,6 +397,79 @@ def coarse_grain(
         u = vol if units[name] in ("1", "") else f"{units[name]} {vol}"
         out[name] = part.assign_attrs(units=u, long_name=f"density of {name}", **attrs)
     return out["density"] if single else xr.Dataset(out)
+
+
+def branch_coarse_grain(
+    ds: xr.Dataset,
+    values: xr.DataArray | str | Mapping | None = None,
+    *,
+    nodes: int = 8,
+    **grid,
+) -> xr.DataArray | xr.Dataset:
+    """Goldhirsch's line integral: ``Q(x) = sum_c Q_c int_0^1 W(x - x_p - lambda l) d lambda``.
+
+    For quantities that live on the branch ``l`` from p's reference point ``x_p`` to q's
+    touching image (``x_p + l``, ``l = arm_p - arm_q``; for a wall contact the segment ends at
+    the contact point), e.g. the contact part of the stress ``f_i l_j`` (Goldhirsch 2010,
+    Weinhart et al. 2012). The integral over lambda is Gauss-Legendre with ``nodes`` points
+    (each node a point deposit of :func:`coarse_grain`, all in one pass), so conservation is
+    exact as for points (the node weights sum to 1); the line integral itself is exact for
+    kernels smooth on the scale ``|l| / nodes`` (for a Heaviside kernel it is a sampling of
+    the segment).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Contacts with ``contact_point``, ``arm_p``, ``arm_q`` (and ``active``, a cell).
+    values
+        As :func:`coarse_grain`.
+    nodes : int
+        Quadrature points along each branch.
+    **grid
+        Keywords of :func:`coarse_grain` (``along``, ``bins``, ``kernel``, ``width`` ...).
+
+    Returns
+    -------
+    As :func:`coarse_grain`, with attr ``branch`` saying how the line was integrated.
+    """
+    require(ds, ["contact_point", "arm_p", "arm_q"], "the branch line of each contact")
+    if int(nodes) < 1:
+        raise ValueError(f"nodes must be at least 1, got {nodes!r}")
+    lam, weight = np.polynomial.legendre.leggauss(int(nodes))
+    lam, weight = 0.5 * (lam + 1.0), weight / weight.sum()
+    node = xr.DataArray(lam, dims="_node")
+    arm_q = ds["arm_q"]
+    if "q_is_wall" in ds.coords:  # a wall's reference point is not a particle centre
+        arm_q = xr.where(ds["q_is_wall"], 0.0, arm_q)
+    active = active_mask(ds).transpose("time", "contact")
+    point = ds["contact_point"] - (1 - node) * ds["arm_p"] - node * arm_q
+    point = point.where(active).transpose("time", "contact", "_node", "i")
+    g = xr.DataArray(weight, dims="_node")
+
+    def along_branch(v):
+        if v is None:
+            return g.broadcast_like(active).assign_attrs(units="1")
+        if isinstance(v, str):
+            v = ds[v]
+        if isinstance(v, (tuple, Magnitude)):
+            raise ValueError("branch_coarse_grain takes plain quantities (DataArrays or names)")
+        return (v * g).assign_attrs(v.attrs)
+
+    named = {"density": values} if not isinstance(values, Mapping) else dict(values)
+    flat = xr.Dataset({"_point": point, **{k: along_branch(v) for k, v in named.items()}})
+    for k in named:
+        flat[k] = flat[k].transpose("time", "contact", "_node", ...)
+    flat = flat.drop_vars([c for c in flat.coords if c not in ("time", "i", "_node")] +
+                          (["contact"] if "contact" in flat.coords else []))
+    flat = flat.stack(_branch=("contact", "_node")).drop_vars(["_branch", "contact", "_node"], errors="ignore")
+    for name in ("cell", "origin", "periodic"):
+        if name in ds:
+            flat[name] = ds[name]
+    flat["_point"].attrs = {"units": ds["contact_point"].attrs.get("units", "m")}
+    out = coarse_grain(flat, {k: flat[k] for k in named} if isinstance(values, Mapping) else flat["density"],
+                       position="_point", dim="_branch", **grid)
+    how = f"Gauss-Legendre, {int(nodes)} nodes along x_p .. x_p + l (l = arm_p - arm_q)"
+    return out.assign_attrs(branch=how)
 
 
 def _positions(cell, origin, axes, shape, units) -> dict:
