@@ -377,7 +377,8 @@ def coarse_grain(
               for a, n in zip(axes, shape)}
     total = total.assign_coords(coords)
     length_units = ds[position].attrs.get("units", "m")
-    attrs = {"kernel": kernel, "width": "one voxel" if width is None else f"{width} {length_units}",
+    said = "the voxel (bins)" if kernel == "heaviside" else "one voxel" if width is None else f"{width} {length_units}"
+    attrs = {"kernel": kernel, "width": said,
              "bins": str(dict(zip(axes, shape))), "boundary": f"periodic axes (variable 'periodic') wrap; walls: {boundary}",
              "reference": "Goldhirsch (2010); Weinhart et al. (2012): sum_c Q_c W(x - x_c), voxel-integrated"}
     if moving:
