@@ -7,6 +7,8 @@ where ``active``, in 2D and 3D.
 - :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination;
 - :mod:`~fabric.analyses.fields`: coarse-grained fields over space (densities, profiles, maps),
   on the array core :mod:`~fabric.analyses.coarse_graining`;
+- :mod:`~fabric.analyses.bands`: a shear band's centre and width per snapshot, fitted
+  to a profile across it, with uncertainties;
 - :mod:`~fabric.analyses.common`: one definition each of what they share (the active
   contacts, a vector's length, the cell's velocity gradient, ``eigh``, R*).
 """
@@ -23,7 +25,8 @@ from .directions import (
     spherical_histogram,
     von_mises_fit,
 )
-from . import coarse_graining, common, directions, field_width, fields, rolling_sliding, tensors
+from . import bands, coarse_graining, common, directions, field_width, fields, rolling_sliding, tensors
+from .bands import fit_band, shear_band
 from .rolling_sliding import (
     CLASSES,
     characteristic_rate,
@@ -54,5 +57,6 @@ __all__ = [
     "fabric_tensor", "deviator", "normalize_fabric", "anisotropy", "kanatani_second_kind",
     "principal_values", "anisotropy_coefficients", "coordination_number",
     "mechanical_coordination_number", "directions", "tensors",
-    "active_mask", "eigh", "norm", "common", "fields", "coarse_graining", "field_width",
+    "active_mask", "eigh", "norm", "common", "bands", "shear_band", "fit_band",
+    "fields", "coarse_graining", "field_width",
 ]
