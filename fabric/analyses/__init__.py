@@ -5,6 +5,8 @@ where ``active``, in 2D and 3D.
   (``classify``, ``fractions``, ``ratio_distribution``);
 - :mod:`~fabric.analyses.directions`: rolling-direction statistics;
 - :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination;
+- :mod:`~fabric.analyses.fields`: coarse-grained fields over space (densities, profiles, maps),
+  on the array core :mod:`~fabric.analyses.coarse_graining`;
 - :mod:`~fabric.analyses.bands`: a shear band's centre and width per snapshot, fitted
   to a profile across it, with uncertainties;
 - :mod:`~fabric.analyses.common`: one definition each of what they share (the active
@@ -38,4 +40,5 @@ __all__ = [
     "principal_values", "anisotropy_coefficients", "coordination_number",
     "mechanical_coordination_number", "directions", "tensors",
     "active_mask", "eigh", "norm", "common", "bands", "shear_band", "fit_band",
+    "fields", "coarse_graining", "field_width",
 ]

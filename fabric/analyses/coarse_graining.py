@@ -1,0 +1,396 @@
+"""Coarse-graining kernels: point quantities spread onto a grid over the cell (array core).
+
+``Q(x) = sum_c Q_c W(x - x_c)`` with a *separable* kernel
+``W(s) = prod_a W_1(s_a) / V``-style in the cell's fractional coordinates ``s = H^-1 (x - o)``
+(``H`` the cell matrix, columns the cell vectors, ``o`` its origin): one 1D kernel along
+each cell axis. What the grid holds is each voxel's *integral* of the kernel, computed
+exactly as a difference of the 1D kernel's cumulative distribution function at the voxel's
+faces, so the weights of one point sum to one up to rounding (the differences telescope).
+No xarray here: plain arrays in, plain arrays out (the labelled layer is
+:mod:`fabric.analyses.fields`).
+
+Kernels (``u = (s - s_c) / w``, ``w`` the width as a fraction of the cell axis):
+
+* ``"heaviside"``: the voxel's indicator, direct binning (each point's whole weight in the
+  voxel that holds it; ``w`` is the voxel).
+* ``"lucy"``: ``W_1(u) = (1 - 6u^2 + 8|u|^3 - 3u^4) / (0.8 w)`` on ``|u| <= 1`` (Lucy 1977, the
+  1D form of MercuryCG's): support ``w`` either side, standard deviation
+  ``sqrt(2/21) w = 0.309 w`` (:data:`STD`).
+* ``"gaussian"``: normal with standard deviation ``w``, truncated at ``CUTOFF w`` = 3 w and
+  renormalised (MercuryCG's default cutoff).
+
+Boundaries, per axis: ``"periodic"`` (the window wraps: indices modulo the bin count, so a
+sheared triclinic cell wraps exactly, the kernel living in cell coordinates); a wall with
+``"mirror"`` (the mass beyond the wall reflected back into the domain, exact because the
+wall is a voxel face), ``"renormalize"`` (each point's weights divided by their sum inside
+the domain) or ``"truncate"`` (the mass beyond the wall is lost: the field is the plain
+convolution, and does not conserve). The first two conserve.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import math
+
+import numba
+import numpy as np
+from scipy.special import erf
+
+__all__ = ["BOUNDARIES", "CUTOFF", "KERNELS", "STD", "axis_weights", "cdf", "deposit", "deposit_reference", "deposit_snapshots", "half_support"]
+
+KERNELS = ("heaviside", "lucy", "gaussian")
+BOUNDARIES = ("periodic", "mirror", "renormalize", "truncate")
+
+#: Truncation of the Gaussian, in standard deviations.
+CUTOFF = 3.0
+
+#: Standard deviation of each smooth 1D kernel, in units of the width ``w``
+#: (Lucy: ``int u^2 W_1 du = 2/21``).
+STD = {"lucy": float(np.sqrt(2 / 21)), "gaussian": 1.0}
+
+
+def half_support(kernel: str) -> float:
+    """Half the support of the 1D kernel in units of the width (Lucy 1, Gaussian ``CUTOFF``)."""
+    return {"lucy": 1.0, "gaussian": CUTOFF}[kernel]
+
+
+def cdf(kernel: str, u: np.ndarray) -> np.ndarray:
+    """Cumulative distribution ``F(u) = int_-inf^u W_1`` of the 1D kernel; exactly 0 and 1
+    outside the support (so that the voxel weights of a point telescope to exactly 1 - 0)."""
+    u = np.asarray(u, dtype=np.float64)
+    if kernel == "lucy":
+        a = np.clip(np.abs(u), 0.0, 1.0)
+        # int_0^a (1 - 6r^2 + 8r^3 - 3r^4) dr / 0.8, odd in u
+        half = (a - 2 * a**3 + 2 * a**4 - 0.6 * a**5) / 0.8
+        return 0.5 + np.sign(u) * half
+    if kernel == "gaussian":
+        c = CUTOFF
+        v = np.clip(u, -c, c)
+        return (erf(v / np.sqrt(2)) + erf(c / np.sqrt(2))) / (2 * erf(c / np.sqrt(2)))
+    raise ValueError(f"kernel must be one of {KERNELS[1:]} here, got {kernel!r}")
+
+
+def axis_weights(s: np.ndarray, n: int, kernel: str, width: float, boundary: str):
+    """Voxel integrals of the 1D kernel along one cell axis.
+
+    Parameters
+    ----------
+    s : (N,) ndarray
+        Fractional coordinates of the points along the axis (wrapped into ``[0, 1)`` here
+        for a periodic axis, moved onto the nearest face for a wall).
+    n : int
+        Voxels along the axis (voxel ``k`` is ``[k/n, (k+1)/n)``).
+    kernel : {"heaviside", "lucy", "gaussian"}
+    width : float
+        ``w`` as a fraction of the axis (ignored for ``"heaviside"``).
+    boundary : {"periodic", "mirror", "renormalize", "truncate"}
+
+    Returns
+    -------
+    index : (N, K) ndarray of int
+        Voxel of each weight, in ``0 .. n-1``.
+    weight : (N, K) ndarray
+        ``int_voxel W_1``; each row sums to 1 (up to rounding) except with ``"truncate"``.
+    """
+    s = np.asarray(s, dtype=np.float64)
+    if boundary == "periodic":
+        s = s - np.floor(s)
+        s = np.where(s >= 1.0, 0.0, s)  # -tiny - floor(-tiny) rounds to 1.0
+    else:
+        s = np.clip(s, 0.0, 1.0)
+    if kernel == "heaviside":
+        index = np.minimum((s * n).astype(np.int64), n - 1)[:, None]
+        return index, np.ones(index.shape)
+    half = half_support(kernel) * width
+    if boundary == "mirror" and half > 1.0:
+        raise ValueError(f"the kernel reaches {half:.3g} of the axis beyond a wall: mirror needs at most 1")
+    first = np.floor((s - half) * n).astype(np.int64)
+    k = int(np.ceil(2 * half * n)) + 2
+    index = first[:, None] + np.arange(k)
+    edges = np.concatenate([index, index[:, -1:] + 1], axis=1) / n
+    big = cdf(kernel, (edges - s[:, None]) / width)
+    weight = np.diff(big, axis=1)
+    if boundary == "periodic":
+        return index % n, weight
+    outside = (index < 0) | (index >= n)
+    if boundary == "mirror":
+        index = np.where(index < 0, -index - 1, index)
+        index = np.where(index >= n, 2 * n - 1 - index, index)
+        # the window's last voxels may lie past the support (weight exactly 0) and past a
+        # second reflection: park them anywhere in range
+        return np.clip(index, 0, n - 1), weight
+    weight = np.where(outside, 0.0, weight)
+    index = np.clip(index, 0, n - 1)
+    if boundary == "renormalize":
+        weight = weight / weight.sum(axis=1, keepdims=True)
+    elif boundary != "truncate":
+        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
+    return index, weight
+
+
+_KERNEL_CODE = {"heaviside": 0, "lucy": 1, "gaussian": 2}
+_BOUNDARY_CODE = {"periodic": 0, "mirror": 1, "renormalize": 2, "truncate": 3}
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy", inline="always")
+def _cdf1(code: int, u: float) -> float:
+    if code == 1:
+        a = min(abs(u), 1.0)
+        b = a * a
+        half = a * (1.25 + b * (-2.5 + a * (2.5 - 0.75 * a)))  # (a - 2a^3 + 2a^4 - 0.6a^5) / 0.8
+        return 0.5 + half if u >= 0 else 0.5 - half
+    c = CUTOFF
+    v = min(max(u, -c), c)
+    return (math.erf(v / math.sqrt(2.0)) + math.erf(c / math.sqrt(2.0))) / (2 * math.erf(c / math.sqrt(2.0)))
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy")
+def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, shape, code, widths, bounds, kmax,
+                       out):
+    # Snapshot t, point c: s = H^-1 (x - o) along the gridded axes; the point's row of
+    # quantities from the recipe (1, a plain column, or a product of two vector columns:
+    # no (t, c, i, j) temporaries; NaN -> 0, a NaN value does not count); its window along
+    # each axis (voxels, CDF differences); the product of the windows added to ``out``.
+    # One function, no calls taking arrays: each such call costs reference counting, and
+    # cost more than the arithmetic here.
+    n_t, n_c, dim = pos.shape
+    d = len(axes)
+    m = recipe.shape[0]
+    idx = np.zeros((d, kmax), np.int64)
+    wts = np.zeros((d, kmax))
+    count = np.zeros(d, np.int64)
+    row = np.zeros(m)
+    for t in range(n_t):
+        grid = out[t]
+        for c in range(n_c):
+            if not mask[t, c]:
+                continue
+            total = 0.0
+            for i in range(dim):
+                total += pos[t, c, i]
+            if not math.isfinite(total):  # a NaN or infinite coordinate: no position
+                continue
+            for q in range(m):
+                kind = recipe[q, 0]
+                if kind == 0:
+                    v = 1.0
+                elif kind == 1:
+                    v = plain[t, c, recipe[q, 1]]
+                elif kind == 2:
+                    v = vectors[t, c, recipe[q, 1]] * vectors[t, c, recipe[q, 2]]
+                else:  # the length of vector columns recipe[q, 1] .. recipe[q, 2] - 1
+                    v = 0.0
+                    for k in range(recipe[q, 1], recipe[q, 2]):
+                        v += vectors[t, c, k] * vectors[t, c, k]
+                    v = math.sqrt(v)
+                row[q] = v if v == v else 0.0
+            for a in range(d):
+                r = axes[a]
+                x = 0.0
+                for i in range(dim):
+                    x += hinv[t, r, i] * (pos[t, c, i] - origin[t, i])
+                n = shape[a]
+                bound = bounds[a]
+                if bound == 0:
+                    x = x - math.floor(x)
+                    if x >= 1.0:
+                        x = 0.0
+                else:
+                    x = min(max(x, 0.0), 1.0)
+                if code == 0:
+                    idx[a, 0] = min(int(x * n), n - 1)
+                    wts[a, 0] = 1.0
+                    count[a] = 1
+                    continue
+                w = widths[t, a]
+                half = (1.0 if code == 1 else CUTOFF) * w
+                first = math.floor((x - half) * n)
+                k_n = min(math.floor((x + half) * n) - first + 1, kmax)  # the voxels the support touches
+                step = 1.0 / (n * w)  # the voxel in units of w
+                u0 = (first / n - x) / w
+                # the first face is at or before the support, the last at or after it: F = 0
+                # and 1 there, exactly (so the weights telescope to exactly 1)
+                lo = 0.0
+                norm = 0.0
+                for k in range(k_n):
+                    j = first + k
+                    hi = 1.0 if k == k_n - 1 else _cdf1(code, u0 + (k + 1) * step)
+                    wk = hi - lo
+                    lo = hi
+                    if bound == 0:
+                        if j < 0:
+                            j += n * ((-j) // n + 1)
+                        if j >= n:
+                            j = j % n
+                    elif bound == 1:  # mirror: reflect about the wall (a voxel face)
+                        if j < 0:
+                            j = -j - 1
+                        if j >= n:
+                            j = 2 * n - 1 - j
+                        j = min(max(j, 0), n - 1)
+                    elif j < 0 or j >= n:
+                        wk = 0.0
+                        j = 0
+                    idx[a, k] = j
+                    wts[a, k] = wk
+                    norm += wk
+                if bound == 2:
+                    for k in range(k_n):
+                        wts[a, k] /= norm
+                count[a] = k_n
+            if d == 1:
+                for k0 in range(count[0]):
+                    w0 = wts[0, k0]
+                    if w0 != 0.0:
+                        f = idx[0, k0]
+                        for q in range(m):
+                            grid[f, q] += w0 * row[q]
+            elif d == 2:
+                for k0 in range(count[0]):
+                    base = idx[0, k0] * shape[1]
+                    for k1 in range(count[1]):
+                        w01 = wts[0, k0] * wts[1, k1]
+                        if w01 != 0.0:
+                            f = base + idx[1, k1]
+                            for q in range(m):
+                                grid[f, q] += w01 * row[q]
+            else:
+                for k0 in range(count[0]):
+                    for k1 in range(count[1]):
+                        base = (idx[0, k0] * shape[1] + idx[1, k1]) * shape[2]
+                        w01 = wts[0, k0] * wts[1, k1]
+                        for k2 in range(count[2]):
+                            w012 = w01 * wts[2, k2]
+                            if w012 != 0.0:
+                                f = base + idx[2, k2]
+                                for q in range(m):
+                                    grid[f, q] += w012 * row[q]
+
+
+def _codes(kernel, shape, widths, boundaries):
+    shape_arr = np.asarray(shape, np.int64)
+    widths_arr = np.asarray(widths, np.float64)
+    code = _KERNEL_CODE[kernel]
+    bounds = np.asarray([_BOUNDARY_CODE[b] for b in boundaries], np.int64)
+    if code:
+        half = half_support(kernel) * widths_arr
+        if ((bounds == 1) & (half > 1.0)).any():
+            raise ValueError(f"the kernel reaches {half.max():.3g} of the axis beyond a wall: mirror needs at most 1")
+        kmax = int(np.ceil(2 * half.max() * shape_arr.max())) + 2
+    else:
+        kmax = 1
+    return shape_arr, widths_arr, code, bounds, kmax
+
+
+def deposit_snapshots(mask, pos, cell, origin, axes, shape, kernel, widths, boundaries, *,
+                      plain=None, vectors=None, recipe=None) -> np.ndarray:
+    """:func:`deposit` of the points of several snapshots in their cells (the block kernel).
+
+    Parameters
+    ----------
+    mask : (T, N) bool ndarray
+        The points that exist.
+    pos : (T, N, d) ndarray
+        Positions [m]; a point with a NaN coordinate is skipped.
+    cell, origin : (T, d, d), (T, d) ndarray
+        Cell matrices (columns the cell vectors) and origins.
+    axes : sequence of D int
+        The gridded cell axes.
+    shape, boundaries
+        As :func:`deposit`.
+    widths : (T, D) ndarray
+        ``w`` as a fraction of each gridded axis, per snapshot.
+    plain : (T, N, P) ndarray, optional
+        Quantities; a NaN one does not count.
+    vectors : (T, N, V) ndarray, optional
+        Components whose pairwise products are spread (e.g. ``n_i n_j``).
+    recipe : (M, 3) int ndarray, optional
+        Output column ``q``: ``(0, -, -)`` 1 (a count), ``(1, k, -)`` ``plain[..., k]``,
+        ``(2, a, b)`` ``vectors[..., a] * vectors[..., b]``, ``(3, a, b)`` the length of
+        ``vectors[..., a:b]``. Default: every plain column.
+
+    Returns
+    -------
+    (T, *shape, M) ndarray
+        Voxel sums divided by the voxel volume ``|det H| / prod(shape)``: densities.
+    """
+    shape_arr, widths_arr, code, bounds, kmax = _codes(kernel, shape, np.asarray(widths).max(axis=0), boundaries)
+    n_t, n_c = mask.shape
+    plain = np.zeros((n_t, n_c, 0)) if plain is None else plain
+    vectors = np.zeros((n_t, n_c, 0)) if vectors is None else vectors
+    if recipe is None:
+        recipe = np.array([(1, k, 0) for k in range(plain.shape[-1])], np.int64).reshape(-1, 3)
+    recipe = np.asarray(recipe, np.int64)
+    hinv = np.linalg.inv(cell)
+    out = np.zeros((n_t, int(np.prod(shape_arr)), recipe.shape[0]))
+    c = np.ascontiguousarray
+    _deposit_snapshots(c(mask, bool), c(pos, np.float64), c(plain, np.float64), c(vectors, np.float64), recipe,
+                       c(hinv), c(origin, np.float64), np.asarray(axes, np.int64), shape_arr, code,
+                       c(widths, np.float64), bounds, kmax, out)
+    out *= (np.prod(shape_arr) / np.abs(np.linalg.det(cell)))[:, None, None]
+    return out.reshape(n_t, *shape, recipe.shape[0])
+
+
+def deposit(
+    s: np.ndarray,
+    values: np.ndarray,
+    shape: Sequence[int],
+    kernel: str,
+    widths: Sequence[float],
+    boundaries: Sequence[str],
+) -> np.ndarray:
+    """``sum_c values_c prod_a weight_a(c)``: points spread onto a grid of voxels.
+
+    Parameters
+    ----------
+    s : (N, D) ndarray
+        Fractional coordinates of the points along the D gridded axes.
+    values : (N, M) ndarray
+        M quantities per point; a NaN one does not count.
+    shape : sequence of D int
+        Voxels per gridded axis.
+    kernel : str
+    widths, boundaries : sequences of D
+        Per gridded axis (see :func:`axis_weights`, the numpy reference this numba kernel
+        is tested against: :func:`deposit_reference`).
+
+    Returns
+    -------
+    (*shape, M) ndarray
+        The voxel sums (not yet divided by the voxel volume).
+    """
+    s = np.ascontiguousarray(s, dtype=np.float64)
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    shape_arr, widths_arr, code, bounds, kmax = _codes(kernel, shape, widths, boundaries)
+    n_points, d = s.shape
+    m = values.shape[1]
+    out = np.zeros((1, int(np.prod(shape_arr)), m))
+    # the points as one snapshot in the unit cell: s is its own fractional coordinate
+    _deposit_snapshots(np.ones((1, n_points), bool), s[None], values[None], np.zeros((1, n_points, 0)),
+                       np.array([(1, k, 0) for k in range(m)], np.int64).reshape(-1, 3), np.eye(d)[None],
+                       np.zeros((1, d)), np.arange(d, dtype=np.int64), shape_arr, code, widths_arr[None], bounds,
+                       kmax, out)
+    return out.reshape(*shape, m)
+
+
+def deposit_reference(s, values, shape, kernel, widths, boundaries) -> np.ndarray:
+    """:func:`deposit` in plain numpy (window arrays and ``bincount``): the reference."""
+    s = np.asarray(s, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64)
+    n_points, m = values.shape
+    total = int(np.prod(shape))
+    out = np.zeros((total, m))
+    if n_points == 0:
+        return out.reshape(*shape, m)
+    flat = np.zeros((n_points, 1), np.int64)
+    weight = np.ones((n_points, 1))
+    for a, n in enumerate(shape):
+        idx, w = axis_weights(s[:, a], n, kernel, widths[a], boundaries[a])
+        # the window of the points grows one axis at a time: (N, K_0 * ... * K_a)
+        flat = (flat[:, :, None] * n + idx[:, None, :]).reshape(n_points, -1)
+        weight = (weight[:, :, None] * w[:, None, :]).reshape(n_points, -1)
+    flat = flat.ravel()
+    for j in range(m):
+        out[:, j] = np.bincount(flat, weights=(weight * values[:, j:j + 1]).ravel(), minlength=total)
+    return out.reshape(*shape, m)
