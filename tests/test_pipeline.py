@@ -307,14 +307,19 @@ def test_peak_memory_depends_on_the_chunks_not_the_history(tmp_path):
     creep, not the history; 8 MiB tasks, a 7 MiB writer block).
 
     The process is started through ``sh`` (which forks it): Linux keeps ``ru_maxrss``
-    across exec, so a child exec'd straight from pytest would start with pytest's."""
+    across exec, so a child exec'd straight from pytest would start with pytest's. A 16-snapshot
+    run comes first: since ``import fabric`` imports its modules on first use (session 6), the
+    first and second runs each add ~30 MiB whatever their lengths (imports, caches: 96 -> 192
+    snapshots and 192 -> 384 alike), and the history's own share shows only after them
+    (16, 96, 192 snapshots: 261, 315, 322 MiB)."""
     big = to_archive(_history(192, 2048, seed=7), tmp_path / "long.nc")
     small = to_archive(_history(96, 2048, seed=3), tmp_path / "short.nc")
+    warm = to_archive(_history(16, 2048, seed=5), tmp_path / "warm.nc")
     script = textwrap.dedent(f"""
         import json, resource
         from fabric import pipeline
         def peak(): return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-        for a in ({str(small)!r}, {str(big)!r}):
+        for a in ({str(warm)!r}, {str(small)!r}, {str(big)!r}):
             if a == {str(big)!r}:
                 base = peak()
             pipeline.decompose_archive(a, a + ".motions.nc", memory_budget="8MiB", progress=False)
