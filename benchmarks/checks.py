@@ -43,7 +43,7 @@ def main() -> None:
         "check_values": lambda: check_values(inputs, active=active, effective_radii=True,
                                              threads=numba.config.NUMBA_NUM_THREADS),
         "kernel alone": lambda: decompose_spheres(kernel_inputs, fabric.ALL_MOTIONS),
-        "fabric.decompose": lambda: fabric.decompose(ds, engine="numba"),
+        "fabric.decompose": lambda: fabric.decompose(ds, backend="numba"),
     }
     for run in runs.values():  # compile, page in
         run()

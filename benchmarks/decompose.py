@@ -17,7 +17,7 @@ other processes hits all of them alike:
   computed to numpy (dask then copies the chunks into whole arrays), the whole dataset
   computed (inputs too, as before session 4), and a streaming reduction of every motion
   (``.sum()``: no whole array is built);
-* the numpy reference kernels (``engine="numpy"``);
+* the numpy reference kernels (``backend="numpy"``);
 * the matrix form: the [A(.)] blocks built per contact and applied with einsum.
 
 Writes ``benchmarks/results/decompose.json`` and prints a table.
@@ -128,7 +128,7 @@ def main(argv=None):
     sample = ds.isel(time=slice(0, 1), contact=slice(0, min(n // n_time, 200_000)))
     n_sample = sample.sizes["contact"]
     rate["decompose, numpy reference"] = n_sample / best_time(
-        lambda: fabric.decompose(sample, motions, engine="numpy"), repeats=2
+        lambda: fabric.decompose(sample, motions, backend="numpy"), repeats=2
     )
     rate["matrix form (einsum)"] = n_sample / best_time(lambda: matrix_form(sample), repeats=1)
     results["load_average_after"] = os.getloadavg()

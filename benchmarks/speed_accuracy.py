@@ -6,8 +6,8 @@ maximum and median relative error against a 40-digit mpmath reference written fr
 paper's definitions (benchmarks/_reference.py) on a sample of contacts. Writes
 ``docs/speed_accuracy.png`` and ``benchmarks/results/speed_accuracy.md``.
 
-Methods: the fused numba kernels (``engine="numba"``) and the numpy reference kernels
-(``engine="numpy"``), each in float64 and float32; the matrix form (the [A(.)] blocks of
+Methods: the fused numba kernels (``backend="numba"``) and the numpy reference kernels
+(``backend="numpy"``), each in float64 and float32; the matrix form (the [A(.)] blocks of
 ``fabric.kinematics.matrices`` applied with einsum, float64); for the rigid motion also a
 per-contact numerical pseudo-inverse of [T] (``numpy.linalg.pinv``, SVD).
 """
@@ -88,7 +88,7 @@ def cast(ds, dtype):
 def by_decompose(engine, dtype):
     def run(ds, family):
         data = cast(ds, dtype) if dtype != np.float64 else ds
-        out = fabric.decompose(data, list(FAMILIES[family]), engine=engine)
+        out = fabric.decompose(data, list(FAMILIES[family]), backend=engine)
         return [out[name].values for name in FAMILIES[family]]
 
     return run

@@ -5,6 +5,7 @@ from __future__ import annotations
 import xarray as xr
 
 from . import checks
+from ._deprecation import renamed_arguments
 from .decompose import decompose as _decompose
 
 
@@ -15,6 +16,7 @@ class FabricAccessor:
     def __init__(self, ds: xr.Dataset):
         self._ds = ds  # cheap: xarray caches one accessor per object
 
+    @renamed_arguments(engine="backend")
     def decompose(self, motions=None, **kwargs) -> xr.Dataset:
         """Kuhn & Bagi (2005) contact motions; see :func:`fabric.decompose` (eq. 24-46)."""
         return _decompose(self._ds, motions, **kwargs)

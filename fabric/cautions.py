@@ -18,6 +18,7 @@ import numpy as np
 import xarray as xr
 
 from .checks import FabricWarning
+from ._deprecation import outside_stacklevel, renamed_arguments
 
 __all__ = ["STRIDE_STUDY", "SUPPORTED_STRIDE", "SparseIncrementsWarning", "check_increment_stride"]
 
@@ -38,24 +39,25 @@ class SparseIncrementsWarning(FabricWarning):
     """
 
 
-def check_increment_stride(out: xr.Dataset, stacklevel: int = 3) -> None:
-    """Warn (:class:`SparseIncrementsWarning`) if ``out``'s snapshots are more than
+@renamed_arguments(out="ds")
+def check_increment_stride(ds: xr.Dataset, stacklevel: int | None = None) -> None:
+    """Warn (:class:`SparseIncrementsWarning`) if ``ds``'s snapshots are more than
     :data:`SUPPORTED_STRIDE` steps apart.
 
     Parameters
     ----------
-    out : xarray.Dataset
+    ds : xarray.Dataset
         A contact history with a ``step`` coordinate or variable along ``time``. Without
         one, or with a lazy (dask) one, nothing is checked: the check reads no data
         (``fabric summarize`` loads the steps first).
-    stacklevel : int
-        Passed to :func:`warnings.warn`.
+    stacklevel : int, optional
+        Passed to :func:`warnings.warn`; default: the first caller outside the package.
     """
-    if "step" not in out.variables or out["step"].dims != ("time",) or out.sizes["time"] < 2:
+    if "step" not in ds.variables or ds["step"].dims != ("time",) or ds.sizes["time"] < 2:
         return
-    if out["step"].chunks is not None:
+    if ds["step"].chunks is not None:
         return
-    gaps = np.diff(np.asarray(out["step"].values, dtype=np.int64))
+    gaps = np.diff(np.asarray(ds["step"].values, dtype=np.int64))
     if gaps.size == 0 or gaps.max() <= SUPPORTED_STRIDE:
         return
     study = "; ".join(f"{s} steps: {100 * c:.2g}% of the classes changed, rolling fraction off by {100 * f:.2g}%"
@@ -69,5 +71,5 @@ def check_increment_stride(out: xr.Dataset, stacklevel: int = 3) -> None:
         f"steps they kept the rolling fraction within {100 * STRIDE_STUDY[16][2]:.2g}%), or record snapshots at "
         f"most {SUPPORTED_STRIDE} steps apart. (Configuration increments from the particles' orientations would "
         "not need this; they are not built yet.)",
-        SparseIncrementsWarning, stacklevel=stacklevel,
+        SparseIncrementsWarning, stacklevel=outside_stacklevel() if stacklevel is None else stacklevel,
     )

@@ -22,6 +22,7 @@ from .blockwise import map_blocks_multi
 from .checks import ContractError, check_values, dtype_problem, is_planar, validate, warn_nan
 from .kinematics.fused import decompose_spheres
 from .kinematics.radii import contact_radii
+from ._deprecation import outside_stacklevel, renamed_arguments
 from .schema import GEOMETRIES, KINEMATIC, MOTIONS, OVERLAP, core_dims, inputs_of, motion_list
 
 ALL_MOTIONS = tuple(MOTIONS)
@@ -76,11 +77,12 @@ def _reads(ds, motions, geometry, effective_radii) -> tuple[list[str], str | Non
     return names, geom, bool(geom == "spheres" and effective_radii)
 
 
+@renamed_arguments(engine="backend")
 def decompose(
     ds: xr.Dataset,
     motions: Iterable[str] | str | None = None,
     *,
-    engine: str = "auto",
+    backend: str = "auto",
     geometry: str = "auto",
     normalize: bool = False,
     effective_radii: bool | None = None,
@@ -103,7 +105,8 @@ def decompose(
         ``twisting`` (eq. 34, 3D), ``rolling_2`` (eq. 43), ``rolling_3`` (eq. 44). Only
         these, and the inputs they declare in ``fabric.schema.MOTIONS``
         (:func:`variables_read`), are computed and read.
-    engine : {"auto", "numba", "numpy"}
+    backend : {"auto", "numba", "numpy"}
+        The compute backend (``engine=`` until this release: deprecated, it warns).
         ``numba``: one fused compiled pass per chunk (spheres and disks).
         ``numpy``: the reference kernels. ``auto``: numba unless the geometry is a
         general curvature tensor.
@@ -148,7 +151,7 @@ def decompose(
     as (loop dims, core dims) and the outputs back as labelled variables.
 
     Checks. The dataset's structure (names, dims, float32/float64 dtypes, pairs p < q) is
-    checked at once. Values are checked chunk by chunk before either engine computes
+    checked at once. Values are checked chunk by chunk before either backend computes
     (``fabric.checks.check_values``, the rules ``fabric.validate`` applies): non-finite or
     non-unit normals, radii that are not positive, overlaps of ``radius_p + radius_q`` or
     more and inf raise ``ContractError`` (for dask input, when that chunk is computed);
@@ -171,8 +174,8 @@ def decompose(
     loop_dims = list(dict.fromkeys(d for n in needed for d in ds[n].dims if d not in core_dims(n, planar)))
     arrays = {n: _laid_out(ds[n].variable, loop_dims, core_dims(n, planar)) for n in needed}
     active = arrays.pop("active", None)
-    results = decompose_arrays(arrays, motions, planar=planar, engine=engine, geometry=geom,
-                               normalize=normalize, dtype=dtype, active=active, stacklevel=3)
+    results = decompose_arrays(arrays, motions, planar=planar, backend=backend, geometry=geom,
+                               normalize=normalize, dtype=dtype, active=active)
     new = {}
     for name, result in results.items():
         attrs = MOTIONS[name].attrs()
@@ -196,17 +199,18 @@ def _laid_out(variable: xr.Variable, loop_dims, core) -> np.ndarray:
     return variable.transpose(*loop_dims, *core).data
 
 
+@renamed_arguments(engine="backend")
 def decompose_arrays(
     inputs: Mapping[str, np.ndarray],
     motions: Iterable[str],
     *,
     planar: bool,
-    engine: str = "auto",
+    backend: str = "auto",
     geometry: str | None = None,
     normalize: bool = False,
     dtype=None,
     active=None,
-    stacklevel: int = 2,
+    stacklevel: int | None = None,
 ) -> dict[str, np.ndarray]:
     """The motions of contacts held in plain numpy or dask arrays: the array core of :func:`decompose`.
 
@@ -222,7 +226,7 @@ def decompose_arrays(
         Names of ``fabric.schema.MOTIONS``; their declared inputs must be given.
     planar : bool
         A 2D scene (``d = 2``, scalar spins).
-    engine : {"auto", "numba", "numpy"}
+    backend : {"auto", "numba", "numpy"}
         As for :func:`decompose`.
     geometry : {"spheres", "curvature"}, optional
         The surface curvature given for ``rolling_3``.
@@ -232,8 +236,9 @@ def decompose_arrays(
         Of the computation and the outputs (default: the inputs' common type).
     active : (...) bool array, optional
         Where contacts exist: NaN there is counted in a ``FabricWarning``.
-    stacklevel : int
-        Of that warning, on numpy input (on dask input it is raised in each chunk's task).
+    stacklevel : int, optional
+        Of that warning, on numpy input (on dask input it is raised in each chunk's task); default:
+        the first caller outside the package.
 
     Returns
     -------
@@ -248,12 +253,12 @@ def decompose_arrays(
         when the chunk is computed.
     """
     motions = tuple(motions)
-    if engine == "auto":
-        engine = "numpy" if geometry == "curvature" else "numba"
-    if engine not in ("numba", "numpy"):
-        raise ValueError(f"engine must be 'auto', 'numba' or 'numpy', not {engine!r}")
-    if engine == "numba" and geometry == "curvature":
-        raise ValueError("the numba engine handles spheres and disks; use engine='numpy' for curvature tensors")
+    if backend == "auto":
+        backend = "numpy" if geometry == "curvature" else "numba"
+    if backend not in ("numba", "numpy"):
+        raise ValueError(f"backend must be 'auto', 'numba' or 'numpy', not {backend!r}")
+    if backend == "numba" and geometry == "curvature":
+        raise ValueError("the numba backend handles spheres and disks; use backend='numpy' for curvature tensors")
     dtype = np.dtype(np.result_type(*(a.dtype for a in inputs.values())) if dtype is None else dtype)
     if dtype_problem(dtype, "dtype="):
         raise ContractError(dtype_problem(dtype, "dtype="))
@@ -262,7 +267,7 @@ def decompose_arrays(
     cores = [len(core_dims(n, planar)) for n in names] + ([] if active is None else [0])
     out_cores = [core_dims(m, planar) for m in motions]
     lazy = any(isinstance(v, dask.array.Array) for v in values)
-    options = dict(motions=motions, planar=planar, engine=engine, geometry=geometry, normalize=normalize,
+    options = dict(motions=motions, planar=planar, backend=backend, geometry=geometry, normalize=normalize,
                    dtype=dtype, lazy=lazy)
 
     def chunk(*blocks):
@@ -274,15 +279,15 @@ def decompose_arrays(
         return dict(zip(motions, map_blocks_multi(lambda *b: chunk(*b)[0], values, cores,
                                                   [(d,) * len(c) for c in out_cores], dtype)))
     results, nan = chunk(*values)
-    warn_nan(nan, stacklevel=stacklevel)
+    warn_nan(nan, stacklevel=outside_stacklevel() if stacklevel is None else stacklevel)
     return dict(zip(motions, results))
 
 
-def _motions_of_chunk(inputs: dict, active, *, motions, planar, engine, geometry, normalize, dtype, lazy):
-    """One chunk of numpy arrays: the checks, then the engine. Returns (outputs, NaN counts)."""
+def _motions_of_chunk(inputs: dict, active, *, motions, planar, backend, geometry, normalize, dtype, lazy):
+    """One chunk of numpy arrays: the checks, then the backend. Returns (outputs, NaN counts)."""
     inputs = {name: np.asarray(v, dtype=dtype) for name, v in inputs.items()}
     active = None if active is None else np.asarray(active)
-    # The contract's values, checked alike for both engines (fabric.checks), in the chunk
+    # The contract's values, checked alike for both backends (fabric.checks), in the chunk
     # itself: on dask input nothing computes before the motions do.
     threads = 1 if lazy else numba.config.NUMBA_NUM_THREADS  # (dask tasks are parallel already)
     problems, nan = check_values(inputs, active=active, planar=planar, normalize=normalize,
@@ -295,7 +300,7 @@ def _motions_of_chunk(inputs: dict, active, *, motions, planar, engine, geometry
         inputs["radius_p"], inputs["radius_q"] = contact_radii(inputs["radius_p"], inputs["radius_q"],
                                                                inputs.pop(OVERLAP))
     with np.errstate(all="ignore"):
-        if engine == "numba":
+        if backend == "numba":
             result, _ = decompose_spheres(inputs, motions, normalize=normalize, parallel=not lazy, dtype=dtype)
         else:
             result = _numpy_chunk(inputs, motions, geometry, normalize)

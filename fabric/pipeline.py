@@ -47,6 +47,7 @@ import numpy as np
 import xarray as xr
 from dask.utils import format_bytes, parse_bytes
 
+from ._deprecation import renamed_arguments
 from .checks import is_planar
 from .decompose import ALL_MOTIONS, variables_read
 from .errors import MissingVariable
@@ -343,6 +344,7 @@ def _contact_coords(ds: xr.Dataset) -> list[str]:
     return [c for c in ds.coords if set(ds[c].dims) <= {"time", "contact", "i", "j"}]
 
 
+@renamed_arguments(engine="backend")
 def decompose_archive(
     archive: str | os.PathLike,
     out: str | os.PathLike,
@@ -389,7 +391,7 @@ def decompose_archive(
         The output's codec, as for :func:`fabric.io.to_archive` (default zstd 1, no
         shuffle; ``complevel=N`` is the legacy zlib N + shuffle).
     **decompose_kwargs
-        Passed to :func:`fabric.decompose` (``normalize``, ``engine``, ``dtype``, ...).
+        Passed to :func:`fabric.decompose` (``normalize``, ``backend``, ``dtype``, ...; ``engine`` is the deprecated spelling of ``backend``).
 
     Returns
     -------

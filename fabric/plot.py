@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from ._deprecation import renamed_arguments
+
 __all__ = [
     "anisotropy_timeseries",
     "fractions_timeseries",
@@ -64,8 +66,9 @@ def _select_time(data: xr.DataArray, time):
     return data.sel(time=np.atleast_1d(time), method="nearest")
 
 
+@renamed_arguments(data="directions")
 def rose(
-    data: xr.DataArray,
+    directions: xr.DataArray,
     *,
     ax=None,
     bins: int = 36,
@@ -81,7 +84,7 @@ def rose(
 
     Parameters
     ----------
-    data : (time, contact) angles [rad] or (time, contact, i) vectors
+    directions : (time, contact) angles [rad] or (time, contact, i) vectors
         All selected snapshots are pooled.
     ax : polar matplotlib Axes, optional
     bins : int
@@ -107,9 +110,9 @@ def rose(
     from .analyses.directions import circular_histogram
 
     ax = _axes(ax, polar=True)
-    data = _select_time(data, time)
+    directions = _select_time(directions, time)
     w = None if weights is None else _select_time(weights, time)
-    counts = circular_histogram(data, bins, axial=axial, weights=w, plane=plane, normalize=False)
+    counts = circular_histogram(directions, bins, axial=axial, weights=w, plane=plane, normalize=False)
     if "time" in counts.dims:
         counts = counts.sum("time")
     counts = counts.compute()
@@ -128,7 +131,7 @@ def rose(
     ax.set_ylim(0, max(frac.max(), 1e-12) * 1.05)
     sector = f"{360 / bins:.3g}°"
     projected = ""
-    if "i" in data.dims and data.sizes["i"] == 3:
+    if "i" in directions.dims and directions.sizes["i"] == 3:
         projected = (f"\n3D directions projected onto the {plane[0]}-{plane[1]} plane: each counted once at its "
                      f"azimuth, whatever its {next(a for a in 'xyz' if a not in plane)} component")
     ax.set_xlabel(f"azimuth from {plane[0]} toward {plane[1]} [°]; radius: fraction of "
@@ -148,14 +151,15 @@ def rose_normals(ds: xr.Dataset, **kwargs):
     return rose(n, **kwargs)
 
 
-def rose_rolling(out: xr.Dataset, rolling: str = "rolling_3", **kwargs):
+@renamed_arguments(out="ds")
+def rose_rolling(ds: xr.Dataset, rolling: str = "rolling_3", **kwargs):
     """Rose of the rolling directions (directed); see :func:`rose` and
     :func:`fabric.analyses.directions.rolling_direction`."""
     from .analyses.directions import rolling_direction
 
     kwargs.setdefault("title", f"directions of Type {rolling.rsplit('_', 1)[-1]} rolling")
     kwargs.setdefault("color", "tab:orange")
-    return rose(rolling_direction(out, rolling), **kwargs)
+    return rose(rolling_direction(ds, rolling), **kwargs)
 
 
 _VIEWS = {"z": ("x", "y", "z"), "x": ("y", "z", "x"), "y": ("z", "x", "y")}

@@ -40,7 +40,7 @@ def test_adds_every_motion_with_metadata(ds):
 
 
 def test_values_equal_the_kernels(ds):
-    out = fabric.decompose(ds, engine="numpy")
+    out = fabric.decompose(ds, backend="numpy")
     v = {k: ds[k].values for k in ds.data_vars}
     d = kin.deformation(v["velocity_p"], v["spin_p"], v["arm_p"], v["velocity_q"], v["spin_q"], v["arm_q"])
     np.testing.assert_array_equal(out["deformation"].values, d)
@@ -49,8 +49,8 @@ def test_values_equal_the_kernels(ds):
 
 
 def test_numba_engine_equals_numpy_reference(ds):
-    a = fabric.decompose(ds, engine="numpy")
-    b = fabric.decompose(ds, engine="numba")
+    a = fabric.decompose(ds, backend="numpy")
+    b = fabric.decompose(ds, backend="numba")
     for name in expected_motions(ds):
         scale = float(np.abs(a[name]).max())
         np.testing.assert_allclose(b[name], a[name], rtol=0, atol=1e-13 * scale, err_msg=name)
@@ -60,8 +60,8 @@ def test_numba_engine_equals_numpy_reference(ds):
 def test_dask_is_lazy_keeps_chunks_and_equals_eager(ds, engine):
     chunked = ds.chunk({"time": 2, "contact": 16})
     with raise_if_dask_computes():
-        out = fabric.decompose(chunked, engine=engine)
-    eager = fabric.decompose(ds, engine=engine)
+        out = fabric.decompose(chunked, backend=engine)
+    eager = fabric.decompose(ds, backend=engine)
     for name in expected_motions(ds):
         assert isinstance(out[name].data, da.Array), name
         assert out[name].chunks[:2] == ((2, 2, 2), (16, 16, 8)), name
@@ -74,7 +74,7 @@ def test_dask_threads_scheduler_many_chunks():
     ds = random_contacts(8, 300, seed=1).chunk({"time": 1, "contact": 50})
     with dask.config.set(scheduler="threads", num_workers=2):
         out = fabric.decompose(ds).compute()
-    ref = fabric.decompose(ds.compute(), engine="numpy")
+    ref = fabric.decompose(ds.compute(), backend="numpy")
     for name in fabric.ALL_MOTIONS:
         scale = float(np.abs(ref[name]).max())
         np.testing.assert_allclose(out[name], ref[name], rtol=0, atol=1e-13 * scale)
@@ -193,7 +193,7 @@ def test_non_unit_normals_error_and_normalize(ds):
     for m in ("sliding", "rolling_1", "rolling_3"):
         xr.testing.assert_allclose(fixed[m], ref[m], rtol=1e-13)
     xr.testing.assert_identical(fixed["normal"], bad["normal"])  # the user's data is unchanged
-    fixed_np = fabric.decompose(bad, normalize=True, engine="numpy")
+    fixed_np = fabric.decompose(bad, normalize=True, backend="numpy")
     xr.testing.assert_allclose(fixed_np["rolling_3"], ref["rolling_3"], rtol=1e-13)
 
 
@@ -239,8 +239,8 @@ def test_twisting_in_2d_and_unknown_motion():
         fabric.decompose(ds2, ["twisting"])
     with pytest.raises(ValueError, match=r"unknown motions \['rolling'\]"):
         fabric.decompose(ds2, ["rolling"])
-    with pytest.raises(ValueError, match="engine must be"):
-        fabric.decompose(ds2, engine="fortran")
+    with pytest.raises(ValueError, match="backend must be"):
+        fabric.decompose(ds2, backend="fortran")
 
 
 def test_wrong_component_labels():
@@ -299,7 +299,7 @@ def _outcome(ds, engine, lazy):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            out = fabric.decompose(ds.chunk({"contact": 2}) if lazy else ds, engine=engine).compute()
+            out = fabric.decompose(ds.chunk({"contact": 2}) if lazy else ds, backend=engine).compute()
         except fabric.ContractError as err:
             return ("error", str(err)), None
     return ("ok", sorted(str(w.message) for w in caught)), out

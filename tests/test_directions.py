@@ -105,8 +105,8 @@ _GRAD = xr.DataArray(np.random.default_rng(2).normal(size=(3, 3)), dims=("i", "j
 @settings(max_examples=15, deadline=None)
 @given(rotations())
 def test_frame_rotation_keeps_angles_and_eigenvalues(q):
-    a = fabric.decompose(_BASE, engine="numpy")
-    b = fabric.decompose(_rotate(_BASE, q), engine="numpy")
+    a = fabric.decompose(_BASE, backend="numpy")
+    b = fabric.decompose(_rotate(_BASE, q), backend="numpy")
     grad_b = _GRAD.copy(data=q @ _GRAD.values @ q.T)
     for rolling in ("rolling_3", "rolling_1"):
         np.testing.assert_allclose(dr.angle_to(b, "sliding", rolling), dr.angle_to(a, "sliding", rolling), atol=1e-7)

@@ -43,7 +43,7 @@ def _without_sliding(ds: xr.Dataset) -> xr.Dataset:
 
 def _numpy(ds, **kw):
     return fabric.decompose(ds, motions=["sliding", "rolling_1", "rolling_3"] + ([] if ds.sizes["i"] == 2 else ["twisting"]),
-                            engine="numpy", **kw)
+                            backend="numpy", **kw)
 
 
 # ------------------------------------------------------------------- exact identities

@@ -502,10 +502,10 @@ def _same_error_on_both_engines(ds, match, **kw):
     messages = set()
     for engine in ("numba", "numpy"):
         with pytest.raises(fabric.ContractError, match=match) as err:
-            fabric.decompose(ds, engine=engine, **kw)
+            fabric.decompose(ds, backend=engine, **kw)
         messages.add(str(err.value))
         with raise_if_dask_computes():
-            lazy = fabric.decompose(ds.chunk({"time": 3}), engine=engine, **kw)
+            lazy = fabric.decompose(ds.chunk({"time": 3}), backend=engine, **kw)
         with pytest.raises(fabric.ContractError, match=match) as err:
             lazy.compute()
         messages.add(str(err.value))
@@ -593,7 +593,7 @@ def test_nan_in_active_contacts_is_counted_alike_by_both_engines(contacts):
     outs = []
     for engine in ("numba", "numpy"):
         with pytest.warns(fabric.FabricWarning, match=r"NaN in active contacts .*: spin_q: 2$"):
-            outs.append(fabric.decompose(bad, engine=engine))
+            outs.append(fabric.decompose(bad, backend=engine))
     for m in fabric.ALL_MOTIONS:
         np.testing.assert_array_equal(np.isnan(outs[0][m].values), np.isnan(outs[1][m].values), err_msg=m)
 

@@ -153,7 +153,7 @@ def test_kinds_match_naive(d):
         assert "long_name" in F.attrs and F.attrs["reference"] == "Satake (1982)"
         np.testing.assert_allclose(F.values, r, rtol=1e-12, atol=1e-18)
     np.testing.assert_array_equal(F["n_contacts"].values, active.sum(1))
-    Fw = T.fabric_tensor(ds, "normal", weight=ds["arm_p"].isel(i=0).fillna(0.0).rename("wx"))
+    Fw = T.fabric_tensor(ds, "normal", weights=ds["arm_p"].isel(i=0).fillna(0.0).rename("wx"))
     np.testing.assert_allclose(
         Fw.values, (0.5 * l[..., 0][..., None, None] * np.einsum("tci,tcj->tcij", n, n) * m).sum(1) / cnt,
         rtol=1e-12, atol=1e-18)
@@ -254,8 +254,8 @@ def test_kanatani_recovers_density(d):
     v, w = quadrature(d, density)
     ds = contacts(v[None])
     ds["w"] = (("time", "contact"), w[None])
-    N2 = T.fabric_tensor(ds, weight="w")
-    N4 = T.fabric_tensor(ds, weight="w", order=4)
+    N2 = T.fabric_tensor(ds, weights="w")
+    N4 = T.fabric_tensor(ds, weights="w", order=4)
     np.testing.assert_allclose(np.trace(N2.values[0]), 1.0, atol=1e-12)
     np.testing.assert_allclose(T.kanatani_second_kind(N2).values[0], D2, atol=1e-12)
     np.testing.assert_allclose(T.normalize_fabric(N2, "kanatani").values[0], D2, atol=1e-12)

@@ -50,6 +50,7 @@ from ..kinematics.vectors import spin_cross
 from .reductions import safe_divide
 from .common import active_mask, eigh, norm, plain_coords, require, velocity_gradient
 from .rolling_sliding import binned_sum
+from .._deprecation import outside_stacklevel, renamed_arguments
 
 __all__ = [
     "angle_to",
@@ -74,12 +75,13 @@ def _unit(v: xr.DataArray) -> xr.DataArray:
 
 
 # ----------------------------------------------------------------------------- directions
-def rolling_direction(out: xr.Dataset, rolling: str = "rolling_3", *, axis: bool = False) -> xr.DataArray:
+@renamed_arguments(out="ds")
+def rolling_direction(ds: xr.Dataset, rolling: str = "rolling_3", *, axis: bool = False) -> xr.DataArray:
     """Unit direction of rolling in the tangent plane, per contact.
 
     Parameters
     ----------
-    out : xarray.Dataset
+    ds : xarray.Dataset
         Output of :func:`fabric.decompose` (with ``normal`` for ``rolling_1``).
     rolling : {"rolling_3", "rolling_1"}
         ``rolling_2`` is three scalars, not a vector, and has no direction.
@@ -95,19 +97,19 @@ def rolling_direction(out: xr.Dataset, rolling: str = "rolling_3", *, axis: bool
         raise ValueError("rolling_2 is three scalars per global axis, not a vector: it has no direction")
     if rolling not in ("rolling_1", "rolling_3"):
         raise ValueError(f"rolling must be 'rolling_1' or 'rolling_3', not {rolling!r}")
-    require(out, [rolling], "rolling_direction")
-    v = out[rolling]
+    require(ds, [rolling], "rolling_direction")
+    v = ds[rolling]
     if rolling == "rolling_1" and not (axis and "i" in v.dims):
-        require(out, ["normal"], "the direction of rolling_1")
+        require(ds, ["normal"], "the direction of rolling_1")
         core = [[] if "i" not in v.dims else ["i"], ["i"]]
-        v = xr.apply_ufunc(spin_cross, v, out["normal"], input_core_dims=core, output_core_dims=[["i"]],
+        v = xr.apply_ufunc(spin_cross, v, ds["normal"], input_core_dims=core, output_core_dims=[["i"]],
                            dask="parallelized", output_dtypes=[v.dtype])
         how = "v_roll1 x n / |v_roll1 x n| (2D: sign(w) e_z x n)"
     elif rolling == "rolling_1":
         how = "rotation axis v_roll1 / |v_roll1|"
     else:
         how = "v_roll3 / |v_roll3|"
-    d = _unit(v).where(active_mask(out))
+    d = _unit(v).where(active_mask(ds))
     d.name = f"{rolling}_direction"
     return d.transpose(*[x for x in ("time", "contact", "i") if x in d.dims], ...).assign_attrs(
         units="1", long_name=f"direction of {rolling.replace('_', ' ')}", definition=how,
@@ -122,7 +124,7 @@ def principal_axes(tensor: xr.DataArray) -> xr.Dataset:
     numbering); warns ``DeprecationWarning``. Removed in the release after next.
     """
     warnings.warn("fabric.analyses.principal_axes is deprecated: use fabric.analyses.eigh (the same eigenvalue "
-                  "and eigenvector, with principal numbered from 0)", DeprecationWarning, stacklevel=2)
+                  "and eigenvector, with principal numbered from 0)", DeprecationWarning, stacklevel=outside_stacklevel())
     out = eigh(tensor)
     return out.assign_coords(principal=out["principal"] + 1)
 
@@ -134,8 +136,9 @@ def _angle(a: xr.DataArray, b: xr.DataArray, axial: bool) -> xr.DataArray:
     return np.arccos(c)
 
 
+@renamed_arguments(out="ds")
 def angle_to(
-    out: xr.Dataset,
+    ds: xr.Dataset,
     reference: str | xr.DataArray = "sliding",
     rolling: str = "rolling_3",
     *,
@@ -146,7 +149,7 @@ def angle_to(
 
     Parameters
     ----------
-    out : xarray.Dataset
+    ds : xarray.Dataset
         Decomposed contacts.
     reference : "sliding", "strain_rate", or DataArray
         ``"sliding"``: the sliding direction ``sliding / |sliding|`` (eq. 45).
@@ -174,17 +177,17 @@ def angle_to(
         Angle [rad]; NaN where inactive, where a direction is undefined, or where the
         projected reference vanishes (the axis along the normal).
     """
-    d = rolling_direction(out, rolling)
-    planar = out.sizes["i"] == 2
+    d = rolling_direction(ds, rolling)
+    planar = ds.sizes["i"] == 2
     if isinstance(reference, str) and reference == "sliding":
-        require(out, ["sliding"], "angle_to('sliding')")
-        ang = _angle(d, _unit(out["sliding"]), bool(axial))
+        require(ds, ["sliding"], "angle_to('sliding')")
+        ang = _angle(d, _unit(ds["sliding"]), bool(axial))
         what = "the sliding direction"
     else:
         if isinstance(reference, str):
             if reference != "strain_rate":
                 raise ValueError(f"reference must be 'sliding', 'strain_rate' or a DataArray, not {reference!r}")
-            reference = velocity_gradient(out)
+            reference = velocity_gradient(ds)
         axial = True if axial is None else axial
         project = (not planar) if project is None else project
         if "j" in reference.dims:
@@ -196,10 +199,10 @@ def angle_to(
         else:
             raise ValueError("a reference DataArray needs dim 'i' (a direction) or 'i' and 'j' (a tensor)")
         if project:
-            n = out["normal"]
+            n = ds["normal"]
             e = e - (e * n).sum("i") * n
         ang = _angle(d, _unit(e), axial)
-    ang = ang.where(active_mask(out))
+    ang = ang.where(active_mask(ds))
     ang.name = f"angle_{rolling}_to_reference"
     return ang.assign_attrs(units="rad", long_name=f"angle between the {rolling.replace('_', ' ')} direction and {what}",
                             axial=int(bool(axial)))
@@ -218,8 +221,9 @@ def _as_angles(data, plane):
     return azimuth(data, plane) if "i" in data.dims else data
 
 
+@renamed_arguments(data="directions")
 def circular_histogram(
-    data: xr.DataArray,
+    directions: xr.DataArray,
     bins: int = 36,
     *,
     axial: bool = False,
@@ -231,7 +235,7 @@ def circular_histogram(
 
     Parameters
     ----------
-    data : (time, contact) angles [rad] or (time, contact, i) vectors
+    directions : (time, contact) angles [rad] or (time, contact, i) vectors
         Vectors are reduced to their azimuth in ``plane``.
     bins : int
         Equal sectors of [-pi, pi).
@@ -247,7 +251,7 @@ def circular_histogram(
     (time, angle) xarray.DataArray
         ``angle`` is the sector centre [rad]; ``angle_lower``/``angle_upper`` the edges.
     """
-    theta = _as_angles(data, plane)
+    theta = _as_angles(directions, plane)
     width = 2 * np.pi / bins
 
     def code_of(t):
@@ -269,8 +273,9 @@ def circular_histogram(
                                long_name="fraction per sector" if normalize else "count per sector")
 
 
+@renamed_arguments(data="directions")
 def circular_mean(
-    data: xr.DataArray,
+    directions: xr.DataArray,
     *,
     axial: bool = False,
     weights: xr.DataArray | None = None,
@@ -281,7 +286,7 @@ def circular_mean(
 
     Parameters
     ----------
-    data : angles [rad] or vectors (dim ``i``; their azimuth in ``plane``)
+    directions : angles [rad] or vectors (dim ``i``; their azimuth in ``plane``)
     axial : bool
         Angle doubling: statistics of ``2 theta``, the mean direction halved (in
         (-pi/2, pi/2]); the resultant length is that of the doubled angles.
@@ -300,7 +305,7 @@ def circular_mean(
 
     with ``m = 2`` for axial data (Mardia and Jupp 2000, sec. 2.2 and 9.3).
     """
-    theta = _as_angles(data, plane)
+    theta = _as_angles(directions, plane)
     m = 2.0 if axial else 1.0
     ok = theta.notnull()
     w = xr.ones_like(theta) if weights is None else weights.where(ok, 0.0)
@@ -334,8 +339,9 @@ def _a1inv(r):
     return np.where(np.isnan(r), np.nan, k)
 
 
+@renamed_arguments(data="directions")
 def von_mises_fit(
-    data: xr.DataArray,
+    directions: xr.DataArray,
     *,
     axial: bool = False,
     weights: xr.DataArray | None = None,
@@ -346,7 +352,7 @@ def von_mises_fit(
 
     Parameters
     ----------
-    data : angles [rad] or vectors (their azimuth in ``plane``), dims (time, contact[, i])
+    directions : angles [rad] or vectors (their azimuth in ``plane``), dims (time, contact[, i])
     axial : bool
         Fit the doubled angles ``2 theta`` (a bimodal axial von Mises); ``mu`` is halved,
         ``kappa`` is the concentration of the doubled angles.
@@ -362,13 +368,13 @@ def von_mises_fit(
         ``mu`` [rad], ``kappa`` [1], ``resultant_length`` [1], per snapshot.
     """
     if method == "moments":
-        cm = circular_mean(data, axial=axial, weights=weights, plane=plane)
+        cm = circular_mean(directions, axial=axial, weights=weights, plane=plane)
         kappa = xr.apply_ufunc(_a1inv, cm["resultant_length"], dask="parallelized", output_dtypes=[float])
         mu = cm["mean_direction"]
     elif method == "mle":
         from scipy import stats
 
-        theta = _as_angles(data, plane)
+        theta = _as_angles(directions, plane)
         m = 2.0 if axial else 1.0
 
         def fit(row):

@@ -62,6 +62,7 @@ import xarray as xr
 from ..cautions import check_increment_stride
 from .common import active_mask, effective_radius, norm, plain_coords, require, velocity_gradient
 from .reductions import safe_divide
+from .._deprecation import renamed_arguments
 
 __all__ = [
     "CLASSES",
@@ -179,36 +180,37 @@ def _interval_active(active: xr.DataArray) -> xr.DataArray:
     return both.assign_coords(_interval_coords(active["time"]))
 
 
-def _rolling_vector(out, rolling, rolling_2, length):
+def _rolling_vector(ds, rolling, rolling_2, length):
     """The rolling measure as a vector (or 3-tuple, or 2D scalar) in m s-1, and a note."""
     if rolling not in _ROLLINGS:
         raise ValueError(f"rolling must be one of {_ROLLINGS}, not {rolling!r}")
     if rolling == "rolling_3":
-        require(out, ["rolling_3"], "rolling='rolling_3'")
-        return out["rolling_3"], "|rolling_3| (eq. 44)", None
+        require(ds, ["rolling_3"], "rolling='rolling_3'")
+        return ds["rolling_3"], "|rolling_3| (eq. 44)", None
     if rolling == "rolling_1":
-        require(out, ["rolling_1"], "rolling='rolling_1'")
-        r = effective_radius(out) if length is None else length
+        require(ds, ["rolling_1"], "rolling='rolling_1'")
+        r = effective_radius(ds) if length is None else length
         if not isinstance(r, xr.DataArray):
             r = xr.DataArray(float(r))
         note = ("R* |rolling_1| with R* = R^p R^q / (R^p + R^q) (eq. 33)" if length is None
                 else "length |rolling_1| with a user-given length (eq. 33)")
-        return out["rolling_1"], note, r
+        return ds["rolling_1"], note, r
     if rolling_2 == "norm":
-        require(out, ["rolling_2"], "rolling='rolling_2'")
-        return out["rolling_2"], "sqrt of the sum of squares of the finite rolling_2 components (eq. 43)", "norm"
+        require(ds, ["rolling_2"], "rolling='rolling_2'")
+        return ds["rolling_2"], "sqrt of the sum of squares of the finite rolling_2 components (eq. 43)", "norm"
     if rolling_2 == "spheres":
-        require(out, ["rolling_3", "normal_deformation", "normal", "arm_p", "arm_q"], "rolling_2='spheres'")
-        a, b = norm(out["arm_p"]), norm(out["arm_q"])
-        length_l = norm(out["arm_p"] - out["arm_q"])
-        v2 = -out["rolling_3"] - ((a - b) / (2 * length_l) * out["normal_deformation"]) * out["normal"]
+        require(ds, ["rolling_3", "normal_deformation", "normal", "arm_p", "arm_q"], "rolling_2='spheres'")
+        a, b = norm(ds["arm_p"]), norm(ds["arm_q"])
+        length_l = norm(ds["arm_p"] - ds["arm_q"])
+        v2 = -ds["rolling_3"] - ((a - b) / (2 * length_l) * ds["normal_deformation"]) * ds["normal"]
         return v2, "|v_roll2| of the spheres' collapse of eq. 43 (ERRATA 3)", None
     raise ValueError(f"rolling_2 must be 'norm' or 'spheres', not {rolling_2!r}")
 
 
 # ----------------------------------------------------------------------------- magnitudes
+@renamed_arguments(out="ds")
 def motion_magnitudes(
-    out: xr.Dataset,
+    ds: xr.Dataset,
     rolling: str = "rolling_3",
     *,
     increments: bool = False,
@@ -219,7 +221,7 @@ def motion_magnitudes(
 
     Parameters
     ----------
-    out : xarray.Dataset
+    ds : xarray.Dataset
         Output of :func:`fabric.decompose` with ``sliding`` and the chosen rolling
         (``radius_p``/``radius_q`` too for ``rolling_1``).
     rolling : {"rolling_3", "rolling_1", "rolling_2"}
@@ -243,18 +245,18 @@ def motion_magnitudes(
         ``rolling`` and ``sliding`` (time, contact) [m s-1, or m for increments], NaN
         where inactive.
     """
-    require(out, ["sliding"], "comparing rolling with sliding")
-    active = active_mask(out)
-    vec, note, extra = _rolling_vector(out, rolling, rolling_2, length)
-    sliding = out["sliding"]
+    require(ds, ["sliding"], "comparing rolling with sliding")
+    active = active_mask(ds)
+    vec, note, extra = _rolling_vector(ds, rolling, rolling_2, length)
+    sliding = ds["sliding"]
     if increments:
-        if "time" not in out.dims or out.sizes["time"] < 2:
+        if "time" not in ds.dims or ds.sizes["time"] < 2:
             raise ValueError("increments need at least two snapshots along 'time'")
-        check_increment_stride(out)  # warns where the snapshots are sparser than the stride study supports
+        check_increment_stride(ds)  # warns where the snapshots are sparser than the stride study supports
         vec, sliding = _increment(vec), _increment(sliding)
         if isinstance(extra, xr.DataArray) and "time" in extra.dims:
             # mean of the effective radius at the two ends of the interval
-            extra = _increment(extra) / xr.DataArray(np.diff(out["time"].values), dims="time")
+            extra = _increment(extra) / xr.DataArray(np.diff(ds["time"].values), dims="time")
         active = _interval_active(active)
     if isinstance(extra, str) and extra == "norm":
         mag = norm(vec, skipna=True)
@@ -275,11 +277,11 @@ def motion_magnitudes(
     return xr.Dataset({"rolling": roll, "sliding": slide})
 
 
-def _strain_rate_norm(out: xr.Dataset, strain_rate) -> xr.DataArray:
+def _strain_rate_norm(ds: xr.Dataset, strain_rate) -> xr.DataArray:
     """Equivalent shear rate ``sqrt(2 D:D)`` [s-1] (= gamma-dot in simple shear)."""
     if strain_rate is None:
-        require(out, ["cell", "cell_rate"], "relative_to='strain_rate' without a strain_rate")
-        strain_rate = velocity_gradient(out)
+        require(ds, ["cell", "cell_rate"], "relative_to='strain_rate' without a strain_rate")
+        strain_rate = velocity_gradient(ds)
     if not isinstance(strain_rate, xr.DataArray) or strain_rate.ndim == 0:
         return xr.DataArray(float(strain_rate))
     jt = strain_rate.rename(i="_a", j="_b")
@@ -287,8 +289,9 @@ def _strain_rate_norm(out: xr.Dataset, strain_rate) -> xr.DataArray:
     return np.sqrt(2.0 * (d * d).sum(["_a", "_b"]))
 
 
+@renamed_arguments(out="ds")
 def characteristic_rate(
-    out: xr.Dataset,
+    ds: xr.Dataset,
     relative_to: str | float | xr.DataArray = "median_sliding",
     *,
     magnitudes: xr.Dataset | None = None,
@@ -300,7 +303,7 @@ def characteristic_rate(
 
     Parameters
     ----------
-    out : xarray.Dataset
+    ds : xarray.Dataset
         Decomposed contacts.
     relative_to : {"median_sliding", "median_motion", "strain_rate"} or float or DataArray
         ``median_sliding``: median ``|sliding|`` over the snapshot's active contacts;
@@ -321,7 +324,7 @@ def characteristic_rate(
     if not isinstance(relative_to, str):
         return relative_to if isinstance(relative_to, xr.DataArray) else xr.DataArray(float(relative_to))
     if magnitudes is None:
-        magnitudes = motion_magnitudes(out, increments=increments, **kwargs)
+        magnitudes = motion_magnitudes(ds, increments=increments, **kwargs)
     units = magnitudes["sliding"].attrs["units"]
     valid = magnitudes["sliding"].notnull()
     if relative_to == "median_sliding":
@@ -330,13 +333,13 @@ def characteristic_rate(
         both = np.maximum(magnitudes["sliding"], magnitudes["rolling"])
         rate = _masked_median(both, both.notnull())
     elif relative_to == "strain_rate":
-        gamma = _strain_rate_norm(out, strain_rate)
-        if "radius" in out:
-            r = out["radius"].mean("particle")
+        gamma = _strain_rate_norm(ds, strain_rate)
+        if "radius" in ds:
+            r = ds["radius"].mean("particle")
         else:
-            require(out, ["radius_p", "radius_q"], "relative_to='strain_rate'")
-            act = active_mask(out)
-            r = (0.5 * (out["radius_p"] + out["radius_q"])).where(act).mean("contact")
+            require(ds, ["radius_p", "radius_q"], "relative_to='strain_rate'")
+            act = active_mask(ds)
+            r = (0.5 * (ds["radius_p"] + ds["radius_q"])).where(act).mean("contact")
         rate = gamma * r
         if increments:
             rate = _increment(rate)
@@ -348,8 +351,9 @@ def characteristic_rate(
 
 
 # ----------------------------------------------------------------------------- classes
+@renamed_arguments(out="ds")
 def classify(
-    out: xr.Dataset,
+    ds: xr.Dataset,
     rolling: str = "rolling_3",
     *,
     threshold: float = 0.1,
@@ -364,7 +368,7 @@ def classify(
 
     Parameters
     ----------
-    out : xarray.Dataset
+    ds : xarray.Dataset
         Output of :func:`fabric.decompose` (``sliding`` and the chosen rolling).
     rolling : {"rolling_3", "rolling_1", "rolling_2"}
         Rolling measure, made a speed as the module docstring says.
@@ -397,13 +401,13 @@ def classify(
     >>> out = fabric.decompose(ds, motions=["sliding", "rolling_3"])   # doctest: +SKIP
     >>> c = classify(out, threshold=0.1, relative_to="median_sliding")  # doctest: +SKIP
     """
-    mags = motion_magnitudes(out, rolling, increments=increments, rolling_2=rolling_2, length=length)
+    mags = motion_magnitudes(ds, rolling, increments=increments, rolling_2=rolling_2, length=length)
     r, s = mags["rolling"], mags["sliding"]
     if relative_to is None:
         cut = xr.DataArray(float(threshold))
         how = f"absolute threshold {threshold} {r.attrs['units']}"
     else:
-        char = characteristic_rate(out, relative_to, magnitudes=mags, strain_rate=strain_rate,
+        char = characteristic_rate(ds, relative_to, magnitudes=mags, strain_rate=strain_rate,
                                    increments=increments)
         cut = threshold * char
         how = f"threshold {threshold} x {relative_to if isinstance(relative_to, str) else 'given rate'}"
@@ -427,8 +431,9 @@ def classify(
 
 
 # ----------------------------------------------------------------------------- groups
+@renamed_arguments(out="ds")
 def orientation_groups(
-    out: xr.Dataset,
+    ds: xr.Dataset,
     bins: int = 6,
     *,
     kind: str = "azimuth",
@@ -453,8 +458,8 @@ def orientation_groups(
         Bin codes (-1 where undefined), with attrs ``group_labels`` (bin centres) and
         ``group_name``; pass it to :func:`fractions` as ``by``.
     """
-    require(out, ["normal"], "orientation groups")
-    n = out["normal"]
+    require(ds, ["normal"], "orientation groups")
+    n = ds["normal"]
     if kind == "azimuth":
         a, b = n.sel(i=plane[0], drop=True), n.sel(i=plane[1], drop=True)
         angle = np.mod(np.arctan2(b, a), np.pi)
@@ -463,7 +468,7 @@ def orientation_groups(
         labels = (np.arange(bins) + 0.5) * width
         name, units = f"normal_azimuth_{plane[0]}{plane[1]}", "degree"
     elif kind == "polar":
-        if out.sizes["i"] == 2:
+        if ds.sizes["i"] == 2:
             raise ValueError("kind='polar' needs a 3D scene")
         x = abs(n.sel(i=axis, drop=True))
         labels = (np.arange(bins) + 0.5) / bins
@@ -471,12 +476,13 @@ def orientation_groups(
     else:
         raise ValueError(f"kind must be 'azimuth' or 'polar', not {kind!r}")
     code = np.floor(x * bins).clip(0, bins - 1)
-    code = xr.where(x.notnull() & active_mask(out), code, -1).astype(np.int64)
+    code = xr.where(x.notnull() & active_mask(ds), code, -1).astype(np.int64)
     code.attrs = {"group_labels": labels, "group_name": name, "group_units": units}
     return code
 
 
-def particle_pair_groups(out: xr.Dataset, particle_groups: xr.DataArray) -> xr.DataArray:
+@renamed_arguments(out="ds")
+def particle_pair_groups(ds: xr.Dataset, particle_groups: xr.DataArray) -> xr.DataArray:
     """Label each contact by the (sorted) pair of its particles' groups, ``"a|b"``.
 
     Parameters
@@ -489,16 +495,16 @@ def particle_pair_groups(out: xr.Dataset, particle_groups: xr.DataArray) -> xr.D
     (contact,) xarray.DataArray of str
         For :func:`fractions` ``by``.
     """
-    gp = particle_groups.sel(particle=out["p"].values).values.astype(str)
-    gq = particle_groups.sel(particle=out["q"].values).values.astype(str)
+    gp = particle_groups.sel(particle=ds["p"].values).values.astype(str)
+    gq = particle_groups.sel(particle=ds["q"].values).values.astype(str)
     label = np.where(gp <= gq, np.char.add(np.char.add(gp, "|"), gq), np.char.add(np.char.add(gq, "|"), gp))
     return xr.DataArray(label, dims="contact", name="particle_groups")
 
 
-def _group_codes(by, out):
+def _group_codes(by, ds):
     """Integer codes (time?, contact), labels, name."""
     if isinstance(by, str):
-        by = orientation_groups(out, kind=by if by in ("azimuth", "polar") else "azimuth")
+        by = orientation_groups(ds, kind=by if by in ("azimuth", "polar") else "azimuth")
     if "group_labels" in by.attrs:
         return by, np.asarray(by.attrs["group_labels"]), by.attrs.get("group_name", "group")
     if isinstance(by.data, dask.array.Array):
@@ -509,12 +515,12 @@ def _group_codes(by, out):
 
 
 # ----------------------------------------------------------------------------- fractions
-def _weights(out, weights, like):
+def _weights(ds, weights, like):
     if weights is None:
         return None
     if isinstance(weights, str):
-        require(out, [weights], f"weights={weights!r}")
-        w = out[weights]
+        require(ds, [weights], f"weights={weights!r}")
+        w = ds[weights]
         w = norm(w) if "i" in w.dims else w
     else:
         w = weights
@@ -524,8 +530,9 @@ def _weights(out, weights, like):
     return w
 
 
+@renamed_arguments(out="ds")
 def fractions(
-    out: xr.Dataset,
+    ds: xr.Dataset,
     rolling: str = "rolling_3",
     *,
     classes: xr.DataArray | None = None,
@@ -537,7 +544,7 @@ def fractions(
 
     Parameters
     ----------
-    out : xarray.Dataset
+    ds : xarray.Dataset
         Decomposed contacts.
     rolling : str
         Rolling measure for :func:`classify` (ignored with ``classes``).
@@ -563,15 +570,15 @@ def fractions(
         the total weight per snapshot (and group). Lazy on dask input; one pass.
     """
     if classes is None:
-        classes = classify(out, rolling, **classify_kwargs)
-    w = _weights(out, weights, classes)
+        classes = classify(ds, rolling, **classify_kwargs)
+    w = _weights(ds, weights, classes)
     ncls = len(CLASSES)
     if by is None:
         codes, labels, gname = None, None, None
         combined = classes.astype(np.int64)
         nbins = ncls
     else:
-        codes, labels, gname = _group_codes(by, out)
+        codes, labels, gname = _group_codes(by, ds)
         if "time" in codes.dims and codes.sizes["time"] == classes.sizes.get("time", -1) + 1:
             # orientation at the interval's start for increments
             codes = codes.isel(time=slice(None, -1)).drop_vars("time").assign_coords(time=classes["time"])
@@ -600,8 +607,9 @@ def fractions(
     return frac
 
 
+@renamed_arguments(out="ds")
 def ratio_distribution(
-    out: xr.Dataset,
+    ds: xr.Dataset,
     rolling: str = "rolling_3",
     *,
     bins: Sequence[float] | None = None,
@@ -632,7 +640,7 @@ def ratio_distribution(
     edges = np.logspace(-3, 3, 25) if bins is None else np.asarray(bins, float)
     nb = len(edges) - 1
     mag_kw = {k: classify_kwargs[k] for k in ("increments", "rolling_2", "length") if k in classify_kwargs}
-    mags = motion_magnitudes(out, rolling, **mag_kw)
+    mags = motion_magnitudes(ds, rolling, **mag_kw)
     r, s = mags["rolling"], mags["sliding"]
     valid = r.notnull() & s.notnull() & ((r > 0) | (s > 0))
     # r / s without a divide warning: inf where s == 0 < r
@@ -644,9 +652,9 @@ def ratio_distribution(
     code = xr.apply_ufunc(digitize, ratio.fillna(1.0), dask="parallelized", output_dtypes=[np.int64])
     keep = valid
     if exclude_quiescent:
-        keep = keep & (classify(out, rolling, **classify_kwargs) != QUIESCENT)
+        keep = keep & (classify(ds, rolling, **classify_kwargs) != QUIESCENT)
     code = xr.where(keep, code, -1)
-    w = _weights(out, weights, code)
+    w = _weights(ds, weights, code)
     counts = binned_sum(code, w, nb, "ratio")
     total = counts.sum("ratio")
     dist = safe_divide(counts, total)

@@ -42,6 +42,7 @@ import xarray as xr
 
 from .reductions import DIM, contact_apply, contact_sum, masked_moments, safe_divide
 from .common import active_mask, component_labels, eigh
+from .._deprecation import outside_stacklevel, renamed_arguments
 from ..errors import require_variables
 
 __all__ = [
@@ -106,14 +107,14 @@ def _attrs(F: xr.DataArray, units: str, long_name: str, reference: str, **extra)
     return F
 
 
-def _weight(ds: xr.Dataset, weight) -> tuple[xr.DataArray | None, str]:
-    if weight is None:
+def _weights(ds: xr.Dataset, weights) -> tuple[xr.DataArray | None, str]:
+    if weights is None:
         return None, "1"
-    w = ds[weight] if isinstance(weight, Hashable) and not isinstance(weight, xr.DataArray) else weight
+    w = ds[weights] if isinstance(weights, Hashable) and not isinstance(weights, xr.DataArray) else weights
     if not isinstance(w, xr.DataArray):
-        raise TypeError(f"weight must be None, a variable name or a DataArray, got {type(weight).__name__}")
+        raise TypeError(f"weights must be None, a variable name or a DataArray, got {type(weights).__name__}")
     if set(w.dims) - {"time", DIM}:
-        raise ValueError(f"weight must have dims within (time, contact), got {w.dims}")
+        raise ValueError(f"weights must have dims within (time, contact), got {w.dims}")
     return w, w.attrs.get("units", "1")
 
 
@@ -139,10 +140,11 @@ def _normal_force(ds: xr.Dataset) -> xr.DataArray:
 # ---------------------------------------------------------------------------------------
 
 
+@renamed_arguments(weight="weights")
 def fabric_tensor(
     ds: xr.Dataset,
     kind: str = "normal",
-    weight: str | xr.DataArray | None = None,
+    weights: str | xr.DataArray | None = None,
     order: int = 2,
     *,
     dim: str = DIM,
@@ -165,9 +167,10 @@ def fabric_tensor(
           normal force on q along n (positive: repulsive), in N (trace ``<f_n>``).
         * ``"force_tangential"``: :math:`\\langle (f^t_i n_j + n_i f^t_j)/2 \\rangle`,
           the symmetric part of the tangential force (on q) times n, in N (trace 0).
-    weight : str or xarray.DataArray, optional
+    weights : str or xarray.DataArray, optional
         A further per-contact weight ``w`` (variable name, or DataArray on
-        ``(time, contact)``), e.g. ``"overlap"``; units multiply.
+        ``(time, contact)``), e.g. ``"overlap"``; units multiply. (``weight=`` is its
+        deprecated spelling: it warns, and goes in the next release.)
     order : {2, 4}
         2: dims ``(time, i, j)``; 4: :math:`\\langle w a_i a_j a_k a_l \\rangle`, dims
         ``(time, i, j, k, l)`` (not for ``"force_tangential"``).
@@ -209,7 +212,7 @@ def fabric_tensor(
     require_variables(ds, _NEEDS[kind], f"fabric_tensor(kind={kind!r})",
                       hint=f"the dataset has {sorted(map(str, ds.data_vars))}")
     active = active_mask(ds, dim)
-    w, w_units = _weight(ds, weight)
+    w, w_units = _weights(ds, weights)
     if kind == "normal":
         a, b = ds["normal"], None
     elif kind == "branch":
@@ -251,30 +254,32 @@ def fabric_tensor(
     what, units, long_name = KINDS[kind]
     if order == 4:
         long_name = long_name.replace("tensor", "tensor, fourth order").replace(" n n>", " n n n n>").replace(" l l>", " l l l l>")
-    if w is not None and weight is not None:
-        long_name += f", weighted by {weight if isinstance(weight, str) else (weight.name or 'w')}"
+    if w is not None and weights is not None:
+        long_name += f", weighted by {weights if isinstance(weights, str) else (weights.name or 'w')}"
     F.name = f"fabric_{kind}"
     return _attrs(F, _times(units, w_units), long_name, SATAKE, kind=kind, averaged=what,
                   normalization="raw: (1/N_c) sum over active contacts")
 
 
-def deviator(F: xr.DataArray) -> xr.DataArray:
+@renamed_arguments(F="tensor")
+def deviator(tensor: xr.DataArray) -> xr.DataArray:
     """The deviator :math:`F_{ij} - F_{kk} \\delta_{ij} / d` of a second-order tensor (same units).
 
     Parameters
     ----------
-    F : (..., i, j) xarray.DataArray
+    tensor : (..., i, j) xarray.DataArray
+        A second-order tensor F.
 
     Returns
     -------
     xarray.DataArray, traceless, same dims and units.
     """
-    _index_dims(F)
-    d = F.sizes["i"]
-    out = F - _trace(F) * _identity(F) / d
-    out = out.transpose(*F.dims)
-    return _attrs(out, F.attrs.get("units", "1"), "deviator of " + F.attrs.get("long_name", "tensor"),
-                  F.attrs.get("reference", ""))
+    _index_dims(tensor)
+    d = tensor.sizes["i"]
+    out = tensor - _trace(tensor) * _identity(tensor) / d
+    out = out.transpose(*tensor.dims)
+    return _attrs(out, tensor.attrs.get("units", "1"), "deviator of " + tensor.attrs.get("long_name", "tensor"),
+                  tensor.attrs.get("reference", ""))
 
 
 def _kanatani2(N: np.ndarray) -> np.ndarray:
@@ -310,7 +315,8 @@ def _kanatani4(N4: np.ndarray) -> np.ndarray:
     return 16.0 * (N4 - _sym_delta_n(N2) + _sym_delta_delta(2) / 8.0)
 
 
-def kanatani_second_kind(N: xr.DataArray) -> xr.DataArray:
+@renamed_arguments(N="tensor")
+def kanatani_second_kind(tensor: xr.DataArray) -> xr.DataArray:
     """Kanatani's (1984) fabric tensor of the second kind, of order 2 or 4.
 
     The coefficients of the expansion of the direction density in the plane or on the
@@ -329,18 +335,18 @@ def kanatani_second_kind(N: xr.DataArray) -> xr.DataArray:
 
     Parameters
     ----------
-    N : (..., i, j) or (..., i, j, k, l) xarray.DataArray
-        A raw moment tensor from :func:`fabric_tensor` (``order`` 2 or 4).
+    tensor : (..., i, j) or (..., i, j, k, l) xarray.DataArray
+        A raw moment tensor N from :func:`fabric_tensor` (``order`` 2 or 4).
 
     Returns
     -------
     xarray.DataArray, dimensionless, same dims.
     """
-    dims = _index_dims(N)
+    dims = _index_dims(tensor)
     func = _kanatani2 if len(dims) == 2 else _kanatani4
-    out = xr.apply_ufunc(func, N, input_core_dims=[list(dims)], output_core_dims=[list(dims)],
+    out = xr.apply_ufunc(func, tensor, input_core_dims=[list(dims)], output_core_dims=[list(dims)],
                          dask="parallelized", output_dtypes=[np.float64])
-    out = out.transpose(*N.dims)
+    out = out.transpose(*tensor.dims)
     return _attrs(out, "1", f"Kanatani tensor of the second kind, order {len(dims)}", KANATANI)
 
 
@@ -357,13 +363,14 @@ CONVENTIONS = {
 }
 
 
-def normalize_fabric(F: xr.DataArray, convention: str = "trace") -> xr.DataArray:
+@renamed_arguments(F="tensor")
+def normalize_fabric(tensor: xr.DataArray, convention: str = "trace") -> xr.DataArray:
     """A raw second-order fabric tensor in one of the conventions engines and papers print.
 
     Parameters
     ----------
-    F : (..., i, j) xarray.DataArray
-        Raw tensor from :func:`fabric_tensor`.
+    tensor : (..., i, j) xarray.DataArray
+        Raw tensor F from :func:`fabric_tensor`.
     convention : str
         One of :data:`CONVENTIONS` (with ``F^ = F / tr F``):
 
@@ -385,16 +392,16 @@ def normalize_fabric(F: xr.DataArray, convention: str = "trace") -> xr.DataArray
     xarray.DataArray
         Same dims; dimensionless except for ``"raw"``.
     """
-    _index_dims(F)
-    if F.ndim and len(_index_dims(F)) != 2:
+    _index_dims(tensor)
+    if tensor.ndim and len(_index_dims(tensor)) != 2:
         raise ValueError("normalize_fabric takes a second-order tensor; use kanatani_second_kind for order 4")
     if convention not in CONVENTIONS:
         raise ValueError(f"convention must be one of {sorted(CONVENTIONS)}, got {convention!r}")
-    d = F.sizes["i"]
+    d = tensor.sizes["i"]
     if convention in ("raw", "yade"):
-        return F
-    Fh = safe_divide(F, _trace(F))
-    I = _identity(F)
+        return tensor
+    Fh = safe_divide(tensor, _trace(tensor))
+    I = _identity(tensor)
     if convention == "trace":
         out = Fh
     elif convention == "deviator":
@@ -409,18 +416,19 @@ def normalize_fabric(F: xr.DataArray, convention: str = "trace") -> xr.DataArray
         out = 7.5 * (Fh - I / 3.0)
     else:  # kratos
         out = 4.0 * (Fh - I / d)
-    out = out.transpose(*F.dims)
-    return _attrs(out, "1", f"{F.attrs.get('long_name', 'fabric tensor')}, {convention} convention",
-                  F.attrs.get("reference", ""), convention=CONVENTIONS[convention])
+    out = out.transpose(*tensor.dims)
+    return _attrs(out, "1", f"{tensor.attrs.get('long_name', 'fabric tensor')}, {convention} convention",
+                  tensor.attrs.get("reference", ""), convention=CONVENTIONS[convention])
 
 
-def anisotropy(F: xr.DataArray, convention: str = "rb") -> xr.DataArray:
+@renamed_arguments(F="tensor")
+def anisotropy(tensor: xr.DataArray, convention: str = "rb") -> xr.DataArray:
     """Scalar anisotropy of a second-order fabric tensor (frame-invariant).
 
     Parameters
     ----------
-    F : (..., i, j) xarray.DataArray
-        Raw fabric tensor (normalised here by its trace), or an anisotropy tensor of
+    tensor : (..., i, j) xarray.DataArray
+        Raw fabric tensor F (normalised here by its trace), or an anisotropy tensor of
         :func:`anisotropy_coefficients` with ``convention="tensor"``.
     convention : {"rb", "invariant", "tensor"}
         With :math:`D = F/\\mathrm{tr}F - I/d`:
@@ -438,14 +446,14 @@ def anisotropy(F: xr.DataArray, convention: str = "rb") -> xr.DataArray:
     -------
     xarray.DataArray, dims of F without ``i``, ``j``; dimensionless.
     """
-    _index_dims(F)
-    d = F.sizes["i"]
+    _index_dims(tensor)
+    d = tensor.sizes["i"]
     if convention == "tensor":
-        A = F
+        A = tensor
         c = 0.5 if d == 2 else 1.5
         long_name = "scalar anisotropy sqrt(A:A/2) (2D) or sqrt(3/2 A:A) (3D)"
     else:
-        D = safe_divide(F, _trace(F)) - _identity(F) / d
+        D = safe_divide(tensor, _trace(tensor)) - _identity(tensor) / d
         if convention == "rb":
             A = D * (4.0 if d == 2 else 7.5)
             c = 0.5 if d == 2 else 1.5
@@ -459,20 +467,21 @@ def anisotropy(F: xr.DataArray, convention: str = "rb") -> xr.DataArray:
     return _attrs(out, "1", long_name, RB if convention == "rb" else "")
 
 
-def principal_values(F: xr.DataArray) -> xr.Dataset:
+@renamed_arguments(F="tensor")
+def principal_values(tensor: xr.DataArray) -> xr.Dataset:
     """Deprecated: :func:`fabric.analyses.eigh`, whose variables are named ``eigenvalue``, ``eigenvector``.
 
     The same numbers as ``value`` (..., principal) and ``direction`` (..., i, principal),
     ``principal`` from 0; warns ``DeprecationWarning``. Removed in the release after next.
     """
     warnings.warn("fabric.analyses.principal_values is deprecated: use fabric.analyses.eigh (the same numbers, "
-                  "named eigenvalue and eigenvector)", DeprecationWarning, stacklevel=2)
-    _index_dims(F)
-    name = F.attrs.get("long_name", "tensor")
-    out = eigh(F)
-    w = _attrs(out["eigenvalue"].copy(), F.attrs.get("units", "1"), f"principal values of {name} (major first)",
-               F.attrs.get("reference", ""))
-    v = _attrs(out["eigenvector"].copy(), "1", f"principal directions of {name}", F.attrs.get("reference", ""))
+                  "named eigenvalue and eigenvector)", DeprecationWarning, stacklevel=outside_stacklevel())
+    _index_dims(tensor)
+    name = tensor.attrs.get("long_name", "tensor")
+    out = eigh(tensor)
+    w = _attrs(out["eigenvalue"].copy(), tensor.attrs.get("units", "1"), f"principal values of {name} (major first)",
+               tensor.attrs.get("reference", ""))
+    v = _attrs(out["eigenvector"].copy(), "1", f"principal directions of {name}", tensor.attrs.get("reference", ""))
     return xr.Dataset({"value": w, "direction": v})
 
 
