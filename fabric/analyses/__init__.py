@@ -4,7 +4,10 @@ where ``active``, in 2D and 3D.
 - :mod:`~fabric.analyses.rolling_sliding`: predominantly rolling versus sliding contacts
   (``classify``, ``fractions``, ``ratio_distribution``);
 - :mod:`~fabric.analyses.directions`: rolling-direction statistics;
-- :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination;
+- :mod:`~fabric.analyses.tensors`: fabric tensors and their normalisations;
+- :mod:`~fabric.analyses.coefficients`: anisotropy coefficients (Rothenburg-Bathurst,
+  Ouadfel-Rothenburg);
+- :mod:`~fabric.analyses.coordination`: coordination numbers;
 - :mod:`~fabric.analyses.common`: one definition each of what they share (the active
   contacts, a vector's length, the cell's velocity gradient, ``eigh``, R*).
 """
@@ -21,7 +24,7 @@ from .directions import (
     spherical_histogram,
     von_mises_fit,
 )
-from . import common, directions, rolling_sliding, tensors
+from . import coefficients, common, coordination, directions, rolling_sliding, tensors
 from .rolling_sliding import (
     CLASSES,
     characteristic_rate,
@@ -34,15 +37,14 @@ from .rolling_sliding import (
 )
 from .tensors import (
     anisotropy,
-    anisotropy_coefficients,
-    coordination_number,
     deviator,
     fabric_tensor,
     kanatani_second_kind,
-    mechanical_coordination_number,
     normalize_fabric,
     principal_values,
 )
+from .coefficients import anisotropy_coefficients
+from .coordination import coordination_number, mechanical_coordination_number
 
 __all__ = [
     "rolling_sliding", "fractions", "classify", "ratio_distribution", "motion_magnitudes",
@@ -51,6 +53,6 @@ __all__ = [
     "circular_histogram", "circular_mean", "von_mises_fit", "orientation_tensor", "spherical_histogram",
     "fabric_tensor", "deviator", "normalize_fabric", "anisotropy", "kanatani_second_kind",
     "principal_values", "anisotropy_coefficients", "coordination_number",
-    "mechanical_coordination_number", "directions", "tensors",
+    "mechanical_coordination_number", "directions", "tensors", "coefficients", "coordination",
     "active_mask", "eigh", "norm", "common",
 ]

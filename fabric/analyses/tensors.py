@@ -1,4 +1,4 @@
-"""Fabric tensors, anisotropy coefficients and coordination numbers of a contact history.
+"""Fabric tensors of a contact history: the raw moments and the normalisations engines print.
 
 All functions take a dataset in the data contract (``DESIGN.md``) and reduce over
 ``contact``, counting only active contacts; they are lazy on dask input (nothing is
@@ -9,11 +9,13 @@ NaN for a snapshot without active contacts.
   (contact normals, branch vectors, normal or tangential forces; order 2 or 4);
 * :func:`deviator`, :func:`normalize_fabric`, :func:`anisotropy`,
   :func:`kanatani_second_kind` -- the normalisations that engines and papers print;
-* :func:`principal_values` -- eigenvalues and eigenvectors over time;
-* :func:`anisotropy_coefficients` -- Rothenburg & Bathurst (1989) / Ouadfel & Rothenburg
-  (2001) coefficients ``a``, ``a_l``, ``a_n``, ``a_t`` (2D Fourier and 3D tensor forms;
-  ``convention="lammps"`` reproduces LAMMPS ``compute fabric``);
-* :func:`coordination_number`, :func:`mechanical_coordination_number`.
+* :func:`principal_values` -- eigenvalues and eigenvectors over time (deprecated:
+  :func:`fabric.analyses.eigh`);
+* :func:`~fabric.analyses.coefficients.anisotropy_coefficients` (in
+  :mod:`fabric.analyses.coefficients`) and
+  :func:`~fabric.analyses.coordination.coordination_number`,
+  :func:`~fabric.analyses.coordination.mechanical_coordination_number` (in
+  :mod:`fabric.analyses.coordination`) are importable from here too, as before.
 
 References
 ----------
@@ -25,22 +27,18 @@ Rothenburg, L. & Bathurst, R. J. (1989). Analytical study of induced anisotropy 
     idealized granular materials. Geotechnique 39(4), 601-614.
 Ouadfel, H. & Rothenburg, L. (2001). 'Stress-force-fabric' relationship for assemblies
     of ellipsoids. Mechanics of Materials 33(4), 201-221.
-Thornton, C. (2000). Numerical simulations of deviatoric shear deformation of granular
-    media. Geotechnique 50(1), 43-53.
 """
 
 from __future__ import annotations
 
+import importlib
 import warnings
 from collections.abc import Hashable
 
-import dask
-import dask.array as dsa
-import numba
 import numpy as np
 import xarray as xr
 
-from .reductions import DIM, contact_apply, contact_sum, masked_moments, safe_divide
+from .reductions import DIM, contact_sum, masked_moments, safe_divide
 from .common import active_mask, component_labels, eigh
 from .._deprecation import outside_stacklevel, renamed_arguments
 from ..errors import require_variables
@@ -49,12 +47,9 @@ __all__ = [
     "CONVENTIONS",
     "KINDS",
     "anisotropy",
-    "anisotropy_coefficients",
-    "coordination_number",
     "deviator",
     "fabric_tensor",
     "kanatani_second_kind",
-    "mechanical_coordination_number",
     "normalize_fabric",
     "principal_values",
 ]
@@ -85,24 +80,24 @@ _NEEDS = {"normal": ("normal",), "branch": ("arm_p", "arm_q"), "force_normal": (
 # ---------------------------------------------------------------------------------------
 
 
-def _index_dims(F: xr.DataArray) -> tuple[str, ...]:
+def index_dims(F: xr.DataArray) -> tuple[str, ...]:
     dims = tuple(d for d in INDEX_DIMS if d in F.dims)
     if len(dims) not in (2, 4):
         raise ValueError(f"expected a tensor with dims ('i', 'j') or ('i', 'j', 'k', 'l'), got {F.dims}")
     return dims
 
 
-def _identity(F: xr.DataArray, a: str = "i", b: str = "j") -> xr.DataArray:
+def identity(F: xr.DataArray, a: str = "i", b: str = "j") -> xr.DataArray:
     d = F.sizes[a]
     coords = {k: F[k].values for k in (a, b) if k in F.coords}
     return xr.DataArray(np.eye(d), dims=(a, b), coords=coords)
 
 
-def _trace(F: xr.DataArray) -> xr.DataArray:
-    return (F * _identity(F)).sum(("i", "j"), skipna=False)
+def trace(F: xr.DataArray) -> xr.DataArray:
+    return (F * identity(F)).sum(("i", "j"), skipna=False)
 
 
-def _attrs(F: xr.DataArray, units: str, long_name: str, reference: str, **extra) -> xr.DataArray:
+def with_attrs(F: xr.DataArray, units: str, long_name: str, reference: str, **extra) -> xr.DataArray:
     F.attrs = {"units": units, "long_name": long_name, **({"reference": reference} if reference else {}), **extra}
     return F
 
@@ -126,7 +121,7 @@ def _times(u1: str, u2: str) -> str:
     return f"{u1} {u2}"
 
 
-def _branch(ds: xr.Dataset) -> xr.DataArray:
+def branch_vector(ds: xr.Dataset) -> xr.DataArray:
     return ds["arm_p"] - ds["arm_q"]
 
 
@@ -216,7 +211,7 @@ def fabric_tensor(
     if kind == "normal":
         a, b = ds["normal"], None
     elif kind == "branch":
-        a, b = _branch(ds), None
+        a, b = branch_vector(ds), None
     elif kind == "force_normal":
         a, b = ds["normal"], None
         fn = _normal_force(ds)
@@ -257,7 +252,7 @@ def fabric_tensor(
     if w is not None and weights is not None:
         long_name += f", weighted by {weights if isinstance(weights, str) else (weights.name or 'w')}"
     F.name = f"fabric_{kind}"
-    return _attrs(F, _times(units, w_units), long_name, SATAKE, kind=kind, averaged=what,
+    return with_attrs(F, _times(units, w_units), long_name, SATAKE, kind=kind, averaged=what,
                   normalization="raw: (1/N_c) sum over active contacts")
 
 
@@ -274,11 +269,11 @@ def deviator(tensor: xr.DataArray) -> xr.DataArray:
     -------
     xarray.DataArray, traceless, same dims and units.
     """
-    _index_dims(tensor)
+    index_dims(tensor)
     d = tensor.sizes["i"]
-    out = tensor - _trace(tensor) * _identity(tensor) / d
+    out = tensor - trace(tensor) * identity(tensor) / d
     out = out.transpose(*tensor.dims)
-    return _attrs(out, tensor.attrs.get("units", "1"), "deviator of " + tensor.attrs.get("long_name", "tensor"),
+    return with_attrs(out, tensor.attrs.get("units", "1"), "deviator of " + tensor.attrs.get("long_name", "tensor"),
                   tensor.attrs.get("reference", ""))
 
 
@@ -342,12 +337,12 @@ def kanatani_second_kind(tensor: xr.DataArray) -> xr.DataArray:
     -------
     xarray.DataArray, dimensionless, same dims.
     """
-    dims = _index_dims(tensor)
+    dims = index_dims(tensor)
     func = _kanatani2 if len(dims) == 2 else _kanatani4
     out = xr.apply_ufunc(func, tensor, input_core_dims=[list(dims)], output_core_dims=[list(dims)],
                          dask="parallelized", output_dtypes=[np.float64])
     out = out.transpose(*tensor.dims)
-    return _attrs(out, "1", f"Kanatani tensor of the second kind, order {len(dims)}", KANATANI)
+    return with_attrs(out, "1", f"Kanatani tensor of the second kind, order {len(dims)}", KANATANI)
 
 
 #: Named normalisations of :func:`normalize_fabric`: F^ = F / tr F, d = 2 or 3.
@@ -392,16 +387,16 @@ def normalize_fabric(tensor: xr.DataArray, convention: str = "trace") -> xr.Data
     xarray.DataArray
         Same dims; dimensionless except for ``"raw"``.
     """
-    _index_dims(tensor)
-    if tensor.ndim and len(_index_dims(tensor)) != 2:
+    index_dims(tensor)
+    if tensor.ndim and len(index_dims(tensor)) != 2:
         raise ValueError("normalize_fabric takes a second-order tensor; use kanatani_second_kind for order 4")
     if convention not in CONVENTIONS:
         raise ValueError(f"convention must be one of {sorted(CONVENTIONS)}, got {convention!r}")
     d = tensor.sizes["i"]
     if convention in ("raw", "yade"):
         return tensor
-    Fh = safe_divide(tensor, _trace(tensor))
-    I = _identity(tensor)
+    Fh = safe_divide(tensor, trace(tensor))
+    I = identity(tensor)
     if convention == "trace":
         out = Fh
     elif convention == "deviator":
@@ -409,7 +404,7 @@ def normalize_fabric(tensor: xr.DataArray, convention: str = "trace") -> xr.Data
     elif convention == "kanatani":
         out = (4.0 if d == 2 else 7.5) * (Fh - I / d)
     elif convention == "lammps":
-        out = 7.5 * (Fh - _trace(Fh) / 3.0 * I)
+        out = 7.5 * (Fh - trace(Fh) / 3.0 * I)
     elif convention == "spam":
         if d != 3:
             raise ValueError("the spam convention is defined in 3D")
@@ -417,7 +412,7 @@ def normalize_fabric(tensor: xr.DataArray, convention: str = "trace") -> xr.Data
     else:  # kratos
         out = 4.0 * (Fh - I / d)
     out = out.transpose(*tensor.dims)
-    return _attrs(out, "1", f"{tensor.attrs.get('long_name', 'fabric tensor')}, {convention} convention",
+    return with_attrs(out, "1", f"{tensor.attrs.get('long_name', 'fabric tensor')}, {convention} convention",
                   tensor.attrs.get("reference", ""), convention=CONVENTIONS[convention])
 
 
@@ -446,14 +441,14 @@ def anisotropy(tensor: xr.DataArray, convention: str = "rb") -> xr.DataArray:
     -------
     xarray.DataArray, dims of F without ``i``, ``j``; dimensionless.
     """
-    _index_dims(tensor)
+    index_dims(tensor)
     d = tensor.sizes["i"]
     if convention == "tensor":
         A = tensor
         c = 0.5 if d == 2 else 1.5
         long_name = "scalar anisotropy sqrt(A:A/2) (2D) or sqrt(3/2 A:A) (3D)"
     else:
-        D = safe_divide(tensor, _trace(tensor)) - _identity(tensor) / d
+        D = safe_divide(tensor, trace(tensor)) - identity(tensor) / d
         if convention == "rb":
             A = D * (4.0 if d == 2 else 7.5)
             c = 0.5 if d == 2 else 1.5
@@ -464,7 +459,7 @@ def anisotropy(tensor: xr.DataArray, convention: str = "rb") -> xr.DataArray:
         else:
             raise ValueError(f"convention must be 'rb', 'invariant' or 'tensor', got {convention!r}")
     out = np.sqrt(c * (A * A).sum(("i", "j"), skipna=False))
-    return _attrs(out, "1", long_name, RB if convention == "rb" else "")
+    return with_attrs(out, "1", long_name, RB if convention == "rb" else "")
 
 
 @renamed_arguments(F="tensor")
@@ -476,340 +471,22 @@ def principal_values(tensor: xr.DataArray) -> xr.Dataset:
     """
     warnings.warn("fabric.analyses.principal_values is deprecated: use fabric.analyses.eigh (the same numbers, "
                   "named eigenvalue and eigenvector)", DeprecationWarning, stacklevel=outside_stacklevel())
-    _index_dims(tensor)
+    index_dims(tensor)
     name = tensor.attrs.get("long_name", "tensor")
     out = eigh(tensor)
-    w = _attrs(out["eigenvalue"].copy(), tensor.attrs.get("units", "1"), f"principal values of {name} (major first)",
+    w = with_attrs(out["eigenvalue"].copy(), tensor.attrs.get("units", "1"), f"principal values of {name} (major first)",
                tensor.attrs.get("reference", ""))
-    v = _attrs(out["eigenvector"].copy(), "1", f"principal directions of {name}", tensor.attrs.get("reference", ""))
+    v = with_attrs(out["eigenvector"].copy(), "1", f"principal directions of {name}", tensor.attrs.get("reference", ""))
     return xr.Dataset({"value": w, "direction": v})
 
 
-# ---------------------------------------------------------------------------------------
-# Rothenburg-Bathurst / Ouadfel-Rothenburg anisotropy coefficients
-# ---------------------------------------------------------------------------------------
+#: Names defined in their own modules since session 6, importable from here as before.
+_MOVED = {"anisotropy_coefficients": "coefficients", "coordination_number": "coordination",
+          "mechanical_coordination_number": "coordination"}
 
 
-@numba.njit(nogil=True, cache=True)
-def _weighted_sums(mask, n, A, l, fn, ft, has_l, has_f):
-    """Sums of 1/(1 + n.A.n) times |l| n n, f_n n n, |f_t| n n, sym(f_t n) per snapshot."""
-    t_n, c_n, d = n.shape
-    d2 = d * d
-    out = np.zeros((t_n, 1 + 4 * d2))
-    for t in range(t_n):
-        acc = out[t]
-        for c in range(c_n):
-            if not mask[t, c]:
-                continue
-            q = 1.0
-            for i in range(d):
-                for j in range(d):
-                    q += A[t, i, j] * n[t, c, i] * n[t, c, j]
-            w = 1.0 / q
-            acc[0] += w
-            if has_l:
-                r = 0.0
-                for i in range(d):
-                    r += l[t, c, i] * l[t, c, i]
-                r = np.sqrt(r)
-            if has_f:
-                fnn = 0.0
-                ftm = 0.0
-                for i in range(d):
-                    fnn += fn[t, c, i] * n[t, c, i]
-                    ftm += ft[t, c, i] * ft[t, c, i]
-                ftm = np.sqrt(ftm)
-            for i in range(d):
-                for j in range(d):
-                    nn = w * n[t, c, i] * n[t, c, j]
-                    k = i * d + j
-                    if has_l:
-                        acc[1 + k] += nn * r
-                    if has_f:
-                        acc[1 + d2 + k] += nn * fnn
-                        acc[1 + 2 * d2 + k] += nn * ftm
-                        acc[1 + 3 * d2 + k] += 0.5 * w * (ft[t, c, i] * n[t, c, j] + n[t, c, i] * ft[t, c, j])
-    return out
-
-
-def anisotropy_coefficients(
-    ds: xr.Dataset,
-    convention: str = "ouadfel",
-    *,
-    dim: str = DIM,
-) -> xr.Dataset:
-    """Anisotropy coefficients of contact normals, branch lengths and contact forces.
-
-    The directional distributions of Rothenburg & Bathurst (1989) (2D) and Ouadfel &
-    Rothenburg (2001) (3D), for the contact normals n, the mean branch length l(n), the
-    mean normal force f_n(n) and the mean tangential force f_t(n) in direction n:
-
-    * 2D (Fourier form): E(theta) = (1 + a cos 2(theta - theta_a))/(2 pi),
-      l(theta) = l0 (1 + a_l cos 2(theta - theta_l)),
-      f_n(theta) = f0 (1 + a_n cos 2(theta - theta_n)),
-      f_t(theta) = -f0 a_t sin 2(theta - theta_t);
-    * 3D (tensor form): E(n) = (1 + a_ij n_i n_j)/(4 pi), l(n) = l0 (1 + a^l_ij n_i n_j),
-      f_n(n) = f0 (1 + a^n_ij n_i n_j), f_t(n) = f0 (a^t_ij n_j - (a^t_kl n_k n_l) n_i).
-
-    The 2D Fourier form is the same tensor form in the plane: a_ij =
-    a [[cos 2theta_a, sin 2theta_a], [sin 2theta_a, -cos 2theta_a]].
-
-    Parameters
-    ----------
-    ds : xarray.Dataset
-        ``normal`` and ``active``; the branch tensor needs ``arm_p``, ``arm_q``; the force
-        tensors need ``force_normal`` and ``force_tangential``. Absent inputs: the
-        corresponding outputs are left out.
-    convention : {"ouadfel", "lammps"}
-        ``"ouadfel"``: the coefficients as defined above, in 2D and 3D (see Notes).
-        ``"lammps"``: LAMMPS ``compute fabric ... contact branch force/normal
-        force/tangential`` literally (its tangential tensor uses |f_t| n n and keeps its
-        3D factors in 2D).
-    dim : str
-        The contact dim.
-
-    Returns
-    -------
-    xarray.Dataset
-        Tensors (time, i, j), dimensionless: ``contact`` (a_ij), ``branch`` (a^l_ij),
-        ``force_normal`` (a^n_ij), ``force_tangential`` (a^t_ij); scalars (time): ``a``,
-        ``a_l``, ``a_n``, ``a_t`` (sqrt(A:A/2) in 2D, the Fourier amplitudes;
-        sqrt(3/2 A:A) in 3D); in 2D the angles ``theta_a``, ``theta_l``, ``theta_n``,
-        ``theta_t`` (rad, in (-pi/2, pi/2]); ``n_contacts``; ``l0`` (m) and ``f0`` (N).
-
-    Notes
-    -----
-    Estimates are moments over the active contacts (the projection of the data on the
-    Fourier/harmonic terms, i.e. the least-squares fit for the empirical distribution).
-    With N_c contacts, phi = <n n>, c = 15/2 (3D) or 4 (2D), c_t = 5 (3D) or 4 (2D):
-
-    .. math::
-        a_{ij} = c\\,(\\phi_{ij} - \\delta_{ij}/d), \\quad
-        w^c = \\frac{1}{N_c (1 + a_{kl} n^c_k n^c_l)}
-
-    The weight w^c turns a sum over contacts into an integral over directions
-    (Ouadfel & Rothenburg 2001); with :math:`D = \\sum w |l| n n`,
-    :math:`X^n = \\sum w f_n n n`, :math:`X^t = \\sum w\\,\\mathrm{sym}(f^t \\otimes n)`:
-    l0 = tr D, f0 = tr X^n,
-
-    .. math::
-        a^l_{ij} = c\\,\\frac{D'_{ij}}{\\mathrm{tr} D}, \\quad
-        a^n_{ij} = c\\,\\frac{X'^n_{ij}}{\\mathrm{tr} X^n}, \\quad
-        a^t_{ij} = c_t\\,\\frac{X^t_{ij}}{\\mathrm{tr} X^n}
-
-    (primes: deviators). These follow from integrating the distributions above over the
-    sphere (<n n> = I/3, <n n n n> = sym(delta delta)/5 on the sphere; I/2 and /8 in the
-    plane). ``convention="lammps"`` follows LAMMPS ``compute_fabric.cpp``: the same
-    contact, branch and normal-force tensors with 3 in place of d and 15/2 in place of c,
-    and the tangential tensor 5 (T - tr(T)/3 I)/tr X^n with T = sum w |f_t| n n (the
-    magnitude, not the vector: it differs from a^t above). LAMMPS's normal is along
-    x_i - x_j and its branch length is |x_i - x_j|; n n is even in n, so the sign of n
-    does not matter. A snapshot without active contacts gives NaN (LAMMPS prints 0).
-    """
-    if convention not in ("ouadfel", "lammps"):
-        raise ValueError(f"convention must be 'ouadfel' or 'lammps', got {convention!r}")
-    lammps = convention == "lammps"
-    active = active_mask(ds, dim)
-    normal = ds["normal"]
-    d = normal.sizes["i"]
-    labels = component_labels(ds, d)
-    c2 = 7.5 if (lammps or d == 3) else 4.0
-    ct = 5.0 if d == 3 else 4.0
-
-    phi = fabric_tensor(ds, "normal", dim=dim)
-    count = phi["n_contacts"]
-    phi = phi.drop_vars("n_contacts")
-    I = _identity(phi)
-    tr_phi = _trace(phi)
-    A = c2 * (phi - (tr_phi / 3.0 if lammps else tr_phi / d) * I)
-    A = A.transpose(*phi.dims)
-
-    has_l = "arm_p" in ds and "arm_q" in ds
-    has_f = "force_normal" in ds and "force_tangential" in ds
-    inputs = [normal, A.fillna(0.0)]
-    if has_l:
-        inputs.append(_branch(ds))
-    if has_f:
-        inputs += [ds["force_normal"], ds["force_tangential"]]
-
-    def kernel(mask, n, Ab, *rest):
-        rest = list(rest)
-        zero = np.zeros((1, 1, 1))
-        lv = rest.pop(0) if has_l else zero
-        fn = rest.pop(0) if has_f else zero
-        ft = rest.pop(0) if has_f else zero
-        f64 = lambda x: np.ascontiguousarray(x, dtype=np.float64)
-        return _weighted_sums(np.ascontiguousarray(mask), f64(n), f64(Ab), f64(lv), f64(fn), f64(ft), has_l, has_f)
-
-    out = xr.Dataset()
-    A_out = _attrs(A.assign_coords(i=labels, j=labels), "1", "contact-normal anisotropy tensor a_ij", OR if d == 3 else RB)
-    out["contact"] = A_out
-    if has_l or has_f:
-        packed = contact_sum(kernel, inputs, active, ("term",), {"term": 1 + 4 * d * d}, dim=dim)
-        lead = [x for x in packed.dims if x != "term"]
-
-        def part(k):
-            sl = packed.isel(term=slice(1 + k * d * d, 1 + (k + 1) * d * d))
-            data = sl.data.reshape(sl.shape[:-1] + (d, d))
-            da = xr.DataArray(data, dims=(*lead, "i", "j"),
-                              coords={kk: v for kk, v in sl.coords.items() if "term" not in v.dims})
-            # The weights carry 1/N_c (sums are divided here, NaN for N_c = 0).
-            return safe_divide(da, count).assign_coords(i=labels, j=labels)
-
-        def scaled_dev(X, norm, c):
-            tr = _trace(X)
-            dev = X - (tr / 3.0 if lammps else tr / d) * I.assign_coords(i=labels, j=labels)
-            return (c * safe_divide(dev, norm)).transpose(*lead, "i", "j")
-
-        if has_l:
-            D = part(0)
-            out["branch"] = _attrs(scaled_dev(D, _trace(D), c2), "1", "branch-length anisotropy tensor a^l_ij", OR)
-            out["l0"] = _attrs(_trace(D), ds["arm_p"].attrs.get("units", "m"), "mean branch length l0", OR)
-        if has_f:
-            Xn, Xtm, Xt = part(1), part(2), part(3)
-            f0 = _trace(Xn)
-            out["force_normal"] = _attrs(scaled_dev(Xn, f0, c2), "1", "normal-force anisotropy tensor a^n_ij", OR)
-            if lammps:
-                at = scaled_dev(Xtm, f0, 5.0)
-                ln = "tangential-force tensor of LAMMPS compute fabric (|f_t| n n)"
-            else:
-                at = (ct * safe_divide(Xt, f0)).transpose(*lead, "i", "j")
-                ln = "tangential-force anisotropy tensor a^t_ij"
-            out["force_tangential"] = _attrs(at, "1", ln, OR)
-            out["f0"] = _attrs(f0, ds["force_normal"].attrs.get("units", "N"), "mean normal force f0", OR)
-    c = 0.5 if d == 2 else 1.5
-    scalar = {"contact": "a", "branch": "a_l", "force_normal": "a_n", "force_tangential": "a_t"}
-    for name in list(out.data_vars):
-        if name not in scalar:
-            continue
-        T = out[name]
-        out[scalar[name]] = _attrs(np.sqrt(c * (T * T).sum(("i", "j"), skipna=False)), "1",
-                                   f"anisotropy coefficient {scalar[name]} of {name}", RB if d == 2 else OR)
-        if d == 2:
-            theta = 0.5 * np.arctan2(T.isel(i=0, j=1, drop=True), T.isel(i=0, j=0, drop=True))
-            out["theta" + scalar[name][1:] if scalar[name] != "a" else "theta_a"] = _attrs(
-                theta, "rad", f"direction of {name} anisotropy (from x)", RB)
-    out = out.assign_coords(n_contacts=count)
-    out.attrs = {"convention": convention, "reference": f"{RB}; {OR}" + ("; LAMMPS compute fabric" if lammps else "")}
-    return out
-
-
-# ---------------------------------------------------------------------------------------
-# Coordination numbers
-# ---------------------------------------------------------------------------------------
-
-
-def _lazy_union_size(ds: xr.Dataset):
-    p, q = ds["p"].data, ds["q"].data
-    if not (isinstance(p, dsa.Array) or isinstance(q, dsa.Array)):
-        return len(np.union1d(p, q))
-    size = dask.delayed(lambda a, b: float(len(np.union1d(a, b))))(p, q)
-    return xr.DataArray(dsa.from_delayed(size, shape=(), dtype=np.float64))
-
-
-def coordination_number(ds: xr.Dataset, n_particles: int | None = None, *, dim: str = DIM) -> xr.DataArray:
-    """Coordination number :math:`Z = 2 N_c / N_p` per snapshot.
-
-    Parameters
-    ----------
-    ds : xarray.Dataset
-        ``active`` (or ``normal``); ``N_p`` from the ``particle`` coordinate if present,
-        else ``n_particles``, else the number of distinct ids in ``p`` and ``q``
-        (which misses particles without any contact: pass ``n_particles``).
-    n_particles : int, optional
-    dim : str
-
-    Returns
-    -------
-    xarray.DataArray (time), dimensionless; lazy on dask input.
-    """
-    if "particle" in ds.coords:
-        n_p = ds.sizes["particle"]
-    elif n_particles is not None:
-        n_p = int(n_particles)
-    else:
-        n_p = _lazy_union_size(ds)
-    n_c = active_mask(ds, dim).sum(dim)
-    z = safe_divide(2.0 * n_c, xr.DataArray(n_p) if not isinstance(n_p, xr.DataArray) else n_p)
-    attrs = {"n_particles": n_p} if isinstance(n_p, int) else {}
-    return _attrs(z, "1", "coordination number 2 N_c / N_p", "", **attrs)
-
-
-def _mechanical_kernel(ids, min_contacts, iterative):
-    def kernel(mask, p, q):
-        mask = np.asarray(mask, bool)
-        t_n = mask.shape[0]
-        universe = np.union1d(p, q) if ids is None else ids
-        n_p = len(universe)
-        p_idx, q_idx = np.searchsorted(universe, p), np.searchsorted(universe, q)
-        for k, name in ((p_idx, p), (q_idx, q)):
-            if len(k) and (k.max() >= n_p or not np.array_equal(universe[k], name)):
-                raise ValueError("contact ids p, q are not all in the particle coordinate")
-        alive_c = mask.copy()
-        alive_p = np.ones((t_n, n_p), bool)
-        offs = (np.arange(t_n) * n_p)[:, None]
-        rows = np.arange(t_n)[:, None]
-        while True:
-            deg = np.bincount((offs + p_idx)[alive_c], minlength=t_n * n_p)
-            deg = (deg + np.bincount((offs + q_idx)[alive_c], minlength=t_n * n_p)).reshape(t_n, n_p)
-            dead = alive_p & (deg < min_contacts)
-            if not dead.any():
-                break
-            alive_p &= ~dead
-            if not iterative:
-                # Thornton (2000): drop the rattlers; their contacts still count for the others.
-                num = (deg * alive_p).sum(axis=1).astype(float)
-                break
-            alive_c &= alive_p[rows, p_idx] & alive_p[rows, q_idx]
-        if iterative or not dead.any():
-            num = 2.0 * alive_c.sum(axis=1)
-        den = alive_p.sum(axis=1).astype(float)
-        return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
-
-    return kernel
-
-
-def mechanical_coordination_number(
-    ds: xr.Dataset,
-    min_contacts: int | None = None,
-    *,
-    iterative: bool = True,
-    dim: str = DIM,
-) -> xr.DataArray:
-    """Mechanical coordination number: Z over the particles that are not rattlers.
-
-    Parameters
-    ----------
-    ds : xarray.Dataset
-        ``active``, the contact coordinates ``p``, ``q``; particle ids from the
-        ``particle`` coordinate if present, else the ids seen in ``p`` and ``q``.
-    min_contacts : int, optional
-        A particle with fewer contacts is a rattler. Default 2, in 2D and 3D: the rattlers
-        of Thornton (2000) for frictional assemblies, particles with no contact (N_0) or
-        one (N_1), which cannot carry a load (a frictional particle can be held by two
-        opposite contacts). For frictionless packings pass ``d + 1`` (3 in 2D, 4 in 3D),
-        the fewest contacts that hold a frictionless particle (O'Hern et al. 2003,
-        Phys. Rev. E 68, 011306, remove those iteratively). Beware: on a frictional
-        packing at Z ~ 4.5 (the embedded YADE sample) the iterative d + 1 rule removes
-        every particle (NaN) in most snapshots.
-    iterative : bool
-        True (default): remove rattlers and their contacts, recount, and repeat until
-        every remaining particle has at least ``min_contacts`` contacts (a chain hanging
-        off the network goes as a whole); then Z_m = 2 N_c' / N_p' over what remains.
-        False: Thornton's (2000) one-step rule, Z_m = (sum of the contacts of the
-        retained particles) / (number retained); with ``min_contacts=2`` this is his
-        (2 C - N_1) / (N - N_0 - N_1).
-    dim : str
-
-    Returns
-    -------
-    xarray.DataArray (time), dimensionless; NaN where no particle remains. Lazy on dask
-    input (one task per time block, the contacts of a snapshot in one chunk).
-    """
-    ids = np.sort(np.asarray(ds["particle"].values)) if "particle" in ds.coords else None
-    m = 2 if min_contacts is None else int(min_contacts)
-    kernel = _mechanical_kernel(ids, m, iterative)
-    z = contact_apply(kernel, active_mask(ds, dim), [ds["p"], ds["q"]], dim=dim)
-    rule = (f"rattlers (fewer than {m} contacts) removed " + ("iteratively with their contacts" if iterative
-            else "once (Thornton 2000)"))
-    return _attrs(z, "1", "mechanical coordination number (rattlers excluded)", "Thornton (2000)", rule=rule)
+def __getattr__(name: str):
+    # PEP 562: loaded on first use, so that those modules may import this one.
+    if name in _MOVED:
+        return getattr(importlib.import_module(f".{_MOVED[name]}", __package__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
