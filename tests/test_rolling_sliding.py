@@ -83,19 +83,19 @@ def test_rolling_measures_share_units_and_agree_without_slip(made):
     m3 = rs.motion_magnitudes(made, "rolling_3")
     m1 = rs.motion_magnitudes(made, "rolling_1")
     m2 = rs.motion_magnitudes(made, "rolling_2")
-    assert m3["rolling"].attrs["units"] == m1["rolling"].attrs["units"] == "m s-1"
+    assert m3["rolling_magnitude"].attrs["units"] == m1["rolling_magnitude"].attrs["units"] == "m s-1"
     roll = slice(None, n)
     # eq. 44 with v_t = 0: |rolling_3| = R* |rolling_1|; ERRATA 3: |rolling_2| = |rolling_3| for equal radii
-    np.testing.assert_allclose(m1["rolling"][:, roll], m3["rolling"][:, roll], rtol=1e-10)
-    np.testing.assert_allclose(m2["rolling"][:, roll], m3["rolling"][:, roll], rtol=1e-10)
-    np.testing.assert_allclose(m3["sliding"][:, roll], 0, atol=1e-15)
+    np.testing.assert_allclose(m1["rolling_magnitude"][:, roll], m3["rolling_magnitude"][:, roll], rtol=1e-10)
+    np.testing.assert_allclose(m2["rolling_magnitude"][:, roll], m3["rolling_magnitude"][:, roll], rtol=1e-10)
+    np.testing.assert_allclose(m3["sliding_magnitude"][:, roll], 0, atol=1e-15)
     # R* = R/2 for equal spheres of radius 1 mm, omega = 2 rad/s
-    np.testing.assert_allclose(m3["rolling"][:, roll], 0.5e-3 * 2.0, rtol=1e-10)
+    np.testing.assert_allclose(m3["rolling_magnitude"][:, roll], 0.5e-3 * 2.0, rtol=1e-10)
 
 
 def test_rolling_2_reductions_agree_on_spheres(sample):
-    a = rs.motion_magnitudes(sample, "rolling_2", rolling_2="norm")["rolling"]
-    b = rs.motion_magnitudes(sample, "rolling_2", rolling_2="spheres")["rolling"]
+    a = rs.motion_magnitudes(sample, "rolling_2", rolling_2="norm")["rolling_magnitude"]
+    b = rs.motion_magnitudes(sample, "rolling_2", rolling_2="spheres")["rolling_magnitude"]
     xr.testing.assert_allclose(a, b, rtol=1e-9)
 
 
@@ -131,9 +131,9 @@ def test_increments_of_constant_rates(made):
     made = made.isel(time=[0, 0, 0]).assign_coords(time=("time", [0.0, 0.1, 0.3], {"units": "s"}))
     rate = rs.motion_magnitudes(made)
     inc = rs.motion_magnitudes(made, increments=True)
-    assert inc.sizes["time"] == 2 and inc["rolling"].attrs["units"] == "m"
+    assert inc.sizes["time"] == 2 and inc["rolling_magnitude"].attrs["units"] == "m"
     np.testing.assert_allclose(inc["time"], [0.05, 0.2])
-    np.testing.assert_allclose(inc["rolling"].isel(time=1), rate["rolling"].isel(time=0) * 0.2, rtol=1e-12)
+    np.testing.assert_allclose(inc["rolling_magnitude"].isel(time=1), rate["rolling_magnitude"].isel(time=0) * 0.2, rtol=1e-12)
     c = rs.classify(made, increments=True, threshold=1e-12, relative_to=None)
     n = made.sizes["contact"]
     assert (c[:, : n // 2] == rs.ROLLING).all() and (c[:, n // 2:] == rs.SLIDING).all()
@@ -143,7 +143,7 @@ def test_increment_needs_both_ends_active(made):
     made = made.copy()
     made["active"][1, 0] = False
     inc = rs.motion_magnitudes(made, increments=True)
-    assert inc["rolling"][:, 0].isnull().all() and inc["rolling"][:, 1].notnull().all()
+    assert inc["rolling_magnitude"][:, 0].isnull().all() and inc["rolling_magnitude"][:, 1].notnull().all()
 
 
 def test_empty_and_inactive_snapshots_give_nan_quietly(made):

@@ -207,7 +207,7 @@ def test_frame_rotation(seed, d, angles):
     c, cr = T.anisotropy_coefficients(ds), T.anisotropy_coefficients(dr)
     for name in ("a", "a_l", "a_n", "a_t"):
         np.testing.assert_allclose(cr[name].values, c[name].values, atol=1e-9)
-    for name in ("contact", "force_normal", "force_tangential"):
+    for name in ("a_tensor", "a_n_tensor", "a_t_tensor"):
         np.testing.assert_allclose(cr[name].values, R @ c[name].values @ R.T, atol=1e-9)
     F4, F4r = T.fabric_tensor(ds, order=4).values, T.fabric_tensor(dr, order=4).values
     np.testing.assert_allclose(F4r, np.einsum("ai,bj,ck,dl,tijkl->tabcd", R, R, R, R, F4), atol=1e-12)
@@ -337,7 +337,7 @@ def test_ouadfel_rothenburg_3d():
     ft = f0 * (n @ At.T - np.einsum("kl,ck,cl->c", At, n, n)[:, None] * n)
     length = l0 * (1 + np.einsum("ij,ci,cj->c", Al, n, n))
     c = T.anisotropy_coefficients(contacts(n[None], fn=fn[None], ft=ft[None], length=length[None]))
-    for name, ref in (("contact", A), ("force_normal", An), ("force_tangential", At), ("branch", Al)):
+    for name, ref in (("a_tensor", A), ("a_n_tensor", An), ("a_t_tensor", At), ("a_l_tensor", Al)):
         np.testing.assert_allclose(c[name].values[0], ref, atol=0.04, err_msg=name)
     np.testing.assert_allclose(c["a"].values[0], np.sqrt(1.5 * (A * A).sum()), atol=0.04)
 
@@ -524,7 +524,7 @@ def test_lammps_compute_fabric_engine_check(lammps):
     np.testing.assert_array_equal(ref[:, 0], ds["step"].values)
     coef = T.anisotropy_coefficients(_with_engine_branch(ds), "lammps")
     np.testing.assert_array_equal(coef["n_contacts"].values, ref[:, 1])
-    for k, name in enumerate(["contact", "branch", "force_normal", "force_tangential"]):
+    for k, name in enumerate(["a_tensor", "a_l_tensor", "a_n_tensor", "a_t_tensor"]):
         np.testing.assert_allclose(_lammps_columns(coef, name), ref[:, 2 + 6 * k:8 + 6 * k], rtol=0, atol=2e-9,
                                    err_msg=name)
     contact = T.normalize_fabric(T.fabric_tensor(ds), "lammps")

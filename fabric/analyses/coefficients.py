@@ -22,7 +22,8 @@ import xarray as xr
 
 from .common import active_mask, component_labels
 from .reductions import DIM, contact_sum, safe_divide
-from .tensors import OR, RB, branch_vector, fabric_tensor, identity, trace, with_attrs
+from .outputs import OR, RB, declared
+from .tensors import branch_vector, fabric_tensor, identity, trace
 
 __all__ = ["anisotropy_coefficients"]
 
@@ -108,8 +109,10 @@ def anisotropy_coefficients(
     Returns
     -------
     xarray.Dataset
-        Tensors (time, i, j), dimensionless: ``contact`` (a_ij), ``branch`` (a^l_ij),
-        ``force_normal`` (a^n_ij), ``force_tangential`` (a^t_ij); scalars (time): ``a``,
+        Tensors (time, i, j), dimensionless: ``a_tensor`` (a_ij), ``a_l_tensor`` (a^l_ij),
+        ``a_n_tensor`` (a^n_ij), ``a_t_tensor`` (a^t_ij) (named ``contact``, ``branch``,
+        ``force_normal``, ``force_tangential`` before session 6: names of the data
+        contract, :mod:`fabric.analyses.outputs`); scalars (time): ``a``,
         ``a_l``, ``a_n``, ``a_t`` (sqrt(A:A/2) in 2D, the Fourier amplitudes;
         sqrt(3/2 A:A) in 3D); in 2D the angles ``theta_a``, ``theta_l``, ``theta_n``,
         ``theta_t`` (rad, in (-pi/2, pi/2]); ``n_contacts``; ``l0`` (m) and ``f0`` (N).
@@ -178,9 +181,9 @@ def anisotropy_coefficients(
         f64 = lambda x: np.ascontiguousarray(x, dtype=np.float64)
         return _weighted_sums(np.ascontiguousarray(mask), f64(n), f64(Ab), f64(lv), f64(fn), f64(ft), has_l, has_f)
 
+    # Names, units and long names: fabric.analyses.outputs (none is a contract name).
     out = xr.Dataset()
-    A_out = with_attrs(A.assign_coords(i=labels, j=labels), "1", "contact-normal anisotropy tensor a_ij", OR if d == 3 else RB)
-    out["contact"] = A_out
+    out["a_tensor"] = declared(A.assign_coords(i=labels, j=labels), "a_tensor", reference=OR if d == 3 else RB)
     if has_l or has_f:
         packed = contact_sum(kernel, inputs, active, ("term",), {"term": 1 + 4 * d * d}, dim=dim)
         lead = [x for x in packed.dims if x != "term"]
@@ -200,32 +203,28 @@ def anisotropy_coefficients(
 
         if has_l:
             D = part(0)
-            out["branch"] = with_attrs(scaled_dev(D, trace(D), c2), "1", "branch-length anisotropy tensor a^l_ij", OR)
-            out["l0"] = with_attrs(trace(D), ds["arm_p"].attrs.get("units", "m"), "mean branch length l0", OR)
+            out["a_l_tensor"] = declared(scaled_dev(D, trace(D), c2), "a_l_tensor")
+            out["l0"] = declared(trace(D), "l0", units=ds["arm_p"].attrs.get("units", "m"))
         if has_f:
             Xn, Xtm, Xt = part(1), part(2), part(3)
             f0 = trace(Xn)
-            out["force_normal"] = with_attrs(scaled_dev(Xn, f0, c2), "1", "normal-force anisotropy tensor a^n_ij", OR)
+            out["a_n_tensor"] = declared(scaled_dev(Xn, f0, c2), "a_n_tensor")
             if lammps:
-                at = scaled_dev(Xtm, f0, 5.0)
-                ln = "tangential-force tensor of LAMMPS compute fabric (|f_t| n n)"
+                at = declared(scaled_dev(Xtm, f0, 5.0), "a_t_tensor",
+                              long_name="tangential-force tensor of LAMMPS compute fabric (|f_t| n n)")
             else:
-                at = (ct * safe_divide(Xt, f0)).transpose(*lead, "i", "j")
-                ln = "tangential-force anisotropy tensor a^t_ij"
-            out["force_tangential"] = with_attrs(at, "1", ln, OR)
-            out["f0"] = with_attrs(f0, ds["force_normal"].attrs.get("units", "N"), "mean normal force f0", OR)
+                at = declared((ct * safe_divide(Xt, f0)).transpose(*lead, "i", "j"), "a_t_tensor")
+            out["a_t_tensor"] = at
+            out["f0"] = declared(f0, "f0", units=ds["force_normal"].attrs.get("units", "N"))
     c = 0.5 if d == 2 else 1.5
-    scalar = {"contact": "a", "branch": "a_l", "force_normal": "a_n", "force_tangential": "a_t"}
-    for name in list(out.data_vars):
-        if name not in scalar:
-            continue
-        T = out[name]
-        out[scalar[name]] = with_attrs(np.sqrt(c * (T * T).sum(("i", "j"), skipna=False)), "1",
-                                   f"anisotropy coefficient {scalar[name]} of {name}", RB if d == 2 else OR)
+    for tensor_name in [n for n in ("a_tensor", "a_l_tensor", "a_n_tensor", "a_t_tensor") if n in out]:
+        T = out[tensor_name]
+        scalar = tensor_name.removesuffix("_tensor")  # a, a_l, a_n, a_t
+        out[scalar] = declared(np.sqrt(c * (T * T).sum(("i", "j"), skipna=False)), scalar,
+                               reference=RB if d == 2 else OR)
         if d == 2:
-            theta = 0.5 * np.arctan2(T.isel(i=0, j=1, drop=True), T.isel(i=0, j=0, drop=True))
-            out["theta" + scalar[name][1:] if scalar[name] != "a" else "theta_a"] = with_attrs(
-                theta, "rad", f"direction of {name} anisotropy (from x)", RB)
+            angle = "theta_" + (scalar[2:] or "a")  # theta_a, theta_l, theta_n, theta_t
+            out[angle] = declared(0.5 * np.arctan2(T.isel(i=0, j=1, drop=True), T.isel(i=0, j=0, drop=True)), angle)
     out = out.assign_coords(n_contacts=count)
     out.attrs = {"convention": convention, "reference": f"{RB}; {OR}" + ("; LAMMPS compute fabric" if lammps else "")}
     return out

@@ -24,6 +24,7 @@ import xarray as xr
 
 from ..errors import MissingVariable, require_variables
 from ..kinematics import radii
+from .outputs import declared
 
 __all__ = ["active_mask", "component_labels", "effective_radius", "eigh", "norm", "plain_coords", "require",
            "velocity_gradient"]
@@ -99,7 +100,7 @@ def velocity_gradient(ds: xr.Dataset) -> xr.DataArray:
     grad = xr.apply_ufunc(lambda a, b: a @ np.linalg.inv(b), hdot, h,
                           input_core_dims=[["i", "j"], ["i", "j"]], output_core_dims=[["i", "j"]],
                           dask="parallelized", output_dtypes=[float])
-    return grad.assign_attrs(units="s-1", long_name="velocity gradient dH/dt H^-1 of the cell")
+    return declared(grad, "velocity_gradient")
 
 
 def _eigh_major_first(tensor: np.ndarray):
@@ -159,4 +160,4 @@ def effective_radius(ds: xr.Dataset) -> xr.DataArray:
     require(ds, ["radius_p", "radius_q"], "the effective radius R*")
     r = xr.apply_ufunc(radii.effective_radius, ds["radius_p"], ds["radius_q"], dask="parallelized",
                        output_dtypes=[np.result_type(ds["radius_p"].dtype, ds["radius_q"].dtype)])
-    return r.assign_attrs(units="m", long_name="effective radius R^p R^q / (R^p + R^q)")
+    return declared(r, "effective_radius")

@@ -21,7 +21,7 @@ import xarray as xr
 
 from .common import active_mask
 from .reductions import DIM, contact_apply, safe_divide
-from .tensors import with_attrs
+from .outputs import declared
 
 __all__ = ["coordination_number", "mechanical_coordination_number"]
 
@@ -59,7 +59,7 @@ def coordination_number(ds: xr.Dataset, n_particles: int | None = None, *, dim: 
     n_c = active_mask(ds, dim).sum(dim)
     z = safe_divide(2.0 * n_c, xr.DataArray(n_p) if not isinstance(n_p, xr.DataArray) else n_p)
     attrs = {"n_particles": n_p} if isinstance(n_p, int) else {}
-    return with_attrs(z, "1", "coordination number 2 N_c / N_p", "", **attrs)
+    return declared(z, "coordination_number", **attrs)
 
 
 def _mechanical_kernel(ids, min_contacts, iterative):
@@ -139,4 +139,4 @@ def mechanical_coordination_number(
     z = contact_apply(kernel, active_mask(ds, dim), [ds["p"], ds["q"]], dim=dim)
     rule = (f"rattlers (fewer than {m} contacts) removed " + ("iteratively with their contacts" if iterative
             else "once (Thornton 2000)"))
-    return with_attrs(z, "1", "mechanical coordination number (rattlers excluded)", "Thornton (2000)", rule=rule)
+    return declared(z, "mechanical_coordination_number", rule=rule)

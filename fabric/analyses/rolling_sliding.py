@@ -60,6 +60,7 @@ import numpy as np
 import xarray as xr
 
 from ..cautions import check_increment_stride
+from .outputs import declared
 from .common import active_mask, effective_radius, norm, plain_coords, require, velocity_gradient
 from .reductions import safe_divide
 from .._deprecation import renamed_arguments
@@ -242,7 +243,7 @@ def motion_magnitudes(
     Returns
     -------
     xarray.Dataset
-        ``rolling`` and ``sliding`` (time, contact) [m s-1, or m for increments], NaN
+        ``rolling_magnitude`` and ``sliding_magnitude`` (time, contact) [m s-1, or m for increments], NaN
         where inactive.
     """
     require(ds, ["sliding"], "comparing rolling with sliding")
@@ -266,15 +267,11 @@ def motion_magnitudes(
             mag = mag * extra
     units = "m" if increments else "m s-1"
     what = "increment" if increments else "rate"
-    roll = mag.where(active).assign_attrs(
-        units=units, long_name=f"rolling {what} magnitude", definition=note, rolling=rolling,
-        reference=f"{_K}; Kuhn and Bagi (2004)",
-    )
-    slide = norm(sliding).where(active).assign_attrs(
-        units=units, long_name=f"sliding {what} magnitude", definition="|sliding| (eq. 45)",
-        reference=f"{_K}, eq. 45",
-    )
-    return xr.Dataset({"rolling": roll, "sliding": slide})
+    roll = declared(mag.where(active), "rolling_magnitude", units=units, long_name=f"rolling {what} magnitude",
+                    definition=note, rolling=rolling, reference=f"{_K}; Kuhn and Bagi (2004)")
+    slide = declared(norm(sliding).where(active), "sliding_magnitude", units=units,
+                     long_name=f"sliding {what} magnitude", definition="|sliding| (eq. 45)")
+    return xr.Dataset({"rolling_magnitude": roll, "sliding_magnitude": slide})
 
 
 def _strain_rate_norm(ds: xr.Dataset, strain_rate) -> xr.DataArray:
@@ -325,12 +322,12 @@ def characteristic_rate(
         return relative_to if isinstance(relative_to, xr.DataArray) else xr.DataArray(float(relative_to))
     if magnitudes is None:
         magnitudes = motion_magnitudes(ds, increments=increments, **kwargs)
-    units = magnitudes["sliding"].attrs["units"]
-    valid = magnitudes["sliding"].notnull()
+    units = magnitudes["sliding_magnitude"].attrs["units"]
+    valid = magnitudes["sliding_magnitude"].notnull()
     if relative_to == "median_sliding":
-        rate = _masked_median(magnitudes["sliding"], valid)
+        rate = _masked_median(magnitudes["sliding_magnitude"], valid)
     elif relative_to == "median_motion":
-        both = np.maximum(magnitudes["sliding"], magnitudes["rolling"])
+        both = np.maximum(magnitudes["sliding_magnitude"], magnitudes["rolling_magnitude"])
         rate = _masked_median(both, both.notnull())
     elif relative_to == "strain_rate":
         gamma = _strain_rate_norm(ds, strain_rate)
@@ -347,7 +344,8 @@ def characteristic_rate(
         raise ValueError(
             f"relative_to must be 'median_sliding', 'median_motion', 'strain_rate' or a number, not {relative_to!r}"
         )
-    return rate.assign_attrs(units=units, long_name=f"characteristic {relative_to.replace('_', ' ')}")
+    return declared(rate, "characteristic_rate", units=units,
+                    long_name=f"characteristic {relative_to.replace('_', ' ')}")
 
 
 # ----------------------------------------------------------------------------- classes
@@ -402,7 +400,7 @@ def classify(
     >>> c = classify(out, threshold=0.1, relative_to="median_sliding")  # doctest: +SKIP
     """
     mags = motion_magnitudes(ds, rolling, increments=increments, rolling_2=rolling_2, length=length)
-    r, s = mags["rolling"], mags["sliding"]
+    r, s = mags["rolling_magnitude"], mags["sliding_magnitude"]
     if relative_to is None:
         cut = xr.DataArray(float(threshold))
         how = f"absolute threshold {threshold} {r.attrs['units']}"
@@ -477,8 +475,7 @@ def orientation_groups(
         raise ValueError(f"kind must be 'azimuth' or 'polar', not {kind!r}")
     code = np.floor(x * bins).clip(0, bins - 1)
     code = xr.where(x.notnull() & active_mask(ds), code, -1).astype(np.int64)
-    code.attrs = {"group_labels": labels, "group_name": name, "group_units": units}
-    return code
+    return declared(code, "orientation_group", group_labels=labels, group_name=name, group_units=units)
 
 
 @renamed_arguments(out="ds")
@@ -498,7 +495,7 @@ def particle_pair_groups(ds: xr.Dataset, particle_groups: xr.DataArray) -> xr.Da
     gp = particle_groups.sel(particle=ds["p"].values).values.astype(str)
     gq = particle_groups.sel(particle=ds["q"].values).values.astype(str)
     label = np.where(gp <= gq, np.char.add(np.char.add(gp, "|"), gq), np.char.add(np.char.add(gq, "|"), gp))
-    return xr.DataArray(label, dims="contact", name="particle_groups")
+    return declared(xr.DataArray(label, dims="contact"), "particle_groups")
 
 
 def _group_codes(by, ds):
@@ -641,7 +638,7 @@ def ratio_distribution(
     nb = len(edges) - 1
     mag_kw = {k: classify_kwargs[k] for k in ("increments", "rolling_2", "length") if k in classify_kwargs}
     mags = motion_magnitudes(ds, rolling, **mag_kw)
-    r, s = mags["rolling"], mags["sliding"]
+    r, s = mags["rolling_magnitude"], mags["sliding_magnitude"]
     valid = r.notnull() & s.notnull() & ((r > 0) | (s > 0))
     # r / s without a divide warning: inf where s == 0 < r
     ratio = xr.where(s > 0, r / s.where(s > 0), np.inf)

@@ -40,6 +40,10 @@ import xarray as xr
 
 from .reductions import DIM, contact_sum, masked_moments, safe_divide
 from .common import active_mask, component_labels, eigh
+from .outputs import KANATANI as KANATANI
+from .outputs import OR as OR
+from .outputs import RB as RB
+from .outputs import SATAKE as SATAKE
 from .._deprecation import outside_stacklevel, renamed_arguments
 from ..errors import require_variables
 
@@ -56,10 +60,6 @@ __all__ = [
 
 INDEX_DIMS = ("i", "j", "k", "l")
 
-SATAKE = "Satake (1982)"
-KANATANI = "Kanatani (1984)"
-RB = "Rothenburg and Bathurst (1989)"
-OR = "Ouadfel and Rothenburg (2001)"
 
 #: ``kind`` of :func:`fabric_tensor`: (what is averaged, units, long name).
 KINDS = {
