@@ -12,9 +12,12 @@ from __future__ import annotations
 
 import operator
 import string
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import dask.array as da
 import numpy as np
+from numpy.typing import DTypeLike
 
 
 def _unwrap(block, n_core: int):
@@ -27,7 +30,13 @@ def _unwrap(block, n_core: int):
     return block
 
 
-def map_blocks_multi(func, arrays, core_ndims, output_core_shapes, dtype):
+def map_blocks_multi(
+    func: Callable[..., tuple[np.ndarray, ...]],
+    arrays: Sequence[Any],
+    core_ndims: Sequence[int],
+    output_core_shapes: Sequence[tuple[int, ...]],
+    dtype: DTypeLike,
+) -> list[Any]:
     """Apply ``func(*blocks) -> tuple of arrays`` block by block.
 
     Parameters

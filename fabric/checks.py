@@ -27,6 +27,7 @@ from collections.abc import Iterable, Mapping
 
 import numba
 import numpy as np
+from numpy.typing import DTypeLike
 import xarray as xr
 
 from .errors import ContractError, FabricWarning
@@ -53,13 +54,13 @@ def is_planar(ds: xr.Dataset) -> bool:
     return size == 2
 
 
-def is_lazy(obj) -> bool:
+def is_lazy(obj: object) -> bool:
     """True if any variable of a Dataset (or the DataArray) is dask-backed."""
     arrays = obj.data_vars.values() if isinstance(obj, xr.Dataset) else [obj]
     return any(getattr(a, "chunks", None) is not None for a in arrays)
 
 
-def dtype_problem(dtype, name: str) -> str | None:
+def dtype_problem(dtype: DTypeLike, name: str) -> str | None:
     """A message if ``dtype`` is not one the kernels compute in (float32, float64)."""
     dtype = np.dtype(dtype)
     if dtype in SUPPORTED_DTYPES:
@@ -211,7 +212,7 @@ def _dataset_value_problems(ds: xr.Dataset, planar: bool) -> list[str]:
 def check_values(
     arrays: Mapping[str, np.ndarray],
     *,
-    active=None,
+    active: np.ndarray | bool | None = None,
     planar: bool = False,
     normalize: bool = False,
     effective_radii: bool = True,

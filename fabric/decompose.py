@@ -15,6 +15,7 @@ from collections.abc import Iterable, Mapping
 import dask.array
 import numba
 import numpy as np
+from numpy.typing import DTypeLike
 import xarray as xr
 
 from . import kinematics as kin
@@ -86,7 +87,7 @@ def decompose(
     geometry: str = "auto",
     normalize: bool = False,
     effective_radii: bool | None = None,
-    dtype=None,
+    dtype: DTypeLike | None = None,
     diagnostics: bool = False,
 ) -> xr.Dataset:
     """Decompose each contact's relative motion (Kuhn & Bagi 2005).
@@ -208,8 +209,8 @@ def decompose_arrays(
     backend: str = "auto",
     geometry: str | None = None,
     normalize: bool = False,
-    dtype=None,
-    active=None,
+    dtype: DTypeLike | None = None,
+    active: np.ndarray | dask.array.Array | None = None,
     stacklevel: int | None = None,
 ) -> dict[str, np.ndarray]:
     """The motions of contacts held in plain numpy or dask arrays: the array core of :func:`decompose`.

@@ -41,6 +41,7 @@ import os
 import sys
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import dask
 import numpy as np
@@ -353,13 +354,13 @@ def decompose_archive(
     keep: Iterable[str] = DEFAULT_KEEP,
     memory_budget: str | int = DEFAULT_BUDGET,
     chunks: Mapping[str, int] | None = None,
-    scheduler=None,
+    scheduler: str | Any | None = None,
     progress: bool = True,
     compression: str | None = None,
     level: int | None = None,
     shuffle: bool | None = None,
     complevel: int | None = None,
-    **decompose_kwargs,
+    **decompose_kwargs: Any,
 ) -> Path:
     """Decompose every contact of an archived history into a new archive, streaming.
 
@@ -494,7 +495,7 @@ def summary_dataset(
     fabric: bool = True,
     histograms: bool = False,
     bins: Sequence[float] | None = None,
-    **classify_kwargs,
+    **classify_kwargs: Any,
 ) -> xr.Dataset:
     """The per-snapshot summary of a contact history, lazily on dask input.
 
@@ -599,12 +600,12 @@ def summarize(
     bins: Sequence[float] | None = None,
     memory_budget: str | int = DEFAULT_BUDGET,
     chunks: Mapping[str, int] | None = None,
-    scheduler=None,
+    scheduler: str | Any | None = None,
     progress: bool = True,
     compression: str | None = None,
     level: int | None = None,
     shuffle: bool | None = None,
-    **classify_kwargs,
+    **classify_kwargs: Any,
 ) -> Path:
     """Summarize an archived history over time into a netCDF file, streaming.
 

@@ -8,10 +8,16 @@ once per plot).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 import xarray as xr
 
 from ._deprecation import renamed_arguments
+
+if TYPE_CHECKING:  # (matplotlib is imported when a plot is drawn)
+    from matplotlib.axes import Axes
 
 __all__ = [
     "anisotropy_timeseries",
@@ -70,16 +76,16 @@ def _select_time(data: xr.DataArray, time):
 def rose(
     directions: xr.DataArray,
     *,
-    ax=None,
+    ax: Axes | None = None,
     bins: int = 36,
     axial: bool = False,
     weights: xr.DataArray | None = None,
     plane: tuple[str, str] = ("x", "y"),
-    time=None,
+    time: int | float | slice | Sequence[float] | None = None,
     title: str | None = None,
     color: str = "tab:blue",
-    **bar_kwargs,
-):
+    **bar_kwargs: Any,
+) -> Axes:
     """Rose diagram (circular histogram) of angles or of vectors' azimuths.
 
     Parameters
@@ -141,7 +147,7 @@ def rose(
     return ax
 
 
-def rose_normals(ds: xr.Dataset, **kwargs):
+def rose_normals(ds: xr.Dataset, **kwargs: Any) -> Axes:
     """Rose of the contact normals (axial) of active contacts; see :func:`rose`."""
     n = ds["normal"]
     if "active" in ds:
@@ -152,7 +158,7 @@ def rose_normals(ds: xr.Dataset, **kwargs):
 
 
 @renamed_arguments(out="ds")
-def rose_rolling(ds: xr.Dataset, rolling: str = "rolling_3", **kwargs):
+def rose_rolling(ds: xr.Dataset, rolling: str = "rolling_3", **kwargs: Any) -> Axes:
     """Rose of the rolling directions (directed); see :func:`rose` and
     :func:`fabric.analyses.directions.rolling_direction`."""
     from .analyses.directions import rolling_direction
@@ -168,18 +174,18 @@ _VIEWS = {"z": ("x", "y", "z"), "x": ("y", "z", "x"), "y": ("z", "x", "y")}
 def lambert(
     vectors: xr.DataArray,
     *,
-    ax=None,
+    ax: Axes | None = None,
     axial: bool = True,
     view: str = "z",
     n_polar: int = 6,
     n_azimuth: int = 18,
-    time=None,
+    time: int | float | slice | Sequence[float] | None = None,
     weights: xr.DataArray | None = None,
     points: bool = False,
     cmap: str = "viridis",
     title: str | None = None,
     colorbar: bool = True,
-):
+) -> Axes:
     """Lambert azimuthal equal-area projection of 3D directions.
 
     Looking down the ``view`` axis: a direction at polar angle ``theta`` from it and
@@ -277,11 +283,11 @@ def _x_values(data: xr.DataArray, x: str | None):
 def fractions_timeseries(
     fractions: xr.DataArray,
     *,
-    ax=None,
+    ax: Axes | None = None,
     x: str | None = None,
     stacked: bool = True,
     title: str | None = None,
-):
+) -> Axes:
     """Fractions of rolling, sliding and quiescent contacts over time.
 
     Parameters
@@ -330,11 +336,11 @@ def fractions_timeseries(
 def anisotropy_timeseries(
     tensor: xr.DataArray,
     *,
-    ax=None,
+    ax: Axes | None = None,
     x: str | None = None,
     title: str | None = None,
     label: str = "",
-):
+) -> Axes:
     """Principal values of an orientation (fabric) tensor over time, and its anisotropy.
 
     Parameters
@@ -376,12 +382,12 @@ def anisotropy_timeseries(
 def ratio_timeseries(
     distribution: xr.DataArray,
     *,
-    ax=None,
+    ax: Axes | None = None,
     x: str | None = None,
     cmap: str = "magma",
     title: str | None = None,
     colorbar: bool = True,
-):
+) -> Axes:
     """The distribution of ``|rolling| / |sliding|`` over time, as a colour map.
 
     Parameters

@@ -7,6 +7,7 @@ import contextlib
 import sys
 import threading
 import time
+from typing import TextIO
 
 from dask.callbacks import Callback
 
@@ -24,7 +25,8 @@ class BlockProgress(Callback):
     may take more than one.
     """
 
-    def __init__(self, n_blocks: int, label: str, stream=None, width: int = 30, interval: float = 0.1):
+    def __init__(self, n_blocks: int, label: str, stream: TextIO | None = None, width: int = 30,
+                 interval: float = 0.1) -> None:
         super().__init__()
         self.stream = stream if stream is not None else sys.stderr
         self.terminal = on_terminal(self.stream)
@@ -96,7 +98,7 @@ class BlockProgress(Callback):
             self.stream.flush()
 
 
-def on_terminal(stream) -> bool:
+def on_terminal(stream: TextIO | None) -> bool:
     """Whether ``stream`` is a terminal (where a bar may redraw itself with ``\\r``)."""
     try:
         return bool(stream.isatty())

@@ -15,6 +15,8 @@ it, no imports: the kernels (``fabric.kinematics``) may read it too.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 from dataclasses import dataclass
 
 PAPER = "Kuhn and Bagi (2005)"
@@ -186,7 +188,7 @@ def core_dims(name: str, planar: bool = False) -> tuple[str, ...] | None:
     return variable(name).core_dims(planar)
 
 
-def motion_list(motions=None, planar: bool = False) -> tuple[str, ...]:
+def motion_list(motions: Iterable[str] | str | None = None, planar: bool = False) -> tuple[str, ...]:
     """The motions asked for, checked: the one reading of a ``motions=`` argument.
 
     Parameters
@@ -221,7 +223,7 @@ def motion_list(motions=None, planar: bool = False) -> tuple[str, ...]:
     return motions
 
 
-def inputs_of(motions, geometry: str | None = None) -> tuple[str, ...]:
+def inputs_of(motions: Iterable[str], geometry: str | None = None) -> tuple[str, ...]:
     """The contract inputs the motions read, in contract order (:data:`INPUTS`).
 
     Parameters

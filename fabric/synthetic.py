@@ -8,6 +8,7 @@ the readers in ``fabric.io``.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import DTypeLike
 import xarray as xr
 
 from .schema import COMPONENTS_2D, COMPONENTS_3D, VARIABLES
@@ -21,7 +22,7 @@ def random_contacts(
     seed: int = 0,
     max_radius_ratio: float = 10.0,
     overlap_fraction: float = 0.0,
-    dtype="float64",
+    dtype: DTypeLike = "float64",
 ) -> xr.Dataset:
     """Random touching spheres (disks) with centre reference points and random motions.
 

@@ -80,7 +80,7 @@ def plain_coords(a: xr.DataArray, drop_dim: str = "contact") -> dict:
     return {k: c for k, c in a.coords.items() if drop_dim not in c.dims and "i" not in c.dims}
 
 
-def component_labels(ds_or_da, d: int) -> list[str]:
+def component_labels(ds_or_da: xr.Dataset | xr.DataArray, d: int) -> list[str]:
     """The labels of the vector dim ``i``: its coordinate, else ``x, y(, z)``."""
     if "i" in ds_or_da.coords:
         return [str(v) for v in ds_or_da["i"].values]

@@ -29,12 +29,15 @@ contract, so multiplying by zero is not enough).
 
 from __future__ import annotations
 
+from typing import Any
+
 import string
 from collections.abc import Callable, Mapping, Sequence
 
 import dask.array as dsa
 import numba
 import numpy as np
+from numpy.typing import DTypeLike
 import xarray as xr
 
 __all__ = [
@@ -73,7 +76,7 @@ def contact_sum(
     out_dims: Sequence[str] = (),
     out_sizes: Mapping[str, int] | None = None,
     *,
-    dtype=np.float64,
+    dtype: DTypeLike = np.float64,
     dim: str = DIM,
     coords: Mapping[str, object] | None = None,
 ) -> xr.DataArray:
@@ -162,7 +165,7 @@ def contact_sum(
     return out.isel(time=0, drop=True) if squeeze else out
 
 
-def one_block(block):
+def one_block(block: Any) -> np.ndarray:
     """The block of a ``dask.array.blockwise(..., concatenate=False)`` argument whose
     contracted dims are one chunk each (dask wraps it in a list per contracted dim).
     ``concatenate=True`` would copy it (``numpy.concatenate`` of one array): a fresh
@@ -181,7 +184,7 @@ def contact_apply(
     out_dims: Sequence[str] = (),
     out_sizes: Mapping[str, int] | None = None,
     *,
-    dtype=np.float64,
+    dtype: DTypeLike = np.float64,
     dim: str = DIM,
 ) -> xr.DataArray:
     """A per-snapshot reduction that needs every contact of a snapshot at once.
@@ -304,7 +307,8 @@ def _moments2_self3(mask, a):
     return out
 
 
-def masked_moments(mask, a, b=None, w=None, order: int = 2) -> np.ndarray:
+def masked_moments(mask: np.ndarray, a: np.ndarray, b: np.ndarray | None = None, w: np.ndarray | None = None,
+                   order: int = 2) -> np.ndarray:
     """Count and weighted moment sums over the active contacts of a block (numba, one pass).
 
     Parameters

@@ -54,6 +54,7 @@ assembly. Mech. Res. Commun. 32, 463-480.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import dask.array
 import numpy as np
@@ -294,7 +295,7 @@ def characteristic_rate(
     magnitudes: xr.Dataset | None = None,
     strain_rate: float | xr.DataArray | None = None,
     increments: bool = False,
-    **kwargs,
+    **kwargs: Any,
 ) -> xr.DataArray:
     """A characteristic rate (or increment) of the assembly, per snapshot.
 
@@ -535,7 +536,7 @@ def fractions(
     classes: xr.DataArray | None = None,
     weights: str | xr.DataArray | None = None,
     by: str | xr.DataArray | None = None,
-    **classify_kwargs,
+    **classify_kwargs: Any,
 ) -> xr.DataArray:
     """Fractions of rolling, sliding and quiescent contacts, over time.
 
@@ -612,7 +613,7 @@ def ratio_distribution(
     bins: Sequence[float] | None = None,
     weights: str | xr.DataArray | None = None,
     exclude_quiescent: bool = False,
-    **classify_kwargs,
+    **classify_kwargs: Any,
 ) -> xr.DataArray:
     """Distribution of ``|rolling| / |sliding|`` over the contacts, per snapshot.
 

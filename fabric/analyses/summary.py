@@ -27,7 +27,8 @@ does; the moments as ``contact_sum`` does). Options this path does not cover
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import dask.array as dsa
 import numba
@@ -43,7 +44,7 @@ from .tensors import KINDS, SATAKE
 _HANDLED = {"threshold", "relative_to", "ratio"}
 
 
-def covers(dec: xr.Dataset, rolling: str, shown: Sequence[str], classify_kwargs) -> bool:
+def covers(dec: xr.Dataset, rolling: str, shown: Sequence[str], classify_kwargs: Mapping[str, Any]) -> bool:
     """Whether the fused path computes this summary (else :func:`summary_dataset`'s
     composed path): instantaneous rates, ``rolling_3`` or ``rolling_2`` (norm), the median
     sliding rate, an absolute or given threshold, float64 motions."""

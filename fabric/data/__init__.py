@@ -10,6 +10,10 @@ a shear strain of 0.04, written by ``fabric/io/yade_recorder.py``. Made by
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # (xarray is imported when a sample loads)
+    import xarray as xr
 
 HERE = Path(__file__).parent
 
@@ -22,7 +26,7 @@ def sample_path(name: str = "yade-shear") -> Path:
     return path
 
 
-def load_sample(name: str = "yade-shear"):
+def load_sample(name: str = "yade-shear") -> xr.Dataset:
     """The embedded sample as a labelled dataset (``fabric.io.read_yade``)."""
     from ..io import read_yade
 

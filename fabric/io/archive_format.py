@@ -9,6 +9,7 @@ these; the format itself is described there.
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -258,8 +259,8 @@ def _series_value(key: str, value) -> Any:
     return value
 
 
-def check_series(archived: Mapping, incoming: Mapping, archive_name, incoming_name, *, variable: str | None = None
-                 ) -> None:
+def check_series(archived: Mapping, incoming: Mapping, archive_name: str | os.PathLike, incoming_name: str | os.PathLike,
+                 *, variable: str | None = None) -> None:
     """ArchiveError where ``incoming`` attributes say another series than ``archived``'s.
 
     Parameters

@@ -13,10 +13,13 @@ import concurrent.futures
 import datetime as _dt
 import os
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import Any
 
 import dask
 import dask.threaded
+import netCDF4
 import numpy as np
 import xarray as xr
 from dask.base import get_scheduler
@@ -75,7 +78,7 @@ def compute_waiting(block: xr.Dataset) -> xr.Dataset:
         pool.shutdown(wait=True)
 
 
-def time_blocks(source, writer: ArchiveWriter) -> Iterator[xr.Dataset]:
+def time_blocks(source: xr.Dataset | Iterable[xr.Dataset], writer: ArchiveWriter) -> Iterator[xr.Dataset]:
     """Time blocks of the source, each computed (numpy-backed), sized to fill a chunk."""
     if isinstance(source, xr.Dataset):
         if "time" not in source.dims:
@@ -140,7 +143,8 @@ class ContactIndex:
 class ArchiveWriter:
     """Buffers incoming time blocks and writes whole chunk rows of the netCDF file."""
 
-    def __init__(self, nc, appending, chunks, codec: Codec | None, attrs, progress, shown_as=None):
+    def __init__(self, nc: netCDF4.Dataset, appending: bool, chunks: Mapping[str, int] | None, codec: Codec | None,
+                 attrs: Mapping[str, Any] | None, progress: bool, shown_as: Path | None = None) -> None:
         self.nc, self.appending, self.shown_as = nc, appending, shown_as
         self.history_line = True
         self.codec = codec or DEFAULT_CODEC
@@ -183,7 +187,7 @@ class ArchiveWriter:
         return self.chunk["time"] - (self.n_time + self.n_buffered) % self.chunk["time"]
 
     # -- driving --------------------------------------------------------------------
-    def consume(self, source) -> None:
+    def consume(self, source: xr.Dataset | Iterable[xr.Dataset]) -> None:
         for k, block in enumerate(time_blocks(source, self)):
             if self.layout is None:
                 self._create(block)

@@ -7,6 +7,8 @@ One file holds one codec (an append keeps the archive's): :class:`Codec`, the wr
 
 from __future__ import annotations
 
+import os
+
 from dataclasses import dataclass
 from typing import Any
 
@@ -127,7 +129,7 @@ def resolve_codec(
     return Codec(name, int(level), bool(shuffle))
 
 
-def refuse_other_codec(own: Codec | None, asked: Codec | None, path) -> None:
+def refuse_other_codec(own: Codec | None, asked: Codec | None, path: str | os.PathLike) -> None:
     """ArchiveError where an append to the archive at ``path`` (codec ``own``) asks for another."""
     if asked is not None and own is not None and asked != own:
         raise ArchiveError(

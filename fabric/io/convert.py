@@ -116,7 +116,7 @@ def convert(
     summary: str | os.PathLike | None = None,
     summary_options: Mapping[str, Any] | None = None,
     workers: int | None = None,
-    scheduler=None,
+    scheduler: str | Any | None = None,
     parts: bool = False,
     **reader_options: Any,
 ) -> Path | None:
@@ -373,7 +373,7 @@ def _sources(name, atoms, contacts, options) -> tuple[list[str], tuple]:
     return files, (atoms, contacts)
 
 
-def archived_snapshots(path) -> dict[str, Any] | None:
+def archived_snapshots(path: str | os.PathLike) -> dict[str, Any] | None:
     """Times and steps already in the archive at ``path``, a file or a parts archive (None if
     there is none): what a resumed conversion keeps."""
     path = Path(path)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
+from collections.abc import Iterator
 
 
 def release_memory() -> None:
@@ -31,7 +32,7 @@ def set_chunk_cache(size: int) -> None:
 
 
 @contextlib.contextmanager
-def small_chunk_cache(size: int = CHUNK_CACHE):
+def small_chunk_cache(size: int = CHUNK_CACHE) -> Iterator[None]:
     """A small HDF5 chunk cache for files opened meanwhile in this process.
 
     The writer writes whole chunks, each once, and the dask tasks read whole chunks: a

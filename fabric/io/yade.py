@@ -60,12 +60,13 @@ import os
 import warnings
 import zipfile
 import zlib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import xarray as xr
 
 from ..checks import FabricWarning
 from ..errors import YadeError
@@ -580,12 +581,12 @@ def iter_yade(
     skip_times: Iterable[float] | None = None,
     start_time: float | None = None,
     stop_time: float | None = None,
-    on_file=None,
+    on_file: Callable[[str, int], object] | None = None,
     arms: str = "spheres",
     strict: bool = False,
     skip_bad: bool = False,
     walls: str = "keep",
-):
+) -> Iterator[xr.Dataset]:
     """Read YADE recorder snapshots block by block: :func:`read_yade` in bounded memory.
 
     Parameters

@@ -36,15 +36,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import FloatArray
 from .rolling_3 import tangent_pinv
 from .vectors import dot, norm, others_sum, spin_cross
 
 
-def _norm(v, vector=True):
+def _norm(v: FloatArray, vector: bool = True) -> FloatArray:
     return norm(v) if vector else np.abs(v)  # (a 2D spin is a scalar)
 
 
-def deformation_condition(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
+def deformation_condition(
+    velocity_p: FloatArray, spin_p: FloatArray, arm_p: FloatArray, velocity_q: FloatArray, spin_q: FloatArray,
+    arm_q: FloatArray,
+) -> FloatArray:
     """``(|v^{p,c}| + |v^{q,c}|) / |v_def|``: the cancellation in the deformation rate."""
     material_p = velocity_p + spin_cross(spin_p, arm_p)
     material_q = velocity_q + spin_cross(spin_q, arm_q)
@@ -52,14 +56,14 @@ def deformation_condition(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
         return (_norm(material_p) + _norm(material_q)) / _norm(material_q - material_p)
 
 
-def relative_spin_condition(spin_p, spin_q):
+def relative_spin_condition(spin_p: FloatArray, spin_q: FloatArray) -> FloatArray:
     """``(|w^p| + |w^q|) / |w^q - w^p|``: the cancellation in Type 1 rolling and twisting."""
     vector = np.ndim(spin_p) > 0 and np.shape(spin_p)[-1] == 3
     with np.errstate(all="ignore"):
         return (_norm(spin_p, vector) + _norm(spin_q, vector)) / _norm(spin_q - spin_p, vector)
 
 
-def rolling_2_amplification(arm_p, arm_q):
+def rolling_2_amplification(arm_p: FloatArray, arm_q: FloatArray) -> FloatArray:
     """``|l| / min_i il``: 1/sin of the angle between the branch vector and the nearest axis
     (inf on an axis)."""
     branch = arm_p - arm_q
@@ -67,24 +71,32 @@ def rolling_2_amplification(arm_p, arm_q):
         return np.sqrt(dot(branch, branch) / others_sum(branch * branch).min(axis=-1))
 
 
-def rolling_2_condition(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
+def rolling_2_condition(
+    velocity_p: FloatArray, spin_p: FloatArray, arm_p: FloatArray, velocity_q: FloatArray, spin_q: FloatArray,
+    arm_q: FloatArray,
+) -> FloatArray:
     """Type 2 rolling: the branch's amplification plus the cancellation of the relative velocity."""
     return rolling_2_amplification(arm_p, arm_q) + deformation_condition(
         velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q
     )
 
 
-def rolling_3_condition(normal, curvature_p=None, curvature_q=None, radius_p=None, radius_q=None):
+def rolling_3_condition(
+    normal: FloatArray, curvature_p: FloatArray | None = None, curvature_q: FloatArray | None = None,
+    radius_p: FloatArray | None = None, radius_q: FloatArray | None = None,
+) -> FloatArray:
     """Condition number of ``K^p + K^q`` on the tangent plane: 1 for spheres with a curved
     surface, inf where Type 3 rolling does not exist."""
     if curvature_p is None:
         with np.errstate(divide="ignore"):
             total = 1.0 / np.asarray(radius_p) + 1.0 / np.asarray(radius_q)
         return np.where(total > 0, 1.0, np.inf) + 0.0 * normal[..., 0]
+    if curvature_q is None:
+        raise TypeError("rolling_3_condition takes both curvature_p and curvature_q, or both radii")
     return tangent_pinv(curvature_p + curvature_q, normal)[1]
 
 
-def branch_condition(position_p, position_q):
+def branch_condition(position_p: FloatArray, position_q: FloatArray) -> FloatArray:
     """``(|x^p| + |x^q|) / |x^q - x^p|``: how much the storage precision of absolute positions
     is amplified in the branch vector, the normal and the arms gathered from them."""
     with np.errstate(all="ignore"):

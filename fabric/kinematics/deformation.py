@@ -9,10 +9,14 @@ part is sliding.
 from __future__ import annotations
 
 
+from .arrays import FloatArray
 from .vectors import spin_cross, tangential
 
 
-def deformation(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
+def deformation(
+    velocity_p: FloatArray, spin_p: FloatArray, arm_p: FloatArray, velocity_q: FloatArray, spin_q: FloatArray,
+    arm_q: FloatArray,
+) -> FloatArray:
     """Translational deformation rate of q relative to p, eq. 29-30.
 
     Parameters
@@ -34,7 +38,7 @@ def deformation(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
     return material_q - material_p
 
 
-def split_deformation(deformation_rate, normal):
+def split_deformation(deformation_rate: FloatArray, normal: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Normal and tangential parts of the deformation rate, eq. 45.
 
     Parameters

@@ -44,16 +44,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import FloatArray
 from .radii import effective_radius
 from .vectors import spin_cross, tangential
 
 
-def _relative_spin_cross_normal(spin_p, spin_q, normal):
+def _relative_spin_cross_normal(spin_p: FloatArray, spin_q: FloatArray, normal: FloatArray) -> FloatArray:
     """``(w^q - w^p) x n``; in 2D the relative spin is the scalar z rate."""
     return spin_cross(spin_q - spin_p, normal)
 
 
-def lammps_rolling(spin_p, spin_q, normal, radius_p, radius_q):
+def lammps_rolling(
+    spin_p: FloatArray, spin_q: FloatArray, normal: FloatArray, radius_p: FloatArray, radius_q: FloatArray,
+) -> FloatArray:
     """LAMMPS ``pair_style granular`` rolling velocity: ``R_eff (w^q - w^p) x n``.
 
     Parameters
@@ -96,7 +99,9 @@ def lammps_rolling(spin_p, spin_q, normal, radius_p, radius_q):
     return reff[..., None] * _relative_spin_cross_normal(spin_p, spin_q, normal)
 
 
-def mercurydpm_rolling(spin_p, spin_q, normal, radius_p, radius_q):
+def mercurydpm_rolling(
+    spin_p: FloatArray, spin_q: FloatArray, normal: FloatArray, radius_p: FloatArray, radius_q: FloatArray,
+) -> FloatArray:
     """MercuryDPM rolling velocity (after Luding 2008): ``2 R_eff (w^q - w^p) x n``.
 
     Parameters
@@ -137,7 +142,7 @@ def mercurydpm_rolling(spin_p, spin_q, normal, radius_p, radius_q):
     return 2.0 * lammps_rolling(spin_p, spin_q, normal, radius_p, radius_q)
 
 
-def liggghts_rolling(spin_p, spin_q, normal):
+def liggghts_rolling(spin_p: FloatArray, spin_q: FloatArray, normal: FloatArray) -> FloatArray:
     """LIGGGHTS rolling-friction relative spin: the tangential part of ``w^q - w^p``.
 
     Parameters
@@ -180,7 +185,9 @@ def liggghts_rolling(spin_p, spin_q, normal):
     return tangential(relative, normal)[1]
 
 
-def yade_increments(spin_p, spin_q, normal, dt):
+def yade_increments(
+    spin_p: FloatArray, spin_q: FloatArray, normal: FloatArray, dt: FloatArray | float,
+) -> tuple[FloatArray, FloatArray | None]:
     """YADE incremental relative rotation over one step: bending and twist increments.
 
     Parameters
@@ -230,7 +237,9 @@ def yade_increments(spin_p, spin_q, normal, dt):
     return dt[..., None] * bend if dt.ndim else dt * bend, dt * along
 
 
-def trapezoid_increment(rate_before, rate_after, interval):
+def trapezoid_increment(
+    rate_before: FloatArray, rate_after: FloatArray, interval: FloatArray | float,
+) -> FloatArray:
     """Increment of a rate over an interval by the trapezoid rule: ``(a + b) / 2 * dt``.
 
     Parameters

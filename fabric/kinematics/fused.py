@@ -38,11 +38,15 @@ import concurrent.futures
 import functools
 import math
 import threading
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import numba
 from numba import types
 import numpy as np
+from numpy.typing import DTypeLike, NDArray
 
+from .arrays import FloatArray
 from ..schema import core_dims  # (a table of plain data: no import beyond the standard library)
 
 #: Order of the kernels' inputs.
@@ -85,7 +89,7 @@ def _type2_py(perp2, lever_p, lever_q, turn_p, turn_q, dv):
 #: numpy's error model: x/0 gives inf/nan (inactive contacts), not an exception.
 #: "contract" lets LLVM fuse multiply-adds (a few ulp from the numpy reference, and
 #: about 1.3x faster); no other fast-math flag, so NaN and inf keep their meaning.
-JIT_OPTIONS = dict(nogil=True, error_model="numpy", fastmath={"contract"})
+JIT_OPTIONS: dict[str, Any] = dict(nogil=True, error_model="numpy", fastmath={"contract"})
 type2_component = numba.njit(inline="always", **JIT_OPTIONS)(_type2_py)
 sphere_factors = numba.njit(inline="always", **JIT_OPTIONS)(_sphere_factors_py)
 
@@ -285,7 +289,7 @@ _SPECIALISE = {3: _specialise_3d, 2: _specialise_2d}
 SPECIALISED = (OUTPUTS, ("sliding",), ("rolling_3", "sliding"))
 
 
-def flags_of(motions, d: int) -> tuple:
+def flags_of(motions: Iterable[str], d: int) -> tuple[bool, ...]:
     """The flags (order of :data:`OUTPUTS`) of a set of motions in dimension ``d``
     (twisting does not exist in the plane: its flag is off in 2D)."""
     wanted = set(motions)
@@ -295,13 +299,13 @@ def flags_of(motions, d: int) -> tuple:
 DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
 
 
-def is_scalar(name, d):
+def is_scalar(name: str, d: int) -> bool:
     """Whether output ``name`` is one number per contact in dimension ``d`` (the schema's
     core dims; twisting, absent in the plane, has a scalar dummy there)."""
     return not core_dims(name, d == 2)
 
 
-def signature(d: int, dtype) -> tuple:
+def signature(d: int, dtype: DTypeLike) -> tuple[Any, ...]:
     """The argument types of the kernel for dimension ``d`` and ``dtype``: C-contiguous
     inputs (read-only or not: a zero-stride "A" layout costs up to 1.8x in indexing) and
     writable C outputs."""
@@ -315,11 +319,11 @@ def signature(d: int, dtype) -> tuple:
             types.UniTuple(types.boolean, len(OUTPUTS)), *outs)
 
 
-_KERNELS = {}
+_KERNELS: dict[tuple[Any, ...], Any] = {}
 _KERNELS_LOCK = threading.Lock()  # dask threads ask for a kernel at once: compile it once
 
 
-def kernel(d: int, dtype, flags=None):
+def kernel(d: int, dtype: DTypeLike, flags: Sequence[bool] | None = None) -> Any:
     """The compiled kernel for a dimension and a dtype (:data:`DTYPES`), called as
     ``kernel(*inputs, active, tolerance, normalize, flags, *outputs)``; compiled on first
     use, or loaded from numba's disk cache.
@@ -388,7 +392,8 @@ def _pool():
     return concurrent.futures.ThreadPoolExecutor(numba.config.NUMBA_NUM_THREADS, thread_name_prefix="fabric-fused")
 
 
-def run(compiled, args, mask, tolerance, normalize, flags, outs, threads):
+def run(compiled: Callable[..., tuple[int, int]], args: Sequence[FloatArray], mask: NDArray[np.bool_], tolerance: float,
+        normalize: bool, flags: tuple[bool, ...], outs: Sequence[FloatArray], threads: int) -> tuple[int, int]:
     """``compiled`` over the contacts, split in ``threads`` contiguous ranges run
     concurrently; the counts are summed. Outputs of one element (flag off) are not split."""
     size = mask.shape[0]
@@ -406,8 +411,9 @@ def run(compiled, args, mask, tolerance, normalize, flags, outs, threads):
     return sum(c[0] for c in counts), sum(c[1] for c in counts)
 
 
-def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, dtype=np.float64,
-                      active=None, tolerance=np.inf):
+def decompose_spheres(inputs: Mapping[str, FloatArray], motions: Iterable[str], *, normalize: bool = False,
+                      parallel: bool = True, dtype: DTypeLike = np.float64, active: NDArray[np.bool_] | None = None,
+                      tolerance: float = np.inf) -> tuple[dict[str, FloatArray], tuple[int, ...]]:
     """Run the fused kernel on sphere/disk data.
 
     Parameters
@@ -466,7 +472,7 @@ def decompose_spheres(inputs: dict, motions, *, normalize=False, parallel=True, 
         mask = np.zeros(size, bool)
     else:
         mask = np.ascontiguousarray(np.broadcast_to(np.asarray(active, bool), lead)).reshape(size)
-    threads = numba.config.NUMBA_NUM_THREADS if parallel else 1
+    threads = numba.config.NUMBA_NUM_THREADS if parallel else 1  # type: ignore[attr-defined]  # (not in numba's stubs)
     compiled = kernel(d, compute, None if normalize else flags)
     counts = run(compiled, args, mask, float(tolerance), bool(normalize), flags, outs, threads)
     result = {name: out.reshape(lead + out.shape[1:]).astype(dtype, copy=False)

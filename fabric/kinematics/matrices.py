@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import FloatArray
 from .vectors import dot
 
 
-def skew(r: np.ndarray) -> np.ndarray:
+def skew(r: FloatArray) -> FloatArray:
     """``[W(r)]`` with ``W(r) v = r x v`` (3D, ``(..., 3, 3)``), or in the plane the
     ``(..., 2, 1)`` column with ``W(r) w = r x (w e_z) = w (r_y, -r_x)``."""
     zero = np.zeros_like(r[..., 0])
@@ -37,18 +38,20 @@ def skew(r: np.ndarray) -> np.ndarray:
     )
 
 
-def _sizes(r):
+def _sizes(r: FloatArray) -> tuple[int, int]:
     d = r.shape[-1]
     return d, (3 if d == 3 else 1)  # translation and rotation components
 
 
-def _blocks(*blocks):
+def _blocks(*blocks: FloatArray) -> FloatArray:
     """Concatenate ``(..., rows, c_k)`` blocks along the columns, broadcasting."""
     shape = np.broadcast_shapes(*(b.shape[:-2] for b in blocks))
     return np.concatenate([np.broadcast_to(b, shape + b.shape[-2:]) for b in blocks], axis=-1)
 
 
-def motion_vector(velocity_p, spin_p, velocity_q, spin_q):
+def motion_vector(
+    velocity_p: FloatArray, spin_p: FloatArray, velocity_q: FloatArray, spin_q: FloatArray,
+) -> FloatArray:
     """Stack the particle motions into ``[v^p; w^p; v^q; w^q]`` (eq. 2-3), ``(..., 12)`` or ``(..., 6)``."""
     if velocity_p.shape[-1] == 2:
         spin_p, spin_q = spin_p[..., None], spin_q[..., None]
@@ -57,7 +60,7 @@ def motion_vector(velocity_p, spin_p, velocity_q, spin_q):
     return np.concatenate([np.broadcast_to(p, shape + p.shape[-1:]) for p in parts], axis=-1)
 
 
-def observer_matrix(arm_p, arm_q):
+def observer_matrix(arm_p: FloatArray, arm_q: FloatArray) -> FloatArray:
     """``[T]`` of eq. 10: how an observer motion ``[v^BA; w^BA]`` changes the pair's motion.
 
     Observers at the contact see each reference point at ``-r`` (erratum to eq. 7-9),
@@ -74,14 +77,14 @@ def observer_matrix(arm_p, arm_q):
     return np.concatenate((rows_p, spin_rows, rows_q, spin_rows), axis=-2)
 
 
-def deformation_matrix(arm_p, arm_q):
+def deformation_matrix(arm_p: FloatArray, arm_q: FloatArray) -> FloatArray:
     """``[A_def]`` (eq. 31, A.16): ``[-I, W(r^p), I, -W(r^q)]``, ``(..., d, 12|6)``."""
     d, _ = _sizes(arm_p)
     eye = np.eye(d)
     return _blocks(-eye, skew(arm_p), eye, -skew(arm_q))
 
 
-def _relative_spin_matrix(normal):
+def _relative_spin_matrix(normal: FloatArray) -> FloatArray:
     """The block giving ``w^q - w^p``: ``[0, -I, 0, I]``."""
     d, k = _sizes(normal)
     zero = np.zeros(normal.shape[:-1] + (k, d))
@@ -89,7 +92,7 @@ def _relative_spin_matrix(normal):
     return _blocks(zero, -eye, zero, eye)
 
 
-def rolling_1_matrix(normal):
+def rolling_1_matrix(normal: FloatArray) -> FloatArray:
     """``[A_roll,1]`` (eq. 33, A.17): ``[0, -P, 0, P]`` with ``P = I - n n``; ``[0, -1, 0, 1]`` in 2D."""
     relative = _relative_spin_matrix(normal)
     if normal.shape[-1] == 2:
@@ -98,14 +101,14 @@ def rolling_1_matrix(normal):
     return projector @ relative
 
 
-def twisting_matrix(normal):
+def twisting_matrix(normal: FloatArray) -> FloatArray:
     """``[A_twist]`` (eq. 34, A.29): ``[0, -n^T, 0, n^T]``, ``(..., 1, 12)``; 3D only."""
     if normal.shape[-1] != 3:
         raise ValueError("twisting exists only in 3D")
     return normal[..., None, :] @ _relative_spin_matrix(normal)
 
 
-def rigid_matrix(arm_p, arm_q):
+def rigid_matrix(arm_p: FloatArray, arm_q: FloatArray) -> FloatArray:
     """``[A_rigid] = pinv(T)`` (eq. 24, A.10-A.15) in closed form: ``(..., 6, 12)`` or ``(..., 3, 6)``.
 
     Rows: rigid velocity at the contact point, then rigid spin. Depends on the unit of
@@ -134,7 +137,7 @@ def rigid_matrix(arm_p, arm_q):
     return np.concatenate((velocity_rows, spin_rows), axis=-2)
 
 
-def rolling_2_matrix(arm_p, arm_q):
+def rolling_2_matrix(arm_p: FloatArray, arm_q: FloatArray) -> FloatArray:
     """``[A_roll,2]`` (eq. 43, A.18-A.23): ``(..., d, 12|6)``; rows of NaN where l is parallel to that axis."""
     from .vectors import others_sum
 
@@ -155,7 +158,10 @@ def rolling_2_matrix(arm_p, arm_q):
     return _blocks(translation, lever_p[..., :, None] * turn, -translation, lever_q[..., :, None] * turn)
 
 
-def rolling_3_matrix(arm_p, arm_q, normal, curvature_p, curvature_q):
+def rolling_3_matrix(
+    arm_p: FloatArray, arm_q: FloatArray, normal: FloatArray, curvature_p: FloatArray,
+    curvature_q: FloatArray,
+) -> FloatArray:
     """``[A_roll,3]`` (eq. 46, A.28) in the symmetric form: ``(..., d, 12|6)``.
 
     ``H [(v_roll1 x n) + (K^q - K^p) P v_def / 2]`` with ``H = pinv(K^p + K^q)``;
@@ -174,7 +180,7 @@ def rolling_3_matrix(arm_p, arm_q, normal, curvature_p, curvature_q):
     return pinv @ (turn + spread)
 
 
-def sphere_curvature(normal, radius):
+def sphere_curvature(normal: FloatArray, radius: FloatArray | float) -> FloatArray:
     """Curvature tensor of a sphere (disk) at the contact, ``(I - n n) / R`` [m-1], ``(..., d, d)``."""
     d = normal.shape[-1]
     projector = np.eye(d) - normal[..., :, None] * normal[..., None, :]

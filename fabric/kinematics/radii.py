@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import FloatArray
 
-def effective_radius(radius_p, radius_q):
+
+def effective_radius(radius_p: FloatArray, radius_q: FloatArray) -> FloatArray:
     """``R* = R^p R^q / (R^p + R^q)``: NaN where both surfaces are flat.
 
     Parameters
@@ -37,7 +39,9 @@ def effective_radius(radius_p, radius_q):
         return np.where(curvature > 0, 1.0 / curvature, np.nan)
 
 
-def contact_radii(radius_p, radius_q, overlap):
+def contact_radii(
+    radius_p: FloatArray, radius_q: FloatArray, overlap: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
     """Radii of the two spheres that touch at the contact point of two overlapping ones.
 
     Parameters

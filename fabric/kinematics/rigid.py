@@ -26,10 +26,14 @@ of this implementation.
 from __future__ import annotations
 
 
+from .arrays import FloatArray
 from .vectors import cross, cross_z, dot, is_planar, spin_cross
 
 
-def rigid_motion(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
+def rigid_motion(
+    velocity_p: FloatArray, spin_p: FloatArray, arm_p: FloatArray, velocity_q: FloatArray, spin_q: FloatArray,
+    arm_q: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
     """Rigid translation and rotation of the pair, Kuhn & Bagi (2005) eq. 24/26.
 
     Parameters

@@ -24,10 +24,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import FloatArray
 from .vectors import others_sum, spin_cross
 
 
-def rolling_2(velocity_p, spin_p, arm_p, velocity_q, spin_q, arm_q):
+def rolling_2(
+    velocity_p: FloatArray, spin_p: FloatArray, arm_p: FloatArray, velocity_q: FloatArray, spin_q: FloatArray,
+    arm_q: FloatArray,
+) -> FloatArray:
     """Type 2 rolling, one scalar per global axis, eq. 43.
 
     Parameters

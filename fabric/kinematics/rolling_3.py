@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import FloatArray
 from .vectors import cross
 
 #: Relative size of the smaller tangential eigenvalue of K^p + K^q below which the
@@ -35,14 +36,17 @@ from .vectors import cross
 RANK_TOLERANCE = 64 * np.finfo(np.float64).eps
 
 
-def _roll_cross_normal(rolling_1, normal):
+def _roll_cross_normal(rolling_1: FloatArray, normal: FloatArray) -> FloatArray:
     """``v_roll1 x n``; in 2D ``v_roll1`` is the scalar z rate and ``w e_z x n = w (-n_y, n_x)``."""
     if normal.shape[-1] == 3:
         return cross(rolling_1, normal)
     return np.stack((-rolling_1 * normal[..., 1], rolling_1 * normal[..., 0]), axis=-1)
 
 
-def rolling_3_spheres(rolling_1, sliding, normal, radius_p, radius_q):
+def rolling_3_spheres(
+    rolling_1: FloatArray, sliding: FloatArray, normal: FloatArray, radius_p: FloatArray,
+    radius_q: FloatArray,
+) -> FloatArray:
     """Type 3 rolling between spheres (3D) or disks (2D), eq. 44 with ``K = (I - n n)/R``.
 
     Parameters
@@ -78,7 +82,7 @@ def rolling_3_spheres(rolling_1, sliding, normal, radius_p, radius_q):
     return inverse[..., None] * (turn + (0.5 * (curv_q - curv_p))[..., None] * sliding)
 
 
-def tangent_pinv(curvature_sum, normal):
+def tangent_pinv(curvature_sum: FloatArray, normal: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Pseudo-inverse of a curvature sum on the tangent plane, in closed form.
 
     Parameters
@@ -127,7 +131,10 @@ def tangent_pinv(curvature_sum, normal):
     return pinv, condition
 
 
-def rolling_3(rolling_1, sliding, normal, curvature_p, curvature_q):
+def rolling_3(
+    rolling_1: FloatArray, sliding: FloatArray, normal: FloatArray, curvature_p: FloatArray,
+    curvature_q: FloatArray,
+) -> FloatArray:
     """Type 3 rolling for smooth bodies of any shape, eq. 44 (symmetric form).
 
     Parameters

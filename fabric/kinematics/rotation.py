@@ -9,10 +9,11 @@ scalar ``w^q - w^p`` and there is no twisting.
 from __future__ import annotations
 
 
+from .arrays import FloatArray
 from .vectors import dot, tangential
 
 
-def rolling_1(spin_p, spin_q, normal):
+def rolling_1(spin_p: FloatArray, spin_q: FloatArray, normal: FloatArray) -> FloatArray:
     """Type 1 rolling, the tangential relative rotation rate, eq. 33.
 
     Parameters
@@ -33,7 +34,7 @@ def rolling_1(spin_p, spin_q, normal):
     return tangential(relative, normal)[1]
 
 
-def twisting(spin_p, spin_q, normal):
+def twisting(spin_p: FloatArray, spin_q: FloatArray, normal: FloatArray) -> FloatArray:
     """Twisting rate, the normal relative rotation rate, eq. 34 (3D only).
 
     Returns

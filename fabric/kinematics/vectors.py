@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import FloatArray
 
-def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+
+def dot(a: FloatArray, b: FloatArray) -> FloatArray:
     """Inner product over the last axis: ``(..., d), (..., d) -> (...)``."""
     out = a[..., 0] * b[..., 0]
     for k in range(1, a.shape[-1]):
@@ -22,7 +24,7 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def norm(a: np.ndarray) -> np.ndarray:
+def norm(a: FloatArray) -> FloatArray:
     """Euclidean length over the last axis, ``sqrt(a . a)``: ``(..., d) -> (...)``.
 
     The one norm of the package: NaN in any component gives NaN (the
@@ -32,7 +34,7 @@ def norm(a: np.ndarray) -> np.ndarray:
     return np.sqrt(dot(a, a))
 
 
-def others_sum(product: np.ndarray) -> np.ndarray:
+def others_sum(product: FloatArray) -> FloatArray:
     """For each component i, the sum over the other components ``j != i``: ``(..., d) -> (..., d)``.
 
     Applied to ``l * l`` it gives each axis's squared distance of ``l`` from it (Type 2
@@ -44,14 +46,14 @@ def others_sum(product: np.ndarray) -> np.ndarray:
     return np.stack((p1 + p2, p0 + p2, p0 + p1), axis=-1)
 
 
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """Cross product of 3-vectors: ``(..., 3), (..., 3) -> (..., 3)``."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
 
 
-def spin_cross(spin: np.ndarray, r: np.ndarray) -> np.ndarray:
+def spin_cross(spin: FloatArray, r: FloatArray) -> FloatArray:
     """``w x r`` for any dimension.
 
     3D: ``spin`` is ``(..., 3)``. 2D: ``spin`` is the scalar z rate ``(...)`` and
@@ -62,12 +64,12 @@ def spin_cross(spin: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.stack((-spin * r[..., 1], spin * r[..., 0]), axis=-1)
 
 
-def cross_z(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def cross_z(a: FloatArray, b: FloatArray) -> FloatArray:
     """z component of ``a x b`` for in-plane vectors: ``(..., 2), (..., 2) -> (...)``."""
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def tangential(vector: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tangential(vector: FloatArray, normal: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Split ``vector`` into its normal component and its tangential part.
 
     Returns ``(vector . n, vector - (vector . n) n)`` for a unit ``normal``.
@@ -76,7 +78,7 @@ def tangential(vector: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.n
     return along, vector - along[..., None] * normal
 
 
-def is_planar(arm: np.ndarray) -> bool:
+def is_planar(arm: FloatArray) -> bool:
     """True for 2D data (two components on the last axis), False for 3D; else error."""
     d = arm.shape[-1]
     if d not in (2, 3):
