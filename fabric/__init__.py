@@ -11,7 +11,7 @@ from .accessor import FabricAccessor
 from .checks import validate
 from .errors import (ArchiveBusy, ArchiveError, ContractError, DumpError, DumpWarning, ExportError,  # noqa: F401
                      FabricError, FabricWarning, FrameError, LogError, MercuryError, MissingVariable,  # noqa: F401
-                     YadeError)  # noqa: F401  (exported: __all__ takes the classes of errors.__all__)
+                     UnknownParticles, YadeError)  # noqa: F401  (exported: __all__ takes the classes of errors.__all__)
 from .decompose import ALL_MOTIONS, decompose
 from .engine_motions import engine_motions
 from .io import open_archive

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import DTypeLike
 import xarray as xr
 
-from .errors import ContractError, FabricWarning
+from .errors import ContractError, FabricWarning, MissingVariable
 from .schema import COMPONENTS_2D, COMPONENTS_3D, MOTIONS, VARIABLES
 
 
@@ -120,7 +120,10 @@ def validate(
     ------
     ContractError
         Naming each missing variable, each variable with wrong dims (expected and
-        found), an unsupported dtype, pairs not ordered ``p < q``, or bad values.
+        found), an unsupported dtype, pairs not ordered ``p < q``, or bad values. Where
+        a variable is missing, a :class:`~fabric.errors.MissingVariable` (a
+        ``ContractError`` and a ``KeyError``; ``names``: the missing ones), its message
+        still listing every problem.
 
     Warns
     -----
@@ -142,10 +145,10 @@ def validate(
         variables = ["normal", "arm_p", "arm_q", "velocity_p", "velocity_q", "spin_p", "spin_q"]
         if not {"radius_p", "radius_q"} <= set(ds.data_vars):
             variables += ["curvature_p", "curvature_q"]
-    for name in variables:
-        if name not in ds.data_vars:
-            spec = VARIABLES[name]
-            problems.append(f"missing variable {name!r} (dims {spec.dims_for(planar)}, {spec.long_name})")
+    missing = [name for name in variables if name not in ds.data_vars]
+    for name in missing:
+        spec = VARIABLES[name]
+        problems.append(f"missing variable {name!r} (dims {spec.dims_for(planar)}, {spec.long_name})")
 
     for name in ds.data_vars:
         if name not in VARIABLES:
@@ -174,7 +177,9 @@ def validate(
     if values and not problems:
         problems += _dataset_value_problems(ds, planar)
     if problems:
-        raise ContractError("dataset does not follow the data contract:\n  - " + "\n  - ".join(problems))
+        message = "dataset does not follow the data contract:\n  - " + "\n  - ".join(problems)
+        # every problem in one message; the class says what a caller can act on first
+        raise MissingVariable(message, missing) if missing else ContractError(message)
 
 
 def _dataset_arrays(ds: xr.Dataset, names) -> tuple[dict, np.ndarray | None, dict]:

@@ -40,6 +40,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from .errors import UnknownParticles
 from .schema import INPUTS, OPTIONAL
 
 
@@ -57,7 +58,25 @@ def _renamed(array, old: str, new: str):
 
 
 def particle_index(ds: xr.Dataset, ids: xr.DataArray) -> xr.DataArray:
-    """Positions along ``particle`` of the particle ids in ``ids``; KeyError naming unknown ids."""
+    """Positions along ``particle`` of the particle ids in ``ids``.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        With the ``particle`` coordinate (particle ids).
+    ids : xarray.DataArray
+        Particle ids to look up (``p`` or ``q``).
+
+    Returns
+    -------
+    xarray.DataArray
+        Integer positions, dims of ``ids``.
+
+    Raises
+    ------
+    UnknownParticles
+        (a ``KeyError``) naming every id of ``ids`` that is not in ``particle``.
+    """
     known = ds["particle"].values
     order = np.argsort(known)
     where = np.searchsorted(known, ids.values, sorter=order)
@@ -65,7 +84,9 @@ def particle_index(ds: xr.Dataset, ids: xr.DataArray) -> xr.DataArray:
     found = order[where]
     bad = known[found] != ids.values
     if bad.any():
-        raise KeyError(f"contacts name particle ids that are not in the particle data: {sorted(set(ids.values[bad].tolist()))[:20]}")
+        unknown = sorted(set(ids.values[bad].tolist()))
+        shown = ", ".join(map(str, unknown[:20])) + (f", ... ({len(unknown)} in all)" if len(unknown) > 20 else "")
+        raise UnknownParticles(f"contacts name particle ids that are not in the particle coordinate: {shown}", unknown)
     return xr.DataArray(found, dims=ids.dims)
 
 

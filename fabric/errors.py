@@ -7,7 +7,8 @@ always had (``ValueError`` for bad input, ``KeyError`` for a missing variable,
 
     FabricError
     ├── ContractError (ValueError)        a dataset does not follow the data contract
-    │   └── MissingVariable (KeyError)    a variable a computation needs is absent
+    │   ├── MissingVariable (KeyError)    a variable a computation needs is absent
+    │   └── UnknownParticles (KeyError)   contacts name particle ids the particle data lack
     ├── DumpError (ValueError)            a LAMMPS/LIGGGHTS dump file
     │   └── LogError                      a LAMMPS/LIGGGHTS log file
     ├── YadeError (ValueError)            a YADE recorder snapshot
@@ -32,6 +33,7 @@ __all__ = [
     "FabricError",
     "ContractError",
     "MissingVariable",
+    "UnknownParticles",
     "DumpError",
     "LogError",
     "YadeError",
@@ -71,6 +73,24 @@ class MissingVariable(ContractError, KeyError):
 
     def __reduce__(self):  # through pickle (a dask worker, a convert worker) with its names
         return type(self), (str(self), self.names)
+
+
+class UnknownParticles(ContractError, KeyError):
+    """Contacts name particle ids that are not in the dataset's ``particle`` coordinate.
+
+    A :class:`ContractError` and a ``KeyError`` (as a failed lookup raises). ``ids``
+    holds the unknown ids (all of them; the message shows the first 20).
+    """
+
+    def __init__(self, message: str, ids: Iterable[object] = ()):
+        super().__init__(message)
+        self.ids = tuple(ids)
+
+    def __str__(self) -> str:  # (KeyError's own __str__ quotes the message as a key)
+        return str(self.args[0]) if self.args else ""
+
+    def __reduce__(self):
+        return type(self), (str(self), self.ids)
 
 
 class DumpError(FabricError, ValueError):

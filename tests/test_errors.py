@@ -7,6 +7,7 @@ import pickle
 
 import numpy as np
 import pytest
+import xarray as xr
 
 import fabric
 import fabric.io
@@ -17,6 +18,7 @@ from fabric.analyses import rolling_sliding, tensors
 BASES = {
     "ContractError": ValueError,
     "MissingVariable": KeyError,
+    "UnknownParticles": KeyError,
     "DumpError": ValueError,
     "LogError": ValueError,
     "YadeError": ValueError,
@@ -112,3 +114,41 @@ def test_one_except_catches_the_readers_and_the_archive(tmp_path):
     dump.write_text("ITEM: TIMESTEP\nzero\n")
     with pytest.raises(fabric.FabricError):
         fabric.io.read_lammps(dump, dump, dt=1.0)
+
+
+def test_validate_raises_missing_variable_listing_every_problem():
+    """A missing variable is a MissingVariable (names: the missing ones); the one message
+    still lists every problem, another variable's dtype too."""
+    ds = fabric.data.load_sample().drop_vars(["spin_p", "arm_q"])
+    ds["active"] = ds["active"].astype(np.float64)
+    with pytest.raises(fabric.MissingVariable) as caught:
+        fabric.validate(ds)
+    err = caught.value
+    assert isinstance(err, fabric.ContractError) and isinstance(err, KeyError)
+    assert set(err.names) == {"spin_p", "arm_q"}
+    message = str(err)
+    assert "missing variable 'arm_q'" in message and "missing variable 'spin_p'" in message
+    assert "variable 'active' has dtype float64; expected bool" in message
+
+
+def test_validate_without_missing_variables_is_a_plain_contract_error():
+    ds = fabric.data.load_sample()
+    ds["active"] = ds["active"].astype(np.float64)
+    with pytest.raises(fabric.ContractError, match="variable 'active' has dtype float64") as caught:
+        fabric.validate(ds)
+    assert not isinstance(caught.value, KeyError)
+
+
+def test_unknown_particle_ids_are_named():
+    from fabric.contacts import particle_index
+
+    ds = fabric.data.load_sample()
+    known = ds["particle"].values
+    ids = xr.DataArray(np.array([known[0], 10**9, known[-1], -7, 10**9]), dims="contact")
+    with pytest.raises(fabric.UnknownParticles, match=r"not in the particle coordinate: -7, 1000000000$") as caught:
+        particle_index(ds, ids)
+    assert isinstance(caught.value, KeyError) and isinstance(caught.value, fabric.ContractError)
+    assert caught.value.ids == (-7, 10**9)
+    again = pickle.loads(pickle.dumps(caught.value))
+    assert type(again) is fabric.UnknownParticles and again.ids == (-7, 10**9) and str(again) == str(caught.value)
+    np.testing.assert_array_equal(known[particle_index(ds, ds["p"]).values], ds["p"].values)
