@@ -485,7 +485,7 @@ _MOVED = {"anisotropy_coefficients": "coefficients", "coordination_number": "coo
           "mechanical_coordination_number": "coordination"}
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> object:
     # PEP 562: loaded on first use, so that those modules may import this one.
     if name in _MOVED:
         return getattr(importlib.import_module(f".{_MOVED[name]}", __package__), name)
