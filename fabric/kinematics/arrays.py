@@ -3,6 +3,9 @@
 The kernels take and return plain numpy arrays, float32 or float64, with the component on the
 last axis (``(..., 3)`` in 3D, ``(..., 2)`` in the plane, ``(...)`` for a scalar or a 2D spin);
 the shapes are in each function's docstring, which a type cannot say.
+
+``FloatArray``: ``numpy.typing.NDArray[numpy.floating]``, the annotation of every kernel's
+array arguments and results (``from fabric.kinematics.arrays import FloatArray``).
 """
 
 from __future__ import annotations
@@ -12,7 +15,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FloatArray"]
+#: Nothing for the API reference to render: autodoc cannot format a generic alias (``FloatArray``
+#: is described above, in the module's docstring).
+__all__: list[str] = []
 
 #: A numpy array of floats (``numpy.typing.NDArray[numpy.floating]``), float32 or float64.
 FloatArray = NDArray[np.floating[Any]]
