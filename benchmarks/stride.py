@@ -306,33 +306,16 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
             ax.set_ylim(*ylim)
         ax.legend(fontsize=8.5, loc=legend, framealpha=0.9)
 
+    def rolling_curves(ax, data, steps):
+        """The rolling/sliding errors of increments and rates (panels a and d)."""
+        curve(ax, data, "inc_changed", steps, "increments: share of contacts whose class changes", color="C3")
+        curve(ax, data, "inc_fraction", steps, "increments: |rolling fraction error|", color="C1")
+        curve(ax, data, "inst_fraction", steps, "rates: |window-mean rolling fraction error|", color="C0")
+        curve(ax, data, "inst_share_rms", steps, "rates: RMS error of each contact's rolling share", color="C9",
+              ls="--")
+
     ax = axes[0, 0]
-    curve(
-        ax,
-        dense,
-        "inc_changed",
-        steps_d,
-        "increments: share of contacts whose class changes",
-        color="C3",
-    )
-    curve(ax, dense, "inc_fraction", steps_d, "increments: |rolling fraction error|", color="C1")
-    curve(
-        ax,
-        dense,
-        "inst_fraction",
-        steps_d,
-        "rates: |window-mean rolling fraction error|",
-        color="C0",
-    )
-    curve(
-        ax,
-        dense,
-        "inst_share_rms",
-        steps_d,
-        "rates: RMS error of each contact's rolling share",
-        color="C9",
-        ls="--",
-    )
+    rolling_curves(ax, dense, steps_d)
     curve(
         ax,
         dense,
@@ -375,22 +358,9 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
     )
     ax2 = ax.twinx()
     lags = np.array(list(meta["corr"]["sliding"]))
-    ax2.plot(
-        lags * steps_d,
-        [meta["corr"]["sliding"][k] for k in lags],
-        color="C2",
-        ls=":",
-        marker="x",
-        label="sliding",
-    )
-    ax2.plot(
-        lags * steps_d,
-        [meta["corr"]["rolling_3"][k] for k in lags],
-        color="C4",
-        ls=":",
-        marker="x",
-        label="rolling_3",
-    )
+    for motion, color in (("sliding", "C2"), ("rolling_3", "C4")):
+        ax2.plot(lags * steps_d, [meta["corr"][motion][k] for k in lags], color=color, ls=":", marker="x",
+                 label=motion)
     ax2.set_ylim(0, 1.05)
     ax2.set_ylabel("dotted: correlation of the rate vectors at lag = stride", fontsize=9)
     dress(
@@ -449,32 +419,7 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
     )
 
     ax = axes[1, 1]
-    curve(
-        ax,
-        sample,
-        "inc_changed",
-        steps_s,
-        "increments: share of contacts whose class changes",
-        color="C3",
-    )
-    curve(ax, sample, "inc_fraction", steps_s, "increments: |rolling fraction error|", color="C1")
-    curve(
-        ax,
-        sample,
-        "inst_fraction",
-        steps_s,
-        "rates: |window-mean rolling fraction error|",
-        color="C0",
-    )
-    curve(
-        ax,
-        sample,
-        "inst_share_rms",
-        steps_s,
-        "rates: RMS error of each contact's rolling share",
-        color="C9",
-        ls="--",
-    )
+    rolling_curves(ax, sample, steps_s)
     curve(
         ax,
         sample,

@@ -77,7 +77,17 @@ def _calls(ds):
         "orientation_tensor": lambda: directions.orientation_tensor(rolling),
         "spherical_histogram": lambda: directions.spherical_histogram(rolling),
         "summary_dataset": lambda: summary_dataset(ds, histograms=True),
+        "shear_band": lambda: analyses.shear_band(_band_profile()),
     }
+
+
+def _band_profile() -> xr.DataArray:
+    """The docstring's band: an error-function velocity profile across a 40 mm gap."""
+    from scipy.special import ndtr
+
+    y = np.linspace(0.0, 0.04, 41)
+    v = 0.03 * ndtr((y - 0.02) / 0.003)
+    return xr.DataArray(v[None], dims=("time", "y"), coords={"y": ("y", y, {"units": "m"})}, attrs={"units": "m s-1"})
 
 
 def _variables(result) -> dict[str, xr.DataArray]:

@@ -8,6 +8,8 @@ where ``active``, in 2D and 3D.
 - :mod:`~fabric.analyses.coefficients`: anisotropy coefficients (Rothenburg-Bathurst,
   Ouadfel-Rothenburg);
 - :mod:`~fabric.analyses.coordination`: coordination numbers;
+- :mod:`~fabric.analyses.bands`: a shear band's centre and width per snapshot, fitted
+  to a profile across it, with uncertainties;
 - :mod:`~fabric.analyses.common`: one definition each of what they share (the active
   contacts, a vector's length, the cell's velocity gradient, ``eigh``, R*).
 """
@@ -24,7 +26,8 @@ from .directions import (
     spherical_histogram,
     von_mises_fit,
 )
-from . import coefficients, common, coordination, directions, rolling_sliding, tensors
+from . import bands, coefficients, common, coordination, directions, rolling_sliding, tensors
+from .bands import fit_band, shear_band
 from .rolling_sliding import (
     CLASSES,
     characteristic_rate,
@@ -54,5 +57,5 @@ __all__ = [
     "fabric_tensor", "deviator", "normalize_fabric", "anisotropy", "kanatani_second_kind",
     "principal_values", "anisotropy_coefficients", "coordination_number",
     "mechanical_coordination_number", "directions", "tensors", "coefficients", "coordination",
-    "active_mask", "eigh", "norm", "common",
+    "active_mask", "eigh", "norm", "common", "bands", "shear_band", "fit_band",
 ]

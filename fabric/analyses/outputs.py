@@ -3,7 +3,8 @@
 What :mod:`fabric.schema` is for the data contract and the motions, this table is for the
 analyses (:mod:`~fabric.analyses.rolling_sliding`, :mod:`~fabric.analyses.tensors`,
 :mod:`~fabric.analyses.coefficients`, :mod:`~fabric.analyses.coordination`,
-:mod:`~fabric.analyses.directions`, :mod:`~fabric.analyses.common` and the one-pass summary
+:mod:`~fabric.analyses.directions`, :mod:`~fabric.analyses.common`,
+:mod:`~fabric.analyses.bands` and the one-pass summary
 of :func:`fabric.pipeline.summary_dataset`): one entry per output variable, under the
 function that returns it. No output is named as a contract variable, a motion or a dim
 (``tests/test_outputs.py`` checks it, and that each function returns what it declares), so
@@ -150,6 +151,18 @@ ANALYSES: dict[str, tuple[Output, ...]] = {
     ),
     "orientation_tensor": (_o("orientation_tensor", _TIJ, "1", "orientation tensor <d d>", KANATANI),),
     "spherical_histogram": (_o("spherical_histogram", ("time", "cos_theta", "phi"), "1", "fraction per equal-area cell"),),
+    # bands (units None: those of the profile and of its coordinate)
+    "shear_band": (
+        _o("centre", _T, None, "shear band centre (fitted)"),
+        _o("centre_error", _T, None, "standard error of the band centre"),
+        _o("width", _T, None, "shear band width: standard deviation of the Gaussian rate profile"),
+        _o("width_error", _T, None, "standard error of the band width"),
+        _o("amplitude", _T, None, "velocity jump across the band, or peak rate above background"),
+        _o("amplitude_error", _T, None, "standard error of the amplitude"),
+        _o("baseline", _T, None, "velocity on the low side of the band, or background rate"),
+        _o("delta_bic", _T, "1", "BIC margin of one band over the better of a constant and a line"),
+        _o("verdict", _T, None, "what the profile holds"),
+    ),
     # the one-pass summary (fabric.pipeline.summary_dataset, fabric summarize)
     "summary_dataset": (
         _o("fraction", ("time", "motion"), "1", "fraction of contacts", KB),

@@ -299,6 +299,18 @@ def flags_of(motions: Iterable[str], d: int) -> tuple[bool, ...]:
 DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
 
 
+def output_buffers(motions: Iterable[str], size: int, d: int, dtype: DTypeLike
+                   ) -> tuple[tuple[bool, ...], list[np.ndarray]]:
+    """The kernels' output flags (order of :data:`OUTPUTS`) and buffers: ``(size,)`` or
+    ``(size, d)`` for each motion asked for, a one-element placeholder for the others."""
+    wanted = set(motions)
+    outs = []
+    for name in OUTPUTS:
+        shape = (size,) if is_scalar(name, d) else (size, d)
+        outs.append(np.empty(shape if name in wanted else (1,) * len(shape), dtype))
+    return tuple(name in wanted for name in OUTPUTS), outs
+
+
 def is_scalar(name: str, d: int) -> bool:
     """Whether output ``name`` is one number per contact in dimension ``d`` (the schema's
     core dims; twisting, absent in the plane, has a scalar dummy there)."""
@@ -463,11 +475,7 @@ def decompose_spheres(inputs: Mapping[str, FloatArray], motions: Iterable[str], 
 
     args = [flat(k) for k in _INPUTS]
     wanted = set(motions)
-    flags = tuple(name in wanted for name in OUTPUTS)
-    outs = []
-    for name in OUTPUTS:
-        shape = (size,) if is_scalar(name, d) else (size, d)
-        outs.append(np.empty(shape if name in wanted else (1,) * len(shape), compute))
+    flags, outs = output_buffers(wanted, size, d, compute)
     if active is None:
         mask = np.zeros(size, bool)
     else:
