@@ -9,10 +9,13 @@ motions do not depend on that choice (all objective ones but Type 2 rolling).
 
 from __future__ import annotations
 
+from .arrays import FloatArray
 from .vectors import spin_cross
 
 
-def move_reference(velocity, spin, arm, offset):
+def move_reference(
+    velocity: FloatArray, spin: FloatArray, arm: FloatArray, offset: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
     """Arm and velocity of a rigid body measured at its reference point moved by ``offset``.
 
     Parameters
