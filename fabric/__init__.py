@@ -15,7 +15,7 @@ from .accessor import FabricAccessor
 from .checks import validate
 from .errors import (ArchiveBusy, ArchiveError, BandError, ContractError, DumpError, DumpWarning, ExportError,  # noqa: F401
                      FabricError, FabricWarning, FrameError, LogError, MercuryError, MissingVariable,  # noqa: F401
-                     YadeError)  # noqa: F401  (exported: __all__ takes the classes of errors.__all__)
+                     UnknownParticles, YadeError)  # noqa: F401  (exported: __all__ takes the classes of errors.__all__)
 from .decompose import ALL_MOTIONS, decompose
 from .engine_motions import engine_motions
 from .lazy import attach, submodules_of

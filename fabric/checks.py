@@ -25,9 +25,10 @@ import warnings
 from collections.abc import Iterable, Mapping
 
 import numpy as np
+from numpy.typing import DTypeLike
 import xarray as xr
 
-from .errors import ContractError, FabricWarning
+from .errors import ContractError, FabricWarning, MissingVariable
 from .schema import COMPONENTS_2D, COMPONENTS_3D, MOTIONS, VARIABLES
 
 
@@ -51,13 +52,13 @@ def is_planar(ds: xr.Dataset) -> bool:
     return size == 2
 
 
-def is_lazy(obj) -> bool:
+def is_lazy(obj: object) -> bool:
     """True if any variable of a Dataset (or the DataArray) is dask-backed."""
     arrays = obj.data_vars.values() if isinstance(obj, xr.Dataset) else [obj]
     return any(getattr(a, "chunks", None) is not None for a in arrays)
 
 
-def dtype_problem(dtype, name: str) -> str | None:
+def dtype_problem(dtype: DTypeLike, name: str) -> str | None:
     """A message if ``dtype`` is not one the kernels compute in (float32, float64)."""
     dtype = np.dtype(dtype)
     if dtype in SUPPORTED_DTYPES:
@@ -117,7 +118,10 @@ def validate(
     ------
     ContractError
         Naming each missing variable, each variable with wrong dims (expected and
-        found), an unsupported dtype, pairs not ordered ``p < q``, or bad values.
+        found), an unsupported dtype, pairs not ordered ``p < q``, or bad values. Where
+        a variable is missing, a :class:`~fabric.errors.MissingVariable` (a
+        ``ContractError`` and a ``KeyError``; ``names``: the missing ones), its message
+        still listing every problem.
 
     Warns
     -----
@@ -139,10 +143,10 @@ def validate(
         variables = ["normal", "arm_p", "arm_q", "velocity_p", "velocity_q", "spin_p", "spin_q"]
         if not {"radius_p", "radius_q"} <= set(ds.data_vars):
             variables += ["curvature_p", "curvature_q"]
-    for name in variables:
-        if name not in ds.data_vars:
-            spec = VARIABLES[name]
-            problems.append(f"missing variable {name!r} (dims {spec.dims_for(planar)}, {spec.long_name})")
+    missing = [name for name in variables if name not in ds.data_vars]
+    for name in missing:
+        spec = VARIABLES[name]
+        problems.append(f"missing variable {name!r} (dims {spec.dims_for(planar)}, {spec.long_name})")
 
     for name in ds.data_vars:
         if name not in VARIABLES:
@@ -171,7 +175,9 @@ def validate(
     if values and not problems:
         problems += _dataset_value_problems(ds, planar)
     if problems:
-        raise ContractError("dataset does not follow the data contract:\n  - " + "\n  - ".join(problems))
+        message = "dataset does not follow the data contract:\n  - " + "\n  - ".join(problems)
+        # every problem in one message; the class says what a caller can act on first
+        raise MissingVariable(message, missing) if missing else ContractError(message)
 
 
 def _dataset_arrays(ds: xr.Dataset, names) -> tuple[dict, np.ndarray | None, dict]:
@@ -209,7 +215,7 @@ def _dataset_value_problems(ds: xr.Dataset, planar: bool) -> list[str]:
 def check_values(
     arrays: Mapping[str, np.ndarray],
     *,
-    active=None,
+    active: np.ndarray | bool | None = None,
     planar: bool = False,
     normalize: bool = False,
     effective_radii: bool = True,

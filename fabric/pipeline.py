@@ -41,12 +41,14 @@ import os
 import sys
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import dask
 import numpy as np
 import xarray as xr
 from dask.utils import format_bytes, parse_bytes
 
+from ._deprecation import renamed_arguments
 from .checks import is_planar
 from .decompose import ALL_MOTIONS, variables_read
 from .errors import MissingVariable
@@ -370,6 +372,7 @@ def _contact_coords(ds: xr.Dataset) -> list[str]:
     return [c for c in ds.coords if set(ds[c].dims) <= {"time", "contact", "i", "j"}]
 
 
+@renamed_arguments(engine="backend")
 def decompose_archive(
     archive: str | os.PathLike,
     out: str | os.PathLike,
@@ -378,13 +381,13 @@ def decompose_archive(
     keep: Iterable[str] = DEFAULT_KEEP,
     memory_budget: str | int = DEFAULT_BUDGET,
     chunks: Mapping[str, int] | None = None,
-    scheduler=None,
+    scheduler: str | Any | None = None,
     progress: bool = True,
     compression: str | None = None,
     level: int | None = None,
     shuffle: bool | None = None,
     complevel: int | None = None,
-    **decompose_kwargs,
+    **decompose_kwargs: Any,
 ) -> Path:
     """Decompose every contact of an archived history into a new archive, streaming.
 
@@ -416,7 +419,7 @@ def decompose_archive(
         The output's codec, as for :func:`fabric.io.to_archive` (default zstd 1, no
         shuffle; ``complevel=N`` is the legacy zlib N + shuffle).
     **decompose_kwargs
-        Passed to :func:`fabric.decompose` (``normalize``, ``engine``, ``dtype``, ...).
+        Passed to :func:`fabric.decompose` (``normalize``, ``backend``, ``dtype``, ...; ``engine`` is the deprecated spelling of ``backend``).
 
     Returns
     -------
@@ -519,7 +522,7 @@ def summary_dataset(
     fabric: bool = True,
     histograms: bool = False,
     bins: Sequence[float] | None = None,
-    **classify_kwargs,
+    **classify_kwargs: Any,
 ) -> xr.Dataset:
     """The per-snapshot summary of a contact history, lazily on dask input.
 
@@ -624,12 +627,12 @@ def summarize(
     bins: Sequence[float] | None = None,
     memory_budget: str | int = DEFAULT_BUDGET,
     chunks: Mapping[str, int] | None = None,
-    scheduler=None,
+    scheduler: str | Any | None = None,
     progress: bool = True,
     compression: str | None = None,
     level: int | None = None,
     shuffle: bool | None = None,
-    **classify_kwargs,
+    **classify_kwargs: Any,
 ) -> Path:
     """Summarize an archived history over time into a netCDF file, streaming.
 

@@ -8,8 +8,16 @@ once per plot).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 import xarray as xr
+
+from ._deprecation import renamed_arguments
+
+if TYPE_CHECKING:  # (matplotlib is imported when a plot is drawn)
+    from matplotlib.axes import Axes
 
 __all__ = [
     "anisotropy_timeseries",
@@ -68,24 +76,25 @@ def _select_time(data: xr.DataArray, time):
     return data.sel(time=np.atleast_1d(time), method="nearest")
 
 
+@renamed_arguments(data="directions")
 def rose(
-    data: xr.DataArray,
+    directions: xr.DataArray,
     *,
-    ax=None,
+    ax: Axes | None = None,
     bins: int = 36,
     axial: bool = False,
     weights: xr.DataArray | None = None,
     plane: tuple[str, str] = ("x", "y"),
-    time=None,
+    time: int | float | slice | Sequence[float] | None = None,
     title: str | None = None,
     color: str = "tab:blue",
-    **bar_kwargs,
-):
+    **bar_kwargs: Any,
+) -> Axes:
     """Rose diagram (circular histogram) of angles or of vectors' azimuths.
 
     Parameters
     ----------
-    data : (time, contact) angles [rad] or (time, contact, i) vectors
+    directions : (time, contact) angles [rad] or (time, contact, i) vectors
         All selected snapshots are pooled.
     ax : polar matplotlib Axes, optional
     bins : int
@@ -111,9 +120,9 @@ def rose(
     from .analyses.directions import circular_histogram
 
     ax = _axes(ax, polar=True)
-    data = _select_time(data, time)
+    directions = _select_time(directions, time)
     w = None if weights is None else _select_time(weights, time)
-    counts = circular_histogram(data, bins, axial=axial, weights=w, plane=plane, normalize=False)
+    counts = circular_histogram(directions, bins, axial=axial, weights=w, plane=plane, normalize=False)
     if "time" in counts.dims:
         counts = counts.sum("time")
     counts = counts.compute()
@@ -132,7 +141,7 @@ def rose(
     ax.set_ylim(0, max(frac.max(), 1e-12) * 1.05)
     sector = f"{360 / bins:.3g}°"
     projected = ""
-    if "i" in data.dims and data.sizes["i"] == 3:
+    if "i" in directions.dims and directions.sizes["i"] == 3:
         projected = (f"\n3D directions projected onto the {plane[0]}-{plane[1]} plane: each counted once at its "
                      f"azimuth, whatever its {next(a for a in 'xyz' if a not in plane)} component")
     ax.set_xlabel(f"azimuth from {plane[0]} toward {plane[1]} [°]; radius: fraction of "
@@ -142,7 +151,7 @@ def rose(
     return ax
 
 
-def rose_normals(ds: xr.Dataset, **kwargs):
+def rose_normals(ds: xr.Dataset, **kwargs: Any) -> Axes:
     """Rose of the contact normals (axial) of active contacts; see :func:`rose`."""
     n = ds["normal"]
     if "active" in ds:
@@ -152,14 +161,15 @@ def rose_normals(ds: xr.Dataset, **kwargs):
     return rose(n, **kwargs)
 
 
-def rose_rolling(out: xr.Dataset, rolling: str = "rolling_3", **kwargs):
+@renamed_arguments(out="ds")
+def rose_rolling(ds: xr.Dataset, rolling: str = "rolling_3", **kwargs: Any) -> Axes:
     """Rose of the rolling directions (directed); see :func:`rose` and
     :func:`fabric.analyses.directions.rolling_direction`."""
     from .analyses.directions import rolling_direction
 
     kwargs.setdefault("title", f"directions of Type {rolling.rsplit('_', 1)[-1]} rolling")
     kwargs.setdefault("color", "tab:orange")
-    return rose(rolling_direction(out, rolling), **kwargs)
+    return rose(rolling_direction(ds, rolling), **kwargs)
 
 
 _VIEWS = {"z": ("x", "y", "z"), "x": ("y", "z", "x"), "y": ("z", "x", "y")}
@@ -168,18 +178,18 @@ _VIEWS = {"z": ("x", "y", "z"), "x": ("y", "z", "x"), "y": ("z", "x", "y")}
 def lambert(
     vectors: xr.DataArray,
     *,
-    ax=None,
+    ax: Axes | None = None,
     axial: bool = True,
     view: str = "z",
     n_polar: int = 6,
     n_azimuth: int = 18,
-    time=None,
+    time: int | float | slice | Sequence[float] | None = None,
     weights: xr.DataArray | None = None,
     points: bool = False,
     cmap: str = "viridis",
     title: str | None = None,
     colorbar: bool = True,
-):
+) -> Axes:
     """Lambert azimuthal equal-area projection of 3D directions.
 
     Looking down the ``view`` axis: a direction at polar angle ``theta`` from it and
@@ -277,11 +287,11 @@ def _x_values(data: xr.DataArray, x: str | None):
 def fractions_timeseries(
     fractions: xr.DataArray,
     *,
-    ax=None,
+    ax: Axes | None = None,
     x: str | None = None,
     stacked: bool = True,
     title: str | None = None,
-):
+) -> Axes:
     """Fractions of rolling, sliding and quiescent contacts over time.
 
     Parameters
@@ -330,11 +340,11 @@ def fractions_timeseries(
 def anisotropy_timeseries(
     tensor: xr.DataArray,
     *,
-    ax=None,
+    ax: Axes | None = None,
     x: str | None = None,
     title: str | None = None,
     label: str = "",
-):
+) -> Axes:
     """Principal values of an orientation (fabric) tensor over time, and its anisotropy.
 
     Parameters
@@ -376,12 +386,12 @@ def anisotropy_timeseries(
 def ratio_timeseries(
     distribution: xr.DataArray,
     *,
-    ax=None,
+    ax: Axes | None = None,
     x: str | None = None,
     cmap: str = "magma",
     title: str | None = None,
     colorbar: bool = True,
-):
+) -> Axes:
     """The distribution of ``|rolling| / |sliding|`` over time, as a colour map.
 
     Parameters

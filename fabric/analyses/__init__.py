@@ -4,7 +4,10 @@ where ``active``, in 2D and 3D.
 - :mod:`~fabric.analyses.rolling_sliding`: predominantly rolling versus sliding contacts
   (``classify``, ``fractions``, ``ratio_distribution``);
 - :mod:`~fabric.analyses.directions`: rolling-direction statistics;
-- :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination;
+- :mod:`~fabric.analyses.tensors`: fabric tensors and their normalisations;
+- :mod:`~fabric.analyses.coefficients`: anisotropy coefficients (Rothenburg-Bathurst,
+  Ouadfel-Rothenburg);
+- :mod:`~fabric.analyses.coordination`: coordination numbers;
 - :mod:`~fabric.analyses.fields`: coarse-grained fields over space (densities, profiles, maps),
   on the array core :mod:`~fabric.analyses.coarse_graining`;
 - :mod:`~fabric.analyses.bands`: a shear band's centre and width per snapshot, fitted
@@ -23,9 +26,10 @@ _DEFINED_IN = {
                      "principal_axes", "rolling_direction", "spherical_histogram", "von_mises_fit"], "directions"),
     **dict.fromkeys(["CLASSES", "characteristic_rate", "classify", "fractions", "motion_magnitudes",
                      "orientation_groups", "particle_pair_groups", "ratio_distribution"], "rolling_sliding"),
-    **dict.fromkeys(["anisotropy", "anisotropy_coefficients", "coordination_number", "deviator", "fabric_tensor",
-                     "kanatani_second_kind", "mechanical_coordination_number", "normalize_fabric",
+    **dict.fromkeys(["anisotropy", "deviator", "fabric_tensor", "kanatani_second_kind", "normalize_fabric",
                      "principal_values"], "tensors"),
+    "anisotropy_coefficients": "coefficients",
+    **dict.fromkeys(["coordination_number", "mechanical_coordination_number"], "coordination"),
     **dict.fromkeys(["fit_band", "shear_band"], "bands"),
 }
 __getattr__, __dir__ = attach(__name__, _DEFINED_IN, submodules=submodules_of(__path__))
@@ -38,7 +42,7 @@ __all__ = [
     "circular_histogram", "circular_mean", "von_mises_fit", "orientation_tensor", "spherical_histogram",
     "fabric_tensor", "deviator", "normalize_fabric", "anisotropy", "kanatani_second_kind",
     "principal_values", "anisotropy_coefficients", "coordination_number",
-    "mechanical_coordination_number", "directions", "tensors",
+    "mechanical_coordination_number", "directions", "tensors", "coefficients", "coordination",
     "active_mask", "eigh", "norm", "common", "bands", "shear_band", "fit_band",
     "fields", "coarse_graining", "field_width",
 ]
