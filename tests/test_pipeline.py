@@ -346,12 +346,13 @@ def test_tasks_carry_no_compiled_kernel_by_value(sample_archive):
     numba's disk cache. A numba kernel pickled by value (the global of a lambda or a
     closure) is rebuilt there without the cache and compiled in every worker: the summary's
     row medians cost each cluster worker ~10 s of CPU so. Every task of decompose and of
-    the summary, all motions."""
+    the summary, all motions, and of the anisotropy coefficients."""
     import cloudpickle
 
     ds = open_archive(sample_archive, chunks={"time": 16, "contact": 256})
     summary = pipeline.summary_dataset(fabric.decompose(ds), list(fabric.ALL_MOTIONS), histograms=True)
-    graph = dict(summary.__dask_graph__())
+    coefficients = fabric.analyses.anisotropy_coefficients(fabric.decompose(ds))  # (its kernel was a closure)
+    graph = {**summary.__dask_graph__(), **coefficients.__dask_graph__()}
     carried = sorted(str(key) for key, task in graph.items() if b"CPUDispatcher" in cloudpickle.dumps(task))
     assert len(graph) > 100 and not carried, carried
 

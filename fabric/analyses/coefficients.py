@@ -16,6 +16,8 @@ Ouadfel, H. & Rothenburg, L. (2001). 'Stress-force-fabric' relationship for asse
 
 from __future__ import annotations
 
+import functools
+
 import numba
 import numpy as np
 import xarray as xr
@@ -68,6 +70,21 @@ def _weighted_sums(mask, n, A, l, fn, ft, has_l, has_f):
                         acc[1 + 2 * d2 + k] += nn * ftm
                         acc[1 + 3 * d2 + k] += 0.5 * w * (ft[t, c, i] * n[t, c, j] + n[t, c, i] * ft[t, c, j])
     return out
+
+
+def _block_sums(mask, n, Ab, *rest, has_l: bool, has_f: bool):
+    """One block's weighted sums (``_weighted_sums``) from the blocks ``contact_sum`` hands
+    over: the branch vectors, then the normal and tangential forces, where present."""
+    rest = list(rest)
+    zero = np.zeros((1, 1, 1))
+    lv = rest.pop(0) if has_l else zero
+    fn = rest.pop(0) if has_f else zero
+    ft = rest.pop(0) if has_f else zero
+
+    def f64(x):
+        return np.ascontiguousarray(x, dtype=np.float64)
+
+    return _weighted_sums(np.ascontiguousarray(mask), f64(n), f64(Ab), f64(lv), f64(fn), f64(ft), has_l, has_f)
 
 
 def anisotropy_coefficients(
@@ -172,14 +189,9 @@ def anisotropy_coefficients(
     if has_f:
         inputs += [ds["force_normal"], ds["force_tangential"]]
 
-    def kernel(mask, n, Ab, *rest):
-        rest = list(rest)
-        zero = np.zeros((1, 1, 1))
-        lv = rest.pop(0) if has_l else zero
-        fn = rest.pop(0) if has_f else zero
-        ft = rest.pop(0) if has_f else zero
-        f64 = lambda x: np.ascontiguousarray(x, dtype=np.float64)
-        return _weighted_sums(np.ascontiguousarray(mask), f64(n), f64(Ab), f64(lv), f64(fn), f64(ft), has_l, has_f)
+    # A module-level function (with its flags bound), not a closure: a closure is pickled by
+    # value with the numba kernel it calls, which every worker process then compiles again.
+    kernel = functools.partial(_block_sums, has_l=has_l, has_f=has_f)
 
     # Names, units and long names: fabric.analyses.outputs (none is a contract name).
     out = xr.Dataset()
