@@ -3,6 +3,7 @@ LAMMPS fixture (item 7): a band the engine made, found from the engine's own vel
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +14,9 @@ from hypothesis import strategies as st
 from scipy.special import ndtr
 
 import fabric
-from fabric.analyses import shear_band
+from fabric.analyses import fields, shear_band
 from fabric.analyses.bands import FIT_FIELDS, VERDICTS, fit_band
+from fabric.analyses.field_width import width_scan
 
 from . import raise_if_dask_computes
 
@@ -244,38 +246,73 @@ def test_the_engines_velocity_profile_has_a_band_at_the_split(split_bottom):
     assert float(band.amplitude[3:].mean()) == pytest.approx(V, abs=3 * float(band.amplitude_error[3:].max()))
 
 
-def _contact_profile(ds, out, motion, bins=20):
-    """Mean |motion| of the active contacts in bins of their contact point's x, and its
-    standard error, per snapshot (numpy binning; fabric.analyses.fields will do this with
-    kernels of any width)."""
-    x = ds.position.sel(i="x").sel(particle=ds.p).values + ds.arm_p.sel(i="x").values
-    size = np.sqrt((out[motion] ** 2).sum("i")).values
-    edges = np.linspace(0.0, LX, bins + 1)
-    mean = np.full((ds.sizes["time"], bins), np.nan)
-    error = np.full_like(mean, np.nan)
-    for t in range(ds.sizes["time"]):
-        keep = ds.active.values[t] & np.isfinite(size[t])
-        which = np.clip(np.digitize(x[t, keep], edges) - 1, 0, bins - 1)
-        count = np.bincount(which, minlength=bins)
-        mean[t] = np.bincount(which, size[t, keep], minlength=bins) / count
-        square = np.bincount(which, size[t, keep] ** 2, minlength=bins)
-        error[t] = np.sqrt(np.clip((square - count * mean[t] ** 2) / (count - 1), 0, None) / count)
-    coords = {"time": ds.time.values, "x": ("x", 0.5 * (edges[1:] + edges[:-1]), {"units": "m"})}
-    return (xr.DataArray(mean, dims=("time", "x"), coords=coords, attrs={"units": "m s-1"}),
-            xr.DataArray(error, dims=("time", "x"), coords=coords))
+SPLIT = LX / 2  # m: the floor's split, where the band sits (fixtures/lammps/in.band)
+PLATEAU_TOLERANCE = 0.1  # largest |d f / d ln w| / rms f inside the plateau of w (width_scan)
+
+
+@pytest.fixture(scope="module")
+def split_bottom_motions(split_bottom):
+    """Sliding and Type 3 rolling of every contact, with the contact points the fields need."""
+    ds = split_bottom
+    out = fabric.decompose(ds, motions=["sliding", "rolling_3"])
+    out["contact_point"] = (ds.position.sel(particle=ds.p) + ds.arm_p).assign_attrs(units="m")
+    return out
+
+
+def _rate_profile(out, motion, width, bins=40):
+    """The coarse-grained local mean |motion| across x (Lucy kernel of width ``width`` [m],
+    mirrored at the walls), with x in metres (``moving=True``: the box does not move here)."""
+    field = fields.motion_fields(out, [motion], along="x", bins=bins, width=width, moving=True)[f"mean_abs_{motion}"]
+    return field.assign_coords(x=("x", field.x_position.values[0], {"units": "m"}))
 
 
 @pytest.mark.parametrize("motion", ["sliding", "rolling_3"])
-def test_sliding_and_rolling_concentrate_in_the_band(split_bottom, motion):
-    """The contacts' mean sliding and Type 3 rolling rates, binned in 2 mm slices of x, peak
-    in the band: one band (a Gaussian peak) in every snapshot after 0.05 s, whose centres
-    average to the split within 3 standard errors of their mean (the symmetry argument
-    above); the peak rate is at least 0.01 V (the grains at rest at step 0 are 1e-5 m/s)."""
-    out = fabric.decompose(split_bottom, motions=[motion])
-    profile, error = _contact_profile(split_bottom, out, motion)
-    band = shear_band(profile, dim="x", kind="rate", sigma=error, min_amplitude=0.01 * V, errors="nan")
-    assert int(band.verdict[0]) == VERDICTS.index("no_band")
-    steady = band.where(band.time > 0.05, drop=True)
-    assert (steady.verdict == VERDICTS.index("one_band")).all()
-    centres = steady.centre.values
-    assert abs(centres.mean() - LX / 2) < 3 * centres.std(ddof=1) / np.sqrt(centres.size)
+def test_sliding_and_rolling_concentrate_in_the_band(split_bottom_motions, motion):
+    """The contacts' coarse-grained mean sliding and Type 3 rolling rates across x (40 voxels
+    of 1 mm, w = 2 mm) peak in the band. At rest (step 0) no band. While the floor has slid
+    less than 0.25 mm (steps 1000, 1491) the rate is spread over the gap (4 widths exceed it:
+    no band yet); from step 2221 on one band (a Gaussian peak) in every snapshot. Its centre
+    wanders: the fit's standard errors (0.1-0.6 mm, from the residuals) are smaller than the
+    scatter of the centres between snapshots, so the split is tested against that scatter:
+    the mean centre of the snapshots is the split within 3 standard errors of the mean (the
+    mirror symmetry of test_the_engines_velocity_profile_has_a_band_at_the_split), and each
+    centre is within its band's width of the split (the band covers it). The peak is at
+    least 0.01 V (the grains at rest at step 0 are 1e-5 m/s)."""
+    band = shear_band(_rate_profile(split_bottom_motions, motion, 2e-3), dim="x", kind="rate",
+                      min_amplitude=0.01 * V, errors="nan")
+    verdict = band.verdict.values
+    assert verdict[0] == VERDICTS.index("no_band") and (verdict[1:3] == VERDICTS.index("no_band")).all()
+    assert (verdict[3:] == VERDICTS.index("one_band")).all()
+    formed = band.isel(time=slice(3, None))
+    centres = formed.centre.values
+    assert abs(centres.mean() - SPLIT) < 3 * centres.std(ddof=1) / np.sqrt(centres.size)
+    assert (np.abs(centres - SPLIT) < formed.width.values).all()
+    assert (formed.amplitude.values >= 0.01 * V).all()
+
+
+@pytest.mark.parametrize("motion", ["sliding", "rolling_3"])
+def test_the_band_is_the_same_across_the_plateau_of_w(split_bottom_motions, motion):
+    """The Weinhart et al. plateau (``width_scan``, w = 0.5-8 mm in steps of sqrt 2, on the
+    snapshots with a band, tolerance 0.1) holds at least two widths at least a voxel wide;
+    at each the band is found in every snapshot. Between two widths of the plateau the
+    centre moves less than 3 standard errors of the difference, sqrt(e1^2 + e2^2): the kernel
+    is symmetric, so widening it moves no centre of a symmetric band, and the two fits see the
+    same contacts (their noise is shared, so the difference is smaller than for independent
+    fits: the bound is conservative). The width grows with w at most as the quadrature sum
+    of the kernel's standard deviations allows, plus 3 standard errors."""
+    from fabric.analyses import coarse_graining
+
+    formed = split_bottom_motions.isel(time=slice(3, None))
+    scan = width_scan(formed, lambda d, **g: fields.motion_fields(d, [motion], **g)[f"mean_abs_{motion}"],
+                      np.geomspace(0.5e-3, 8e-3, 9), along="x", bins=40, tolerance=PLATEAU_TOLERANCE)
+    widths = scan.width.values[scan.plateau.values]
+    assert widths.size >= 2 and widths[0] >= scan.attrs["voxel"]
+    bands = [shear_band(_rate_profile(formed, motion, w), dim="x", kind="rate", min_amplitude=0.01 * V)
+             for w in widths]
+    std = coarse_graining.STD["lucy"]
+    for (wa, a), (wb, b) in itertools.combinations(zip(widths, bands), 2):
+        moved = np.abs(a.centre - b.centre)
+        assert (moved < 3 * np.hypot(a.centre_error, b.centre_error)).all(), (wa, wb, moved.values)
+        # a Gaussian band of sigma s seen through kernels of std k_a, k_b
+        grown = np.sqrt(a.width ** 2 + (std * wb) ** 2 - (std * wa) ** 2) - a.width
+        assert (b.width - a.width < grown + 3 * np.hypot(a.width_error, b.width_error)).all()
