@@ -4,7 +4,9 @@ Loads the embedded YADE simple-shear history (``fabric.data``), decomposes every
 motion (Kuhn & Bagi 2005), keeps the result as a chunked, compressed netCDF archive,
 computes the fractions of predominantly rolling and sliding contacts (instantaneous and
 over increments), the rolling directions and the fabric's evolution, and writes PNG
-figures and a short text summary.
+figures and a short text summary. That sample is homogeneous; the second embedded sample,
+a LAMMPS split-bottom cell, shows a shear band forming (``shear_band.png``: the
+coarse-grained sliding and rolling rates across the split over time, with the fitted band).
 """
 
 from __future__ import annotations
@@ -20,7 +22,10 @@ import xarray as xr
 
 from .cautions import SUPPORTED_STRIDE, SparseIncrementsWarning
 
-STEPS = 6
+STEPS = 7
+#: The band sample's floor speed [m s-1] (fixtures/lammps/in.band): a band's peak rate must be
+#: at least 1 % of it (grains at rest move at 1e-5 m/s).
+FLOOR_SPEED = 0.03
 
 
 def _step(k: int, message: str):
@@ -87,11 +92,16 @@ def run(out: str | Path = "fabric-demo") -> Path:
     for name, fig in figures.items():
         fig.savefig(out / name, dpi=110, bbox_inches="tight")
         plt.close(fig)
-    _step(5, "summary")
-    summary = summarize(motions, instantaneous, anisotropy, ds["shear_strain"])
+    _step(5, "a shear band forming: the embedded LAMMPS split-bottom cell (704 grains)")
+    fig, bands = band_figure()
+    fig.savefig(out / "shear_band.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    figures["shear_band.png"] = fig
+    _step(6, "summary")
+    summary = summarize(motions, instantaneous, anisotropy, ds["shear_strain"]) + summarize_band(bands)
     (out / "summary.txt").write_text(summary)
     print(summary)
-    _step(6, f"done in {time.perf_counter() - start:.1f} s: {out}/ (history.nc, analyses.nc, "
+    _step(7, f"done in {time.perf_counter() - start:.1f} s: {out}/ (history.nc, analyses.nc, "
              f"summary.txt, {', '.join(figures)})")
     return out
 
@@ -168,4 +178,77 @@ def summarize(out, fractions=None, anisotropy=None, strain=None) -> str:
         at = f" (shear strain {float(strain[-1]):.3f})" if strain is not None else ""
         lines.append(f"contact-normal anisotropy {anisotropy.attrs.get('long_name', '')}: "
                      f"{a[0]:.3f} -> {a[-1]:.3f}{at}")
+    return "\n".join(lines) + "\n"
+
+
+def band_profiles(ds: xr.Dataset | None = None, width: float = 2e-3, bins: int = 40):
+    """The band sample's coarse-grained rate profiles across the split and the fitted bands.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset, optional
+        Default: ``fabric.data.load_sample("lammps-band")``.
+    width : float
+        Lucy kernel width w [m] (inside the plateau of w that ``width_scan`` finds, 1-2 mm:
+        notebook 07).
+    bins : int
+        Voxels across x (40: 1 mm).
+
+    Returns
+    -------
+    (xarray.Dataset, dict)
+        ``mean_abs_sliding``, ``mean_abs_rolling_3`` (time, x) [m s-1] with ``x_position``
+        [m] and ``floor_displacement`` [mm]; ``{motion: shear_band Dataset}`` (Gaussian rate
+        peaks, NaN with a verdict where a snapshot has no band).
+    """
+    import fabric
+    from fabric.analyses import fields, shear_band
+    from fabric.data import load_sample
+
+    ds = load_sample("lammps-band") if ds is None else ds
+    motions = fabric.decompose(ds, motions=["sliding", "rolling_3"])
+    rates = fields.motion_fields(motions, ["sliding", "rolling_3"], along="x", bins=bins, width=width, moving=True)
+    rates = rates.assign_coords(floor_displacement=("time", 1e3 * FLOOR_SPEED * (ds["time"].values - float(ds["time"][0])),
+                                                    {"units": "mm", "long_name": "floor displacement"}))
+    bands = {}
+    for motion in ("sliding", "rolling_3"):
+        profile = rates[f"mean_abs_{motion}"]
+        # the walls do not move: the voxels' positions [m] of the first snapshot are all of them
+        profile = profile.assign_coords(x=("x", profile["x_position"].values[0], {"units": "m"}))
+        bands[motion] = shear_band(profile, dim="x", kind="rate", min_amplitude=0.01 * FLOOR_SPEED, errors="nan")
+    return rates, bands
+
+
+def band_figure(ds: xr.Dataset | None = None):
+    """``(Figure, bands)``: space-time maps of the sliding and Type 3 rolling rates across the
+    split, each with its fitted band (centre +- width, :func:`fabric.plot.band_track`), the
+    horizontal axis the floor's displacement on a symlog scale (the snapshots are log-spaced)."""
+    import matplotlib.pyplot as plt
+
+    from fabric import plot
+
+    rates, bands = band_profiles(ds)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
+    for ax, motion, words in zip(axes, ("sliding", "rolling_3"), ("sliding", "Type 3 rolling")):
+        plot.field_spacetime(rates[f"mean_abs_{motion}"], x="floor_displacement", ax=ax,
+                             title=f"Local mean |{words}| rate across the split (x = 20 mm)")
+        plot.band_track(bands[motion], ax=ax, x="floor_displacement")
+        ax.set_xscale("symlog", linthresh=0.2)
+    fig.suptitle("A shear band forming: LAMMPS split-bottom cell, floor x > 20 mm sliding at 0.03 m/s", y=1.02)
+    return fig, bands
+
+
+def summarize_band(bands: dict) -> str:
+    """A line per motion: where and how wide the band is once formed."""
+    lines = ["shear band (split-bottom sample, split at x = 20 mm; centre +- standard error, width w):"]
+    for motion, band in bands.items():
+        found = band.where(np.isfinite(band["centre"]), drop=True)
+        if not found.sizes.get("time", 0):
+            lines.append(f"  {motion:10s} no band in any snapshot")
+            continue
+        each = ", ".join(f"{1e3 * c:.1f}+-{1e3 * e:.1f}" for c, e in zip(found["centre"].values,
+                                                                        found["centre_error"].values))
+        lines.append(f"  {motion:10s} band in {found.sizes['time']} of {band.sizes['time']} snapshots (from "
+                     f"floor displacement {float(found['floor_displacement'][0]):.2f} mm): centre {each} mm; "
+                     f"width {1e3 * np.nanmin(found['width']):.1f}-{1e3 * np.nanmax(found['width']):.1f} mm")
     return "\n".join(lines) + "\n"

@@ -13,6 +13,7 @@ import xarray as xr
 
 __all__ = [
     "anisotropy_timeseries",
+    "band_track",
     "fabric_ellipses",
     "field_map",
     "field_spacetime",
@@ -655,4 +656,42 @@ def width_chart(scan: xr.Dataset, *, ax=None, title: str | None = None):
     more = twin.get_legend_handles_labels()
     ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize="small")
     ax.set_title(title if title is not None else "coarse-graining width: resolution against noise and cost")
+    return ax
+
+
+def band_track(band: xr.Dataset, *, ax=None, x: str | None = None, colour: str = "white", label: bool = True):
+    """The fitted shear band over time, centre +- width, on a space-time map.
+
+    Parameters
+    ----------
+    band : xarray.Dataset, dim ``time``
+        Output of :func:`fabric.analyses.bands.shear_band` on a ``(time, axis)`` profile whose
+        ``axis`` coordinate is in the units of the map's vertical axis (e.g. the
+        ``<axis>_position`` [m] that :func:`field_spacetime` draws with ``moving=True``).
+        Snapshots without a band (NaN) are left out.
+    ax : matplotlib.axes.Axes, optional
+        Typically the axes of :func:`field_spacetime`.
+    x : str, optional
+        Coordinate along ``time`` for the horizontal axis, as in :func:`field_spacetime`.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The centres as points with error bars of 1.96 standard errors (95 %), and the
+        lines ``centre - width`` and ``centre + width`` (68 % of the shear between them;
+        ``width`` is the standard deviation of the Gaussian rate profile).
+    """
+    ax = _axes(ax, figsize=(6, 3.5))
+    b = band.compute()
+    xs, _ = _x_values(b["centre"], x)
+    xs = np.asarray(xs, float)
+    centre, width = b["centre"].values, b["width"].values
+    found = np.isfinite(centre) & np.isfinite(width)
+    ax.errorbar(xs[found], centre[found], yerr=1.96 * b["centre_error"].values[found], fmt="o", color=colour,
+                markersize=4, capsize=2, label="band centre (95 % error bars)" if label else None)
+    for sign in (-1, 1):
+        ax.plot(xs[found], centre[found] + sign * width[found], "--", color=colour, linewidth=1,
+                label="centre +- width (68 % of the shear)" if label and sign > 0 else None)
+    if label:
+        ax.legend(fontsize="small", loc="upper left")
     return ax

@@ -1,10 +1,18 @@
-"""The embedded sample: a small real DEM history shipped with the package.
+"""The embedded samples: small real DEM histories shipped with the package.
 
 ``yade-shear/``: YADE 2023.02a, 150 spheres (radii 0.8-1.2 mm) in a periodic cell under
 simple shear (``O.cell.velGrad[0, 1] = 2 s-1``) after isotropic compression, with rolling
 and twisting resistance (``Law2_ScGeom6D_CohFrictPhys_CohesionMoment``); 20 snapshots over
 a shear strain of 0.04, written by ``fabric/io/yade_recorder.py``. Made by
-``fixtures/yade/make.sh`` in the source repository (see ``fixtures/README.md``).
+``fixtures/yade/make.sh`` in the source repository (see ``fixtures/README.md``). Homogeneous:
+no shear band.
+
+``lammps-band/``: LAMMPS 20220106, a linear split-bottom cell (Fenistein & van Hecke 2003)
+where a shear band forms: 704 grains (diameters 1.6-2.4 mm) on a floor split at x = 20 mm
+whose half x > 20 mm slides along y at 0.03 m/s; walls in x and z, periodic in y. 7 of the
+14 snapshots of the repository's ``tests/data/lammps/band`` fixture, copied verbatim (steps
+0, 1491, 3310, 7351, 16326, 36257, 120000: the floor slid 0 to 18 mm), with ``log.lammps.gz``
+(the dump columns). Made by ``fixtures/lammps/make_band.sh`` (``fixtures/README.md``).
 """
 
 from __future__ import annotations
@@ -12,6 +20,8 @@ from __future__ import annotations
 from pathlib import Path
 
 HERE = Path(__file__).parent
+
+SAMPLES = ("yade-shear", "lammps-band")
 
 
 def sample_path(name: str = "yade-shear") -> Path:
@@ -23,7 +33,22 @@ def sample_path(name: str = "yade-shear") -> Path:
 
 
 def load_sample(name: str = "yade-shear"):
-    """The embedded sample as a labelled dataset (``fabric.io.read_yade``)."""
-    from ..io import read_yade
+    """An embedded sample as a labelled dataset.
 
-    return read_yade(str(sample_path(name) / "*.npz"))
+    ``"yade-shear"``: :func:`fabric.io.read_yade`. ``"lammps-band"``:
+    :func:`fabric.io.read_lammps` of the atom and pair dumps with the log, plus
+    ``contact_point`` (time, contact, i) [m], p's centre plus its arm ``arm_p`` (LAMMPS dumps
+    no contact point: the point on the line of centres at p's radius), which the fields of
+    :mod:`fabric.analyses.fields` are gridded by.
+    """
+    from ..io import read_lammps, read_yade
+
+    path = sample_path(name)
+    if name == "lammps-band":
+        ds = read_lammps(atoms=sorted(path.glob("atoms_*.dump.gz")), contacts=sorted(path.glob("pairs_*.dump.gz")),
+                         log=path / "log.lammps.gz")
+        point = ds["position"].sel(particle=ds["p"]) + ds["arm_p"]
+        ds["contact_point"] = point.drop_vars("particle", errors="ignore").assign_attrs(
+            units="m", long_name="contact point: p's centre plus arm_p (sphere arms)")
+        return ds
+    return read_yade(str(path / "*.npz"))
