@@ -38,6 +38,8 @@ import xarray as xr
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+from _timing import raw_read  # noqa: E402
+
 NAMES = ["contact_point", "normal", "sliding", "active"]
 
 
@@ -75,21 +77,6 @@ def blocks(n_t: int, n_c: int, block: int = 16, seed: int = 0):
                     "i": ["x", "y", "z"], "j": ["x", "y", "z"], "p": ("contact", p), "q": ("contact", p + n_c)},
         )
         yield ds
-
-
-def raw_read(path: Path, chunks: dict[str, int]) -> float:
-    import netCDF4
-
-    start = time.perf_counter()
-    with netCDF4.Dataset(path) as nc:
-        for name in NAMES:
-            var = nc[name]
-            var.set_auto_maskandscale(False)
-            n_t, n_c = var.shape[:2]
-            for t0 in range(0, n_t, chunks["time"]):
-                for c0 in range(0, n_c, chunks["contact"]):
-                    np.asarray(var[t0:t0 + chunks["time"], c0:c0 + chunks["contact"]])
-    return time.perf_counter() - start
 
 
 def vm_hwm() -> int:
@@ -154,8 +141,8 @@ def main() -> None:
         ds.close()
         return out
 
-    cases = {"read": lambda: raw_read(path, chunks), "profile": profile,
-             "read, budget chunks": lambda: raw_read(path, big), "profile, budget chunks": lambda: profile(big)}
+    cases = {"read": lambda: raw_read(path, NAMES, chunks), "profile": profile,
+             "read, budget chunks": lambda: raw_read(path, NAMES, big), "profile, budget chunks": lambda: profile(big)}
     best = {k: np.inf for k in cases}
     cpu = {k: np.inf for k in cases}
     for f in cases.values():  # warm-up

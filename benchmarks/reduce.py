@@ -46,6 +46,8 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+from _timing import raw_read  # noqa: E402
+
 
 def make_archives(folder: Path, n_t: int, n_c: int) -> tuple[Path, Path]:
     from fabric import pipeline
@@ -58,24 +60,6 @@ def make_archives(folder: Path, n_t: int, n_c: int) -> tuple[Path, Path]:
     if not dec.exists():
         pipeline.decompose_archive(raw, dec, ["sliding", "rolling_3"], progress=False)
     return raw, dec
-
-
-def raw_read(path: Path, names, chunks: dict[str, int] | None = None) -> float:
-    """Read ``names`` whole into memory with netCDF4 in blocks of ``chunks`` (``time`` x
-    ``contact``; default: slabs of 64 snapshots x all contacts), one thread."""
-    import netCDF4
-
-    chunks = chunks or {"time": 64, "contact": 1 << 62}
-    start = time.perf_counter()
-    with netCDF4.Dataset(path) as nc:
-        for name in names:
-            var = nc[name]
-            var.set_auto_maskandscale(False)
-            n_t, n_c = var.shape[:2]
-            for t0 in range(0, n_t, chunks["time"]):
-                for c0 in range(0, n_c, chunks["contact"]):
-                    np.asarray(var[t0:t0 + chunks["time"], c0:c0 + chunks["contact"]])
-    return time.perf_counter() - start
 
 
 def fresh() -> None:
