@@ -487,6 +487,11 @@ def field_spacetime(
     else:
         ylabel = _label(f[axis])
         mesh = ax.pcolormesh(xe, _edges(f[axis].values), f.values.T, cmap=cmap, shading="flat", **mesh_kwargs)
+    return _dress_field(ax, mesh, f, xlabel, ylabel, colorbar, title)
+
+
+def _dress_field(ax, mesh, f: xr.DataArray, xlabel: str, ylabel: str, colorbar: bool, title: str | None):
+    """Axis labels, the field's colour bar (long name and units) and the title of a field plot."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     if colorbar:
@@ -550,13 +555,7 @@ def field_map(
     (X, Y), (xl, yl) = _map_corners(f, dims, c, o)
     mesh = ax.pcolormesh(X, Y, f.values, cmap=cmap, shading="flat", **mesh_kwargs)
     ax.set_aspect("equal")
-    ax.set_xlabel(xl)
-    ax.set_ylabel(yl)
-    if colorbar:
-        ax.figure.colorbar(mesh, ax=ax, label=_label(f, "field"))
-    if title is not None:
-        ax.set_title(title)
-    return ax
+    return _dress_field(ax, mesh, f, xl, yl, colorbar, title)
 
 
 def fabric_ellipses(
