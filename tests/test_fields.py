@@ -135,26 +135,22 @@ def test_fields_are_lazy_and_equal_the_eager_ones():
     out = fabric.decompose(ds, motions=["sliding", "rolling_1", "rolling_3", "twisting"])
     lazy = out.chunk({"time": 7, "contact": 200})
     grid = dict(along="y", bins=6, width=1.5e-3, moving=True)
-    with raise_if_dask_computes():
-        built = {
-            "n": fields.number_density(lazy, **grid),
-            "z": fields.coordination_field(lazy, **grid),
-            "fabric": fields.fabric_field(lazy, **grid),
-            "motions": fields.motion_fields(lazy, **grid),
-            "fractions": fields.class_fractions(lazy, relative_to=None, threshold=1e-5, grid=grid),
-            "directions": fields.rolling_direction_tensor(lazy, **grid),
-            "branch": fields.branch_coarse_grain(lazy, "overlap", **grid),
+
+    def every_field(data):
+        return {
+            "n": fields.number_density(data, **grid),
+            "z": fields.coordination_field(data, **grid),
+            "fabric": fields.fabric_field(data, **grid),
+            "motions": fields.motion_fields(data, **grid),
+            "fractions": fields.class_fractions(data, relative_to=None, threshold=1e-5, grid=grid),
+            "directions": fields.rolling_direction_tensor(data, **grid),
+            "branch": fields.branch_coarse_grain(data, "overlap", **grid),
         }
+
+    with raise_if_dask_computes():
+        built = every_field(lazy)
     assert all(v.chunks is not None for v in built.values())
-    eager = {
-        "n": fields.number_density(out, **grid),
-        "z": fields.coordination_field(out, **grid),
-        "fabric": fields.fabric_field(out, **grid),
-        "motions": fields.motion_fields(out, **grid),
-        "fractions": fields.class_fractions(out, relative_to=None, threshold=1e-5, grid=grid),
-        "directions": fields.rolling_direction_tensor(out, **grid),
-        "branch": fields.branch_coarse_grain(out, "overlap", **grid),
-    }
+    eager = every_field(out)
     for k in built:
         xr.testing.assert_allclose(built[k].compute(), eager[k], rtol=1e-12)
     assert set(eager["motions"]) == {"mean_abs_sliding", "mean_abs_rolling_1", "mean_abs_rolling_3",
