@@ -158,6 +158,16 @@ def test_yade_dense_fixture_interval_increments_approach_the_engines_step_sums()
     assert errors[2] < errors[8] < errors[16]
 
 
+def _assert_mostly_opposed(a, b, more_than: int, median_below: float):
+    """The cosine of a and b, where both are non-zero: more than ``more_than`` contacts, median
+    below ``median_below`` and over 80 % of them negative."""
+    cosine = dot(a, b) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+    cosine = cosine[np.isfinite(cosine)]
+    assert cosine.size > more_than
+    assert np.median(cosine) < median_below
+    assert np.mean(cosine < 0) > 0.8
+
+
 def _yade_sample_moments(ds):
     """momentBending (on id2 = q) from the sample's npz files, laid out on ds's contacts."""
     files = sorted(glob.glob(str(fabric.data.sample_path() / "*.npz")))
@@ -181,11 +191,7 @@ def test_yade_recorded_bending_moments_oppose_the_bending_increments():
     out = engine_motions(ds, ["yade"])
     moments = _yade_sample_moments(ds)
     bending = out.bending_yade.values
-    cosine = dot(moments, bending) / np.linalg.norm(moments, axis=-1) / np.linalg.norm(bending, axis=-1)
-    cosine = cosine[np.isfinite(cosine)]
-    assert cosine.size > 5000
-    assert np.median(cosine) < -0.9
-    assert np.mean(cosine < 0) > 0.8
+    _assert_mostly_opposed(moments, bending, more_than=5000, median_below=-0.9)
 
 
 @pytest.mark.skipif(not (DATA / "lammps" / "series").is_dir(), reason="LAMMPS fixture not present")
@@ -205,11 +211,7 @@ def test_lammps_dumped_rolling_force_opposes_rolling_lammps():
             i, j = int(row[0]), int(row[1])
             force[t, column[(min(i, j), max(i, j))]] = row[11:14]
     rolling = out.rolling_lammps.values
-    cosine = dot(force, rolling) / np.linalg.norm(force, axis=-1) / np.linalg.norm(rolling, axis=-1)
-    cosine = cosine[np.isfinite(cosine)]
-    assert cosine.size > 1500
-    assert np.median(cosine) < -0.8
-    assert np.mean(cosine < 0) > 0.8
+    _assert_mostly_opposed(force, rolling, more_than=1500, median_below=-0.8)
 
 
 # ------------------------------------------------------- objectivity and relabelling
