@@ -234,17 +234,27 @@ def test_without_masses_the_half_kick_stays_and_is_warned_about(tmp_path):
                                rtol=0, atol=1e-11)
 
 
-def test_an_overlap_off_delta_and_a_normal_off_the_normal_force_are_reported(tmp_path):
-    (tmp_path / "pairs").mkdir()
+def _servo_pairs_copy(dest):
+    """A copy of the servo pair series in ``dest``: the path of its step-300 file and that
+    file's lines (to edit, then write back with :func:`_write_gz`)."""
+    dest.mkdir()
     for path in SERVO.glob("pairs_*.dump.gz"):
-        shutil.copy(path, tmp_path / "pairs" / path.name)
-    path = tmp_path / "pairs" / "pairs_300.dump.gz"
-    lines = gzip.open(path, "rt").read().splitlines()
+        shutil.copy(path, dest / path.name)
+    path = dest / "pairs_300.dump.gz"
+    return path, gzip.open(path, "rt").read().splitlines()
+
+
+def _write_gz(path, lines):
+    path.write_bytes(gzip.compress(("\n".join(lines) + "\n").encode()))
+
+
+def test_an_overlap_off_delta_and_a_normal_off_the_normal_force_are_reported(tmp_path):
+    path, lines = _servo_pairs_copy(tmp_path / "pairs")
     first, second = lines[9 + 40].split(), lines[9 + 41].split()
     first[24] = repr(float(first[24]) * (1 + 1e-6))  # delta 1e-6 off: far beyond its 10 digits
     second[18] = repr(float(second[18]) + 1e-6 * abs(float(second[19])))  # force_normal turned by ~1e-6 rad
     lines[9 + 40], lines[9 + 41] = " ".join(first), " ".join(second)
-    path.write_bytes(gzip.compress(("\n".join(lines) + "\n").encode()))
+    _write_gz(path, lines)
     with pytest.warns(DumpWarning) as record:
         read_liggghts(ATOMS, tmp_path / "pairs" / "pairs_*.dump.gz", dt=DT, keywords=KEYWORDS)
     messages = [str(w.message) for w in record]
@@ -285,14 +295,10 @@ def test_the_older_series_is_exact_too():
 def test_a_pair_dump_of_another_box_is_still_refused(tmp_path):
     """The fitted box replaces the atoms dump's only: the pair dump's own written box is still
     compared with the atoms dump's (a pair dump of another run, 1 % larger in x, is an error)."""
-    (tmp_path / "pairs").mkdir()
-    for path in SERVO.glob("pairs_*.dump.gz"):
-        shutil.copy(path, tmp_path / "pairs" / path.name)
-    path = tmp_path / "pairs" / "pairs_300.dump.gz"
-    lines = gzip.open(path, "rt").read().splitlines()
+    path, lines = _servo_pairs_copy(tmp_path / "pairs")
     assert lines[4].startswith("ITEM: BOX BOUNDS")
     lo, hi = map(float, lines[5].split())
     lines[5] = f"{lo!r} {lo + 1.01 * (hi - lo)!r}"
-    path.write_bytes(gzip.compress(("\n".join(lines) + "\n").encode()))
+    _write_gz(path, lines)
     with pytest.raises(Exception, match=r"the boxes disagree at step 300: cell_xx"):
         read_liggghts(ATOMS, tmp_path / "pairs" / "pairs_*.dump.gz", dt=DT, keywords=KEYWORDS)
