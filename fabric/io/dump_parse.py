@@ -233,7 +233,7 @@ def _parse_block(buf, starts, ends, row, ncols, pow10, out, slow):
                 continue
             # a token: sign, digits, '.', digits, exponent; d is the next byte - '0'
             # The integer and fraction digit loops are written out twice on purpose: as one njit
-            # helper parsing was ~15 % slower, as one loop with a '.' flag ~5 % slower (CPU
+            # helper parsing was ~15 % slower, as one loop with a '.' flag 1-5 % slower (CPU
             # time, 400k x 8 '%.10g' numbers, old and new side by side; session 6).
             start = i
             neg = c == 45
