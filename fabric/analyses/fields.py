@@ -69,13 +69,14 @@ along it, from p's reference point to q's touching image, by :func:`branch_coars
 
 References
 ----------
-Lucy, L.B. (1977). A numerical approach to the testing of the fission hypothesis. Astron. J. 82.
-Goldhirsch, I. (2010). Stress, stress asymmetry and couple stress: from discrete particles to
-    continuous fields. Granular Matter 12, 239-252.
-Weinhart, T., Thornton, A.R., Luding, S. and Bokhove, O. (2012). From discrete particles to
-    continuum fields near a boundary. Granular Matter 14, 289-294.
-Weinhart, T., Labra, C., Luding, S. and Ooi, J.Y. (2016). Influence of coarse-graining
-    parameters on the analysis of DEM simulations of silo flow. Powder Technology 293, 138-148.
+- Lucy, L.B. (1977). A numerical approach to the testing of the fission hypothesis. Astron. J.
+  82.
+- Goldhirsch, I. (2010). Stress, stress asymmetry and couple stress: from discrete particles to
+  continuous fields. Granular Matter 12, 239-252.
+- Weinhart, T., Thornton, A.R., Luding, S. and Bokhove, O. (2012). From discrete particles to
+  continuum fields near a boundary. Granular Matter 14, 289-294.
+- Weinhart, T., Labra, C., Luding, S. and Ooi, J.Y. (2016). Influence of coarse-graining
+  parameters on the analysis of DEM simulations of silo flow. Powder Technology 293, 138-148.
 """
 
 from __future__ import annotations
