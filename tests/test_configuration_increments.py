@@ -1,0 +1,153 @@
+"""Finite increments from two configurations (``fabric.kinematics.increments``, issue 17 item 4).
+
+Tolerances: the kernel does a few tens of float64 operations per contact (quaternion
+products, scipy's rotation-vector log and exp, the arcs), each rounding by at most one
+unit of 2.2e-16 of its largest term; 64 eps of the motion's scale bounds their sum.
+"""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from fabric.kinematics.increments import configuration_increments
+
+from .strategies import normals, radii
+
+EPS = np.finfo(float).eps
+TOL = 64 * EPS
+
+
+def quat(rotation):
+    return rotation.as_quat(scalar_first=True)
+
+
+@st.composite
+def rotations(draw):
+    return Rotation.from_rotvec(draw(normals()) * draw(st.floats(0.0, np.pi)))
+
+
+@st.composite
+def orbits(draw):
+    """p fixed anywhere; q on it at normal n0, orbiting about an axis e orthogonal to n0."""
+    n0 = draw(normals())
+    e = np.cross(n0, draw(normals().filter(lambda v: abs(v @ n0) < 0.95)))
+    e /= np.linalg.norm(e)
+    a, b = draw(radii), draw(radii)
+    return dict(n0=n0, e=e, a=a, b=b, rp=draw(rotations()), rq0=draw(rotations()))
+
+
+def run(rp0, rq0, n0, rp1, rq1, n1, a, b):
+    return configuration_increments(quat(rp0), quat(rq0), n0, quat(rp1), quat(rq1), n1, a, b)
+
+
+def tangent_at_mid(o, alpha):
+    """The orbit's direction of travel at its midpoint: e x n(alpha / 2)."""
+    return np.cross(o["e"], Rotation.from_rotvec(0.5 * alpha * o["e"]).apply(o["n0"]))
+
+
+@settings(max_examples=60, deadline=None)
+@given(orbits(), st.floats(0.01, 0.95))
+def test_rolling_without_slip_on_a_sphere_is_exact(o, fraction):
+    """q rolls on a fixed p by an orbit angle alpha: q turns by alpha (a + b) / b about e; the
+    contact point travels a alpha over both surfaces; nothing slides or twists."""
+    a, b, e = o["a"], o["b"], o["e"]
+    alpha = fraction * np.pi * b / (a + b)  # q's own turn stays below half a turn
+    orbit = Rotation.from_rotvec(alpha * e)
+    turn = Rotation.from_rotvec(alpha * (a + b) / b * e)
+    inc = run(o["rp"], o["rq0"], o["n0"], o["rp"], turn * o["rq0"], orbit.apply(o["n0"]), a, b)
+    assert np.allclose(inc["rolling_1"], alpha * (a + b) / b * e, rtol=0, atol=TOL * np.pi)
+    assert abs(inc["twisting"]) <= TOL * np.pi
+    assert np.allclose(inc["rolling_3"], a * alpha * tangent_at_mid(o, alpha), rtol=0, atol=TOL * np.pi * a)
+    assert np.abs(inc["sliding"]).max() <= TOL * np.pi * (a + b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(orbits(), st.floats(-3.1, 3.1))
+def test_pure_twist_is_exact(o, angle):
+    """q turns about the (fixed) normal by a known angle: twisting is that angle, nothing else moves."""
+    twist = Rotation.from_rotvec(angle * o["n0"])
+    inc = run(o["rp"], o["rq0"], o["n0"], o["rp"], twist * o["rq0"], o["n0"], o["a"], o["b"])
+    assert abs(inc["twisting"] - angle) <= TOL * np.pi
+    assert np.abs(inc["rolling_1"]).max() <= TOL * np.pi
+    scale = TOL * np.pi * (o["a"] + o["b"])
+    assert np.abs(inc["rolling_3"]).max() <= scale and np.abs(inc["sliding"]).max() <= scale
+
+
+@settings(max_examples=60, deadline=None)
+@given(orbits(), st.floats(0.01, 3.0))
+def test_pure_sliding_along_a_great_circle_is_exact(o, alpha):
+    """q orbits p by alpha without turning: it slides (a + b) alpha (the arc its centre and its
+    material point at the contact run); the contact point runs a alpha over p and b alpha
+    backwards over q, so Type 3 rolling is (a - b) alpha / 2; no rotation."""
+    a, b = o["a"], o["b"]
+    n1 = Rotation.from_rotvec(alpha * o["e"]).apply(o["n0"])
+    inc = run(o["rp"], o["rq0"], o["n0"], o["rp"], o["rq0"], n1, a, b)
+    t = tangent_at_mid(o, alpha)
+    assert np.allclose(inc["sliding"], (a + b) * alpha * t, rtol=0, atol=TOL * np.pi * (a + b))
+    assert np.allclose(inc["rolling_3"], 0.5 * (a - b) * alpha * t, rtol=0, atol=TOL * np.pi * (a + b))
+    assert np.abs(inc["rolling_1"]).max() <= TOL * np.pi and abs(inc["twisting"]) <= TOL * np.pi
+
+
+@st.composite
+def intervals(draw):
+    """Any two configurations of a contact: orientations, normals and radii."""
+    return dict(rp0=draw(rotations()), rq0=draw(rotations()), n0=draw(normals()),
+                rp1=draw(rotations()), rq1=draw(rotations()), n1=draw(normals()),
+                a=draw(radii), b=draw(radii))
+
+
+def invariants(inc, n_mid):
+    """What no observer may change: lengths, the twist, components along the midpoint
+    normal and the vectors' mutual inner products."""
+    vec = [inc[k] for k in ("rolling_1", "rolling_3", "sliding")]
+    return np.array([inc["twisting"], *[v @ n_mid for v in vec],
+                     *[vec[i] @ vec[j] for i in range(3) for j in range(i, 3)]])
+
+
+def mid_normal(c):
+    nu = c["rp0"].inv().apply(c["n0"]) + c["rp1"].inv().apply(c["n1"])
+    half = c["rp0"] * Rotation.from_rotvec(0.5 * (c["rp0"].inv() * c["rp1"]).as_rotvec())
+    return half.apply(nu / np.linalg.norm(nu))
+
+
+def observed(c, q0, q1):
+    return dict(c, rp0=q0 * c["rp0"], rq0=q0 * c["rq0"], n0=q0.apply(c["n0"]),
+                rp1=q1 * c["rp1"], rq1=q1 * c["rq1"], n1=q1.apply(c["n1"]))
+
+
+def increments_of(c):
+    return run(c["rp0"], c["rq0"], c["n0"], c["rp1"], c["rq1"], c["n1"], c["a"], c["b"])
+
+
+@settings(max_examples=80, deadline=None)
+@given(intervals(), rotations(), rotations())
+def test_objective_under_finite_rigid_motions_of_the_observer(c, q0, q1):
+    """An observer rotated by Q0 at t0 and by another Q1 at t1 (translations do not enter:
+    the increments read no position) sees the same twist, lengths and components along
+    the midpoint normal; one fixed rotation Q turns the vectors by Q."""
+    base, seen = increments_of(c), increments_of(observed(c, q0, q1))
+    scale = np.pi * (1 + c["a"] + c["b"]) ** 2
+    assert np.allclose(invariants(seen, mid_normal(observed(c, q0, q1))), invariants(base, mid_normal(c)),
+                       rtol=0, atol=4 * TOL * scale)
+    fixed = increments_of(observed(c, q0, q0))
+    for name in ("rolling_1", "rolling_3", "sliding"):
+        assert np.allclose(fixed[name], q0.apply(base[name]), rtol=0, atol=4 * TOL * scale)
+
+
+def test_broadcast_shapes_nan_and_walls():
+    rng = np.random.default_rng(0)
+    qs = Rotation.random(12, random_state=rng).as_quat(scalar_first=True).reshape(4, 3, 4)
+    n = rng.normal(size=(2, 3, 3))
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    radius_q = np.ones(3)
+    radius_q[1] = np.inf  # a wall
+    qp0 = qs[0].copy()
+    qp0[2, 0] = np.nan
+    inc = configuration_increments(qp0, qs[1], n[0], qs[2], qs[3], n[1], 0.5, radius_q)
+    assert inc["rolling_1"].shape == (3, 3) and inc["twisting"].shape == (3,)
+    assert np.isfinite(inc["sliding"][0]).all()
+    assert np.isnan(inc["sliding"][1]).all() and np.isnan(inc["twisting"][2])
+    none = configuration_increments(np.empty((0, 4)), np.empty((0, 4)), np.empty((0, 3)),
+                                    np.empty((0, 4)), np.empty((0, 4)), np.empty((0, 3)), 1.0, 1.0)
+    assert none["rolling_3"].shape == (0, 3)
