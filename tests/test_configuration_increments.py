@@ -151,3 +151,73 @@ def test_broadcast_shapes_nan_and_walls():
     none = configuration_increments(np.empty((0, 4)), np.empty((0, 4)), np.empty((0, 3)),
                                     np.empty((0, 4)), np.empty((0, 4)), np.empty((0, 3)), 1.0, 1.0)
     assert none["rolling_3"].shape == (0, 3)
+
+
+# ----------------------------------------------------------------------------- convergence
+def hat(v):
+    return np.cross(np.eye(3), v)  # [v]x: hat(v) @ u = v x u
+
+
+def spin_of(rotvec, rate):
+    """w = J(theta) dtheta/dt, the left Jacobian of SO(3): d/dt exp([theta]x) = [w]x exp([theta]x)."""
+    phi = np.linalg.norm(rotvec)
+    k = hat(rotvec)
+    jac = np.eye(3) + (1 - np.cos(phi)) / phi**2 * k + (phi - np.sin(phi)) / phi**3 * k @ k
+    return jac @ rate
+
+
+class SmoothMotion:
+    """Two touching spheres: p at the origin turning by exp(A t + B t^2), q's centre at
+    (a + b) n(t) with n(t) = exp(C t + D t^2) n0, q turning by exp(E t + F t^2): every rate in closed form."""
+
+    def __init__(self, rng, a=1.0, b=0.6):
+        self.a, self.b = a, b
+        self.coef = {k: rng.normal(size=(2, 3)) for k in ("p", "n", "q")}
+        self.n0 = np.array([0.0, 0.0, 1.0])
+
+    def _rot(self, key, t):
+        c1, c2 = self.coef[key]
+        return c1 * t + c2 * t * t + 1e-3 * c1, c1 + 2 * c2 * t  # offset: away from the identity
+
+    def state(self, t):
+        (tp, dp), (tn, dn), (tq, dq) = (self._rot(k, t) for k in ("p", "n", "q"))
+        rn = Rotation.from_rotvec(tn) * Rotation.from_rotvec(1e-3 * self.coef["n"][0]).inv()
+        n = rn.apply(self.n0)
+        w_n = spin_of(tn, dn)
+        return dict(rp=Rotation.from_rotvec(tp), rq=Rotation.from_rotvec(tq), n=n,
+                    wp=spin_of(tp, dp), wq=spin_of(tq, dq), vq=(self.a + self.b) * np.cross(w_n, n))
+
+    def rates(self, t):
+        from fabric.kinematics import deformation, rolling_1, rolling_3_spheres, split_deformation, twisting
+        s = self.state(t)
+        v_def = deformation(np.zeros(3), s["wp"], self.a * s["n"], s["vq"], s["wq"], -self.b * s["n"])
+        sliding = split_deformation(v_def, s["n"])[1]
+        roll = rolling_1(s["wp"], s["wq"], s["n"])
+        return dict(rolling_1=roll, twisting=twisting(s["wp"], s["wq"], s["n"]), sliding=sliding,
+                    rolling_3=rolling_3_spheres(roll, sliding, s["n"], self.a, self.b))
+
+    def integrated(self, h, steps=4000):
+        """The rates' integral over [0, h] (trapezoid of ``steps`` sub-steps: error ~ (h / steps)^2)."""
+        t = np.linspace(0.0, h, steps + 1)
+        rates = [self.rates(x) for x in t]
+        return {k: np.trapezoid(np.array([r[k] for r in rates]), t, axis=0) for k in rates[0]}
+
+    def configuration(self, h):
+        s0, s1 = self.state(0.0), self.state(h)
+        return run(s0["rp"], s0["rq"], s0["n"], s1["rp"], s1["rq"], s1["n"], self.a, self.b)
+
+
+def test_converge_to_the_integrated_rates_as_the_stride_shrinks():
+    """Both are midpoint-accurate approximations of the same motion, so they differ by
+    O(h^3) over an interval h (the increments themselves are O(h)): halving h must cut the
+    difference by at least 2^2.5 (the analysis says 2^3), for every motion."""
+    motion = SmoothMotion(np.random.default_rng(17))
+    strides = [0.08, 0.04, 0.02]
+    errors = {k: [] for k in ("rolling_1", "twisting", "rolling_3", "sliding")}
+    for h in strides:
+        exact, conf = motion.integrated(h), motion.configuration(h)
+        for k in errors:
+            errors[k].append(np.max(np.abs(conf[k] - exact[k])))
+    for k, e in errors.items():
+        orders = np.log2(np.array(e[:-1]) / np.array(e[1:]))
+        assert (orders > 2.5).all(), (k, e, orders)

@@ -5,6 +5,8 @@ where ``active``, in 2D and 3D.
   (``classify``, ``fractions``, ``ratio_distribution``);
 - :mod:`~fabric.analyses.directions`: rolling-direction statistics;
 - :mod:`~fabric.analyses.tensors`: fabric tensors, anisotropy coefficients, coordination;
+- :mod:`~fabric.analyses.increments`: increments over snapshot intervals, from the
+  configurations (orientations) or from the integrated rates;
 - :mod:`~fabric.analyses.bands`: a shear band's centre and width per snapshot, fitted
   to a profile across it, with uncertainties;
 - :mod:`~fabric.analyses.common`: one definition each of what they share (the active
@@ -23,8 +25,9 @@ from .directions import (
     spherical_histogram,
     von_mises_fit,
 )
-from . import bands, common, directions, rolling_sliding, tensors
+from . import bands, common, directions, increments, rolling_sliding, tensors
 from .bands import fit_band, shear_band
+from .increments import configuration_increments, increment_kind
 from .rolling_sliding import (
     CLASSES,
     characteristic_rate,
@@ -56,4 +59,5 @@ __all__ = [
     "principal_values", "anisotropy_coefficients", "coordination_number",
     "mechanical_coordination_number", "directions", "tensors",
     "active_mask", "eigh", "norm", "common", "bands", "shear_band", "fit_band",
+    "increments", "configuration_increments", "increment_kind",
 ]

@@ -25,8 +25,8 @@ import xarray as xr
 from ..errors import MissingVariable, require_variables
 from ..kinematics import radii
 
-__all__ = ["active_mask", "component_labels", "effective_radius", "eigh", "norm", "plain_coords", "require",
-           "velocity_gradient"]
+__all__ = ["active_mask", "component_labels", "effective_radius", "eigh", "interval_active", "interval_coords",
+           "norm", "plain_coords", "require", "velocity_gradient"]
 
 
 def require(ds: xr.Dataset, names: Sequence[str], why: str) -> None:
@@ -160,3 +160,28 @@ def effective_radius(ds: xr.Dataset) -> xr.DataArray:
     r = xr.apply_ufunc(radii.effective_radius, ds["radius_p"], ds["radius_q"], dask="parallelized",
                        output_dtypes=[np.result_type(ds["radius_p"].dtype, ds["radius_q"].dtype)])
     return r.assign_attrs(units="m", long_name="effective radius R^p R^q / (R^p + R^q)")
+
+
+def interval_coords(t: xr.DataArray) -> dict:
+    """Coordinates of the intervals between consecutive snapshots of ``t`` (increments).
+
+    Returns
+    -------
+    dict
+        ``time`` (the interval's midpoint), ``time_start``, ``time_end``, with ``t``'s attrs.
+    """
+    ts, te = np.asarray(t.values[:-1]), np.asarray(t.values[1:])
+    attrs = dict(t.attrs)
+    return {
+        "time": ("time", 0.5 * (ts + te), {**attrs, "long_name": "midpoint of the snapshot interval"}),
+        "time_start": ("time", ts, {**attrs, "long_name": "start of the snapshot interval"}),
+        "time_end": ("time", te, {**attrs, "long_name": "end of the snapshot interval"}),
+    }
+
+
+def interval_active(active: xr.DataArray) -> xr.DataArray:
+    """The contacts active at both ends of each interval (a contact that persists), labelled
+    by :func:`interval_coords`; lazy on dask."""
+    a = active.drop_vars([c for c in active.coords if "time" in active[c].dims])
+    both = a.isel(time=slice(1, None)) & a.isel(time=slice(None, -1))
+    return both.assign_coords(interval_coords(active["time"]))

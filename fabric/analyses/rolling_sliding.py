@@ -61,7 +61,9 @@ import xarray as xr
 
 from ..cautions import check_increment_stride
 from ..errors import ContractError
-from .common import active_mask, effective_radius, norm, plain_coords, require, velocity_gradient
+from .common import (active_mask, effective_radius, interval_active, interval_coords, norm, plain_coords, require,
+                     velocity_gradient)
+from .increments import configuration_increments, increment_kind
 from .reductions import safe_divide
 
 __all__ = [
@@ -81,6 +83,7 @@ ROLLING, SLIDING, QUIESCENT, UNDEFINED = 0, 1, 2, -1
 
 _ROLLINGS = ("rolling_1", "rolling_2", "rolling_3")
 _K = "Kuhn and Bagi (2005)"
+_OVER = {"configuration": "from the two configurations", "rates": "integrated rates"}
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -161,23 +164,7 @@ def _increment(v: xr.DataArray) -> xr.DataArray:
     end = v.isel(time=slice(1, None)).drop_vars([c for c in v.coords if "time" in v[c].dims])
     start = v.isel(time=slice(None, -1)).drop_vars([c for c in v.coords if "time" in v[c].dims])
     inc = 0.5 * (start + end) * xr.DataArray(np.asarray(dt), dims="time")
-    return inc.assign_coords(_interval_coords(t))
-
-
-def _interval_coords(t: xr.DataArray) -> dict:
-    ts, te = np.asarray(t.values[:-1]), np.asarray(t.values[1:])
-    attrs = dict(t.attrs)
-    return {
-        "time": ("time", 0.5 * (ts + te), {**attrs, "long_name": "midpoint of the snapshot interval"}),
-        "time_start": ("time", ts, {**attrs, "long_name": "start of the snapshot interval"}),
-        "time_end": ("time", te, {**attrs, "long_name": "end of the snapshot interval"}),
-    }
-
-
-def _interval_active(active: xr.DataArray) -> xr.DataArray:
-    a = active.drop_vars([c for c in active.coords if "time" in active[c].dims])
-    both = a.isel(time=slice(1, None)) & a.isel(time=slice(None, -1))
-    return both.assign_coords(_interval_coords(active["time"]))
+    return inc.assign_coords(interval_coords(t))
 
 
 def _rolling_vector(out, rolling, rolling_2, length):
@@ -218,7 +205,7 @@ def motion_magnitudes(
     out: xr.Dataset,
     rolling: str = "rolling_3",
     *,
-    increments: bool = False,
+    increments: bool | str = False,
     rolling_2: str = "norm",
     length: float | xr.DataArray | None = None,
 ) -> xr.Dataset:
@@ -231,14 +218,20 @@ def motion_magnitudes(
         (``radius_p``/``radius_q`` too for ``rolling_1``).
     rolling : {"rolling_3", "rolling_1", "rolling_2"}
         Which rolling (see the module docstring for how each is made a speed).
-    increments : bool
-        False: instantaneous rates of each snapshot [m s-1]. True: increments over each
-        interval between snapshots [m], the trapezoid integral of the rate *vectors*
-        (``(t_{k+1} - t_k) (v_k + v_{k+1}) / 2``, the rotation of the contact frame
-        within the interval neglected), defined where the contact is active at both
+    increments : bool or {"configuration", "rates"}
+        False: instantaneous rates of each snapshot [m s-1]. Otherwise increments over
+        each interval between snapshots [m], defined where the contact is active at both
         ends; ``time`` is then the interval midpoint, with ``time_start``/``time_end``.
-        Snapshots more than 4 steps apart warn
-        (:class:`fabric.cautions.SparseIncrementsWarning`, with the stride study's figures).
+        ``"rates"``: the trapezoid integral of the rate *vectors*
+        (``(t_{k+1} - t_k) (v_k + v_{k+1}) / 2``, the rotation of the contact frame
+        within the interval neglected); snapshots more than 4 steps apart warn
+        (:class:`fabric.cautions.SparseIncrementsWarning`, with the stride study's
+        figures). ``"configuration"``: from the two configurations
+        (:func:`fabric.analyses.increments.configuration_increments`: orientations,
+        spheres, 3D; any stride; Type 1 and Type 3 rolling only). True: configuration
+        increments where ``out`` has ``orientation`` (and ``rolling`` is not
+        ``"rolling_2"``), rates otherwise (:func:`fabric.analyses.increments.increment_kind`);
+        the result's attribute ``increments`` says which.
     rolling_2 : {"norm", "spheres"}
         Reduction of the three Type 2 scalars (module docstring).
     length : float or xarray.DataArray, optional
@@ -250,11 +243,14 @@ def motion_magnitudes(
         ``rolling`` and ``sliding`` (time, contact) [m s-1, or m for increments], NaN
         where inactive.
     """
+    kind = increment_kind(out, increments, rolling)
+    if kind == "configuration":
+        return _configuration_magnitudes(out, rolling, length)
     require(out, ["sliding"], "comparing rolling with sliding")
     active = active_mask(out)
     vec, note, extra = _rolling_vector(out, rolling, rolling_2, length)
     sliding = out["sliding"]
-    if increments:
+    if kind == "rates":
         if "time" not in out.dims or out.sizes["time"] < 2:
             raise ValueError("increments need at least two snapshots along 'time'")
         check_increment_stride(out)  # warns where the snapshots are sparser than the stride study supports
@@ -262,24 +258,48 @@ def motion_magnitudes(
         if isinstance(extra, xr.DataArray) and "time" in extra.dims:
             # mean of the effective radius at the two ends of the interval
             extra = _increment(extra) / xr.DataArray(np.diff(out["time"].values), dims="time")
-        active = _interval_active(active)
+        active = interval_active(active)
     if isinstance(extra, str) and extra == "norm":
         mag = norm(vec, skipna=True)
     else:
         mag = norm(vec)
         if isinstance(extra, xr.DataArray):
             mag = mag * extra
-    units = "m" if increments else "m s-1"
-    what = "increment" if increments else "rate"
-    roll = mag.where(active).assign_attrs(
+    return _magnitudes(mag.where(active), norm(sliding).where(active), note, rolling, kind)
+
+
+def _magnitudes(rolling_magnitude, sliding_magnitude, note, rolling, kind):
+    units = "m s-1" if kind is None else "m"
+    what = "rate" if kind is None else "increment"
+    over = {} if kind is None else {"increments": kind}
+    roll = rolling_magnitude.assign_attrs(
         units=units, long_name=f"rolling {what} magnitude", definition=note, rolling=rolling,
-        reference=f"{_K}; Kuhn and Bagi (2004)",
+        reference=f"{_K}; Kuhn and Bagi (2004)", **over,
     )
-    slide = norm(sliding).where(active).assign_attrs(
+    slide = sliding_magnitude.assign_attrs(
         units=units, long_name=f"sliding {what} magnitude", definition="|sliding| (eq. 45)",
-        reference=f"{_K}, eq. 45",
+        reference=f"{_K}, eq. 45", **over,
     )
     return xr.Dataset({"rolling": roll, "sliding": slide})
+
+
+def _configuration_magnitudes(out, rolling, length):
+    """Magnitudes of the configuration increments (:func:`fabric.analyses.increments.configuration_increments`)."""
+    inc = configuration_increments(out)
+    if rolling == "rolling_3":
+        return _magnitudes(norm(inc["rolling_3"]), norm(inc["sliding"]),
+                           "|rolling_3| over the interval: mean geodesic travel of the contact point (eq. 44)",
+                           rolling, "configuration")
+    if rolling != "rolling_1":
+        raise ValueError(f"rolling must be one of {_ROLLINGS}, not {rolling!r}")
+    if length is None:
+        start, end = (r.drop_vars([c for c in r.coords if "time" in r[c].dims])
+                      for r in (effective_radius(out).isel(time=slice(None, -1)),
+                                effective_radius(out).isel(time=slice(1, None))))
+        r, note = 0.5 * (start + end), "R* |rolling_1| over the interval, R* the mean of its ends (eq. 33)"
+    else:
+        r, note = length, "length |rolling_1| over the interval, a user-given length (eq. 33)"
+    return _magnitudes(norm(inc["rolling_1"]) * r, norm(inc["sliding"]), note, rolling, "configuration")
 
 
 def _strain_rate_norm(out: xr.Dataset, strain_rate) -> xr.DataArray:
@@ -300,7 +320,7 @@ def characteristic_rate(
     *,
     magnitudes: xr.Dataset | None = None,
     strain_rate: float | xr.DataArray | None = None,
-    increments: bool = False,
+    increments: bool | str = False,
     **kwargs,
 ) -> xr.DataArray:
     """A characteristic rate (or increment) of the assembly, per snapshot.
@@ -362,7 +382,7 @@ def classify(
     threshold: float = 0.1,
     relative_to: str | float | xr.DataArray | None = "median_sliding",
     ratio: float = 1.0,
-    increments: bool = False,
+    increments: bool | str = False,
     rolling_2: str = "norm",
     length: float | xr.DataArray | None = None,
     strain_rate: float | xr.DataArray | None = None,
@@ -385,9 +405,11 @@ def classify(
     ratio : float
         A non-quiescent contact is rolling if ``|rolling| > ratio |sliding|``, else
         sliding (default 1: whichever is larger).
-    increments : bool
+    increments : bool or {"configuration", "rates"}
         Classify increments over snapshot intervals instead of instantaneous rates
-        (:func:`motion_magnitudes`); published results are over strain increments.
+        (:func:`motion_magnitudes`); published results are over strain increments. True
+        takes configuration increments where ``out`` has orientations, the integrated
+        rates otherwise; the result's ``over`` attribute says which.
     rolling_2, length
         See :func:`motion_magnitudes`.
     strain_rate : float or DataArray (i, j), optional
@@ -427,7 +449,8 @@ def classify(
         "flag_meanings": "undefined rolling sliding quiescent",
         "rule": f"rolling if |rolling| > {ratio} |sliding|, quiescent if both < c; {how}",
         "rolling_definition": r.attrs["definition"],
-        "over": "increments between snapshots" if increments else "instantaneous rates",
+        "over": (f"increments between snapshots ({_OVER[r.attrs['increments']]})" if "increments" in r.attrs
+                 else "instantaneous rates"),
         "reference": "Kuhn and Bagi (2004); Kuhn and Bagi (2005), eq. 33, 43-45; Iwashita and Oda (1998)",
     }
     return code

@@ -19,6 +19,10 @@ kernel                    motion                       paper
 ``rolling_3``             Type 3 rolling, any shape    eq. 44
 ========================  ===========================  ==========
 
+``configuration_increments`` gives Type 1 rolling, twisting, Type 3 rolling and sliding
+over an interval from its two configurations (orientations and normals of spheres),
+finite, not integrated rates (:mod:`fabric.kinematics.increments`).
+
 ``move_reference`` gives the arm and velocity of a body measured at another reference
 point (rigid-body kinematics: clumps measured at their centres of mass).
 
@@ -26,6 +30,7 @@ The matrix form ([T] and the [A(.)] blocks) is in :mod:`fabric.kinematics.matric
 """
 
 from . import matrices
+from .increments import configuration_increments
 from .deformation import deformation, split_deformation
 from .reference import move_reference
 from .rigid import rigid_motion
@@ -45,4 +50,5 @@ __all__ = [
     "rolling_3_spheres",
     "tangent_pinv",
     "move_reference",
+    "configuration_increments",
 ]
