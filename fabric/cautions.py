@@ -3,11 +3,12 @@
 ``benchmarks/stride.py`` (results: ``benchmarks/results/stride_accuracy.md``) subsampled an
 every-step YADE simple-shear history (``tests/data/yade/dense``) and compared what the
 library computes from the sparser snapshots with stride 1. Increments between snapshots
-(``increments=True``: the trapezoid integral of the rates over each interval) hold up to a
+(``increments="rates"``: the trapezoid integral of the rates over each interval) hold up to a
 stride of 4 steps and break down beyond: the contacts' rolling and sliding rates
 decorrelate within about 8 steps (lag correlation of the rate vectors 0.55-0.66 at 8
 steps), so the trapezoid no longer integrates them. :func:`check_increment_stride` warns
-with those figures when a history's snapshots are further apart.
+with those figures when a history's snapshots are further apart. Configuration increments
+(``fabric.analyses.increments``, from the orientations) do not integrate rates and are not checked.
 """
 
 from __future__ import annotations
@@ -67,7 +68,8 @@ def check_increment_stride(out: xr.Dataset, stacklevel: int = 3) -> None:
         "embedded sample (508 steps apart) doubling the spacing changed 12% of the classes. Classify the "
         "instantaneous rates instead (increments=False; fabric summarize without --increments: averaged over 16 "
         f"steps they kept the rolling fraction within {100 * STRIDE_STUDY[16][2]:.2g}%), or record snapshots at "
-        f"most {SUPPORTED_STRIDE} steps apart. (Configuration increments from the particles' orientations would "
-        "not need this; they are not built yet.)",
+        f"most {SUPPORTED_STRIDE} steps apart. Configuration increments integrate no sampled rate "
+        "(their accuracy against the stride is not measured yet): increments=True takes them where the history has the particles' orientations (YADE recorder version "
+        "3; fabric.analyses.configuration_increments), increments='configuration' asks for them.",
         SparseIncrementsWarning, stacklevel=stacklevel,
     )

@@ -32,7 +32,8 @@ def test_increments_over_the_sample_warn_with_the_measured_figures(sample):
     assert f"supports them up to {SUPPORTED_STRIDE} steps" in message
     assert "4 steps: 0.55% of the classes changed, rolling fraction off by 0.26%" in message
     assert "16 steps: 21% of the classes changed, rolling fraction off by 8.8%" in message
-    assert "Classify the instantaneous rates instead" in message and "not built yet" in message
+    assert "Classify the instantaneous rates instead" in message
+    assert "Configuration increments integrate no sampled rate" in message
     assert len(caught) == 1  # once per call, not per helper
 
 
