@@ -136,6 +136,7 @@ def configuration_increments(orientation_p0, orientation_q0, normal0,
     (rp1, okp1), (rq1, okq1) = _rotations(flat(orientation_p1, 4)), _rotations(flat(orientation_q1, 4))
     n0, n1 = flat(normal0, 3), flat(normal1, 3)
     a, b = flat(radius_p, 0), flat(radius_q, 0)
+    a[~np.isfinite(a)], b[~np.isfinite(b)] = np.nan, np.nan  # a wall's travel is not built: NaN, not inf * 0
     # 1. relative orientation and its increment, in p's body frame
     m0, m1 = rp0.inv() * rq0, rp1.inv() * rq1
     phi = (m1 * m0.inv()).as_rotvec()
@@ -149,8 +150,7 @@ def configuration_increments(orientation_p0, orientation_q0, normal0,
     travel_q = _halfway(m0, m1).apply(_travel(-rq0.inv().apply(n0), -rq1.inv().apply(n1), b))
     # 4. Type 3 rolling and sliding; 5. to the lab frame
     to_lab = _halfway(rp0, rp1)
-    with np.errstate(invalid="ignore"):
-        bad = ~(okp0 & okq0 & okp1 & okq1 & np.isfinite(a) & np.isfinite(b))
+    bad = ~(okp0 & okq0 & okp1 & okq1 & np.isfinite(a) & np.isfinite(b))
     results = {
         "rolling_1": to_lab.apply(roll_1),
         "twisting": twist,
