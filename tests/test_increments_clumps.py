@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 import fabric
 from fabric.analyses import classify, configuration_increments, increment_kind, motion_magnitudes
 from fabric.cautions import SparseIncrementsWarning
-from fabric.errors import MissingVariable
+from fabric.errors import ContractError, MissingVariable
 from fabric.io import read_yade
 
 from .test_configuration_increments import rotations
@@ -123,6 +123,10 @@ def test_increments_true_means_configuration_where_orientations_exist(out):
         motion_magnitudes(out, "rolling_2", increments="configuration")
     with pytest.raises(ValueError, match="increments must be"):
         motion_magnitudes(out, increments="configurations")
+    with pytest.raises(ContractError, match="3D only"):
+        configuration_increments(out.isel(i=[0, 1]))
+    with pytest.raises(ContractError, match="two snapshots"):
+        configuration_increments(out.isel(time=[3]))
 
 
 def test_contacts_with_walls_are_nan_the_others_computed():
