@@ -16,8 +16,11 @@ under ``x -> Q(t) x + c(t)`` every ``R`` becomes ``Q R`` and ``n`` becomes ``Q n
    ``dM/dt = [R_p^T (w_q - w_p)]x M``: its increment ``dM = M(t1) M(t0)^T`` is the relative
    rotation accumulated over the interval, and its rotation vector
    ``phi = log(dM) = R_p^T (w_q - w_p) dt + O(dt^2)`` integrates eq. 33-34's relative spin.
-   (The lab-frame ``R_q R_p^T`` of the two snapshots is not frame-indifferent: under an
-   observer rotating by ``Q0`` then ``Q1`` its increment is conjugated by both.)
+   The lab-frame product ``R_q R_p^T`` is not this relative orientation: its rate is
+   ``[w_q]x R_q R_p^T - R_q R_p^T [w_p]x``, not a rotation by ``w_q - w_p`` (two bodies
+   turning together change it), and its increment changes under an observer rotating
+   between the snapshots (on ``tests/data/yade/clumps``, a 0.1 rad turn of the observer
+   changes its angle by a median 110 times its size over 400 steps; ``M``'s by 8e-14).
 2. Normal in p's frame ``nu = R_p^T n``, its midpoint ``nu_m = (nu0 + nu1) / |nu0 + nu1|``.
    **Twisting** ``phi . nu_m`` [rad] (eq. 34); **Type 1 rolling** ``phi - (phi . nu_m) nu_m``
    [rad] (eq. 33).
