@@ -6,6 +6,7 @@ unit of 2.2e-16 of its largest term; 64 eps of the motion's scale bounds their s
 """
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -154,38 +155,34 @@ def test_broadcast_shapes_nan_and_walls():
 
 
 # ----------------------------------------------------------------------------- convergence
-def hat(v):
-    return np.cross(np.eye(3), v)  # [v]x: hat(v) @ u = v x u
-
-
 def spin_of(rotvec, rate):
-    """w = J(theta) dtheta/dt, the left Jacobian of SO(3): d/dt exp([theta]x) = [w]x exp([theta]x)."""
-    phi = np.linalg.norm(rotvec)
-    k = hat(rotvec)
-    jac = np.eye(3) + (1 - np.cos(phi)) / phi**2 * k + (phi - np.sin(phi)) / phi**3 * k @ k
-    return jac @ rate
+    """w = J(theta) dtheta/dt, SO(3)'s left Jacobian (d/dt exp([theta]x) = [w]x exp([theta]x)),
+    for (n, 3) arrays: J v = v + (1 - cos f)/f^2 theta x v + (f - sin f)/f^3 theta x (theta x v)."""
+    phi = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    once = np.cross(rotvec, rate)
+    return rate + (1 - np.cos(phi)) / phi**2 * once + (phi - np.sin(phi)) / phi**3 * np.cross(rotvec, once)
 
 
 class SmoothMotion:
-    """Two touching spheres: p at the origin turning by exp(A t + B t^2), q's centre at
-    (a + b) n(t) with n(t) = exp(C t + D t^2) n0, q turning by exp(E t + F t^2): every rate in closed form."""
+    """Two touching spheres: p at the origin turning by exp(A t + B t^2 + c), q's centre at
+    (a + b) n(t), n(t) = exp(C t + D t^2 + c') exp(c')^-1 n0, q turning by exp(E t + F t^2 + c''):
+    every rate in closed form (the constants c keep the rotation vectors off zero)."""
 
     def __init__(self, rng, a=1.0, b=0.6):
         self.a, self.b = a, b
-        self.coef = {k: rng.normal(size=(2, 3)) for k in ("p", "n", "q")}
+        self.coef = {k: rng.normal(size=(3, 3)) for k in ("p", "n", "q")}
         self.n0 = np.array([0.0, 0.0, 1.0])
 
     def _rot(self, key, t):
-        c1, c2 = self.coef[key]
-        return c1 * t + c2 * t * t + 1e-3 * c1, c1 + 2 * c2 * t  # offset: away from the identity
+        c1, c2, c0 = self.coef[key]
+        t = np.asarray(t, float)[:, None]
+        return c0 + c1 * t + c2 * t * t, c1 + 2 * c2 * t
 
     def state(self, t):
         (tp, dp), (tn, dn), (tq, dq) = (self._rot(k, t) for k in ("p", "n", "q"))
-        rn = Rotation.from_rotvec(tn) * Rotation.from_rotvec(1e-3 * self.coef["n"][0]).inv()
-        n = rn.apply(self.n0)
-        w_n = spin_of(tn, dn)
-        return dict(rp=Rotation.from_rotvec(tp), rq=Rotation.from_rotvec(tq), n=n,
-                    wp=spin_of(tp, dp), wq=spin_of(tq, dq), vq=(self.a + self.b) * np.cross(w_n, n))
+        n = (Rotation.from_rotvec(tn) * Rotation.from_rotvec(self.coef["n"][2]).inv()).apply(self.n0)
+        return dict(rp=Rotation.from_rotvec(tp), rq=Rotation.from_rotvec(tq), n=n, wp=spin_of(tp, dp),
+                    wq=spin_of(tq, dq), vq=(self.a + self.b) * np.cross(spin_of(tn, dn), n))
 
     def rates(self, t):
         from fabric.kinematics import deformation, rolling_1, rolling_3_spheres, split_deformation, twisting
@@ -196,28 +193,33 @@ class SmoothMotion:
         return dict(rolling_1=roll, twisting=twisting(s["wp"], s["wq"], s["n"]), sliding=sliding,
                     rolling_3=rolling_3_spheres(roll, sliding, s["n"], self.a, self.b))
 
-    def integrated(self, h, steps=4000):
-        """The rates' integral over [0, h] (trapezoid of ``steps`` sub-steps: error ~ (h / steps)^2)."""
+    def integrated(self, h, steps=2000):
+        """The rates' integral over [0, h]: trapezoid of ``steps`` sub-steps, error ~ h^3 / (12 steps^2)."""
         t = np.linspace(0.0, h, steps + 1)
-        rates = [self.rates(x) for x in t]
-        return {k: np.trapezoid(np.array([r[k] for r in rates]), t, axis=0) for k in rates[0]}
+        return {k: np.trapezoid(v, t, axis=0) for k, v in self.rates(t).items()}
 
     def configuration(self, h):
-        s0, s1 = self.state(0.0), self.state(h)
-        return run(s0["rp"], s0["rq"], s0["n"], s1["rp"], s1["rq"], s1["n"], self.a, self.b)
+        s = self.state([0.0, h])
+        return {k: v[0] for k, v in configuration_increments(
+            s["rp"][0].as_quat(scalar_first=True), s["rq"][0].as_quat(scalar_first=True), s["n"][0],
+            s["rp"][1].as_quat(scalar_first=True), s["rq"][1].as_quat(scalar_first=True), s["n"][1],
+            np.array([self.a]), np.array([self.b])).items()}
 
 
-def test_converge_to_the_integrated_rates_as_the_stride_shrinks():
+@pytest.mark.parametrize("seed", range(4))
+def test_converge_to_the_integrated_rates_as_the_stride_shrinks(seed):
     """Both are midpoint-accurate approximations of the same motion, so they differ by
-    O(h^3) over an interval h (the increments themselves are O(h)): halving h must cut the
-    difference by at least 2^2.5 (the analysis says 2^3), for every motion."""
-    motion = SmoothMotion(np.random.default_rng(17))
-    strides = [0.08, 0.04, 0.02]
+    O(h^3) over an interval h (the increments themselves are O(h)): the slope of
+    log(difference) against log(h), fitted over strides 0.08 to 0.01 (a fit rather than each
+    halving: one motion's leading coefficient may nearly vanish), must exceed 2.5 (the
+    analysis says 3), for every motion."""
+    motion = SmoothMotion(np.random.default_rng(seed))
+    strides = np.array([0.08, 0.04, 0.02, 0.01])
     errors = {k: [] for k in ("rolling_1", "twisting", "rolling_3", "sliding")}
     for h in strides:
         exact, conf = motion.integrated(h), motion.configuration(h)
         for k in errors:
             errors[k].append(np.max(np.abs(conf[k] - exact[k])))
     for k, e in errors.items():
-        orders = np.log2(np.array(e[:-1]) / np.array(e[1:]))
-        assert (orders > 2.5).all(), (k, e, orders)
+        slope = np.polyfit(np.log(strides), np.log(e), 1)[0]
+        assert slope > 2.5, (k, e, slope)
