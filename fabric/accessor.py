@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import Any
+
 import xarray as xr
 
 from . import checks
+from ._deprecation import renamed_arguments
 from .decompose import decompose as _decompose
 
 
@@ -15,17 +19,19 @@ class FabricAccessor:
     def __init__(self, ds: xr.Dataset):
         self._ds = ds  # cheap: xarray caches one accessor per object
 
-    def decompose(self, motions=None, **kwargs) -> xr.Dataset:
+    @renamed_arguments(engine="backend")
+    def decompose(self, motions: Iterable[str] | str | None = None, **kwargs: Any) -> xr.Dataset:
         """Kuhn & Bagi (2005) contact motions; see :func:`fabric.decompose` (eq. 24-46)."""
         return _decompose(self._ds, motions, **kwargs)
 
-    def engine_motions(self, engines=("lammps", "mercurydpm", "liggghts", "yade"), **kwargs) -> xr.Dataset:
+    def engine_motions(self, engines: Iterable[str] = ("lammps", "mercurydpm", "liggghts", "yade"),
+                       **kwargs: Any) -> xr.Dataset:
         """The engines' own rolling definitions beside Kuhn & Bagi's; see :func:`fabric.engine_motions`."""
         from .engine_motions import engine_motions
 
         return engine_motions(self._ds, engines, **kwargs)
 
-    def validate(self, variables=None, **kwargs) -> None:
+    def validate(self, variables: Iterable[str] | None = None, **kwargs: Any) -> None:
         """Check against the data contract; see :func:`fabric.validate`."""
         return checks.validate(self._ds, variables, **kwargs)
 

@@ -41,12 +41,14 @@ import os
 import sys
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import dask
 import numpy as np
 import xarray as xr
 from dask.utils import format_bytes, parse_bytes
 
+from ._deprecation import renamed_arguments
 from .checks import is_planar
 from .decompose import ALL_MOTIONS, variables_read
 from .errors import MissingVariable
@@ -230,6 +232,35 @@ def _is_address(scheduler) -> bool:
     return isinstance(scheduler, str) and ("://" in scheduler or ":" in scheduler)
 
 
+#: The ``scheduler=`` values that name dask's local schedulers.
+_LOCAL = {None: "threads", "threads": "threads", "threading": "threads",
+          "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
+
+
+def _local_get(name: str):
+    """dask's function for its local scheduler ``name`` ("threads", "processes",
+    "synchronous"): the same scheduler as the name, but given by name dask's
+    ``get_scheduler`` first imports dask.distributed to look for a Client (0.3-0.6 s of a
+    new process, as of dask 2026.11)."""
+    if name == "processes":
+        import dask.multiprocessing
+
+        return dask.multiprocessing.get
+    import dask.local
+    import dask.threaded
+
+    return dask.threaded.get if name == "threads" else dask.local.get_sync
+
+
+def _local_graph(scheduler):
+    """Where ``scheduler`` is one of dask's local schedulers: its rechunks are "tasks" (the
+    only method they run; asked to choose, dask imports dask.distributed to look for a
+    Client, 0.3-0.6 s and ~15 MiB of a new process)."""
+    if isinstance(scheduler, str | None) and scheduler in _LOCAL:
+        return dask.config.set({"array.rechunk.method": "tasks"})
+    return contextlib.nullcontext()
+
+
 @contextlib.contextmanager
 def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
     """Run the enclosed computations on ``scheduler``; yields ``(client, bar)``: the
@@ -239,11 +270,9 @@ def _scheduler(scheduler, progress: bool, n_blocks: int, label: str):
     A scheduler address or a ``distributed.Client``: that cluster (a Client made here is
     closed on exit; the cluster is left running); its dashboard link is printed.
     """
-    local = {None: "threads", "threads": "threads", "threading": "threads",
-             "processes": "processes", "synchronous": "synchronous", "sync": "synchronous"}
-    if scheduler in local:
+    if scheduler in _LOCAL:
         bar = BlockProgress(n_blocks, label) if progress else None
-        with dask.config.set(scheduler=local[scheduler]), (bar or contextlib.nullcontext()):
+        with dask.config.set(scheduler=_local_get(_LOCAL[scheduler])), (bar or contextlib.nullcontext()):
             yield None, bar
         return
     try:
@@ -343,6 +372,7 @@ def _contact_coords(ds: xr.Dataset) -> list[str]:
     return [c for c in ds.coords if set(ds[c].dims) <= {"time", "contact", "i", "j"}]
 
 
+@renamed_arguments(engine="backend")
 def decompose_archive(
     archive: str | os.PathLike,
     out: str | os.PathLike,
@@ -351,13 +381,13 @@ def decompose_archive(
     keep: Iterable[str] = DEFAULT_KEEP,
     memory_budget: str | int = DEFAULT_BUDGET,
     chunks: Mapping[str, int] | None = None,
-    scheduler=None,
+    scheduler: str | Any | None = None,
     progress: bool = True,
     compression: str | None = None,
     level: int | None = None,
     shuffle: bool | None = None,
     complevel: int | None = None,
-    **decompose_kwargs,
+    **decompose_kwargs: Any,
 ) -> Path:
     """Decompose every contact of an archived history into a new archive, streaming.
 
@@ -389,7 +419,7 @@ def decompose_archive(
         The output's codec, as for :func:`fabric.io.to_archive` (default zstd 1, no
         shuffle; ``complevel=N`` is the legacy zlib N + shuffle).
     **decompose_kwargs
-        Passed to :func:`fabric.decompose` (``normalize``, ``engine``, ``dtype``, ...).
+        Passed to :func:`fabric.decompose` (``normalize``, ``backend``, ``dtype``, ...; ``engine`` is the deprecated spelling of ``backend``).
 
     Returns
     -------
@@ -492,7 +522,7 @@ def summary_dataset(
     fabric: bool = True,
     histograms: bool = False,
     bins: Sequence[float] | None = None,
-    **classify_kwargs,
+    **classify_kwargs: Any,
 ) -> xr.Dataset:
     """The per-snapshot summary of a contact history, lazily on dask input.
 
@@ -597,12 +627,12 @@ def summarize(
     bins: Sequence[float] | None = None,
     memory_budget: str | int = DEFAULT_BUDGET,
     chunks: Mapping[str, int] | None = None,
-    scheduler=None,
+    scheduler: str | Any | None = None,
     progress: bool = True,
     compression: str | None = None,
     level: int | None = None,
     shuffle: bool | None = None,
-    **classify_kwargs,
+    **classify_kwargs: Any,
 ) -> Path:
     """Summarize an archived history over time into a netCDF file, streaming.
 
@@ -669,8 +699,9 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
     try:
         if classify_kwargs.get("increments") and "step" in ds.coords:  # for the stride check (fabric.cautions)
             ds = ds.assign_coords(step=ds["step"].compute())
-        res = summary_dataset(ds[reads], motions, rolling=rolling, fabric=fabric, histograms=histograms,
-                              bins=bins, **classify_kwargs)
+        with _local_graph(scheduler):
+            res = summary_dataset(ds[reads], motions, rolling=rolling, fabric=fabric, histograms=histograms,
+                                  bins=bins, **classify_kwargs)
         res.attrs["fabric_pipeline"] = f"summarize of {Path(archive).name}"
         n_t = sizes.get("time", 0)
         with _scheduler(scheduler, False, 1, "") as (probe, _):

@@ -50,7 +50,7 @@ def test_one_step_increments_are_the_rate_yade_applied_not_the_trapezoid(out):
         before, after = _ends(steps[name])
         leapfrog, trapezoid = (after * dt).values, (0.5 * (before + after) * dt).values
         rate_change = np.nanmax(np.abs(after - before).values * dt.values.reshape(-1, *[1] * (after.ndim - 1)))
-        c = conf[name].values
+        c = conf[f"{name}_increment"].values
         # the trapezoid's error is half the rates' change over the step ...
         assert np.nanmax(np.abs(c - trapezoid)) <= 0.5 * rate_change * (1 + 0.1)
         # ... and the configuration increments sit at least 10 times closer to the rate applied
@@ -81,12 +81,12 @@ def test_objective_under_finite_rigid_motions_of_the_observer_on_the_fixture(out
     ds = out.isel(time=[0, 5, 11])
     seen = configuration_increments(observed(ds, [q0, q1, q2], np.arange(9.0).reshape(3, 3) * 1e-3))
     base = configuration_increments(ds)
-    assert np.allclose(seen["twisting"], base["twisting"], rtol=0, atol=64 * EPS * np.pi, equal_nan=True)
+    assert np.allclose(seen["twisting_increment"], base["twisting_increment"], rtol=0, atol=64 * EPS * np.pi, equal_nan=True)
     # rounding: a few eps of a rotation's angle (quaternion products of O(1) terms), times
     # the radius for the distances travelled
     radius = float(np.nanmax(ds["radius_p"]))
     for name, scale in (("rolling_1", 1.0), ("rolling_3", radius), ("sliding", radius)):
-        assert np.allclose(fabric.analyses.norm(seen[name]), fabric.analyses.norm(base[name]),
+        assert np.allclose(fabric.analyses.norm(seen[f"{name}_increment"]), fabric.analyses.norm(base[f"{name}_increment"]),
                            rtol=0, atol=64 * EPS * np.pi * scale, equal_nan=True)
 
 
@@ -98,7 +98,7 @@ def test_lazy_on_dask_and_equal_to_eager(out):
     radius = float(np.nanmax(out["radius_p"]))
     for name in MOTIONS:
         scale = radius if name in ("rolling_3", "sliding") else 1.0
-        xr.testing.assert_allclose(lazy[name].compute(), eager[name], rtol=0, atol=64 * EPS * np.pi * scale)
+        xr.testing.assert_allclose(lazy[f"{name}_increment"].compute(), eager[f"{name}_increment"], rtol=0, atol=64 * EPS * np.pi * scale)
 
 
 def test_increments_true_means_configuration_where_orientations_exist(out):
@@ -114,7 +114,7 @@ def test_increments_true_means_configuration_where_orientations_exist(out):
     # at 400 steps the two kinds disagree on some contacts: the point of configuration increments
     assert (rates != conf).any()
     mags = motion_magnitudes(out, "rolling_1", increments=True)
-    assert mags["rolling"].attrs["increments"] == "configuration" and mags["rolling"].attrs["units"] == "m"
+    assert mags["rolling_magnitude"].attrs["increments"] == "configuration" and mags["rolling_magnitude"].attrs["units"] == "m"
     without = out.drop_vars("orientation")
     assert increment_kind(without, True) == "rates" and increment_kind(out, True, "rolling_2") == "rates"
     with pytest.raises(MissingVariable, match="orientation"):
@@ -140,6 +140,6 @@ def test_contacts_with_walls_are_nan_the_others_computed():
     wall = ds["q_is_wall"].values
     persists = np.logical_and(*_ends(fabric.analyses.active_mask(ds))).values
     assert wall.any() and (persists[:, ~wall]).any()
-    assert np.isnan(inc["sliding"].values[:, wall]).all()
-    assert (np.isfinite(inc["sliding"].values[:, ~wall]).all(-1) == persists[:, ~wall]).all()
-    assert np.abs(inc["rolling_1"].values[:, ~wall][persists[:, ~wall]]).max() == 0.0  # nothing turns
+    assert np.isnan(inc["sliding_increment"].values[:, wall]).all()
+    assert (np.isfinite(inc["sliding_increment"].values[:, ~wall]).all(-1) == persists[:, ~wall]).all()
+    assert np.abs(inc["rolling_1_increment"].values[:, ~wall][persists[:, ~wall]]).max() == 0.0  # nothing turns

@@ -172,14 +172,14 @@ def test_relative_velocity_at_yades_contact_point_is_incident_vel(clumps):
 
 
 def test_numba_engine_and_general_curvature_agree_with_the_numpy_reference(clumps):
-    ref = fabric.decompose(clumps, engine="numpy")
-    fast = fabric.decompose(clumps, engine="numba")
+    ref = fabric.decompose(clumps, backend="numpy")
+    fast = fabric.decompose(clumps, backend="numba")
     for name in fabric.ALL_MOTIONS:
         scale = float(np.abs(ref[name]).max())
         assert scale > 0, name
         np.testing.assert_allclose(fast[name], ref[name], rtol=0, atol=1e-13 * scale, err_msg=name)
     # the member sphere's curvature as a tensor (I - n n) / R, the general path
-    plain = fabric.decompose(clumps, engine="numpy", effective_radii=False, motions=["rolling_3"])
+    plain = fabric.decompose(clumps, backend="numpy", effective_radii=False, motions=["rolling_3"])
     n = clumps["normal"]
     eye = xr.DataArray(np.eye(3), dims=("i", "j"))
     tensors = clumps.assign(**{
@@ -208,8 +208,8 @@ def test_only_type_2_rolling_depends_on_where_a_clumps_reference_point_is(clumps
         arm, velocity = move_reference(ds[f"velocity_{s}"].values, ds[f"spin_{s}"].values, ds[f"arm_{s}"].values, d)
         moved[f"arm_{s}"] = ds[f"arm_{s}"].copy(data=arm)
         moved[f"velocity_{s}"] = ds[f"velocity_{s}"].copy(data=velocity)
-    a = fabric.decompose(ds, engine="numpy")
-    b = fabric.decompose(moved, engine="numpy")
+    a = fabric.decompose(ds, backend="numpy")
+    b = fabric.decompose(moved, backend="numpy")
     # rounding: the moved velocities carry eps |w| |x + offset|, the arms eps |x + offset|
     reach = float(np.abs(ds["position"]).max()) + size
     for name in INDEPENDENT + DEPENDENT:

@@ -307,14 +307,19 @@ def test_peak_memory_depends_on_the_chunks_not_the_history(tmp_path):
     creep, not the history; 8 MiB tasks, a 7 MiB writer block).
 
     The process is started through ``sh`` (which forks it): Linux keeps ``ru_maxrss``
-    across exec, so a child exec'd straight from pytest would start with pytest's."""
+    across exec, so a child exec'd straight from pytest would start with pytest's. A 16-snapshot
+    run comes first: since ``import fabric`` imports its modules on first use (session 6), the
+    first and second runs each add ~30 MiB whatever their lengths (imports, caches: 96 -> 192
+    snapshots and 192 -> 384 alike), and the history's own share shows only after them
+    (16, 96, 192 snapshots: 261, 315, 322 MiB)."""
     big = to_archive(_history(192, 2048, seed=7), tmp_path / "long.nc")
     small = to_archive(_history(96, 2048, seed=3), tmp_path / "short.nc")
+    warm = to_archive(_history(16, 2048, seed=5), tmp_path / "warm.nc")
     script = textwrap.dedent(f"""
         import json, resource
         from fabric import pipeline
         def peak(): return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-        for a in ({str(small)!r}, {str(big)!r}):
+        for a in ({str(warm)!r}, {str(small)!r}, {str(big)!r}):
             if a == {str(big)!r}:
                 base = peak()
             pipeline.decompose_archive(a, a + ".motions.nc", memory_budget="8MiB", progress=False)
@@ -335,6 +340,23 @@ def test_peak_memory_depends_on_the_chunks_not_the_history(tmp_path):
 
 
 # ------------------------------------------------------------------------ distributed
+def test_tasks_carry_no_compiled_kernel_by_value(sample_archive):
+    """What a worker process (distributed, dask's processes scheduler) unpickles names the
+    library's functions by module, so that it calls the module's kernels, loaded from
+    numba's disk cache. A numba kernel pickled by value (the global of a lambda or a
+    closure) is rebuilt there without the cache and compiled in every worker: the summary's
+    row medians cost each cluster worker ~10 s of CPU so. Every task of decompose and of
+    the summary, all motions, and of the anisotropy coefficients."""
+    import cloudpickle
+
+    ds = open_archive(sample_archive, chunks={"time": 16, "contact": 256})
+    summary = pipeline.summary_dataset(fabric.decompose(ds), list(fabric.ALL_MOTIONS), histograms=True)
+    coefficients = fabric.analyses.anisotropy_coefficients(fabric.decompose(ds))  # (its kernel was a closure)
+    graph = {**summary.__dask_graph__(), **coefficients.__dask_graph__()}
+    carried = sorted(str(key) for key, task in graph.items() if b"CPUDispatcher" in cloudpickle.dumps(task))
+    assert len(graph) > 100 and not carried, carried
+
+
 def test_cluster_gives_the_same_results_as_threads(sample_archive, dask_cluster, tmp_path):
     """The embedded history in blocks of one file chunk (16 snapshots x 256 contacts: 2 x 2
     blocks), decomposed and summarised on the cluster and on threads: bit for bit (the

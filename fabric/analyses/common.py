@@ -24,6 +24,7 @@ import xarray as xr
 
 from ..errors import MissingVariable, require_variables
 from ..kinematics import radii
+from .outputs import declared
 
 __all__ = ["active_mask", "component_labels", "effective_radius", "eigh", "interval_active", "interval_coords",
            "norm", "plain_coords", "require", "velocity_gradient"]
@@ -79,7 +80,7 @@ def plain_coords(a: xr.DataArray, drop_dim: str = "contact") -> dict:
     return {k: c for k, c in a.coords.items() if drop_dim not in c.dims and "i" not in c.dims}
 
 
-def component_labels(ds_or_da, d: int) -> list[str]:
+def component_labels(ds_or_da: xr.Dataset | xr.DataArray, d: int) -> list[str]:
     """The labels of the vector dim ``i``: its coordinate, else ``x, y(, z)``."""
     if "i" in ds_or_da.coords:
         return [str(v) for v in ds_or_da["i"].values]
@@ -99,7 +100,7 @@ def velocity_gradient(ds: xr.Dataset) -> xr.DataArray:
     grad = xr.apply_ufunc(lambda a, b: a @ np.linalg.inv(b), hdot, h,
                           input_core_dims=[["i", "j"], ["i", "j"]], output_core_dims=[["i", "j"]],
                           dask="parallelized", output_dtypes=[float])
-    return grad.assign_attrs(units="s-1", long_name="velocity gradient dH/dt H^-1 of the cell")
+    return declared(grad, "velocity_gradient")
 
 
 def _eigh_major_first(tensor: np.ndarray):
@@ -159,7 +160,7 @@ def effective_radius(ds: xr.Dataset) -> xr.DataArray:
     require(ds, ["radius_p", "radius_q"], "the effective radius R*")
     r = xr.apply_ufunc(radii.effective_radius, ds["radius_p"], ds["radius_q"], dask="parallelized",
                        output_dtypes=[np.result_type(ds["radius_p"].dtype, ds["radius_q"].dtype)])
-    return r.assign_attrs(units="m", long_name="effective radius R^p R^q / (R^p + R^q)")
+    return declared(r, "effective_radius")
 
 
 def interval_coords(t: xr.DataArray) -> dict:

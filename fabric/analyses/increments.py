@@ -30,6 +30,7 @@ from ..kinematics.increments import INCREMENTS
 from ..kinematics.increments import configuration_increments as increments_kernel
 from ..kinematics.radii import contact_radii
 from .common import active_mask, interval_active, interval_coords, require
+from .outputs import declared
 
 __all__ = ["configuration_increments", "increment_kind", "KINDS"]
 
@@ -37,15 +38,6 @@ __all__ = ["configuration_increments", "increment_kind", "KINDS"]
 KINDS = ("configuration", "rates")
 
 _NEEDS = ["orientation", "normal", "radius_p", "radius_q"]
-_LONG_NAMES = {
-    "rolling_1": "Type 1 rolling over the interval (tangential relative rotation vector)",
-    "twisting": "twisting over the interval (normal relative rotation)",
-    "rolling_3": "Type 3 rolling over the interval (mean travel of the contact point over the two surfaces)",
-    "sliding": "sliding over the interval (relative tangential displacement of the material points in contact)",
-}
-_EQUATIONS = {"rolling_1": "eq. 33", "twisting": "eq. 34", "rolling_3": "eq. 44", "sliding": "eq. 45"}
-
-
 def increment_kind(out: xr.Dataset, increments: bool | str, rolling: str = "rolling_3") -> str | None:
     """Which increments ``increments=`` asks for on ``out``: None (rates, no increments),
     ``"configuration"`` or ``"rates"``.
@@ -106,8 +98,9 @@ def configuration_increments(out: xr.Dataset) -> xr.Dataset:
     Returns
     -------
     xarray.Dataset
-        ``rolling_1`` (time, contact, i) [rad], ``twisting`` (time, contact) [rad],
-        ``rolling_3`` (time, contact, i) [m], ``sliding`` (time, contact, i) [m] over each
+        ``rolling_1_increment`` (time, contact, i) [rad], ``twisting_increment`` (time, contact)
+        [rad], ``rolling_3_increment`` (time, contact, i) [m], ``sliding_increment`` (time,
+        contact, i) [m] (named apart from the rates they integrate) over each
         interval (Kuhn and Bagi 2005, eq. 33, 34, 44, 45, finite:
         :mod:`fabric.kinematics.increments`); ``time`` the interval's midpoint, with
         ``time_start``, ``time_end``; NaN where the contact is not active at both ends,
@@ -153,8 +146,6 @@ def configuration_increments(out: xr.Dataset) -> xr.Dataset:
     coords = interval_coords(out["time"])
     data = {}
     for name, value in zip(INCREMENTS, results):
-        value = value.assign_coords(coords).where(persists)
-        data[name] = value.assign_attrs(
-            units=INCREMENTS[name], long_name=_LONG_NAMES[name], increments="configuration",
-            reference=f"Kuhn and Bagi (2005), {_EQUATIONS[name]}, finite (fabric.kinematics.increments)")
+        data[f"{name}_increment"] = declared(value.assign_coords(coords).where(persists), f"{name}_increment",
+                                             increments="configuration (fabric.kinematics.increments)")
     return xr.Dataset(data)

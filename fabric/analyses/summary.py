@@ -27,7 +27,8 @@ does; the moments as ``contact_sum`` does). Options this path does not cover
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import dask.array as dsa
 import numba
@@ -43,7 +44,7 @@ from .tensors import KINDS, SATAKE
 _HANDLED = {"threshold", "relative_to", "ratio"}
 
 
-def covers(dec: xr.Dataset, rolling: str, shown: Sequence[str], classify_kwargs) -> bool:
+def covers(dec: xr.Dataset, rolling: str, shown: Sequence[str], classify_kwargs: Mapping[str, Any]) -> bool:
     """Whether the fused path computes this summary (else :func:`summary_dataset`'s
     composed path): instantaneous rates, ``rolling_3`` or ``rolling_2`` (norm), the median
     sliding rate, an absolute or given threshold, float64 motions."""
@@ -159,13 +160,19 @@ def _row_medians(x):
     return out
 
 
+def _row_medians_of_block(block: np.ndarray) -> np.ndarray:
+    # A module-level function, not a lambda: a dask worker process looks it up by name and
+    # calls the module's kernel, loaded from numba's disk cache; a lambda is pickled by value
+    # with a copy of the kernel, which each worker compiled again (~10 s of CPU).
+    return _row_medians(np.ascontiguousarray(block))
+
+
 def _median_rate(s: xr.DataArray) -> xr.DataArray:
     """``rolling_sliding``'s median sliding rate of each snapshot (NaN where none)."""
     if not isinstance(s.data, dsa.Array):
         return s[:, 0].copy(data=_row_medians(np.ascontiguousarray(s.data)))
     whole = s.data.rechunk({1: -1})
-    data = whole.map_blocks(lambda b: _row_medians(np.ascontiguousarray(b)), drop_axis=1, dtype=np.float64,
-                            meta=np.empty((0,)))
+    data = whole.map_blocks(_row_medians_of_block, drop_axis=1, dtype=np.float64, meta=np.empty((0,)))
     return s[:, 0].copy(data=data)
 
 

@@ -57,7 +57,6 @@ resolved (a rotation vector's angle is in [0, pi]).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .vectors import dot
 
@@ -69,6 +68,8 @@ INCREMENTS = {"rolling_1": "rad", "twisting": "rad", "rolling_3": "m", "sliding"
 
 def _rotations(quaternions):
     """scipy Rotations of an (n, 4) array of (w, x, y, z); non-finite rows as identity."""
+    from scipy.spatial.transform import Rotation  # on first use: scipy is not imported with fabric
+
     finite = np.isfinite(quaternions).all(axis=-1)
     q = np.where(finite[:, None], quaternions, [1.0, 0.0, 0.0, 0.0])
     return Rotation.from_quat(q, scalar_first=True), finite
@@ -76,6 +77,8 @@ def _rotations(quaternions):
 
 def _halfway(start, end):
     """The rotation halfway from ``start`` to ``end`` along the geodesic: ``start exp(log(start^T end) / 2)``."""
+    from scipy.spatial.transform import Rotation
+
     return start * Rotation.from_rotvec(0.5 * (start.inv() * end).as_rotvec())
 
 
