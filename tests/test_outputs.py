@@ -78,7 +78,14 @@ def _calls(ds):
         "spherical_histogram": lambda: directions.spherical_histogram(rolling),
         "summary_dataset": lambda: summary_dataset(ds, histograms=True),
         "shear_band": lambda: analyses.shear_band(_band_profile()),
+        "configuration_increments": lambda: analyses.configuration_increments(_with_orientations(ds)),
     }
+
+
+def _with_orientations(ds: xr.Dataset) -> xr.Dataset:
+    """The sample (recorded without ``ori``) with every particle turned by one fixed rotation."""
+    still = np.broadcast_to([0.5, 0.5, 0.5, 0.5], (ds.sizes["time"], ds.sizes["particle"], 4))
+    return ds.assign(orientation=(("time", "particle", "quaternion"), still)).assign_coords(quaternion=list("wxyz"))
 
 
 def _band_profile() -> xr.DataArray:

@@ -10,6 +10,8 @@ where ``active``, in 2D and 3D.
 - :mod:`~fabric.analyses.coordination`: coordination numbers;
 - :mod:`~fabric.analyses.fields`: coarse-grained fields over space (densities, profiles, maps),
   on the array core :mod:`~fabric.analyses.coarse_graining`;
+- :mod:`~fabric.analyses.increments`: increments over snapshot intervals, from the
+  configurations (orientations) or from the integrated rates;
 - :mod:`~fabric.analyses.bands`: a shear band's centre and width per snapshot, fitted
   to a profile across it, with uncertainties;
 - :mod:`~fabric.analyses.common`: one definition each of what they share (the active
@@ -31,6 +33,7 @@ _DEFINED_IN = {
     "anisotropy_coefficients": "coefficients",
     **dict.fromkeys(["coordination_number", "mechanical_coordination_number"], "coordination"),
     **dict.fromkeys(["fit_band", "shear_band"], "bands"),
+    **dict.fromkeys(["configuration_increments", "increment_kind"], "increments"),
 }
 __getattr__, __dir__ = attach(__name__, _DEFINED_IN, submodules=submodules_of(__path__))
 del attach, submodules_of
@@ -45,4 +48,5 @@ __all__ = [
     "mechanical_coordination_number", "directions", "tensors", "coefficients", "coordination",
     "active_mask", "eigh", "norm", "common", "bands", "shear_band", "fit_band",
     "fields", "coarse_graining", "field_width",
+    "increments", "configuration_increments", "increment_kind",
 ]

@@ -97,6 +97,19 @@ ANALYSES: dict[str, tuple[Output, ...]] = {
         _o("sliding_magnitude", _TC, "m s-1", "sliding rate magnitude", f"{PAPER}, eq. 45"),
     ),
     "characteristic_rate": (_o("characteristic_rate", _T, "m s-1", "characteristic rate c of the quiescent class"),),
+    # increments (from two configurations: fabric.kinematics.increments)
+    "configuration_increments": (
+        _o("rolling_1_increment", _TC + ("i",), "rad",
+           "Type 1 rolling over the interval (tangential relative rotation vector)", f"{PAPER}, eq. 33"),
+        _o("twisting_increment", _TC, "rad", "twisting over the interval (normal relative rotation)",
+           f"{PAPER}, eq. 34"),
+        _o("rolling_3_increment", _TC + ("i",), "m",
+           "Type 3 rolling over the interval (mean travel of the contact point over the two surfaces)",
+           f"{PAPER}, eq. 44"),
+        _o("sliding_increment", _TC + ("i",), "m",
+           "sliding over the interval (relative tangential displacement of the material points in contact)",
+           f"{PAPER}, eq. 45"),
+    ),
     "orientation_groups": (_o("orientation_group", _TC, "1", "orientation bin of each contact normal"),),
     "particle_pair_groups": (_o("particle_groups", ("contact",), None, "the groups of p and q, sorted, joined by |"),),
     # tensors
