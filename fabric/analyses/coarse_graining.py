@@ -139,7 +139,8 @@ def _cdf1(code: int, u: float) -> float:
         a = min(abs(u), 1.0)
         b = a * a
         half = a * (1.25 + b * (-2.5 + a * (2.5 - 0.75 * a)))  # (a - 2a^3 + 2a^4 - 0.6a^5) / 0.8
-        return 0.5 + half if u >= 0 else 0.5 - half
+        # 0.5 + half or 0.5 - half without a branch (mispredicted once per window): the same bits
+        return 0.5 + math.copysign(half, u)
     c = CUTOFF
     v = min(max(u, -c), c)
     return (math.erf(v / math.sqrt(2.0)) + math.erf(c / math.sqrt(2.0))) / (2 * math.erf(c / math.sqrt(2.0)))
@@ -153,7 +154,9 @@ def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, sh
     # no (t, c, i, j) temporaries; NaN -> 0, a NaN value does not count); its window along
     # each axis (voxels, CDF differences); the product of the windows added to ``out``.
     # One function, no calls taking arrays: each such call costs reference counting, and
-    # cost more than the arithmetic here.
+    # cost more than the arithmetic here. ``vectors`` is a tuple of (t, c, v) arrays (e.g.
+    # normal and sliding as read: joining them would copy every block), numbered as if
+    # joined; a point's components are gathered into ``joined`` once.
     n_t, n_c, dim = pos.shape
     d = len(axes)
     m = recipe.shape[0]
@@ -161,8 +164,17 @@ def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, sh
     wts = np.zeros((d, kmax))
     count = np.zeros(d, np.int64)
     row = np.zeros(m)
+    n_v = 0
+    for arr in vectors:
+        n_v += arr.shape[2]
+    joined = np.zeros(n_v)
+    halves = np.zeros(d)
+    steps = np.zeros(d)
     for t in range(n_t):
         grid = out[t]
+        for a in range(d):  # per snapshot, not per point: a division less per point
+            halves[a] = (1.0 if code == 1 else CUTOFF) * widths[t, a]
+            steps[a] = 1.0 / (shape[a] * widths[t, a])  # the voxel in units of w
         for c in range(n_c):
             if not mask[t, c]:
                 continue
@@ -171,6 +183,11 @@ def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, sh
                 total += pos[t, c, i]
             if not math.isfinite(total):  # a NaN or infinite coordinate: no position
                 continue
+            k = 0
+            for arr in vectors:
+                for j in range(arr.shape[2]):
+                    joined[k] = arr[t, c, j]
+                    k += 1
             for q in range(m):
                 kind = recipe[q, 0]
                 if kind == 0:
@@ -178,11 +195,11 @@ def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, sh
                 elif kind == 1:
                     v = plain[t, c, recipe[q, 1]]
                 elif kind == 2:
-                    v = vectors[t, c, recipe[q, 1]] * vectors[t, c, recipe[q, 2]]
+                    v = joined[recipe[q, 1]] * joined[recipe[q, 2]]
                 else:  # the length of vector columns recipe[q, 1] .. recipe[q, 2] - 1
                     v = 0.0
                     for k in range(recipe[q, 1], recipe[q, 2]):
-                        v += vectors[t, c, k] * vectors[t, c, k]
+                        v += joined[k] * joined[k]
                     v = math.sqrt(v)
                 row[q] = v if v == v else 0.0
             for a in range(d):
@@ -204,10 +221,10 @@ def _deposit_snapshots(mask, pos, plain, vectors, recipe, hinv, origin, axes, sh
                     count[a] = 1
                     continue
                 w = widths[t, a]
-                half = (1.0 if code == 1 else CUTOFF) * w
+                half = halves[a]
                 first = math.floor((x - half) * n)
                 k_n = min(math.floor((x + half) * n) - first + 1, kmax)  # the voxels the support touches
-                step = 1.0 / (n * w)  # the voxel in units of w
+                step = steps[a]
                 u0 = (first / n - x) / w
                 # the first face is at or before the support, the last at or after it: F = 0
                 # and 1 there, exactly (so the weights telescope to exactly 1)
@@ -303,12 +320,15 @@ def deposit_snapshots(mask, pos, cell, origin, axes, shape, kernel, widths, boun
         ``w`` as a fraction of each gridded axis, per snapshot.
     plain : (T, N, P) ndarray, optional
         Quantities; a NaN one does not count.
-    vectors : (T, N, V) ndarray, optional
-        Components whose pairwise products are spread (e.g. ``n_i n_j``).
+    vectors : (T, N, V) ndarray or sequence of (T, N, V_k) ndarrays, optional
+        Components whose pairwise products are spread (e.g. ``n_i n_j``); a sequence is
+        numbered as if joined along the last axis (it is not joined: no copy).
     recipe : (M, 3) int ndarray, optional
         Output column ``q``: ``(0, -, -)`` 1 (a count), ``(1, k, -)`` ``plain[..., k]``,
         ``(2, a, b)`` ``vectors[..., a] * vectors[..., b]``, ``(3, a, b)`` the length of
-        ``vectors[..., a:b]``. Default: every plain column.
+        ``vectors[..., a:b]``. Default: every plain column. Columns that are the same
+        quantity (``(2, a, b)`` and ``(2, b, a)``: a symmetric ``n_i n_j``) are spread once
+        and copied: the same numbers, bit for bit.
 
     Returns
     -------
@@ -317,18 +337,31 @@ def deposit_snapshots(mask, pos, cell, origin, axes, shape, kernel, widths, boun
     """
     shape_arr, widths_arr, code, bounds, kmax = _codes(kernel, shape, np.asarray(widths).max(axis=0), boundaries)
     n_t, n_c = mask.shape
+    c = np.ascontiguousarray
     plain = np.zeros((n_t, n_c, 0)) if plain is None else plain
-    vectors = np.zeros((n_t, n_c, 0)) if vectors is None else vectors
+    if vectors is None:
+        vectors = [np.zeros((n_t, n_c, 0))]
+    elif isinstance(vectors, np.ndarray):
+        vectors = [vectors]
+    vectors = tuple(c(v, np.float64) for v in vectors)
     if recipe is None:
         recipe = np.array([(1, k, 0) for k in range(plain.shape[-1])], np.int64).reshape(-1, 3)
-    recipe = np.asarray(recipe, np.int64)
+    recipe = np.asarray(recipe, np.int64).reshape(-1, 3)
+    # one column per distinct quantity: a product's factors in order, a count's unused entries 0
+    canonical = recipe.copy()
+    products = canonical[:, 0] == 2
+    canonical[products, 1:] = np.sort(canonical[products, 1:], axis=1)
+    canonical[canonical[:, 0] == 0, 1:] = 0
+    canonical[canonical[:, 0] == 1, 2] = 0
+    distinct, which = np.unique(canonical, axis=0, return_inverse=True)
     hinv = np.linalg.inv(cell)
-    out = np.zeros((n_t, int(np.prod(shape_arr)), recipe.shape[0]))
-    c = np.ascontiguousarray
-    _deposit_snapshots(c(mask, bool), c(pos, np.float64), c(plain, np.float64), c(vectors, np.float64), recipe,
+    out = np.zeros((n_t, int(np.prod(shape_arr)), distinct.shape[0]))
+    _deposit_snapshots(c(mask, bool), c(pos, np.float64), c(plain, np.float64), vectors, distinct,
                        c(hinv), c(origin, np.float64), np.asarray(axes, np.int64), shape_arr, code,
                        c(widths, np.float64), bounds, kmax, out)
     out *= (np.prod(shape_arr) / np.abs(np.linalg.det(cell)))[:, None, None]
+    if distinct.shape[0] != recipe.shape[0] or (which != np.arange(len(which))).any():
+        out = out[..., which.ravel()]
     return out.reshape(n_t, *shape, recipe.shape[0])
 
 
@@ -367,7 +400,7 @@ def deposit(
     m = values.shape[1]
     out = np.zeros((1, int(np.prod(shape_arr)), m))
     # the points as one snapshot in the unit cell: s is its own fractional coordinate
-    _deposit_snapshots(np.ones((1, n_points), bool), s[None], values[None], np.zeros((1, n_points, 0)),
+    _deposit_snapshots(np.ones((1, n_points), bool), s[None], values[None], (np.zeros((1, n_points, 0)),),
                        np.array([(1, k, 0) for k in range(m)], np.int64).reshape(-1, 3), np.eye(d)[None],
                        np.zeros((1, d)), np.arange(d, dtype=np.int64), shape_arr, code, widths_arr[None], bounds,
                        kmax, out)

@@ -171,11 +171,12 @@ def face_spacing(ds: xr.Dataset, box: Mapping[str, tuple[float, float]] | None =
     return h.assign_attrs(units="m", long_name="distance between the cell's faces across each cell axis")
 
 
-def _block_kernel(axes_index, shape, kernel, width, wall, recipe, has_plain, has_vectors):
+def _block_kernel(axes_index, shape, kernel, width, wall, recipe, has_plain):
     def kernel_fn(mask, pos, cell, origin, periodic, *quantities):
         # mask (t, c); pos (t, c, i); cell (t, i, j); origin (t, i); periodic (i,); then
-        # plain (t, c, p) and/or vectors (t, c, v). The flags come as data, not read in
-        # coarse_grain: reading them would compute a lazy dataset.
+        # plain (t, c, p), then each vector (t, c, v) as read (not joined: a copy per block).
+        # The flags come as data, not read in coarse_grain: reading them would compute a
+        # lazy dataset.
         boundaries = ["periodic" if periodic[a] else wall for a in axes_index]
         n_t = mask.shape[0]
         cell = np.broadcast_to(cell, (n_t, *cell.shape[-2:]))
@@ -187,7 +188,7 @@ def _block_kernel(axes_index, shape, kernel, width, wall, recipe, has_plain, has
             widths = width / spacing[:, axes_index]
         rest = list(quantities)
         plain = rest.pop(0) if has_plain else None
-        vectors = rest.pop(0) if has_vectors else None
+        vectors = rest or None
         return cg.deposit_snapshots(mask, pos, cell, origin, axes_index, shape, kernel, widths, boundaries,
                                     plain=plain, vectors=vectors, recipe=recipe)
     return kernel_fn
@@ -357,15 +358,12 @@ def coarse_grain(
     inputs = []
     if plains:
         inputs.append(xr.concat(plains, dim="_m") if len(plains) > 1 else plains[0])
-    if vectors:
-        inputs.append(xr.concat([x.rename(i="_v") for x in vectors], dim="_v") if len(vectors) > 1
-                      else vectors[0].rename(i="_v"))
+    inputs += [x.rename(i=f"_v{k}") for k, x in enumerate(vectors)]
     active = active_mask(ds, dim) if dim == "contact" else pos.notnull().all("i")
     if "time" not in active.dims:
         active = active.expand_dims(time=pos["time"]) if "time" in pos.dims else active
     pos = pos.transpose(..., "i")
-    kern = _block_kernel(axes_index, shape, kernel, width, boundary, np.array(recipe, np.int64), bool(plains),
-                         bool(vectors))
+    kern = _block_kernel(axes_index, shape, kernel, width, boundary, np.array(recipe, np.int64), bool(plains))
     grid_dims = tuple(axes) + ("_out",)
     out_sizes = dict(zip(axes, shape), _out=len(recipe))
     cell_in = cell.transpose(..., "i", "j").rename(i="_ci", j="_cj")
