@@ -18,8 +18,14 @@ warm, so the cost is decompression and compute):
 * **64^3**: a 3D grid of 64^3 voxels (number density, Lucy, w = 1 voxel) over the first
   ``--grid-snapshots`` snapshots; its CPU time per contact-snapshot.
 
-Ratio = read time / profile time (the issue asks >= 0.5). Writes
-``benchmarks/results/fields.md``.
+* **profile (REV)**, with ``--baseline REV`` (e.g. ``main``): the same profile with
+  ``fabric/analyses/fields.py`` and ``coarse_graining.py`` as they are at git revision REV,
+  interleaved with the others (old against new in one run; results compared bit for bit).
+
+The read is the fair bound: it reads exactly the per-contact variables the profile reads
+(``contact_point`` for the positions, ``normal``, ``sliding``, ``active``); the profile also
+reads ``cell``, ``origin`` and ``periodic`` (12 numbers per snapshot). Ratio = read time /
+profile time (the issue asks >= 0.5). Writes ``benchmarks/results/fields.md``.
 """
 
 from __future__ import annotations
@@ -95,6 +101,29 @@ def reset_hwm() -> None:
         pass
 
 
+def baseline_fields(rev: str, folder: Path):
+    """``fabric.analyses.fields`` as at git revision ``rev`` (its ``coarse_graining`` too), a
+    module of its own beside the current one (files in ``folder``: numba caches by file)."""
+    import importlib.util
+    import subprocess
+
+    root = HERE.parent
+    mods = {}
+    for name in ("coarse_graining", "fields"):
+        src = subprocess.run(["git", "-C", str(root), "show", f"{rev}:fabric/analyses/{name}.py"], check=True,
+                             capture_output=True, text=True).stdout
+        src = src.replace("from . import coarse_graining as cg", "from . import _baseline_coarse_graining as cg")
+        file = folder / f"_baseline_{name}.py"
+        if not file.exists() or file.read_text() != src:
+            file.write_text(src)
+        full = f"fabric.analyses._baseline_{name}"
+        spec = importlib.util.spec_from_file_location(full, file)
+        mods[name] = importlib.util.module_from_spec(spec)
+        sys.modules[full] = mods[name]
+        spec.loader.exec_module(mods[name])
+    return mods["fields"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--snapshots", type=int, default=256)
@@ -102,6 +131,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--grid-snapshots", type=int, default=4)
     ap.add_argument("--dir", default="/tmp/fabric-bench-fields")
+    ap.add_argument("--baseline", default=None, help="a git revision: also time the profile as it is there")
     args = ap.parse_args()
     import fabric
     from fabric.analyses import fields
@@ -124,7 +154,7 @@ def main() -> None:
 
     big = pipeline.choose_chunks(path, pipeline.DEFAULT_BUDGET, variables=NAMES)
 
-    def profile(chunks=chunks):
+    def profile(chunks=chunks, fields=fields):
         ds = fabric.open_archive(path, chunks=chunks)
         q = {"count": None, "nn": ("normal", "normal"), "sliding": fields.Magnitude("sliding")}
         dens = fields.coarse_grain(ds, q, along="y", bins=64, kernel="lucy", width=2 * 0.01 / 64)
@@ -143,6 +173,15 @@ def main() -> None:
 
     cases = {"read": lambda: raw_read(path, NAMES, chunks), "profile": profile,
              "read, budget chunks": lambda: raw_read(path, NAMES, big), "profile, budget chunks": lambda: profile(big)}
+    identical = ""
+    if args.baseline:
+        old = baseline_fields(args.baseline, folder)
+        cases[f"profile ({args.baseline})"] = lambda: profile(fields=old)
+        a, b = profile(), profile(fields=old)
+        same = all(np.array_equal(a[k].values, b[k].values, equal_nan=True) for k in a)
+        identical = (f" The profile of {args.baseline} timed beside it (its fields.py and coarse_graining.py, "
+                     f"the rest of this tree): results {'bit-identical' if same else 'DIFFERENT'}; at "
+                     "**{best_placeholder} x** (wall; CPU {cpu_placeholder} x) in the archive's chunks.")
     best = {k: np.inf for k in cases}
     cpu = {k: np.inf for k in cases}
     for f in cases.values():  # warm-up
@@ -158,8 +197,12 @@ def main() -> None:
             f()
             best[name] = min(best[name], time.perf_counter() - t0)
             cpu[name] = min(cpu[name], time.process_time() - c0)
-            if name.startswith("profile"):
+            if name in ("profile", "profile, budget chunks"):
                 rss[name] = max(rss.get(name, 0), vm_hwm() - base)
+    if args.baseline:
+        key = f"profile ({args.baseline})"
+        identical = identical.replace("{best_placeholder}", f"{best['read'] / best[key]:.2f}").replace(
+            "{cpu_placeholder}", f"{cpu['read'] / cpu[key]:.2f}")
     fresh()
     t0, c0 = time.perf_counter(), time.process_time()
     grid = grid64()
@@ -192,7 +235,8 @@ def main() -> None:
         f"**{best['read, budget chunks'] / best['profile, budget chunks']:.2f} x** (CPU "
         f"{cpu['read, budget chunks'] / cpu['profile, budget chunks']:.2f} x). Peak resident memory above the "
         f"process's before each: {rss['profile'] / 1e6:.0f} MB and {rss['profile, budget chunks'] / 1e6:.0f} MB "
-        f"(set by the chunks), against {size / 1e6:.0f} MB of archive ({total * 10 * 8 / 1e6:.0f} MB decompressed).",
+        f"(set by the chunks), against {size / 1e6:.0f} MB of archive ({total * 10 * 8 / 1e6:.0f} MB decompressed)."
+        + identical,
         "",
         f"64^3 grid (number density, Lucy, w = one voxel: at most 3^3 voxels per contact) over {args.grid_snapshots} "
         f"snapshots ({n_grid:.3g} active contacts): {g_wall:.2f} s wall, {g_cpu:.2f} s CPU, "
