@@ -346,3 +346,27 @@ def test_the_band_in_coarse_grained_sliding_is_the_same_across_kernel_widths():
     assert (np.diff(widths, axis=0) >= 0).all()
     assert (abs(widths[1] - widths[0]) < 0.1 * widths[0]).all()
     assert (abs(np.array(centres) - lx / 2) < np.array(widths)).all()
+
+
+def test_block_kernel_takes_vectors_as_read_and_spreads_a_symmetric_product_once():
+    # vectors passed as a sequence (not joined) give the joined array's densities bit for
+    # bit, and n_i n_j, spread once for i <= j and copied, equals n_j n_i exactly; each
+    # column is checked against its own product spread alone.
+    rng = np.random.default_rng(3)
+    n_t, n_c = 3, 200
+    mask = rng.uniform(size=(n_t, n_c)) < 0.8
+    pos = rng.uniform(size=(n_t, n_c, 3)) @ SHEARED.T
+    cell = np.broadcast_to(SHEARED, (n_t, 3, 3)).copy()
+    origin = np.zeros((n_t, 3))
+    a, b = rng.normal(size=(n_t, n_c, 3)), rng.normal(size=(n_t, n_c, 3))
+    a[0, 5] = np.nan  # a NaN quantity does not count
+    recipe = np.array([(0, 0, 0)] + [(2, i, j) for i in range(3) for j in range(3)] + [(3, 3, 6)])
+    grid = (mask, pos, cell, origin, [1, 2], (7, 5), "lucy", np.full((n_t, 2), 0.2), ["periodic", "periodic"])
+    joined = cg.deposit_snapshots(*grid, vectors=np.concatenate([a, b], axis=-1), recipe=recipe)
+    apart = cg.deposit_snapshots(*grid, vectors=[a, b], recipe=recipe)
+    assert np.array_equal(joined, apart)
+    nn = apart[..., 1:10].reshape(n_t, 7, 5, 3, 3)
+    assert np.array_equal(nn, np.swapaxes(nn, -1, -2))
+    for q in range(recipe.shape[0]):
+        alone = cg.deposit_snapshots(*grid, vectors=[a, b], recipe=recipe[q:q + 1])
+        assert np.array_equal(alone[..., 0], apart[..., q])
