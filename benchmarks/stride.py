@@ -4,8 +4,9 @@ Run: ``python benchmarks/stride.py`` (about half a minute). Writes
 ``docs/stride_accuracy.png`` and ``benchmarks/results/stride_accuracy.md``.
 
 Data: the DENSE YADE history ``tests/data/yade/dense/`` (64 snapshots written at EVERY
-timestep of the periodic simple shear, 150 spheres, ~335 contacts) with strides 1, 2, 4,
-8, 16, 32 steps, and the embedded sample ``fabric/data/yade-shear`` (20 snapshots every
+timestep of the periodic simple shear, 150 spheres, ~335 contacts; recorder v3, with
+orientations) with strides 1, 2, 4, 8, 16, 32 steps (and the whole history, 63 steps, as
+one window at the strides 1, 3, 7, 9, 21, 63 that divide it), and the embedded sample ``fabric/data/yade-shear`` (20 snapshots every
 508 steps, shear strain 0.0021 per snapshot) with strides 1, 2, 4, 8 snapshots for a
 longer strain window. Every error is against stride 1 of the same history (the dense
 history's stride 1 is the truth up to the engine's own time step; the sample's stride 1
@@ -36,10 +37,27 @@ equal ``classify(out.isel(time=[o, o + W]), increments=True)`` when s = W:
   differs from stride 1 (including a contact that one of them cannot classify);
 * ``inc_sliding_err``, ``inc_rolling_err``: median over contacts of
   |dv_s - dv_1| / |dv_1| for the sliding and rolling_3 increment vectors;
-* ``naive_fraction``: what a user gets by averaging ``fractions(sub, increments=True)``
+* ``naive_fraction``: what a user gets by averaging ``fractions(sub, increments="rates")``
   over the kept intervals (each interval = one stride) against the same average at
   stride 1. This is not a sampling error alone: the increment it classifies gets longer
   with the stride (and motions that reverse cancel), so it is a different quantity.
+
+Configuration increments (``fabric.analyses.configuration_increments``: from the positions
+and orientations at the two ends of each interval, not from the rates; histories with
+``orientation`` only). The rolling_3 and sliding increments of the W / s kept intervals
+are summed (vectors, lab frame) into the window increment of each contact that persists
+over every kept interval, and classified as above; checked to equal
+``classify(out.isel(time=[o, o + W]), increments="configuration")`` when s = W. Against
+the same at stride 1 (the sum of the one-step configuration increments), over the
+contacts classified at both strides (``cfg_persisting``, mean count):
+
+* ``cfg_changed``: share of those contacts whose class differs from stride 1;
+* ``cfg_fraction``: |rolling fraction - stride 1| (over every contact classified at each
+  stride, so it includes the contacts that close and reopen between kept snapshots);
+* ``cfg_sliding_err``, ``cfg_rolling_err``: median |dv_s - dv_1| / |dv_1|;
+* ``cfg_vs_rates_changed``: share of those contacts whose class differs from that of
+  the trapezoid of the rates at stride 1 (the two every-step references; the recorded
+  rates are YADE's leapfrog values, half a step off the snapshot instant).
 
 Fabric anisotropy ``a`` of the contact normals (``anisotropy(fabric_tensor(ds))``,
 Rothenburg-Bathurst/Ouadfel-Rothenburg a = sqrt(3/2 A:A), A = 15/2 dev<n n>):
@@ -70,12 +88,14 @@ import fabric
 import fabric.data
 from fabric.analyses import rolling_sliding as rs
 from fabric.cautions import SparseIncrementsWarning
+from fabric.analyses.increments import configuration_increments
 from fabric.analyses.tensors import anisotropy, fabric_tensor
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 DENSE = ROOT / "tests" / "data" / "yade" / "dense"
 DENSE_STRIDES = (1, 2, 4, 8, 16, 32)
+WHOLE_STRIDES = (1, 3, 7, 9, 21, 63)  # the divisors of the whole dense history (63 steps)
 SAMPLE_STRIDES = (1, 2, 4, 8)
 ROLLING, SLIDING = rs.ROLLING, rs.SLIDING
 _trapz = getattr(np, "trapezoid", None) or np.trapz
@@ -142,6 +162,35 @@ def window_classes(out: xr.Dataset, idx) -> tuple[np.ndarray, dict]:
     return rs.classify(win).values[0], {k: win[k].values[0] for k in ("sliding", "rolling_3")}
 
 
+def interval_configuration_increments(h: dict, s: int, phase: int) -> dict:
+    """Configuration increments (``fabric.analyses.configuration_increments``, from the
+    positions and orientations at the two ends) of rolling_3 and sliding over every
+    interval of the snapshots ``phase, phase + s, ...``, cached in ``h``: (interval,
+    contact, i) arrays, NaN where the contact does not persist over the interval."""
+    cache = h.setdefault("_config", {})
+    if (s, phase) not in cache:
+        ci = configuration_increments(h["ds"].isel(time=list(range(phase, h["n_snapshots"], s))))
+        cache[s, phase] = {k: ci[f"{k}_increment"].values for k in ("sliding", "rolling_3")}
+    return cache[s, phase]
+
+
+def window_configuration_classes(h: dict, o: int, W: int, s: int) -> tuple[np.ndarray, dict]:
+    """Classes of the configuration increments over the window [o, o + W] from the
+    snapshots kept every s: the interval increments (vectors, lab frame) summed over the
+    W / s kept intervals, classified as ``window_increments`` are (NaN, so -1, for a
+    contact that does not persist over every kept interval)."""
+    per = interval_configuration_increments(h, s, o % s)
+    k0 = (o - o % s) // s
+    inc = {k: v[k0:k0 + W // s].sum(axis=0) for k, v in per.items()}  # NaN propagates
+    act = np.isfinite(inc["sliding"]).all(-1) & np.isfinite(inc["rolling_3"]).all(-1)
+    win = xr.Dataset(
+        {k: (("time", "contact", "i"), v[None]) for k, v in inc.items()}
+        | {"active": (("time", "contact"), act[None])},
+        coords={"time": [0.5 * (h["t"][o] + h["t"][o + W])], "i": h["out"]["i"].values},
+    )
+    return rs.classify(win).values[0], inc
+
+
 def _rolling_share(codes: np.ndarray) -> float:
     ok = codes >= 0
     return float((codes[ok] == ROLLING).mean()) if ok.any() else np.nan
@@ -170,9 +219,14 @@ def window_metrics(h: dict, o: int, W: int, s: int, ref: dict | None = None) -> 
     )  # contacts classified at every step of the window
     share = _trapz((codes[:, steady] == ROLLING).astype(float), t[idx], axis=0) / T
     inc_codes, inc = window_classes(h["out"], idx)
+    if "orientation" in h["ds"]:
+        cfg_codes, cfg = window_configuration_classes(h, o, W, s)
+    else:  # a history recorded without orientations: no configuration increments
+        cfg_codes = np.full_like(inc_codes, -1)
+        cfg = {k: np.full_like(v, np.nan) for k, v in inc.items()}
     with warnings.catch_warnings():  # the study measures sparse increments on purpose
         warnings.simplefilter("ignore", SparseIncrementsWarning)
-        naive = rs.fractions(h["out"].isel(time=list(idx)), increments=True).sel(motion="rolling").values
+        naive = rs.fractions(h["out"].isel(time=list(idx)), increments="rates").sel(motion="rolling").values
     a_sub = h["a"][idx]
     a_interp = np.interp(t[full], t[idx], a_sub)
     val = {
@@ -181,6 +235,8 @@ def window_metrics(h: dict, o: int, W: int, s: int, ref: dict | None = None) -> 
         "inc_fraction": _rolling_share(inc_codes),
         "inc_codes": inc_codes,
         "inc": inc,
+        "cfg_codes": cfg_codes,
+        "cfg": cfg,
         "naive_fraction": float(np.nanmean(naive)),
         "a_mean": float(_trapz(a_sub, t[idx]) / T),
         "a_interp": a_interp,
@@ -188,6 +244,7 @@ def window_metrics(h: dict, o: int, W: int, s: int, ref: dict | None = None) -> 
     if ref is None:
         return val
     either = (inc_codes >= 0) | (ref["inc_codes"] >= 0)
+    both = (cfg_codes >= 0) & (ref["cfg_codes"] >= 0)  # persisting at both strides
     dropped = ~np.isin(full, idx)
     return {
         "inst_fraction": abs(val["inst_fraction"] - ref["inst_fraction"]),
@@ -196,6 +253,12 @@ def window_metrics(h: dict, o: int, W: int, s: int, ref: dict | None = None) -> 
         "inc_changed": float((inc_codes[either] != ref["inc_codes"][either]).mean()),
         "inc_sliding_err": _median_rel(inc["sliding"], ref["inc"]["sliding"]),
         "inc_rolling_err": _median_rel(inc["rolling_3"], ref["inc"]["rolling_3"]),
+        "cfg_changed": float((cfg_codes[both] != ref["cfg_codes"][both]).mean()) if both.any() else np.nan,
+        "cfg_fraction": abs(_rolling_share(cfg_codes) - _rolling_share(ref["cfg_codes"])),
+        "cfg_sliding_err": _median_rel(cfg["sliding"], ref["cfg"]["sliding"]),
+        "cfg_rolling_err": _median_rel(cfg["rolling_3"], ref["cfg"]["rolling_3"]),
+        "cfg_persisting": int(both.sum()),
+        "cfg_vs_rates_changed": float((cfg_codes[both] != ref["inc_codes"][both]).mean()) if both.any() else np.nan,
         "naive_fraction": abs(val["naive_fraction"] - ref["naive_fraction"]),
         "a_mean": abs(val["a_mean"] - ref["a_mean"]),
         "a_interp_sq": float(np.sum((a_interp - h["a"][full])[dropped] ** 2)),
@@ -232,7 +295,7 @@ def stride_table(h: dict, W: int, strides, starts=None) -> dict:
         res.update(
             {
                 f"{k}_max": float(np.max([r[k] for r in rows]))
-                for k in ("inc_fraction", "inc_changed", "inst_fraction")
+                for k in ("inc_fraction", "inc_changed", "inst_fraction", "cfg_changed")
             }
         )
         n = sum(r["a_interp_n"] for r in rows)
@@ -248,15 +311,19 @@ def _steps_per_snapshot(h: dict) -> int:
 
 
 def check_window_rule(h: dict, o: int, W: int) -> None:
-    """The window classification at s = W is the library's increment classification."""
-    mine, _ = window_classes(h["out"], [o, o + W])
-    with warnings.catch_warnings():  # a window of W steps: sparse on purpose
-        warnings.simplefilter("ignore", SparseIncrementsWarning)
-        lib = rs.classify(h["out"].isel(time=[o, o + W]), increments=True).values[0]
-    if not np.array_equal(mine, lib):
-        raise AssertionError(
-            f"window classes differ from classify(increments=True) in {int((mine != lib).sum())} contacts"
-        )
+    """The window classifications at s = W are the library's increment classifications:
+    ``classify(..., increments="rates")`` (the trapezoid) and, with orientations,
+    ``increments="configuration"``."""
+    mine = {"rates": window_classes(h["out"], [o, o + W])[0]}
+    if "orientation" in h["ds"]:
+        mine["configuration"] = window_configuration_classes(h, o, W, W)[0]
+    for kind, codes in mine.items():
+        with warnings.catch_warnings():  # a window of W steps: sparse on purpose
+            warnings.simplefilter("ignore", SparseIncrementsWarning)
+            lib = rs.classify(h["out"].isel(time=[o, o + W]), increments=kind).values[0]
+        if not np.array_equal(codes, lib):
+            raise AssertionError(f"window classes differ from classify(increments={kind!r}) in "
+                                 f"{int((codes != lib).sum())} contacts")
 
 
 # ----------------------------------------------------------------------------- output
@@ -321,23 +388,34 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
         dense,
         "naive_fraction",
         steps_d,
-        "naive: mean of fractions(sub, increments=True)",
+        "naive: mean of fractions(sub, increments=\"rates\")",
         color="0.5",
         ls=":",
         marker="s",
     )
     ax.axhline(1 / meta["dense_contacts"], color="k", lw=0.8, ls="--")
     ax.text(steps_d * 1.9, 1 / meta["dense_contacts"] * 1.12, "one contact", fontsize=8)
+    whole = meta["whole"]
+    shown = [s for s in whole if s > 1 and whole[s]["inc_changed"] > 0]
+    ax.plot([s * steps_d for s in shown], [whole[s]["inc_changed"] for s in shown],
+            color="C3", ls="none", marker="D", mfc="none",
+            label=f"increments, whole history ({meta['whole_W']} steps) as one window")
+    worst = max(max(r["cfg_changed_max"] for r in dense.values()), max(r["cfg_changed"] for r in whole.values()))
+    ax.text(steps_d * 0.85, 0.9, "configuration increments (positions + orientations): "
+            + ("no persisting contact changes class\n at any stride, up to the whole history"
+               if worst == 0 else f"at most {worst:.2g} of the persisting contacts change class")
+            + f" ({meta['whole_W']} steps)", fontsize=8, color="C2", va="top")
     dress(
         ax,
         dense,
         steps_d,
         legend="lower right",
-        ylim=(2e-5, 1.0),
+        ylim=(2e-5, 2.0),
         title=f"(a) rolling/sliding, dense history: window of {meta['dense_W']} steps "
         f"(shear strain {meta['dense_strain']:.1e}),\n    mean over {meta['dense_windows']} window starts",
         ylabel="error against stride 1",
     )
+    ax.set_xlim(right=max(whole) * steps_d * 1.3)  # room for the whole-history window
 
     ax = axes[0, 1]
     curve(
@@ -356,6 +434,10 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
         "rolling_3 increment vector: median relative error",
         color="C4",
     )
+    curve(ax, dense, "cfg_sliding_err", steps_d, "configuration increments: sliding, median relative error",
+          color="C2", ls="--", marker="v")
+    curve(ax, dense, "cfg_rolling_err", steps_d, "configuration increments: rolling_3, median relative error",
+          color="C4", ls="--", marker="v")
     ax2 = ax.twinx()
     lags = np.array(list(meta["corr"]["sliding"]))
     for motion, color in (("sliding", "C2"), ("rolling_3", "C4")):
@@ -367,9 +449,10 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
         ax,
         dense,
         steps_d,
-        legend="upper left",
+        legend="center right",
         title="(b) why: trapezoid error of the increments over the window (solid),\n"
-        "    rates decorrelate within ~8 steps and partly recover at 16 (contact vibration)",
+        "    rates decorrelate within ~8 steps and partly recover at 16 (contact vibration);\n"
+        "    configuration increments (dashed) do not see the vibration",
         ylabel="median relative error of the window increment",
     )
 
@@ -456,6 +539,12 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
 
 
 COLUMNS = [
+    ("cfg_changed", "config: class changed"),
+    ("cfg_changed_max", "(max)"),
+    ("cfg_persisting", "config: persisting contacts"),
+    ("cfg_sliding_err", "config: sliding inc. rel. err"),
+    ("cfg_rolling_err", "config: rolling_3 inc. rel. err"),
+    ("cfg_vs_rates_changed", "config vs rates at stride 1: class differs"),
     ("inc_changed", "inc: class changed"),
     ("inc_changed_max", "(max)"),
     ("inc_fraction", "inc: f_roll err"),
@@ -480,7 +569,7 @@ def markdown(dense: dict, sample: dict, meta: dict) -> str:
         for s, r in tab.items():
             lines.append(
                 f"| {s * steps} | {r['snapshots_per_1e4_steps']:.4g} | "
-                + " | ".join(f"{r[k]:.2g}" for k, _ in COLUMNS)
+                + " | ".join(f"{r[k]:.0f}" if k == "cfg_persisting" else f"{r[k]:.2g}" for k, _ in COLUMNS)
                 + " |"
             )
         return lines
@@ -488,9 +577,13 @@ def markdown(dense: dict, sample: dict, meta: dict) -> str:
     now = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     intro = (
         "Errors against stride 1 of the same history, means over every window start "
-        "(definitions: the docstring of `benchmarks/stride.py`). `inc`: classification of "
-        "the trapezoid increments over the window; `rates`: instantaneous classification, "
-        "averaged over the window."
+        "(definitions: the docstring of `benchmarks/stride.py`). `config`: classification of "
+        "the configuration increments (`fabric.analyses.configuration_increments`, from "
+        "positions and orientations) summed over the kept intervals of the window, against "
+        "the same at stride 1, over the contacts that persist through the window (classified "
+        "at both strides); `inc`: classification of the trapezoid increments of the rates over "
+        "the window; `rates`: instantaneous classification, averaged over the window. The "
+        "embedded sample has no orientations (recorder v1): no `config` columns (nan)."
     )
     out = [f"<!-- python benchmarks/stride.py, {now} -->", "", intro, ""]
     out += table(
@@ -501,6 +594,13 @@ def markdown(dense: dict, sample: dict, meta: dict) -> str:
         f"{meta['dense_windows']} starts; RMS true change of a over {meta['dense_W'] // 2} steps "
         f"{dense[1]['a_change_true_rms']:.2g}; a = {meta['a_mean']:.3f}; median |jump of a| per contact event "
         f"{meta['a_jump']:.2g}; snapshot file {meta['dense_bytes'] / 1e3:.1f} kB (fields='kinematics')",
+    )
+    out += [""]
+    out += table(
+        meta["whole"],
+        meta["dense_steps"],
+        f"Dense history, the whole of it as one window ({meta['whole_W']} steps, shear strain "
+        f"{meta['whole_strain']:.2e}): the strides that divide it",
     )
     out += [""]
     out += table(
@@ -535,6 +635,8 @@ def run(dense_W: int = 32, sample_W: int = 8) -> tuple[dict, dict, dict]:
         if not np.array_equal(rs.classify(h["out"].isel(time=idx)).values, h["classes"][idx]):
             raise AssertionError("instantaneous classes depend on the subsampling")
     dense = stride_table(d, dense_W, DENSE_STRIDES)
+    whole_W = d["n_snapshots"] - 1
+    whole = stride_table(d, whole_W, [s for s in WHOLE_STRIDES if whole_W % s == 0], starts=[0])
     sample = stride_table(smp, sample_W, SAMPLE_STRIDES)
     jumps = np.abs(np.diff(d["a"]))[np.diff(d["n_contacts"]) != 0]
     rate = float(
@@ -545,6 +647,9 @@ def run(dense_W: int = 32, sample_W: int = 8) -> tuple[dict, dict, dict]:
         "dense_steps": _steps_per_snapshot(d),
         "sample_steps": _steps_per_snapshot(smp),
         "dense_W": dense_W,
+        "whole": whole,
+        "whole_W": whole_W,
+        "whole_strain": rate * (d["t"][whole_W] - d["t"][0]),
         "sample_W": sample_W,
         "dense_windows": d["n_snapshots"] - dense_W,
         "sample_windows": smp["n_snapshots"] - sample_W,
