@@ -3,7 +3,8 @@
 Pins what the chart ``docs/stride_accuracy.png`` rests on: stride 1 is the reference
 (every error exactly 0), subsampling never changes an instantaneous class, the window
 classification is the library's ``classify(..., increments=True)`` rule, and the
-increment-based errors grow with the stride on the every-step history.
+increment-based errors grow with the stride on the every-step history, except those of the
+configuration increments, which keep the classes up to the whole history (issue 17).
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DENSE = ROOT / "tests" / "data" / "yade" / "dense"
 W = 32
 STARTS = range(0, 32, 4)
+# not errors against stride 1: a count, and the configuration increments against the rates
+NOT_ERRORS = ("cfg_persisting", "cfg_persisting_max", "cfg_vs_rates_changed", "cfg_vs_rates_changed_max")
 
 
 @pytest.fixture(scope="module")
@@ -49,11 +52,11 @@ def test_stride_one_is_the_reference(stride, dense, table):
     for o in (0, 13, 31):
         ref = stride.window_metrics(dense, o, W, 1)
         err = stride.window_metrics(dense, o, W, 1, ref)
-        assert all(v == 0 for v in err.values()), err
+        assert all(v == 0 for k, v in err.items() if k not in NOT_ERRORS), err
     assert all(
         v == 0
         for k, v in table[1].items()
-        if k not in ("snapshots_per_1e4_steps", "a_change_true_rms")
+        if k not in ("snapshots_per_1e4_steps", "a_change_true_rms") + NOT_ERRORS
     )
     assert table[1]["snapshots_per_1e4_steps"] == 1e4  # one snapshot per step
 
@@ -88,3 +91,16 @@ def test_increment_errors_grow_with_the_stride(table):
     # the window-mean fraction of instantaneous classes is far less sensitive than the
     # classes of the increments
     assert table[16]["inst_fraction"] < table[16]["inc_fraction"]
+
+
+def test_configuration_increments_keep_the_classes_at_coarse_strides(stride, dense, table):
+    # issue 17: from the configurations at the kept snapshots, fewer than 1 % of the
+    # persisting contacts change class at a stride of 16 steps (the trapezoid of the rates:
+    # over 10 %, above), and over the whole history (63 steps) as one interval
+    assert table[16]["cfg_persisting"] > 300  # of ~335 contacts
+    assert table[16]["cfg_changed_max"] < 0.01
+    assert table[16]["inc_changed"] > 0.1
+    whole = stride.stride_table(dense, 63, (1, 63), starts=[0])
+    assert whole[63]["cfg_persisting"] > 300
+    assert whole[63]["cfg_changed"] < 0.01
+    assert whole[63]["inc_changed"] > 0.1
