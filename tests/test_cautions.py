@@ -42,11 +42,14 @@ def test_rates_and_dense_increments_do_not_warn():
     out = fabric.decompose(ds)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        rs.fractions(out, increments=True)
-        rs.fractions(out.isel(time=slice(None, None, SUPPORTED_STRIDE)), increments=True)  # 4 steps: supported
+        rs.fractions(out, increments="rates")
+        rs.fractions(out.isel(time=slice(None, None, SUPPORTED_STRIDE)), increments="rates")  # 4 steps: supported
         rs.fractions(out)  # instantaneous rates: nothing to caution
-    with pytest.warns(SparseIncrementsWarning, match="snapshots 8 steps apart"):
+        # the fixture has orientations (recorder v3): True means configuration increments,
+        # which integrate no sampled rate and do not warn at any stride
         rs.fractions(out.isel(time=[0, 8]), increments=True)
+    with pytest.warns(SparseIncrementsWarning, match="snapshots 8 steps apart"):
+        rs.fractions(out.isel(time=[0, 8]), increments="rates")
 
 
 def test_the_warning_is_filterable_by_its_class(sample):
