@@ -3,17 +3,17 @@
 Run: ``python benchmarks/stride.py`` (about half a minute). Writes
 ``docs/stride_accuracy.png`` and ``benchmarks/results/stride_accuracy.md``.
 
-Data: the DENSE YADE history ``tests/data/yade/dense/`` (64 snapshots written at EVERY
+Data: the DENSE YADE history ``tests/data/yade/dense/`` (65 snapshots written at EVERY
 timestep of the periodic simple shear, 150 spheres, ~335 contacts; recorder v3, with
-orientations) with strides 1, 2, 4, 8, 16, 32 steps (and the whole history, 63 steps, as
-one window at the strides 1, 3, 7, 9, 21, 63 that divide it), and the embedded sample ``fabric/data/yade-shear`` (20 snapshots every
-508 steps, shear strain 0.0021 per snapshot) with strides 1, 2, 4, 8 snapshots for a
+orientations) with strides 1, 2, 4, 8, 16, 32 steps (and the whole history, 64 steps, as
+one window at the strides 1, 2, ..., 64), and the embedded sample
+``fabric/data/yade-shear`` (20 snapshots every 508 steps, shear strain 0.0021 per snapshot) with strides 1, 2, 4, 8 snapshots for a
 longer strain window. Every error is against stride 1 of the same history (the dense
 history's stride 1 is the truth up to the engine's own time step; the sample's stride 1
 is 508 steps and is NOT converged, see the dense result).
 
 What is measured, on windows of W intervals of the stride-1 record (dense: W = 32 steps,
-every start 0..31; sample: W = 8 snapshots = 4064 steps, every start 0..11). For a
+every start 0..32; sample: W = 8 snapshots = 4064 steps, every start 0..11). For a
 stride s the user has the snapshots o, o + s, ..., o + W of a window starting at o:
 
 Instantaneous rates (``classify(out)``). Subsampling does not change the class of a
@@ -95,7 +95,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 DENSE = ROOT / "tests" / "data" / "yade" / "dense"
 DENSE_STRIDES = (1, 2, 4, 8, 16, 32)
-WHOLE_STRIDES = (1, 3, 7, 9, 21, 63)  # the divisors of the whole dense history (63 steps)
+WHOLE_STRIDES = (1, 2, 4, 8, 16, 32, 64)  # the whole dense history (64 steps) as one window
 SAMPLE_STRIDES = (1, 2, 4, 8)
 ROLLING, SLIDING = rs.ROLLING, rs.SLIDING
 _trapz = getattr(np, "trapezoid", None) or np.trapz
@@ -416,6 +416,8 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
         ylabel="error against stride 1",
     )
     ax.set_xlim(right=max(whole) * steps_d * 1.3)  # room for the whole-history window
+    ticks = sorted(set(dense) | set(whole))
+    ax.set_xticks([s * steps_d for s in ticks], [str(s * steps_d) for s in ticks])
 
     ax = axes[0, 1]
     curve(
@@ -600,7 +602,7 @@ def markdown(dense: dict, sample: dict, meta: dict) -> str:
         meta["whole"],
         meta["dense_steps"],
         f"Dense history, the whole of it as one window ({meta['whole_W']} steps, shear strain "
-        f"{meta['whole_strain']:.2e}): the strides that divide it",
+        f"{meta['whole_strain']:.2e})",
     )
     out += [""]
     out += table(

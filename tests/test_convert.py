@@ -184,7 +184,7 @@ def test_cli_plain_progress_without_tqdm(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(convert_module, "_tqdm", None)
     assert main(_cli("yade", tmp_path / "plain.nc", "--progress")) == 0
     err = capsys.readouterr().err
-    assert "MB (100%), 64 snapshots" in err
+    assert "MB (100%), 65 snapshots" in err  # the dense YADE fixture
 
 
 def test_cli_no_progress(tmp_path, capsys):
@@ -255,7 +255,7 @@ def test_console_script(tmp_path, one_shot):
     run = subprocess.run(argv + _cli("yade", tmp_path / "script.nc", "--block", "16"),
                          capture_output=True, text=True, timeout=900, check=False)
     assert run.returncode == 0, run.stderr
-    assert "64 new snapshots" in run.stderr
+    assert "65 new snapshots" in run.stderr
     _assert_same(tmp_path / "script.nc", one_shot["yade"], gradient=False)
 
 

@@ -111,7 +111,7 @@ def test_contact_identity_is_kept_when_pairs_separate_and_touch_again(shear):
 def test_dense_history_without_contact_detail():
     """The 'kinematics' field set (topology only): the geometry follows from the spheres."""
     ds = fabric.io.read_yade(str(DENSE / "*.npz"))
-    assert ds.sizes["time"] == 64
+    assert ds.sizes["time"] == 65
     assert "force_normal" not in ds and "contact_point" not in ds
     fabric.validate(ds)
     assert float(ds["overlap"].where(ds["active"]).min()) > 0

@@ -96,11 +96,11 @@ def test_increment_errors_grow_with_the_stride(table):
 def test_configuration_increments_keep_the_classes_at_coarse_strides(stride, dense, table):
     # issue 17: from the configurations at the kept snapshots, fewer than 1 % of the
     # persisting contacts change class at a stride of 16 steps (the trapezoid of the rates:
-    # over 10 %, above), and over the whole history (63 steps) as one interval
+    # over 10 %, above), and over the whole history (64 steps) as one interval
     assert table[16]["cfg_persisting"] > 300  # of ~335 contacts
     assert table[16]["cfg_changed_max"] < 0.01
     assert table[16]["inc_changed"] > 0.1
-    whole = stride.stride_table(dense, 63, (1, 63), starts=[0])
-    assert whole[63]["cfg_persisting"] > 300
-    assert whole[63]["cfg_changed"] < 0.01
-    assert whole[63]["inc_changed"] > 0.1
+    whole = stride.stride_table(dense, 64, (1, 16, 64), starts=[0])
+    assert whole[64]["cfg_persisting"] > 300
+    assert whole[64]["cfg_changed"] < 0.01
+    assert whole[64]["inc_changed"] > 0.1
