@@ -240,10 +240,34 @@ def mean_from_sums(total: xr.DataArray, count: xr.DataArray) -> xr.DataArray:
 # ---------------------------------------------------------------------------------------
 
 
+@numba.njit(nogil=True, cache=True, inline="always")
+def _add_second(acc, wt, a, b, d):
+    # acc[1 + i d + j] += w a_i b_j
+    for i in range(d):
+        ai = wt * a[i]
+        for j in range(d):
+            acc[1 + i * d + j] += ai * b[j]
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def _add_fourth(acc, wt, a, d):
+    # acc[1 + ((i d + j) d + k) d + m] += w a_i a_j a_k a_m
+    for i in range(d):
+        for j in range(d):
+            aij = wt * a[i] * a[j]
+            for k in range(d):
+                aijk = aij * a[k]
+                base = 1 + ((i * d + j) * d + k) * d
+                for m in range(d):
+                    acc[base + m] += aijk * a[m]
+
+
 @numba.njit(nogil=True, cache=True)
-def _moments2(mask, a, b, w, use_w):
+def _moments(mask, a, b, w, use_w, fourth):
+    # Per snapshot: the count of active contacts, then the second (a b) or fourth (a a a a)
+    # moments, each contact added in order.
     t_n, c_n, d = a.shape
-    out = np.zeros((t_n, 1 + d * d))
+    out = np.zeros((t_n, 1 + (d * d * d * d if fourth else d * d)))
     for t in range(t_n):
         acc = out[t]
         for c in range(c_n):
@@ -251,39 +275,16 @@ def _moments2(mask, a, b, w, use_w):
                 continue
             wt = w[t, c] if use_w else 1.0
             acc[0] += 1.0
-            for i in range(d):
-                ai = wt * a[t, c, i]
-                for j in range(d):
-                    acc[1 + i * d + j] += ai * b[t, c, j]
-    return out
-
-
-@numba.njit(nogil=True, cache=True)
-def _moments4(mask, a, w, use_w):
-    t_n, c_n, d = a.shape
-    d2 = d * d
-    out = np.zeros((t_n, 1 + d2 * d2))
-    for t in range(t_n):
-        acc = out[t]
-        for c in range(c_n):
-            if not mask[t, c]:
-                continue
-            wt = w[t, c] if use_w else 1.0
-            acc[0] += 1.0
-            for i in range(d):
-                for j in range(d):
-                    aij = wt * a[t, c, i] * a[t, c, j]
-                    for k in range(d):
-                        aijk = aij * a[t, c, k]
-                        base = 1 + ((i * d + j) * d + k) * d
-                        for m in range(d):
-                            acc[base + m] += aijk * a[t, c, m]
+            if fourth:
+                _add_fourth(acc, wt, a[t, c], d)
+            else:
+                _add_second(acc, wt, a[t, c], b[t, c], d)
     return out
 
 
 @numba.njit(nogil=True, cache=True)
 def _moments2_self3(mask, a):
-    # _moments2 for a = b, d = 3, no weight: the six distinct sums in registers, each
+    # _moments for a = b, d = 3, second order, no weight: the six distinct sums in registers, each
     # added over the contacts in the same order (a_i a_j = a_j a_i exactly): the same bits.
     t_n, c_n, _ = a.shape
     out = np.zeros((t_n, 10))
@@ -334,7 +335,7 @@ def masked_moments(mask: np.ndarray, a: np.ndarray, b: np.ndarray | None = None,
         if b is None and not use_w and a.shape[-1] == 3:
             return _moments2_self3(mask, a)
         b = a if b is None else np.ascontiguousarray(b, dtype=np.float64)
-        return _moments2(mask, a, b, w, use_w)
+        return _moments(mask, a, b, w, use_w, False)
     if order == 4:
-        return _moments4(mask, a, w, use_w)
+        return _moments(mask, a, a, w, use_w, True)
     raise ValueError(f"order must be 2 or 4, got {order}")

@@ -232,9 +232,9 @@ def _parse_block(buf, starts, ends, row, ncols, pow10, out, slow):
                 i += 1
                 continue
             # a token: sign, digits, '.', digits, exponent; d is the next byte - '0'
-            # The integer and fraction digit loops are written out twice on purpose: as one njit
-            # helper parsing was ~15 % slower, as one loop with a '.' flag 1-5 % slower (CPU
-            # time, 400k x 8 '%.10g' numbers, old and new side by side; session 6).
+            # The integer and fraction digits in one loop (a '.' sets where the fraction starts):
+            # 1-5 % slower than two loops written out (400k x 8 '%.10g' numbers, CPU time side by
+            # side, session 6), the same bits; as an njit helper called twice, ~15 % slower.
             start = i
             neg = c == 45
             signed = (c == 45) | (c == 43)
@@ -242,24 +242,23 @@ def _parse_block(buf, starts, ends, row, ncols, pow10, out, slow):
             mant = 0
             digits = 0  # significant digits: from the first non-zero one
             d = _byte(buf, i) - 48 if i < n else -1
-            while 0 <= d <= 9:
-                mant = mant * 10 + d
-                digits += mant != 0
-                i += 1
-                d = _byte(buf, i) - 48 if i < n else -1
-            seen = i > start + signed
-            exp10 = 0
-            if d == -2:  # '.'
-                i += 1
-                fraction = i
-                d = _byte(buf, i) - 48 if i < n else -1
-                while 0 <= d <= 9:
+            fraction = -1  # where the digits after '.' start, once a '.' is read
+            while True:
+                if 0 <= d <= 9:
                     mant = mant * 10 + d
                     digits += mant != 0
-                    i += 1
-                    d = _byte(buf, i) - 48 if i < n else -1
+                elif d == -2 and fraction < 0:  # '.'
+                    fraction = i + 1
+                else:
+                    break
+                i += 1
+                d = _byte(buf, i) - 48 if i < n else -1
+            if fraction < 0:
+                exp10 = 0
+                seen = i > start + signed
+            else:
                 exp10 = fraction - i
-                seen = seen or i > fraction
+                seen = i > start + signed + 1
             ok = seen and digits <= 15
             if seen and (d == 53 or d == 21):  # 'e' or 'E'
                 i += 1
