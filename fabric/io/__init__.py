@@ -25,7 +25,8 @@ _DEFINED_IN = {
     **dict.fromkeys(["open_archive", "to_archive"], "archive"),
     "from_frames": "frames",
     "read_mercury": "mercury",
-    **dict.fromkeys(["iter_lammps", "iter_liggghts", "read_lammps", "read_liggghts"], "lammps"),
+    **dict.fromkeys(["iter_lammps", "read_lammps"], "lammps"),
+    **dict.fromkeys(["iter_liggghts", "read_liggghts"], "liggghts"),
     **dict.fromkeys(["iter_yade", "read_yade"], "yade"),
     "to_vtk": "vtk",  # ParaView export; meshio is imported when it writes
 }

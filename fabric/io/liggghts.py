@@ -15,7 +15,7 @@ they were placed with and its rate come from these per-contact numbers
 
 Signs. LIGGGHTS reports forces on the first particle (i = id1); ``from_frames`` wants the
 force on id2, so they are negated. The branch vector from id1 to id2's touching image is
-the minimum image of the dumped ``x_j - x_i``.
+the engine's own (:func:`fabric.io.liggghts_exact.exact_images`).
 
 Rolling resistance (``torque_rolling`` of :mod:`fabric.schema`). ``torque`` of
 pair/gran/local is the contact's whole torque on i (``i_forces.delta_torque``; the
@@ -57,10 +57,10 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from .dump import AXES, Dump, DumpError, cells, read_dump
+from .dump import AXES, Dump, DumpError, read_dump
 from .dump_assembly import assemble, engine_attrs, engine_box, iter_dumps
 from .dump_series import local_header
-from .dump_tables import (USED_STEMS, Lookup, check_finite, check_ids, has_axes, header_names,
+from .dump_tables import (USED_STEMS, check_finite, check_ids, has_axes, header_names,
                           particle_frame, radius_of, stated_keywords, with_columns_source)
 from .dump_time import erate_constant
 from .frames import check_wall_policy
@@ -232,7 +232,9 @@ def _liggghts_frames(atom_dump: Dump, local: Dump, keywords, dt=None, density=No
     particles = particle_frame(atom_dump, planar=False)
     check_ids(table, local, ("id1", "id2"))
     exact = exact_images(table, particles, atom_dump, local, dt=dt, density=density)
-    table = table.assign(**_branch_from_atoms(table, particles, atom_dump, exact))
+    # the branch to id2's touching image: the images with the box fitted to the pair dump's
+    # own numbers (not the 6-digit BOX BOUNDS, one step late)
+    table = table.assign(**{f"branch_{a}": exact.branch[:, k] for k, a in enumerate(AXES)})
     if exact.image_velocity is not None and exact.stale is None:
         table = table.assign(**{f"image_velocity_{a}": exact.image_velocity[:, k] for k, a in enumerate(AXES)})
     if has_axes(table, "cp_"):
@@ -355,40 +357,6 @@ def _matching_keywords(n_columns: int, given, shown: int = 4) -> str:
     listed = "; ".join(" ".join(s) for _, s in sets[:shown])
     more = f" (closest {shown} of {len(sets)})" if len(sets) > shown else ""
     return f"keyword sets that write {n_columns} columns{more}: {listed}"
-
-
-def _minimum_image(d: np.ndarray, cell: np.ndarray, periodic: np.ndarray) -> np.ndarray:
-    """``d - H round(H^-1 d)`` in periodic directions; ``d (N, 3)``, ``cell (N, 3, 3)``."""
-    frac = np.linalg.solve(cell, d[..., None])[..., 0]
-    shift = np.where(periodic, np.round(frac), 0.0)
-    return d - np.einsum("nij,nj->ni", cell, shift)
-
-
-def _branch_from_atoms(table, particles, atom_dump: Dump, exact=None):
-    """Branch from id1 to id2's touching image with the atoms dump's positions.
-
-    With ``exact`` (:class:`fabric.io.liggghts_exact.ExactImages`) its vectors: the
-    images with the box fitted to the pair dump's own numbers. Otherwise the minimum image
-    with the dump's box, which LIGGGHTS writes to 6 digits (and one step after the images
-    were placed): boundary contacts then carry its error. Unknown ids get NaN here and are
-    reported, with their file and line, by ``assemble``.
-    """
-    if exact is not None:
-        return {f"branch_{a}": exact.branch[:, k] for k, a in enumerate(AXES)}
-    lookup = Lookup.of_particles(particles, table["id1"], table["id2"])
-    xyz = particles[list(AXES)].to_numpy()
-
-    def position(name):
-        at = lookup.at(table["step"].to_numpy(), table[name].to_numpy())
-        return np.where((at >= 0)[:, None], xyz[at], np.nan)
-
-    snaps = atom_dump.snapshots.set_index("step")
-    where = np.clip(np.searchsorted(snaps.index.to_numpy(), table["step"].to_numpy()), 0, len(snaps) - 1)
-    cell = cells(atom_dump.snapshots)[where]
-    periodic = atom_dump.snapshots[[f"periodic_{a}" for a in AXES]].to_numpy(bool)[where]
-    d = position("id2") - position("id1")
-    d = _minimum_image(np.nan_to_num(d), cell, periodic) + 0 * d  # NaN stays NaN
-    return {f"branch_{a}": d[:, k] for k, a in enumerate(AXES)}
 
 
 def _liggghts_forces(table):

@@ -156,12 +156,7 @@ def as_bodies(ds: xr.Dataset, snapshots, clump_of: dict) -> xr.Dataset:
         out["clump_orientation"] = (("time", "clump", "quaternion"), np.stack([s["ori"] for s in states]),
                                     {"units": "1", "long_name": "orientation of the clump",
                                      "convention": ORIENTATION_CONVENTION})
-    # each sphere's body's centre of mass minus its own centre: zero for a free sphere
-    centre = ds["position"].values.copy()
-    member = body != ids
-    at = np.searchsorted(clumps, body[member])
-    centre[:, member] = out["clump_position"].values[:, at]
-    offset = xr.Variable(("time", "particle", "i"), centre - ds["position"].values)
+    offset = reference_offset(out).transpose("time", "particle", "i")  # zero for a free sphere
     wall = ds["q_is_wall"].values if "q_is_wall" in ds.coords else np.zeros(ds.sizes["contact"], bool)
     q_ids = np.where(wall, ds["p"].values, ds["q"].values)
     at_q = particle_index(ds, xr.DataArray(q_ids, dims="contact")).values
