@@ -408,13 +408,13 @@ def test_the_old_columns_name_still_reads_and_says_it_goes(plain):
     DeprecationWarning, and an error when both are given."""
     files = (plain.lammps / "atoms_0.dump", plain.lammps / "pairs_0.dump")
     new = read_lammps(*files, keywords=LMP_COLUMNS, **TIME)
-    with pytest.warns(DeprecationWarning, match=r"read_lammps\(columns=\) is now keywords="):
+    with pytest.warns(DeprecationWarning, match=r"read_lammps\(columns=\.\.\.\) is deprecated: use keywords="):
         old = read_lammps(*files, columns=LMP_COLUMNS, **TIME)
     xr.testing.assert_identical(old, new)
-    with pytest.warns(DeprecationWarning, match=r"iter_lammps\(columns=\) is now keywords="):
+    with pytest.warns(DeprecationWarning, match=r"iter_lammps\(columns=\.\.\.\) is deprecated: use keywords="):
         (block,) = fabric.io.iter_lammps(*files, columns=LMP_COLUMNS, **TIME)
     assert block.attrs["contact_columns"] == new.attrs["contact_columns"]
-    with pytest.raises(TypeError, match="not both"):
+    with pytest.raises(TypeError, match="got both columns= .deprecated. and keywords="):
         read_lammps(*files, keywords=LMP_COLUMNS, columns=LMP_COLUMNS, **TIME)
 
 

@@ -52,12 +52,12 @@ log's fix deform history (:mod:`fabric.io.lammps_log`); else ``cell_rate=`` (dH/
 from __future__ import annotations
 
 import os
-import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 
 import pandas as pd
 import xarray as xr
 
+from .._deprecation import renamed_arguments
 from .dump import AXES, Dump, DumpError, read_dump
 from .dump_assembly import assemble, iter_dumps
 from .dump_checks import check_engine_geometry
@@ -98,6 +98,8 @@ _PAIR_LOCAL = {"dist": "dist", "eng": "energy", "force": "fn_magnitude",
 _PROPERTY_LOCAL = {"patom1": "id1", "patom2": "id2", "ptype1": "type1", "ptype2": "type2"}
 
 
+# columns= was the name of keywords= until session 6 (read_liggghts and fabric convert say keywords)
+@renamed_arguments(columns="keywords")
 def read_lammps(
     atoms: Source,
     contacts: Source,
@@ -118,7 +120,6 @@ def read_lammps(
     log: str | os.PathLike | None = None,
     input_script: str | os.PathLike | None = None,
     walls: str = "keep",
-    columns: Sequence[str] | Mapping[str, str] | None = None,
 ) -> xr.Dataset:
     """Load a LAMMPS granular run from a ``dump custom`` and a ``dump local``.
 
@@ -183,9 +184,6 @@ def read_lammps(
     walls : {"keep", "drop"}
         For the readers' common signature: ``compute pair/local`` lists particle pairs
         only (``fix wall/gran`` contacts are not in it), so there is nothing to keep or drop.
-    columns : sequence of str, or mapping, optional
-        The old name of ``keywords`` (as :func:`fabric.io.read_liggghts` and ``fabric convert
-        --keywords`` say): warns ``DeprecationWarning``; goes in the next release.
 
     Returns
     -------
@@ -202,7 +200,6 @@ def read_lammps(
     DumpError
         Unreadable or inconsistent input, naming the file and the line or column.
     """
-    keywords = _renamed_columns(keywords, columns, "read_lammps")
     atom_dump = read_dump(atoms, strict=strict, skip_bad=skip_bad, kind="ATOMS")
     local = read_dump(contacts, strict=strict, skip_bad=skip_bad, kind="ENTRIES")
     check_wall_policy(walls)
@@ -213,17 +210,6 @@ def read_lammps(
                    erate_start=erate_start, planar=planar, arms=arms, strict=strict,
                    described=described)
     return with_columns_source(ds, stated)
-
-
-def _renamed_columns(keywords, columns, reader: str):
-    """``keywords=``, or the deprecated ``columns=`` (its name until session 6), with a warning."""
-    if columns is None:
-        return keywords
-    if keywords is not None:
-        raise TypeError(f"{reader}: give keywords= (columns= is its old name), not both")
-    warnings.warn(f"{reader}(columns=) is now keywords= (as read_liggghts and fabric convert --keywords say); "
-                  "columns= goes in the next release", DeprecationWarning, stacklevel=3)
-    return columns
 
 
 def _stated_keywords(header, file, keywords, log, input_script):
@@ -338,6 +324,7 @@ def _require_contact(table, local, names, what, mapping):
                         f"{mapping}, the dump's columns {[c for c in local.rows.columns if c != 'step']}")
 
 
+@renamed_arguments(columns="keywords")
 def iter_lammps(
     atoms: Source,
     contacts: Source,
@@ -361,7 +348,6 @@ def iter_lammps(
     version: str | None = None,
     log: str | os.PathLike | None = None,
     input_script: str | os.PathLike | None = None,
-    columns: Sequence[str] | Mapping[str, str] | None = None,
 ) -> Iterator[xr.Dataset]:
     """Read a LAMMPS run block by block: :func:`read_lammps` in bounded memory.
 
@@ -398,7 +384,6 @@ def iter_lammps(
     differences of the box history, each block is read with one neighbour snapshot on
     either side, so the central differences equal those of the one-shot reader.
     """
-    keywords = _renamed_columns(keywords, columns, "iter_lammps")
     stated = None
     if keywords is None and (log is not None or input_script is not None):
         file, header = local_header(contacts)
