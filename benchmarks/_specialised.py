@@ -3,8 +3,7 @@
 Until issue 13, ``fabric.kinematics.fused`` compiled one kernel per set of motions,
 the flags of the motions not asked for being closure constants (their branches removed
 at compile time). numba cannot keep those closures in its disk cache, so every process
-compiled them again. ``benchmarks/first_call.py`` and ``tests/test_kernel_cache.py``
-compare the module-level kernels (the motion set a runtime argument) with these, for
+compiled them again. ``benchmarks/first_call.py`` compares the module-level kernels (the motion set a runtime argument) with these, for
 speed and bit for bit. They are built from that commit's ``fabric/kinematics/fused.py``
 itself (self-contained: numpy, numba), read from git, not kept as a copy.
 """

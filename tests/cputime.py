@@ -44,13 +44,14 @@ def _cpu() -> tuple[float, float, float]:
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     path = os.environ.get("FABRIC_CPU_TIMES")
+    if not path:  # off: no process walk
+        yield
+        return
     before = _cpu()
     yield
-    if path:
-        after = _cpu()
-        own, children, wall = (a - b for a, b in zip(after, before))
-        with open(path, "a") as out:
-            out.write(f"{item.nodeid}\t{own:.2f}\t{children:.2f}\t{wall:.2f}\n")
+    own, children, wall = (a - b for a, b in zip(_cpu(), before))
+    with open(path, "a") as out:
+        out.write(f"{item.nodeid}\t{own:.2f}\t{children:.2f}\t{wall:.2f}\n")
 
 
 def summarize(path: str, top: int = 40) -> None:

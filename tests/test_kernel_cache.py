@@ -25,7 +25,6 @@ import pytest
 from fabric.kinematics import fused
 from fabric.synthetic import random_contacts
 
-ROOT = Path(__file__).resolve().parents[1]
 NAMES = ("normal", "arm_p", "arm_q", "velocity_p", "spin_p", "velocity_q", "spin_q", "radius_p", "radius_q")
 
 

@@ -124,7 +124,7 @@ def width_scan(
     width_dim = ("width", widths, stacked["width"].attrs)
     out = xr.Dataset(
         {
-            "field": stacked.assign_attrs(stacked.attrs),
+            "field": stacked,
             "resolution": ("width", std * widths, {"units": "m", "long_name": f"kernel standard deviation "
                                                                            f"({std:.3f} w, {kernel})"}),
             "noise": ("width", np.array(noise), {"units": "1", "long_name": "voxel-to-voxel noise / rms field"}),

@@ -214,7 +214,7 @@ class Magnitude:
 def _plain(v: xr.DataArray, dim: str) -> xr.DataArray:
     rest = [x for x in v.dims if x not in ("time", dim)]
     flat = v.stack(_m=rest) if rest else v.expand_dims(_m=1)
-    return flat.drop_vars([c for c in flat.coords if c not in ("time", dim)]).astype(np.float64).transpose(..., "_m")
+    return flat.drop_vars([c for c in flat.coords if c not in ("time", dim)]).astype(np.float64, copy=False).transpose(..., "_m")
 
 
 def coarse_grain(

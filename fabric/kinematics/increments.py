@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .vectors import dot
+from .vectors import tangential
 
 __all__ = ["configuration_increments", "INCREMENTS"]
 
@@ -144,16 +144,16 @@ def configuration_increments(orientation_p0, orientation_q0, normal0,
     a, b = flat(radius_p, 0), flat(radius_q, 0)
     a[~np.isfinite(a)], b[~np.isfinite(b)] = np.nan, np.nan  # a wall's travel is not built: NaN, not inf * 0
     # 1. relative orientation and its increment, in p's body frame
-    m0, m1 = rp0.inv() * rq0, rp1.inv() * rq1
+    to_p0, to_p1, to_q0, to_q1 = rp0.inv(), rp1.inv(), rq0.inv(), rq1.inv()  # lab -> body frames
+    m0, m1 = to_p0 * rq0, to_p1 * rq1
     phi = (m1 * m0.inv()).as_rotvec()
     # 2. the normal in p's frame, twist and Type 1 rolling
-    nu0, nu1 = rp0.inv().apply(n0), rp1.inv().apply(n1)
+    nu0, nu1 = to_p0.apply(n0), to_p1.apply(n1)
     nu_mid = _unit(nu0 + nu1)
-    twist = dot(phi, nu_mid)
-    roll_1 = phi - twist[:, None] * nu_mid
+    twist, roll_1 = tangential(phi, nu_mid)
     # 3. the contact point's travel over each surface; q's brought into p's frame
     travel_p = _travel(nu0, nu1, a)
-    travel_q = _halfway(m0, m1).apply(_travel(-rq0.inv().apply(n0), -rq1.inv().apply(n1), b))
+    travel_q = _halfway(m0, m1).apply(_travel(-to_q0.apply(n0), -to_q1.apply(n1), b))
     # 4. Type 3 rolling and sliding; 5. to the lab frame
     to_lab = _halfway(rp0, rp1)
     bad = ~(okp0 & okq0 & okp1 & okq1 & np.isfinite(a) & np.isfinite(b))
