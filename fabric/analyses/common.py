@@ -26,7 +26,7 @@ from ..errors import MissingVariable, require_variables
 from ..kinematics import radii
 from .outputs import declared
 
-__all__ = ["active_mask", "component_labels", "effective_radius", "eigh", "interval_active", "interval_coords",
+__all__ = ["active_mask", "component_labels", "effective_radius", "eigh", "interval_active", "interval_coords", "interval_ends",
            "norm", "plain_coords", "require", "velocity_gradient"]
 
 
@@ -180,9 +180,15 @@ def interval_coords(t: xr.DataArray) -> dict:
     }
 
 
+def interval_ends(a: xr.DataArray) -> tuple[xr.DataArray, xr.DataArray]:
+    """The values at the start and at the end of each snapshot interval, the time coordinates
+    dropped (so that the two align); lazy on dask."""
+    a = a.drop_vars([c for c in a.coords if "time" in a[c].dims])
+    return a.isel(time=slice(None, -1)), a.isel(time=slice(1, None))
+
+
 def interval_active(active: xr.DataArray) -> xr.DataArray:
     """The contacts active at both ends of each interval (a contact that persists), labelled
     by :func:`interval_coords`; lazy on dask."""
-    a = active.drop_vars([c for c in active.coords if "time" in active[c].dims])
-    both = a.isel(time=slice(1, None)) & a.isel(time=slice(None, -1))
-    return both.assign_coords(interval_coords(active["time"]))
+    start, end = interval_ends(active)
+    return (end & start).assign_coords(interval_coords(active["time"]))

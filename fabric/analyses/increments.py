@@ -29,7 +29,7 @@ from ..errors import ContractError
 from ..kinematics.increments import INCREMENTS
 from ..kinematics.increments import configuration_increments as increments_kernel
 from ..kinematics.radii import contact_radii
-from .common import active_mask, interval_active, interval_coords, require
+from .common import active_mask, interval_active, interval_coords, interval_ends, require
 from .outputs import declared
 
 __all__ = ["configuration_increments", "increment_kind", "KINDS"]
@@ -70,12 +70,6 @@ def increment_kind(out: xr.Dataset, increments: bool | str, rolling: str = "roll
         raise ValueError("configuration increments give Type 1 and Type 3 rolling, not Type 2: use "
                          "increments='rates' for rolling='rolling_2'")
     return increments
-
-
-def _ends(a: xr.DataArray):
-    """The values at the start and the end of each interval, time coordinates dropped."""
-    a = a.drop_vars([c for c in a.coords if "time" in a[c].dims])
-    return a.isel(time=slice(None, -1)), a.isel(time=slice(1, None))
 
 
 def _at(orientation: xr.DataArray, index: xr.DataArray) -> xr.DataArray:
@@ -127,7 +121,7 @@ def configuration_increments(out: xr.Dataset) -> xr.Dataset:
         radius_q = radius_q.where(~wall, np.inf)
     if "overlap" in out:
         radius_p, radius_q = contact_radii(radius_p, radius_q, out["overlap"])  # arithmetic: lazy stays lazy
-    starts, ends = zip(*(_ends(a) for a in (_at(out["orientation"], index_p), _at(out["orientation"], index_q),
+    starts, ends = zip(*(interval_ends(a) for a in (_at(out["orientation"], index_p), _at(out["orientation"], index_q),
                                             out["normal"].transpose(..., "i"), radius_p, radius_q)))
     radius_p, radius_q = (0.5 * (s + e) for s, e in zip(starts[3:], ends[3:]))
 

@@ -63,7 +63,7 @@ import xarray as xr
 from ..cautions import check_increment_stride
 from ..errors import ContractError
 from .outputs import declared
-from .common import (active_mask, effective_radius, interval_active, interval_coords, norm, plain_coords, require,
+from .common import (active_mask, effective_radius, interval_active, interval_coords, interval_ends, norm, plain_coords, require,
                      velocity_gradient)
 from .increments import configuration_increments, increment_kind
 from .reductions import safe_divide
@@ -164,8 +164,7 @@ def _increment(v: xr.DataArray) -> xr.DataArray:
     """Trapezoid integral of a rate over each snapshot interval, labelled by interval midpoint."""
     t = v["time"]
     dt = t.diff("time").values if not isinstance(t.data, dask.array.Array) else t.diff("time")
-    end = v.isel(time=slice(1, None)).drop_vars([c for c in v.coords if "time" in v[c].dims])
-    start = v.isel(time=slice(None, -1)).drop_vars([c for c in v.coords if "time" in v[c].dims])
+    start, end = interval_ends(v)
     inc = 0.5 * (start + end) * xr.DataArray(np.asarray(dt), dims="time")
     return inc.assign_coords(interval_coords(t))
 
@@ -294,9 +293,7 @@ def _configuration_magnitudes(ds, rolling, length):
     if rolling != "rolling_1":
         raise ValueError(f"rolling must be one of {_ROLLINGS}, not {rolling!r}")
     if length is None:
-        start, end = (r.drop_vars([c for c in r.coords if "time" in r[c].dims])
-                      for r in (effective_radius(ds).isel(time=slice(None, -1)),
-                                effective_radius(ds).isel(time=slice(1, None))))
+        start, end = interval_ends(effective_radius(ds))
         r, note = 0.5 * (start + end), "R* |rolling_1| over the interval, R* the mean of its ends (eq. 33)"
     else:
         r, note = length, "length |rolling_1| over the interval, a user-given length (eq. 33)"
