@@ -38,6 +38,15 @@ SUPPORTED_DTYPES = (np.dtype("float32"), np.dtype("float64"))
 #: Largest accepted | |n| - 1 | per dtype; beyond it use ``normalize=True``.
 NORMAL_TOLERANCE = {np.dtype("float64"): 1e-6, np.dtype("float32"): 1e-4}
 
+#: Why an orientation variable is refused in the other kind of scene.
+_ORIENTATION_HINT = {"orientation": " (2D scenes give a scalar 'angle' [rad] per particle)",
+                     "angle": " (it is the 2D orientation; 3D scenes give 'orientation' quaternions)"}
+
+#: Largest accepted | |q| - 1 | of an ``orientation`` quaternion: 7 significant digits round
+#: each component by 5e-7 of it at most, so | |q| - 1 | <= 5e-7 (|w| + |x| + |y| + |z|) <= 1e-6
+#: (a source written with 7 digits or more; float32's rounding, a few 1.2e-7, stays below).
+QUATERNION_TOLERANCE = 1e-6
+
 #: Contact variables that may be ``inf`` (a flat wall's radius).
 _RADII = ("radius_p", "radius_q")
 
@@ -154,7 +163,8 @@ def validate(
         expected = VARIABLES[name].dims_for(planar)
         found = ds[name].dims
         if expected is None:
-            problems.append(f"variable {name!r} does not exist in a 2D scene")
+            problems.append(f"variable {name!r} does not exist in a {'2D' if planar else '3D'} scene"
+                            + _ORIENTATION_HINT.get(name, ""))
             continue
         if not _dims_ok(found, expected):
             problems.append(f"variable {name!r} has dims {found}; expected {expected}")
@@ -209,7 +219,38 @@ def _dataset_value_problems(ds: xr.Dataset, planar: bool) -> list[str]:
     problems, nan = check_values(contact, active=active, planar=planar)
     more, nan_particles = check_values(particle, active=True, planar=planar)
     warn_nan(nan, stacklevel=4, particles=nan_particles)
-    return problems + more
+    unit = orientation_problem(ds["orientation"]) if "orientation" in particle else None
+    return problems + more + ([unit] if unit else [])
+
+
+def orientation_problem(orientation: xr.DataArray) -> str | None:
+    """A message if some finite quaternion of ``orientation`` is not of unit length.
+
+    Parameters
+    ----------
+    orientation : xarray.DataArray
+        ``(time, particle, quaternion)`` (:data:`fabric.schema.PARTICLES_OPTIONAL`); NaN rows
+        (a particle absent from a snapshot) are not checked.
+
+    Returns
+    -------
+    str or None
+        Naming the variable, how many quaternions are off by more than
+        :data:`QUATERNION_TOLERANCE`, and the worst one's particle and time.
+    """
+    q = orientation.transpose(..., "quaternion")
+    values = np.asarray(q.values)
+    off = np.abs(np.sqrt(np.sum(values.astype(np.float64) ** 2, axis=-1)) - 1.0)
+    tolerance = QUATERNION_TOLERANCE
+    bad = off > tolerance  # (NaN compares False)
+    if not bad.any():
+        return None
+    worst = np.unravel_index(int(np.nanargmax(np.where(bad, off, -1.0))), off.shape)
+    at = ", ".join(f"{d} {q[d].values[k].item()!r}" if d in q.coords else f"{d} index {k}"
+                   for d, k in zip(q.dims[:-1], worst))
+    return (f"variable 'orientation': {int(bad.sum())} of {bad.size} quaternions are not unit length (worst: "
+            f"| |q| - 1 | = {off[worst]:.3g} at {at}; tolerance {tolerance:g}); normalise them (q / |q|), or "
+            "write them with 7 significant digits or more")
 
 
 def check_values(

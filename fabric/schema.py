@@ -31,8 +31,9 @@ class Variable:
     """One entry of the contract.
 
     ``dims`` holds the 3D dims; ``planar`` says what happens in 2D: ``"same"`` (the
-    same dims, two components), ``"scalar"`` (a z rate: the ``i`` dim is dropped) or
-    ``"absent"`` (the quantity does not exist in the plane).
+    same dims, two components), ``"scalar"`` (a z rate: the ``i`` dim is dropped),
+    ``"absent"`` (the quantity does not exist in the plane) or ``"only"`` (it exists in
+    the plane only: ``dims`` are its 2D dims).
     """
 
     name: str
@@ -48,6 +49,8 @@ class Variable:
 
     def dims_for(self, planar: bool) -> tuple[str, ...] | None:
         """Expected dims in a 3D (``planar=False``) or 2D scene; None if absent there."""
+        if self.planar == "only":
+            return self.dims if planar else None
         if not planar or self.planar == "same":
             return self.dims
         if self.planar == "scalar":
@@ -185,14 +188,21 @@ QUATERNION = ("w", "x", "y", "z")
 #: What an ``orientation`` means (also its ``convention`` attribute).
 ORIENTATION_CONVENTION = (
     "unit quaternion (w, x, y, z), scalar first: the active rotation from the body frame to the lab frame, "
-    "x_lab = position + R(q) x_body (YADE's state.ori)")
+    "x_lab = position + R(q) x_body (YADE's state.ori; scipy's Rotation.as_quat(scalar_first=True))")
+#: What an ``angle`` means (also its ``convention`` attribute): the 2D orientation.
+ANGLE_CONVENTION = (
+    "rotation angle of the particle in the plane [rad], counterclockwise about z: the active rotation from the "
+    "body frame to the lab frame, x_lab = position + R(angle) x_body")
 
 #: Optional particle variables, where the source has them.
 PARTICLES_OPTIONAL = {
     v.name: v
     for v in (
         _v("orientation", ("time", "particle", "quaternion"), "1",
-           "orientation of the particle, a unit quaternion (w, x, y, z): active rotation body -> lab frame"),
+           "orientation of the particle, a unit quaternion (w, x, y, z): active rotation body -> lab frame",
+           planar="absent"),
+        _v("angle", ("time", "particle"), "rad",
+           "orientation of the particle in the plane: rotation angle about z, body -> lab frame", planar="only"),
     )
 }
 

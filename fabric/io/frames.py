@@ -7,7 +7,13 @@ with another engine (PFC, in-house codes) builds the same frames.
 Particles (one row per particle and snapshot)
     ``time`` [s]; ``id`` (int); ``x, y, z`` [m]; ``vx, vy, vz`` [m s-1]; ``wx, wy, wz``
     [rad s-1]; ``radius`` [m]. In 2D: ``x, y``, ``vx, vy`` and ``wz`` only. Optional:
-    ``step`` (int). Other columns are ignored.
+    ``step`` (int); the orientation, in 3D ``qw, qx, qy, qz``, a unit quaternion scalar
+    first, the active rotation from the body frame to the lab frame (``x_lab = x +
+    R(q) x_body``: :data:`fabric.schema.ORIENTATION_CONVENTION`; scipy's
+    ``Rotation.as_quat()`` is scalar LAST, ``as_quat(scalar_first=True)`` gives this
+    order; a scalar-last ``(x, y, z, w)`` row is ``qw = w, qx = x, ...``), in 2D ``angle``
+    [rad], counterclockwise about z, body -> lab (from a quaternion about z,
+    ``2 atan2(qz, qw)``). Other columns are ignored.
 Contacts (one row per touching pair and snapshot)
     ``time``; ``id1``, ``id2`` (particle ids, in any order). Optional:
     ``image_x, image_y, image_z`` (ints: id2's image touching id1 is at
@@ -61,7 +67,9 @@ import xarray as xr
 
 from .. import contacts as _contacts
 from ..errors import FrameError
-from ..schema import COMPONENTS_2D, COMPONENTS_3D, OPTIONAL, PARTICLES, WALLS
+from ..checks import QUATERNION_TOLERANCE
+from ..schema import (ANGLE_CONVENTION, COMPONENTS_2D, COMPONENTS_3D, OPTIONAL, ORIENTATION_CONVENTION, PARTICLES,
+                      PARTICLES_OPTIONAL, QUATERNION, WALLS)
 
 
 def _require(frame: pd.DataFrame, columns, what: str, source: str):
@@ -125,15 +133,16 @@ def from_frames(
         [N], ``force_rolling`` [N], ``torque_rolling`` [N m] and ``torque_twisting`` [N m]
         (all on q) where the contact frame has their columns, with coordinates ``p < q`` (for a wall contact
         p is the particle and ``q = -1 - wall id``, ``q_is_wall``), ``active``, the
-        periodic ``image`` of q, and the box (``cell``, ``cell_rate``, ``origin``,
-        ``periodic``) where given. Passes ``fabric.validate``.
+        periodic ``image`` of q, the box (``cell``, ``cell_rate``, ``origin``,
+        ``periodic``) and the particles' ``orientation (time, particle, quaternion)`` (3D)
+        or ``angle (time, particle)`` [rad] (2D) where given. Passes ``fabric.validate``.
 
     Raises
     ------
     FrameError
         Missing columns (named, with the columns found), duplicate rows, contacts at
         times without particle data, unknown particle ids, NaN or inf in a contact's
-        geometry.
+        geometry, orientations that are not finite unit quaternions (or finite angles).
     """
     if planar is None:
         planar = "z" not in particles.columns
@@ -177,6 +186,13 @@ def from_frames(
         coords["step"] = ("time", steps.astype(np.int64))
     ds = xr.Dataset({k: (PARTICLES[k].dims_for(planar), v, PARTICLES[k].attrs()) for k, v in data.items()},
                     coords=coords)
+    oriented = _orientation(particles, planar, source)
+    if oriented is not None:
+        name, values, convention = oriented
+        spec = PARTICLES_OPTIONAL[name]
+        ds[name] = (spec.dims, grid(values), {**spec.attrs(), "convention": convention})
+        if name == "orientation":
+            ds = ds.assign_coords(quaternion=list(QUATERNION))
 
     check_wall_policy(wall_policy)
     is_wall = (contacts["id2_is_wall"].eq(True).to_numpy() if "id2_is_wall" in contacts.columns  # NaN: no wall
@@ -357,6 +373,46 @@ def _check_planar(particles, source):
         raise FrameError(f"{source}: planar=True (a 2D scene) but the particles move in 3D: {what}, particle "
                          f"{particles['id'].iloc[r]} at time {float(particles['time'].iloc[r])!r} s; read it as 3D "
                          "(planar=False)")
+
+
+_QUATERNION_COLUMNS = tuple(f"q{c}" for c in QUATERNION)
+
+
+def _orientation(particles, planar, source):
+    """``(name, values per row, convention)`` of the particles' orientation columns, or None.
+
+    3D: ``qw, qx, qy, qz`` (all four), each row a finite unit quaternion within
+    :data:`fabric.checks.QUATERNION_TOLERANCE`; 2D: ``angle``, finite [rad]. FrameError
+    otherwise, naming the worst row's particle and time.
+    """
+    given = [c for c in _QUATERNION_COLUMNS if c in particles.columns]
+    if planar and given:
+        raise FrameError(f"{source}: a 2D scene takes its orientations as 'angle' [rad], not quaternion columns "
+                         f"{given} (about z: angle = 2 atan2(qz, qw))")
+    if planar:
+        if "angle" not in particles.columns:
+            return None
+        values, name, convention = particles["angle"].to_numpy(dtype=np.float64), "angle", ANGLE_CONVENTION
+        off = np.where(np.isfinite(values), 0.0, np.inf)
+    else:
+        if not given:
+            return None
+        _require(particles, _QUATERNION_COLUMNS, "particles (orientation quaternions)", source)
+        values, name, convention = particles[list(_QUATERNION_COLUMNS)].to_numpy(dtype=np.float64), "orientation", \
+            ORIENTATION_CONVENTION
+        with np.errstate(invalid="ignore"):
+            off = np.abs(np.linalg.norm(values, axis=1) - 1.0)
+        off[~np.isfinite(off)] = np.inf
+    bad = off > (QUATERNION_TOLERANCE if name == "orientation" else 0.0)
+    if bad.any():
+        k = int(np.argmax(off))
+        pid, t = particles["id"].iloc[k], float(particles["time"].iloc[k])
+        what = (f"angle {float(values[k])!r} is not finite" if name == "angle" else
+                f"quaternion {values[k].tolist()} is not a finite unit quaternion (| |q| - 1 | = {off[k]:.3g}, "
+                f"tolerance {QUATERNION_TOLERANCE:g}: 7 significant digits or more)")
+        raise FrameError(f"{source}: {int(bad.sum())} particle rows have a bad orientation; the worst, particle "
+                         f"{pid} at time {t!r} s: {what}")
+    return name, values, convention
 
 
 def _check_radii(particles, source):
