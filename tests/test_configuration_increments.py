@@ -223,3 +223,108 @@ def test_converge_to_the_integrated_rates_as_the_stride_shrinks(seed):
     for k, e in errors.items():
         slope = np.polyfit(np.log(strides), np.log(e), 1)[0]
         assert slope > 2.5, (k, e, slope)
+
+
+# ----------------------------------------------------------------------------- in the plane
+def planar(v):
+    return np.asarray(v, float)
+
+
+def polar(angle):
+    return np.array([np.cos(angle), np.sin(angle)])
+
+
+def perp(angle):
+    """e_z x n(angle): the tangent at the normal of that angle."""
+    return np.array([-np.sin(angle), np.cos(angle)])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi), radii, radii,
+       st.floats(-0.95, 0.95))
+def test_planar_rolling_without_slip_and_pure_sliding_are_exact(alpha0, theta_p, theta_q, a, b, fraction):
+    """Disks: q rolls without slip on a fixed p by an orbit angle alpha (q turns alpha (a + b) / b),
+    then q orbits by alpha without turning (pure sliding (a + b) alpha, Type 3 rolling
+    (a - b) alpha / 2); both along the tangent at the midpoint normal."""
+    alpha = fraction * np.pi * b / (a + b)  # q's own turn stays below half a turn
+    n0, n1, t = polar(alpha0), polar(alpha0 + alpha), perp(alpha0 + alpha / 2)
+    rolls = configuration_increments(theta_p, theta_q, n0, theta_p, theta_q + alpha * (a + b) / b, n1, a, b)
+    assert set(rolls) == {"rolling_1", "rolling_3", "sliding"} and np.shape(rolls["rolling_1"]) == ()
+    assert abs(rolls["rolling_1"] - alpha * (a + b) / b) <= TOL * np.pi
+    assert np.allclose(rolls["rolling_3"], a * alpha * t, rtol=0, atol=TOL * np.pi * (a + b))
+    assert np.abs(rolls["sliding"]).max() <= TOL * np.pi * (a + b)
+    slides = configuration_increments(theta_p, theta_q, n0, theta_p, theta_q, n1, a, b)
+    assert abs(slides["rolling_1"]) <= TOL * np.pi
+    assert np.allclose(slides["sliding"], (a + b) * alpha * t, rtol=0, atol=TOL * np.pi * (a + b))
+    assert np.allclose(slides["rolling_3"], 0.5 * (a - b) * alpha * t, rtol=0, atol=TOL * np.pi * (a + b))
+
+
+@settings(max_examples=80, deadline=None)
+@given(*[st.floats(-np.pi, np.pi)] * 6, radii, radii, st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi))
+def test_planar_objective_under_finite_rotations_of_the_observer(alpha0, alpha1, tp0, tq0, tp1, tq1, a, b, q0, q1):
+    """An observer turned by q0 at t0 and q1 at t1 (translations do not enter) sees the same turn
+    and the same arcs along the midpoint tangent, which turns with the observer's mean turn
+    (taken as q0 + wrap(q1 - q0) / 2, as the kernel takes the normal's)."""
+    base = configuration_increments(tp0, tq0, polar(alpha0), tp1, tq1, polar(alpha1), a, b)
+    seen = configuration_increments(tp0 + q0, tq0 + q0, polar(alpha0 + q0), tp1 + q1, tq1 + q1,
+                                    polar(alpha1 + q1), a, b)
+    scale = TOL * 8 * np.pi * (1 + a + b)
+    assert abs(np.angle(np.exp(1j * (seen["rolling_1"] - base["rolling_1"])))) <= scale
+    # the arcs: signed components along each one's own midpoint tangent; their lengths
+    for name in ("rolling_3", "sliding"):
+        assert abs(np.linalg.norm(seen[name]) - np.linalg.norm(base[name])) <= scale
+        turn0 = alpha0 + 0.5 * np.angle(np.exp(1j * (alpha1 - alpha0)))
+        turn1 = alpha0 + q0 + 0.5 * np.angle(np.exp(1j * (alpha1 + q1 - alpha0 - q0)))
+        assert abs(seen[name] @ perp(turn1) - base[name] @ perp(turn0)) <= scale
+
+
+class PlanarMotion:
+    """Two touching disks: p at the origin turning by theta_p(t), q's centre at (a + b) n(alpha(t)),
+    q turning by theta_q(t); quadratic angles, every rate in closed form."""
+
+    def __init__(self, rng, a=1.0, b=0.6):
+        self.a, self.b = a, b
+        self.coef = {k: rng.normal(size=3) for k in ("p", "n", "q")}
+
+    def _angle(self, key, t):
+        c0, c1, c2 = self.coef[key]
+        t = np.asarray(t, float)
+        return c0 + c1 * t + c2 * t * t, c1 + 2 * c2 * t
+
+    def rates(self, t):
+        from fabric.kinematics import deformation, rolling_1, rolling_3_spheres, split_deformation
+        (_, wp), (alpha, da), (_, wq) = (self._angle(k, t) for k in ("p", "n", "q"))
+        n = np.stack([np.cos(alpha), np.sin(alpha)], axis=-1)
+        vq = (self.a + self.b) * da[:, None] * np.stack([-n[:, 1], n[:, 0]], axis=-1)
+        v_def = deformation(np.zeros(2), wp, self.a * n, vq, wq, -self.b * n)
+        sliding = split_deformation(v_def, n)[1]
+        roll = rolling_1(wp, wq, n)
+        return dict(rolling_1=roll, sliding=sliding, rolling_3=rolling_3_spheres(roll, sliding, n, self.a, self.b))
+
+    def integrated(self, h, steps=2000):
+        t = np.linspace(0.0, h, steps + 1)
+        return {k: np.trapezoid(v, t, axis=0) for k, v in self.rates(t).items()}
+
+    def configuration(self, h):
+        (tp, _), (alpha, _), (tq, _) = (self._angle(k, [0.0, h]) for k in ("p", "n", "q"))
+        n = np.stack([np.cos(alpha), np.sin(alpha)], axis=-1)
+        return configuration_increments(tp[0], tq[0], n[0], tp[1], tq[1], n[1], self.a, self.b)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_planar_converge_to_the_integrated_rates_as_the_stride_shrinks(seed):
+    """As in 3D: the turn and the arcs integrate the rates exactly (to the sub-steps'
+    trapezoid, h^3 / (12 * 2000^2) of the second derivative), the vectors' direction along the
+    midpoint tangent is the midpoint rule: O(h^3) over an interval h, fitted slope > 2.5; the
+    one-step increment is the rates' mean over the step times h (slope of the increments 1)."""
+    motion = PlanarMotion(np.random.default_rng(seed))
+    strides = np.array([0.08, 0.04, 0.02, 0.01])
+    errors = {k: [] for k in ("rolling_1", "rolling_3", "sliding")}
+    for h in strides:
+        exact, conf = motion.integrated(h), motion.configuration(h)
+        for k in errors:
+            errors[k].append(np.max(np.abs(conf[k] - exact[k])))
+    assert max(errors["rolling_1"]) <= 1e-12  # a difference of angles: exact
+    for k in ("rolling_3", "sliding"):
+        slope = np.polyfit(np.log(strides), np.log(errors[k]), 1)[0]
+        assert slope > 2.5, (k, errors[k], slope)

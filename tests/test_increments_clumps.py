@@ -123,23 +123,7 @@ def test_increments_true_means_configuration_where_orientations_exist(out):
         motion_magnitudes(out, "rolling_2", increments="configuration")
     with pytest.raises(ValueError, match="increments must be"):
         motion_magnitudes(out, increments="configurations")
-    with pytest.raises(ContractError, match="3D only"):
-        configuration_increments(out.isel(i=[0, 1]))
+    with pytest.raises(MissingVariable, match="in 2D needs the variables \\['angle'\\]"):
+        configuration_increments(out.isel(i=[0, 1]))  # 2D takes angles, not quaternions
     with pytest.raises(ContractError, match="two snapshots"):
         configuration_increments(out.isel(time=[3]))
-
-
-def test_contacts_with_walls_are_nan_the_others_computed():
-    """The YADE wall fixture (recorder v1: no ``ori``), given still orientations: a sphere's
-    travel over a plane is not built, so its wall contacts are NaN, not an error."""
-    ds = read_yade(os.path.join(os.path.dirname(__file__), "data", "yade", "walls", "walls_*.npz"))
-    still = np.zeros((ds.sizes["time"], ds.sizes["particle"], 4))
-    still[..., 0] = 1.0
-    ds = ds.assign(orientation=(("time", "particle", "quaternion"), still)).assign_coords(quaternion=list("wxyz"))
-    inc = configuration_increments(ds)
-    wall = ds["q_is_wall"].values
-    persists = np.logical_and(*_ends(fabric.analyses.active_mask(ds))).values
-    assert wall.any() and (persists[:, ~wall]).any()
-    assert np.isnan(inc["sliding_increment"].values[:, wall]).all()
-    assert (np.isfinite(inc["sliding_increment"].values[:, ~wall]).all(-1) == persists[:, ~wall]).all()
-    assert np.abs(inc["rolling_1_increment"].values[:, ~wall][persists[:, ~wall]]).max() == 0.0  # nothing turns

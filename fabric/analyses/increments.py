@@ -11,11 +11,12 @@ Two kinds of increment of a contact's motions over an interval between snapshots
     at both ends): Type 1 rolling and twisting from the particles' orientations, Type 3
     rolling and sliding from the distances the contact point travelled over each surface
     (:mod:`fabric.kinematics.increments`, which states the derivation). Needs
-    ``orientation`` (``fabric.schema.PARTICLES_OPTIONAL``), spheres (``radius_p``,
-    ``radius_q``) and 3D; does not depend on the stride.
+    ``orientation`` (2D: ``angle``; ``fabric.schema.PARTICLES_OPTIONAL``) and spheres or
+    disks (``radius_p``, ``radius_q``), or flat walls (``radius_q = inf``, with the wall's
+    velocity and the contact point); does not depend on the stride.
 
 :func:`increment_kind` is the one reading of ``increments=`` for every analysis:
-``True`` means configuration increments where the data has orientations (and the rolling
+``True`` means configuration increments where the data has orientations or angles (and the rolling
 asked for is one they give: not Type 2), integrated rates otherwise.
 """
 
@@ -37,7 +38,7 @@ __all__ = ["configuration_increments", "increment_kind", "KINDS"]
 #: The kinds of increment (``increments=``), besides ``False`` (rates, no increments).
 KINDS = ("configuration", "rates")
 
-_NEEDS = ["orientation", "normal", "radius_p", "radius_q"]
+_NEEDS = ["normal", "radius_p", "radius_q"]
 def increment_kind(out: xr.Dataset, increments: bool | str, rolling: str = "rolling_3") -> str | None:
     """Which increments ``increments=`` asks for on ``out``: None (rates, no increments),
     ``"configuration"`` or ``"rates"``.
@@ -47,8 +48,8 @@ def increment_kind(out: xr.Dataset, increments: bool | str, rolling: str = "roll
     out : xarray.Dataset
         The contact history.
     increments : bool or {"configuration", "rates"}
-        False: none; True: ``"configuration"`` where ``out`` has ``orientation``, is 3D and
-        ``rolling`` is not ``"rolling_2"`` (configurations give no Type 2 rolling),
+        False: none; True: ``"configuration"`` where ``out`` has ``orientation`` (2D:
+        ``angle``) and ``rolling`` is not ``"rolling_2"`` (configurations give no Type 2 rolling),
         ``"rates"`` otherwise; a kind by name is taken as it is.
     rolling : str
         The rolling measure the caller compares.
@@ -61,8 +62,8 @@ def increment_kind(out: xr.Dataset, increments: bool | str, rolling: str = "roll
     if increments is False or increments is None:
         return None
     if increments is True:
-        three_d = "i" not in out.dims or out.sizes["i"] == 3
-        usable = "orientation" in out and three_d and rolling != "rolling_2"
+        planar = "i" in out.dims and out.sizes["i"] == 2
+        usable = ("angle" if planar else "orientation") in out and rolling != "rolling_2"
         return "configuration" if usable else "rates"
     if increments not in KINDS:
         raise ValueError(f"increments must be False, True, 'configuration' or 'rates', not {increments!r}")
@@ -73,7 +74,51 @@ def increment_kind(out: xr.Dataset, increments: bool | str, rolling: str = "roll
 
 
 def _at(orientation: xr.DataArray, index: xr.DataArray) -> xr.DataArray:
-    return orientation.isel(particle=index).transpose("time", "contact", "quaternion")
+    return orientation.isel(particle=index).transpose("time", "contact", ...)
+
+
+def _wall_orientation(orientation: xr.DataArray, out: xr.Dataset, wall: xr.DataArray) -> xr.DataArray:
+    """``orientation`` (q's, per contact) with a wall's own where q is one: the identity (2D:
+    angle 0) for a wall that does not turn (``wall_spin`` zero or absent), NaN for one that
+    does (the data holds no wall orientation)."""
+    still = xr.DataArray([1.0, 0.0, 0.0, 0.0], dims="quaternion") if "quaternion" in orientation.dims else 0.0
+    if "wall_spin" in out:
+        spin = out["wall_spin"]
+        turning = (spin != 0).any("i") if "i" in spin.dims else spin != 0
+        still = xr.where(turning, np.nan, still)
+    return xr.where(wall, still, orientation)
+
+
+def _wall_travel(out: xr.Dataset, index_p: xr.DataArray, wall: xr.DataArray) -> xr.DataArray | None:
+    """The contact point's displacement relative to the wall over each interval [m] (lab
+    frame), on the wall contacts; None without a contact point or the wall's velocity.
+
+    ``(c1 - c0) - (v_w0 + v_w1) dt / 2``: the wall's displacement from its velocity (exact for
+    a wall at constant velocity; LIGGGHTS gives no material point of a mesh). The contact
+    point ``c`` is ``contact_point``, or p's position plus ``arm_p`` where p's reference point
+    is its centre (no clumps). In periodic directions the displacement is taken to the
+    nearest image (a particle wrapped into the cell between the snapshots).
+    """
+    if "wall_velocity" not in out:
+        return None
+    if "contact_point" in out:
+        point = out["contact_point"]
+    elif "position" in out and "arm_p" in out and "body_p" not in out.coords:
+        point = out["position"].isel(particle=index_p) + out["arm_p"]
+    else:
+        return None
+    (c0, c1), (v0, v1) = interval_ends(point.where(wall)), interval_ends(out["wall_velocity"].where(wall))
+    dt = interval_ends(out["time"].astype(float))
+    travel = (c1 - c0) - 0.5 * (v0 + v1) * (dt[1] - dt[0])
+    if "cell" in out and "periodic" in out and bool(np.any(out["periodic"].values)):
+        cell = interval_ends(out["cell"])[1]
+        # minimum image in the periodic directions: k = round(H^-1 travel), travel - H k
+        inverse = xr.apply_ufunc(np.linalg.inv, cell, input_core_dims=[["i", "j"]],
+                                 output_core_dims=[["j", "i"]], dask="parallelized", output_dtypes=[float])
+        shifts = xr.dot(inverse, travel, dim="i").rename(j="i")
+        shifts = xr.where(out["periodic"], np.round(shifts), 0.0)
+        travel = travel - xr.dot(cell, shifts.rename(i="j"), dim="j")
+    return travel.transpose("time", "contact", "i")
 
 
 def configuration_increments(out: xr.Dataset) -> xr.Dataset:
@@ -82,64 +127,70 @@ def configuration_increments(out: xr.Dataset) -> xr.Dataset:
     Parameters
     ----------
     out : xarray.Dataset
-        A 3D contact history (the input or the output of :func:`fabric.decompose`) with
-        ``orientation`` (time, particle, quaternion), ``normal``, ``radius_p``,
-        ``radius_q`` (``overlap`` optional: the radii are then those of the spheres
-        touching at the contact point, :func:`fabric.kinematics.radii.contact_radii`,
-        averaged over the two ends, as ``decompose`` takes them for Type 3 rolling) and
-        contact coordinates ``p``, ``q``.
+        A contact history (the input or the output of :func:`fabric.decompose`) with
+        ``orientation`` (time, particle, quaternion) in 3D or ``angle`` (time, particle) in
+        2D, ``normal``, ``radius_p``, ``radius_q`` (``overlap`` optional: the radii are
+        then those of the spheres touching at the contact point,
+        :func:`fabric.kinematics.radii.contact_radii`, averaged over the two ends, as
+        ``decompose`` takes them for Type 3 rolling) and contact coordinates ``p``, ``q``.
+        Contacts with flat walls (``q_is_wall``) need ``wall_velocity`` and the contact
+        point (``contact_point``, or ``position`` and ``arm_p``); a wall that turns
+        (``wall_spin`` not zero) gives NaN.
 
     Returns
     -------
     xarray.Dataset
-        ``rolling_1_increment`` (time, contact, i) [rad], ``twisting_increment`` (time, contact)
-        [rad], ``rolling_3_increment`` (time, contact, i) [m], ``sliding_increment`` (time,
-        contact, i) [m] (named apart from the rates they integrate) over each
-        interval (Kuhn and Bagi 2005, eq. 33, 34, 44, 45, finite:
-        :mod:`fabric.kinematics.increments`); ``time`` the interval's midpoint, with
-        ``time_start``, ``time_end``; NaN where the contact is not active at both ends,
-        and for contacts with walls. Lazy on dask input.
+        ``rolling_1_increment`` (time, contact, i) [rad] (2D: (time, contact)),
+        ``twisting_increment`` (time, contact) [rad] (3D only), ``rolling_3_increment``
+        (time, contact, i) [m], ``sliding_increment`` (time, contact, i) [m] (named apart
+        from the rates they integrate) over each interval (Kuhn and Bagi 2005, eq. 33, 34,
+        44, 45, finite: :mod:`fabric.kinematics.increments`); ``time`` the interval's
+        midpoint, with ``time_start``, ``time_end``; NaN where the contact is not active at
+        both ends. Lazy on dask input.
 
     Raises
     ------
     MissingVariable
         Without the variables above.
     ContractError
-        In 2D, or with fewer than two snapshots.
+        With fewer than two snapshots.
     """
-    require(out, _NEEDS, "configuration increments")
-    if out.sizes.get("i", 3) != 3:
-        raise ContractError("configuration increments are built in 3D only (2D scenes have no orientation "
-                            "quaternion)")
+    planar = out.sizes.get("i", 3) == 2
+    orientation_name = "angle" if planar else "orientation"
+    require(out, [orientation_name, *_NEEDS], "configuration increments" + (" in 2D" if planar else ""))
     if "time" not in out.dims or out.sizes["time"] < 2:
         raise ContractError("configuration increments need at least two snapshots along 'time'")
-    wall = out["q_is_wall"] if "q_is_wall" in out.coords else None
-    q_ids = out["q"] if wall is None else out["q"].where(~wall, out["p"])  # a wall's increments are NaN
+    wall = out["q_is_wall"] if "q_is_wall" in out.coords else xr.zeros_like(out["p"], dtype=bool)
+    q_ids = out["q"].where(~wall, out["p"])  # (a wall's orientation replaces p's below)
     index_p, index_q = particle_index(out, out["p"]), particle_index(out, q_ids)
-    radius_p, radius_q = out["radius_p"], out["radius_q"]
-    if wall is not None:
-        radius_q = radius_q.where(~wall, np.inf)
+    orientation = out[orientation_name]
+    at_p = _at(orientation, index_p)
+    at_q = _wall_orientation(_at(orientation, index_q), out, wall).transpose(*at_p.dims)
+    radius_p, radius_q = out["radius_p"], out["radius_q"].where(~wall, np.inf)
     if "overlap" in out:
         radius_p, radius_q = contact_radii(radius_p, radius_q, out["overlap"])  # arithmetic: lazy stays lazy
-    starts, ends = zip(*(interval_ends(a) for a in (_at(out["orientation"], index_p), _at(out["orientation"], index_q),
-                                            out["normal"].transpose(..., "i"), radius_p, radius_q)))
+    starts, ends = zip(*(interval_ends(a) for a in (at_p, at_q, out["normal"].transpose(..., "i"), radius_p,
+                                                    radius_q)))
     radius_p, radius_q = (0.5 * (s + e) for s, e in zip(starts[3:], ends[3:]))
+    travel = _wall_travel(out, index_p, wall) if bool(wall.any()) else None
+    names = [name for name in INCREMENTS if not (planar and name == "twisting")]
+    vector = {"rolling_3", "sliding"} | (set() if planar else {"rolling_1"})
 
-    def kernel(qp0, qq0, n0, qp1, qq1, n1, a, b):
-        result = increments_kernel(qp0, qq0, n0, qp1, qq1, n1, a, b)
-        return tuple(result[name] for name in INCREMENTS)
+    def kernel(qp0, qq0, n0, qp1, qq1, n1, a, b, *wall_travel):
+        result = increments_kernel(qp0, qq0, n0, qp1, qq1, n1, a, b, wall_travel[0] if wall_travel else None)
+        return tuple(result[name] for name in names)
 
-    core = [["quaternion"], ["quaternion"], ["i"]]
+    core = [[] if planar else ["quaternion"]] * 2 + [["i"]]
     results = xr.apply_ufunc(
-        kernel, *starts[:3], *ends[:3], radius_p, radius_q,
-        input_core_dims=[*core, *core, [], []],
-        output_core_dims=[[] if name == "twisting" else ["i"] for name in INCREMENTS],
-        dask="parallelized", output_dtypes=[float] * len(INCREMENTS),
+        kernel, *starts[:3], *ends[:3], radius_p, radius_q, *([] if travel is None else [travel]),
+        input_core_dims=[*core, *core, [], [], *([] if travel is None else [["i"]])],
+        output_core_dims=[["i"] if name in vector else [] for name in names],
+        dask="parallelized", output_dtypes=[float] * len(names),
     )
     persists = interval_active(active_mask(out))
     coords = interval_coords(out["time"])
     data = {}
-    for name, value in zip(INCREMENTS, results):
+    for name, value in zip(names, results):
         data[f"{name}_increment"] = declared(value.assign_coords(coords).where(persists), f"{name}_increment",
                                              increments="configuration (fabric.kinematics.increments)")
     return xr.Dataset(data)

@@ -231,8 +231,8 @@ def motion_magnitudes(
         (:class:`fabric.cautions.SparseIncrementsWarning`, with the stride study's
         figures). ``"configuration"``: from the two configurations
         (:func:`fabric.analyses.increments.configuration_increments`: orientations,
-        spheres, 3D; any stride; Type 1 and Type 3 rolling only). True: configuration
-        increments where ``ds`` has ``orientation`` (and ``rolling`` is not
+        2D angles; spheres, disks, flat walls; any stride; Type 1 and Type 3 rolling only).
+        True: configuration increments where ``ds`` has ``orientation`` or ``angle`` (and ``rolling`` is not
         ``"rolling_2"``), rates otherwise (:func:`fabric.analyses.increments.increment_kind`);
         the result's attribute ``increments`` says which.
     rolling_2 : {"norm", "spheres"}

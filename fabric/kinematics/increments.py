@@ -49,9 +49,34 @@ under ``x -> Q(t) x + c(t)`` every ``R`` becomes ``Q R`` and ``n`` becomes ``Q n
 Exact for motions with a constant relative axis (a sphere rolling on another, pure
 twist, pure sliding along a great circle); to second order in the stride the
 trapezoid integral of the rates otherwise (both are midpoint-accurate).
-Walls (``inf`` radius) are NaN: a plane's travel needs the contact point's position in
-the wall's frame, not built. Angles of half a turn or more between snapshots are not
-resolved (a rotation vector's angle is in [0, pi]).
+Angles of half a turn or more between snapshots are not resolved (a rotation vector's
+angle is in [0, pi]; in 2D every turn is taken in [-pi, pi)).
+
+Walls (``radius_q = inf``, a plane q). The contact point's travel over the plane is its
+displacement relative to the wall's material points, ``(c1 - c0) - (x_w1 - x_w0)`` for a
+wall that translates (``wall_travel``: the caller knows the wall's motion), less its part
+along the midpoint normal (the change of overlap moves the point across, not over, the
+plane); it replaces ``s_q`` (brought into p's midpoint frame), and the sphere's travel is
+the geodesic as above, so sliding and Type 3 rolling are step 4's. Type 1 rolling and
+twisting are step 1's with the wall's orientation for ``R_q`` (the identity for a wall that
+does not turn: then the sphere's own rotation, reversed). Rolling without slip on a plane:
+both travels are the distance rolled, sliding is 0 and Type 3 rolling that distance.
+
+In the plane (2D, ``normal`` of 2 components, orientations the angles ``theta`` [rad]
+about z). With ``alpha`` the angle of ``n``, the contact point's body-frame angle on p is
+``alpha - theta_p`` and on q ``alpha + pi - theta_q``; over the interval (turns wrapped to
+[-pi, pi)) the point runs the signed arcs ``a d(alpha - theta_p)`` over p and ``b
+d(alpha - theta_q)`` over q, the latter backwards along the tangent ``t = e_z x n`` (q's
+point faces ``-n``). Along ``t`` at the midpoint normal: Type 3 rolling ``(s_p + s_q) / 2``,
+sliding ``s_p - s_q`` with ``s_p = a d(alpha - theta_p)``, ``s_q = -b d(alpha - theta_q)``
+(3D steps 3-4 with a fixed axis e_z: the geodesics are these arcs), and Type 1 rolling
+the relative turn ``d(theta_q - theta_p)`` [rad] (eq. 33: in the plane the relative spin is
+all tangential, so there is no twisting). The arcs and the turn are exact for any motion
+within half a turn (every 2D rotation is about the one axis e_z, so the rates integrate to
+these differences of angles); the vectors put the arcs along the midpoint tangent, within
+O(h^3) of the rates' integral along the turning tangent. An observer turning by any angles
+at the two snapshots adds the same angle to ``alpha``, ``theta_p`` and ``theta_q`` at each
+and changes none of the arcs.
 """
 
 from __future__ import annotations
@@ -97,52 +122,89 @@ def _travel(d0, d1, radius):
     return (radius * per_chord)[:, None] * chord
 
 
+def _wall_travel(wall_travel, normal_mid, shape, n, d):
+    """The contact point's travel over a flat wall: the tangential part of its displacement
+    relative to the wall (lab frame), flattened to ``(n, d)``; NaN where not given."""
+    if wall_travel is None:
+        return np.full((n, d), np.nan)
+    travel = np.array(np.broadcast_to(np.asarray(wall_travel, float), (*shape, d)).reshape(n, d))
+    return tangential(travel, normal_mid)[1]
+
+
 def configuration_increments(orientation_p0, orientation_q0, normal0,
                              orientation_p1, orientation_q1, normal1,
-                             radius_p, radius_q):
+                             radius_p, radius_q, wall_travel=None):
     """Type 1 rolling, twisting, Type 3 rolling and sliding over an interval, from its two configurations.
 
-    The derivation is the module docstring's; 3D only.
+    The derivation is the module docstring's (3D; 2D and walls in its last sections).
 
     Parameters
     ----------
-    orientation_p0, orientation_q0, orientation_p1, orientation_q1 : (..., 4) array
+    orientation_p0, orientation_q0, orientation_p1, orientation_q1 : (..., 4) array, or (...) in 2D
         Unit quaternions (w, x, y, z), active rotations body -> lab, of p and q at the
-        interval's start (0) and end (1). Rows are renormalised (scipy).
-    normal0, normal1 : (..., 3) array
+        interval's start (0) and end (1); rows are renormalised (scipy). In 2D the rotation
+        angles [rad] about z. A flat wall q: its orientation (identity, or 0, for a wall
+        that does not turn).
+    normal0, normal1 : (..., 3) or (..., 2) array
         Unit contact normals, outward from p, at the start and the end.
     radius_p, radius_q : (...) array
-        Radii of the spheres that touch at the contact point [m] (the mean over the
-        interval for overlapping spheres: ``fabric.kinematics.radii.contact_radii``);
-        ``inf`` (a wall) gives NaN.
+        Radii of the spheres (disks) that touch at the contact point [m] (the mean over
+        the interval for overlapping spheres: ``fabric.kinematics.radii.contact_radii``);
+        ``inf`` for a flat wall q.
+    wall_travel : (..., 3) or (..., 2) array, optional
+        Where q is a wall: the contact point's displacement relative to the wall over the
+        interval (lab frame) [m], ``(c1 - c0) - (wall displacement)`` for a wall that does
+        not turn; its part along the normal (a change of overlap) is dropped. None: wall
+        contacts are NaN.
 
     Returns
     -------
     dict of arrays
-        ``rolling_1`` (..., 3) [rad], ``twisting`` (...) [rad], ``rolling_3`` (..., 3) [m],
-        ``sliding`` (..., 3) [m] (:data:`INCREMENTS`); vectors in the lab frame at the
-        interval's midpoint orientation of p. NaN where an input is not finite.
+        ``rolling_1`` (..., 3) [rad] (2D: (...)), ``twisting`` (...) [rad] (3D only),
+        ``rolling_3`` (..., d) [m], ``sliding`` (..., d) [m] (:data:`INCREMENTS`); vectors
+        in the lab frame at the interval's midpoint orientation of p. NaN where an input
+        is not finite.
     """
     normal0, normal1 = np.asarray(normal0, float), np.asarray(normal1, float)
-    if normal0.shape[-1] != 3:
-        raise ValueError("configuration increments are built in 3D only (normals of 3 components)")
-    shape = np.broadcast_shapes(normal0.shape[:-1], normal1.shape[:-1], np.shape(orientation_p0)[:-1],
-                                np.shape(orientation_q0)[:-1], np.shape(orientation_p1)[:-1],
-                                np.shape(orientation_q1)[:-1], np.shape(radius_p), np.shape(radius_q))
+    d = normal0.shape[-1]
+    if d not in (2, 3) or normal1.shape[-1] != d:
+        raise ValueError(f"normals need 3 (or in 2D 2) components, not {normal0.shape[-1]} and {normal1.shape[-1]}")
+    k = 4 if d == 3 else 0  # an orientation's components: a quaternion, or one angle
+    shape = np.broadcast_shapes(normal0.shape[:-1], normal1.shape[:-1],
+                                *(np.shape(o)[:np.ndim(o) - (1 if k else 0)]
+                                  for o in (orientation_p0, orientation_q0, orientation_p1, orientation_q1)),
+                                np.shape(radius_p), np.shape(radius_q))
     n = int(np.prod(shape))
 
     def flat(a, k):
         # a copy: scipy's rotations take no read-only (broadcast) buffers
         return np.array(np.broadcast_to(np.asarray(a, float), (*shape, k) if k else shape).reshape((n, k) if k else n))
 
-    empty = {name: np.full((*shape, 3) if name != "twisting" else shape, np.nan) for name in INCREMENTS}
+    names = [name for name in INCREMENTS if d == 3 or name != "twisting"]  # no twisting in the plane
+    scalar = ("twisting",) if d == 3 else ("rolling_1",)  # 2D: a scalar turn about z
+    empty = {name: np.full(shape if name in scalar else (*shape, d), np.nan) for name in names}
     if n == 0:
         return empty
-    (rp0, okp0), (rq0, okq0) = _rotations(flat(orientation_p0, 4)), _rotations(flat(orientation_q0, 4))
-    (rp1, okp1), (rq1, okq1) = _rotations(flat(orientation_p1, 4)), _rotations(flat(orientation_q1, 4))
-    n0, n1 = flat(normal0, 3), flat(normal1, 3)
+    n0, n1 = flat(normal0, d), flat(normal1, d)
     a, b = flat(radius_p, 0), flat(radius_q, 0)
-    a[~np.isfinite(a)], b[~np.isfinite(b)] = np.nan, np.nan  # a wall's travel is not built: NaN, not inf * 0
+    wall = np.isinf(b)
+    a[~np.isfinite(a)] = np.nan  # p is a particle: a finite radius
+    b[~np.isfinite(b) & ~wall] = np.nan
+    orientations = [flat(o, k) for o in (orientation_p0, orientation_q0, orientation_p1, orientation_q1)]
+    step = _spatial if d == 3 else _planar
+    results, ok = step(*orientations, n0, n1, a, b, wall, lambda mid: _wall_travel(wall_travel, mid, shape, n, d))
+    bad = ~(ok & np.isfinite(a) & (np.isfinite(b) | wall))
+    for name in names:
+        value = results[name]
+        value[bad] = np.nan
+        empty[name] = value.reshape(empty[name].shape)
+    return empty
+
+
+def _spatial(qp0, qq0, qp1, qq1, n0, n1, a, b, wall, wall_travel):
+    """3D: steps 1-5 of the module docstring on flat ``(n, .)`` arrays; (results, finite rows)."""
+    (rp0, okp0), (rq0, okq0) = _rotations(qp0), _rotations(qq0)
+    (rp1, okp1), (rq1, okq1) = _rotations(qp1), _rotations(qq1)
     # 1. relative orientation and its increment, in p's body frame
     to_p0, to_p1, to_q0, to_q1 = rp0.inv(), rp1.inv(), rq0.inv(), rq1.inv()  # lab -> body frames
     m0, m1 = to_p0 * rq0, to_p1 * rq1
@@ -152,18 +214,40 @@ def configuration_increments(orientation_p0, orientation_q0, normal0,
     nu_mid = _unit(nu0 + nu1)
     twist, roll_1 = tangential(phi, nu_mid)
     # 3. the contact point's travel over each surface; q's brought into p's frame
-    travel_p = _travel(nu0, nu1, a)
-    travel_q = _halfway(m0, m1).apply(_travel(-to_q0.apply(n0), -to_q1.apply(n1), b))
-    # 4. Type 3 rolling and sliding; 5. to the lab frame
     to_lab = _halfway(rp0, rp1)
-    bad = ~(okp0 & okq0 & okp1 & okq1 & np.isfinite(a) & np.isfinite(b))
+    travel_p = _travel(nu0, nu1, a)
+    travel_q = _halfway(m0, m1).apply(_travel(-to_q0.apply(n0), -to_q1.apply(n1), np.where(wall, 1.0, b)))
+    if wall.any():  # over a plane: the wall's own travel, in p's midpoint frame (section "Walls")
+        travel_q[wall] = to_lab.inv().apply(wall_travel(_unit(n0 + n1)))[wall]
+    # 4. Type 3 rolling and sliding; 5. to the lab frame
     results = {
         "rolling_1": to_lab.apply(roll_1),
         "twisting": twist,
         "rolling_3": to_lab.apply(0.5 * (travel_p + travel_q)),
         "sliding": to_lab.apply(travel_p - travel_q),
     }
-    for name, value in results.items():
-        value[bad] = np.nan
-        empty[name] = value.reshape(empty[name].shape)
-    return empty
+    return results, okp0 & okq0 & okp1 & okq1
+
+
+def _wrap(angle):
+    """Angles to [-pi, pi): the turn between two snapshots, as a rotation vector's angle in 3D."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _planar(tp0, tq0, tp1, tq1, n0, n1, a, b, wall, wall_travel):
+    """2D (section "In the plane" of the module docstring); (results, finite rows)."""
+    alpha0 = np.arctan2(n0[:, 1], n0[:, 0])
+    turn = _wrap(np.arctan2(n1[:, 1], n1[:, 0]) - alpha0)  # of the normal
+    alpha_mid = alpha0 + 0.5 * turn
+    normal_mid = np.stack([np.cos(alpha_mid), np.sin(alpha_mid)], axis=-1)
+    tangent = np.stack([-normal_mid[:, 1], normal_mid[:, 0]], axis=-1)  # e_z x n
+    arc_p = a * _wrap(turn - (tp1 - tp0))  # the contact point over p: its body-frame angle alpha - theta_p
+    arc_q = -np.where(wall, 1.0, b) * _wrap(turn - (tq1 - tq0))  # over q, at -n: counted along e_z x n
+    if wall.any():
+        arc_q = np.where(wall, np.sum(wall_travel(normal_mid) * tangent, axis=-1), arc_q)
+    results = {
+        "rolling_1": _wrap((tq1 - tp1) - (tq0 - tp0)),
+        "rolling_3": (0.5 * (arc_p + arc_q))[:, None] * tangent,
+        "sliding": (arc_p - arc_q)[:, None] * tangent,
+    }
+    return results, np.isfinite(tp0 + tq0 + tp1 + tq1)
