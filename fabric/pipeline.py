@@ -500,17 +500,31 @@ def _summary_motions(ds: xr.Dataset, motions, rolling: str) -> tuple[str, ...]:
 
 
 def summary_variables(ds: xr.Dataset, motions: Iterable[str] | str | None = None,
-                      rolling: str = "rolling_3") -> list[str]:
-    """The contact variables of ``ds`` that :func:`summary_dataset` reads, in the order of ``ds``.
+                      rolling: str = "rolling_3", increments: bool | str = False) -> list[str]:
+    """The variables of ``ds`` that :func:`summary_dataset` reads, in the order of ``ds``.
 
     The motions already in ``ds``, the inputs of the others (:func:`fabric.decompose.variables_read`),
     ``normal`` and ``active``, and the radii for ``rolling="rolling_1"`` (its length R*).
+    With ``increments`` that are configuration increments on ``ds``
+    (:func:`fabric.analyses.increment_kind`), also what those read: ``orientation`` (2D:
+    ``angle``), the radii and ``overlap``, and for walls the wall's velocity and spin, the
+    contact point (or the positions and ``arm_p``) and the periodic cell; the only
+    variables not over ``contact`` are these.
     """
+    from .analyses.increments import increment_kind
+
     needed = _summary_motions(ds, motions, rolling)
     present = {m for m in needed if m in ds}
     reads = (set(variables_read(ds, [m for m in needed if m not in present])) | present
              | ({"normal", "active"} & set(ds.data_vars))
              | ({"radius_p", "radius_q"} & set(ds.data_vars) if rolling == "rolling_1" else set()))
+    if increments and increment_kind(ds, increments, rolling) == "configuration":
+        reads |= {"orientation", "angle", "radius_p", "radius_q", "overlap"}
+        if "q_is_wall" in ds.coords:
+            reads |= {"wall_velocity", "wall_spin", "contact_point", "cell", "periodic"}
+            if "contact_point" not in ds:
+                reads |= {"position", "arm_p"}
+        return [v for v in ds.data_vars if v in reads]
     return [v for v in ds.data_vars if "contact" in ds[v].dims and v in reads]
 
 
@@ -554,8 +568,12 @@ def summary_dataset(
         ratio)`` with ``histograms``. Reductions over ``contact`` are sums of per-block
         partial results, so no task needs a whole snapshot, except the median sliding rate
         of the default threshold, which gathers one float per contact of a time chunk.
+        With ``increments=``, the attribute ``increment_kind`` says which increments were
+        classified: ``"configuration: ..."`` where ``ds`` has ``orientation`` (2D:
+        ``angle``; :func:`fabric.analyses.increment_kind`), ``"rates: ..."`` otherwise.
     """
     from .analyses import summary as _summary
+    from .analyses.increments import increment_kind
 
     shown = motion_list(motions, is_planar(ds)) if motions is not None else ("sliding", rolling)
     needed = tuple(dict.fromkeys(["sliding", rolling, *shown]))
@@ -568,14 +586,24 @@ def summary_dataset(
     res = res.drop_vars([c for c in res.coords if "contact" in res[c].dims])
     if classify_kwargs.get("increments") and "step" in ds.coords and ds["step"].dims == ("time",):
         res = _interval_steps(res, ds["step"])
+    kind = increment_kind(ds, classify_kwargs.get("increments", False), rolling)
     res.attrs = {
         "title": "granular-fabric summary of a contact history",
         "rolling": rolling,
         "motions": ", ".join(shown),
         **{k: str(v) for k, v in classify_kwargs.items()},
+        **({} if kind is None else {"increment_kind": f"{kind}: {_INCREMENT_KINDS[kind]}"}),
         **{k: v for k, v in ds.attrs.items() if k in ("source", "engine", "engine_version")},
     }
     return res
+
+
+#: What each kind of increment in a summary's ``increment_kind`` attribute is.
+_INCREMENT_KINDS = {
+    "configuration": "from the two configurations of each persisting contact (orientations, "
+                     "fabric.kinematics.increments)",
+    "rates": "the trapezoid integral of the sampled rates (fabric.cautions: sparse snapshots)",
+}
 
 
 def _interval_steps(res: xr.Dataset, step: xr.DataArray) -> xr.Dataset:
@@ -689,10 +717,12 @@ def _summarize(archive, out, motions, rolling, fabric, histograms, bins, memory_
     sizes, file_chunks, _ = _layout(archive)
     header = open_archive(archive)
     try:
-        reads = summary_variables(header, motions, rolling)
+        reads = summary_variables(header, motions, rolling, classify_kwargs.get("increments", False))
         extra = motion_bytes(m for m in _summary_motions(header, motions, rolling) if m not in header)
-        chosen = choose_chunks(archive, memory_budget, variables=reads, extra_bytes_per_cell=extra,
-                               **dict(chunks or {}))
+        # (the particles' orientations a task of configuration increments also reads: one time
+        # chunk of them, not counted in the budget)
+        chosen = choose_chunks(archive, memory_budget, variables=[v for v in reads if "contact" in header[v].dims],
+                               extra_bytes_per_cell=extra, **dict(chunks or {}))
     finally:
         header.close()
     ds = open_archive(archive, chunks=chosen)

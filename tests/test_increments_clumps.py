@@ -127,3 +127,32 @@ def test_increments_true_means_configuration_where_orientations_exist(out):
         configuration_increments(out.isel(i=[0, 1]))  # 2D takes angles, not quaternions
     with pytest.raises(ContractError, match="two snapshots"):
         configuration_increments(out.isel(time=[3]))
+
+
+def test_summarize_increments_on_an_archive_with_orientations(tmp_path):
+    """``fabric summarize --increments`` on the clumps fixture as an archive: configuration
+    increments (the orientations are read with the contacts), stated in the attrs, equal to
+    the summary of the history in memory; lazy on the opened archive."""
+    from fabric.cli import main
+    from fabric.pipeline import summary_dataset, summary_variables
+
+    archive = tmp_path / "clumps.nc"
+    whole = read_yade(PATTERN, arms="contact_point")
+    ds = whole.isel(time=slice(0, 5))  # four 400-step intervals
+    fabric.io.to_archive(ds, archive)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SparseIncrementsWarning)  # rates at 400 steps would warn
+        assert main(["summarize", str(archive), "-o", str(tmp_path / "summary.nc"), "--increments",
+                     "--no-progress"]) == 0
+        expected = summary_dataset(ds, increments=True)
+    with fabric.open_archive(tmp_path / "summary.nc") as got:
+        assert got.attrs["increment_kind"].startswith("configuration: from the two configurations")
+        xr.testing.assert_allclose(got["fraction"].load(), expected["fraction"], rtol=0, atol=1e-12)
+    with fabric.open_archive(archive, chunks={"time": 5, "contact": 64}) as lazy:
+        reads = summary_variables(lazy, increments=True)
+        assert "orientation" in reads and "orientation" not in summary_variables(lazy)
+        summary = summary_dataset(lazy[reads], increments=True)
+        assert all(v.chunks is not None for v in summary.data_vars.values())
+        xr.testing.assert_allclose(summary["fraction"].compute(), expected["fraction"], rtol=0, atol=1e-12)
+    rates = summary_dataset(whole.drop_vars("orientation").isel(time=slice(-3, None)), increments=True)  # 1 step
+    assert rates.attrs["increment_kind"].startswith("rates: the trapezoid")

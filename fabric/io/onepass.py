@@ -165,12 +165,13 @@ def read_range(job: Job, rng: Range, on_file=None) -> Iterator[xr.Dataset]:
 
 
 def summary_inputs(ds: xr.Dataset, summary: Mapping[str, Any]) -> list[str]:
-    """The contact variables ``fabric summarize`` reads of an archive like ``ds`` for
+    """The variables ``fabric summarize`` reads of an archive like ``ds`` for
     these options (what :func:`fabric.pipeline.summarize` selects before
     :func:`~fabric.pipeline.summary_dataset`)."""
     from ..pipeline import summary_variables
 
-    return summary_variables(ds, summary.get("motions"), summary.get("rolling", "rolling_3"))
+    return summary_variables(ds, summary.get("motions"), summary.get("rolling", "rolling_3"),
+                             summary.get("increments", False))
 
 
 def summarise_block(block: xr.Dataset, summary: Mapping[str, Any]) -> xr.Dataset:
