@@ -176,6 +176,8 @@ def test_planar_disks_and_walls_through_the_dataset_and_lazily():
     assert abs(at["rolling_1"][pair] - 0.8) <= tol
     assert np.allclose(at["sliding"][pair], [-0.8, 0.0], rtol=0, atol=tol)
     assert np.allclose(at["rolling_3"][pair], [-0.4, 0.0], rtol=0, atol=tol)
+    # without a contact point: p's position plus arm_p (here the same point)
+    xr.testing.assert_allclose(configuration_increments(ds.drop_vars("contact_point")), inc, rtol=0, atol=tol)
     lazy = configuration_increments(ds.chunk(contact=1))
     assert all(v.chunks is not None for v in lazy.data_vars.values())
     xr.testing.assert_allclose(lazy.compute(), inc, rtol=0, atol=tol)

@@ -20,8 +20,9 @@ kernel                    motion                       paper
 ========================  ===========================  ==========
 
 ``configuration_increments`` gives Type 1 rolling, twisting, Type 3 rolling and sliding
-over an interval from its two configurations (orientations and normals of spheres),
-finite, not integrated rates (:mod:`fabric.kinematics.increments`).
+over an interval from its two configurations (orientations and normals of spheres, or
+angles of disks in 2D; for a flat wall also the contact point's travel over it), finite,
+not integrated rates (:mod:`fabric.kinematics.increments`).
 
 ``move_reference`` gives the arm and velocity of a body measured at another reference
 point (rigid-body kinematics: clumps measured at their centres of mass).
