@@ -92,6 +92,24 @@ def test_yade_walls_one_step_increments_are_the_rates_yade_applied():
         assert np.nanmax(np.abs(c - applied)) <= turn**3 / 4 + TOL * np.pi
 
 
+def test_wall_increments_do_not_depend_on_an_observer_moving_at_constant_velocity():
+    """Galilean observers: positions shifted by c + V t, velocities by V. (One turning with
+    respect to the lab sees the walls turn: their increments are NaN, no wall orientation
+    being in the data.) Rounding: the shifted positions' eps |x| per difference."""
+    ds = read_yade(os.path.join(DATA, "yade", "walls", "walls_*.npz")).isel(time=[0, 6, 12])
+    ds = with_orientations(ds, ds["spin"].values)
+    shift, velocity = np.array([0.3, -0.2, 0.1]), np.array([0.05, 0.02, -0.04])
+    moved = ds["time"] * xr.DataArray(velocity, dims="i") + xr.DataArray(shift, dims="i")
+    seen = ds.assign(contact_point=ds["contact_point"] + moved,
+                     wall_velocity=ds["wall_velocity"] + xr.DataArray(velocity, dims="i"))
+    base, other = configuration_increments(ds), configuration_increments(seen)
+    wall = ds["q_is_wall"].values
+    scale = 8 * EPS * float(np.nanmax(np.abs(seen["contact_point"].values)))
+    for name in ("rolling_3", "sliding"):
+        a, b = base[f"{name}_increment"].values[:, wall], other[f"{name}_increment"].values[:, wall]
+        assert np.isfinite(a).sum() > 100 and np.nanmax(np.abs(a - b)) <= scale
+
+
 def test_liggghts_walls_one_step_increments_are_the_trapezoid_of_the_rates():
     """The LIGGGHTS mesh-wall fixture's five consecutive steps (10000-10004): velocity Verlet
     moves a sphere by the mean of its two velocities times dt (exact for a constant force),
