@@ -4,7 +4,8 @@ The rates of the decomposition, integrated over an interval between snapshots, d
 how the rates vary inside it (the trapezoid of two sampled rates breaks down at a few
 steps' stride: ``fabric.cautions``). These increments are read from the two
 configurations instead, for a contact that persists from ``t0`` to ``t1`` between two
-spheres (or clump member spheres) of contact radii ``a`` (on p) and ``b`` (on q).
+spheres (or clump member spheres) of contact radii ``a`` (on p) and ``b`` (on q), a sphere
+and a flat wall, or two disks (or a disk and a wall) in 2D (the last two sections).
 
 Inputs per snapshot: the orientations ``R_p``, ``R_q`` (active rotations body -> lab,
 ``fabric.schema`` convention) and the unit normal ``n`` (outward from p).
@@ -154,8 +155,8 @@ def configuration_increments(orientation_p0, orientation_q0, normal0,
     wall_travel : (..., 3) or (..., 2) array, optional
         Where q is a wall: the contact point's displacement relative to the wall over the
         interval (lab frame) [m], ``(c1 - c0) - (wall displacement)`` for a wall that does
-        not turn; its part along the normal (a change of overlap) is dropped. None: wall
-        contacts are NaN.
+        not turn; its part along the normal (a change of overlap) is dropped. None: the
+        wall contacts' sliding and Type 3 rolling are NaN (their rotations are given).
 
     Returns
     -------
