@@ -62,16 +62,19 @@ from .dump import AXES, Dump, DumpError, read_dump
 from .dump_assembly import assemble, iter_dumps
 from .dump_checks import check_engine_geometry
 from .dump_series import DumpSeries, Listing, listing, local_header
+from .dump_time import log_timestep
+from .sources import describe
 from .dump_tables import (USED_STEMS, check_finite, has_axes, header_names, particle_frame, stated_keywords,
                           with_columns_source)
 from .frames import check_wall_policy
 from .input_script import lammps_columns
+from .lammps_rigid import RIGID_COLUMNS, as_bodies, drop_internal, membership, read_bodies
 from .liggghts import (LIGGGHTS_GROUPS, LIGGGHTS_KEYWORDS, LIGGGHTS_NO_KEYWORDS, LIGGGHTS_WALL_GROUPS, iter_liggghts,
                        read_liggghts)
 from .sources import Source
 
 __all__ = [
-    "read_lammps", "iter_lammps", "LAMMPS_COLUMNS", "GRANULAR_EXTRA",
+    "read_lammps", "iter_lammps", "LAMMPS_COLUMNS", "GRANULAR_EXTRA", "RIGID_COLUMNS",
     # defined in fabric.io.liggghts and fabric.io.dump_series, importable from here as before
     "read_liggghts", "iter_liggghts", "LIGGGHTS_GROUPS", "LIGGGHTS_WALL_GROUPS", "LIGGGHTS_KEYWORDS",
     "LIGGGHTS_NO_KEYWORDS", "DumpSeries", "Listing", "listing", "Source",
@@ -120,6 +123,8 @@ def read_lammps(
     log: str | os.PathLike | None = None,
     input_script: str | os.PathLike | None = None,
     walls: str = "keep",
+    bodies: Source | None = None,
+    body_keywords: Sequence[str] | None = None,
 ) -> xr.Dataset:
     """Load a LAMMPS granular run from a ``dump custom`` and a ``dump local``.
 
@@ -184,6 +189,14 @@ def read_lammps(
     walls : {"keep", "drop"}
         For the readers' common signature: ``compute pair/local`` lists particle pairs
         only (``fix wall/gran`` contacts are not in it), so there is nothing to keep or drop.
+    bodies : str, path or list, optional
+        ``dump local`` file(s) of ``compute rigid/local`` (``fix rigid/small`` bodies), one
+        row per body at every step of the atoms dump, which then needs the column ``mol``:
+        the members of each body are read as parts of one rigid body
+        (:mod:`fabric.io.lammps_rigid`).
+    body_keywords : sequence of str, optional
+        The ``compute rigid/local`` input of every column of ``bodies``, in the dump's order
+        (default :data:`RIGID_COLUMNS`; ``"skip"`` for a column not used).
 
     Returns
     -------
@@ -193,7 +206,11 @@ def read_lammps(
         where the column map gives ``p5-p7``, ``torque_twisting`` [N m] where it gives ``p9``
         (signs: module docstring); ``attrs``: ``engine``, ``engine_version``,
         ``source_atoms``, ``source_contacts``, ``units_style``, ``time_source``,
-        ``cell_rate_source``, ``contact_columns``.
+        ``cell_rate_source``, ``contact_columns``. With ``bodies``: the coordinates
+        ``body_p``, ``body_q`` (and ``body`` on ``particle``), arms and velocities at the
+        bodies' centres of mass, the bodies' ``clump_position``, ``clump_velocity``,
+        ``clump_spin``, ``clump_orientation`` (dim ``clump``, coordinate ``clump_mol``) and,
+        where every atom is in a body, ``orientation`` (each atom's body's).
 
     Raises
     ------
@@ -204,12 +221,25 @@ def read_lammps(
     local = read_dump(contacts, strict=strict, skip_bad=skip_bad, kind="ENTRIES")
     check_wall_policy(walls)
     keywords, stated = _stated_keywords(header_names(local), local.files[0], keywords, log, input_script)
-    table, particles, described = _lammps_frames(atom_dump, local, keywords, pair_extra, planar)
+    table, particles, described = _lammps_frames(atom_dump, local, keywords, pair_extra, planar, bodies is not None)
     ds = assemble(atom_dump, local, table, particles, engine="LAMMPS", version=version, log=log, dt=dt,
                    time_origin=time_origin, time=time, cell_rate=cell_rate, erate=erate,
                    erate_start=erate_start, planar=planar, arms=arms, strict=strict,
                    described=described)
+    if bodies is not None:
+        ds = as_bodies(ds, read_bodies(bodies, body_keywords), table.attrs["rigid_members"], _timestep(ds, dt, log))
     return with_columns_source(ds, stated)
+
+
+def _timestep(ds, dt, log):
+    """The timestep [s]: ``dt`` where given, else the log's, else from the snapshots' times and
+    steps (None for one snapshot)."""
+    if dt is None:
+        dt = log_timestep(log)
+    if dt is not None:
+        return dt
+    steps, times = ds["step"].values, ds["time"].values
+    return float((times[-1] - times[0]) / (steps[-1] - steps[0])) if len(steps) > 1 else None
 
 
 def _stated_keywords(header, file, keywords, log, input_script):
@@ -219,12 +249,17 @@ def _stated_keywords(header, file, keywords, log, input_script):
                            LAMMPS_COLUMNS)
 
 
-def _lammps_frames(atom_dump: Dump, local: Dump, keywords, pair_extra, planar):
-    """The contact table, the particle frame and the column description of a LAMMPS run."""
+def _lammps_frames(atom_dump: Dump, local: Dump, keywords, pair_extra, planar, rigid=False):
+    """The contact table, the particle frame and the column description of a LAMMPS run
+    (``rigid``: contacts inside one body dropped, ``table.attrs["rigid_members"]`` the bodies' members)."""
     mapping = _lammps_mapping(local, keywords, pair_extra)
     table = pd.DataFrame({name: local.rows[col].to_numpy() for col, name in mapping.items()})
     table["step"] = local.rows["step"].to_numpy()
     _require_contact(table, local, ("id1", "id2"), "compute property/local patom1 patom2", mapping)
+    members = None
+    if rigid:
+        members = membership(atom_dump)
+        table = drop_internal(table, local, members)
     check_finite(table, local, {n: f"{c} ({n})" for c, n in mapping.items() if n.startswith(USED_STEMS)})
     if has_axes(table, "xij_"):
         check_engine_geometry(local, table, "xij_", "dist" if "dist" in table else None,
@@ -244,6 +279,8 @@ def _lammps_frames(atom_dump: Dump, local: Dump, keywords, pair_extra, planar):
         table = table.assign(torque_twisting=table["twist_magnitude"])
     described = ", ".join(f"{c}={n}" for c, n in mapping.items())
     table.attrs.update(_lammps_time_level(has_axes(table, "branch_")))
+    if members is not None:
+        table.attrs["rigid_members"] = members
     return table, particle_frame(atom_dump, planar), described
 
 
@@ -348,6 +385,8 @@ def iter_lammps(
     version: str | None = None,
     log: str | os.PathLike | None = None,
     input_script: str | os.PathLike | None = None,
+    bodies: Source | None = None,
+    body_keywords: Sequence[str] | None = None,
 ) -> Iterator[xr.Dataset]:
     """Read a LAMMPS run block by block: :func:`read_lammps` in bounded memory.
 
@@ -365,7 +404,7 @@ def iter_lammps(
         box differences: a range's rates are those of the whole series, wherever it is cut.
     on_file : callable, optional
         ``on_file(path, n_bytes)`` after each file is parsed (progress reporting).
-    keywords, pair_extra, dt, time_origin, cell_rate, erate, erate_start, planar, arms, strict, skip_bad, version, log, input_script, columns
+    keywords, pair_extra, dt, time_origin, cell_rate, erate, erate_start, planar, arms, strict, skip_bad, version, log, input_script, columns, bodies, body_keywords
         As for :func:`read_lammps` (``keywords`` from the first contacts file's header), except that ``cell_rate`` must be one constant
         (3, 3) matrix and ``erate=`` needs ``dt=``.
     time : callable, optional
@@ -388,9 +427,25 @@ def iter_lammps(
     if keywords is None and (log is not None or input_script is not None):
         file, header = local_header(contacts)
         keywords, stated = _stated_keywords(header, file, keywords, log, input_script)
-    options = {"keywords": keywords, "pair_extra": pair_extra, "planar": planar}
-    for ds in iter_dumps("LAMMPS", _lammps_frames, options, atoms, contacts, block=block, start_step=start_step,
+    options = {"keywords": keywords, "pair_extra": pair_extra, "planar": planar, "rigid": bodies is not None}
+    last = {}
+
+    def frames(atom_dump, local, **kw):  # the block's members, for its bodies below
+        table, particles, described = _lammps_frames(atom_dump, local, **kw)
+        last["members"] = table.attrs.get("rigid_members")
+        return table, particles, described
+
+    body_series = None if bodies is None else DumpSeries(bodies, "ENTRIES", "bodies", strict, on_file, skip_bad)
+    for ds in iter_dumps("LAMMPS", frames, options, atoms, contacts, block=block, start_step=start_step,
                           stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,
                           cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=planar, arms=arms,
                           strict=strict, skip_bad=skip_bad, version=version, log=log):
+        if body_series is not None:
+            steps = ds["step"].values
+            found = body_series.read(int(steps[0]), int(steps[-1]))
+            if found is None:
+                raise DumpError(f"bodies ({describe(body_series.files)}): no snapshot at steps "
+                                f"{int(steps[0])}-{int(steps[-1])} of the atoms")
+            ds = as_bodies(ds, read_bodies(found, body_keywords), last["members"],
+                           _timestep(ds, dt, log))
         yield with_columns_source(ds, stated)

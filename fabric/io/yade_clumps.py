@@ -20,16 +20,12 @@ rolling and the rigid motion do, as they depend on the reference points.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import xarray as xr
 
-from ..checks import FabricWarning
-from ..contacts import particle_index
 from ..errors import YadeError
-from ..kinematics import move_reference
 from ..schema import ORIENTATION_CONVENTION, PARTICLES_OPTIONAL, QUATERNION
+from . import rigid_bodies
 
 _CLUMP_KIND = 4
 
@@ -75,23 +71,12 @@ def _clump(c) -> str:
 
 def internal(d, clump_of: dict) -> np.ndarray:
     """(m,) bool: the interactions of snapshot ``d`` between two members of one clump."""
-    ids = np.fromiter(clump_of, dtype=np.int64, count=len(clump_of))
-    clumps = np.fromiter(clump_of.values(), dtype=np.int64, count=len(clump_of))
-    order = np.argsort(ids)
-    ids, clumps = ids[order], clumps[order]
-
-    def clump(body, missing):
-        at = np.clip(np.searchsorted(ids, body), 0, len(ids) - 1)
-        return np.where(ids[at] == body, clumps[at], missing)
-
-    return clump(d["id1"], -1) == clump(d["id2"], -2)
+    return rigid_bodies.internal(d["id1"], d["id2"], clump_of)
 
 
 def warn_internal(path, n: int) -> None:
     """FabricWarning: ``n`` interactions inside one clump dropped (YADE itself makes none)."""
-    warnings.warn(f"{path}: {n} interaction(s) between members of one clump dropped: a clump is one rigid body, "
-                  "its members do not touch each other (YADE's collider makes no such interactions)",
-                  FabricWarning, stacklevel=5)
+    rigid_bodies.warn_internal(path, n, "YADE's collider makes no such interactions", "interaction", "clump")
 
 
 def add_orientation(ds: xr.Dataset, snapshots) -> xr.Dataset:
@@ -145,50 +130,21 @@ def as_bodies(ds: xr.Dataset, snapshots, clump_of: dict) -> xr.Dataset:
         kind = d["kind"][np.searchsorted(d["id"], clumps)]
         if (kind != _CLUMP_KIND).any():
             raise YadeError(f"{f}: clump ids {clumps[kind != _CLUMP_KIND][:10].tolist()} are no clump bodies")
-    out = ds.assign_coords(body=("particle", body), clump=clumps)
-    units = {"pos": "m", "vel": "m s-1", "angVel": "rad s-1"}
-    names = {"pos": "position of the clump's centre of mass (YADE state.pos)",
-             "vel": "velocity of the clump's centre of mass", "angVel": "angular velocity of the clump"}
-    for key, name in (("pos", "clump_position"), ("vel", "clump_velocity"), ("angVel", "clump_spin")):
-        out[name] = (("time", "clump", "i"), np.stack([s[key] for s in states]), {"units": units[key],
-                                                                                "long_name": names[key]})
-    if all("ori" in s for s in states):
-        out["clump_orientation"] = (("time", "clump", "quaternion"), np.stack([s["ori"] for s in states]),
-                                    {"units": "1", "long_name": "orientation of the clump",
-                                     "convention": ORIENTATION_CONVENTION})
-    offset = reference_offset(out).transpose("time", "particle", "i")  # zero for a free sphere
-    wall = ds["q_is_wall"].values if "q_is_wall" in ds.coords else np.zeros(ds.sizes["contact"], bool)
-    q_ids = np.where(wall, ds["p"].values, ds["q"].values)
-    at_q = particle_index(ds, xr.DataArray(q_ids, dims="contact")).values
-    at_p = particle_index(ds, ds["p"]).values
-    for side, at, keep in (("p", at_p, np.ones_like(wall)), ("q", at_q, ~wall)):
-        d = offset.values[:, at] * keep[None, :, None]
-        arm, velocity = move_reference(out[f"velocity_{side}"].values, out[f"spin_{side}"].values,
-                                       out[f"arm_{side}"].values, d)
-        out[f"arm_{side}"] = out[f"arm_{side}"].copy(data=arm)
-        out[f"velocity_{side}"] = out[f"velocity_{side}"].copy(data=velocity)
-    out = out.assign_coords(body_p=("contact", body[at_p]),
-                            body_q=("contact", np.where(wall, ds["q"].values, body[at_q])))
-    out.attrs["clumps"] = (f"{len(clumps)} YADE clumps as rigid bodies: arm_p, arm_q from the body's centre of mass "
-                           "(clump_position) to the contact point, velocity_p, velocity_q the centre's velocity, "
-                           "spins the body's; radius_p, radius_q the member sphere's (its curvature at the contact); "
-                           "contacts labelled by the member spheres p, q and the bodies body_p, body_q")
-    return out
+    state = {key: np.stack([s[yade] for s in states]) for key, yade in
+             (("position", "pos"), ("velocity", "vel"), ("spin", "angVel"))}
+    state["orientation"] = np.stack([s["ori"] for s in states]) if all("ori" in s for s in states) else None
+    # YADE does not wrap positions into the cell: a member and its clump are in one image
+    offset = np.stack([s["pos"][np.searchsorted(clumps, np.where(body != ids, body, clumps[0]))] for s in states])
+    offset = np.where((body != ids)[None, :, None], offset - ds["position"].transpose("time", "particle", "i").values,
+                      0.0)
+    return rigid_bodies.attach(
+        ds, body, clumps, state, offset,
+        f"{len(clumps)} YADE clumps as rigid bodies: arm_p, arm_q from the body's centre of mass "
+        "(clump_position) to the contact point, velocity_p, velocity_q the centre's velocity, "
+        "spins the body's; radius_p, radius_q the member sphere's (its curvature at the contact); "
+        "contacts labelled by the member spheres p, q and the bodies body_p, body_q",
+        {"source": "YADE clump body (state.pos, vel, angVel, ori)"})
 
 
-def reference_offset(ds: xr.Dataset) -> xr.DataArray | None:
-    """(time, particle, i) [m]: each sphere's body's reference point (its clump's centre of
-    mass) minus the sphere's centre, 0 for a free sphere; None for a dataset without clumps.
-
-    ``arm_p - arm_q`` of a contact is then the branch between the bodies' centres; the
-    spheres' branch is ``arm_p - arm_q + offset_p - offset_q``. Lazy data stay lazy (only
-    the coordinates ``body`` and ``clump`` are read).
-    """
-    if "clump_position" not in ds or "body" not in ds.coords:
-        return None
-    body, particle = np.asarray(ds["body"].values), np.asarray(ds["particle"].values)
-    member = body != particle
-    clumps = np.asarray(ds["clump"].values)
-    at = np.where(member, np.searchsorted(clumps, np.where(member, body, clumps[0])), 0)
-    centre = ds["clump_position"].isel(clump=xr.DataArray(at, dims="particle")).drop_vars("clump")
-    return (centre - ds["position"]).where(xr.DataArray(member, dims="particle"), 0.0).reset_coords(drop=True)
+#: :func:`fabric.io.rigid_bodies.reference_offset`, importable from here as before
+reference_offset = rigid_bodies.reference_offset

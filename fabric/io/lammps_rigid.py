@@ -1,0 +1,185 @@
+"""LAMMPS ``fix rigid/small`` bodies as rigid bodies, for :func:`fabric.io.read_lammps`.
+
+What the run dumps (``fixtures/lammps/in.rigid``): the atoms with their ``mol`` (the body,
+``fix rigid/small molecule``), and the bodies from ``compute rigid/local`` (a ``dump
+local``): by default the columns :data:`RIGID_COLUMNS`, i.e. ``id`` (the atom that stores
+the body), ``mol``, ``x y z`` (the centre of mass, wrapped into the box; ``xu yu zu`` are
+accepted, they are off by tilts in a triclinic box), ``vx vy vz`` (its velocity),
+``omegax omegay omegaz`` and ``quatw quati quatj quatk``. The quaternion is scalar first
+and rotates the body's principal-axes frame into the lab frame
+(``x_member = x_cm + R(q) d_member``, ``MathExtra::quat_to_mat``): the package's
+convention (:data:`fabric.schema.ORIENTATION_CONVENTION`), checked on the fixture.
+
+Engine facts the reading relies on (LAMMPS 20220106, checked on the fixture): the members
+move with their body (``v = v_cm + w x R d``, ``omega`` the body's), with no periodic image
+velocity of their own whichever image they are placed in; members are placed in
+``initial_integrate`` with the box of the step before (``fix deform`` changes it at the
+end of the step), so a member in another image than its wrapped centre is off by
+``dH/dt dt k`` from the dumped box's image: the member-to-centre offset is taken with that
+box (``cell - dt cell_rate``). Members of one body do not interact where the input says
+``neigh_modify exclude molecule/intra``; a contact inside one body is dropped with a
+FabricWarning.
+
+The bodies are then measured as :mod:`fabric.io.rigid_bodies` does for YADE clumps: a
+body's id is the atom id that stores it (``compute rigid/local id``; its ``mol`` is the
+coordinate ``clump_mol``), so that a free sphere's own id never clashes with one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from ..schema import ORIENTATION_CONVENTION, PARTICLES_OPTIONAL, QUATERNION
+from . import rigid_bodies
+from .dump import AXES, Dump, DumpError, read_dump
+from .sources import Source, describe
+
+#: Default ``body_keywords=`` of :func:`fabric.io.read_lammps`: ``compute rigid/local``'s
+#: inputs in the dumped order (the fixture's dump).
+RIGID_COLUMNS = ("id", "mol", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz",
+                 "quatw", "quati", "quatj", "quatk")
+
+_QUATERNION = ("quatw", "quati", "quatj", "quatk")
+
+
+def membership(atom_dump: Dump) -> dict:
+    """``{atom id: mol}`` of the atoms in a body (``mol`` > 0), the same at every step.
+
+    Raises
+    ------
+    DumpError
+        Without a ``mol`` column, or where an atom's ``mol`` changes (naming the file).
+    """
+    rows = atom_dump.rows
+    if "mol" not in rows:
+        raise DumpError(f"{atom_dump.files[0]}: bodies= needs each atom's body: dump the atoms with the column mol "
+                        f"(dump custom ... id mol x y z ...); found {[c for c in rows.columns if c != 'step']}")
+    pairs = rows[["id", "mol"]].drop_duplicates()
+    changed = pairs["id"].duplicated(keep=False)
+    if changed.any():
+        atom = int(pairs["id"][changed].iloc[0])
+        raise DumpError(f"{atom_dump.files[0]}: atom {atom} changes its mol between snapshots "
+                        f"({sorted(pairs['mol'][pairs['id'] == atom].tolist())}); expected rigid bodies that keep "
+                        "their members")
+    member = pairs["mol"].to_numpy() > 0
+    return dict(zip(pairs["id"].to_numpy()[member].tolist(), pairs["mol"].to_numpy()[member].astype(int).tolist()))
+
+
+def drop_internal(table: pd.DataFrame, local: Dump, mol_of: dict) -> pd.DataFrame:
+    """The contact rows without those between two members of one body (warned)."""
+    inside = rigid_bodies.internal(table["id1"].to_numpy(), table["id2"].to_numpy(), mol_of)
+    if inside.any():
+        rigid_bodies.warn_internal(describe(local.files), int(inside.sum()),
+                                   "neigh_modify exclude molecule/intra keeps LAMMPS from computing them", "contact",
+                                   "body (fix rigid/small molecule)")
+        table = table[~inside].reset_index(drop=True)
+    return table
+
+
+def read_bodies(bodies: Source | Dump, keywords: Sequence[str] | None = None) -> pd.DataFrame:
+    """The ``compute rigid/local`` dump as a frame with the columns ``step`` and ``keywords``."""
+    dump = bodies if isinstance(bodies, Dump) else read_dump(bodies, kind="ENTRIES")
+    header = [c for c in dump.rows.columns if c != "step"]
+    keywords = list(RIGID_COLUMNS if keywords is None else keywords)
+    if len(keywords) != len(header):
+        raise DumpError(f"{dump.files[0]}: the bodies dump has {len(header)} columns ({' '.join(header)}) but "
+                        f"body_keywords= gives {len(keywords)} ({' '.join(keywords)}): one compute rigid/local "
+                        "input per dumped column, in the dump's order")
+    frame = pd.DataFrame({k: dump.rows[c].to_numpy() for c, k in zip(header, keywords) if k != "skip"})
+    frame["step"] = dump.rows["step"].to_numpy()
+    position = next((p for p in (("x", "y", "z"), ("xu", "yu", "zu")) if all(c in frame for c in p)), None)
+    missing = [k for k in ("id", "mol", "vx", "vy", "vz", "omegax", "omegay", "omegaz") if k not in frame]
+    if position is None or missing:
+        raise DumpError(f"{dump.files[0]}: the bodies dump needs compute rigid/local id mol x y z vx vy vz omegax "
+                        f"omegay omegaz (quatw quati quatj quatk for orientations); body_keywords= lacks "
+                        f"{missing + ([] if position else ['x y z'])}")
+    frame = frame.rename(columns=dict(zip(position, AXES)))
+    frame.attrs["files"] = dump.files
+    return frame
+
+
+def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | None) -> xr.Dataset:
+    """``ds`` (atoms, contacts between atoms) with the members of rigid bodies measured at their bodies.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        What :func:`fabric.io.read_lammps` assembled of the atoms and contacts.
+    bodies : pandas.DataFrame
+        :func:`read_bodies`: one row per body and step, for every step of ``ds``.
+    mol_of : dict
+        :func:`membership`.
+    dt : float or None
+        The timestep [s], for the box the members were placed with (None: the dumped box).
+
+    Returns
+    -------
+    xarray.Dataset
+        As :func:`fabric.io.rigid_bodies.attach`, the bodies on dim ``clump`` (their ids
+        the atoms that store them, coordinate ``clump_mol``), and ``orientation`` of every
+        atom (its body's) where every atom is in a body with a quaternion.
+    """
+    files = describe(bodies.attrs.get("files", []))
+    steps = ds["step"].values
+    owner_of_mol = dict(zip(bodies["mol"].astype(int), bodies["id"].astype(int)))
+    ids = ds["particle"].values
+    missing = sorted({m for m in mol_of.values() if m not in owner_of_mol})
+    if missing:
+        raise DumpError(f"{files}: no compute rigid/local row for the bodies (mol) {missing[:10]} of the atoms dump")
+    body = np.array([owner_of_mol[mol_of[int(i)]] if int(i) in mol_of else int(i) for i in ids], dtype=np.int64)
+    member = np.isin(ids, np.fromiter(mol_of, dtype=np.int64, count=len(mol_of)))
+    owners = np.unique(body[member])
+    by_step = bodies.set_index(["step", "id"]).sort_index()
+    wanted = pd.MultiIndex.from_product([steps, owners], names=["step", "id"])
+    absent = wanted.difference(by_step.index)
+    if len(absent):
+        raise DumpError(f"{files}: bodies missing at steps {sorted({int(s) for s, _ in absent})[:10]} (bodies "
+                        f"{sorted({int(b) for _, b in absent})[:10]}); expected every body at every step of the atoms")
+    rows = by_step.loc[wanted]
+    shape = (len(steps), len(owners))
+
+    def stack(names):
+        return rows[list(names)].to_numpy().reshape(*shape, len(names))
+
+    quaternion = all(c in rows for c in _QUATERNION)
+    state = {"position": stack(AXES), "velocity": stack(("vx", "vy", "vz")),
+             "spin": stack(("omegax", "omegay", "omegaz")),
+             "orientation": stack(_QUATERNION) if quaternion else None}
+    offset = _member_offsets(ds, body, member, owners, state["position"], dt)
+    out = rigid_bodies.attach(
+        ds, body, owners, state, offset,
+        f"{len(owners)} LAMMPS rigid bodies (fix rigid/small, compute rigid/local from {files}) as rigid bodies: "
+        "arm_p, arm_q from the body's centre of mass (clump_position) to the contact point, velocity_p, "
+        "velocity_q the centre's velocity, spins the body's; radius_p, radius_q the member atom's (its curvature "
+        "at the contact); contacts labelled by the member atoms p, q and the bodies body_p, body_q (a body's id: "
+        "the atom that stores it, compute rigid/local id; its mol: clump_mol)",
+        {"source": f"compute rigid/local ({files})"})
+    mols = rows["mol"].to_numpy().reshape(shape)[0].astype(np.int64)
+    out = out.assign_coords(clump_mol=("clump", mols))
+    if quaternion and member.all():
+        at = np.searchsorted(owners, body)
+        spec = PARTICLES_OPTIONAL["orientation"]
+        out["orientation"] = (spec.dims, state["orientation"][:, at],
+                              {**spec.attrs(), "convention": ORIENTATION_CONVENTION,
+                               "source": "each atom's body's quaternion (compute rigid/local quatw quati quatj quatk)"})
+        out = out.assign_coords(quaternion=list(QUATERNION))
+    return out
+
+
+def _member_offsets(ds, body, member, owners, centre, dt):
+    """(time, particle, i) [m]: each member's body's centre minus the member, in the image the
+    member was placed in (the box before the step's fix deform update: ``cell - dt cell_rate``)."""
+    at = np.searchsorted(owners, np.where(member, body, owners[0]))
+    raw = centre[:, at] - ds["position"].transpose("time", "particle", "i").values
+    if "cell" in ds and "periodic" in ds and ds["periodic"].values.any():
+        cell = ds["cell"].transpose("time", "i", "j").values
+        shift = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), raw)) * ds["periodic"].values
+        placed = cell
+        if dt is not None and "cell_rate" in ds:
+            placed = cell - dt * ds["cell_rate"].transpose("time", "i", "j").values
+        raw = raw - np.einsum("tij,tpj->tpi", placed, shift)
+    return np.where(member[None, :, None], raw, 0.0)

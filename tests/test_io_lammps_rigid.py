@@ -1,0 +1,262 @@
+"""LAMMPS ``fix rigid/small`` bodies as rigid bodies (``tests/data/lammps/rigid``).
+
+The fixture (``fixtures/lammps/in.rigid``, LAMMPS 20220106): 48 bodies of 2, 3 or 4
+overlapping spheres (16 each) in a periodic triclinic box, compressed and then sheared at
+dvx/dy = 2 /s; 12 snapshots 400 steps apart and 3 consecutive ones. Every number is
+printed with 10 significant digits (``%.10g``): the tolerances below are the resulting
+rounding (one unit of the last digit of a position up to 0.0105 m is 1e-12 m), carried
+through the few operations the reader does.
+"""
+
+import glob
+import gzip
+import os
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+import xarray as xr
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+import fabric
+from fabric.checks import FabricWarning
+from fabric.io import iter_lammps, read_lammps
+from fabric.io.dump import DumpError
+from fabric.kinematics import move_reference
+
+DATA = os.path.join(os.path.dirname(__file__), "data", "lammps", "rigid")
+FILES = {k: os.path.join(DATA, f"{k}_*.dump.gz") for k in ("atoms", "pairs", "bodies")}
+LOG = os.path.join(DATA, "log.lammps.gz")
+DT = 2e-6
+#: one unit of the last printed digit of a position [m] (10 significant digits, |x| < 0.0105 m)
+POSITION_DIGIT = 1e-12
+#: relative rounding of a printed velocity or spin (half a unit of the 10th digit)
+PRINTED = 5e-10
+INDEPENDENT = ("deformation", "normal_deformation", "sliding", "rolling_1", "twisting", "rolling_3")
+DEPENDENT = ("rolling_2", "rigid_velocity", "rigid_spin")
+EPS = np.finfo(float).eps
+
+
+def _read(**kw):
+    return read_lammps(atoms=FILES["atoms"], contacts=FILES["pairs"], log=LOG, **kw)
+
+
+@pytest.fixture(scope="module")
+def rigid():
+    return _read(bodies=FILES["bodies"])
+
+
+@pytest.fixture(scope="module")
+def plain():
+    return _read()
+
+
+def _norm(v):
+    return np.linalg.norm(v, axis=-1)
+
+
+def _member_offsets(ds):
+    """(time, particle, i): x_cm - x_member in the image LAMMPS placed the member in, with the
+    box of the step before (fix deform changes it at the end of a step, after the members moved)."""
+    centre = ds["clump_position"].sel(clump=ds["body"]).transpose("time", "particle", "i").values
+    raw = centre - ds["position"].transpose("time", "particle", "i").values
+    cell = ds["cell"].transpose("time", "i", "j").values
+    k = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), raw))
+    before = cell - DT * ds["cell_rate"].transpose("time", "i", "j").values
+    return raw - np.einsum("tij,tpj->tpi", before, k)
+
+
+def _member_frame(ds):
+    """R(q)^T (x_cm - x_member) of every atom (time, particle, i), R read scalar first."""
+    offset = _member_offsets(ds)
+    q = ds["orientation"].values.reshape(-1, 4)
+    return offset, Rotation.from_quat(q, scalar_first=True).inv().apply(offset.reshape(-1, 3)).reshape(offset.shape)
+
+
+def test_fixture_has_bodies_of_2_to_4_spheres_crossing_the_boundary(rigid):
+    sizes = np.unique(np.unique(rigid["body"].values, return_counts=True)[1], return_counts=True)
+    assert dict(zip(*sizes)) == {2: 16, 3: 16, 4: 16}
+    assert rigid.sizes["clump"] == 48 and (rigid["body_p"] != rigid["body_q"]).all()
+    assert rigid.sizes["time"] == 15 and rigid["active"].sum("contact").min() > 150
+    crossing = (np.abs(rigid["image"].fillna(0)) > 0).any("i") & rigid["active"]
+    assert int(crossing.sum()) > 300
+    fabric.validate(rigid)
+
+
+def test_quaternions_are_scalar_first_and_rotate_body_to_lab(rigid):
+    """The member's body-frame offset is constant while the bodies turn; the other readings are not.
+
+    At the run's set-up snapshot (step 10000) one member (atom 79) is off by 3.4e-8 m: LAMMPS
+    wraps atoms at a run's set-up with the box after the last step, elsewhere with the box of
+    the step before (the reader's assumption); the difference is at most one step's box
+    change |dH/dt| dt k (4.04e-8 m here)."""
+    offset, frame = _member_frame(rigid)
+    drift = np.abs(frame - frame[-1]).max(axis=-1)
+    setup = rigid["step"].values == 10000
+    assert drift[~setup].max() < 10 * POSITION_DIGIT
+    step_change = float(np.abs(rigid["cell_rate"]).max()) * DT
+    assert drift[setup].max() < step_change
+    turned = (Rotation.from_quat(rigid["clump_orientation"].values[-1], scalar_first=True)
+              * Rotation.from_quat(rigid["clump_orientation"].values[0], scalar_first=True).inv()).magnitude()
+    assert turned.max() > 0.05  # rad
+    q = rigid["orientation"].values.reshape(-1, 4)
+    for wrong in (Rotation.from_quat(q, scalar_first=False), Rotation.from_quat(q, scalar_first=True).inv()):
+        other = wrong.inv().apply(offset.reshape(-1, 3)).reshape(offset.shape)
+        assert np.abs(other - other[-1]).max() > 1e-5
+
+
+def test_contacts_are_measured_at_the_bodies_centres_of_mass(rigid, plain):
+    ds = rigid
+    active = ds["active"].values
+    # at the set-up snapshot, atom 79 is off by up to one step's box change (the test above)
+    setup = (ds["step"].values == 10000)[:, None, None]
+    step_change = float(np.abs(ds["cell_rate"]).max()) * DT
+    # the centre's velocity is the body's vcm that LAMMPS dumped (compute rigid/local)
+    for s in ("p", "q"):
+        vcm = ds["clump_velocity"].sel(clump=ds[f"body_{s}"]).transpose(*ds[f"velocity_{s}"].dims).values
+        own = ds[f"velocity_{s}"].values
+        if s == "q":  # less q's periodic image velocity dH/dt k
+            own = own - xr.dot(ds["cell_rate"], ds["image"].rename(i="j"), dim="j").transpose(*ds["velocity_q"].dims).values
+        spin = float(np.abs(ds["spin"]).max())
+        bound = 2 * POSITION_DIGIT * spin + PRINTED * (float(np.abs(ds["velocity"]).max()) + spin * 2e-3)
+        bound = bound + setup * spin * step_change
+        assert (np.abs(own - vcm) < bound)[active].all(), s
+        assert np.abs(own - vcm)[~setup[:, 0, 0]][active[~setup[:, 0, 0]]].max() < bound.min(), s
+        np.testing.assert_array_equal(ds[f"spin_{s}"].values[active],
+                                      ds["clump_spin"].sel(clump=ds[f"body_{s}"])
+                                      .transpose(*ds[f"spin_{s}"].dims).values[active])
+    # arms from the centres, no longer along the normal; the radii the member atoms'
+    along = np.abs((ds["arm_p"] * ds["normal"]).sum("i")) / np.sqrt((ds["arm_p"] ** 2).sum("i"))
+    assert float(along.where(ds["active"]).min()) < 0.5
+    np.testing.assert_array_equal(ds["radius_p"].values[active], plain["radius_p"].values[active])
+    np.testing.assert_array_equal(ds["body_p"].values, ds["body"].sel(particle=ds["p"]).values)
+    # the arms moved by the member's offset to its centre
+    offset = xr.DataArray(_member_offsets(ds), dims=("time", "particle", "i"))
+    for s in ("p", "q"):
+        at = xr.DataArray(np.searchsorted(ds["particle"].values, ds[s].values), dims="contact")
+        moved = (plain[f"arm_{s}"] - offset.isel(particle=at)).transpose(*ds[f"arm_{s}"].dims).values
+        assert np.abs(moved - ds[f"arm_{s}"].values)[active].max() < 4 * POSITION_DIGIT, s
+    assert set(ds["clump_mol"].values) == set(range(1, 49))
+
+
+def _relative_velocity(ds):
+    v = {k: ds[k].values for k in ("velocity_p", "spin_p", "arm_p", "velocity_q", "spin_q", "arm_q")}
+    return v["velocity_q"] + np.cross(v["spin_q"], v["arm_q"]) - v["velocity_p"] - np.cross(v["spin_p"], v["arm_p"])
+
+
+def test_relative_velocity_at_the_contact_is_the_members_as_lammps_moves_them(rigid, plain):
+    """Measured at the bodies' centres, the relative velocity at the contact point equals the
+    one LAMMPS's pair style sees: the member atoms' dumped v + omega x r, q's ghost with the
+    box's image velocity (the plain reading, arms from the atoms' centres)."""
+    active = rigid["active"].values
+    spin = float(np.abs(rigid["spin"]).max())
+    err = _norm(_relative_velocity(rigid) - _relative_velocity(plain))[active]
+    # the member-to-centre offsets are differences of printed positions (2 digits each side)
+    assert err.max() < 4 * 2 * POSITION_DIGIT * spin
+    assert float(np.median(_norm(_relative_velocity(plain))[active])) > 1e3 * err.max()
+
+
+def test_numba_engine_agrees_with_the_numpy_reference(rigid):
+    ref = fabric.decompose(rigid, backend="numpy")
+    fast = fabric.decompose(rigid, backend="numba")
+    for name in fabric.ALL_MOTIONS:
+        scale = float(np.abs(ref[name]).max())
+        assert scale > 0, name
+        np.testing.assert_allclose(fast[name], ref[name], rtol=0, atol=1e-13 * scale, err_msg=name)
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), size=st.floats(1e-4, 1e-2))
+def test_only_type_2_rolling_and_the_rigid_motion_depend_on_the_reference_point(rigid, seed, size):
+    """Kuhn and Bagi (2005), Table 1, as for YADE clumps (tests/test_io_yade_clumps.py)."""
+    ds = rigid
+    rng = np.random.default_rng(seed)
+    offset = xr.DataArray(rng.uniform(-size, size, (ds.sizes["time"], ds.sizes["clump"], 3)),
+                          dims=("time", "clump", "i"), coords={"clump": ds["clump"].values})
+    moved = ds.copy()
+    for s in ("p", "q"):
+        d = offset.sel(clump=ds[f"body_{s}"]).transpose(*ds[f"arm_{s}"].dims).values
+        arm, velocity = move_reference(ds[f"velocity_{s}"].values, ds[f"spin_{s}"].values, ds[f"arm_{s}"].values, d)
+        moved[f"arm_{s}"] = ds[f"arm_{s}"].copy(data=arm)
+        moved[f"velocity_{s}"] = ds[f"velocity_{s}"].copy(data=velocity)
+    a = fabric.decompose(ds, backend="numpy")
+    b = fabric.decompose(moved, backend="numpy")
+    reach = float(np.abs(ds["position"]).max()) + size
+    for name in INDEPENDENT + DEPENDENT:
+        bound = 64 * EPS * (float(np.abs(a[name]).max()) + float(np.abs(ds["spin"]).max()) * reach)
+        change = float(np.abs(b[name] - a[name]).max())
+        if name in INDEPENDENT:
+            assert change <= bound, (name, change / bound)
+        else:
+            assert change > 1e3 * bound, (name, change / bound)
+
+
+def test_configuration_increments_run_on_the_bodies(rigid):
+    inc = fabric.analyses.configuration_increments(rigid.isel(time=slice(11, 15)))
+    both = (rigid["active"].isel(time=slice(11, 14)).values & rigid["active"].isel(time=slice(12, 15)).values)
+    for name in ("rolling_1_increment", "twisting_increment", "rolling_3_increment", "sliding_increment"):
+        values = inc[name].values
+        assert np.isfinite(values[both]).all() and np.abs(values[both]).max() > 0, name
+
+
+def test_iter_lammps_blocks_equal_read_lammps(rigid):
+    blocks = list(iter_lammps(FILES["atoms"], FILES["pairs"], log=LOG, bodies=FILES["bodies"], block=4))
+    assert len(blocks) == 4
+    for block in blocks:
+        part = rigid.sel(time=block["time"]).sel(contact=rigid["active"].sel(time=block["time"]).any("time"))
+        for name in ("arm_p", "velocity_q", "orientation", "clump_position", "clump_orientation"):
+            np.testing.assert_array_equal(block[name].values, part[name].values, err_msg=name)
+        np.testing.assert_array_equal(block["body_q"].values, part["body_q"].values)
+
+
+def _first_snapshot_copy(tmp_path, pairs_edit=None, atoms_edit=None):
+    """Step 10000's three dumps copied into ``tmp_path``, optionally edited (lines in, lines out)."""
+    out = {}
+    for kind, edit in (("atoms", atoms_edit), ("pairs", pairs_edit), ("bodies", None)):
+        src = os.path.join(DATA, f"{kind}_10000.dump.gz")
+        dst = tmp_path / f"{kind}_10000.dump.gz"
+        if edit is None:
+            shutil.copy(src, dst)
+        else:
+            lines = gzip.open(src, "rt").read().splitlines()
+            with gzip.open(dst, "wt") as f:
+                f.write("\n".join(edit(lines)) + "\n")
+        out[kind] = str(dst)
+    return out
+
+
+def test_a_contact_inside_one_body_is_dropped_with_a_warning(tmp_path, rigid):
+    def add_inside(lines):  # a pair of atoms 1 and 2 (both in mol 1) with the first row's numbers
+        at = lines.index(next(x for x in lines if x.startswith("ITEM: ENTRIES")))
+        lines[3] = str(int(lines[3]) + 1)
+        return lines[:at + 1] + ["1 2 " + lines[at + 1].split(" ", 2)[2]] + lines[at + 1:]
+
+    files = _first_snapshot_copy(tmp_path, pairs_edit=add_inside)
+    with pytest.warns(FabricWarning, match=r"1 contact\(s\) between members of one body \(fix rigid/small molecule\) dropped"):
+        ds = read_lammps(files["atoms"], files["pairs"], dt=DT, bodies=files["bodies"])
+    assert not ((ds["p"] == 1) & (ds["q"] == 2)).any()
+    assert ds.sizes["contact"] == int(rigid["active"].isel(time=0).sum())
+
+
+def test_bodies_need_the_atoms_mol_column(tmp_path):
+    def drop_mol(lines):
+        return [" ".join(x.split()[:1] + x.split()[2:]) if not x.startswith("ITEM") and len(x.split()) == 12
+                else x.replace(" mol", "") for x in lines]
+
+    files = _first_snapshot_copy(tmp_path, atoms_edit=drop_mol)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(DumpError, match="atoms_10000.dump.gz: bodies= needs each atom's body.*mol"):
+            read_lammps(files["atoms"], files["pairs"], dt=DT, bodies=files["bodies"])
+    with pytest.raises(DumpError, match="bodies dump has 15 columns.*body_keywords= gives 3"):
+        read_lammps(os.path.join(DATA, "atoms_10000.dump.gz"), files["pairs"], dt=DT, bodies=files["bodies"],
+                    body_keywords=["id", "mol", "x"])
+
+
+def test_without_bodies_the_atoms_read_as_spheres(plain):
+    assert "body_p" not in plain.coords and "clump_position" not in plain
+    assert len(glob.glob(FILES["bodies"])) == 15
