@@ -31,6 +31,8 @@ DATA = os.path.join(os.path.dirname(__file__), "data", "lammps", "rigid")
 FILES = {k: os.path.join(DATA, f"{k}_*.dump.gz") for k in ("atoms", "pairs", "bodies")}
 LOG = os.path.join(DATA, "log.lammps.gz")
 DT = 2e-6
+#: the recorded run's first step: its snapshot is written in the run's set-up
+SET_UP = 10000
 #: one unit of the last printed digit of a position [m] (10 significant digits, |x| < 0.0105 m)
 POSITION_DIGIT = 1e-12
 #: relative rounding of a printed velocity or spin (half a unit of the 10th digit)
@@ -60,12 +62,14 @@ def _norm(v):
 
 def _member_offsets(ds):
     """(time, particle, i): x_cm - x_member in the image LAMMPS placed the member in, with the
-    box of the step before (fix deform changes it at the end of a step, after the members moved)."""
+    box of the step before (fix deform changes it at the end of a step, after the members moved),
+    at the recorded run's set-up snapshot (step 10000, in.rigid) with the dumped box."""
     centre = ds["clump_position"].sel(clump=ds["body"]).transpose("time", "particle", "i").values
     raw = centre - ds["position"].transpose("time", "particle", "i").values
     cell = ds["cell"].transpose("time", "i", "j").values
     k = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), raw))
-    before = cell - DT * ds["cell_rate"].transpose("time", "i", "j").values
+    lag = (ds["step"].values != SET_UP)[:, None, None] * DT
+    before = cell - lag * ds["cell_rate"].transpose("time", "i", "j").values
     return raw - np.einsum("tij,tpj->tpi", before, k)
 
 
@@ -89,16 +93,14 @@ def test_fixture_has_bodies_of_2_to_4_spheres_crossing_the_boundary(rigid):
 def test_quaternions_are_scalar_first_and_rotate_body_to_lab(rigid):
     """The member's body-frame offset is constant while the bodies turn; the other readings are not.
 
-    At the run's set-up snapshot (step 10000) one member (atom 79) is off by 3.4e-8 m: LAMMPS
-    wraps atoms at a run's set-up with the box after the last step, elsewhere with the box of
-    the step before (the reader's assumption); the difference is at most one step's box
-    change |dH/dt| dt k (4.04e-8 m here)."""
+    Members in another periodic image than their centre were placed with the box of the step
+    before, at the set-up snapshot with the dumped box (``_member_offsets``): either way else
+    they drift by one step's box change |dH/dt| dt k (4.04e-8 m here)."""
     offset, frame = _member_frame(rigid)
-    drift = np.abs(frame - frame[-1]).max(axis=-1)
-    setup = rigid["step"].values == 10000
-    assert drift[~setup].max() < 10 * POSITION_DIGIT
+    assert np.abs(frame - frame[-1]).max() < 10 * POSITION_DIGIT
     step_change = float(np.abs(rigid["cell_rate"]).max()) * DT
-    assert drift[setup].max() < step_change
+    lagged = rigid.assign_coords(step=rigid["step"] + 1)  # every snapshot read as lagging
+    assert np.abs(_member_frame(lagged)[1] - frame[-1]).max() > 0.5 * step_change
     turned = (Rotation.from_quat(rigid["clump_orientation"].values[-1], scalar_first=True)
               * Rotation.from_quat(rigid["clump_orientation"].values[0], scalar_first=True).inv()).magnitude()
     assert turned.max() > 0.05  # rad
@@ -111,9 +113,6 @@ def test_quaternions_are_scalar_first_and_rotate_body_to_lab(rigid):
 def test_contacts_are_measured_at_the_bodies_centres_of_mass(rigid, plain):
     ds = rigid
     active = ds["active"].values
-    # at the set-up snapshot, atom 79 is off by up to one step's box change (the test above)
-    setup = (ds["step"].values == 10000)[:, None, None]
-    step_change = float(np.abs(ds["cell_rate"]).max()) * DT
     # the centre's velocity is the body's vcm that LAMMPS dumped (compute rigid/local)
     for s in ("p", "q"):
         vcm = ds["clump_velocity"].sel(clump=ds[f"body_{s}"]).transpose(*ds[f"velocity_{s}"].dims).values
@@ -122,9 +121,7 @@ def test_contacts_are_measured_at_the_bodies_centres_of_mass(rigid, plain):
             own = own - xr.dot(ds["cell_rate"], ds["image"].rename(i="j"), dim="j").transpose(*ds["velocity_q"].dims).values
         spin = float(np.abs(ds["spin"]).max())
         bound = 2 * POSITION_DIGIT * spin + PRINTED * (float(np.abs(ds["velocity"]).max()) + spin * 2e-3)
-        bound = bound + setup * spin * step_change
-        assert (np.abs(own - vcm) < bound)[active].all(), s
-        assert np.abs(own - vcm)[~setup[:, 0, 0]][active[~setup[:, 0, 0]]].max() < bound.min(), s
+        assert np.abs(own - vcm)[active].max() < bound, s
         np.testing.assert_array_equal(ds[f"spin_{s}"].values[active],
                                       ds["clump_spin"].sel(clump=ds[f"body_{s}"])
                                       .transpose(*ds[f"spin_{s}"].dims).values[active])
@@ -147,16 +144,32 @@ def _relative_velocity(ds):
     return v["velocity_q"] + np.cross(v["spin_q"], v["arm_q"]) - v["velocity_p"] - np.cross(v["spin_p"], v["arm_p"])
 
 
-def test_relative_velocity_at_the_contact_is_the_members_as_lammps_moves_them(rigid, plain):
-    """Measured at the bodies' centres, the relative velocity at the contact point equals the
-    one LAMMPS's pair style sees: the member atoms' dumped v + omega x r, q's ghost with the
-    box's image velocity (the plain reading, arms from the atoms' centres)."""
-    active = rigid["active"].values
-    spin = float(np.abs(rigid["spin"]).max())
-    err = _norm(_relative_velocity(rigid) - _relative_velocity(plain))[active]
-    # the member-to-centre offsets are differences of printed positions (2 digits each side)
-    assert err.max() < 4 * 2 * POSITION_DIGIT * spin
-    assert float(np.median(_norm(_relative_velocity(plain))[active])) > 1e3 * err.max()
+def test_relative_velocity_at_the_contact_is_the_one_lammps_computes(rigid, plain):
+    """The reader's relative velocity at the contact point (from the bodies' centres) equals
+    the one LAMMPS's pair style computes from the member atoms (their dumped v + omega x r,
+    q's ghost with the image velocity dH/dt k: the plain reading), and the one rebuilt from
+    the bodies' own dumped numbers (compute rigid/local vcm, omega, x_cm)."""
+    ds = rigid
+    active = ds["active"].values
+    spin = float(np.abs(ds["spin"]).max())
+    lammps = _relative_velocity(plain)
+    assert float(np.median(_norm(lammps)[active])) > 1e-3  # m/s
+    # move_reference keeps the velocity at the point: rounding only
+    assert (_norm(_relative_velocity(ds) - lammps)[active]).max() < 64 * EPS * float(np.nanmax(np.abs(lammps)))
+    offset = xr.DataArray(_member_offsets(ds), dims=("time", "particle", "i"))
+    at_body = {}
+    for s in ("p", "q"):
+        at = xr.DataArray(np.searchsorted(ds["particle"].values, ds[s].values), dims="contact")
+        arm = (plain[f"arm_{s}"] - offset.isel(particle=at)).transpose(*ds[f"arm_{s}"].dims).values
+        body = ds[f"body_{s}"]
+        vcm = ds["clump_velocity"].sel(clump=body).transpose(*ds["velocity_p"].dims).values
+        omega = ds["clump_spin"].sel(clump=body).transpose(*ds["velocity_p"].dims).values
+        at_body[s] = vcm + np.cross(omega, arm)
+    image_velocity = xr.dot(ds["cell_rate"], ds["image"].rename(i="j"), dim="j").transpose(*ds["velocity_q"].dims)
+    rebuilt = at_body["q"] + image_velocity.values - at_body["p"]
+    # printed digits: each centre-to-member offset (2 positions) times the spin, v and omega x r relatively
+    bound = 2 * (2 * POSITION_DIGIT * spin + PRINTED * (float(np.abs(ds["velocity"]).max()) + spin * 2e-3))
+    assert _norm(rebuilt - lammps)[active].max() < bound
 
 
 def test_numba_engine_agrees_with_the_numpy_reference(rigid):

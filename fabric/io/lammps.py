@@ -227,8 +227,18 @@ def read_lammps(
                    erate_start=erate_start, planar=planar, arms=arms, strict=strict,
                    described=described)
     if bodies is not None:
-        ds = as_bodies(ds, read_bodies(bodies, body_keywords), table.attrs["rigid_members"], _timestep(ds, dt, log))
+        ds = as_bodies(ds, read_bodies(bodies, body_keywords), table.attrs["rigid_members"], _timestep(ds, dt, log),
+                       _set_up(ds, log))
     return with_columns_source(ds, stated)
+
+
+def _set_up(ds, log):
+    """(time,) bool: the snapshots written in a run's set-up, from the log (None without one)."""
+    if log is None:
+        return None
+    from .lammps_log import read_log_cached
+
+    return read_log_cached(log).set_up(ds["step"].values)
 
 
 def _timestep(ds, dt, log):
@@ -446,6 +456,6 @@ def iter_lammps(
             if found is None:
                 raise DumpError(f"bodies ({describe(body_series.files)}): no snapshot at steps "
                                 f"{int(steps[0])}-{int(steps[-1])} of the atoms")
-            ds = as_bodies(ds, read_bodies(found, body_keywords), last["members"],
-                           _timestep(ds, dt, log))
+            ds = as_bodies(ds, read_bodies(found, body_keywords), last["members"], _timestep(ds, dt, log),
+                           _set_up(ds, log))
         yield with_columns_source(ds, stated)

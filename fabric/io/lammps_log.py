@@ -146,6 +146,11 @@ class DeformationHistory:
             text += "; " + "; ".join(sorted(set(estimated)))
         return rate, text
 
+    def set_up(self, steps) -> np.ndarray:
+        """(n,) bool: the dumped ``steps`` written in a run's set-up (the run's first step), not at
+        the end of a step (:meth:`cell_rate`'s Notes say which run wrote a snapshot)."""
+        return np.array([self._writer(int(s)).first == int(s) for s in steps], dtype=bool)
+
     def check_timestep(self, dt: float) -> None:
         """Raise :class:`LogError` if the runs with a dump used another timestep than ``dt`` [s]."""
         used = sorted({r.dt for r in self.runs if r.dumps})

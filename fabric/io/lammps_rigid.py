@@ -16,7 +16,9 @@ velocity of their own whichever image they are placed in; members are placed in
 ``initial_integrate`` with the box of the step before (``fix deform`` changes it at the
 end of the step), so a member in another image than its wrapped centre is off by
 ``dH/dt dt k`` from the dumped box's image: the member-to-centre offset is taken with that
-box (``cell - dt cell_rate``). Members of one body do not interact where the input says
+box (``cell - dt cell_rate``), except at a snapshot written in a run's set-up (known from
+the log), where the members are placed with the dumped box (seen on the fixture's one
+member in another image at its set-up snapshot). Members of one body do not interact where the input says
 ``neigh_modify exclude molecule/intra``; a contact inside one body is dropped with a
 FabricWarning.
 
@@ -102,7 +104,8 @@ def read_bodies(bodies: Source | Dump, keywords: Sequence[str] | None = None) ->
     return frame
 
 
-def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | None) -> xr.Dataset:
+def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | None,
+              set_up: np.ndarray | None = None) -> xr.Dataset:
     """``ds`` (atoms, contacts between atoms) with the members of rigid bodies measured at their bodies.
 
     Parameters
@@ -115,6 +118,10 @@ def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | No
         :func:`membership`.
     dt : float or None
         The timestep [s], for the box the members were placed with (None: the dumped box).
+    set_up : (time,) bool array, optional
+        The snapshots written in a run's set-up (the log's
+        :meth:`fabric.io.lammps_log.DeformationHistory.set_up`), whose members were placed
+        with the dumped box; None: none known.
 
     Returns
     -------
@@ -149,7 +156,7 @@ def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | No
     state = {"position": stack(AXES), "velocity": stack(("vx", "vy", "vz")),
              "spin": stack(("omegax", "omegay", "omegaz")),
              "orientation": stack(_QUATERNION) if quaternion else None}
-    offset = _member_offsets(ds, body, member, owners, state["position"], dt)
+    offset = _member_offsets(ds, body, member, owners, state["position"], dt, set_up)
     out = rigid_bodies.attach(
         ds, body, owners, state, offset,
         f"{len(owners)} LAMMPS rigid bodies (fix rigid/small, compute rigid/local from {files}) as rigid bodies: "
@@ -157,7 +164,12 @@ def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | No
         "velocity_q the centre's velocity, spins the body's; radius_p, radius_q the member atom's (its curvature "
         "at the contact); contacts labelled by the member atoms p, q and the bodies body_p, body_q (a body's id: "
         "the atom that stores it, compute rigid/local id; its mol: clump_mol)",
-        {"source": f"compute rigid/local ({files})"})
+        {"source": f"compute rigid/local ({files})",
+         "member_offsets": "each member's offset to its body's centre of mass in the periodic image LAMMPS placed "
+                           "it in, with the box of the step before (cell - dt cell_rate)"
+                           + (", at run set-up snapshots (from the log) the dumped box" if set_up is not None
+                              else "; no log: set-up snapshots not known")
+                           if dt is not None else "with the dumped box (no timestep known)"})
     mols = rows["mol"].to_numpy().reshape(shape)[0].astype(np.int64)
     out = out.assign_coords(clump_mol=("clump", mols))
     if quaternion and member.all():
@@ -170,9 +182,10 @@ def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | No
     return out
 
 
-def _member_offsets(ds, body, member, owners, centre, dt):
+def _member_offsets(ds, body, member, owners, centre, dt, set_up=None):
     """(time, particle, i) [m]: each member's body's centre minus the member, in the image the
-    member was placed in (the box before the step's fix deform update: ``cell - dt cell_rate``)."""
+    member was placed in (the box before the step's fix deform update: ``cell - dt cell_rate``;
+    at set-up snapshots the dumped box)."""
     at = np.searchsorted(owners, np.where(member, body, owners[0]))
     raw = centre[:, at] - ds["position"].transpose("time", "particle", "i").values
     if "cell" in ds and "periodic" in ds and ds["periodic"].values.any():
@@ -180,6 +193,7 @@ def _member_offsets(ds, body, member, owners, centre, dt):
         shift = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), raw)) * ds["periodic"].values
         placed = cell
         if dt is not None and "cell_rate" in ds:
-            placed = cell - dt * ds["cell_rate"].transpose("time", "i", "j").values
+            lag = np.ones(len(cell)) if set_up is None else ~np.asarray(set_up, dtype=bool)
+            placed = cell - (lag * dt)[:, None, None] * ds["cell_rate"].transpose("time", "i", "j").values
         raw = raw - np.einsum("tij,tpj->tpi", placed, shift)
     return np.where(member[None, :, None], raw, 0.0)
