@@ -1,4 +1,6 @@
-"""LAMMPS ``fix rigid/small`` bodies as rigid bodies, for :func:`fabric.io.read_lammps`.
+"""LAMMPS ``fix rigid/small`` and LIGGGHTS ``fix multisphere`` bodies as rigid bodies.
+
+For :func:`fabric.io.read_lammps` (and ``iter_lammps``) and :func:`fabric.io.read_liggghts`.
 
 What the run dumps (``fixtures/lammps/in.rigid``): the atoms with their ``mol`` (the body,
 ``fix rigid/small molecule``), and the bodies from ``compute rigid/local`` (a ``dump
@@ -22,9 +24,17 @@ member in another image at its set-up snapshot). Members of one body do not inte
 ``neigh_modify exclude molecule/intra``; a contact inside one body is dropped with a
 FabricWarning.
 
+LIGGGHTS-PUBLIC 3.8 (``fix particletemplate/multisphere`` + ``fix multisphere``): the atoms
+dump's ``mol`` is each atom's body (``id_multisphere``); ``compute multisphere property P``
+gives one property per compute (``id_multisphere``, ``xcm``, ``vcm``, ``omega``, ``quat``),
+dumped side by side in one ``dump local`` (:data:`LIGGGHTS_BODY_COLUMNS`). The quaternion
+has the same convention (checked on ``tests/data/liggghts/multisphere``); members move with
+their body as in LAMMPS. ``fix deform`` refuses ``fix multisphere`` there, so no box moves.
+
 The bodies are then measured as :mod:`fabric.io.rigid_bodies` does for YADE clumps: a
-body's id is the atom id that stores it (``compute rigid/local id``; its ``mol`` is the
-coordinate ``clump_mol``), so that a free sphere's own id never clashes with one.
+body's id is an atom id of one of its members (LAMMPS: the atom that stores it, ``compute
+rigid/local id``; LIGGGHTS: its smallest member id), so that a free sphere's own id never
+clashes with one; its ``mol`` is the coordinate ``clump_mol``.
 """
 
 from __future__ import annotations
@@ -44,6 +54,12 @@ from .sources import Source, describe
 #: inputs in the dumped order (the fixture's dump).
 RIGID_COLUMNS = ("id", "mol", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz",
                  "quatw", "quati", "quatj", "quatk")
+
+#: Default ``body_keywords=`` of :func:`fabric.io.read_liggghts`: ``compute multisphere property``
+#: ``id_multisphere`` (the body, = the atoms' ``mol``), ``xcm`` (3), ``vcm`` (3), ``omega`` (3),
+#: ``quat`` (4), dumped in this order (the fixture's dump).
+LIGGGHTS_BODY_COLUMNS = ("mol", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz",
+                         "quatw", "quati", "quatj", "quatk")
 
 _QUATERNION = ("quatw", "quati", "quatj", "quatk")
 
@@ -82,11 +98,13 @@ def drop_internal(table: pd.DataFrame, local: Dump, mol_of: dict) -> pd.DataFram
     return table
 
 
-def read_bodies(bodies: Source | Dump, keywords: Sequence[str] | None = None) -> pd.DataFrame:
-    """The ``compute rigid/local`` dump as a frame with the columns ``step`` and ``keywords``."""
+def read_bodies(bodies: Source | Dump, keywords: Sequence[str] | None = None,
+                default: Sequence[str] = RIGID_COLUMNS) -> pd.DataFrame:
+    """The bodies' ``dump local`` as a frame with the columns ``step`` and ``keywords`` (``id``, the
+    atom storing the body, optional: LIGGGHTS has none)."""
     dump = bodies if isinstance(bodies, Dump) else read_dump(bodies, kind="ENTRIES")
     header = [c for c in dump.rows.columns if c != "step"]
-    keywords = list(RIGID_COLUMNS if keywords is None else keywords)
+    keywords = list(default if keywords is None else keywords)
     if len(keywords) != len(header):
         raise DumpError(f"{dump.files[0]}: the bodies dump has {len(header)} columns ({' '.join(header)}) but "
                         f"body_keywords= gives {len(keywords)} ({' '.join(keywords)}): one compute rigid/local "
@@ -94,10 +112,10 @@ def read_bodies(bodies: Source | Dump, keywords: Sequence[str] | None = None) ->
     frame = pd.DataFrame({k: dump.rows[c].to_numpy() for c, k in zip(header, keywords) if k != "skip"})
     frame["step"] = dump.rows["step"].to_numpy()
     position = next((p for p in (("x", "y", "z"), ("xu", "yu", "zu")) if all(c in frame for c in p)), None)
-    missing = [k for k in ("id", "mol", "vx", "vy", "vz", "omegax", "omegay", "omegaz") if k not in frame]
+    missing = [k for k in ("mol", "vx", "vy", "vz", "omegax", "omegay", "omegaz") if k not in frame]
     if position is None or missing:
-        raise DumpError(f"{dump.files[0]}: the bodies dump needs compute rigid/local id mol x y z vx vy vz omegax "
-                        f"omegay omegaz (quatw quati quatj quatk for orientations); body_keywords= lacks "
+        raise DumpError(f"{dump.files[0]}: the bodies dump needs each body's mol, x y z, vx vy vz, omegax omegay "
+                        f"omegaz (quatw quati quatj quatk for orientations); body_keywords= lacks "
                         f"{missing + ([] if position else ['x y z'])}")
     frame = frame.rename(columns=dict(zip(position, AXES)))
     frame.attrs["files"] = dump.files
@@ -132,6 +150,11 @@ def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | No
     """
     files = describe(bodies.attrs.get("files", []))
     steps = ds["step"].values
+    if "id" not in bodies:  # LIGGGHTS: the body's smallest member atom
+        smallest = {}
+        for atom, mol in mol_of.items():
+            smallest[mol] = min(atom, smallest.get(mol, atom))
+        bodies = bodies.assign(id=bodies["mol"].astype(int).map(smallest).fillna(-1).astype(np.int64))
     owner_of_mol = dict(zip(bodies["mol"].astype(int), bodies["id"].astype(int)))
     ids = ds["particle"].values
     missing = sorted({m for m in mol_of.values() if m not in owner_of_mol})

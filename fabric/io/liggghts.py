@@ -66,6 +66,7 @@ from .dump_time import erate_constant
 from .frames import check_wall_policy
 from .input_script import liggghts_keywords
 from .liggghts_exact import exact_images
+from .lammps_rigid import LIGGGHTS_BODY_COLUMNS, as_bodies, drop_internal, membership, read_bodies
 from .sources import Source
 
 
@@ -129,6 +130,8 @@ def read_liggghts(
     wall_keywords: Sequence[str] | None = None,
     walls: str = "keep",
     density: float | None = None,
+    bodies: Source | None = None,
+    body_keywords: Sequence[str] | None = None,
 ) -> xr.Dataset:
     """Load a LIGGGHTS run from a ``dump custom`` and a ``dump local`` of ``pair/gran/local``.
 
@@ -163,6 +166,16 @@ def read_liggghts(
     density : float, optional
         Particle density [kg m-3], for the masses where the atoms dump has no ``mass``
         column (they remove the half kick from the ghosts' velocities, with ``dt``).
+    bodies : str, path or list, optional
+        ``dump local`` file(s) of ``compute multisphere property ...`` (``fix multisphere``
+        bodies; one row per body at every step of the atoms dump, which then needs ``mol``):
+        the members of each body are read as parts of one rigid body, as
+        :func:`fabric.io.read_lammps` does (:mod:`fabric.io.lammps_rigid`).
+    body_keywords : sequence of str, optional
+        What each column of ``bodies`` is, in the dump's order (default
+        :data:`fabric.io.lammps_rigid.LIGGGHTS_BODY_COLUMNS`: ``mol`` for ``id_multisphere``,
+        ``x y z`` for ``xcm``, ``vx vy vz``, ``omegax omegay omegaz``, ``quatw quati quatj
+        quatk`` for ``quat``; ``"skip"`` for a column not used).
 
     Returns
     -------
@@ -181,7 +194,8 @@ def read_liggghts(
     local = read_dump(contacts, strict=strict, skip_bad=skip_bad, kind="ENTRIES")
     atom_dump = read_dump(atoms, strict=strict, skip_bad=skip_bad, kind="ATOMS")
     keywords, stated = _stated_keywords(header_names(local), local.files[0], keywords, log, input_script)
-    table, particles, described = _liggghts_frames(atom_dump, local, keywords, dt=dt, density=density)
+    table, particles, described = _liggghts_frames(atom_dump, local, keywords, dt=dt, density=density,
+                                                   rigid=bodies is not None)
     rate_source = None
     if erate is not None:  # L0 from the dumped box, as iter_liggghts takes it (the fit may replace the box)
         cell_rate, rate_source = erate_constant(atom_dump.snapshots, erate, erate_start, dt, time_origin, time)
@@ -202,6 +216,9 @@ def read_liggghts(
                    wall_torque=_wall_torque(keywords if wall_keywords is None else wall_keywords))
     if rate_source is not None and not table.attrs["liggghts_exact"].rate_used:
         ds.attrs["cell_rate_source"] = rate_source
+    if bodies is not None:  # no box moves with fix multisphere (fix deform refuses it): the dumped box
+        ds = as_bodies(ds, read_bodies(bodies, body_keywords, LIGGGHTS_BODY_COLUMNS), table.attrs["rigid_members"],
+                       None)
     return with_columns_source(engine_attrs(ds, table), stated, wall_stated)
 
 
@@ -218,7 +235,7 @@ def _wall_torque(keywords) -> bool:
     return {"torque", "force"} <= set(list(keywords) or LIGGGHTS_NO_KEYWORDS)
 
 
-def _liggghts_frames(atom_dump: Dump, local: Dump, keywords, dt=None, density=None):
+def _liggghts_frames(atom_dump: Dump, local: Dump, keywords, dt=None, density=None, rigid=False):
     """The contact table, the particle frame and the column description of a LIGGGHTS run.
 
     The engine's images (:func:`fabric.io.liggghts_exact.exact_images`) give the branch
@@ -231,6 +248,10 @@ def _liggghts_frames(atom_dump: Dump, local: Dump, keywords, dt=None, density=No
     check_finite(table, local, {n: f"{c} ({n})" for c, n in zip(local.rows.columns, names) if n and n.startswith(USED_STEMS)})
     particles = particle_frame(atom_dump, planar=False)
     check_ids(table, local, ("id1", "id2"))
+    members = None
+    if rigid:  # fix multisphere bodies: the atoms' mol (fabric.io.lammps_rigid)
+        members = membership(atom_dump)
+        table = drop_internal(table, local, members)
     exact = exact_images(table, particles, atom_dump, local, dt=dt, density=density)
     # the branch to id2's touching image: the images with the box fitted to the pair dump's
     # own numbers (not the 6-digit BOX BOUNDS, one step late)
@@ -244,6 +265,8 @@ def _liggghts_frames(atom_dump: Dump, local: Dump, keywords, dt=None, density=No
         table = table.assign(**_liggghts_rolling_torque(table, particles))
     described = f"compute pair/gran/local {' '.join(keywords)}: " + " ".join(n for n in names if n)
     table.attrs["liggghts_exact"] = exact
+    if members is not None:
+        table.attrs["rigid_members"] = members
     return table, particles, described
 
 
