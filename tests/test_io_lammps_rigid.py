@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 import fabric
 from fabric.checks import FabricWarning
 from fabric.io import iter_lammps, read_lammps
+from fabric.io.convert import convert
 from fabric.io.dump import DumpError
 from fabric.kinematics import move_reference
 
@@ -273,3 +274,17 @@ def test_bodies_need_the_atoms_mol_column(tmp_path):
 def test_without_bodies_the_atoms_read_as_spheres(plain):
     assert "body_p" not in plain.coords and "clump_position" not in plain
     assert len(glob.glob(FILES["bodies"])) == 15
+
+
+def test_convert_keeps_the_bodies(tmp_path, rigid):
+    """fabric convert lammps --bodies: the archive holds what read_lammps gives (blocks of 4)."""
+    out = convert("lammps", atoms=FILES["atoms"], contacts=FILES["pairs"], bodies=FILES["bodies"], log=LOG,
+                  out=tmp_path / "rigid.nc", block=4, workers=1, progress=False, report=False)
+    archive = fabric.open_archive(out).load()
+    pairs = list(zip(rigid["p"].values.tolist(), rigid["q"].values.tolist()))
+    at = [pairs.index(k) for k in zip(archive["p"].values.tolist(), archive["q"].values.tolist())]
+    read = rigid.isel(contact=at)
+    for name in ("arm_p", "arm_q", "velocity_p", "velocity_q", "clump_position", "clump_orientation", "orientation"):
+        np.testing.assert_array_equal(archive[name].values, read[name].values, err_msg=name)
+    for name in ("body_p", "body_q", "body", "clump", "clump_mol"):
+        np.testing.assert_array_equal(archive[name].values, read[name].values, err_msg=name)

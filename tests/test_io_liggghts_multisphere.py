@@ -107,3 +107,14 @@ def test_configuration_increments_run(bodies):
     both = bodies["active"].isel(time=slice(11, 14)).values & bodies["active"].isel(time=slice(12, 15)).values
     assert np.isfinite(inc["rolling_3_increment"].values[both]).all()
     assert xr.apply_ufunc(np.isfinite, inc["sliding_increment"]).values[both].all()
+
+
+def test_iter_liggghts_blocks_equal_read_liggghts(bodies):
+    blocks = list(fabric.io.iter_liggghts(FILES["atoms"], FILES["pairs"], log=LOG, dt=2e-6,
+                                          cell_rate=np.zeros((3, 3)), bodies=FILES["bodies"], block=4))
+    assert len(blocks) == 4
+    for block in blocks:
+        part = bodies.sel(time=block["time"]).sel(contact=bodies["active"].sel(time=block["time"]).any("time"))
+        for name in ("arm_p", "velocity_q", "orientation", "clump_position", "clump_orientation"):
+            np.testing.assert_array_equal(block[name].values, part[name].values, err_msg=name)
+        np.testing.assert_array_equal(block["body_q"].values, part["body_q"].values)

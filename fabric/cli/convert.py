@@ -7,6 +7,7 @@ import sys
 from typing import Any
 
 from ..io.convert import DEFAULT_BLOCK, DEFAULT_CHECKPOINT, archived_snapshots, convert
+from ..io.lammps_rigid import LIGGGHTS_BODY_COLUMNS, RIGID_COLUMNS
 from .failures import disk_full
 from .flags import classify_options, codec_arguments, codec_options, names, progress_option, rates, show_progress
 from .words import Deprecated, flag_names, in_flags
@@ -38,6 +39,14 @@ def register(subparsers) -> None:
         p.add_argument("--input", dest="input_script", metavar="SCRIPT",
                        help="the run's input script: the dump local's columns from its compute commands (as from "
                             "--log; default for --keywords)")
+        body_compute = "compute rigid/local (fix rigid/small)" if name == "lammps" else \
+            "compute multisphere property ... (fix multisphere)"
+        p.add_argument("--bodies", nargs="+", metavar="PATTERN",
+                       help=f"dump local files of {body_compute}, same steps; the atoms dump needs the column mol: "
+                            "members of one body are read as one rigid body")
+        p.add_argument("--body-keywords", type=names, metavar="KEY,KEY,...",
+                       help="what every column of --bodies is (default: " + ",".join(
+                           RIGID_COLUMNS if name == "lammps" else LIGGGHTS_BODY_COLUMNS) + ")")
         if name == "lammps":
             p.add_argument("--log", help="log.lammps (plain or gzip): the engine version, the dump local's columns "
                                          "and the box rate from its fix deform history, preferred to --erate and "
@@ -123,6 +132,10 @@ def _run(args: argparse.Namespace) -> int:
             options["keywords"] = args.keywords
         if getattr(args, "planar", False):
             options["planar"] = True
+        if args.bodies is not None:
+            options["bodies"] = one(args.bodies)
+        if args.body_keywords is not None:
+            options["body_keywords"] = args.body_keywords
         if args.engine == "liggghts":
             options["walls"] = args.walls
             if args.density is not None:

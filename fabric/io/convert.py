@@ -179,6 +179,8 @@ def convert(
     **reader_options
         Passed to the reader: e.g. ``dt``, ``time_origin``, ``erate``, ``keywords``,
         ``arms``, ``strict`` (see :func:`fabric.io.lammps.iter_lammps`);
+        ``bodies`` and ``body_keywords`` (rigid bodies: ``compute rigid/local`` or
+        ``compute multisphere`` dump files, counted in the progress bar);
         for LIGGGHTS ``wall_contacts`` (the ``compute wall/gran/local`` dump files, counted
         in the progress bar), ``wall_keywords`` and ``walls`` (``"keep"`` or ``"drop"``), as
         for :func:`fabric.io.read_liggghts`; for YADE ``walls`` (``"keep"`` or ``"drop"``,
@@ -370,6 +372,8 @@ def _sources(name, atoms, contacts, options) -> tuple[list[str], tuple]:
             raise ValueError(f"wall_contacts= is for LIGGGHTS (compute wall/gran/local); convert {name} has no "
                              "separate wall dumps")
         files += [str(f) for f in expand(options["wall_contacts"], "wall contacts dump files")]
+    if options.get("bodies") is not None:
+        files += [str(f) for f in expand(options["bodies"], "bodies dump files")]
     return files, (atoms, contacts)
 
 

@@ -63,12 +63,11 @@ from .dump_assembly import assemble, iter_dumps
 from .dump_checks import check_engine_geometry
 from .dump_series import DumpSeries, Listing, listing, local_header
 from .dump_time import log_timestep
-from .sources import describe
 from .dump_tables import (USED_STEMS, check_finite, has_axes, header_names, particle_frame, stated_keywords,
                           with_columns_source)
 from .frames import check_wall_policy
 from .input_script import lammps_columns
-from .lammps_rigid import RIGID_COLUMNS, as_bodies, drop_internal, membership, read_bodies
+from .lammps_rigid import RIGID_COLUMNS, BlockBodies, as_bodies, drop_internal, membership, read_bodies
 from .liggghts import (LIGGGHTS_GROUPS, LIGGGHTS_KEYWORDS, LIGGGHTS_NO_KEYWORDS, LIGGGHTS_WALL_GROUPS, iter_liggghts,
                        read_liggghts)
 from .sources import Source
@@ -438,24 +437,12 @@ def iter_lammps(
         file, header = local_header(contacts)
         keywords, stated = _stated_keywords(header, file, keywords, log, input_script)
     options = {"keywords": keywords, "pair_extra": pair_extra, "planar": planar, "rigid": bodies is not None}
-    last = {}
-
-    def frames(atom_dump, local, **kw):  # the block's members, for its bodies below
-        table, particles, described = _lammps_frames(atom_dump, local, **kw)
-        last["members"] = table.attrs.get("rigid_members")
-        return table, particles, described
-
-    body_series = None if bodies is None else DumpSeries(bodies, "ENTRIES", "bodies", strict, on_file, skip_bad)
+    rigid = None if bodies is None else BlockBodies(bodies, body_keywords, RIGID_COLUMNS, strict, on_file, skip_bad)
+    frames = _lammps_frames if rigid is None else rigid.frames(_lammps_frames)
     for ds in iter_dumps("LAMMPS", frames, options, atoms, contacts, block=block, start_step=start_step,
                           stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,
                           cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=planar, arms=arms,
                           strict=strict, skip_bad=skip_bad, version=version, log=log):
-        if body_series is not None:
-            steps = ds["step"].values
-            found = body_series.read(int(steps[0]), int(steps[-1]))
-            if found is None:
-                raise DumpError(f"bodies ({describe(body_series.files)}): no snapshot at steps "
-                                f"{int(steps[0])}-{int(steps[-1])} of the atoms")
-            ds = as_bodies(ds, read_bodies(found, body_keywords), last["members"], _timestep(ds, dt, log),
-                           _set_up(ds, log))
+        if rigid is not None:
+            ds = rigid.attach(ds, _timestep(ds, dt, log), _set_up(ds, log))
         yield with_columns_source(ds, stated)

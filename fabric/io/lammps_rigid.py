@@ -48,6 +48,7 @@ import xarray as xr
 from ..schema import ORIENTATION_CONVENTION, PARTICLES_OPTIONAL, QUATERNION
 from . import rigid_bodies
 from .dump import AXES, Dump, DumpError, read_dump
+from .dump_series import DumpSeries
 from .sources import Source, describe
 
 #: Default ``body_keywords=`` of :func:`fabric.io.read_lammps`: ``compute rigid/local``'s
@@ -220,3 +221,33 @@ def _member_offsets(ds, body, member, owners, centre, dt, set_up=None):
             placed = cell - (lag * dt)[:, None, None] * ds["cell_rate"].transpose("time", "i", "j").values
         raw = raw - np.einsum("tij,tpj->tpi", placed, shift)
     return np.where(member[None, :, None], raw, 0.0)
+
+
+class BlockBodies:
+    """The bodies of each block of a streamed series (``iter_lammps``, ``iter_liggghts``).
+
+    :meth:`frames` wraps the engine's frames function so that the members of the block
+    being assembled are remembered; :meth:`attach` then reads the bodies dump at the
+    block's steps and measures its contacts at the bodies (:func:`as_bodies`).
+    """
+
+    def __init__(self, bodies: Source, keywords, default, strict: bool, on_file, skip_bad: bool):
+        self.series = DumpSeries(bodies, "ENTRIES", "bodies", strict, on_file, skip_bad)
+        self.keywords, self.default, self.members = keywords, default, None
+
+    def frames(self, frames):
+        """``frames`` (the engine's ``_*_frames``), also keeping the block's ``rigid_members``."""
+        def wrapped(atom_dump, local, **options):
+            table, particles, described = frames(atom_dump, local, **options)
+            self.members = table.attrs.get("rigid_members")
+            return table, particles, described
+        return wrapped
+
+    def attach(self, ds: xr.Dataset, dt: float | None, set_up=None) -> xr.Dataset:
+        """The block ``ds`` measured at its bodies."""
+        steps = ds["step"].values
+        found = self.series.read(int(steps[0]), int(steps[-1]))
+        if found is None:
+            raise DumpError(f"bodies ({describe(self.series.files)}): no snapshot at steps "
+                            f"{int(steps[0])}-{int(steps[-1])} of the atoms")
+        return as_bodies(ds, read_bodies(found, self.keywords, self.default), self.members, dt, set_up)

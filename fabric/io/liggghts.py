@@ -66,7 +66,7 @@ from .dump_time import erate_constant
 from .frames import check_wall_policy
 from .input_script import liggghts_keywords
 from .liggghts_exact import exact_images
-from .lammps_rigid import LIGGGHTS_BODY_COLUMNS, as_bodies, drop_internal, membership, read_bodies
+from .lammps_rigid import LIGGGHTS_BODY_COLUMNS, BlockBodies, as_bodies, drop_internal, membership, read_bodies
 from .sources import Source
 
 
@@ -446,6 +446,8 @@ def iter_liggghts(
     wall_keywords: Sequence[str] | None = None,
     walls: str = "keep",
     density: float | None = None,
+    bodies: Source | None = None,
+    body_keywords: Sequence[str] | None = None,
 ) -> Iterator[xr.Dataset]:
     """Read a LIGGGHTS run block by block: :func:`read_liggghts` in bounded memory.
 
@@ -453,8 +455,9 @@ def iter_liggghts(
     ----------
     atoms, contacts, block, start_step, stop_step, on_file, dt, time_origin, time, cell_rate, erate, erate_start, arms, strict, skip_bad, version, log
         As for :func:`iter_lammps`.
-    keywords, wall_keywords, walls, density, input_script
-        As for :func:`read_liggghts` (from the first file's header of each series).
+    keywords, wall_keywords, walls, density, input_script, bodies, body_keywords
+        As for :func:`read_liggghts` (from the first file's header of each series; each block
+        reads the bodies of its own steps).
     wall_contacts : str, path or list, optional
         The ``compute wall/gran/local`` dump files, as for :func:`read_liggghts`; like the
         other two series, each file must hold consecutive snapshots. Each block reads the
@@ -475,7 +478,10 @@ def iter_liggghts(
         file, header = local_header(contacts)
         keywords, stated = _stated_keywords(header, file, keywords, log, input_script)
     keywords = LIGGGHTS_KEYWORDS if keywords is None else keywords
-    options = {"keywords": keywords, "dt": dt, "density": density}
+    options = {"keywords": keywords, "dt": dt, "density": density, "rigid": bodies is not None}
+    rigid = None if bodies is None else BlockBodies(bodies, body_keywords, LIGGGHTS_BODY_COLUMNS, strict, on_file,
+                                                    skip_bad)
+    frames = _liggghts_frames if rigid is None else rigid.frames(_liggghts_frames)
     wall_options = None
     if wall_contacts is not None:
         if wall_keywords is None and (log is not None or input_script is not None):
@@ -485,9 +491,11 @@ def iter_liggghts(
         wall_keywords = keywords if wall_keywords is None else wall_keywords
         wall_options = {"source": wall_contacts, "walls": walls, "torque": _wall_torque(wall_keywords),
                         "frames": functools.partial(_liggghts_wall_frames, keywords=wall_keywords)}
-    for ds in iter_dumps("LIGGGHTS", _liggghts_frames, options, atoms, contacts, block=block,
+    for ds in iter_dumps("LIGGGHTS", frames, options, atoms, contacts, block=block,
                           start_step=start_step, stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin,
                           time=time, cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=False,
                           arms=arms, strict=strict, skip_bad=skip_bad, version=version, log=log,
                           wall_options=wall_options):
+        if rigid is not None:
+            ds = rigid.attach(ds, None)
         yield with_columns_source(ds, stated, wall_stated)
