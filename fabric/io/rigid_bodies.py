@@ -30,6 +30,7 @@ import warnings
 import numpy as np
 import xarray as xr
 
+from .._deprecation import outside_stacklevel
 from ..checks import FabricWarning
 from ..contacts import particle_index
 from ..kinematics import move_reference
@@ -60,10 +61,10 @@ def internal(id1, id2, body_of: dict) -> np.ndarray:
 
 
 def warn_internal(path, n: int, engine_note: str, what: str = "contact", body: str = "rigid body") -> None:
-    """FabricWarning: ``n`` contacts (``what``) inside one ``body`` dropped (``engine_note``: why the engine
-    makes none)."""
+    """FabricWarning (at the user's line): ``n`` contacts (``what``) inside one ``body`` dropped
+    (``engine_note``: why the engine makes none)."""
     warnings.warn(f"{path}: {n} {what}(s) between members of one {body} dropped: a {body} is one rigid body, "
-                  f"its members do not touch each other ({engine_note})", FabricWarning, stacklevel=5)
+                  f"its members do not touch each other ({engine_note})", FabricWarning, stacklevel=outside_stacklevel())
 
 
 def attach(ds: xr.Dataset, body: np.ndarray, bodies: np.ndarray, state: dict, offset: np.ndarray,
