@@ -27,9 +27,13 @@ finite, not integrated rates (:mod:`fabric.kinematics.increments`).
 point (rigid-body kinematics: clumps measured at their centres of mass).
 
 The matrix form ([T] and the [A(.)] blocks) is in :mod:`fabric.kinematics.matrices`.
+
+:mod:`fabric.kinematics.shapes` gives the outward normal and the curvature tensor of
+ellipsoids and superquadrics (as LIGGGHTS defines them) at a point, and an ellipsoid's
+point with a given normal: the ``K^p``, ``K^q`` of ``rolling_3`` for non-spherical particles.
 """
 
-from . import matrices
+from . import matrices, shapes
 from .increments import configuration_increments
 from .deformation import deformation, split_deformation
 from .reference import move_reference
@@ -40,6 +44,7 @@ from .rotation import rolling_1, twisting
 
 __all__ = [
     "matrices",
+    "shapes",
     "rigid_motion",
     "deformation",
     "split_deformation",
