@@ -105,7 +105,8 @@ def validate(
         Contact data per ``fabric.schema``.
     variables : iterable of str, optional
         Names that must be present. Default: the inputs of a full decomposition
-        (``normal``, arms, velocities, spins, and ``radius_p``/``radius_q`` or
+        (``normal``, arms, velocities, spins, and ``semi_axes``/``orientation`` where
+        ``semi_axes`` is present, else ``radius_p``/``radius_q`` or
         ``curvature_p``/``curvature_q``). Every contract variable that *is* present is
         checked for dims and dtype (float32 or float64) whether required or not.
     values : bool, optional
@@ -141,7 +142,9 @@ def validate(
 
     if variables is None:
         variables = ["normal", "arm_p", "arm_q", "velocity_p", "velocity_q", "spin_p", "spin_q"]
-        if not {"radius_p", "radius_q"} <= set(ds.data_vars):
+        if "semi_axes" in ds.data_vars:
+            variables += ["semi_axes", "orientation"]
+        elif not {"radius_p", "radius_q"} <= set(ds.data_vars):
             variables += ["curvature_p", "curvature_q"]
     missing = [name for name in variables if name not in ds.data_vars]
     for name in missing:

@@ -23,6 +23,7 @@ from .checks import ContractError, check_values, dtype_problem, is_planar, valid
 from .kinematics.radii import contact_radii
 from ._deprecation import outside_stacklevel, renamed_arguments
 from .schema import GEOMETRIES, KINEMATIC, MOTIONS, OVERLAP, core_dims, inputs_of, motion_list
+from .shapes import contact_curvatures, shape_variables
 
 if TYPE_CHECKING:  # (dask.array is imported by dask input, not with fabric)
     import dask.array
@@ -32,17 +33,20 @@ ALL_MOTIONS = tuple(MOTIONS)
 
 def _geometry(ds: xr.Dataset, geometry: str) -> str:
     present = {g for g, names in GEOMETRIES.items() if set(names) <= set(ds.data_vars)}
+    if "semi_axes" in ds.data_vars:
+        present.add("shapes")  # (shaped particles: their orientation is then required, and named if missing)
     if geometry == "auto":
         for g in GEOMETRIES:  # (spheres first)
             if g in present:
                 return g
         raise ContractError(
             "rolling_3 needs the surface curvature: variables 'radius_p' and 'radius_q' "
-            "(spheres, disks; inf for a wall) or 'curvature_p' and 'curvature_q' (dims "
-            "(time, contact, i, j)); neither pair is in the dataset"
+            "(spheres, disks; inf for a wall), 'curvature_p' and 'curvature_q' (dims "
+            "(time, contact, i, j)) or the particle shapes 'semi_axes' and 'orientation'; "
+            "none is in the dataset"
         )
     if geometry not in GEOMETRIES:
-        raise ValueError(f"geometry must be 'auto', 'spheres' or 'curvature', not {geometry!r}")
+        raise ValueError(f"geometry must be 'auto', 'shapes', 'spheres' or 'curvature', not {geometry!r}")
     return geometry
 
 
@@ -67,6 +71,8 @@ def _reads(ds, motions, geometry, effective_radii) -> tuple[list[str], str | Non
     """(names read, geometry or None, whether effective radii are used)."""
     geom = _geometry(ds, geometry) if any(MOTIONS[m].curvature for m in motions) else None
     names = list(inputs_of(motions, geom))
+    if geom == "shapes":
+        names += shape_variables(ds)
     if geom == "spheres":
         if effective_radii is None:
             effective_radii = OVERLAP in ds
@@ -112,9 +118,12 @@ def decompose(
         ``numba``: one fused compiled pass per chunk (spheres and disks).
         ``numpy``: the reference kernels. ``auto``: numba unless the geometry is a
         general curvature tensor.
-    geometry : {"auto", "spheres", "curvature"}
-        Surface curvature for Type 3 rolling: from the radii (spheres, disks), or from
-        curvature tensors. ``auto`` takes the radii when present.
+    geometry : {"auto", "shapes", "spheres", "curvature"}
+        Surface curvature for Type 3 rolling: from the particles' shapes (ellipsoids,
+        superquadrics: ``semi_axes``, ``orientation``, ``blockiness``, evaluated at the
+        contact point, :func:`fabric.shapes.contact_curvatures`), from the radii
+        (spheres, disks), or from curvature tensors. ``auto`` takes the shapes when
+        present, else the radii when present.
     normalize : bool
         Renormalize the contact normals before use (default: a clear error if any
         normal is not of unit length). The dataset's own ``normal`` is not changed.
@@ -173,6 +182,12 @@ def decompose(
     motions = motion_list(motions, planar)
     needed, geom, effective = _reads(ds, motions, geometry, effective_radii)
     validate(ds, needed, values=False)  # structure now; values chunk by chunk (decompose_arrays)
+    given, from_shapes = ds, geom == "shapes"
+    if from_shapes:
+        # the curvature tensors at the contact points, then the general curvature path
+        ds = ds.assign(contact_curvatures(ds))
+        needed = [n for n in needed if n not in shape_variables(ds)] + list(GEOMETRIES["curvature"])
+        geom = "curvature"
     loop_dims = list(dict.fromkeys(d for n in needed for d in ds[n].dims if d not in core_dims(n, planar)))
     arrays = {n: _laid_out(ds[n].variable, loop_dims, core_dims(n, planar)) for n in needed}
     active = arrays.pop("active", None)
@@ -186,11 +201,14 @@ def decompose(
         if name == "rolling_3" and geom == "spheres":
             attrs["curvature"] = ("effective radii R (R^p + R^q - overlap) / (R^p + R^q) from 'overlap'"
                                   if effective else "radii radius_p, radius_q as given")
+        if name == "rolling_3" and from_shapes:
+            attrs["curvature"] = ("from the particle shapes (semi_axes, orientation, blockiness) at the contact "
+                                  "point: the shape scaled about its centre through the point")
         # A bare Variable: the dataset's own coordinates (and their attrs) stay as they are.
         new[name] = xr.Variable([*loop_dims, *core_dims(name, planar)], result, attrs)
     if diagnostics:
         new.update(_diagnostics(ds, motions, geom, next(iter(results.values())).dtype))
-    return ds.assign(new)
+    return given.assign(new)
 
 
 def _laid_out(variable: xr.Variable, loop_dims, core) -> np.ndarray:

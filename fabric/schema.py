@@ -137,9 +137,12 @@ WALLS = {
 KINEMATIC = ("velocity_p", "spin_p", "arm_p", "velocity_q", "spin_q", "arm_q")
 _KN = KINEMATIC + ("normal",)
 
-#: The surface curvature Type 3 rolling reads, per geometry: spheres and disks (radii;
-#: inf for a flat wall), or general surfaces (curvature tensors).
-GEOMETRIES = {"spheres": ("radius_p", "radius_q"), "curvature": ("curvature_p", "curvature_q")}
+#: The surface curvature Type 3 rolling reads, per geometry: particle shapes (ellipsoids,
+#: superquadrics: the curvature tensors at the contact point computed from ``semi_axes``,
+#: ``orientation`` and the arms, :mod:`fabric.shapes`), spheres and disks (radii; inf for a
+#: flat wall), or general surfaces (curvature tensors). ``geometry="auto"`` takes the first present.
+GEOMETRIES = {"shapes": ("semi_axes", "orientation"), "spheres": ("radius_p", "radius_q"),
+              "curvature": ("curvature_p", "curvature_q")}
 
 #: Optional input of the ``spheres`` geometry: with it, ``fabric.decompose`` takes the
 #: effective radii of overlapping spheres (:func:`fabric.kinematics.vectors.contact_radii`).
@@ -187,12 +190,25 @@ ORIENTATION_CONVENTION = (
     "unit quaternion (w, x, y, z), scalar first: the active rotation from the body frame to the lab frame, "
     "x_lab = position + R(q) x_body (YADE's state.ori)")
 
-#: Optional particle variables, where the source has them.
+#: Components of ``blockiness`` (dim ``exponent``): LIGGGHTS' ``blockiness1``, ``blockiness2``.
+BLOCKINESS = ("n1", "n2")
+#: What the particle shapes mean (``fabric.kinematics.shapes``; also the ``definition`` attribute).
+SHAPE_DEFINITION = (
+    "body frame: F(y) = (|y1/a|^n2 + |y2/b|^n2)^(n1/n2) + |y3/c|^n1 <= 1 (LIGGGHTS' superquadric; "
+    "no blockiness: the ellipsoid n1 = n2 = 2), centred on the particle's position")
+
+#: Optional particle variables, where the source has them. ``semi_axes`` (with
+#: ``orientation``, and ``blockiness`` for superquadrics) makes ``fabric.decompose`` take the
+#: curvature of Type 3 rolling from the shapes (:data:`GEOMETRIES`, ``"shapes"``).
 PARTICLES_OPTIONAL = {
     v.name: v
     for v in (
         _v("orientation", ("time", "particle", "quaternion"), "1",
            "orientation of the particle, a unit quaternion (w, x, y, z): active rotation body -> lab frame"),
+        _v("semi_axes", ("time", "particle", "i"), "m",
+           "semi-axes a, b, c of an ellipsoid or superquadric along its body axes x, y, z", planar="absent"),
+        _v("blockiness", ("time", "particle", "exponent"), "1",
+           "blockiness n1, n2 >= 2 of a superquadric (2, 2: an ellipsoid)", planar="absent"),
     )
 }
 

@@ -7,7 +7,15 @@ with another engine (PFC, in-house codes) builds the same frames.
 Particles (one row per particle and snapshot)
     ``time`` [s]; ``id`` (int); ``x, y, z`` [m]; ``vx, vy, vz`` [m s-1]; ``wx, wy, wz``
     [rad s-1]; ``radius`` [m]. In 2D: ``x, y``, ``vx, vy`` and ``wz`` only. Optional:
-    ``step`` (int). Other columns are ignored.
+    ``step`` (int); ``qw, qx, qy, qz``, the orientation (a unit quaternion, scalar first,
+    the active rotation body -> lab: ``fabric.schema.ORIENTATION_CONVENTION``); and for
+    ellipsoids and superquadrics (3D), ``semi_axis_x, semi_axis_y, semi_axis_z`` [m] (the
+    semi-axes along the body axes: half LAMMPS' ``shapex`` diameters, LIGGGHTS'
+    ``shapex`` as written) with ``qw..qz``, and ``blockiness_1, blockiness_2`` (LIGGGHTS'
+    ``blockiness1``, ``blockiness2``; none: ellipsoids). Such particles need the engine's
+    contact point (``arms="contact_point"``); ``radius`` is then any positive length (e.g.
+    the bounding sphere's, as LIGGGHTS writes it) and the dataset has no ``radius_p``,
+    ``radius_q`` or ``overlap`` (those of spheres). Other columns are ignored.
 Contacts (one row per touching pair and snapshot)
     ``time``; ``id1``, ``id2`` (particle ids, in any order). Optional:
     ``image_x, image_y, image_z`` (ints: id2's image touching id1 is at
@@ -17,7 +25,9 @@ Contacts (one row per touching pair and snapshot)
     deduced from it; rows without it use the positions); ``image_velocity_x, ...``
     [m s-1] (the velocity of id2's touching image minus id2's own, where the engine
     gives it per contact: it replaces ``dH/dt @ image``);
-    ``contact_point_x, ...`` [m]; ``force_normal_x, ...`` and ``force_tangential_x, ...``
+    ``contact_point_x, ...`` [m]; ``normal_x, ...`` (particles with semi-axes only: the
+    engine's unit contact normal from id1 to id2; without it, id1's outward surface
+    normal at the contact point); ``force_normal_x, ...`` and ``force_tangential_x, ...``
     [N], the force that id1 exerts **on id2** (a reader converts its engine's sign).
     Rolling and twisting resistance (:mod:`fabric.schema`; couples, not action and
     reaction): ``force_rolling_x, ...`` [N], the rolling resistance force, the same on
@@ -60,8 +70,10 @@ import pandas as pd
 import xarray as xr
 
 from .. import contacts as _contacts
+from .. import shapes as _shapes
 from ..errors import FrameError
-from ..schema import COMPONENTS_2D, COMPONENTS_3D, OPTIONAL, PARTICLES, WALLS
+from ..schema import (BLOCKINESS, COMPONENTS_2D, COMPONENTS_3D, INPUTS, OPTIONAL, ORIENTATION_CONVENTION, PARTICLES,
+                      PARTICLES_OPTIONAL, QUATERNION, SHAPE_DEFINITION, WALLS)
 
 
 def _require(frame: pd.DataFrame, columns, what: str, source: str):
@@ -175,8 +187,16 @@ def from_frames(
         else:
             steps = particles.groupby("time")["step"].first().reindex(times).to_numpy()
         coords["step"] = ("time", steps.astype(np.int64))
-    ds = xr.Dataset({k: (PARTICLES[k].dims_for(planar), v, PARTICLES[k].attrs()) for k, v in data.items()},
-                    coords=coords)
+    shaped = _particle_shapes(particles, planar, arms, source)
+    for name, values in shaped.items():
+        data[name] = grid(values)
+    coords.update({dim: labels for name, (dim, labels) in _SHAPE_DIMS.items() if name in shaped})
+    specs = {**PARTICLES, **PARTICLES_OPTIONAL}
+    ds = xr.Dataset({k: (specs[k].dims_for(planar), v, specs[k].attrs()) for k, v in data.items()}, coords=coords)
+    if "orientation" in ds:
+        ds["orientation"].attrs["convention"] = ORIENTATION_CONVENTION
+    if "semi_axes" in ds:
+        ds["semi_axes"].attrs["definition"] = SHAPE_DEFINITION
 
     check_wall_policy(wall_policy)
     is_wall = (contacts["id2_is_wall"].eq(True).to_numpy() if "id2_is_wall" in contacts.columns  # NaN: no wall
@@ -286,6 +306,14 @@ def from_frames(
         values[is_wall] = np.nan
         given["image_velocity"] = xr.DataArray(contact_grid(values), dims=("time", "contact", "i"))
     ds = _contacts.gather(ds, arms=arms, **given)
+    if "semi_axes" in ds:
+        # the line of centres is not normal to an ellipsoid: the engine's normal, else p's surface normal
+        if _has(contacts, "normal_", axes):
+            normal = xr.DataArray(contact_grid(_vector(contacts, "normal_", axes) * sign), dims=("time", "contact", "i"),
+                                  attrs={**INPUTS['normal'].attrs(), "source": "the engine's (contact columns normal_*)"})
+        else:
+            normal = _shapes.contact_normals(ds)
+        ds = ds.assign(normal=normal.where(ds["active"])).drop_vars(["radius_p", "radius_q", "overlap"])
     ds.attrs["geometry_source"] = (
         "the engine's branch vectors (contact columns branch_*)" if engine_branch is not None and not is_wall.all()
         else "particle positions and the periodic image (x_q + H k - x_p)")
@@ -357,6 +385,46 @@ def _check_planar(particles, source):
         raise FrameError(f"{source}: planar=True (a 2D scene) but the particles move in 3D: {what}, particle "
                          f"{particles['id'].iloc[r]} at time {float(particles['time'].iloc[r])!r} s; read it as 3D "
                          "(planar=False)")
+
+
+#: The particles frame's optional shape columns, per contract variable.
+_SHAPE_COLUMNS = {"orientation": ("qw", "qx", "qy", "qz"),
+                  "semi_axes": ("semi_axis_x", "semi_axis_y", "semi_axis_z"),
+                  "blockiness": ("blockiness_1", "blockiness_2")}
+_SHAPE_DIMS = {"orientation": ("quaternion", list(QUATERNION)), "blockiness": ("exponent", list(BLOCKINESS))}
+
+
+def _particle_shapes(particles, planar, arms, source) -> dict:
+    """The orientation and shape columns of the particles frame, as (rows, k) arrays by variable."""
+    out = {}
+    for name, columns in _SHAPE_COLUMNS.items():
+        present = [c for c in columns if c in particles.columns]
+        if present and len(present) < len(columns):
+            raise FrameError(f"{source}: the particles have the columns {present} but not "
+                             f"{[c for c in columns if c not in present]} (variable {name!r} needs all of {list(columns)})")
+        if present:
+            out[name] = particles[list(columns)].to_numpy(dtype=np.float64)
+    if not {"semi_axes", "blockiness"} & set(out):
+        return out
+    if planar:
+        raise FrameError(f"{source}: ellipsoids and superquadrics (columns {list(_SHAPE_COLUMNS['semi_axes'])}) "
+                         "are 3D only")
+    if "semi_axes" not in out or "orientation" not in out:
+        raise FrameError(f"{source}: shaped particles need the semi-axis columns {list(_SHAPE_COLUMNS['semi_axes'])} "
+                         f"and the orientation {list(_SHAPE_COLUMNS['orientation'])}; found "
+                         f"{[c for c in (*_SHAPE_COLUMNS['semi_axes'], *_SHAPE_COLUMNS['orientation']) if c in particles]}")
+    if arms != "contact_point":
+        raise FrameError(f"{source}: particles with semi-axes are no spheres: their contact point is not on the "
+                         "line of centres; give the contact columns contact_point_x, ... and arms='contact_point'")
+    for name, low, what in (("semi_axes", 0.0, "positive finite semi-axes [m]"),
+                            ("blockiness", 2.0, "blockiness of at least 2 (convex, smooth)")):
+        values = out.get(name)
+        bad = None if values is None else ~(np.isfinite(values) & (values > low if low == 0 else values >= low))
+        if bad is not None and bad.any():
+            k = int(np.argmax(bad.any(axis=-1)))
+            raise FrameError(f"{source}: particle {particles['id'].iloc[k]} at time {float(particles['time'].iloc[k])!r}"
+                             f" s has {name} {values[k].tolist()}; every shaped particle needs {what}")
+    return out
 
 
 def _check_radii(particles, source):
