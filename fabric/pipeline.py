@@ -51,6 +51,7 @@ from dask.utils import format_bytes, parse_bytes
 from ._deprecation import renamed_arguments
 from .checks import is_planar
 from .decompose import ALL_MOTIONS, variables_read
+from .shapes import shape_variables
 from .errors import MissingVariable
 from .progress import BlockProgress
 from .io.archive import (DEFAULT_CHUNKS, compute_waiting, open_archive, refuse_input_as_output, resolve_codec,
@@ -453,6 +454,10 @@ def _decompose_archive(archive, out, motions, keep, memory_budget, chunks, sched
                                                    if k in ("geometry", "effective_radii")})
         keep = [k for k in keep if k in header.data_vars and k not in motions]
         extra = motion_bytes(motions)
+        if set(shape_variables(header)) <= set(reads):
+            # particle shapes: read whole per time block; the two curvature tensors they give are per contact
+            reads = [r for r in reads if "contact" in header[r].dims]
+            extra += 2 * 9 * 8
         t = min(file_chunks["time"], max(sizes.get("time", 1), 1))
         # The writer holds one output time block of every contact (and a copy of it while
         # it is written): halve the block (a divisor of the file's time chunk, so the

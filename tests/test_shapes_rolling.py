@@ -243,3 +243,14 @@ def test_shape_inputs_are_checked_with_clear_errors():
     # without it, p's outward surface normal at the point: here the end of its long axis, +x
     ds = fabric.io.from_frames(particles, contacts, arms="contact_point")
     np.testing.assert_allclose(ds["normal"].values[0, 0], [1.0, 0.0, 0.0], rtol=0, atol=1e-15)
+
+
+def test_an_archive_of_shaped_particles_decomposes_as_in_memory(tmp_path):
+    """``fabric.pipeline.decompose_archive`` reads the particle shapes beside the contacts."""
+    from fabric.pipeline import decompose_archive
+
+    ds = _dataset(_rates(0.3, P_BLOCKINESS), P_BLOCKINESS)
+    fabric.io.to_archive(ds, tmp_path / "shapes.nc")
+    decompose_archive(tmp_path / "shapes.nc", tmp_path / "out.nc", motions=["rolling_3"], progress=False)
+    with fabric.open_archive(tmp_path / "out.nc") as out:
+        np.testing.assert_array_equal(out["rolling_3"].values, fabric.decompose(ds, motions=["rolling_3"])["rolling_3"].values)
