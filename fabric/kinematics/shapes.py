@@ -206,19 +206,25 @@ def curvature_tensor(
     Returns
     -------
     (..., 3, 3) array
-        ``R P H P R^T / |grad F|`` [m-1]: symmetric, tangent to the surface (the normal
-        in its null space), positive semi-definite for these convex shapes; the
-        ``K^p``, ``K^q`` of Kuhn & Bagi (2005), eq. 44, as ``fabric.decompose`` takes them
-        (``curvature_p``, ``curvature_q``). Spheres: ``(I - n n) / R``.
+        ``R P H P R^T / |grad F|`` [m-1] (computed as ``P' H' P'`` with the lab-frame
+        Hessian ``H' = R H R^T`` and ``P' = R P R^T``): symmetric, tangent to the
+        surface (the normal in its null space), positive semi-definite for these convex
+        shapes; the ``K^p``, ``K^q`` of Kuhn & Bagi (2005), eq. 44, as ``fabric.decompose``
+        takes them (``curvature_p``, ``curvature_q``). Spheres: ``(I - n n) / R``.
     """
     body, rotation = _body(points, orientation)
     _, gradient, hessian = implicit_derivatives(body, semi_axes, blockiness)
+    if rotation is not None:  # grad and Hessian of F(R^T x) in the lab frame
+        gradient = np.einsum("...ij,...j->...i", rotation, gradient)
+        hessian = rotation @ hessian @ np.swapaxes(rotation, -1, -2)
     length = np.linalg.norm(gradient, axis=-1)
     normal = gradient / length[..., None]
-    projector = np.eye(3) - normal[..., :, None] * normal[..., None, :]
-    curvature = projector @ hessian @ projector / length[..., None, None]
-    if rotation is not None:
-        curvature = rotation @ curvature @ np.swapaxes(rotation, -1, -2)
+    # P H P with P = I - m m^T, written out (stacked 3 x 3 products cost more than these terms)
+    turned = np.einsum("...ij,...j->...i", hessian, normal)
+    along = (normal * turned).sum(axis=-1)
+    outer = normal[..., :, None] * normal[..., None, :]
+    curvature = (hessian - normal[..., :, None] * turned[..., None, :] - turned[..., :, None] * normal[..., None, :]
+                 + along[..., None, None] * outer) / length[..., None, None]
     return 0.5 * (curvature + np.swapaxes(curvature, -1, -2))  # (exactly symmetric)
 
 
