@@ -73,6 +73,9 @@ def test_a_blocky_face_is_flat_at_its_centre_and_the_cylinder_pole_is_undefined(
     axes = np.array([3.0, 2.0, 1.5])
     pole = np.array([0.0, 0.0, 1.5])
     np.testing.assert_array_equal(shapes.curvature_tensor(pole, axes, np.array([4.0, 3.0])), np.zeros((3, 3)))
+    # a hair off the axis: no overflow of u^(n1/n2 - 2) (numpy warnings are errors here), and the same limit
+    near = shapes.curvature_tensor(pole + [1e-44, 1e-44, 0.0], axes, np.array([7.25, 7.25]))
+    np.testing.assert_allclose(near, np.zeros((3, 3)), rtol=0, atol=1e-12)  # (|y|^(n1 - 2): 1e-233 here)
     assert np.isnan(shapes.curvature_tensor(pole, axes, np.array([2.0, 3.0]))).all()
 
 

@@ -119,27 +119,32 @@ def implicit_derivatives(
     ratio = n1 / n2
     size = np.abs(scaled)
     sign = np.sign(scaled)
-    # in-plane part u = |y1/a|^n2 + |y2/b|^n2, and its derivatives along y1, y2
+    # In-plane part u = |y1/a|^n2 + |y2/b|^n2 = p1 + p2 and F = u^(n1/n2) + |y3/c|^n1. Written
+    # with the shares w_k = p_k / u in [0, 1], every power of u has an exponent >= 0, so
+    # that nothing overflows near the y3 axis, where u^(n1/n2 - 2) alone would:
+    #   dF/dy_k        = n1 / s_k u^((n1 - 1)/n2) w_k^(1 - 1/n2) sign(y_k)
+    #   d2F/dy_k dy_l  = n1 (n1 - n2) / (s_k s_l) u^((n1 - 2)/n2) (w_k w_l)^(1 - 1/n2) sign sign
+    #                    + [k = l] n1 (n2 - 1) / s_k^2 u^((n1 - 2)/n2) w_k^(1 - 2/n2)
+    # (s = a, b). On the axis itself (u = 0) the limits are 0 for n1 > 2 and the ellipsoid's
+    # 2/a^2 for n1 = n2 = 2 (both what w = 0 gives); for n1 = 2 < n2 the Hessian there
+    # depends on the direction of approach: NaN.
     pw = size[..., :2] ** n2[..., None]
     u = pw.sum(axis=-1)
-    du = n2[..., None] * size[..., :2] ** (n2[..., None] - 1.0) * sign[..., :2] / axes[..., :2]
-    d2u = n2[..., None] * (n2[..., None] - 1.0) * size[..., :2] ** (n2[..., None] - 2.0) / axes[..., :2] ** 2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        first = ratio * u ** (ratio - 1.0)  # dF/du
-        second = ratio * (ratio - 1.0) * u ** (ratio - 2.0)  # d2F/du2
-        grad_plane = first[..., None] * du
-        hess_plane = second[..., None, None] * du[..., :, None] * du[..., None, :] + first[..., None, None] * (
-            d2u[..., :, None] * np.eye(2))
-    # On the y3 axis (u = 0) the products are 0 * inf: their limits, |y|^(n1 - 1) -> 0 for the
-    # gradient and |y|^(n1 - 2) for the Hessian (0 for n1 > 2; the ellipsoid's 2/a^2 for
-    # n1 = n2 = 2; direction-dependent, hence NaN, for n1 = 2 < n2).
     axis = u == 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.where(axis[..., None], 0.0, pw / u[..., None])
+    lengths = axes[..., :2]
+    n1_, n2_ = n1[..., None], n2[..., None]
+    grad_plane = (n1_ / lengths * (u ** ((n1 - 1.0) / n2))[..., None] * share ** (1.0 - 1.0 / n2_)
+                  * sign[..., :2])
+    level = u ** ((n1 - 2.0) / n2)
+    root = share ** (1.0 - 1.0 / n2_) * sign[..., :2] / lengths  # (w_k^(1 - 1/n2) sign / s_k)
+    hess_plane = (n1 * (n1 - n2) * level)[..., None, None] * root[..., :, None] * root[..., None, :]
+    diagonal = (n1 * (n2 - 1.0) * level)[..., None] * share ** (1.0 - 2.0 / n2_) / lengths**2
+    hess_plane = hess_plane + diagonal[..., :, None] * np.eye(2)
     if axis.any():
-        grad_plane = np.where(axis[..., None], 0.0, grad_plane)
-        ellipsoid_limit = (2.0 / axes[..., :2] ** 2)[..., :, None] * np.eye(2)
-        limit = np.where((n1 > 2)[..., None, None], 0.0,
-                         np.where(((n1 == 2) & (n2 == 2))[..., None, None], ellipsoid_limit, np.nan))
-        hess_plane = np.where(axis[..., None, None], limit, hess_plane)
+        rough = axis & (n1 == 2) & (n2 > 2)
+        hess_plane = np.where(rough[..., None, None], np.nan, hess_plane)
     value = u**ratio + size[..., 2] ** n1
     grad_3 = n1 * size[..., 2] ** (n1 - 1.0) * sign[..., 2] / axes[..., 2]
     hess_3 = n1 * (n1 - 1.0) * size[..., 2] ** (n1 - 2.0) / axes[..., 2] ** 2
