@@ -32,6 +32,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 import fabric
 from fabric.kinematics import shapes
@@ -254,3 +257,59 @@ def test_an_archive_of_shaped_particles_decomposes_as_in_memory(tmp_path):
     decompose_archive(tmp_path / "shapes.nc", tmp_path / "out.nc", motions=["rolling_3"], progress=False)
     with fabric.open_archive(tmp_path / "out.nc") as out:
         np.testing.assert_array_equal(out["rolling_3"].values, fabric.decompose(ds, motions=["rolling_3"])["rolling_3"].values)
+
+
+def _turned(state, turn):
+    """The state as an observer turned by the quaternion ``turn`` sees it (orientations: turn * q)."""
+    state = dict(state)
+    r = shapes.rotation_matrices(turn)
+    w1, v1 = turn[0], turn[1:]
+    for key in ("x_p", "x_q", "contact", "normal", "velocity_p", "velocity_q", "spin_p", "spin_q"):
+        state[key] = r @ state[key]
+    for side in "pq":
+        w2, v2 = state[f"q_{side}"][0], state[f"q_{side}"][1:]
+        state[f"q_{side}"] = np.concatenate([[w1 * w2 - v1 @ v2], w1 * v2 + w2 * v1 + np.cross(v1, v2)])
+    return state
+
+
+def test_relabelling_p_and_q_keeps_type_3_rolling_and_flips_sliding():
+    """The superquadric as id 2 and the ellipsoid as id 1: p is now the ellipsoid, so each
+    curvature must follow its own particle; the average of the two rates is unchanged and
+    the sliding (u_p - u_q) changes sign (Table 1's relabelling)."""
+    state = _rates(0.3, P_BLOCKINESS)
+    ds = _dataset(state, P_BLOCKINESS)
+    relabelled = ds.assign_coords(particle=[2, 1]).sortby("particle")
+    contacts = pd.DataFrame([dict(time=0.0, id1=1, id2=2, **{f"contact_point_{a}": c for a, c in
+                                                              zip("xyz", state["contact"])})])
+    frame = relabelled[["position", "velocity", "spin", "radius", "orientation", "semi_axes", "blockiness"]]
+    particles = pd.DataFrame({
+        "time": 0.0, "id": frame["particle"].values,
+        **{a: frame["position"].values[0, :, k] for k, a in enumerate("xyz")},
+        **{f"v{a}": frame["velocity"].values[0, :, k] for k, a in enumerate("xyz")},
+        **{f"w{a}": frame["spin"].values[0, :, k] for k, a in enumerate("xyz")},
+        "radius": frame["radius"].values[0],
+        **{f"q{a}": frame["orientation"].values[0, :, k] for k, a in enumerate("wxyz")},
+        **{f"semi_axis_{a}": frame["semi_axes"].values[0, :, k] for k, a in enumerate("xyz")},
+        **{f"blockiness_{k + 1}": frame["blockiness"].values[0, :, k] for k in range(2)}})
+    swapped = fabric.io.from_frames(particles, contacts, arms="contact_point")
+    np.testing.assert_allclose(swapped["normal"].values[0, 0], -state["normal"], rtol=0, atol=1e-12)
+    a = fabric.decompose(ds, motions=["sliding", "rolling_3"])
+    b = fabric.decompose(swapped, motions=["sliding", "rolling_3"])
+    scale = float(np.abs(a["rolling_3"]).max())
+    np.testing.assert_allclose(b["rolling_3"].values, a["rolling_3"].values, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(b["sliding"].values, -a["sliding"].values, rtol=0, atol=1e-12 * scale)
+
+
+@settings(max_examples=15, deadline=None)
+@given(hnp.arrays(np.float64, (4,), elements=st.floats(-1.0, 1.0)).filter(lambda q: np.linalg.norm(q) > 0.1))
+def test_type_3_rolling_of_shapes_turns_with_the_observer(turn):
+    """Objectivity (Condition 1): positions, orientations, velocities and spins all seen from
+    a turned frame: Type 3 rolling and sliding are the same vectors, turned."""
+    turn = turn / np.linalg.norm(turn)
+    state = _rates(0.3, P_BLOCKINESS)
+    seen = fabric.decompose(_dataset(_turned(state, turn), P_BLOCKINESS), motions=["sliding", "rolling_3"])
+    here = fabric.decompose(_dataset(state, P_BLOCKINESS), motions=["sliding", "rolling_3"])
+    r = shapes.rotation_matrices(turn)
+    scale = float(np.abs(here["rolling_3"]).max())
+    for name in ("rolling_3", "sliding"):
+        np.testing.assert_allclose(seen[name].values[0, 0], r @ here[name].values[0, 0], rtol=0, atol=1e-11 * scale)
