@@ -7,15 +7,13 @@ with another engine (PFC, in-house codes) builds the same frames.
 Particles (one row per particle and snapshot)
     ``time`` [s]; ``id`` (int); ``x, y, z`` [m]; ``vx, vy, vz`` [m s-1]; ``wx, wy, wz``
     [rad s-1]; ``radius`` [m]. In 2D: ``x, y``, ``vx, vy`` and ``wz`` only. Optional:
-    ``step`` (int); ``qw, qx, qy, qz``, the orientation (a unit quaternion, scalar first,
-    the active rotation body -> lab: ``fabric.schema.ORIENTATION_CONVENTION``); and for
-    ellipsoids and superquadrics (3D), ``semi_axis_x, semi_axis_y, semi_axis_z`` [m] (the
-    semi-axes along the body axes: half LAMMPS' ``shapex`` diameters, LIGGGHTS'
-    ``shapex`` as written) with ``qw..qz``, and ``blockiness_1, blockiness_2`` (LIGGGHTS'
-    ``blockiness1``, ``blockiness2``; none: ellipsoids). Such particles need the engine's
-    contact point (``arms="contact_point"``); ``radius`` is then any positive length (e.g.
-    the bounding sphere's, as LIGGGHTS writes it) and the dataset has no ``radius_p``,
-    ``radius_q`` or ``overlap`` (those of spheres). Other columns are ignored.
+    ``step`` (int); the orientation, in 3D ``qw, qx, qy, qz``, a unit quaternion scalar
+    first, the active rotation from the body frame to the lab frame (``x_lab = x +
+    R(q) x_body``: :data:`fabric.schema.ORIENTATION_CONVENTION`; scipy's
+    ``Rotation.as_quat()`` is scalar LAST, ``as_quat(scalar_first=True)`` gives this
+    order; a scalar-last ``(x, y, z, w)`` row is ``qw = w, qx = x, ...``), in 2D ``angle``
+    [rad], counterclockwise about z, body -> lab (from a quaternion about z,
+    ``2 atan2(qz, qw)``). Other columns are ignored.
 Contacts (one row per touching pair and snapshot)
     ``time``; ``id1``, ``id2`` (particle ids, in any order). Optional:
     ``image_x, image_y, image_z`` (ints: id2's image touching id1 is at
@@ -72,8 +70,9 @@ import xarray as xr
 from .. import contacts as _contacts
 from .. import shapes as _shapes
 from ..errors import FrameError
-from ..schema import (BLOCKINESS, COMPONENTS_2D, COMPONENTS_3D, INPUTS, OPTIONAL, ORIENTATION_CONVENTION, PARTICLES,
-                      PARTICLES_OPTIONAL, QUATERNION, SHAPE_DEFINITION, WALLS)
+from ..checks import QUATERNION_TOLERANCE
+from ..schema import (ANGLE_CONVENTION, BLOCKINESS, COMPONENTS_2D, COMPONENTS_3D, INPUTS, OPTIONAL,
+                      ORIENTATION_CONVENTION, PARTICLES, PARTICLES_OPTIONAL, QUATERNION, SHAPE_DEFINITION, WALLS)
 
 
 def _require(frame: pd.DataFrame, columns, what: str, source: str):
@@ -137,15 +136,16 @@ def from_frames(
         [N], ``force_rolling`` [N], ``torque_rolling`` [N m] and ``torque_twisting`` [N m]
         (all on q) where the contact frame has their columns, with coordinates ``p < q`` (for a wall contact
         p is the particle and ``q = -1 - wall id``, ``q_is_wall``), ``active``, the
-        periodic ``image`` of q, and the box (``cell``, ``cell_rate``, ``origin``,
-        ``periodic``) where given. Passes ``fabric.validate``.
+        periodic ``image`` of q, the box (``cell``, ``cell_rate``, ``origin``,
+        ``periodic``) and the particles' ``orientation (time, particle, quaternion)`` (3D)
+        or ``angle (time, particle)`` [rad] (2D) where given. Passes ``fabric.validate``.
 
     Raises
     ------
     FrameError
         Missing columns (named, with the columns found), duplicate rows, contacts at
         times without particle data, unknown particle ids, NaN or inf in a contact's
-        geometry.
+        geometry, orientations that are not finite unit quaternions (or finite angles).
     """
     if planar is None:
         planar = "z" not in particles.columns
@@ -187,15 +187,20 @@ def from_frames(
         else:
             steps = particles.groupby("time")["step"].first().reindex(times).to_numpy()
         coords["step"] = ("time", steps.astype(np.int64))
+    ds = xr.Dataset({k: (PARTICLES[k].dims_for(planar), v, PARTICLES[k].attrs()) for k, v in data.items()},
+                    coords=coords)
+    oriented = _orientation(particles, planar, source)
+    if oriented is not None:
+        name, values, convention = oriented
+        spec = PARTICLES_OPTIONAL[name]
+        ds[name] = (spec.dims, grid(values), {**spec.attrs(), "convention": convention})
+        if name == "orientation":
+            ds = ds.assign_coords(quaternion=list(QUATERNION))
     shaped = _particle_shapes(particles, planar, arms, source)
-    for name, values in shaped.items():
-        data[name] = grid(values)
-    coords.update({dim: labels for name, (dim, labels) in _SHAPE_DIMS.items() if name in shaped})
-    specs = {**PARTICLES, **PARTICLES_OPTIONAL}
-    ds = xr.Dataset({k: (specs[k].dims_for(planar), v, specs[k].attrs()) for k, v in data.items()}, coords=coords)
-    if "orientation" in ds:
-        ds["orientation"].attrs["convention"] = ORIENTATION_CONVENTION
-    if "semi_axes" in ds:
+    if shaped:
+        ds = ds.assign({name: (PARTICLES_OPTIONAL[name].dims, grid(values), PARTICLES_OPTIONAL[name].attrs())
+                        for name, values in shaped.items()})
+        ds = ds.assign_coords({dim: labels for name, (dim, labels) in _SHAPE_DIMS.items() if name in shaped})
         ds["semi_axes"].attrs["definition"] = SHAPE_DEFINITION
 
     check_wall_policy(wall_policy)
@@ -387,15 +392,55 @@ def _check_planar(particles, source):
                          "(planar=False)")
 
 
+_QUATERNION_COLUMNS = tuple(f"q{c}" for c in QUATERNION)
+
+
+def _orientation(particles, planar, source):
+    """``(name, values per row, convention)`` of the particles' orientation columns, or None.
+
+    3D: ``qw, qx, qy, qz`` (all four), each row a finite unit quaternion within
+    :data:`fabric.checks.QUATERNION_TOLERANCE`; 2D: ``angle``, finite [rad]. FrameError
+    otherwise, naming the worst row's particle and time.
+    """
+    given = [c for c in _QUATERNION_COLUMNS if c in particles.columns]
+    if planar and given:
+        raise FrameError(f"{source}: a 2D scene takes its orientations as 'angle' [rad], not quaternion columns "
+                         f"{given} (about z: angle = 2 atan2(qz, qw))")
+    if planar:
+        if "angle" not in particles.columns:
+            return None
+        values, name, convention = particles["angle"].to_numpy(dtype=np.float64), "angle", ANGLE_CONVENTION
+        off = np.where(np.isfinite(values), 0.0, np.inf)
+    else:
+        if not given:
+            return None
+        _require(particles, _QUATERNION_COLUMNS, "particles (orientation quaternions)", source)
+        values, name, convention = particles[list(_QUATERNION_COLUMNS)].to_numpy(dtype=np.float64), "orientation", \
+            ORIENTATION_CONVENTION
+        with np.errstate(invalid="ignore"):
+            off = np.abs(np.linalg.norm(values, axis=1) - 1.0)
+        off[~np.isfinite(off)] = np.inf
+    bad = off > (QUATERNION_TOLERANCE if name == "orientation" else 0.0)
+    if bad.any():
+        k = int(np.argmax(off))
+        pid, t = particles["id"].iloc[k], float(particles["time"].iloc[k])
+        what = (f"angle {float(values[k])!r} is not finite" if name == "angle" else
+                f"quaternion {values[k].tolist()} is not a finite unit quaternion (| |q| - 1 | = {off[k]:.3g}, "
+                f"tolerance {QUATERNION_TOLERANCE:g}: 7 significant digits or more)")
+        raise FrameError(f"{source}: {int(bad.sum())} particle rows have a bad orientation; the worst, particle "
+                         f"{pid} at time {t!r} s: {what}")
+    return name, values, convention
+
+
 #: The particles frame's optional shape columns, per contract variable.
-_SHAPE_COLUMNS = {"orientation": ("qw", "qx", "qy", "qz"),
-                  "semi_axes": ("semi_axis_x", "semi_axis_y", "semi_axis_z"),
+_SHAPE_COLUMNS = {"semi_axes": ("semi_axis_x", "semi_axis_y", "semi_axis_z"),
                   "blockiness": ("blockiness_1", "blockiness_2")}
-_SHAPE_DIMS = {"orientation": ("quaternion", list(QUATERNION)), "blockiness": ("exponent", list(BLOCKINESS))}
+_SHAPE_DIMS = {"blockiness": ("exponent", list(BLOCKINESS))}
 
 
 def _particle_shapes(particles, planar, arms, source) -> dict:
-    """The orientation and shape columns of the particles frame, as (rows, k) arrays by variable."""
+    """The shape columns of the particles frame, as (rows, k) arrays by variable (the orientation:
+    :func:`_orientation`, required with them)."""
     out = {}
     for name, columns in _SHAPE_COLUMNS.items():
         present = [c for c in columns if c in particles.columns]
@@ -404,15 +449,15 @@ def _particle_shapes(particles, planar, arms, source) -> dict:
                              f"{[c for c in columns if c not in present]} (variable {name!r} needs all of {list(columns)})")
         if present:
             out[name] = particles[list(columns)].to_numpy(dtype=np.float64)
-    if not {"semi_axes", "blockiness"} & set(out):
+    if not out:
         return out
     if planar:
         raise FrameError(f"{source}: ellipsoids and superquadrics (columns {list(_SHAPE_COLUMNS['semi_axes'])}) "
                          "are 3D only")
-    if "semi_axes" not in out or "orientation" not in out:
+    if "semi_axes" not in out or not set(_QUATERNION_COLUMNS) <= set(particles.columns):
         raise FrameError(f"{source}: shaped particles need the semi-axis columns {list(_SHAPE_COLUMNS['semi_axes'])} "
-                         f"and the orientation {list(_SHAPE_COLUMNS['orientation'])}; found "
-                         f"{[c for c in (*_SHAPE_COLUMNS['semi_axes'], *_SHAPE_COLUMNS['orientation']) if c in particles]}")
+                         f"and the orientation {list(_QUATERNION_COLUMNS)}; found "
+                         f"{[c for c in (*_SHAPE_COLUMNS['semi_axes'], *_QUATERNION_COLUMNS) if c in particles]}")
     if arms != "contact_point":
         raise FrameError(f"{source}: particles with semi-axes are no spheres: their contact point is not on the "
                          "line of centres; give the contact columns contact_point_x, ... and arms='contact_point'")
