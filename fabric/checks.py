@@ -223,7 +223,45 @@ def _dataset_value_problems(ds: xr.Dataset, planar: bool) -> list[str]:
     more, nan_particles = check_values(particle, active=True, planar=planar)
     warn_nan(nan, stacklevel=4, particles=nan_particles)
     unit = orientation_problem(ds["orientation"]) if "orientation" in particle else None
-    return problems + more + ([unit] if unit else [])
+    return problems + more + ([unit] if unit else []) + shape_problems(ds)
+
+
+#: The smallest value of each particle-shape variable, and what it means.
+_SHAPE_BOUNDS = {"semi_axes": (0.0, "positive semi-axes [m]"),
+                 "blockiness": (2.0, "blockiness n1, n2 >= 2 (LIGGGHTS' convex, smooth superquadrics)")}
+
+
+def shape_problems(ds: xr.Dataset) -> list[str]:
+    """Messages for particle shapes that are no convex smooth bodies (``fabric.kinematics.shapes``).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        With ``semi_axes`` and/or ``blockiness`` (:data:`fabric.schema.PARTICLES_OPTIONAL`);
+        NaN (a particle absent from a snapshot) is not checked. Computes them if lazy.
+
+    Returns
+    -------
+    list of str
+        One per variable with a semi-axis <= 0 or a blockiness < 2 (inf counts too), naming how
+        many entries and the worst one's particle and time.
+    """
+    out = []
+    for name, (low, what) in _SHAPE_BOUNDS.items():
+        if name not in ds:
+            continue
+        a = ds[name]
+        values = np.asarray(a.values, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            bad = (values <= low if low == 0 else values < low) | np.isinf(values)
+        if not bad.any():
+            continue
+        worst = np.unravel_index(int(np.argmax(bad)), bad.shape)
+        at = ", ".join(f"{d} {a[d].values[k].item()!r}" if d in a.coords else f"{d} index {k}"
+                       for d, k in zip(a.dims, worst) if d in ("time", "particle"))
+        out.append(f"variable {name!r}: {int(bad.sum())} of {bad.size} entries are not {what} (first: "
+                   f"{values[worst]!r} at {at})")
+    return out
 
 
 def orientation_problem(orientation: xr.DataArray) -> str | None:

@@ -19,7 +19,8 @@ from numpy.typing import DTypeLike
 import xarray as xr
 
 from . import kinematics as kin
-from .checks import ContractError, check_values, dtype_problem, is_planar, validate, warn_nan
+from .checks import (ContractError, check_values, dtype_problem, is_lazy, is_planar, shape_problems, validate,
+                     warn_nan)
 from .kinematics.radii import contact_radii
 from ._deprecation import outside_stacklevel, renamed_arguments
 from .schema import GEOMETRIES, KINEMATIC, MOTIONS, OVERLAP, core_dims, inputs_of, motion_list
@@ -184,6 +185,10 @@ def decompose(
     validate(ds, needed, values=False)  # structure now; values chunk by chunk (decompose_arrays)
     given, from_shapes = ds, geom == "shapes"
     if from_shapes:
+        if not is_lazy(ds[shape_variables(ds)]):  # (dask: the kernel refuses them when computed)
+            problems = shape_problems(ds)
+            if problems:
+                raise ContractError("dataset does not follow the data contract:\n  - " + "\n  - ".join(problems))
         # the curvature tensors at the contact points, then the general curvature path
         ds = ds.assign(contact_curvatures(ds))
         needed = [n for n in needed if n not in shape_variables(ds)] + list(GEOMETRIES["curvature"])

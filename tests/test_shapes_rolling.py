@@ -313,3 +313,18 @@ def test_type_3_rolling_of_shapes_turns_with_the_observer(turn):
     scale = float(np.abs(here["rolling_3"]).max())
     for name in ("rolling_3", "sliding"):
         np.testing.assert_allclose(seen[name].values[0, 0], r @ here[name].values[0, 0], rtol=0, atol=1e-11 * scale)
+
+
+def test_bad_shapes_are_named_by_variable_particle_and_time():
+    ds = _dataset(_rates(0.3, P_BLOCKINESS), P_BLOCKINESS)
+    flat = ds.assign(semi_axes=ds["semi_axes"].where(ds["particle"] != 2, 0.0))
+    for call in (lambda d: fabric.decompose(d, motions=["rolling_3"]), fabric.validate):
+        with pytest.raises(fabric.ContractError, match=r"'semi_axes': 3 of 6 entries are not positive.*particle 2"):
+            call(flat)
+    pointy = ds.assign(blockiness=ds["blockiness"].where(ds["particle"] != 1, 1.5))
+    with pytest.raises(fabric.ContractError, match=r"'blockiness': 2 of 4 .* >= 2.*particle 1"):
+        fabric.decompose(pointy, motions=["rolling_3"])
+    # on dask input the kernel refuses them when the chunk is computed
+    lazy = fabric.decompose(flat.chunk({"time": 1}), motions=["rolling_3"])
+    with pytest.raises(fabric.ContractError, match="semi-axes must be positive"):
+        lazy.compute()
