@@ -24,7 +24,7 @@ import xarray as xr
 from .contacts import particle_index
 from .errors import MissingVariable
 from .kinematics import shapes as kernels
-from .schema import GEOMETRIES, INPUTS
+from .schema import GEOMETRIES, INPUTS, core_dims
 
 __all__ = ["contact_curvatures", "contact_normals", "shape_variables"]
 
@@ -57,9 +57,8 @@ def _indices(ds: xr.Dataset, wall) -> dict:
 def _on_contacts(ds: xr.Dataset, side: str, index) -> tuple:
     """The arm of ``side`` and its particle's shape variables on the contacts, with their core dims."""
     names = shape_variables(ds)
-    core = {"semi_axes": ["i"], "orientation": ["quaternion"], "blockiness": ["exponent"]}
     return (ds[f"arm_{side}"].variable, [ds[n].variable.isel(particle=index) for n in names],
-            [core[n] for n in names])
+            [list(core_dims(n)) for n in names])
 
 
 def _normal(arm, axes, orientation, blockiness=None):
