@@ -37,7 +37,7 @@ def _geometry(ds: xr.Dataset, geometry: str) -> str:
     if "semi_axes" in ds.data_vars:
         present.add("shapes")  # (shaped particles: their orientation is then required, and named if missing)
     if geometry == "auto":
-        for g in GEOMETRIES:  # (spheres first)
+        for g in GEOMETRIES:  # (shapes, then spheres, then curvature tensors)
             if g in present:
                 return g
         raise ContractError(
