@@ -23,7 +23,9 @@ Contacts (one row per touching pair and snapshot)
     deduced from it; rows without it use the positions); ``image_velocity_x, ...``
     [m s-1] (the velocity of id2's touching image minus id2's own, where the engine
     gives it per contact: it replaces ``dH/dt @ image``);
-    ``contact_point_x, ...`` [m]; ``force_normal_x, ...`` and ``force_tangential_x, ...``
+    ``contact_point_x, ...`` [m]; ``normal_x, ...`` (particles with semi-axes only: the
+    engine's unit contact normal from id1 to id2; without it, id1's outward surface
+    normal at the contact point); ``force_normal_x, ...`` and ``force_tangential_x, ...``
     [N], the force that id1 exerts **on id2** (a reader converts its engine's sign).
     Rolling and twisting resistance (:mod:`fabric.schema`; couples, not action and
     reaction): ``force_rolling_x, ...`` [N], the rolling resistance force, the same on
@@ -66,10 +68,11 @@ import pandas as pd
 import xarray as xr
 
 from .. import contacts as _contacts
+from .. import shapes as _shapes
 from ..errors import FrameError
 from ..checks import QUATERNION_TOLERANCE
-from ..schema import (ANGLE_CONVENTION, COMPONENTS_2D, COMPONENTS_3D, OPTIONAL, ORIENTATION_CONVENTION, PARTICLES,
-                      PARTICLES_OPTIONAL, QUATERNION, WALLS)
+from ..schema import (ANGLE_CONVENTION, BLOCKINESS, COMPONENTS_2D, COMPONENTS_3D, INPUTS, OPTIONAL,
+                      ORIENTATION_CONVENTION, PARTICLES, PARTICLES_OPTIONAL, QUATERNION, SHAPE_DEFINITION, WALLS)
 
 
 def _require(frame: pd.DataFrame, columns, what: str, source: str):
@@ -193,6 +196,12 @@ def from_frames(
         ds[name] = (spec.dims, grid(values), {**spec.attrs(), "convention": convention})
         if name == "orientation":
             ds = ds.assign_coords(quaternion=list(QUATERNION))
+    shaped = _particle_shapes(particles, planar, arms, source)
+    if shaped:
+        ds = ds.assign({name: (PARTICLES_OPTIONAL[name].dims, grid(values), PARTICLES_OPTIONAL[name].attrs())
+                        for name, values in shaped.items()})
+        ds = ds.assign_coords({dim: labels for name, (dim, labels) in _SHAPE_DIMS.items() if name in shaped})
+        ds["semi_axes"].attrs["definition"] = SHAPE_DEFINITION
 
     check_wall_policy(wall_policy)
     is_wall = (contacts["id2_is_wall"].eq(True).to_numpy() if "id2_is_wall" in contacts.columns  # NaN: no wall
@@ -302,6 +311,14 @@ def from_frames(
         values[is_wall] = np.nan
         given["image_velocity"] = xr.DataArray(contact_grid(values), dims=("time", "contact", "i"))
     ds = _contacts.gather(ds, arms=arms, **given)
+    if "semi_axes" in ds:
+        # the line of centres is not normal to an ellipsoid: the engine's normal, else p's surface normal
+        if _has(contacts, "normal_", axes):
+            normal = xr.DataArray(contact_grid(_vector(contacts, "normal_", axes) * sign), dims=("time", "contact", "i"),
+                                  attrs={**INPUTS['normal'].attrs(), "source": "the engine's (contact columns normal_*)"})
+        else:
+            normal = _shapes.contact_normals(ds)
+        ds = ds.assign(normal=normal.where(ds["active"])).drop_vars(["radius_p", "radius_q", "overlap"])
     ds.attrs["geometry_source"] = (
         "the engine's branch vectors (contact columns branch_*)" if engine_branch is not None and not is_wall.all()
         else "particle positions and the periodic image (x_q + H k - x_p)")
@@ -413,6 +430,46 @@ def _orientation(particles, planar, source):
         raise FrameError(f"{source}: {int(bad.sum())} particle rows have a bad orientation; the worst, particle "
                          f"{pid} at time {t!r} s: {what}")
     return name, values, convention
+
+
+#: The particles frame's optional shape columns, per contract variable.
+_SHAPE_COLUMNS = {"semi_axes": ("semi_axis_x", "semi_axis_y", "semi_axis_z"),
+                  "blockiness": ("blockiness_1", "blockiness_2")}
+_SHAPE_DIMS = {"blockiness": ("exponent", list(BLOCKINESS))}
+
+
+def _particle_shapes(particles, planar, arms, source) -> dict:
+    """The shape columns of the particles frame, as (rows, k) arrays by variable (the orientation:
+    :func:`_orientation`, required with them)."""
+    out = {}
+    for name, columns in _SHAPE_COLUMNS.items():
+        present = [c for c in columns if c in particles.columns]
+        if present and len(present) < len(columns):
+            raise FrameError(f"{source}: the particles have the columns {present} but not "
+                             f"{[c for c in columns if c not in present]} (variable {name!r} needs all of {list(columns)})")
+        if present:
+            out[name] = particles[list(columns)].to_numpy(dtype=np.float64)
+    if not out:
+        return out
+    if planar:
+        raise FrameError(f"{source}: ellipsoids and superquadrics (columns {list(_SHAPE_COLUMNS['semi_axes'])}) "
+                         "are 3D only")
+    if "semi_axes" not in out or not set(_QUATERNION_COLUMNS) <= set(particles.columns):
+        raise FrameError(f"{source}: shaped particles need the semi-axis columns {list(_SHAPE_COLUMNS['semi_axes'])} "
+                         f"and the orientation {list(_QUATERNION_COLUMNS)}; found "
+                         f"{[c for c in (*_SHAPE_COLUMNS['semi_axes'], *_QUATERNION_COLUMNS) if c in particles]}")
+    if arms != "contact_point":
+        raise FrameError(f"{source}: particles with semi-axes are no spheres: their contact point is not on the "
+                         "line of centres; give the contact columns contact_point_x, ... and arms='contact_point'")
+    for name, low, what in (("semi_axes", 0.0, "positive finite semi-axes [m]"),
+                            ("blockiness", 2.0, "blockiness of at least 2 (convex, smooth)")):
+        values = out.get(name)
+        bad = None if values is None else ~(np.isfinite(values) & (values > low if low == 0 else values >= low))
+        if bad is not None and bad.any():
+            k = int(np.argmax(bad.any(axis=-1)))
+            raise FrameError(f"{source}: particle {particles['id'].iloc[k]} at time {float(particles['time'].iloc[k])!r}"
+                             f" s has {name} {values[k].tolist()}; every shaped particle needs {what}")
+    return out
 
 
 def _check_radii(particles, source):
