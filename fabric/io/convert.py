@@ -59,6 +59,7 @@ from .lammps import iter_lammps, iter_liggghts
 from .locking import archive_lock
 from .onepass import Job, RangeResult, default_workers, listed, part_range, plan, ranges_in_order
 from .parts import codec as parts_codec
+from .rigid_members import is_members
 from .parts import commit_part, is_parts_archive, part_count, require_parts_archive
 from .parts import replace_snapshot as replace_parts_snapshot
 from .parts import create as create_parts
@@ -372,7 +373,7 @@ def _sources(name, atoms, contacts, options) -> tuple[list[str], tuple]:
             raise ValueError(f"wall_contacts= is for LIGGGHTS (compute wall/gran/local); convert {name} has no "
                              "separate wall dumps")
         files += [str(f) for f in expand(options["wall_contacts"], "wall contacts dump files")]
-    if options.get("bodies") is not None:
+    if options.get("bodies") is not None and not is_members(options["bodies"]):
         files += [str(f) for f in expand(options["bodies"], "bodies dump files")]
     return files, (atoms, contacts)
 

@@ -67,7 +67,8 @@ from .dump_tables import (USED_STEMS, check_finite, has_axes, header_names, part
                           with_columns_source)
 from .frames import check_wall_policy
 from .input_script import lammps_columns
-from .lammps_rigid import RIGID_COLUMNS, BlockBodies, as_bodies, drop_internal, membership, read_bodies
+from .lammps_rigid import RIGID_COLUMNS, BlockBodies, as_bodies, drop_internal, membership, placed_cells, read_bodies
+from .rigid_members import is_members, member_weights, rebuild
 from .liggghts import (LIGGGHTS_GROUPS, LIGGGHTS_KEYWORDS, LIGGGHTS_NO_KEYWORDS, LIGGGHTS_WALL_GROUPS, iter_liggghts,
                        read_liggghts)
 from .sources import Source
@@ -226,8 +227,12 @@ def read_lammps(
                    erate_start=erate_start, planar=planar, arms=arms, strict=strict,
                    described=described)
     if bodies is not None:
-        ds = as_bodies(ds, read_bodies(bodies, body_keywords), table.attrs["rigid_members"], _timestep(ds, dt, log),
-                       _set_up(ds, log))
+        step, set_up, members = _timestep(ds, dt, log), _set_up(ds, log), table.attrs["rigid_members"]
+        if is_members(bodies):
+            frame = rebuild(ds, members, member_weights(atom_dump), placed_cells(ds, step, set_up))[0]
+        else:
+            frame = read_bodies(bodies, body_keywords)
+        ds = as_bodies(ds, frame, members, step, set_up)
     return with_columns_source(ds, stated)
 
 
@@ -437,7 +442,19 @@ def iter_lammps(
         file, header = local_header(contacts)
         keywords, stated = _stated_keywords(header, file, keywords, log, input_script)
     options = {"keywords": keywords, "pair_extra": pair_extra, "planar": planar, "rigid": bodies is not None}
-    rigid = None if bodies is None else BlockBodies(bodies, body_keywords, RIGID_COLUMNS, strict, on_file, skip_bad)
+    first = None
+    if is_members(bodies) and start_step is not None:  # the body frame is the series' first snapshot's
+        def first(mol_of, weights, step):
+            head = next(iter_lammps(atoms, contacts, block=1, stop_step=start_step, keywords=keywords,
+                                    pair_extra=pair_extra, dt=dt, time_origin=time_origin, time=time,
+                                    cell_rate=cell_rate, erate=erate, erate_start=erate_start, planar=planar,
+                                    arms=arms, strict=strict, skip_bad=skip_bad, version=version, log=log), None)
+            if head is None:
+                return None
+            head = head.isel(time=[0])
+            return rebuild(head, mol_of, weights, placed_cells(head, step, _set_up(head, log)))[1]
+    rigid = None if bodies is None else BlockBodies(bodies, body_keywords, RIGID_COLUMNS, strict, on_file, skip_bad,
+                                                    first)
     frames = _lammps_frames if rigid is None else rigid.frames(_lammps_frames)
     for ds in iter_dumps("LAMMPS", frames, options, atoms, contacts, block=block, start_step=start_step,
                           stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,

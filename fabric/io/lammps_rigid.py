@@ -46,7 +46,7 @@ import pandas as pd
 import xarray as xr
 
 from ..schema import ORIENTATION_CONVENTION, PARTICLES_OPTIONAL, QUATERNION
-from . import rigid_bodies
+from . import rigid_bodies, rigid_members
 from .dump import AXES, Dump, DumpError, read_dump
 from .dump_series import DumpSeries
 from .sources import Source, describe
@@ -150,6 +150,8 @@ def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | No
         atom (its body's) where every atom is in a body with a quaternion.
     """
     files = describe(bodies.attrs.get("files", []))
+    source = bodies.attrs.get("source", f"compute rigid/local ({files})")
+    origin = "from the member atoms" if "source" in bodies.attrs else f"fix rigid/small, compute rigid/local from {files}"
     steps = ds["step"].values
     if "id" not in bodies:  # LIGGGHTS: the body's smallest member atom
         smallest = {}
@@ -183,12 +185,12 @@ def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | No
     offset = _member_offsets(ds, body, member, owners, state["position"], dt, set_up)
     out = rigid_bodies.attach(
         ds, body, owners, state, offset,
-        f"{len(owners)} LAMMPS rigid bodies (fix rigid/small, compute rigid/local from {files}) as rigid bodies: "
+        f"{len(owners)} LAMMPS rigid bodies ({origin}) as rigid bodies: "
         "arm_p, arm_q from the body's centre of mass (clump_position) to the contact point, velocity_p, "
         "velocity_q the centre's velocity, spins the body's; radius_p, radius_q the member atom's (its curvature "
         "at the contact); contacts labelled by the member atoms p, q and the bodies body_p, body_q (a body's id: "
         "the atom that stores it, compute rigid/local id; its mol: clump_mol)",
-        {"source": f"compute rigid/local ({files})",
+        {"source": source,
          "member_offsets": "each member's offset to its body's centre of mass in the periodic image LAMMPS placed "
                            "it in, with the box of the step before (cell - dt cell_rate)"
                            + (", at run set-up snapshots (from the log) the dumped box" if set_up is not None
@@ -201,25 +203,33 @@ def as_bodies(ds: xr.Dataset, bodies: pd.DataFrame, mol_of: dict, dt: float | No
         spec = PARTICLES_OPTIONAL["orientation"]
         out["orientation"] = (spec.dims, state["orientation"][:, at],
                               {**spec.attrs(), "convention": ORIENTATION_CONVENTION,
-                               "source": "each atom's body's quaternion (compute rigid/local quatw quati quatj quatk)"})
+                               "source": "each atom's body's quaternion (" + (
+                                   source if "source" in bodies.attrs else
+                                   "compute rigid/local quatw quati quatj quatk") + ")"})
         out = out.assign_coords(quaternion=list(QUATERNION))
     return out
 
 
+def placed_cells(ds: xr.Dataset, dt: float | None, set_up: np.ndarray | None = None) -> np.ndarray:
+    """(time, 3, 3) [m]: the box each snapshot's members were placed with: the box before the
+    step's ``fix deform`` update (``cell - dt cell_rate``), the dumped box at run set-up snapshots
+    (``set_up``) or without a timestep or box rate."""
+    cell = ds["cell"].transpose("time", "i", "j").values
+    if dt is None or "cell_rate" not in ds:
+        return cell
+    lag = np.ones(len(cell)) if set_up is None else ~np.asarray(set_up, dtype=bool)
+    return cell - (lag * dt)[:, None, None] * ds["cell_rate"].transpose("time", "i", "j").values
+
+
 def _member_offsets(ds, body, member, owners, centre, dt, set_up=None):
     """(time, particle, i) [m]: each member's body's centre minus the member, in the image the
-    member was placed in (the box before the step's fix deform update: ``cell - dt cell_rate``;
-    at set-up snapshots the dumped box)."""
+    member was placed in (:func:`placed_cells`)."""
     at = np.searchsorted(owners, np.where(member, body, owners[0]))
     raw = centre[:, at] - ds["position"].transpose("time", "particle", "i").values
     if "cell" in ds and "periodic" in ds and ds["periodic"].values.any():
         cell = ds["cell"].transpose("time", "i", "j").values
         shift = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), raw)) * ds["periodic"].values
-        placed = cell
-        if dt is not None and "cell_rate" in ds:
-            lag = np.ones(len(cell)) if set_up is None else ~np.asarray(set_up, dtype=bool)
-            placed = cell - (lag * dt)[:, None, None] * ds["cell_rate"].transpose("time", "i", "j").values
-        raw = raw - np.einsum("tij,tpj->tpi", placed, shift)
+        raw = raw - np.einsum("tij,tpj->tpi", placed_cells(ds, dt, set_up), shift)
     return np.where(member[None, :, None], raw, 0.0)
 
 
@@ -228,23 +238,36 @@ class BlockBodies:
 
     :meth:`frames` wraps the engine's frames function so that the members of the block
     being assembled are remembered; :meth:`attach` then reads the bodies dump at the
-    block's steps and measures its contacts at the bodies (:func:`as_bodies`).
+    block's steps (or, with ``bodies="members"``, rebuilds them from the block's atoms,
+    :mod:`fabric.io.rigid_members`, keeping the body frame of the first block or of
+    ``first(mol_of, weights, dt)``: the series' first snapshot's, for a range starting later)
+    and measures its contacts at the bodies (:func:`as_bodies`).
     """
 
-    def __init__(self, bodies: Source, keywords, default, strict: bool, on_file, skip_bad: bool):
-        self.series = DumpSeries(bodies, "ENTRIES", "bodies", strict, on_file, skip_bad)
+    def __init__(self, bodies: Source, keywords, default, strict: bool, on_file, skip_bad: bool, first=None):
+        self.rebuilt = rigid_members.is_members(bodies)
+        self.series = None if self.rebuilt else DumpSeries(bodies, "ENTRIES", "bodies", strict, on_file, skip_bad)
         self.keywords, self.default, self.members = keywords, default, None
+        self.first, self.reference, self.weights = first, None, None
 
     def frames(self, frames):
         """``frames`` (the engine's ``_*_frames``), also keeping the block's ``rigid_members``."""
         def wrapped(atom_dump, local, **options):
             table, particles, described = frames(atom_dump, local, **options)
             self.members = table.attrs.get("rigid_members")
+            if self.rebuilt:
+                self.weights = rigid_members.member_weights(atom_dump)
             return table, particles, described
         return wrapped
 
     def attach(self, ds: xr.Dataset, dt: float | None, set_up=None) -> xr.Dataset:
         """The block ``ds`` measured at its bodies."""
+        if self.rebuilt:
+            if self.reference is None and self.first is not None:
+                self.reference = self.first(self.members, self.weights, dt)
+            frame, self.reference = rigid_members.rebuild(ds, self.members, self.weights,
+                                                          placed_cells(ds, dt, set_up), self.reference)
+            return as_bodies(ds, frame, self.members, dt, set_up)
         steps = ds["step"].values
         found = self.series.read(int(steps[0]), int(steps[-1]))
         if found is None:
