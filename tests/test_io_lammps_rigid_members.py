@@ -109,9 +109,10 @@ def test_body_frame_member_offsets_are_constant(rigid):
     # Kabsch as scipy does it
     at = int(np.flatnonzero(known)[0])
     members = rigid["body"].values == rigid["body"].values[at]
-    expected = Rotation.align_vectors(offset[-1, members], offset[0, members])[0]
+    weights = rigid["radius"].values[0, members] ** 3  # one density: the masses' ratios (to 3.9e-9)
+    expected = Rotation.align_vectors(offset[-1, members], offset[0, members], weights=weights)[0]
     got = Rotation.from_quat(q[-1, at], scalar_first=True)
-    assert (expected.inv() * got).magnitude() < 1e-8
+    assert (expected.inv() * got).magnitude() < 1e-12  # the same fit of the same numbers
 
 
 def test_centres_and_velocities_are_fix_rigid_own(rigid):
@@ -237,7 +238,8 @@ def test_rigid_small_atoms_alone_give_the_compute_rigid_local_bodies():
         ours = Rotation.from_quat(q_mem[t, known], scalar_first=True)
         theirs = (Rotation.from_quat(q_own[t, known], scalar_first=True)
                   * Rotation.from_quat(q_own[0, known], scalar_first=True).inv())
-        assert (ours.inv() * theirs).magnitude().max() < 1e-8
+        # the positions' last digit (POSITION_UNIT) over the members' shortest offset (0.6 mm), in rad
+        assert (ours.inv() * theirs).magnitude().max() < POSITION_UNIT / 0.6e-3
     # the contacts are measured at the same centres (body ids: the smallest member, not the owning atom)
     active = own["active"].values
     assert np.abs(members["arm_p"].values - own["arm_p"].values)[active].max() <= POSITION_UNIT + weights

@@ -43,7 +43,9 @@ def register(subparsers) -> None:
             "compute multisphere property ... (fix multisphere)"
         p.add_argument("--bodies", nargs="+", metavar="PATTERN",
                        help=f"dump local files of {body_compute}, same steps; the atoms dump needs the column mol: "
-                            "members of one body are read as one rigid body")
+                            "members of one body are read as one rigid body" + (
+                                "; 'members': each mol's body rebuilt from its atoms (fix rigid; dump mass too)"
+                                if name == "lammps" else ""))
         p.add_argument("--body-keywords", type=names, metavar="KEY,KEY,...",
                        help="what every column of --bodies is (default: " + ",".join(
                            RIGID_COLUMNS if name == "lammps" else LIGGGHTS_BODY_COLUMNS) + ")")

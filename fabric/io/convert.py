@@ -181,7 +181,8 @@ def convert(
         Passed to the reader: e.g. ``dt``, ``time_origin``, ``erate``, ``keywords``,
         ``arms``, ``strict`` (see :func:`fabric.io.lammps.iter_lammps`);
         ``bodies`` and ``body_keywords`` (rigid bodies: ``compute rigid/local`` or
-        ``compute multisphere`` dump files, counted in the progress bar);
+        ``compute multisphere`` dump files, counted in the progress bar; LAMMPS
+        ``bodies="members"``: rebuilt from the atoms, :mod:`fabric.io.rigid_members`);
         for LIGGGHTS ``wall_contacts`` (the ``compute wall/gran/local`` dump files, counted
         in the progress bar), ``wall_keywords`` and ``walls`` (``"keep"`` or ``"drop"``), as
         for :func:`fabric.io.read_liggghts`; for YADE ``walls`` (``"keep"`` or ``"drop"``,
@@ -373,7 +374,7 @@ def _sources(name, atoms, contacts, options) -> tuple[list[str], tuple]:
             raise ValueError(f"wall_contacts= is for LIGGGHTS (compute wall/gran/local); convert {name} has no "
                              "separate wall dumps")
         files += [str(f) for f in expand(options["wall_contacts"], "wall contacts dump files")]
-    if options.get("bodies") is not None and not is_members(options["bodies"]):
+    if options.get("bodies") is not None and not (name == "lammps" and is_members(options["bodies"])):
         files += [str(f) for f in expand(options["bodies"], "bodies dump files")]
     return files, (atoms, contacts)
 

@@ -193,7 +193,11 @@ def read_lammps(
         ``dump local`` file(s) of ``compute rigid/local`` (``fix rigid/small`` bodies), one
         row per body at every step of the atoms dump, which then needs the column ``mol``:
         the members of each body are read as parts of one rigid body
-        (:mod:`fabric.io.lammps_rigid`).
+        (:mod:`fabric.io.lammps_rigid`). Or ``"members"``: each ``mol``'s body rebuilt from
+        its member atoms (plain ``fix rigid``, which has no ``compute rigid/local``; the atoms
+        dump then needs ``mol`` and, unless the members of a body share one density,
+        ``mass``): :mod:`fabric.io.rigid_members`, whose body frame is the lab frame at the
+        series' first snapshot.
     body_keywords : sequence of str, optional
         The ``compute rigid/local`` input of every column of ``bodies``, in the dump's order
         (default :data:`RIGID_COLUMNS`; ``"skip"`` for a column not used).
@@ -454,7 +458,7 @@ def iter_lammps(
             head = head.isel(time=[0])
             return rebuild(head, mol_of, weights, placed_cells(head, step, _set_up(head, log)))[1]
     rigid = None if bodies is None else BlockBodies(bodies, body_keywords, RIGID_COLUMNS, strict, on_file, skip_bad,
-                                                    first)
+                                                    first, is_members(bodies))
     frames = _lammps_frames if rigid is None else rigid.frames(_lammps_frames)
     for ds in iter_dumps("LAMMPS", frames, options, atoms, contacts, block=block, start_step=start_step,
                           stop_step=stop_step, on_file=on_file, dt=dt, time_origin=time_origin, time=time,

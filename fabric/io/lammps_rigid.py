@@ -238,14 +238,15 @@ class BlockBodies:
 
     :meth:`frames` wraps the engine's frames function so that the members of the block
     being assembled are remembered; :meth:`attach` then reads the bodies dump at the
-    block's steps (or, with ``bodies="members"``, rebuilds them from the block's atoms,
+    block's steps (or, ``rebuilt`` for LAMMPS ``bodies="members"``, rebuilds them from the block's atoms,
     :mod:`fabric.io.rigid_members`, keeping the body frame of the first block or of
     ``first(mol_of, weights, dt)``: the series' first snapshot's, for a range starting later)
     and measures its contacts at the bodies (:func:`as_bodies`).
     """
 
-    def __init__(self, bodies: Source, keywords, default, strict: bool, on_file, skip_bad: bool, first=None):
-        self.rebuilt = rigid_members.is_members(bodies)
+    def __init__(self, bodies: Source, keywords, default, strict: bool, on_file, skip_bad: bool, first=None,
+                 rebuilt: bool = False):
+        self.rebuilt = rebuilt
         self.series = None if self.rebuilt else DumpSeries(bodies, "ENTRIES", "bodies", strict, on_file, skip_bad)
         self.keywords, self.default, self.members = keywords, default, None
         self.first, self.reference, self.weights = first, None, None
