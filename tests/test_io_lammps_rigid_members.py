@@ -21,9 +21,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 import fabric
+from fabric.cli import main
 from fabric.checks import FabricWarning
 from fabric.io import iter_lammps, read_lammps
-from fabric.io.convert import convert
 from fabric.io.dump import DumpError
 from fabric.kinematics import move_reference
 
@@ -257,12 +257,17 @@ def test_iter_lammps_and_a_range_keep_the_first_snapshot_body_frame(rigid):
             np.testing.assert_array_equal(block[name].values, part[name].values, err_msg=name)
 
 
-def test_convert_bodies_members(tmp_path, rigid):
-    out = convert("lammps", atoms=os.path.join(DATA, "atoms_*.dump.gz"), contacts=os.path.join(DATA, "pairs_*.dump.gz"),
-                  bodies="members", log=os.path.join(DATA, "log.lammps.gz"), out=tmp_path / "m.nc", block=4,
-                  workers=1, progress=False, report=False)
+def test_fabric_convert_lammps_bodies_members(tmp_path, rigid):
+    """The command line, in ranges of 4 snapshots (each range but the first reads the series'
+    first snapshot for the body frame): the archive holds what read_lammps gives."""
+    out = tmp_path / "m.nc"
+    assert main(["convert", "lammps", "--atoms", os.path.join(DATA, "atoms_*.dump.gz"), "--contacts",
+                 os.path.join(DATA, "pairs_*.dump.gz"), "--bodies", "members", "--log",
+                 os.path.join(DATA, "log.lammps.gz"), "-o", str(out), "--block", "4", "--workers", "1",
+                 "--no-progress"]) == 0
     archive = fabric.open_archive(out).load()
-    for name in ("clump_position", "clump_orientation", "orientation"):
+    assert archive.sizes["time"] == 15
+    for name in ("clump_position", "clump_velocity", "clump_orientation", "orientation"):
         np.testing.assert_array_equal(archive[name].values, rigid[name].values, err_msg=name)
 
 
