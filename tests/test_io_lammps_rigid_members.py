@@ -188,6 +188,9 @@ def test_configuration_increments_run_where_the_bodies_have_orientations(rigid):
     for name in ("rolling_1_increment", "twisting_increment", "rolling_3_increment", "sliding_increment"):
         values = inc[name].values
         assert np.isfinite(values[both]).all() and np.abs(values[both]).max() > 0, name
+    # a dimer's unknown rotation about its axis is not made up: NaN where one touches
+    dimer = part["active"].values[:-1] & part["active"].values[1:] & ~known
+    assert dimer.sum() > 50 and np.isnan(inc["rolling_1_increment"].values[dimer]).all()
 
 
 def _density_spread():
