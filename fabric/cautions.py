@@ -70,8 +70,9 @@ def check_increment_stride(ds: xr.Dataset, stacklevel: int | None = None) -> Non
         "embedded sample (508 steps apart) doubling the spacing changed 12% of the classes. Classify the "
         "instantaneous rates instead (increments=False; fabric summarize without --increments: averaged over 16 "
         f"steps they kept the rolling fraction within {100 * STRIDE_STUDY[16][2]:.2g}%), or record snapshots at "
-        f"most {SUPPORTED_STRIDE} steps apart. Configuration increments integrate no sampled rate "
-        "(their accuracy against the stride is not measured yet): increments=True takes them where the history has the particles' orientations (YADE recorder version "
-        "3; fabric.analyses.configuration_increments), increments='configuration' asks for them.",
+        f"most {SUPPORTED_STRIDE} steps apart. Configuration increments integrate no sampled rate (in the same "
+        "study no persisting contact changed class with them at 16 or 64 steps): increments=True takes them where "
+        "the history has the particles' orientations (YADE recorder version 3; "
+        "fabric.analyses.configuration_increments), increments='configuration' asks for them.",
         SparseIncrementsWarning, stacklevel=outside_stacklevel() if stacklevel is None else stacklevel,
     )

@@ -3,7 +3,8 @@
 Loads the embedded YADE simple-shear history (``fabric.data``), decomposes every contact's
 motion (Kuhn & Bagi 2005), keeps the result as a chunked, compressed netCDF archive,
 computes the fractions of predominantly rolling and sliding contacts (instantaneous and
-over increments), the rolling directions and the fabric's evolution, and writes PNG
+over the increments between snapshots: from the two configurations, the sample having the
+spheres' orientations), the rolling directions and the fabric's evolution, and writes PNG
 figures and a short text summary. That sample is homogeneous; the second embedded sample,
 a LAMMPS split-bottom cell, shows a shear band forming (``shear_band.png``: the
 coarse-grained sliding and rolling rates across the split over time, with the fitted band).
@@ -14,13 +15,12 @@ from __future__ import annotations
 import os
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
-from .cautions import SUPPORTED_STRIDE, SparseIncrementsWarning
+from .cautions import SUPPORTED_STRIDE
 
 STEPS = 7
 #: The band sample's floor speed [m s-1] (fixtures/lammps/in.band): a band's peak rate must be
@@ -71,9 +71,9 @@ def run(out: str | Path = "fabric-demo") -> Path:
     fabric.io.to_archive(motions, out / "history.nc", mode="w")
     _step(3, "rolling versus sliding, rolling directions, fabric")
     instantaneous = rolling_sliding.fractions(motions, rolling="rolling_3")
-    with warnings.catch_warnings():  # 508 steps apart: the figure's title says so instead
-        warnings.simplefilter("ignore", SparseIncrementsWarning)
-        increments = rolling_sliding.fractions(motions, rolling="rolling_3", increments=True)
+    # the sample has orientations (recorder v3): increments from the two configurations of
+    # each interval, exact at its 508-step stride (no sampled rate integrated, no caution)
+    increments = rolling_sliding.fractions(motions, rolling="rolling_3", increments=True)
     normal_fabric = tensors.fabric_tensor(motions, kind="normal")
     anisotropy = tensors.anisotropy(normal_fabric)
     rolling_dirs = directions.rolling_direction(motions, "rolling_3")
@@ -98,7 +98,7 @@ def run(out: str | Path = "fabric-demo") -> Path:
     plt.close(fig)
     figures["shear_band.png"] = fig
     _step(6, "summary")
-    summary = summarize(motions, instantaneous, anisotropy, ds["shear_strain"]) + summarize_band(bands)
+    summary = summarize(motions, instantaneous, anisotropy, ds["shear_strain"], increments) + summarize_band(bands)
     (out / "summary.txt").write_text(summary)
     print(summary)
     _step(7, f"done in {time.perf_counter() - start:.1f} s: {out}/ (history.nc, analyses.nc, "
@@ -110,9 +110,11 @@ def draw(motions: xr.Dataset, instantaneous, increments, normal_fabric, rolling_
     """The demo's figures, ``{file name: matplotlib Figure}``.
 
     Both fraction plots are drawn against the cell's shear strain over the same range
-    (the increments at their intervals' midpoints), so they can be read side by side;
-    the increments' title cautions where the snapshots are sparser than
-    :data:`fabric.cautions.SUPPORTED_STRIDE` steps.
+    (the increments at their intervals' midpoints), so they can be read side by side.
+    The increments' title says which they are (``increments.attrs["over"]``, as
+    :func:`fabric.analyses.rolling_sliding.fractions` sets it): from the two configurations,
+    or integrated rates, with a caution where the snapshots are sparser than
+    :data:`fabric.cautions.SUPPORTED_STRIDE` steps (configurations need none).
     """
     from fabric import plot
 
@@ -129,11 +131,15 @@ def draw(motions: xr.Dataset, instantaneous, increments, normal_fabric, rolling_
     figures["fractions.png"] = ax.figure
     gaps = np.diff(motions["step"].values)
     steps = int(np.median(gaps))
-    sparse = gaps.max() > SUPPORTED_STRIDE
-    said = f"; caution: the stride study supports at most {SUPPORTED_STRIDE} steps" if sparse else ""
+    configuration = "configurations" in increments.attrs.get("over", "")
+    if configuration:
+        said = f"from the two configurations: positions and orientations; snapshots {steps} steps apart"
+    else:
+        said = f"integrated rates, snapshots {steps} steps apart"
+        if gaps.max() > SUPPORTED_STRIDE:
+            said += f"; caution: the stride study supports at most {SUPPORTED_STRIDE} steps"
     ax = plot.fractions_timeseries(increments, x="shear_strain",
-                                   title="Contacts rolling or sliding, over the increments between snapshots\n"
-                                         f"(snapshots {steps} steps apart{said})")
+                                   title=f"Contacts rolling or sliding, over the increments between snapshots\n({said})")
     ax.set_xlim(*span)
     figures["fractions_increments.png"] = ax.figure
     ax = plot.rose_normals(motions, time=-1, axial=True,
@@ -149,8 +155,10 @@ def draw(motions: xr.Dataset, instantaneous, increments, normal_fabric, rolling_
     return figures
 
 
-def summarize(out, fractions=None, anisotropy=None, strain=None) -> str:
-    """A few lines on the decomposed history: sizes, typical rates, fractions, fabric."""
+def summarize(out, fractions=None, anisotropy=None, strain=None, increments=None) -> str:
+    """A few lines on the decomposed history: sizes, typical rates, fractions (of the
+    instantaneous rates, ``fractions``, and over the increments between snapshots,
+    ``increments``), fabric."""
     active = out["active"]
     lines = [
         f"granular-fabric demo: {out.attrs.get('engine', 'unknown engine')} "
@@ -171,6 +179,12 @@ def summarize(out, fractions=None, anisotropy=None, strain=None) -> str:
         rolling = fractions.sel(motion="rolling").values
         lines.append(
             f"predominantly rolling (rolling_3 vs sliding): {rolling[0]:.2f} at the start, "
+            f"{np.nanmean(rolling[len(rolling) // 2:]):.2f} on average over the second half"
+        )
+    if increments is not None:
+        rolling = increments.sel(motion="rolling").values
+        lines.append(
+            f"  {increments.attrs.get('over', 'increments between snapshots')}: {rolling[0]:.2f} over the first, "
             f"{np.nanmean(rolling[len(rolling) // 2:]):.2f} on average over the second half"
         )
     if anisotropy is not None:

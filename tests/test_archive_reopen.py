@@ -73,7 +73,8 @@ def test_a_format_1_archive_reads_and_appends(tmp_path):
         assert nc.fabric_archive_format == 1 and nc["i"].dtype is str
     old = open_archive(path)
     assert old["i"].values.tolist() == ["x", "y", "z"] and old.sizes["time"] == 2
-    more = load_sample().isel(time=slice(2, 4), contact=slice(0, 40))
+    # format1.nc was written from the sample of recorder v1, which had no orientations
+    more = load_sample().isel(time=slice(2, 4), contact=slice(0, 40)).drop_vars(["orientation", "quaternion"])
     to_archive(more, path, mode="a")
     grown = open_archive(path).load()
     assert grown.sizes["time"] == 4

@@ -1,5 +1,8 @@
 """Cautions from the project's own measurements (``fabric.cautions``) on real histories:
-the embedded YADE sample (snapshots 508 steps apart) and the every-step dense fixture."""
+the embedded YADE sample (snapshots 508 steps apart) and the every-step dense fixture.
+Both have orientations (recorder v3): ``increments=True`` takes configuration increments
+there, which integrate no sampled rate and are not cautioned; the rates are asked for by
+name (``increments="rates"``)."""
 
 from __future__ import annotations
 
@@ -7,6 +10,7 @@ import warnings
 from pathlib import Path
 
 import pytest
+import xarray as xr
 
 import fabric
 from fabric.analyses import rolling_sliding as rs
@@ -26,7 +30,7 @@ def sample():
 def test_increments_over_the_sample_warn_with_the_measured_figures(sample):
     # the old code computed them silently
     with pytest.warns(SparseIncrementsWarning) as caught:
-        rs.fractions(sample, increments=True)
+        rs.fractions(sample, increments="rates")
     message = str(caught[0].message)
     assert "increments over snapshots 508 steps apart (median; largest 508)" in message
     assert f"supports them up to {SUPPORTED_STRIDE} steps" in message
@@ -56,7 +60,7 @@ def test_the_warning_is_filterable_by_its_class(sample):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         warnings.filterwarnings("ignore", category=SparseIncrementsWarning)
-        inc = rs.fractions(sample, increments=True)
+        inc = rs.fractions(sample, increments="rates")
     assert inc.sizes["time"] == sample.sizes["time"] - 1
 
 
@@ -65,7 +69,7 @@ def test_lazy_input_is_not_read_for_the_check(sample):
 
     lazy = sample.chunk({"time": 5})
     with raise_if_dask_computes():
-        rs.classify(lazy, increments=True)  # the step coordinate is lazy too: not computed, no check
+        rs.classify(lazy, increments="rates")  # the step coordinate is lazy too: not computed, no check
 
 
 def test_fabric_summarize_increments_warns_on_the_sample(tmp_path, sample, capsys):
@@ -75,3 +79,32 @@ def test_fabric_summarize_increments_warns_on_the_sample(tmp_path, sample, capsy
     assert rc == 0
     # the command line prints it (fabric.cli's warning format); on the old code it said nothing
     assert "fabric summarize: warning: increments over snapshots 508 steps apart" in capsys.readouterr().err
+
+
+def test_configuration_increments_on_the_sample_do_not_warn(sample):
+    """The sample has orientations: ``increments=True`` takes them at its 508-step stride,
+    silently, and says so."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        inc = rs.fractions(sample, increments=True)
+    assert "from the two configurations" in inc.attrs["over"]
+    assert inc.sizes["time"] == sample.sizes["time"] - 1
+    # at 508 steps the two kinds differ: the integrated rates are what the stride study cautions
+    with pytest.warns(SparseIncrementsWarning):
+        rates = rs.fractions(sample, increments="rates")
+    assert float(abs(inc - rates).max()) > 0.05
+
+
+def test_fabric_summarize_increments_on_the_sample_takes_configurations(tmp_path, capsys):
+    """``fabric summarize --increments`` on an archive of the sample (orientations included):
+    configuration increments, stated in the summary and on stderr, no warning."""
+    archive = tmp_path / "sample.nc"
+    to_archive(load_sample(), archive, mode="w")
+    rc = main(["summarize", str(archive), "-o", str(tmp_path / "summary.nc"), "--increments"])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "warning" not in err
+    assert "fabric summarize: increments: configuration" in err
+    with xr.open_dataset(tmp_path / "summary.nc") as summary:
+        assert summary.attrs["increment_kind"].startswith("configuration")
+        assert summary.sizes["time"] == 19

@@ -139,7 +139,7 @@ def test_source_names_the_engine_once_and_increment_steps_stay_integers(tmp_path
         assert back.attrs["source"] == "LAMMPS 29 Sep 2021 - Update 2"
     sample = fabric.data.load_sample().isel(time=slice(0, 4))
     with pytest.warns(SparseIncrementsWarning):  # the sample's snapshots are 508 steps apart
-        summary = summary_dataset(fabric.decompose(sample, ["sliding", "rolling_3"]), increments=True)
+        summary = summary_dataset(fabric.decompose(sample, ["sliding", "rolling_3"]), increments="rates")
     assert "step" not in summary.coords
     np.testing.assert_array_equal(summary["step_start"], sample["step"][:-1])
     np.testing.assert_array_equal(summary["step_end"], sample["step"][1:])

@@ -133,7 +133,9 @@ def test_a_format_1_archive_appends_with_its_own_codec(sample, tmp_path):
     shutil.copyfile(DATA / "archive" / "format1.nc", path)
     before = chunked_filters(path)
     assert {f["zlib"] and f["shuffle"] for f in before.values()} == {True}  # written by the old default
-    to_archive(sample.isel(time=slice(2, 4), contact=slice(0, 40)), path, mode="a")
+    # format1.nc was written from the sample of recorder v1, which had no orientations
+    more = sample.isel(time=slice(2, 4), contact=slice(0, 40)).drop_vars(["orientation", "quaternion"])
+    to_archive(more, path, mode="a")
     assert chunked_filters(path) == before
 
 

@@ -9,6 +9,7 @@ from fabric.cli import main
 
 
 def test_demo_writes_archive_analyses_figures_and_summary(tmp_path, capsys):
+    # (a stride caution would fail it: fabric's warnings are errors here, pyproject.toml)
     assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
     out = tmp_path / "demo"
     for name in ("history.nc", "analyses.nc", "summary.txt", "fractions.png", "fractions_increments.png",
@@ -21,8 +22,15 @@ def test_demo_writes_archive_analyses_figures_and_summary(tmp_path, capsys):
     np.testing.assert_array_equal(archived["rolling_3"].values, expected["rolling_3"].values)
     analyses = xr.open_dataset(out / "analyses.nc")
     np.testing.assert_allclose(analyses["fraction"].sum("motion"), 1.0)
+    # the sample has orientations: the increments are read from the two configurations
+    over = analyses["fraction_over_increments"]
+    assert over.attrs["over"] == "increments between snapshots (from the two configurations)"
+    assert over.sizes["interval"] == 19
+    np.testing.assert_allclose(over.sum("motion"), 1.0)
     summary = (out / "summary.txt").read_text()
     assert "YADE" in summary and "predominantly rolling" in summary
+    assert "  increments between snapshots (from the two configurations): 0.01 over the first, 0.41 on average" \
+        in summary
     assert "sliding    band in 5 of 7 snapshots" in summary and "rolling_3  band in 5 of 7 snapshots" in summary
     captured = capsys.readouterr()
     assert "[fabric demo] [#######] done" in captured.err  # the progress lines

@@ -95,7 +95,7 @@ def test_warnings_through_the_wrappers_point_at_the_callers_line(sample):
     """classify -> motion_magnitudes -> check_increment_stride: three wrapped calls deep, the
     warning still names this file (not a module of the package, which the test run makes an error)."""
     with pytest.warns(cautions.SparseIncrementsWarning) as caught:
-        analyses.classify(sample, increments=True)
+        analyses.classify(sample, increments="rates")  # the sample's orientations: True would not warn
     assert [w.filename for w in caught] == [__file__]
 
 

@@ -95,10 +95,10 @@ def test_fractions_timeseries(out, tmp_path):
     _save(ax, tmp_path, "fractions")
     drawn = fp.fractions_timeseries(f.where(f["motion"] != "quiescent", 0.1))  # visible: drawn and listed
     assert len(drawn.get_legend().get_texts()) == 3 and drawn.get_legend().get_title().get_text() == ""
-    with pytest.warns(SparseIncrementsWarning):
-        inc = rs.fractions(out, increments=True)
+    inc = rs.fractions(out, increments=True)  # configuration increments: the sample has orientations
     ax2 = fp.fractions_timeseries(inc, stacked=False)
-    assert len(ax2.lines) == 2 and len(ax2.lines[0].get_xdata()) == out.sizes["time"] - 1
+    visible = int((inc.max("time") >= 0.005).sum())  # quiescent reaches 0.54 % in one interval: drawn
+    assert len(ax2.lines) == visible == 3 and len(ax2.lines[0].get_xdata()) == out.sizes["time"] - 1
     with pytest.raises(ValueError, match="'unlabelled' has no long_name and units"):
         fp.fractions_timeseries(f.assign_coords(unlabelled=("time", np.arange(f.sizes["time"]))), x="unlabelled")
 
@@ -164,8 +164,7 @@ def demo_figures(out):
     from fabric.analyses import tensors
 
     motions = out.assign_coords(shear_strain=demo.shear_strain(out))
-    with pytest.warns(SparseIncrementsWarning):
-        increments = rs.fractions(motions, rolling="rolling_3", increments=True)
+    increments = rs.fractions(motions, rolling="rolling_3", increments=True)  # the sample's orientations
     rolling_dirs = dr.rolling_direction(motions, "rolling_3")
     return demo.draw(motions, rs.fractions(motions, rolling="rolling_3"), increments,
                      tensors.fabric_tensor(motions, kind="normal"), rolling_dirs)
@@ -182,7 +181,8 @@ def test_demo_figures_have_labels_units_and_words(demo_figures):
     assert a.get_xlim() == b.get_xlim() and a.get_xlim()[1] == pytest.approx(0.0402, abs=1e-3)
     increments_x = b.collections[0].get_paths()[0].vertices[:, 0]
     assert increments_x.min() > 0.0 and increments_x.max() < a.get_xlim()[1]  # at the intervals' midpoints
-    assert "508 steps apart; caution: the stride study supports at most 4 steps" in b.get_title()
+    assert ("from the two configurations: positions and orientations; snapshots 508 steps apart" in b.get_title()
+            and "caution" not in b.get_title())
     rose = demo_figures["rose_normals.png"].axes[0]
     assert "radius: fraction of contacts per 10° sector [-]" in rose.get_xlabel()
     assert "3D directions projected onto the x-y plane" in rose.get_xlabel()
@@ -192,6 +192,21 @@ def test_demo_figures_have_labels_units_and_words(demo_figures):
     assert rose.get_rlabel_position() % 360 == pytest.approx(np.degrees(angles[np.argmin(heights)]) % 360)
     lam = demo_figures["rolling_directions.png"].axes[0]
     assert "dashed circle: the equator z = 0; inside z > 0, outside z < 0" in lam.get_xlabel()
+
+
+def test_demo_increments_title_cautions_integrated_rates_only(out):
+    """Given increments integrated from the rates (the sample's snapshots are 508 steps apart),
+    the demo's increments figure says so and cautions; configuration increments need none."""
+    from fabric import demo
+    from fabric.analyses import tensors
+
+    motions = out.isel(time=slice(0, 4)).assign_coords(shear_strain=demo.shear_strain(out.isel(time=slice(0, 4))))
+    with pytest.warns(SparseIncrementsWarning):
+        rates = rs.fractions(motions, rolling="rolling_3", increments="rates")
+    figures = demo.draw(motions, rs.fractions(motions, rolling="rolling_3"), rates,
+                        tensors.fabric_tensor(motions, kind="normal"), dr.rolling_direction(motions, "rolling_3"))
+    title = figures["fractions_increments.png"].axes[0].get_title()
+    assert "(integrated rates, snapshots 508 steps apart; caution: the stride study supports at most 4 steps)" in title
 
 
 def test_every_plot_function_labels_its_axes(out):

@@ -208,10 +208,12 @@ def test_yade_sample_gives_plausible_fractions(sample):
     assert (f["rolling_3"].sel(motion="sliding") > 0.3).all()
     for r in ("rolling_1", "rolling_2"):
         np.testing.assert_allclose(f[r].sel(motion="rolling"), roll, atol=0.05)
-    with pytest.warns(SparseIncrementsWarning):  # 508 steps apart (fabric.cautions)
-        inc = rs.fractions(sample, increments=True)
-    assert inc.sizes["time"] == sample.sizes["time"] - 1
-    np.testing.assert_allclose(inc.sum("motion"), 1.0)
+    with pytest.warns(SparseIncrementsWarning):  # integrated rates, 508 steps apart (fabric.cautions)
+        inc = rs.fractions(sample, increments="rates")
+    conf = rs.fractions(sample, increments=True)  # the sample's orientations: configuration, no caution
+    for f in (inc, conf):
+        assert f.sizes["time"] == sample.sizes["time"] - 1
+        np.testing.assert_allclose(f.sum("motion"), 1.0)
     # imposed shear: velGrad[0, 1] = 2 s-1 after the first snapshot, mean radius ~1 mm
     rate = rs.characteristic_rate(sample, "strain_rate")
     np.testing.assert_allclose(rate.isel(time=slice(1, None)), 2.0e-3, rtol=0.1)

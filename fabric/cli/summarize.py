@@ -3,6 +3,8 @@ time (:func:`fabric.pipeline.summarize`)."""
 
 from __future__ import annotations
 
+import sys
+
 from ..pipeline import summarize
 from .flags import classify_options, codec_arguments, codec_options
 from .outofcore import pipeline_options, run_pipeline
@@ -30,4 +32,18 @@ def _run(args) -> int:
     if args.increments:
         kwargs["increments"] = True
     kwargs.update({k: v for k, v in codec_arguments(args).items() if k != "complevel"})
-    return run_pipeline(summarize, args, **kwargs)
+    rc = run_pipeline(summarize, args, **kwargs)
+    if rc == 0 and args.increments and args.progress is not False:
+        _say_increment_kind(args.out)
+    return rc
+
+
+def _say_increment_kind(path) -> None:
+    """Which increments the summary classified (its ``increment_kind`` attribute), on stderr:
+    configuration increments where the archive has orientations, integrated rates otherwise."""
+    import netCDF4
+
+    with netCDF4.Dataset(path) as nc:
+        kind = getattr(nc, "increment_kind", None)
+    if kind is not None:
+        print(f"fabric summarize: increments: {kind}", file=sys.stderr)

@@ -3,7 +3,9 @@
 ``yade-shear/``: YADE 2023.02a, 150 spheres (radii 0.8-1.2 mm) in a periodic cell under
 simple shear (``O.cell.velGrad[0, 1] = 2 s-1``) after isotropic compression, with rolling
 and twisting resistance (``Law2_ScGeom6D_CohFrictPhys_CohesionMoment``); 20 snapshots over
-a shear strain of 0.04, written by ``fabric/io/yade_recorder.py``. Made by
+a shear strain of 0.04, written by ``fabric/io/yade_recorder.py`` (version 3: with the spheres'
+orientations, so increments between its snapshots, 508 steps apart, are read from the two
+configurations: ``fabric.analyses.configuration_increments``). Made by
 ``fixtures/yade/make.sh`` in the source repository (see ``fixtures/README.md``). Homogeneous:
 no shear band.
 
