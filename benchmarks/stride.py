@@ -530,6 +530,12 @@ def plot(dense: dict, sample: dict, meta: dict, path: Path) -> None:
         f"    mean over {meta['sample_windows']} starts; reference = every {steps_s} steps (not converged)",
         ylabel=f"error against stride 1 (= {steps_s} steps)",
     )
+    if all(np.isfinite(r["cfg_changed"]) for r in sample.values()):  # the sample has orientations
+        worst = max(r["cfg_changed_max"] for r in sample.values())
+        ax.text(steps_s * 1.1, 1.3e-3, "configuration increments (positions + orientations):\n "
+                + ("no persisting contact changes class at any stride" if worst == 0
+                   else f"at most {worst:.2g} of the persisting contacts change class"),
+                fontsize=8, color="C2", va="bottom")
     fig.suptitle(
         "How often to write snapshots: error of rolling/sliding fractions and fabric anisotropy "
         "against the snapshot stride (YADE periodic simple shear, 150 spheres)",
@@ -585,7 +591,8 @@ def markdown(dense: dict, sample: dict, meta: dict) -> str:
         "the same at stride 1, over the contacts that persist through the window (classified "
         "at both strides); `inc`: classification of the trapezoid increments of the rates over "
         "the window; `rates`: instantaneous classification, averaged over the window. The "
-        "embedded sample has no orientations (recorder v1): no `config` columns (nan)."
+        "embedded sample has orientations too (recorder v3): its `config` columns compare against "
+        "its own stride (508 steps), not a converged reference."
     )
     out = [f"<!-- python benchmarks/stride.py, {now} -->", "", intro, ""]
     out += table(
