@@ -19,7 +19,7 @@ from numpy.typing import DTypeLike
 import xarray as xr
 
 from . import kinematics as kin
-from .checks import ContractError, check_values, dtype_problem, is_planar, validate, warn_nan
+from .checks import NORMAL_TOLERANCE, ContractError, check_values, dtype_problem, is_planar, validate, warn_nan
 from .kinematics.radii import contact_radii
 from ._deprecation import outside_stacklevel, renamed_arguments
 from .schema import GEOMETRIES, KINEMATIC, MOTIONS, OVERLAP, core_dims, inputs_of, motion_list
@@ -294,31 +294,63 @@ def _is_dask_array(value) -> bool:
 
 
 def _motions_of_chunk(inputs: dict, active, *, motions, planar, backend, geometry, normalize, dtype, lazy):
-    """One chunk of numpy arrays: the checks, then the backend. Returns (outputs, NaN counts)."""
+    """One chunk of numpy arrays: the checks and the backend. Returns (outputs, NaN counts).
+
+    The contract's values are checked alike for both backends (``fabric.checks``), in the
+    chunk itself: on dask input nothing computes before the motions do. The numpy backend
+    (and the 2D fused loop) runs the exact pass first; the 3D fused loop screens the rules
+    in its own pass over the inputs (``fabric.kinematics.fused``, "Checks"), and the exact
+    pass (which words the error and counts NaN per variable) runs only on a chunk where a
+    contact is flagged: one pass over memory, not two.
+    """
     inputs = {name: np.asarray(v, dtype=dtype) for name, v in inputs.items()}
     active = None if active is None else np.asarray(active)
-    # The contract's values, checked alike for both backends (fabric.checks), in the chunk
-    # itself: on dask input nothing computes before the motions do.
     from numba import config  # (imported on the first call, not with fabric)
 
     threads = 1 if lazy else config.NUMBA_NUM_THREADS  # (dask tasks are parallel already)
+    check = dict(planar=planar, normalize=normalize, threads=threads)
+    if backend == "numba":
+        from .kinematics.fused import SCREENED, decompose_spheres
+    screened = backend == "numba" and (2 if planar else 3) in SCREENED
+    nan = {} if screened else _checked(inputs, active, **check)
+    computed = dict(inputs)
+    if OVERLAP in inputs:
+        # The overlap rule reads the radii as given, the kernel the effective ones: those
+        # three first (their exact pass: three scalars), all of them where one breaks a rule.
+        if screened and check_values({n: inputs[n] for n in (*GEOMETRIES["spheres"], OVERLAP)},
+                                     planar=planar, threads=threads)[0]:
+            _checked(inputs, active, **check)
+        computed["radius_p"], computed["radius_q"] = contact_radii(inputs["radius_p"], inputs["radius_q"],
+                                                                   computed.pop(OVERLAP))
+    with np.errstate(all="ignore"):
+        if backend == "numba":
+            tolerance = _SCREEN_MARGIN * NORMAL_TOLERANCE[dtype] if screened and not normalize else np.inf
+            result, flagged = decompose_spheres(computed, motions, normalize=normalize, parallel=not lazy,
+                                                dtype=dtype, active=active if screened else None,
+                                                tolerance=tolerance)
+            if screened and any(flagged):
+                nan = _checked(inputs, active, **check)
+        else:
+            result = _numpy_chunk(computed, motions, geometry, normalize)
+    if nan and lazy:
+        warn_nan(nan, stacklevel=0)
+    return tuple(np.asarray(result[m], dtype=dtype) for m in motions), nan
+
+
+#: The fused kernels screen normals at this fraction of the tolerance, so that every normal
+#: the exact pass refuses is flagged whatever the two passes' last bits (multiply-adds fused
+#: in one, not the other); a normal flagged but within tolerance costs one exact pass.
+_SCREEN_MARGIN = 0.5
+
+
+def _checked(inputs: dict, active, *, planar, normalize, threads) -> dict[str, int]:
+    """:func:`fabric.checks.check_values` of one chunk: raises ``ContractError`` naming
+    every broken rule, else returns the NaN counts of the active contacts."""
     problems, nan = check_values(inputs, active=active, planar=planar, normalize=normalize,
                                  effective_radii=OVERLAP in inputs, threads=threads)
     if problems:
         raise ContractError("dataset does not follow the data contract:\n  - " + "\n  - ".join(problems))
-    if nan and lazy:
-        warn_nan(nan, stacklevel=0)
-    if OVERLAP in inputs:
-        inputs["radius_p"], inputs["radius_q"] = contact_radii(inputs["radius_p"], inputs["radius_q"],
-                                                               inputs.pop(OVERLAP))
-    with np.errstate(all="ignore"):
-        if backend == "numba":
-            from .kinematics.fused import decompose_spheres
-
-            result, _ = decompose_spheres(inputs, motions, normalize=normalize, parallel=not lazy, dtype=dtype)
-        else:
-            result = _numpy_chunk(inputs, motions, geometry, normalize)
-    return tuple(np.asarray(result[m], dtype=dtype) for m in motions), nan
+    return nan
 
 
 def _numpy_chunk(inputs: dict, motions: tuple[str, ...], geometry: str, normalize: bool) -> dict:

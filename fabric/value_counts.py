@@ -24,6 +24,13 @@ def count(flats, kinds, active, tolerance, radius_p, radius_q, counts, worst):  
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def unit_error(square):  # pragma: no cover - compiled
+    """| |n| - 1 | of a vector whose squared length is ``square``: the unit-normal rule's
+    measure, here and in the fused kernels' screen (``fabric.kinematics.fused``)."""
+    return abs(math.sqrt(square) - 1.0)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _row(a, c, width):  # pragma: no cover - compiled
     """Sum, sum of squares and "some component is inf" of row ``c``."""
     if width == 3:  # spelled out: a loop of runtime length costs 2x here
@@ -59,7 +66,7 @@ def _count_one(a, kind, active, tolerance, radius_p, radius_q, count, worst, j):
             total, square, infinite = _row(a, c, width)
             nan += (total != total) & ~infinite & active[c]
             inf += infinite
-            error = abs(math.sqrt(square) - 1.0)
+            error = unit_error(square)
             off = (error > tolerance) & ~infinite  # (False for NaN)
             bad += off
             most = max(most, error if off else 0.0)

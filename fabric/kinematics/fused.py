@@ -22,6 +22,17 @@ same multiply-adds everywhere), and the same bits as the closure kernels they re
 Inputs are flattened to ``(N, d)`` vectors and ``(N,)`` scalars; threads run the one
 compiled loop on parts of the contacts.
 
+Checks. The 3D loop screens the contract's value rules (``fabric.checks``) in its own pass
+over the inputs: it counts the contacts with inf in a vector, a radius not positive, a
+normal off unit length by more than ``tolerance`` (the rule's measure,
+``fabric.value_counts.unit_error``) or, with ``normalize``, zero, and the active contacts
+with NaN or inf in an input. ``fabric.decompose`` gives it half the rule's tolerance (the
+two passes' last bits may differ) and runs the exact pass, which words the error and
+counts NaN per variable, only where a contact is flagged. The 2D loop counts only normals
+with ``| |n|^2 - 1 | > 2 tolerance`` and active contacts with NaN: the same screen there
+changed the last bits of Type 2 rolling (LLVM fused its multiply-adds otherwise), so
+``decompose`` runs the exact pass first in 2D (:data:`SCREENED`).
+
 Compilation. Each loop has one explicit signature per dtype (float64, float32) whose
 inputs are C-contiguous arrays, read-only or not (inputs a motion set does not need are
 ``np.zeros``, whose pages the system maps only when read), so every input shares one
@@ -47,6 +58,7 @@ import numpy as np
 from numpy.typing import DTypeLike, NDArray
 
 from . import compiled
+from ..value_counts import unit_error  # (the rule's one definition, shared with the exact pass)
 from .arrays import FloatArray
 from ..schema import core_dims  # (a table of plain data: no import beyond the standard library)
 
@@ -95,6 +107,13 @@ type2_component = numba.njit(inline="always", **JIT_OPTIONS)(_type2_py)
 sphere_factors = numba.njit(inline="always", **JIT_OPTIONS)(_sphere_factors_py)
 
 
+def _inf_3_py(a, c):
+    return abs(a[c, 0]) == math.inf or abs(a[c, 1]) == math.inf or abs(a[c, 2]) == math.inf
+
+
+_inf_3 = numba.njit(inline="always", **JIT_OPTIONS)(_inf_3_py)
+
+
 # The loops: one per dimension. Threads split the contacts between calls of this one
 # compiled loop (it releases the GIL), rather than a numba ``prange`` version: that is
 # compiled apart, and LLVM fuses multiply-adds differently there, which changed the last
@@ -104,23 +123,36 @@ def _loop_3d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, a
     f_rigid_v, f_rigid_s, f_def, f_nd, f_sl, f_r1, f_tw, f_r2, f_r3 = flags
     need_def = f_def or f_nd or f_sl or f_r3
     need_spin = f_r1 or f_tw or f_r3
-    bad_normals = 0
+    need_normal = f_nd or f_sl or f_r1 or f_tw or f_r3
+    screened = 0
     nan_active = 0
     for c in range(normal.shape[0]):
         nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
-        # Value checks in the same pass: |n|^2 - 1 ~ 2 (|n| - 1); NaN anywhere in an
-        # active contact's inputs makes the probe NaN.
-        if abs(nx * nx + ny * ny + nz * nz - 1.0) > 2.0 * tolerance:
-            bad_normals += 1
-        if active[c]:
-            probe = (nx + ny + nz + arm_p[c, 0] + arm_p[c, 1] + arm_p[c, 2] + arm_q[c, 0] + arm_q[c, 1]
-                     + arm_q[c, 2] + vel_p[c, 0] + vel_p[c, 1] + vel_p[c, 2] + vel_q[c, 0] + vel_q[c, 1]
-                     + vel_q[c, 2] + spin_p[c, 0] + spin_p[c, 1] + spin_p[c, 2] + spin_q[c, 0]
-                     + spin_q[c, 1] + spin_q[c, 2] + rad_p[c] + rad_q[c])
-            if probe != probe:
+        # The contract's value rules screened in the same pass (module docstring, "Checks"):
+        # inf, or NaN where active, among the vectors; radii not positive, NaN where active;
+        # normals off unit length. (Inputs a motion set does not read are zeros.)
+        total = (nx + ny + nz + arm_p[c, 0] + arm_p[c, 1] + arm_p[c, 2] + arm_q[c, 0] + arm_q[c, 1]
+                 + arm_q[c, 2] + vel_p[c, 0] + vel_p[c, 1] + vel_p[c, 2] + vel_q[c, 0] + vel_q[c, 1]
+                 + vel_q[c, 2] + spin_p[c, 0] + spin_p[c, 1] + spin_p[c, 2] + spin_q[c, 0]
+                 + spin_q[c, 1] + spin_q[c, 2])
+        if total - total != 0.0:  # (NaN: some component is NaN or inf)
+            if active[c]:
                 nan_active += 1
+            elif (_inf_3(normal, c) or _inf_3(arm_p, c) or _inf_3(arm_q, c) or _inf_3(vel_p, c)
+                  or _inf_3(vel_q, c) or _inf_3(spin_p, c) or _inf_3(spin_q, c)):
+                screened += 1
+        if f_r3:
+            if rad_p[c] <= 0.0 or rad_q[c] <= 0.0:
+                screened += 1
+            elif active[c] and (rad_p[c] != rad_p[c] or rad_q[c] != rad_q[c]):
+                nan_active += 1
+        if need_normal:
+            if unit_error(nx * nx + ny * ny + nz * nz) > tolerance:  # (False for NaN)
+                screened += 1
         if normalize:
             norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+            if norm == 0.0 and need_normal:  # (a zero normal cannot be renormalized)
+                screened += 1
             nx, ny, nz = nx / norm, ny / norm, nz / norm
         px, py, pz = arm_p[c, 0], arm_p[c, 1], arm_p[c, 2]
         qx, qy, qz = arm_q[c, 0], arm_q[c, 1], arm_q[c, 2]
@@ -191,7 +223,7 @@ def _loop_3d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, a
             o_r2[c, 0] = type2_component(yy + zz, ppy + ppz, qqy + qqz, apx, aqx, dvx)
             o_r2[c, 1] = type2_component(xx + zz, ppx + ppz, qqx + qqz, apy, aqy, dvy)
             o_r2[c, 2] = type2_component(xx + yy, ppx + ppy, qqx + qqy, apz, aqz, dvz)
-    return bad_normals, nan_active
+    return screened, nan_active
 
 
 def _loop_2d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, active, tolerance,
@@ -256,6 +288,9 @@ def _loop_2d(normal, arm_p, arm_q, vel_p, spin_p, vel_q, spin_q, rad_p, rad_q, a
 
 
 _LOOPS = {3: _loop_3d, 2: _loop_2d}
+
+#: The dimensions whose loop screens every value rule (module docstring, "Checks").
+SCREENED = (3,)
 
 # The same loops inlined into the specialisations below, where the flags are constants.
 _inline_3d = numba.njit(inline="always", **JIT_OPTIONS)(_loop_3d)
@@ -455,8 +490,9 @@ def decompose_spheres(inputs: Mapping[str, FloatArray], motions: Iterable[str], 
     motions : dict of str to array
         The requested motions, shaped like the broadcast inputs.
     counts : tuple of int
-        ``(bad_normals, nan_in_active)``: normals off unit length by more than
-        ``tolerance`` (NaN normals are not counted), and active contacts with NaN inputs.
+        ``(flagged, nan_in_active)``: in 3D, contacts that may break a value rule
+        (module docstring, "Checks"), and active contacts with NaN or inf in an input;
+        in 2D, normals with ``| |n|^2 - 1 | > 2 tolerance`` and active contacts with NaN.
     """
     d = next(v.shape[-1] for k, v in inputs.items() if k in ("normal", "arm_p", "velocity_p"))
     vector_names = {k for k in _INPUTS if core_dims(k, d == 2)}  # (the schema's: spins are scalars in 2D)
