@@ -310,8 +310,7 @@ _MIN_PART = 100_000
 def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
     """:func:`fabric.value_counts.count` over ``threads`` parts of the entries at once (it
     releases the GIL), :data:`_SLOTS` variables a call; counts summed, worst values the largest."""
-    from .kinematics.compiled import ready  # (numba: imported on first use, not with fabric)
-    from .value_counts import count
+    from .value_counts import count  # (numba: imported on first use, not with fabric)
 
     size = mask.shape[0]
     cuts = np.linspace(0, size, threads + 1).astype(np.int64)
@@ -330,7 +329,6 @@ def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
             c, w = np.zeros((_SLOTS, 4), np.int64), np.zeros(_SLOTS)
             arguments = (tuple(batch + [empty] * (_SLOTS - n)), batch_kinds, mask[lo:hi], tolerance,
                          *(_read_only(r[lo:hi]) if wide else r for r in radii), c, w)
-            ready(count, *arguments)  # (from numba's cache without its compiler's start-up)
             count(*arguments)
             counts[b:b + n], worst[b:b + n] = c[:n], w[:n]
         return counts, worst

@@ -11,8 +11,10 @@ import math
 
 import numba
 
+from .kinematics.compiled import lazy  # (numba's njit, its cached versions read without the registries)
 
-@numba.njit(cache=True, nogil=True)
+
+@lazy(nogil=True)
 def count(flats, kinds, active, tolerance, radius_p, radius_q, counts, worst):  # pragma: no cover - compiled
     """Per variable (one stream at a time): entries with NaN where active, with inf,
     breaking their rule (normal off unit length, radius not positive, overlap >= R_p +

@@ -10,6 +10,7 @@ One new process, because a new process is what is tested; no timing is asserted
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import subprocess
 import sys
 
@@ -88,3 +89,57 @@ def test_every_public_name_resolves_and_is_listed(package):
 def test_a_lazy_name_cannot_be_its_own_submodule():
     with pytest.raises(ValueError, match="decompose"):
         attach("fabric", {"decompose": "decompose"})
+
+
+
+#: What the child computes (``path``, ``dump_path`` given): a summary, fabric tensors,
+#: anisotropy coefficients and a parsed dump, saved to ``path``.
+ANALYSES = r"""
+import numpy as np
+import fabric
+from fabric import analyses, pipeline
+from fabric.io.dump import read_dump
+from fabric.synthetic import random_contacts
+
+out = fabric.decompose(random_contacts(4, 500, seed=3))
+plane = fabric.decompose(random_contacts(4, 500, seed=3, planar=True))  # (2D: the exact value pass first)
+tables = {"plane": plane[list(fabric.ALL_MOTIONS[:6])],"summary": pipeline.summary_dataset(out, histograms=True),
+          "coefficients": analyses.anisotropy_coefficients(out),
+          "fabric": analyses.fabric_tensor(out, kind="normal").to_dataset(name="F"),
+          "fourth": analyses.fabric_tensor(out, kind="normal", order=4).to_dataset(name="F")}
+dump = read_dump(dump_path).rows
+arrays = {f"{k}/{v}": np.asarray(t[v].values) for k, t in tables.items() for v in t.data_vars}
+arrays.update({f"dump/{c}": dump[c].to_numpy() for c in dump.columns if dump[c].dtype.kind in "fiu"})
+np.savez(path, **arrays)
+"""
+
+ANALYSES_CHILD = "import sys\npath, dump_path = sys.argv[1:3]\n" + ANALYSES + r"""
+import json
+from fabric import value_counts
+from fabric.analyses import coefficients, reductions, summary
+from fabric.io import dump_parse, dump_scan
+kernels = [dump_scan.skip_lines, summary._vector_norms, summary._class_counts, summary._ratio_counts,
+           reductions._moments, reductions._moments2_self3, coefficients._weighted_sums,
+           dump_parse._parse_block, value_counts.count]
+print(json.dumps({"registries": [m for m in ("numba.np.arraymath", "numba.np.linalg", "scipy.linalg") if m in sys.modules],
+                  "used": [k.__name__ for k in kernels if k.signatures],
+                  "misses": sum(sum(k.stats.cache_misses.values()) for k in kernels)}))
+"""
+
+
+def test_a_new_process_loads_the_analysis_and_parser_kernels_without_the_registries(tmp_path):
+    """The summary, fabric tensor, coefficient and dump-parser kernels (``compiled.lazy``) come
+    from numba's disk cache without its compiler start-up, with the bits of this process's."""
+    dump = Path(__file__).parent / "data" / "lammps" / "series" / "atoms_0.dump.gz"
+    exec(ANALYSES, {"path": tmp_path / "here.npz", "dump_path": dump})  # (fills numba's disk cache)
+    done = subprocess.run([sys.executable, "-c", ANALYSES_CHILD, str(tmp_path / "child.npz"), str(dump)],
+                          check=True, capture_output=True, text=True)
+    child = json.loads(done.stdout.strip().splitlines()[-1])
+    assert child["registries"] == []
+    assert child["misses"] == 0
+    assert set(child["used"]) >= {"_vector_norms", "_class_counts", "_moments", "_moments2_self3",
+                                  "_weighted_sums", "skip_lines", "_parse_block", "count"}
+    here, there = np.load(tmp_path / "here.npz"), np.load(tmp_path / "child.npz")
+    assert sorted(here) == sorted(there)
+    for name in here:
+        np.testing.assert_array_equal(here[name].view(np.uint8), there[name].view(np.uint8), err_msg=name)

@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import functools
 
-import numba
 import numpy as np
 import xarray as xr
 
+from ..kinematics.compiled import lazy  # (numba's njit, its cached versions read without the registries)
 from .common import active_mask, component_labels
 from .reductions import DIM, contact_sum, safe_divide
 from .outputs import OR, RB, declared
@@ -30,7 +30,7 @@ from .tensors import branch_vector, fabric_tensor, identity, trace
 __all__ = ["anisotropy_coefficients"]
 
 
-@numba.njit(nogil=True, cache=True)
+@lazy(nogil=True)
 def _weighted_sums(mask, n, A, l, fn, ft, has_l, has_f):
     """Sums of 1/(1 + n.A.n) times |l| n n, f_n n n, |f_t| n n, sym(f_t n) per snapshot."""
     t_n, c_n, d = n.shape

@@ -40,6 +40,8 @@ import numpy as np
 from numpy.typing import DTypeLike
 import xarray as xr
 
+from ..kinematics.compiled import lazy  # (numba's njit, its cached versions read without the registries)
+
 __all__ = [
     "contact_apply",
     "contact_sum",
@@ -262,7 +264,7 @@ def _add_fourth(acc, wt, a, d):
                     acc[base + m] += aijk * a[m]
 
 
-@numba.njit(nogil=True, cache=True)
+@lazy(nogil=True)
 def _moments(mask, a, b, w, use_w, fourth):
     # Per snapshot: the count of active contacts, then the second (a b) or fourth (a a a a)
     # moments, each contact added in order.
@@ -282,7 +284,7 @@ def _moments(mask, a, b, w, use_w, fourth):
     return out
 
 
-@numba.njit(nogil=True, cache=True)
+@lazy(nogil=True)
 def _moments2_self3(mask, a):
     # _moments for a = b, d = 3, second order, no weight: the six distinct sums in registers, each
     # added over the contacts in the same order (a_i a_j = a_j a_i exactly): the same bits.

@@ -31,11 +31,11 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import dask.array as dsa
-import numba
 import numpy as np
 import xarray as xr
 
 from . import rolling_sliding as rs
+from ..kinematics.compiled import lazy  # (numba's njit, its cached versions read without the registries)
 from .reductions import DIM, masked_moments, one_block, safe_divide
 from .common import active_mask, component_labels
 from .tensors import KINDS, SATAKE
@@ -63,7 +63,7 @@ def covers(dec: xr.Dataset, rolling: str, shown: Sequence[str], classify_kwargs:
     return all(dec[n].dims[:2] == ("time", DIM) for n in [*names, "active"] if n in dec) and "time" in dec.dims
 
 
-@numba.njit(nogil=True, cache=True)
+@lazy(nogil=True)
 def _vector_norms(active, v, skipna, out):
     # rolling_sliding._norm where active: sqrt((v0^2 + v1^2) + v2^2) in numpy's order (its
     # sum over a short axis is a left fold); skipna: NaN squares count 0 (rolling_2).
@@ -101,7 +101,7 @@ def _magnitudes_block(active, sliding, rolling, skipna_r):
     return out
 
 
-@numba.njit(nogil=True, cache=True)
+@lazy(nogil=True)
 def _class_counts(s, r, cut, ratio, out):
     # classify: rolling if |r| > ratio |s|, quiescent if both < cut, none if either is NaN
     t_n, c_n = s.shape
@@ -119,7 +119,7 @@ def _class_counts(s, r, cut, ratio, out):
     return out
 
 
-@numba.njit(nogil=True, cache=True)
+@lazy(nogil=True)
 def _ratio_counts(s, r, edges, out):
     # ratio_distribution: bin of |r| / |s| (inf where s = 0 < r) among the edges, the
     # outer bins open-ended; contacts with r = s = 0 or NaN are left out
@@ -138,32 +138,24 @@ def _ratio_counts(s, r, edges, out):
     return out
 
 
-@numba.njit(nogil=True, cache=True)
-def _row_medians(x):
-    # numpy.nanmedian of each row, NaN for a row without a number: the middle order
-    # statistic, or the mean (lo + hi) / 2 of the two middle ones, as numpy.median
-    t_n, c_n = x.shape
-    out = np.empty(t_n)
-    values = np.empty(c_n)
-    for t in range(t_n):
-        n = 0
-        for c in range(c_n):
-            if not np.isnan(x[t, c]):
-                values[n] = x[t, c]
-                n += 1
-        if n == 0:
-            out[t] = np.nan
-            continue
-        part = np.partition(values[:n], n // 2)
-        hi = part[n // 2]
-        out[t] = hi if n % 2 else (part[: n // 2].max() + hi) / 2.0
+def _row_medians(x: np.ndarray) -> np.ndarray:
+    """numpy.nanmedian of each row of ``x`` (t, c), NaN for a row without a number: the
+    middle order statistic, or the mean ``(lo + hi) / 2`` of the two middle ones, as
+    numpy.median. numpy, a row at a time: numba's ``np.partition`` lives in
+    ``numba.np.arraymath``, whose import (scipy.linalg with it) costs ~0.3 s of a new process."""
+    out = np.full(x.shape[0], np.nan)
+    for t, row in enumerate(x):
+        values = row[~np.isnan(row)]
+        n = values.size
+        if n:
+            part = np.partition(values, n // 2)
+            hi = part[n // 2]
+            out[t] = hi if n % 2 else (part[: n // 2].max() + hi) / 2.0
     return out
 
 
 def _row_medians_of_block(block: np.ndarray) -> np.ndarray:
-    # A module-level function, not a lambda: a dask worker process looks it up by name and
-    # calls the module's kernel, loaded from numba's disk cache; a lambda is pickled by value
-    # with a copy of the kernel, which each worker compiled again (~10 s of CPU).
+    # A module-level function, not a lambda: a dask worker process looks it up by name.
     return _row_medians(np.ascontiguousarray(block))
 
 

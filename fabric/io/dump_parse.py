@@ -7,7 +7,6 @@ from __future__ import annotations
 import io
 import os
 
-import numba as _numba
 import numpy as np
 import pandas as pd
 from llvmlite import ir as _ir
@@ -15,6 +14,7 @@ from numba import types as _types
 from numba.extending import intrinsic as _intrinsic
 
 from ..errors import DumpError
+from ..kinematics.compiled import lazy as _lazy  # (numba's njit, cached versions read without the registries)
 from .dump_scan import skip_lines
 
 try:  # optional fallback for numbers the numba kernel leaves to others (e.g. %.17g)
@@ -200,7 +200,7 @@ def _byte(typingctx, buf, i):
     return sig, codegen
 
 
-@_numba.njit(cache=True, nogil=True, error_model="numpy")
+@_lazy(nogil=True, error_model="numpy")
 def _parse_block(buf, starts, ends, row, ncols, pow10, out, slow):
     """Parse rows of ncols whitespace-separated numbers into out[col, row] (float64).
 

@@ -21,10 +21,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba as _numba
 import numpy as np
 
 from ..errors import DumpError
+from ..kinematics.compiled import lazy as _lazy  # (numba's njit, cached versions read without the registries)
 
 
 @dataclass
@@ -303,7 +303,7 @@ def _scan_run(data, array, head_start, first: Snapshot, pos: int, line_no: int):
     return out, int(stop), line_no
 
 
-@_numba.njit(cache=True, nogil=True)
+@_lazy(nogil=True)
 def _run_kernel(buf, pos, template, lengths, kinds, capacity):
     """Snapshots from ``pos`` whose header lines are the template's (fixed lines equal
     byte for byte; STEP and COUNT lines non-negative integers; TIME and BOX lines any
@@ -387,7 +387,7 @@ def _value(data, pos, n, kind, path="", line_no=0):
         raise DumpError(f"{path}:{line_no}: expected {kind.__name__} value, found {text[:40]!r}") from None
 
 
-@_numba.njit(cache=True, nogil=True)
+@_lazy(nogil=True)
 def skip_lines(buf, start, count):
     """Position after ``count`` lines from ``start``; stops early at EOF or at a line
     starting with ``I`` (an ``ITEM:``). Returns (position, lines skipped).

@@ -67,3 +67,30 @@ def ready(dispatcher, *arguments) -> None:
     """:func:`load` the version of a lazily compiled ``dispatcher`` that ``arguments``
     call (their numba types), before calling it."""
     load(dispatcher, tuple(numba.typeof(a) for a in arguments))
+
+
+def lazy(**options):
+    """``numba.njit(cache=True, **options)``, compiled lazily for the argument types it
+    is called with, as numba does, except that a version in the disk cache is read by
+    :func:`load` (without numba's registries).
+
+    The result is numba's dispatcher itself (jitted callers, ``py_func``, ``stats`` and
+    pickling as usual): only its ``_compile_for_args``, which numba calls where no
+    compiled version matches the arguments, loads first; a call that finds its version
+    costs nothing more."""
+    def decorate(function):
+        dispatcher = numba.njit(cache=True, **options)(function)
+        compile_for_args = dispatcher._compile_for_args
+
+        def load_first(*arguments, **keywords):
+            if not keywords:
+                try:
+                    load(dispatcher, tuple(dispatcher.typeof_pyval(a) for a in arguments))
+                except Exception:  # (numba's own path below raises it with its messages)
+                    pass
+            return compile_for_args(*arguments, **keywords)
+
+        dispatcher._compile_for_args = load_first
+        return dispatcher
+
+    return decorate
