@@ -17,7 +17,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SCANNED = ("fabric", "benchmarks")
 #: Another library's private attributes with no public equivalent, each said where it is read.
-FOREIGN = {"parser._actions"}  # argparse: no public list of a parser's actions (fabric/cli/words.py)
+FOREIGN = {
+    "parser._actions",  # argparse: no public list of a parser's actions (fabric/cli/words.py)
+    "dispatcher._compile_for_args",  # numba: no public hook where a dispatcher meets new argument types
+}                                    # (fabric/kinematics/compiled.py, ``lazy``)
 
 
 def _private(name: str) -> bool:
