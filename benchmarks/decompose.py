@@ -11,12 +11,15 @@ other processes hits all of them alike:
 * a trivial kernel with the same 18 memory streams (7 vectors and 2 scalars in and out):
   the ceiling that many concurrent streams leave, below the two-stream copy;
 * the fused numba kernel alone (outputs already paged in), without and with the value
-  checks ``decompose`` asks of it (unit normals, NaN in active contacts);
-* ``fabric.decompose`` end to end on a numpy-backed dataset (fresh outputs each call);
+  screen ``decompose`` asks of it (``fabric.kinematics.fused``, "Checks": inf, radii,
+  unit normals, NaN in active contacts);
+* ``fabric.decompose`` end to end on a numpy-backed dataset (fresh outputs each call),
+  and the same with the exact value pass first (``fabric.checks.check_values`` over the
+  inputs, then the kernel: the path before session 7, which 2D still takes);
 * ``fabric.decompose`` on a dask-chunked dataset (threaded scheduler): the motions
-  computed to numpy (dask then copies the chunks into whole arrays), the whole dataset
-  computed (inputs too, as before session 4), and a streaming reduction of every motion
-  (``.sum()``: no whole array is built);
+  computed to numpy (dask then copies the chunks into whole arrays), the same with the
+  exact value pass first, the whole dataset computed (inputs too, as before session 4),
+  and a streaming reduction of every motion (``.sum()``: no whole array is built);
 * the numpy reference kernels (``backend="numpy"``);
 * the matrix form: the [A(.)] blocks built per contact and applied with einsum.
 
@@ -97,6 +100,16 @@ def main(argv=None):
     threads = numba.config.NUMBA_NUM_THREADS
     chunked = ds.chunk({"time": 1, "contact": min(args.chunk, n // n_time)})
 
+    def exact_pass_first(func):
+        """``func`` with the 3D loop's screen off: the exact pass runs first in every chunk."""
+        def call():
+            screened, fused.SCREENED = fused.SCREENED, ()
+            try:
+                return func()
+            finally:
+                fused.SCREENED = screened
+        return call
+
     with dask.config.set(scheduler="threads"):
         paths = {
             "same 18 streams, trivial kernel": same_streams(ordered, outs),
@@ -105,7 +118,10 @@ def main(argv=None):
             "fused kernel + value checks": lambda: fused.run(
                 kernel, ordered, active, 1e-6, False, flags, outs, threads),
             "decompose, numpy-backed": lambda: fabric.decompose(ds, motions),
+            "decompose, numpy, exact pass first": exact_pass_first(lambda: fabric.decompose(ds, motions)),
             "decompose, dask, motions computed": lambda: fabric.decompose(chunked, motions)[motions].compute(),
+            "decompose, dask, exact pass first": exact_pass_first(
+                lambda: fabric.decompose(chunked, motions)[motions].compute()),
             "decompose, dask, dataset computed": lambda: fabric.decompose(chunked, motions).compute(),
             "decompose, dask, sum of each motion": lambda: fabric.decompose(chunked, motions)[motions].sum().compute(),
         }
