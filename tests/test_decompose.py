@@ -327,3 +327,65 @@ def test_both_engines_give_the_same_answer_or_the_same_error(contacts, overlap, 
         np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=m)
         scale = np.nanmax(np.abs(y), initial=1e-300)
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * scale, err_msg=m)
+
+
+#: One value broken in a history with inactive (NaN) contacts: (variable, contact, active?,
+#: how), the contact's values changed in snapshot 1 (``how`` a factor for the normal, else the value).
+_SCREENED_CASES = [
+    ("arm_q", 3, False, np.inf),                  # inf where inactive: an error all the same
+    ("velocity_q", 5, True, np.nan),              # NaN where active: counted in a warning
+    ("spin_p", 5, True, -np.inf),
+    ("normal", 7, True, 1 + 1.0001 * 1e-6),       # just off unit length (float64's tolerance)
+    ("normal", 7, True, 1 - 1.0001 * 1e-6),
+    ("normal", 7, True, 1 + 0.9 * 1e-6),          # within it: screened, then accepted
+    ("radius_q", 2, False, 0.0),                  # a radius not positive, where inactive
+    ("radius_p", 9, True, np.inf),                # a flat wall: fine
+    ("radius_p", 9, True, np.nan),
+]
+
+
+@pytest.mark.parametrize("lazy", [False, True], ids=["numpy", "dask"])
+@pytest.mark.parametrize("motions", [None, ["sliding"], ["rigid_spin"]], ids=["all", "sliding", "rigid_spin"])
+@pytest.mark.parametrize("case", _SCREENED_CASES, ids=lambda c: f"{c[0]}-{c[3]}")
+def test_the_kernels_screen_flags_what_the_exact_pass_refuses(case, motions, lazy, monkeypatch):
+    """The 3D fused kernel screens the value rules in its own pass, and the exact pass runs
+    only where it flags a contact: every input gives the error or warnings of the exact pass
+    run first (the numpy backend, and the numba one with the screen off), and the same bits."""
+    from fabric.kinematics import fused
+
+    name, contact, active, how = case
+    ds = random_contacts(3, 12, seed=2, overlap_fraction=0.05)
+    inactive = np.zeros((3, 12), bool)
+    inactive[1, [3, 2]] = True  # contacts 3 and 2 of snapshot 1 do not exist: NaN everywhere
+    ds = ds.copy(deep=True)
+    for v in ds.data_vars:
+        ds[v].values[inactive] = np.nan
+    ds["active"] = (("time", "contact"), ~inactive)
+    assert ds["active"].values[1, contact] == active
+    values = ds[name].values
+    if name == "normal":
+        values[1, contact] *= how
+    elif values.ndim == 3:
+        values[1, contact, 1] = how
+    else:
+        values[1, contact] = how
+
+    def outcome(backend):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                out = fabric.decompose(ds.chunk({"contact": 4}) if lazy else ds, motions, backend=backend).compute()
+            except fabric.ContractError as err:
+                return "error", str(err), None
+        return "ok", sorted(str(w.message) for w in caught), out
+
+    kind, said, screened = outcome("numba")
+    assert outcome("numpy")[:2] == (kind, said)
+    monkeypatch.setattr(fused, "SCREENED", ())
+    assert outcome("numba")[:2] == (kind, said)
+    if kind == "ok":
+        exact_first = outcome("numba")[2]
+        for m in fabric.ALL_MOTIONS:
+            if m in screened:
+                np.testing.assert_array_equal(screened[m].values.view(np.uint64),
+                                              exact_first[m].values.view(np.uint64), err_msg=m)
