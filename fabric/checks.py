@@ -3,10 +3,11 @@
 Two passes, one rule book. :func:`validate` checks the structure of a dataset (names,
 dims, dtypes, the ``p < q`` order of its pairs) without touching data values, and on
 request their values; :func:`check_values` checks the values of one chunk of numpy
-arrays (vectors last), and is what ``fabric.decompose`` runs on every chunk before either
-engine computes anything, so that the numba and numpy engines see the same contract and
-raise the same error, on numpy and dask input alike (on dask input, inside the chunk's
-task: nothing computes early).
+arrays (vectors last), and is what ``fabric.decompose`` runs on every chunk (before the
+numpy engine and the 2D kernels compute; after the 3D fused kernel, which screens the same
+rules in its own pass, only where that flags a contact), so that the numba and numpy
+engines see the same contract and raise the same error, on numpy and dask input alike (on
+dask input, inside the chunk's task: nothing computes early).
 
 The value rules:
 

@@ -153,8 +153,9 @@ def decompose(
     as (loop dims, core dims) and the outputs back as labelled variables.
 
     Checks. The dataset's structure (names, dims, float32/float64 dtypes, pairs p < q) is
-    checked at once. Values are checked chunk by chunk before either backend computes
-    (``fabric.checks.check_values``, the rules ``fabric.validate`` applies): non-finite or
+    checked at once. Values are checked chunk by chunk (``fabric.checks.check_values``, the
+    rules ``fabric.validate`` applies; the 3D fused kernel screens them in its own pass and
+    the exact check runs where it flags a contact: ``fabric.kinematics.fused``): non-finite or
     non-unit normals, radii that are not positive, overlaps of ``radius_p + radius_q`` or
     more and inf raise ``ContractError`` (for dask input, when that chunk is computed);
     NaN in active contacts is counted in a ``FabricWarning`` (one per chunk on dask input).

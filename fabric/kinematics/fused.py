@@ -483,7 +483,8 @@ def decompose_spheres(inputs: Mapping[str, FloatArray], motions: Iterable[str], 
     active : array of bool, optional
         Where contacts exist (broadcast to the inputs); NaN inputs there are counted.
     tolerance : float
-        Largest accepted | |n| - 1 |; normals beyond it are counted (inf: no check).
+        Largest accepted | |n| - 1 | (2D: | |n|^2 - 1 | / 2); normals beyond it are counted
+        (inf: no check).
 
     Returns
     -------
