@@ -3,10 +3,11 @@
 Two passes, one rule book. :func:`validate` checks the structure of a dataset (names,
 dims, dtypes, the ``p < q`` order of its pairs) without touching data values, and on
 request their values; :func:`check_values` checks the values of one chunk of numpy
-arrays (vectors last), and is what ``fabric.decompose`` runs on every chunk before either
-engine computes anything, so that the numba and numpy engines see the same contract and
-raise the same error, on numpy and dask input alike (on dask input, inside the chunk's
-task: nothing computes early).
+arrays (vectors last), and is what ``fabric.decompose`` runs on every chunk (before the
+numpy engine and the 2D kernels compute; after the 3D fused kernel, which screens the same
+rules in its own pass, only where that flags a contact), so that the numba and numpy
+engines see the same contract and raise the same error, on numpy and dask input alike (on
+dask input, inside the chunk's task: nothing computes early).
 
 The value rules:
 
@@ -392,8 +393,7 @@ _MIN_PART = 100_000
 def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
     """:func:`fabric.value_counts.count` over ``threads`` parts of the entries at once (it
     releases the GIL), :data:`_SLOTS` variables a call; counts summed, worst values the largest."""
-    from .kinematics.compiled import ready  # (numba: imported on first use, not with fabric)
-    from .value_counts import count
+    from .value_counts import count  # (numba: imported on first use, not with fabric)
 
     size = mask.shape[0]
     cuts = np.linspace(0, size, threads + 1).astype(np.int64)
@@ -412,7 +412,6 @@ def _count_parts(flats, kinds, mask, tolerance, radii, threads: int):
             c, w = np.zeros((_SLOTS, 4), np.int64), np.zeros(_SLOTS)
             arguments = (tuple(batch + [empty] * (_SLOTS - n)), batch_kinds, mask[lo:hi], tolerance,
                          *(_read_only(r[lo:hi]) if wide else r for r in radii), c, w)
-            ready(count, *arguments)  # (from numba's cache without its compiler's start-up)
             count(*arguments)
             counts[b:b + n], worst[b:b + n] = c[:n], w[:n]
         return counts, worst

@@ -11,8 +11,10 @@ import math
 
 import numba
 
+from .kinematics.compiled import lazy  # (numba's njit, its cached versions read without the registries)
 
-@numba.njit(cache=True, nogil=True)
+
+@lazy(nogil=True)
 def count(flats, kinds, active, tolerance, radius_p, radius_q, counts, worst):  # pragma: no cover - compiled
     """Per variable (one stream at a time): entries with NaN where active, with inf,
     breaking their rule (normal off unit length, radius not positive, overlap >= R_p +
@@ -21,6 +23,13 @@ def count(flats, kinds, active, tolerance, radius_p, radius_q, counts, worst):  
     for a in flats:
         _count_one(a, kinds[j], active, tolerance, radius_p, radius_q, counts[j], worst, j)
         j += 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def unit_error(square):  # pragma: no cover - compiled
+    """| |n| - 1 | of a vector whose squared length is ``square``: the unit-normal rule's
+    measure, here and in the fused kernels' screen (``fabric.kinematics.fused``)."""
+    return abs(math.sqrt(square) - 1.0)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -59,7 +68,7 @@ def _count_one(a, kind, active, tolerance, radius_p, radius_q, count, worst, j):
             total, square, infinite = _row(a, c, width)
             nan += (total != total) & ~infinite & active[c]
             inf += infinite
-            error = abs(math.sqrt(square) - 1.0)
+            error = unit_error(square)
             off = (error > tolerance) & ~infinite  # (False for NaN)
             bad += off
             most = max(most, error if off else 0.0)
