@@ -40,7 +40,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from .errors import UnknownParticles
+from .errors import UnknownParticles, require_variables
 from .schema import INPUTS, OPTIONAL
 
 
@@ -78,16 +78,110 @@ def particle_index(ds: xr.Dataset, ids: xr.DataArray) -> xr.DataArray:
         (a ``KeyError``) naming every id of ``ids`` that is not in ``particle``.
     """
     known = ds["particle"].values
+    wanted = ids.values  # (once: on an archive the coordinate is lazy)
     order = np.argsort(known)
-    where = np.searchsorted(known, ids.values, sorter=order)
+    where = np.searchsorted(known, wanted, sorter=order)
     where = np.clip(where, 0, len(known) - 1)
     found = order[where]
-    bad = known[found] != ids.values
+    bad = known[found] != wanted
     if bad.any():
-        unknown = sorted(set(ids.values[bad].tolist()))
+        unknown = sorted(set(wanted[bad].tolist()))
         shown = ", ".join(map(str, unknown[:20])) + (f", ... ({len(unknown)} in all)" if len(unknown) > 20 else "")
         raise UnknownParticles(f"contacts name particle ids that are not in the particle coordinate: {shown}", unknown)
     return xr.DataArray(found, dims=ids.dims)
+
+
+def nearest_image(offset: xr.DataArray, cell: xr.DataArray, periodic: xr.DataArray) -> xr.DataArray:
+    """``offset - H k`` with ``k`` the integer image shift (periodic directions) that makes it shortest
+    in the cell's fractional coordinates (offsets shorter than half the cell); lazy on dask.
+
+    Parameters
+    ----------
+    offset : (..., i) xarray.DataArray
+        Vectors [m].
+    cell : (..., i, j) xarray.DataArray
+        The cell matrix H (columns: the cell vectors) [m].
+    periodic : (i,) bool xarray.DataArray
+        The periodic directions; the others are left as they are.
+
+    Returns
+    -------
+    xarray.DataArray
+        ``offset`` moved by whole cells in the periodic directions.
+    """
+    inverse = xr.apply_ufunc(np.linalg.inv, cell, input_core_dims=[["i", "j"]], output_core_dims=[["j", "i"]],
+                             dask="parallelized", output_dtypes=[float])
+    fraction = xr.dot(inverse, offset, dim="i").rename(j="i")
+    shift = xr.apply_ufunc(np.round, fraction, dask="allowed").where(periodic, 0.0)
+    return offset - xr.dot(cell, shift.rename(i="j"), dim="j")
+
+
+def reference_offset(ds: xr.Dataset) -> xr.DataArray | None:
+    """(time, particle, i) [m]: each sphere's body's reference point (its centre of mass)
+    minus the sphere's centre, 0 for a free sphere; None for a dataset without bodies.
+
+    ``arm_p - arm_q`` of a contact is then the branch between the bodies' centres; the
+    spheres' branch is ``arm_p - arm_q + offset_p - offset_q``. In periodic directions the
+    nearest image of the centre is taken (LAMMPS wraps centres and members into the box
+    separately; YADE does not wrap them). Lazy data stay lazy (only the coordinates
+    ``body`` and ``clump`` and the box are read).
+    """
+    if "clump_position" not in ds or "body" not in ds.coords:
+        return None
+    body = np.asarray(ds["body"].values)
+    clumps = np.asarray(ds["clump"].values)
+    # a member's body is a clump (YADE: a clump's own id; LAMMPS: the atom storing the body, maybe the member)
+    member = np.isin(body, clumps)
+    at = np.where(member, np.searchsorted(clumps, np.where(member, body, clumps[0])), 0)
+    centre = ds["clump_position"].isel(clump=xr.DataArray(at, dims="particle")).drop_vars("clump")
+    offset = centre - ds["position"]
+    if "cell" in ds and "periodic" in ds and bool(np.asarray(ds["periodic"].values).any()):
+        offset = nearest_image(offset, ds["cell"], ds["periodic"])
+    return offset.where(xr.DataArray(member, dims="particle"), 0.0).reset_coords(drop=True)
+
+
+def contact_point(ds: xr.Dataset) -> xr.DataArray:
+    """The contact point ``c = x^p + r^p`` [m] of every contact: p's reference point plus its arm.
+
+    Kuhn and Bagi (2005), section 2 (Fig. 1): the arm ``r^p`` (``arm_p``) runs from p's
+    reference point ``x^p`` to the contact point. ``x^p`` is p's ``position`` as the dataset
+    holds it (wrapped into a periodic cell or not, as the engine wrote it), or, for a member
+    of a rigid body (``clump_position``, coordinate ``body``), its body's centre of mass at
+    the image nearest the member (:func:`reference_offset`). The point is therefore the one
+    next to p; q's touching image is at ``c - r^q``, and for a wall contact (``q_is_wall``)
+    ``c`` lies on the wall. Which point it is depends on how the arms were made (the
+    attribute ``contact_point`` of ``arm_p``): with ``arms="spheres"`` (the readers'
+    default) the point dividing the centre distance in the ratio R^p : R^q, with
+    ``arms="contact_point"`` the engine's own (to rounding).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Particle ``position`` (time, particle, i), contact coordinate ``p`` and ``arm_p``
+        (time, contact, i) (the readers' output, or that of :func:`fabric.decompose`).
+
+    Returns
+    -------
+    xarray.DataArray
+        (time, contact, i) [m], NaN where the contact is inactive (as ``arm_p``); lazy on
+        dask input.
+
+    Raises
+    ------
+    MissingVariable
+        Naming ``position`` or ``arm_p`` where one is missing.
+    """
+    require_variables(ds, ["position", "arm_p"], "the contact point x^p + arm_p",
+                      hint="read the dataset with fabric.io (the arms come from fabric.contacts.gather)")
+    index_p = particle_index(ds, ds["p"])
+    reference = ds["position"]
+    offset = reference_offset(ds)
+    if offset is not None:
+        reference = reference + offset
+    point = reference.isel(particle=index_p).drop_vars(["particle", "body"], errors="ignore") + ds["arm_p"]
+    how = ds["arm_p"].attrs.get("contact_point", "p's reference point plus arm_p")
+    return point.transpose(*[d for d in ds["arm_p"].dims]).rename("contact_point").assign_attrs(
+        {**OPTIONAL["contact_point"].attrs(), "long_name": "contact point x^p + arm_p", "contact_point": how})
 
 
 def gather(

@@ -523,7 +523,7 @@ def summary_variables(ds: xr.Dataset, motions: Iterable[str] | str | None = None
         if "q_is_wall" in ds.coords:
             reads |= {"wall_velocity", "wall_spin", "contact_point", "cell", "periodic"}
             if "contact_point" not in ds:
-                reads |= {"position", "arm_p"}
+                reads |= {"position", "arm_p", "clump_position"}  # fabric.contacts.contact_point
         return [v for v in ds.data_vars if v in reads]
     return [v for v in ds.data_vars if "contact" in ds[v].dims and v in reads]
 

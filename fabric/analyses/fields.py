@@ -87,6 +87,7 @@ import dask.array as dsa
 import numpy as np
 import xarray as xr
 
+from ..contacts import contact_point
 from ..errors import ContractError
 from . import coarse_graining as cg
 from .common import active_mask, component_labels, norm, require
@@ -216,6 +217,16 @@ class Magnitude:
         return f"Magnitude({getattr(self.vector, 'name', self.vector)!r})"
 
 
+def _points(ds: xr.Dataset, position: str) -> xr.DataArray:
+    """The positions of the points to coarse-grain: ``ds[position]``, or, for the contact point
+    of a dataset without one, p's reference point plus ``arm_p`` (:func:`fabric.contacts.contact_point`)."""
+    if position == "contact_point" and position not in ds and "position" in ds and "arm_p" in ds:
+        return contact_point(ds)
+    require(ds, [position], f"the positions of the points to coarse-grain ({position!r}"
+            + (", or 'position' and 'arm_p' to make it)" if position == "contact_point" else ")"))
+    return ds[position]
+
+
 def _plain(v: xr.DataArray, dim: str) -> xr.DataArray:
     rest = [x for x in v.dims if x not in ("time", dim)]
     flat = v.stack(_m=rest) if rest else v.expand_dims(_m=1)
@@ -242,8 +253,9 @@ def coarse_grain(
     Parameters
     ----------
     ds : xarray.Dataset
-        Contact data (``contact_point``, ``active``, ``cell``, ``origin``, ``periodic``), or
-        particle data with ``position=\"position\"``, ``dim=\"particle\"``.
+        Contact data (``contact_point``, ``active``, ``cell``, ``origin``, ``periodic``; without
+        ``contact_point``, p's ``position`` plus ``arm_p``: :func:`fabric.contacts.contact_point`),
+        or particle data with ``position=\"position\"``, ``dim=\"particle\"``.
     values : DataArray, str, mapping of them, or None
         ``Q_c`` on ``(time, dim[, ...])`` (further dims, e.g. ``i, j``, are kept), a variable
         name, or a mapping ``{name: Q}`` (all spread in one pass: a Dataset back). None: 1
@@ -285,8 +297,7 @@ def coarse_grain(
     ``sum_k |V_k| Q_k = sum_c Q_c`` (to rounding, for every kernel; not with
     ``boundary="truncate"``). ``|V_k| = det H / prod(bins)``.
     """
-    require(ds, [position], f"the positions of the points to coarse-grain ({position!r})")
-    pos = ds[position]
+    pos = _points(ds, position)
     d = pos.sizes["i"]
     axes = _axes(along, d)
     shape = _bins(bins, axes)
@@ -380,7 +391,7 @@ def coarse_grain(
                   {"units": "1", "long_name": f"position along cell axis {a}, fraction of the cell"})
               for a, n in zip(axes, shape)}
     total = total.assign_coords(coords)
-    length_units = ds[position].attrs.get("units", "m")
+    length_units = pos.attrs.get("units", "m")
     said = "the voxel (bins)" if kernel == "heaviside" else "one voxel" if width is None else f"{width} {length_units}"
     attrs = {"kernel": kernel, "width": said,
              "bins": str(dict(zip(axes, shape))), "boundary": f"periodic axes (variable 'periodic') wrap; walls: {boundary}",
@@ -425,7 +436,8 @@ def branch_coarse_grain(
     Parameters
     ----------
     ds : xarray.Dataset
-        Contacts with ``contact_point``, ``arm_p``, ``arm_q`` (and ``active``, a cell).
+        Contacts with ``arm_p``, ``arm_q``, ``contact_point`` (or ``position``: see
+        :func:`coarse_grain`), ``active`` and a cell.
     values
         As :func:`coarse_grain`.
     nodes : int
@@ -437,7 +449,8 @@ def branch_coarse_grain(
     -------
     As :func:`coarse_grain`, with attr ``branch`` saying how the line was integrated.
     """
-    require(ds, ["contact_point", "arm_p", "arm_q"], "the branch line of each contact")
+    require(ds, ["arm_p", "arm_q"], "the branch line of each contact")
+    contact = _points(ds, "contact_point")
     if int(nodes) < 1:
         raise ValueError(f"nodes must be at least 1, got {nodes!r}")
     lam, weight = np.polynomial.legendre.leggauss(int(nodes))
@@ -447,7 +460,7 @@ def branch_coarse_grain(
     if "q_is_wall" in ds.coords:  # a wall's reference point is not a particle centre
         arm_q = xr.where(ds["q_is_wall"], 0.0, arm_q)
     active = active_mask(ds).transpose("time", "contact")
-    point = ds["contact_point"] - (1 - node) * ds["arm_p"] - node * arm_q
+    point = contact - (1 - node) * ds["arm_p"] - node * arm_q
     point = point.where(active).transpose("time", "contact", "_node", "i")
     g = xr.DataArray(weight, dims="_node")
 
@@ -470,7 +483,7 @@ def branch_coarse_grain(
     for name in ("cell", "origin", "periodic"):
         if name in ds:
             flat[name] = ds[name]
-    flat["_point"].attrs = {"units": ds["contact_point"].attrs.get("units", "m")}
+    flat["_point"].attrs = {"units": contact.attrs.get("units", "m")}
     out = coarse_grain(flat, {k: flat[k] for k in named} if isinstance(values, Mapping) else flat["density"],
                        position="_point", dim="_branch", **grid)
     how = f"Gauss-Legendre, {int(nodes)} nodes along x_p .. x_p + l (l = arm_p - arm_q)"
@@ -568,7 +581,7 @@ def motion_fields(
     Parameters
     ----------
     out : xarray.Dataset
-        Output of :func:`fabric.decompose` with ``contact_point``; motions it lacks (e.g.
+        Output of :func:`fabric.decompose` with ``contact_point`` (or ``position``, ``arm_p``); motions it lacks (e.g.
         ``twisting`` in 2D) are skipped.
     motions : sequence of str
     **grid
@@ -611,7 +624,7 @@ def class_fractions(
     Parameters
     ----------
     out : xarray.Dataset
-        Output of :func:`fabric.decompose` with ``contact_point``.
+        Output of :func:`fabric.decompose` with ``contact_point`` (or ``position``, ``arm_p``).
     rolling : str
     classes : (time, contact) DataArray of int, optional
     grid : mapping, optional

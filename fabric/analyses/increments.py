@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..contacts import particle_index
+from ..contacts import contact_point, particle_index
 from ..errors import ContractError
 from ..kinematics.increments import INCREMENTS
 from ..kinematics.increments import configuration_increments as increments_kernel
@@ -89,22 +89,22 @@ def _wall_orientation(orientation: xr.DataArray, out: xr.Dataset, wall: xr.DataA
     return xr.where(wall, still, orientation)
 
 
-def _wall_travel(out: xr.Dataset, index_p: xr.DataArray, wall: xr.DataArray) -> xr.DataArray | None:
+def _wall_travel(out: xr.Dataset, wall: xr.DataArray) -> xr.DataArray | None:
     """The contact point's displacement relative to the wall over each interval [m] (lab
     frame), on the wall contacts; None without a contact point or the wall's velocity.
 
     ``(c1 - c0) - (v_w0 + v_w1) dt / 2``: the wall's displacement from its velocity (exact for
     a wall at constant velocity; LIGGGHTS gives no material point of a mesh). The contact
-    point ``c`` is ``contact_point``, or p's position plus ``arm_p`` where p's reference point
-    is its centre (no clumps). In periodic directions the displacement is taken to the
+    point ``c`` is ``contact_point``, or p's reference point plus ``arm_p``
+    (:func:`fabric.contacts.contact_point`). In periodic directions the displacement is taken to the
     nearest image (a particle wrapped into the cell between the snapshots).
     """
     if "wall_velocity" not in out:
         return None
     if "contact_point" in out:
         point = out["contact_point"]
-    elif "position" in out and "arm_p" in out and "body_p" not in out.coords:
-        point = out["position"].isel(particle=index_p) + out["arm_p"]
+    elif "position" in out and "arm_p" in out:
+        point = contact_point(out)
     else:
         return None
     (c0, c1), (v0, v1) = interval_ends(point.where(wall)), interval_ends(out["wall_velocity"].where(wall))
@@ -134,7 +134,7 @@ def configuration_increments(out: xr.Dataset) -> xr.Dataset:
         :func:`fabric.kinematics.radii.contact_radii`, averaged over the two ends, as
         ``decompose`` takes them for Type 3 rolling) and contact coordinates ``p``, ``q``.
         Contacts with flat walls (``q_is_wall``) need ``wall_velocity`` and the contact
-        point (``contact_point``, or ``position`` and ``arm_p``); a wall that turns
+        point (``contact_point``, or ``position`` and ``arm_p``: :func:`fabric.contacts.contact_point`); a wall that turns
         (``wall_spin`` not zero) gives NaN.
 
     Returns
@@ -172,7 +172,7 @@ def configuration_increments(out: xr.Dataset) -> xr.Dataset:
     starts, ends = zip(*(interval_ends(a) for a in (at_p, at_q, out["normal"].transpose(..., "i"), radius_p,
                                                     radius_q)))
     radius_p, radius_q = (0.5 * (s + e) for s, e in zip(starts[3:], ends[3:]))
-    travel = _wall_travel(out, index_p, wall) if bool(wall.any()) else None
+    travel = _wall_travel(out, wall) if bool(wall.any()) else None
     names = [name for name in INCREMENTS if not (planar and name == "twisting")]
     vector = {"rolling_3", "sliding"} | (set() if planar else {"rolling_1"})
 

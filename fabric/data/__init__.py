@@ -41,18 +41,17 @@ def load_sample(name: str = "yade-shear") -> xr.Dataset:
 
     ``"yade-shear"``: :func:`fabric.io.read_yade`. ``"lammps-band"``:
     :func:`fabric.io.read_lammps` of the atom and pair dumps with the log, plus
-    ``contact_point`` (time, contact, i) [m], p's centre plus its arm ``arm_p`` (LAMMPS dumps
-    no contact point: the point on the line of centres at p's radius), which the fields of
-    :mod:`fabric.analyses.fields` are gridded by.
+    ``contact_point`` (time, contact, i) [m], p's centre plus its arm ``arm_p``
+    (:func:`fabric.contacts.contact_point`; LAMMPS dumps no contact point: the point dividing
+    the centre distance in the ratio R^p : R^q), which the fields of
+    :mod:`fabric.analyses.fields` are gridded by (they would make it where it is missing).
     """
+    from ..contacts import contact_point
     from ..io import read_lammps, read_yade
 
     path = sample_path(name)
     if name == "lammps-band":
         ds = read_lammps(atoms=sorted(path.glob("atoms_*.dump.gz")), contacts=sorted(path.glob("pairs_*.dump.gz")),
                          log=path / "log.lammps.gz")
-        point = ds["position"].sel(particle=ds["p"]) + ds["arm_p"]
-        ds["contact_point"] = point.drop_vars("particle", errors="ignore").assign_attrs(
-            units="m", long_name="contact point: p's centre plus arm_p (sphere arms)")
-        return ds
+        return ds.assign(contact_point=contact_point(ds))
     return read_yade(str(path / "*.npz"))

@@ -33,6 +33,7 @@ import xarray as xr
 from .._deprecation import outside_stacklevel
 from ..checks import FabricWarning
 from ..contacts import particle_index
+from ..contacts import nearest_image as nearest_image, reference_offset as reference_offset  # (moved to fabric.contacts)
 from ..kinematics import move_reference
 from ..schema import ORIENTATION_CONVENTION
 
@@ -121,37 +122,3 @@ def attach(ds: xr.Dataset, body: np.ndarray, bodies: np.ndarray, state: dict, of
                             body_q=("contact", np.where(wall, ds["q"].values, body[at_q])))
     out.attrs["clumps"] = description
     return out
-
-
-def reference_offset(ds: xr.Dataset) -> xr.DataArray | None:
-    """(time, particle, i) [m]: each sphere's body's reference point (its centre of mass)
-    minus the sphere's centre, 0 for a free sphere; None for a dataset without bodies.
-
-    ``arm_p - arm_q`` of a contact is then the branch between the bodies' centres; the
-    spheres' branch is ``arm_p - arm_q + offset_p - offset_q``. In periodic directions the
-    nearest image of the centre is taken (LAMMPS wraps centres and members into the box
-    separately; YADE does not wrap them). Lazy data stay lazy (only the coordinates
-    ``body`` and ``clump`` and the box are read).
-    """
-    if "clump_position" not in ds or "body" not in ds.coords:
-        return None
-    body = np.asarray(ds["body"].values)
-    clumps = np.asarray(ds["clump"].values)
-    # a member's body is a clump (YADE: a clump's own id; LAMMPS: the atom storing the body, maybe the member)
-    member = np.isin(body, clumps)
-    at = np.where(member, np.searchsorted(clumps, np.where(member, body, clumps[0])), 0)
-    centre = ds["clump_position"].isel(clump=xr.DataArray(at, dims="particle")).drop_vars("clump")
-    offset = centre - ds["position"]
-    if "cell" in ds and "periodic" in ds and bool(np.asarray(ds["periodic"].values).any()):
-        offset = nearest_image(offset, ds["cell"], ds["periodic"])
-    return offset.where(xr.DataArray(member, dims="particle"), 0.0).reset_coords(drop=True)
-
-
-def nearest_image(offset: xr.DataArray, cell: xr.DataArray, periodic: xr.DataArray) -> xr.DataArray:
-    """``offset - H k`` with ``k`` the integer image shift (periodic directions) that makes it shortest
-    in the cell's fractional coordinates (offsets shorter than half the cell)."""
-    inverse = xr.apply_ufunc(np.linalg.inv, cell, input_core_dims=[["i", "j"]], output_core_dims=[["j", "i"]],
-                             dask="parallelized", output_dtypes=[float])
-    fraction = xr.dot(inverse, offset, dim="i").rename(j="i")
-    shift = xr.apply_ufunc(np.round, fraction, dask="allowed").where(periodic, 0.0)
-    return offset - xr.dot(cell, shift.rename(i="j"), dim="j")

@@ -11,7 +11,7 @@ through meshio):
   (``fabric.contacts.gather``), so a contact across the boundary ends at q's image, not at
   q on the other side of the cell. A wall contact (``q_is_wall``) ends at its contact
   point, ``x^p + arm_p``. With clumps (YADE: arms from the bodies' centres of mass) the
-  line still joins the two spheres' centres (:func:`fabric.io.rigid_bodies.reference_offset`). Every contact variable is cell data: the geometry and
+  line still joins the two spheres' centres (:func:`fabric.contacts.reference_offset`). Every contact variable is cell data: the geometry and
   velocities, forces and torques, the motions of ``fabric.decompose`` and the class of
   ``fabric.analyses.rolling_sliding.classify`` (``motion_class``: 0 rolling, 1 sliding,
   2 quiescent, -1 undefined), with ``p``, ``q`` and ``q_is_wall``;
@@ -42,10 +42,10 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ..contacts import gather, particle_index
+from ..contacts import gather, particle_index, reference_offset
 from ..errors import ExportError
 from ..schema import MOTIONS
-from .rigid_bodies import reference_offset
+
 
 __all__ = ["to_vtk", "ExportError"]
 

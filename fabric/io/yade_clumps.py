@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from .. import contacts
 from ..errors import YadeError
 from ..schema import ORIENTATION_CONVENTION, PARTICLES_OPTIONAL, QUATERNION
 from . import rigid_bodies
@@ -146,5 +147,5 @@ def as_bodies(ds: xr.Dataset, snapshots, clump_of: dict) -> xr.Dataset:
         {"source": "YADE clump body (state.pos, vel, angVel, ori)"})
 
 
-#: :func:`fabric.io.rigid_bodies.reference_offset`, importable from here as before
-reference_offset = rigid_bodies.reference_offset
+#: :func:`fabric.contacts.reference_offset`, importable from here as before
+reference_offset = contacts.reference_offset
