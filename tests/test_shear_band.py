@@ -17,6 +17,7 @@ import fabric
 from fabric.analyses import fields, shear_band
 from fabric.analyses.bands import FIT_FIELDS, VERDICTS, fit_band
 from fabric.analyses.field_width import width_scan
+from fabric.analyses.outputs import output
 
 from . import raise_if_dask_computes
 
@@ -58,6 +59,7 @@ def test_a_noiseless_band_is_found_where_it_was_put(centre, width, amplitude, ba
     assert abs(float(band.width[0]) - width * span) < 1e-6 * span
     assert abs(float(band.amplitude[0]) - amplitude) < 1e-6 * max(abs(amplitude), 1.0)
     assert band.centre.attrs["units"] == "m" and band.amplitude.attrs["units"] == "m s-1"
+    assert all(band[n].attrs["long_name"] == output(n).long_name for n in FIT_FIELDS)  # one declaration
 
 
 @settings(max_examples=25, deadline=None)

@@ -58,15 +58,16 @@ from scipy.optimize import OptimizeWarning, curve_fit
 from scipy.special import ndtr
 
 from ..errors import BandError
+from .outputs import ANALYSES, declared
 
 __all__ = ["shear_band", "fit_band", "VERDICTS", "FIT_FIELDS"]
 
 #: Values of ``verdict``: what a snapshot's profile holds.
 VERDICTS = ("one_band", "no_band", "two_bands", "too_few_points", "unresolved")
 
-#: The last axis of :func:`fit_band`'s result, in order.
-FIT_FIELDS = ("centre", "centre_error", "width", "width_error", "amplitude", "amplitude_error", "baseline",
-              "delta_bic", "verdict")
+#: The last axis of :func:`fit_band`'s result, in order: the outputs of :func:`shear_band` as
+#: declared in :data:`fabric.analyses.outputs.ANALYSES`.
+FIT_FIELDS = tuple(o.name for o in ANALYSES["shear_band"])
 
 _MIN_POINTS = 8  # four parameters and enough residual degrees of freedom to estimate the noise
 
@@ -434,29 +435,19 @@ def shear_band(profile: xr.DataArray, dim: str = "y", *, kind: str = "velocity",
         dask="parallelized", output_dtypes=[float],
         dask_gufunc_kwargs={"output_sizes": {"band_field": len(FIT_FIELDS)}},
     )
+    # names and long names as declared (fabric.analyses.outputs); the units are the profile's
     units_y = profile[dim].attrs.get("units", "")
     units_v = profile.attrs.get("units", "")
+    units = {"centre": units_y, "centre_error": units_y, "width": units_y, "width_error": units_y,
+             "amplitude": units_v, "amplitude_error": units_v, "baseline": units_v}
     out = xr.Dataset()
-    described = {
-        "centre": ("shear band centre (fitted)", units_y),
-        "centre_error": ("standard error of the band centre", units_y),
-        "width": ("shear band width: standard deviation of the Gaussian rate profile", units_y),
-        "width_error": ("standard error of the band width", units_y),
-        "amplitude": ("velocity jump across the band" if kind == "velocity" else "peak rate above background",
-                      units_v),
-        "amplitude_error": ("standard error of the amplitude", units_v),
-        "baseline": ("velocity on the low side of the band" if kind == "velocity" else "background rate", units_v),
-        "delta_bic": ("BIC margin of one band over the better of a constant and a line", "1"),
-    }
     for k, name in enumerate(FIT_FIELDS):
         field = fitted.isel(band_field=k, drop=True)
         if name == "verdict":
-            field = field.astype(np.int8)
-            field.attrs = {"long_name": "what the profile holds", "flag_values": np.arange(len(VERDICTS), dtype=np.int8),
-                           "flag_meanings": " ".join(VERDICTS)}
+            field = declared(field.astype(np.int8), name, flag_values=np.arange(len(VERDICTS), dtype=np.int8),
+                             flag_meanings=" ".join(VERDICTS))
         else:
-            long_name, units = described[name]
-            field.attrs = {"long_name": long_name, **({"units": units} if units else {})}
+            field = declared(field, name, **({"units": units[name]} if units.get(name) else {}))
         out[name] = field
     out.attrs = {"model": "error-function velocity profile" if kind == "velocity"
                  else "Gaussian rate peak on a constant background",
