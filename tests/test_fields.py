@@ -310,44 +310,6 @@ def test_a_branch_of_zero_length_is_the_point_and_a_long_one_spreads_by_length()
     np.testing.assert_allclose(line.isel(time=0) * 0.25, [0.3, 0.5, 0.2, 0.0], atol=0.008)
 
 
-def test_the_band_in_coarse_grained_sliding_is_the_same_across_kernel_widths():
-    """The split-bottom LAMMPS fixture (``tests/data/lammps/band``: walls in x and z, periodic
-    in y; the band at the split, x = 20 mm): the mean |sliding| profile along x (40 voxels of
-    1 mm, Lucy, mirrored at the walls) fitted by ``shear_band(kind="rate")`` gives one band in
-    every snapshot after 0.05 s for w = 1, 2 and 4 mm. The kernel is symmetric, so the
-    centres may not move by more than a voxel between widths. It only broadens the band:
-    the widths do not shrink as w grows, and between w = 1 and 2 mm (kernel standard
-    deviations 0.31 and 0.62 mm against bands of at least 2.3 mm: at most
-    sqrt(1 + (0.62 / 2.3)^2) - 1 = 3.6 % in quadrature) they agree within 10 %. Each centre
-    is within one band width of the split."""
-    from fabric.analyses import shear_band
-    from fabric.analyses.bands import VERDICTS
-    from fabric.io import read_lammps
-
-    band_dir = os.path.join(HERE, "data", "lammps", "band")
-    files = sorted(os.listdir(band_dir))
-    ds = read_lammps(atoms=[os.path.join(band_dir, f) for f in files if f.startswith("atoms_")],
-                     contacts=[os.path.join(band_dir, f) for f in files if f.startswith("pairs_")],
-                     log=os.path.join(band_dir, "log.lammps.gz"))
-    assert ds["periodic"].values.tolist() == [False, True, False]
-    out = fabric.decompose(ds, motions=["sliding"])
-    out["contact_point"] = (ds["position"].sel(particle=ds["p"]) + ds["arm_p"]).assign_attrs(units="m")
-    lx = float(ds["cell"].sel(i="x", j="x")[0])
-    centres, widths = [], []
-    for w in (1e-3, 2e-3, 4e-3):
-        profile = fields.motion_fields(out, ["sliding"], along="x", bins=40, width=w)["mean_abs_sliding"]
-        profile = profile.assign_coords(x=("x", profile["x"].values * lx, {"units": "m"}))
-        band = shear_band(profile, dim="x", kind="rate", min_amplitude=0.01 * 0.03, errors="nan")
-        steady = band.where(band["time"] > 0.05, drop=True)
-        assert (steady["verdict"] == VERDICTS.index("one_band")).all()
-        centres.append(steady["centre"].values)
-        widths.append(steady["width"].values)
-    assert np.ptp(centres, axis=0).max() < lx / 40
-    assert (np.diff(widths, axis=0) >= 0).all()
-    assert (abs(widths[1] - widths[0]) < 0.1 * widths[0]).all()
-    assert (abs(np.array(centres) - lx / 2) < np.array(widths)).all()
-
-
 def test_block_kernel_takes_vectors_as_read_and_spreads_a_symmetric_product_once():
     # vectors passed as a sequence (not joined) give the joined array's densities bit for
     # bit, and n_i n_j, spread once for i <= j and copied, equals n_j n_i exactly; each

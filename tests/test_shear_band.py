@@ -218,6 +218,7 @@ def test_the_fixture_reads_and_validates(split_bottom):
     ds = split_bottom
     fabric.validate(ds)
     assert ds.sizes["time"] == 14 and ds.sizes["particle"] == 804 and ds.sizes["i"] == 3
+    assert ds["periodic"].values.tolist() == [False, True, False]  # walls in x and z
     floor_vy = ds.velocity.sel(i="y").values[:, 50:100]
     assert np.all(floor_vy[1:] == V) and np.all(floor_vy[0] == 0)  # the sliding half, as dumped
 
@@ -254,11 +255,9 @@ PLATEAU_TOLERANCE = 0.1  # largest |d f / d ln w| / rms f inside the plateau of 
 
 @pytest.fixture(scope="module")
 def split_bottom_motions(split_bottom):
-    """Sliding and Type 3 rolling of every contact, with the contact points the fields need."""
-    ds = split_bottom
-    out = fabric.decompose(ds, motions=["sliding", "rolling_3"])
-    out["contact_point"] = (ds.position.sel(particle=ds.p) + ds.arm_p).assign_attrs(units="m")
-    return out
+    """Sliding and Type 3 rolling of every contact (no ``contact_point``: LAMMPS dumps none, the
+    fields place the contacts at p's centre plus ``arm_p``)."""
+    return fabric.decompose(split_bottom, motions=["sliding", "rolling_3"])
 
 
 def _rate_profile(out, motion, width, bins=40):
@@ -300,8 +299,10 @@ def test_the_band_is_the_same_across_the_plateau_of_w(split_bottom_motions, moti
     centre moves less than 3 standard errors of the difference, sqrt(e1^2 + e2^2): the kernel
     is symmetric, so widening it moves no centre of a symmetric band, and the two fits see the
     same contacts (their noise is shared, so the difference is smaller than for independent
-    fits: the bound is conservative). The width grows with w at most as the quadrature sum
-    of the kernel's standard deviations allows, plus 3 standard errors."""
+    fits: the bound is conservative). A wider kernel only broadens the band: the width does
+    not shrink by more than 3 standard errors, and grows at most as the quadrature sum of
+    the kernel's standard deviations allows, plus 3 standard errors. (This is the band-across-
+    widths test; test_fields had a second, with fixed widths 1, 2, 4 mm and fixed bounds.)"""
     from fabric.analyses import coarse_graining
 
     formed = split_bottom_motions.isel(time=slice(3, None))
@@ -317,4 +318,5 @@ def test_the_band_is_the_same_across_the_plateau_of_w(split_bottom_motions, moti
         assert (moved < 3 * np.hypot(a.centre_error, b.centre_error)).all(), (wa, wb, moved.values)
         # a Gaussian band of sigma s seen through kernels of std k_a, k_b
         grown = np.sqrt(a.width ** 2 + (std * wb) ** 2 - (std * wa) ** 2) - a.width
-        assert (b.width - a.width < grown + 3 * np.hypot(a.width_error, b.width_error)).all()
+        error = 3 * np.hypot(a.width_error, b.width_error)
+        assert (-error < b.width - a.width).all() and (b.width - a.width < grown + error).all()
