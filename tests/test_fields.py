@@ -21,6 +21,7 @@ from fabric.analyses import fields, tensors
 from fabric.errors import ContractError
 from fabric.synthetic import random_contacts
 from tests import raise_if_dask_computes
+from tests.reference_coarse_graining import deposit_reference
 
 HERE = os.path.dirname(__file__)
 SHEARED = np.array([[1.0, 0.7, 0.1], [0.0, 0.9, 0.2], [0.0, 0.0, 1.1]])  # columns: cell vectors
@@ -247,7 +248,7 @@ def test_the_numba_deposit_equals_the_numpy_reference(kernel, wall, shape, width
     s = rng.uniform(-0.5, 1.5, size=(300, 2))
     v = rng.normal(size=(300, 3))
     args = (shape, kernel, widths, ("periodic", wall))
-    np.testing.assert_allclose(cg.deposit(s, v, *args), cg.deposit_reference(s, v, *args),
+    np.testing.assert_allclose(cg.deposit(s, v, *args), deposit_reference(s, v, *args),
                                rtol=0, atol=1e-13 * np.abs(v).sum())
 
 

@@ -35,9 +35,8 @@ import math
 
 import numba
 import numpy as np
-from scipy.special import erf
 
-__all__ = ["BOUNDARIES", "CUTOFF", "KERNELS", "STD", "axis_weights", "cdf", "deposit", "deposit_reference", "deposit_snapshots", "half_support"]
+__all__ = ["BOUNDARIES", "CUTOFF", "KERNELS", "STD", "deposit", "deposit_snapshots", "half_support"]
 
 KERNELS = ("heaviside", "lucy", "gaussian")
 BOUNDARIES = ("periodic", "mirror", "renormalize", "truncate")
@@ -53,80 +52,6 @@ STD = {"lucy": float(np.sqrt(2 / 21)), "gaussian": 1.0}
 def half_support(kernel: str) -> float:
     """Half the support of the 1D kernel in units of the width (Lucy 1, Gaussian ``CUTOFF``)."""
     return {"lucy": 1.0, "gaussian": CUTOFF}[kernel]
-
-
-def cdf(kernel: str, u: np.ndarray) -> np.ndarray:
-    """Cumulative distribution ``F(u) = int_-inf^u W_1`` of the 1D kernel; exactly 0 and 1
-    outside the support (so that the voxel weights of a point telescope to exactly 1 - 0)."""
-    u = np.asarray(u, dtype=np.float64)
-    if kernel == "lucy":
-        a = np.clip(np.abs(u), 0.0, 1.0)
-        # int_0^a (1 - 6r^2 + 8r^3 - 3r^4) dr / 0.8, odd in u
-        half = (a - 2 * a**3 + 2 * a**4 - 0.6 * a**5) / 0.8
-        return 0.5 + np.sign(u) * half
-    if kernel == "gaussian":
-        c = CUTOFF
-        v = np.clip(u, -c, c)
-        return (erf(v / np.sqrt(2)) + erf(c / np.sqrt(2))) / (2 * erf(c / np.sqrt(2)))
-    raise ValueError(f"kernel must be one of {KERNELS[1:]} here, got {kernel!r}")
-
-
-def axis_weights(s: np.ndarray, n: int, kernel: str, width: float, boundary: str):
-    """Voxel integrals of the 1D kernel along one cell axis.
-
-    Parameters
-    ----------
-    s : (N,) ndarray
-        Fractional coordinates of the points along the axis (wrapped into ``[0, 1)`` here
-        for a periodic axis, moved onto the nearest face for a wall).
-    n : int
-        Voxels along the axis (voxel ``k`` is ``[k/n, (k+1)/n)``).
-    kernel : {"heaviside", "lucy", "gaussian"}
-    width : float
-        ``w`` as a fraction of the axis (ignored for ``"heaviside"``).
-    boundary : {"periodic", "mirror", "renormalize", "truncate"}
-
-    Returns
-    -------
-    index : (N, K) ndarray of int
-        Voxel of each weight, in ``0 .. n-1``.
-    weight : (N, K) ndarray
-        ``int_voxel W_1``; each row sums to 1 (up to rounding) except with ``"truncate"``.
-    """
-    s = np.asarray(s, dtype=np.float64)
-    if boundary == "periodic":
-        s = s - np.floor(s)
-        s = np.where(s >= 1.0, 0.0, s)  # -tiny - floor(-tiny) rounds to 1.0
-    else:
-        s = np.clip(s, 0.0, 1.0)
-    if kernel == "heaviside":
-        index = np.minimum((s * n).astype(np.int64), n - 1)[:, None]
-        return index, np.ones(index.shape)
-    half = half_support(kernel) * width
-    if boundary == "mirror" and half > 1.0:
-        raise ValueError(f"the kernel reaches {half:.3g} of the axis beyond a wall: mirror needs at most 1")
-    first = np.floor((s - half) * n).astype(np.int64)
-    k = int(np.ceil(2 * half * n)) + 2
-    index = first[:, None] + np.arange(k)
-    edges = np.concatenate([index, index[:, -1:] + 1], axis=1) / n
-    big = cdf(kernel, (edges - s[:, None]) / width)
-    weight = np.diff(big, axis=1)
-    if boundary == "periodic":
-        return index % n, weight
-    outside = (index < 0) | (index >= n)
-    if boundary == "mirror":
-        index = np.where(index < 0, -index - 1, index)
-        index = np.where(index >= n, 2 * n - 1 - index, index)
-        # the window's last voxels may lie past the support (weight exactly 0) and past a
-        # second reflection: park them anywhere in range
-        return np.clip(index, 0, n - 1), weight
-    weight = np.where(outside, 0.0, weight)
-    index = np.clip(index, 0, n - 1)
-    if boundary == "renormalize":
-        weight = weight / weight.sum(axis=1, keepdims=True)
-    elif boundary != "truncate":
-        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
-    return index, weight
 
 
 _KERNEL_CODE = {"heaviside": 0, "lucy": 1, "gaussian": 2}
@@ -385,8 +310,9 @@ def deposit(
         Voxels per gridded axis.
     kernel : str
     widths, boundaries : sequences of D
-        Per gridded axis (see :func:`axis_weights`, the numpy reference this numba kernel
-        is tested against: :func:`deposit_reference`).
+        Per gridded axis: the width ``w`` as a fraction of the axis (ignored for
+        ``"heaviside"``) and one of :data:`BOUNDARIES`. (Tested against a plain numpy
+        reference, ``tests/reference_coarse_graining.py``.)
 
     Returns
     -------
@@ -404,26 +330,4 @@ def deposit(
                        np.array([(1, k, 0) for k in range(m)], np.int64).reshape(-1, 3), np.eye(d)[None],
                        np.zeros((1, d)), np.arange(d, dtype=np.int64), shape_arr, code, widths_arr[None], bounds,
                        kmax, out)
-    return out.reshape(*shape, m)
-
-
-def deposit_reference(s, values, shape, kernel, widths, boundaries) -> np.ndarray:
-    """:func:`deposit` in plain numpy (window arrays and ``bincount``): the reference."""
-    s = np.asarray(s, dtype=np.float64)
-    values = np.asarray(values, dtype=np.float64)
-    n_points, m = values.shape
-    total = int(np.prod(shape))
-    out = np.zeros((total, m))
-    if n_points == 0:
-        return out.reshape(*shape, m)
-    flat = np.zeros((n_points, 1), np.int64)
-    weight = np.ones((n_points, 1))
-    for a, n in enumerate(shape):
-        idx, w = axis_weights(s[:, a], n, kernel, widths[a], boundaries[a])
-        # the window of the points grows one axis at a time: (N, K_0 * ... * K_a)
-        flat = (flat[:, :, None] * n + idx[:, None, :]).reshape(n_points, -1)
-        weight = (weight[:, :, None] * w[:, None, :]).reshape(n_points, -1)
-    flat = flat.ravel()
-    for j in range(m):
-        out[:, j] = np.bincount(flat, weights=(weight * values[:, j:j + 1]).ravel(), minlength=total)
     return out.reshape(*shape, m)
