@@ -21,7 +21,9 @@ from fabric.analyses.outputs import output
 
 from . import raise_if_dask_computes
 
-BAND = Path(__file__).parent / "data" / "lammps" / "band"
+# The split-bottom fixture's 14 snapshots: 7 here, the other 7 and the log in the embedded
+# sample (fabric/data/lammps-band; fixtures/lammps/make_band.sh splits them)
+BAND = (Path(__file__).parent / "data" / "lammps" / "band", fabric.data.sample_path("lammps-band"))
 Y = np.linspace(0.0, 0.04, 41)  # m: positions across a 40 mm gap
 
 
@@ -186,9 +188,10 @@ LX, V = 0.040, 0.03  # m, m s-1 (in.band)
 
 @pytest.fixture(scope="module")
 def split_bottom():
-    ds = fabric.io.read_lammps(atoms=sorted(BAND.glob("atoms_*.dump.gz")), contacts=sorted(BAND.glob("pairs_*.dump.gz")),
-                               log=BAND / "log.lammps.gz")
-    return ds
+    def files(kind):
+        return sorted(f for folder in BAND for f in folder.glob(f"{kind}_*.dump.gz"))
+
+    return fabric.io.read_lammps(atoms=files("atoms"), contacts=files("pairs"), log=BAND[1] / "log.lammps.gz")
 
 
 def _velocity_profile(ds, bins=20):

@@ -10,9 +10,10 @@ no shear band.
 ``lammps-band/``: LAMMPS 20220106, a linear split-bottom cell (Fenistein & van Hecke 2003)
 where a shear band forms: 704 grains (diameters 1.6-2.4 mm) on a floor split at x = 20 mm
 whose half x > 20 mm slides along y at 0.03 m/s; walls in x and z, periodic in y. 7 of the
-14 snapshots of the repository's ``tests/data/lammps/band`` fixture, copied verbatim (steps
-0, 1491, 3310, 7351, 16326, 36257, 120000: the floor slid 0 to 18 mm), with ``log.lammps.gz``
-(the dump columns). Made by ``fixtures/lammps/make_band.sh`` (``fixtures/README.md``).
+14 snapshots of the repository's split-bottom fixture (steps 0, 1491, 3310, 7351, 16326,
+36257, 120000: the floor slid 0 to 18 mm), with ``log.lammps.gz`` (the dump columns); the
+other 7 are in the repository's ``tests/data/lammps/band`` (no file in both). Made by
+``fixtures/lammps/make_band.sh`` (``fixtures/README.md``).
 """
 
 from __future__ import annotations
