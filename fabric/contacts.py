@@ -302,11 +302,8 @@ def gather(
         arm_p = variables["contact_point"] - position_p
         if "cell" in ds and "periodic" in ds and bool(ds["periodic"].any()):
             # the engine may have wrapped the contact point: take the image nearest p
-            cell = variables["cell"]
-            fractional = xr.dot(xr.apply_ufunc(np.linalg.inv, cell, input_core_dims=[["i", "j"]],
-                                               output_core_dims=[["i", "j"]]), _renamed(arm_p, "i", "j"), dim="j")
-            shift = np.round(fractional).where(variables["periodic"], 0.0)
-            arm_p = arm_p - _matvec(cell, shift)
+            arm_p = nearest_image(xr.DataArray(arm_p), xr.DataArray(variables["cell"]),
+                                  xr.DataArray(variables["periodic"])).variable
     arm_q = arm_p - branch
     out = {
         "normal": normal,

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..contacts import contact_point, particle_index
+from ..contacts import contact_point, nearest_image, particle_index
 from ..errors import ContractError
 from ..kinematics.increments import INCREMENTS
 from ..kinematics.increments import configuration_increments as increments_kernel
@@ -111,13 +111,8 @@ def _wall_travel(out: xr.Dataset, wall: xr.DataArray) -> xr.DataArray | None:
     dt = interval_ends(out["time"].astype(float))
     travel = (c1 - c0) - 0.5 * (v0 + v1) * (dt[1] - dt[0])
     if "cell" in out and "periodic" in out and bool(np.any(out["periodic"].values)):
-        cell = interval_ends(out["cell"])[1]
         # minimum image in the periodic directions: k = round(H^-1 travel), travel - H k
-        inverse = xr.apply_ufunc(np.linalg.inv, cell, input_core_dims=[["i", "j"]],
-                                 output_core_dims=[["j", "i"]], dask="parallelized", output_dtypes=[float])
-        shifts = xr.dot(inverse, travel, dim="i").rename(j="i")
-        shifts = xr.where(out["periodic"], np.round(shifts), 0.0)
-        travel = travel - xr.dot(cell, shifts.rename(i="j"), dim="j")
+        travel = nearest_image(travel, interval_ends(out["cell"])[1], out["periodic"])
     return travel.transpose("time", "contact", "i")
 
 
