@@ -26,7 +26,8 @@ from fabric.checks import FabricWarning
 from fabric.io import iter_lammps, read_lammps
 from fabric.io.convert import convert
 from fabric.io.dump import DumpError
-from fabric.kinematics import move_reference
+
+from .rigid_body_checks import EPS, assert_numba_equals_numpy, assert_only_table_1_dependent_motions_move, norm, relative_velocity
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "lammps", "rigid")
 FILES = {k: os.path.join(DATA, f"{k}_*.dump.gz") for k in ("atoms", "pairs", "bodies")}
@@ -38,9 +39,6 @@ SET_UP = 10000
 POSITION_DIGIT = 1e-12
 #: relative rounding of a printed velocity or spin (half a unit of the 10th digit)
 PRINTED = 5e-10
-INDEPENDENT = ("deformation", "normal_deformation", "sliding", "rolling_1", "twisting", "rolling_3")
-DEPENDENT = ("rolling_2", "rigid_velocity", "rigid_spin")
-EPS = np.finfo(float).eps
 
 
 def _read(**kw):
@@ -55,10 +53,6 @@ def rigid():
 @pytest.fixture(scope="module")
 def plain():
     return _read()
-
-
-def _norm(v):
-    return np.linalg.norm(v, axis=-1)
 
 
 def _member_offsets(ds):
@@ -140,11 +134,6 @@ def test_contacts_are_measured_at_the_bodies_centres_of_mass(rigid, plain):
     assert set(ds["clump_mol"].values) == set(range(1, 49))
 
 
-def _relative_velocity(ds):
-    v = {k: ds[k].values for k in ("velocity_p", "spin_p", "arm_p", "velocity_q", "spin_q", "arm_q")}
-    return v["velocity_q"] + np.cross(v["spin_q"], v["arm_q"]) - v["velocity_p"] - np.cross(v["spin_p"], v["arm_p"])
-
-
 def test_relative_velocity_at_the_contact_is_the_one_lammps_computes(rigid, plain):
     """The reader's relative velocity at the contact point (from the bodies' centres) equals
     the one LAMMPS's pair style computes from the member atoms (their dumped v + omega x r,
@@ -153,10 +142,10 @@ def test_relative_velocity_at_the_contact_is_the_one_lammps_computes(rigid, plai
     ds = rigid
     active = ds["active"].values
     spin = float(np.abs(ds["spin"]).max())
-    lammps = _relative_velocity(plain)
-    assert float(np.median(_norm(lammps)[active])) > 1e-3  # m/s
+    lammps = relative_velocity(plain)
+    assert float(np.median(norm(lammps)[active])) > 1e-3  # m/s
     # move_reference keeps the velocity at the point: rounding only
-    assert (_norm(_relative_velocity(ds) - lammps)[active]).max() < 64 * EPS * float(np.nanmax(np.abs(lammps)))
+    assert (norm(relative_velocity(ds) - lammps)[active]).max() < 64 * EPS * float(np.nanmax(np.abs(lammps)))
     offset = xr.DataArray(_member_offsets(ds), dims=("time", "particle", "i"))
     at_body = {}
     for s in ("p", "q"):
@@ -170,43 +159,19 @@ def test_relative_velocity_at_the_contact_is_the_one_lammps_computes(rigid, plai
     rebuilt = at_body["q"] + image_velocity.values - at_body["p"]
     # printed digits: each centre-to-member offset (2 positions) times the spin, v and omega x r relatively
     bound = 2 * (2 * POSITION_DIGIT * spin + PRINTED * (float(np.abs(ds["velocity"]).max()) + spin * 2e-3))
-    assert _norm(rebuilt - lammps)[active].max() < bound
+    assert norm(rebuilt - lammps)[active].max() < bound
 
 
 def test_numba_engine_agrees_with_the_numpy_reference(rigid):
-    ref = fabric.decompose(rigid, backend="numpy")
-    fast = fabric.decompose(rigid, backend="numba")
-    for name in fabric.ALL_MOTIONS:
-        scale = float(np.abs(ref[name]).max())
-        assert scale > 0, name
-        np.testing.assert_allclose(fast[name], ref[name], rtol=0, atol=1e-13 * scale, err_msg=name)
+    assert_numba_equals_numpy(rigid)
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                 HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), size=st.floats(1e-4, 1e-2))
 def test_only_type_2_rolling_and_the_rigid_motion_depend_on_the_reference_point(rigid, seed, size):
-    """Kuhn and Bagi (2005), Table 1, as for YADE clumps (tests/test_io_yade_clumps.py)."""
-    ds = rigid
-    rng = np.random.default_rng(seed)
-    offset = xr.DataArray(rng.uniform(-size, size, (ds.sizes["time"], ds.sizes["clump"], 3)),
-                          dims=("time", "clump", "i"), coords={"clump": ds["clump"].values})
-    moved = ds.copy()
-    for s in ("p", "q"):
-        d = offset.sel(clump=ds[f"body_{s}"]).transpose(*ds[f"arm_{s}"].dims).values
-        arm, velocity = move_reference(ds[f"velocity_{s}"].values, ds[f"spin_{s}"].values, ds[f"arm_{s}"].values, d)
-        moved[f"arm_{s}"] = ds[f"arm_{s}"].copy(data=arm)
-        moved[f"velocity_{s}"] = ds[f"velocity_{s}"].copy(data=velocity)
-    a = fabric.decompose(ds, backend="numpy")
-    b = fabric.decompose(moved, backend="numpy")
-    reach = float(np.abs(ds["position"]).max()) + size
-    for name in INDEPENDENT + DEPENDENT:
-        bound = 64 * EPS * (float(np.abs(a[name]).max()) + float(np.abs(ds["spin"]).max()) * reach)
-        change = float(np.abs(b[name] - a[name]).max())
-        if name in INDEPENDENT:
-            assert change <= bound, (name, change / bound)
-        else:
-            assert change > 1e3 * bound, (name, change / bound)
+    """Kuhn and Bagi (2005), Table 1, as for YADE clumps (tests/rigid_body_checks.py)."""
+    assert_only_table_1_dependent_motions_move(rigid, seed, size)
 
 
 def test_configuration_increments_run_on_the_bodies(rigid):

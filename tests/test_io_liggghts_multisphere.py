@@ -18,12 +18,13 @@ from scipy.spatial.transform import Rotation
 import fabric
 from fabric.io import read_liggghts
 
+from .rigid_body_checks import EPS, assert_numba_equals_numpy, norm, relative_velocity
+
 DATA = os.path.join(os.path.dirname(__file__), "data", "liggghts", "multisphere")
 FILES = {k: os.path.join(DATA, f"{k}_*.dump.gz") for k in ("atoms", "pairs", "bodies")}
 LOG = os.path.join(DATA, "log.liggghts.gz")
 POSITION_DIGIT = 1e-11
 PRINTED = 5e-10
-EPS = np.finfo(float).eps
 
 
 def _read(**kw):
@@ -38,15 +39,6 @@ def bodies():
 @pytest.fixture(scope="module")
 def plain():
     return _read()
-
-
-def _norm(v):
-    return np.linalg.norm(v, axis=-1)
-
-
-def _relative_velocity(ds):
-    v = {k: ds[k].values for k in ("velocity_p", "spin_p", "arm_p", "velocity_q", "spin_q", "arm_q")}
-    return v["velocity_q"] + np.cross(v["spin_q"], v["arm_q"]) - v["velocity_p"] - np.cross(v["spin_p"], v["arm_p"])
 
 
 def test_fixture_bodies_and_no_contact_inside_one(bodies):
@@ -82,18 +74,14 @@ def test_contacts_at_the_bodies_centres_agree_with_the_engines_numbers(bodies, p
     for s in ("p", "q"):
         vcm = ds["clump_velocity"].sel(clump=ds[f"body_{s}"]).transpose(*ds[f"velocity_{s}"].dims).values
         assert np.abs(ds[f"velocity_{s}"].values - vcm)[active].max() < bound, s
-    lammps = _relative_velocity(plain)  # the member atoms' own v + omega x r, as the pair style sees them
-    assert (_norm(_relative_velocity(ds) - lammps)[active]).max() < 64 * EPS * float(np.nanmax(np.abs(lammps)))
+    lammps = relative_velocity(plain)  # the member atoms' own v + omega x r, as the pair style sees them
+    assert (norm(relative_velocity(ds) - lammps)[active]).max() < 64 * EPS * float(np.nanmax(np.abs(lammps)))
     assert set(ds["clump_mol"].values) == set(range(1, 35))
     assert (ds["body_p"] != ds["body_q"]).all()
 
 
 def test_numba_agrees_and_only_type_2_and_the_rigid_motion_depend_on_the_reference(bodies):
-    ref = fabric.decompose(bodies, backend="numpy")
-    fast = fabric.decompose(bodies, backend="numba")
-    for name in fabric.ALL_MOTIONS:
-        scale = float(np.abs(ref[name]).max())
-        np.testing.assert_allclose(fast[name], ref[name], rtol=0, atol=1e-13 * scale, err_msg=name)
+    ref = assert_numba_equals_numpy(bodies)
     spheres = fabric.decompose(_read(), backend="numpy")  # reference points at the member centres
     for name in ("deformation", "sliding", "rolling_1", "twisting", "rolling_3"):
         scale = float(np.abs(ref[name]).max())

@@ -23,14 +23,12 @@ from fabric.checks import FabricWarning
 from fabric.io import iter_yade, read_yade
 from fabric.kinematics import move_reference
 
+from .rigid_body_checks import (EPS, assert_numba_equals_numpy, assert_only_table_1_dependent_motions_move,
+                                norm, relative_velocity)
 from .strategies import vectors
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "yade", "clumps")
 PATTERN = os.path.join(DATA, "*.npz")
-EPS = np.finfo(float).eps
-#: Kuhn and Bagi (2005), Table 1: the motions independent of the reference points, and those not.
-INDEPENDENT = ("deformation", "normal_deformation", "sliding", "rolling_1", "twisting", "rolling_3")
-DEPENDENT = ("rolling_2", "rigid_velocity", "rigid_spin")
 
 
 @pytest.fixture(scope="module")
@@ -41,10 +39,6 @@ def raw():
 @pytest.fixture(scope="module")
 def clumps():
     return read_yade(PATTERN, arms="contact_point")
-
-
-def _norm(v):
-    return np.linalg.norm(v, axis=-1)
 
 
 def test_fixture_has_clumps_of_2_to_4_spheres_and_no_contacts_inside_one(raw):
@@ -69,7 +63,7 @@ def test_quaternions_are_scalar_first_and_rotate_body_to_lab(raw):
     offsets, turned = [], []
     for d in raw:
         q = d["ori"]
-        assert np.abs(_norm(q) - 1).max() < 4 * EPS
+        assert np.abs(norm(q) - 1).max() < 4 * EPS
         rot = Rotation.from_quat(q[d["clumpId"][member]], scalar_first=True)
         offsets.append(rot.inv().apply(d["pos"][member] - d["pos"][d["clumpId"][member]]))
         clumps = d["kind"] == 4
@@ -120,7 +114,7 @@ def test_contacts_are_between_bodies_measured_at_their_centres_of_mass(clumps, r
     # arms from the centres of mass to YADE's contact point, not along the normal
     for arm, x in (("arm_p", centre), ("arm_q", centre_q)):
         point = (x + ds[arm]).transpose(*ds["contact_point"].dims)
-        err = _norm((point - ds["contact_point"]).values)[active]
+        err = norm((point - ds["contact_point"]).values)[active]
         assert err.max() < 8 * EPS * float(np.abs(ds["position"]).max() + np.abs(image).max())
         along = np.abs((ds[arm] * ds["normal"]).sum("i")) / np.sqrt((ds[arm] ** 2).sum("i"))
         assert float(along.where(ds["active"]).min()) < 0.9
@@ -150,12 +144,12 @@ def test_members_move_rigidly_with_their_clumps(clumps):
 
 def _relative_velocity(ds):
     v = {k: ds[k].values for k in ("velocity_p", "spin_p", "arm_p", "velocity_q", "spin_q", "arm_q")}
-    rel = v["velocity_q"] + np.cross(v["spin_q"], v["arm_q"]) - v["velocity_p"] - np.cross(v["spin_p"], v["arm_p"])
+    rel = relative_velocity(ds)
     # every term of both sums, and the positions the arms are differences of (rounding eps |x|, times the spin)
-    image_velocity = _norm(xr.dot(ds["cell_rate"], ds["image"].fillna(0).rename(i="j"), dim="j")
+    image_velocity = norm(xr.dot(ds["cell_rate"], ds["image"].fillna(0).rename(i="j"), dim="j")
                            .transpose("time", "contact", "i").values)
-    size = (_norm(v["velocity_p"]) + _norm(v["velocity_q"]) + image_velocity
-            + (_norm(v["spin_p"]) + _norm(v["spin_q"])) * (_norm(v["arm_p"]) + _norm(v["arm_q"])
+    size = (norm(v["velocity_p"]) + norm(v["velocity_q"]) + image_velocity
+            + (norm(v["spin_p"]) + norm(v["spin_q"])) * (norm(v["arm_p"]) + norm(v["arm_q"])
                                                             + 2 * float(np.abs(ds["position"]).max())))
     return rel, 8 * EPS * size
 
@@ -164,20 +158,15 @@ def test_relative_velocity_at_yades_contact_point_is_incident_vel(clumps):
     rel, bound = _relative_velocity(clumps)
     yade = clumps["yade_incident_velocity"].values
     active = clumps["active"].values
-    err = _norm(rel - yade)[active]
+    err = norm(rel - yade)[active]
     assert (err <= bound[active]).all(), (err / bound[active]).max()
-    assert (err / _norm(yade)[active]).max() < 1e-9  # issue 17's criterion
+    assert (err / norm(yade)[active]).max() < 1e-9  # issue 17's criterion
     crossing = (np.abs(clumps["image"].fillna(0)) > 0).any("i").values[active]
     assert crossing.sum() > 100  # periodic images are part of it
 
 
 def test_numba_engine_and_general_curvature_agree_with_the_numpy_reference(clumps):
-    ref = fabric.decompose(clumps, backend="numpy")
-    fast = fabric.decompose(clumps, backend="numba")
-    for name in fabric.ALL_MOTIONS:
-        scale = float(np.abs(ref[name]).max())
-        assert scale > 0, name
-        np.testing.assert_allclose(fast[name], ref[name], rtol=0, atol=1e-13 * scale, err_msg=name)
+    assert_numba_equals_numpy(clumps)
     # the member sphere's curvature as a tensor (I - n n) / R, the general path
     plain = fabric.decompose(clumps, backend="numpy", effective_radii=False, motions=["rolling_3"])
     n = clumps["normal"]
@@ -194,31 +183,10 @@ def test_numba_engine_and_general_curvature_agree_with_the_numpy_reference(clump
                                                                  HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), size=st.floats(1e-4, 1e-2))
 def test_only_type_2_rolling_depends_on_where_a_clumps_reference_point_is(clumps, seed, size):
-    """Move every body's reference point by a random offset (up to ``size`` m; rigid-body
-    kinematics for the arms and velocities): the motions independent of x^p, x^q in the
-    paper's Table 1 do not change, Type 2 rolling and the rigid motion do."""
-    ds = clumps
-    rng = np.random.default_rng(seed)
-    bodies = np.unique(np.r_[ds["body_p"].values, ds["body_q"].values])
-    offset = xr.DataArray(rng.uniform(-size, size, (ds.sizes["time"], len(bodies), 3)),
-                          dims=("time", "body", "i"), coords={"body": bodies})
-    moved = ds.copy()
-    for s in ("p", "q"):
-        d = offset.sel(body=ds[f"body_{s}"]).transpose(*ds[f"arm_{s}"].dims).values
-        arm, velocity = move_reference(ds[f"velocity_{s}"].values, ds[f"spin_{s}"].values, ds[f"arm_{s}"].values, d)
-        moved[f"arm_{s}"] = ds[f"arm_{s}"].copy(data=arm)
-        moved[f"velocity_{s}"] = ds[f"velocity_{s}"].copy(data=velocity)
-    a = fabric.decompose(ds, backend="numpy")
-    b = fabric.decompose(moved, backend="numpy")
-    # rounding: the moved velocities carry eps |w| |x + offset|, the arms eps |x + offset|
-    reach = float(np.abs(ds["position"]).max()) + size
-    for name in INDEPENDENT + DEPENDENT:
-        bound = 64 * EPS * (float(np.abs(a[name]).max()) + float(np.abs(ds["spin"]).max()) * reach)
-        change = float(np.abs(b[name] - a[name]).max())
-        if name in INDEPENDENT:
-            assert change <= bound, (name, change / bound)
-        else:  # far beyond rounding (the rigid spin only weakly: l.l + 4 in eq. 24 mixes m^2 and 1)
-            assert change > 1e3 * bound, (name, change / bound)
+    """Move every body's reference point by a random offset (up to ``size`` m): the motions
+    independent of x^p, x^q in the paper's Table 1 do not change, Type 2 rolling and the
+    rigid motion do (:func:`tests.rigid_body_checks.assert_only_table_1_dependent_motions_move`)."""
+    assert_only_table_1_dependent_motions_move(clumps, seed, size)
 
 
 @settings(max_examples=50, deadline=None)
