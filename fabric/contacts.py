@@ -232,10 +232,10 @@ def gather(
             f"gather needs particle variables position, velocity, spin, radius and contact "
             f"coordinates p, q; missing: {missing + [c for c in ('p', 'q') if c not in ds.coords]}"
         )
-    wall = ds["q_is_wall"] if "q_is_wall" in ds.coords else None
-    if wall is not None and not bool(wall.any()):
-        wall = None
-    if wall is not None:
+    flags = ds["q_is_wall"] if "q_is_wall" in ds.coords else None
+    if flags is not None and not bool(flags.any()):
+        flags = None
+    if flags is not None:
         missing = [v for v in ("wall_point", "wall_normal") if v not in ds]
         if missing:
             raise ValueError(f"contacts with walls (q_is_wall) need the variables {missing}")
@@ -243,9 +243,8 @@ def gather(
     # aligning coordinates at every step (most of the time of a block of a few snapshots)
     variables = ds.variables
     index_p = particle_index(ds, ds["p"]).variable
-    index_q = particle_index(ds, ds["q"] if wall is None else ds["q"].where(~wall, ds["p"])).variable
-    if wall is not None:
-        wall = wall.variable
+    index_q = particle_index(ds, ds["q"] if flags is None else ds["q"].where(~flags, ds["p"])).variable
+    wall = None if flags is None else flags.variable
     active = variables["active"] if "active" in ds else True
 
     def on(name, index):

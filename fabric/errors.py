@@ -28,7 +28,7 @@ The classes are defined here and re-exported where they were defined before
 
 from __future__ import annotations
 
-from collections.abc import Collection, Iterable
+from collections.abc import Container, Hashable, Iterable
 
 __all__ = [
     "FabricError",
@@ -151,12 +151,12 @@ class DumpWarning(FabricWarning):
 DECOMPOSE_HINT = "compute them with fabric.decompose(ds, motions=[...]) or add them to the dataset"
 
 
-def require_variables(ds: Collection[str], names: Iterable[str], why: str, hint: str = DECOMPOSE_HINT) -> None:
+def require_variables(ds: Container[Hashable], names: Iterable[str], why: str, hint: str = DECOMPOSE_HINT) -> None:
     """Raise :class:`MissingVariable` naming those of ``names`` not in ``ds``.
 
     Parameters
     ----------
-    ds : xarray.Dataset or any collection of names
+    ds : xarray.Dataset or any container of names
         What to look in (``name in ds``).
     names : iterable of str
         The variables needed.

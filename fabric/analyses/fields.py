@@ -217,6 +217,11 @@ class Magnitude:
         return f"Magnitude({getattr(self.vector, 'name', self.vector)!r})"
 
 
+#: One quantity :func:`coarse_grain` spreads: values, a variable's name, a pair of vectors (their
+#: outer product), a :class:`Magnitude`, or None (1 per point: a count).
+_Quantity = xr.DataArray | str | tuple[xr.DataArray | str, xr.DataArray | str] | Magnitude | None
+
+
 def _points(ds: xr.Dataset, position: str) -> xr.DataArray:
     """The positions of the points to coarse-grain: ``ds[position]``, or, for the contact point
     of a dataset without one, p's reference point plus ``arm_p`` (:func:`fabric.contacts.contact_point`)."""
@@ -235,7 +240,7 @@ def _plain(v: xr.DataArray, dim: str) -> xr.DataArray:
 
 def coarse_grain(
     ds: xr.Dataset,
-    values: xr.DataArray | str | Mapping[str, xr.DataArray] | None = None,
+    values: _Quantity | Mapping[str, _Quantity] = None,
     *,
     along: str | Sequence[str] = ("y",),
     bins: int | Mapping[str, int] = 32,
@@ -311,8 +316,13 @@ def coarse_grain(
     axes_index = [AXES.index(a) for a in axes]
 
     single = not isinstance(values, Mapping)
-    named = {"density": values} if single else dict(values)
-    plains, vectors, recipe, extras, units = [], [], [], {}, {}
+    named: dict[str, _Quantity] = dict(values) if isinstance(values, Mapping) else {"density": values}
+    plains: list[xr.DataArray] = []
+    vectors: list[xr.DataArray] = []
+    recipe: list[tuple[int, int, int]] = []
+    # per name: (its extra dims, their sizes, their coordinates), and its units
+    extras: dict[str, tuple[list, dict, dict]] = {}
+    units: dict[str, str] = {}
     n_plain = n_vector = 0
 
     def variable(v):
@@ -417,7 +427,7 @@ def coarse_grain(
 
 def branch_coarse_grain(
     ds: xr.Dataset,
-    values: xr.DataArray | str | Mapping | None = None,
+    values: xr.DataArray | str | Mapping[str, xr.DataArray | str | None] | None = None,
     *,
     nodes: int = 8,
     **grid,

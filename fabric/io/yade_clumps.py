@@ -131,7 +131,7 @@ def as_bodies(ds: xr.Dataset, snapshots, clump_of: dict) -> xr.Dataset:
         kind = d["kind"][np.searchsorted(d["id"], clumps)]
         if (kind != _CLUMP_KIND).any():
             raise YadeError(f"{f}: clump ids {clumps[kind != _CLUMP_KIND][:10].tolist()} are no clump bodies")
-    state = {key: np.stack([s[yade] for s in states]) for key, yade in
+    state: dict[str, np.ndarray | None] = {key: np.stack([s[yade] for s in states]) for key, yade in
              (("position", "pos"), ("velocity", "vel"), ("spin", "angVel"))}
     state["orientation"] = np.stack([s["ori"] for s in states]) if all("ori" in s for s in states) else None
     # YADE does not wrap positions into the cell: a member and its clump are in one image
