@@ -82,50 +82,50 @@ def width_scan(
         smallest voxel spacing along the first gridded axis) [m], ``tolerance``.
         Computes (it reports numbers): run it on the snapshots that matter.
     """
-    widths = np.asarray(widths, dtype=np.float64)
-    if widths.ndim != 1 or widths.size < 3 or not (np.diff(widths) > 0).all() or not (widths > 0).all():
-        raise ValueError(f"widths must be at least 3 increasing positive lengths, got {widths!r}")
+    scanned = np.asarray(widths, dtype=np.float64)
+    if scanned.ndim != 1 or scanned.size < 3 or not (np.diff(scanned) > 0).all() or not (scanned > 0).all():
+        raise ValueError(f"widths must be at least 3 increasing positive lengths, got {scanned!r}")
     if kernel not in ("lucy", "gaussian"):
         raise ValueError(f"kernel must be 'lucy' or 'gaussian' (a width to vary), got {kernel!r}")
     results, cpu = [], []
-    for w in widths:
+    for w in scanned:
         start = time.process_time()
         results.append(field(ds, kernel=kernel, width=float(w), **grid).compute())
         cpu.append(time.process_time() - start)
-    stacked = xr.concat(results, dim=xr.DataArray(widths, dims="width", name="width",
+    stacked = xr.concat(results, dim=xr.DataArray(scanned, dims="width", name="width",
                                                   attrs={"units": "m", "long_name": "coarse-graining width w"}))
     values = stacked.values
     spatial = [d for d in stacked.dims if d not in ("width", "time")]
     axis = stacked.dims.index(spatial[0])
     noise, scale = [], []
-    for k in range(widths.size):
+    for k in range(scanned.size):
         f = values[k]
         second = np.diff(f, n=2, axis=axis - 1) if f.shape[axis - 1] >= 3 else np.full(1, np.nan)
         rms = _rms(f)
         scale.append(rms)
         noise.append(_rms(second) / np.sqrt(6) / rms if rms > 0 else np.nan)
-    slope = np.gradient(values, np.log(widths), axis=0)
-    sensitivity = np.array([_rms(slope[k]) / scale[k] if scale[k] > 0 else np.nan for k in range(widths.size)])
+    slope = np.gradient(values, np.log(scanned), axis=0)
+    sensitivity = np.array([_rms(slope[k]) / scale[k] if scale[k] > 0 else np.nan for k in range(scanned.size)])
     along = grid.get("along", ("y",))
     first = along if isinstance(along, str) else along[0]
     voxel = float((fields.face_spacing(ds, grid.get("box")).sel(i=first).min() / stacked.sizes[first]).compute())
-    ok = (sensitivity <= tolerance) & (widths >= voxel)
-    best, run, plateau = (0, 0), None, np.zeros(widths.size, bool)
-    for k in range(widths.size + 1):
-        if k < widths.size and ok[k]:
+    ok = (sensitivity <= tolerance) & (scanned >= voxel)
+    best, run, plateau = (0, 0), None, np.zeros(scanned.size, dtype=np.bool_)
+    for k in range(scanned.size + 1):
+        if k < scanned.size and ok[k]:
             run = k if run is None else run
         elif run is not None:
             if k - run > best[1] - best[0]:
                 best = (run, k)
             run = None
     plateau[best[0]:best[1]] = True
-    low, high = (widths[best[0]], widths[best[1] - 1]) if best[1] > best[0] else (np.nan, np.nan)
+    low, high = (scanned[best[0]], scanned[best[1] - 1]) if best[1] > best[0] else (np.nan, np.nan)
     std = cg.STD[kernel]
-    width_dim = ("width", widths, stacked["width"].attrs)
+    width_dim = ("width", scanned, stacked["width"].attrs)
     out = xr.Dataset(
         {
             "field": stacked,
-            "resolution": ("width", std * widths, {"units": "m", "long_name": f"kernel standard deviation "
+            "resolution": ("width", std * scanned, {"units": "m", "long_name": f"kernel standard deviation "
                                                                            f"({std:.3f} w, {kernel})"}),
             "noise": ("width", np.array(noise), {"units": "1", "long_name": "voxel-to-voxel noise / rms field"}),
             "sensitivity": ("width", sensitivity, {"units": "1", "long_name": "|d field / d ln w| / rms field"}),

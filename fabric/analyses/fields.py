@@ -82,6 +82,7 @@ References
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import overload
 
 import dask.array as dsa
 import numpy as np
@@ -238,6 +239,17 @@ def _plain(v: xr.DataArray, dim: str) -> xr.DataArray:
     return flat.drop_vars([c for c in flat.coords if c not in ("time", dim)]).astype(np.float64, copy=False).transpose(..., "_m")
 
 
+# the result's type follows ``values``: a mapping gives a Dataset, one quantity a DataArray
+@overload
+def coarse_grain(ds: xr.Dataset, values: Mapping[str, _Quantity], *, along: str | Sequence[str] = ...,
+                 bins: int | Mapping[str, int] = ..., kernel: str = ..., width: float | None = ..., boundary: str = ...,
+                 box: Mapping[str, tuple[float, float]] | None = ..., mask: xr.DataArray | None = ...,
+                 moving: bool = ..., position: str = ..., dim: str = ...) -> xr.Dataset: ...
+@overload
+def coarse_grain(ds: xr.Dataset, values: _Quantity = ..., *, along: str | Sequence[str] = ...,
+                 bins: int | Mapping[str, int] = ..., kernel: str = ..., width: float | None = ..., boundary: str = ...,
+                 box: Mapping[str, tuple[float, float]] | None = ..., mask: xr.DataArray | None = ...,
+                 moving: bool = ..., position: str = ..., dim: str = ...) -> xr.DataArray: ...
 def coarse_grain(
     ds: xr.Dataset,
     values: _Quantity | Mapping[str, _Quantity] = None,
