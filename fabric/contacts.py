@@ -40,7 +40,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from .errors import UnknownParticles
+from .errors import UnknownParticles, require_variables
 from .schema import INPUTS, OPTIONAL
 
 
@@ -78,16 +78,110 @@ def particle_index(ds: xr.Dataset, ids: xr.DataArray) -> xr.DataArray:
         (a ``KeyError``) naming every id of ``ids`` that is not in ``particle``.
     """
     known = ds["particle"].values
+    wanted = ids.values  # (once: on an archive the coordinate is lazy)
     order = np.argsort(known)
-    where = np.searchsorted(known, ids.values, sorter=order)
+    where = np.searchsorted(known, wanted, sorter=order)
     where = np.clip(where, 0, len(known) - 1)
     found = order[where]
-    bad = known[found] != ids.values
+    bad = known[found] != wanted
     if bad.any():
-        unknown = sorted(set(ids.values[bad].tolist()))
+        unknown = sorted(set(wanted[bad].tolist()))
         shown = ", ".join(map(str, unknown[:20])) + (f", ... ({len(unknown)} in all)" if len(unknown) > 20 else "")
         raise UnknownParticles(f"contacts name particle ids that are not in the particle coordinate: {shown}", unknown)
     return xr.DataArray(found, dims=ids.dims)
+
+
+def nearest_image(offset: xr.DataArray, cell: xr.DataArray, periodic: xr.DataArray) -> xr.DataArray:
+    """``offset - H k`` with ``k`` the integer image shift (periodic directions) that makes it shortest
+    in the cell's fractional coordinates (offsets shorter than half the cell); lazy on dask.
+
+    Parameters
+    ----------
+    offset : (..., i) xarray.DataArray
+        Vectors [m].
+    cell : (..., i, j) xarray.DataArray
+        The cell matrix H (columns: the cell vectors) [m].
+    periodic : (i,) bool xarray.DataArray
+        The periodic directions; the others are left as they are.
+
+    Returns
+    -------
+    xarray.DataArray
+        ``offset`` moved by whole cells in the periodic directions.
+    """
+    inverse = xr.apply_ufunc(np.linalg.inv, cell, input_core_dims=[["i", "j"]], output_core_dims=[["j", "i"]],
+                             dask="parallelized", output_dtypes=[float])
+    fraction = xr.dot(inverse, offset, dim="i").rename(j="i")
+    shift = xr.apply_ufunc(np.round, fraction, dask="allowed").where(periodic, 0.0)
+    return offset - xr.dot(cell, shift.rename(i="j"), dim="j")
+
+
+def reference_offset(ds: xr.Dataset) -> xr.DataArray | None:
+    """(time, particle, i) [m]: each sphere's body's reference point (its centre of mass)
+    minus the sphere's centre, 0 for a free sphere; None for a dataset without bodies.
+
+    ``arm_p - arm_q`` of a contact is then the branch between the bodies' centres; the
+    spheres' branch is ``arm_p - arm_q + offset_p - offset_q``. In periodic directions the
+    nearest image of the centre is taken (LAMMPS wraps centres and members into the box
+    separately; YADE does not wrap them). Lazy data stay lazy (only the coordinates
+    ``body`` and ``clump`` and the box are read).
+    """
+    if "clump_position" not in ds or "body" not in ds.coords:
+        return None
+    body = np.asarray(ds["body"].values)
+    clumps = np.asarray(ds["clump"].values)
+    # a member's body is a clump (YADE: a clump's own id; LAMMPS: the atom storing the body, maybe the member)
+    member = np.isin(body, clumps)
+    at = np.where(member, np.searchsorted(clumps, np.where(member, body, clumps[0])), 0)
+    centre = ds["clump_position"].isel(clump=xr.DataArray(at, dims="particle")).drop_vars("clump")
+    offset = centre - ds["position"]
+    if "cell" in ds and "periodic" in ds and bool(np.asarray(ds["periodic"].values).any()):
+        offset = nearest_image(offset, ds["cell"], ds["periodic"])
+    return offset.where(xr.DataArray(member, dims="particle"), 0.0).reset_coords(drop=True)
+
+
+def contact_point(ds: xr.Dataset) -> xr.DataArray:
+    """The contact point ``c = x^p + r^p`` [m] of every contact: p's reference point plus its arm.
+
+    Kuhn and Bagi (2005), section 2 (Fig. 1): the arm ``r^p`` (``arm_p``) runs from p's
+    reference point ``x^p`` to the contact point. ``x^p`` is p's ``position`` as the dataset
+    holds it (wrapped into a periodic cell or not, as the engine wrote it), or, for a member
+    of a rigid body (``clump_position``, coordinate ``body``), its body's centre of mass at
+    the image nearest the member (:func:`reference_offset`). The point is therefore the one
+    next to p; q's touching image is at ``c - r^q``, and for a wall contact (``q_is_wall``)
+    ``c`` lies on the wall. Which point it is depends on how the arms were made (the
+    attribute ``contact_point`` of ``arm_p``): with ``arms="spheres"`` (the readers'
+    default) the point dividing the centre distance in the ratio R^p : R^q, with
+    ``arms="contact_point"`` the engine's own (to rounding).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Particle ``position`` (time, particle, i), contact coordinate ``p`` and ``arm_p``
+        (time, contact, i) (the readers' output, or that of :func:`fabric.decompose`).
+
+    Returns
+    -------
+    xarray.DataArray
+        (time, contact, i) [m], NaN where the contact is inactive (as ``arm_p``); lazy on
+        dask input.
+
+    Raises
+    ------
+    MissingVariable
+        Naming ``position`` or ``arm_p`` where one is missing.
+    """
+    require_variables(ds, ["position", "arm_p"], "the contact point x^p + arm_p",
+                      hint="read the dataset with fabric.io (the arms come from fabric.contacts.gather)")
+    index_p = particle_index(ds, ds["p"])
+    reference = ds["position"]
+    offset = reference_offset(ds)
+    if offset is not None:
+        reference = reference + offset
+    point = reference.isel(particle=index_p).drop_vars(["particle", "body"], errors="ignore") + ds["arm_p"]
+    how = ds["arm_p"].attrs.get("contact_point", "p's reference point plus arm_p")
+    return point.transpose(*[d for d in ds["arm_p"].dims]).rename("contact_point").assign_attrs(
+        {**OPTIONAL["contact_point"].attrs(), "long_name": "contact point x^p + arm_p", "contact_point": how})
 
 
 def gather(
@@ -138,10 +232,10 @@ def gather(
             f"gather needs particle variables position, velocity, spin, radius and contact "
             f"coordinates p, q; missing: {missing + [c for c in ('p', 'q') if c not in ds.coords]}"
         )
-    wall = ds["q_is_wall"] if "q_is_wall" in ds.coords else None
-    if wall is not None and not bool(wall.any()):
-        wall = None
-    if wall is not None:
+    flags = ds["q_is_wall"] if "q_is_wall" in ds.coords else None
+    if flags is not None and not bool(flags.any()):
+        flags = None
+    if flags is not None:
         missing = [v for v in ("wall_point", "wall_normal") if v not in ds]
         if missing:
             raise ValueError(f"contacts with walls (q_is_wall) need the variables {missing}")
@@ -149,9 +243,8 @@ def gather(
     # aligning coordinates at every step (most of the time of a block of a few snapshots)
     variables = ds.variables
     index_p = particle_index(ds, ds["p"]).variable
-    index_q = particle_index(ds, ds["q"] if wall is None else ds["q"].where(~wall, ds["p"])).variable
-    if wall is not None:
-        wall = wall.variable
+    index_q = particle_index(ds, ds["q"] if flags is None else ds["q"].where(~flags, ds["p"])).variable
+    wall = None if flags is None else flags.variable
     active = variables["active"] if "active" in ds else True
 
     def on(name, index):
@@ -208,11 +301,8 @@ def gather(
         arm_p = variables["contact_point"] - position_p
         if "cell" in ds and "periodic" in ds and bool(ds["periodic"].any()):
             # the engine may have wrapped the contact point: take the image nearest p
-            cell = variables["cell"]
-            fractional = xr.dot(xr.apply_ufunc(np.linalg.inv, cell, input_core_dims=[["i", "j"]],
-                                               output_core_dims=[["i", "j"]]), _renamed(arm_p, "i", "j"), dim="j")
-            shift = np.round(fractional).where(variables["periodic"], 0.0)
-            arm_p = arm_p - _matvec(cell, shift)
+            arm_p = nearest_image(xr.DataArray(arm_p), xr.DataArray(variables["cell"]),
+                                  xr.DataArray(variables["periodic"])).variable
     arm_q = arm_p - branch
     out = {
         "normal": normal,

@@ -17,10 +17,13 @@ import fabric
 from fabric.analyses import fields, shear_band
 from fabric.analyses.bands import FIT_FIELDS, VERDICTS, fit_band
 from fabric.analyses.field_width import width_scan
+from fabric.analyses.outputs import output
 
 from . import raise_if_dask_computes
 
-BAND = Path(__file__).parent / "data" / "lammps" / "band"
+# The split-bottom fixture's 14 snapshots: 7 here, the other 7 and the log in the embedded
+# sample (fabric/data/lammps-band; fixtures/lammps/make_band.sh splits them)
+BAND = (Path(__file__).parent / "data" / "lammps" / "band", fabric.data.sample_path("lammps-band"))
 Y = np.linspace(0.0, 0.04, 41)  # m: positions across a 40 mm gap
 
 
@@ -58,6 +61,7 @@ def test_a_noiseless_band_is_found_where_it_was_put(centre, width, amplitude, ba
     assert abs(float(band.width[0]) - width * span) < 1e-6 * span
     assert abs(float(band.amplitude[0]) - amplitude) < 1e-6 * max(abs(amplitude), 1.0)
     assert band.centre.attrs["units"] == "m" and band.amplitude.attrs["units"] == "m s-1"
+    assert all(band[n].attrs["long_name"] == output(n).long_name for n in FIT_FIELDS)  # one declaration
 
 
 @settings(max_examples=25, deadline=None)
@@ -184,9 +188,10 @@ LX, V = 0.040, 0.03  # m, m s-1 (in.band)
 
 @pytest.fixture(scope="module")
 def split_bottom():
-    ds = fabric.io.read_lammps(atoms=sorted(BAND.glob("atoms_*.dump.gz")), contacts=sorted(BAND.glob("pairs_*.dump.gz")),
-                               log=BAND / "log.lammps.gz")
-    return ds
+    def files(kind):
+        return sorted(f for folder in BAND for f in folder.glob(f"{kind}_*.dump.gz"))
+
+    return fabric.io.read_lammps(atoms=files("atoms"), contacts=files("pairs"), log=BAND[1] / "log.lammps.gz")
 
 
 def _velocity_profile(ds, bins=20):
@@ -216,6 +221,7 @@ def test_the_fixture_reads_and_validates(split_bottom):
     ds = split_bottom
     fabric.validate(ds)
     assert ds.sizes["time"] == 14 and ds.sizes["particle"] == 804 and ds.sizes["i"] == 3
+    assert ds["periodic"].values.tolist() == [False, True, False]  # walls in x and z
     floor_vy = ds.velocity.sel(i="y").values[:, 50:100]
     assert np.all(floor_vy[1:] == V) and np.all(floor_vy[0] == 0)  # the sliding half, as dumped
 
@@ -252,11 +258,9 @@ PLATEAU_TOLERANCE = 0.1  # largest |d f / d ln w| / rms f inside the plateau of 
 
 @pytest.fixture(scope="module")
 def split_bottom_motions(split_bottom):
-    """Sliding and Type 3 rolling of every contact, with the contact points the fields need."""
-    ds = split_bottom
-    out = fabric.decompose(ds, motions=["sliding", "rolling_3"])
-    out["contact_point"] = (ds.position.sel(particle=ds.p) + ds.arm_p).assign_attrs(units="m")
-    return out
+    """Sliding and Type 3 rolling of every contact (no ``contact_point``: LAMMPS dumps none, the
+    fields place the contacts at p's centre plus ``arm_p``)."""
+    return fabric.decompose(split_bottom, motions=["sliding", "rolling_3"])
 
 
 def _rate_profile(out, motion, width, bins=40):
@@ -298,8 +302,10 @@ def test_the_band_is_the_same_across_the_plateau_of_w(split_bottom_motions, moti
     centre moves less than 3 standard errors of the difference, sqrt(e1^2 + e2^2): the kernel
     is symmetric, so widening it moves no centre of a symmetric band, and the two fits see the
     same contacts (their noise is shared, so the difference is smaller than for independent
-    fits: the bound is conservative). The width grows with w at most as the quadrature sum
-    of the kernel's standard deviations allows, plus 3 standard errors."""
+    fits: the bound is conservative). A wider kernel only broadens the band: the width does
+    not shrink by more than 3 standard errors, and grows at most as the quadrature sum of
+    the kernel's standard deviations allows, plus 3 standard errors. (This is the band-across-
+    widths test; test_fields had a second, with fixed widths 1, 2, 4 mm and fixed bounds.)"""
     from fabric.analyses import coarse_graining
 
     formed = split_bottom_motions.isel(time=slice(3, None))
@@ -315,4 +321,5 @@ def test_the_band_is_the_same_across_the_plateau_of_w(split_bottom_motions, moti
         assert (moved < 3 * np.hypot(a.centre_error, b.centre_error)).all(), (wa, wb, moved.values)
         # a Gaussian band of sigma s seen through kernels of std k_a, k_b
         grown = np.sqrt(a.width ** 2 + (std * wb) ** 2 - (std * wa) ** 2) - a.width
-        assert (b.width - a.width < grown + 3 * np.hypot(a.width_error, b.width_error)).all()
+        error = 3 * np.hypot(a.width_error, b.width_error)
+        assert (-error < b.width - a.width).all() and (b.width - a.width < grown + error).all()

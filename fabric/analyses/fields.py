@@ -82,11 +82,13 @@ References
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import overload
 
 import dask.array as dsa
 import numpy as np
 import xarray as xr
 
+from ..contacts import contact_point
 from ..errors import ContractError
 from . import coarse_graining as cg
 from .common import active_mask, component_labels, norm, require
@@ -216,15 +218,41 @@ class Magnitude:
         return f"Magnitude({getattr(self.vector, 'name', self.vector)!r})"
 
 
+#: One quantity :func:`coarse_grain` spreads: values, a variable's name, a pair of vectors (their
+#: outer product), a :class:`Magnitude`, or None (1 per point: a count).
+_Quantity = xr.DataArray | str | tuple[xr.DataArray | str, xr.DataArray | str] | Magnitude | None
+
+
+def _points(ds: xr.Dataset, position: str) -> xr.DataArray:
+    """The positions of the points to coarse-grain: ``ds[position]``, or, for the contact point
+    of a dataset without one, p's reference point plus ``arm_p`` (:func:`fabric.contacts.contact_point`)."""
+    if position == "contact_point" and position not in ds and "position" in ds and "arm_p" in ds:
+        return contact_point(ds)
+    require(ds, [position], f"the positions of the points to coarse-grain ({position!r}"
+            + (", or 'position' and 'arm_p' to make it)" if position == "contact_point" else ")"))
+    return ds[position]
+
+
 def _plain(v: xr.DataArray, dim: str) -> xr.DataArray:
     rest = [x for x in v.dims if x not in ("time", dim)]
     flat = v.stack(_m=rest) if rest else v.expand_dims(_m=1)
     return flat.drop_vars([c for c in flat.coords if c not in ("time", dim)]).astype(np.float64, copy=False).transpose(..., "_m")
 
 
+# the result's type follows ``values``: a mapping gives a Dataset, one quantity a DataArray
+@overload
+def coarse_grain(ds: xr.Dataset, values: Mapping[str, _Quantity], *, along: str | Sequence[str] = ...,
+                 bins: int | Mapping[str, int] = ..., kernel: str = ..., width: float | None = ..., boundary: str = ...,
+                 box: Mapping[str, tuple[float, float]] | None = ..., mask: xr.DataArray | None = ...,
+                 moving: bool = ..., position: str = ..., dim: str = ...) -> xr.Dataset: ...
+@overload
+def coarse_grain(ds: xr.Dataset, values: _Quantity = ..., *, along: str | Sequence[str] = ...,
+                 bins: int | Mapping[str, int] = ..., kernel: str = ..., width: float | None = ..., boundary: str = ...,
+                 box: Mapping[str, tuple[float, float]] | None = ..., mask: xr.DataArray | None = ...,
+                 moving: bool = ..., position: str = ..., dim: str = ...) -> xr.DataArray: ...
 def coarse_grain(
     ds: xr.Dataset,
-    values: xr.DataArray | str | Mapping[str, xr.DataArray] | None = None,
+    values: _Quantity | Mapping[str, _Quantity] = None,
     *,
     along: str | Sequence[str] = ("y",),
     bins: int | Mapping[str, int] = 32,
@@ -242,8 +270,9 @@ def coarse_grain(
     Parameters
     ----------
     ds : xarray.Dataset
-        Contact data (``contact_point``, ``active``, ``cell``, ``origin``, ``periodic``), or
-        particle data with ``position=\"position\"``, ``dim=\"particle\"``.
+        Contact data (``contact_point``, ``active``, ``cell``, ``origin``, ``periodic``; without
+        ``contact_point``, p's ``position`` plus ``arm_p``: :func:`fabric.contacts.contact_point`),
+        or particle data with ``position=\"position\"``, ``dim=\"particle\"``.
     values : DataArray, str, mapping of them, or None
         ``Q_c`` on ``(time, dim[, ...])`` (further dims, e.g. ``i, j``, are kept), a variable
         name, or a mapping ``{name: Q}`` (all spread in one pass: a Dataset back). None: 1
@@ -285,8 +314,7 @@ def coarse_grain(
     ``sum_k |V_k| Q_k = sum_c Q_c`` (to rounding, for every kernel; not with
     ``boundary="truncate"``). ``|V_k| = det H / prod(bins)``.
     """
-    require(ds, [position], f"the positions of the points to coarse-grain ({position!r})")
-    pos = ds[position]
+    pos = _points(ds, position)
     d = pos.sizes["i"]
     axes = _axes(along, d)
     shape = _bins(bins, axes)
@@ -300,8 +328,13 @@ def coarse_grain(
     axes_index = [AXES.index(a) for a in axes]
 
     single = not isinstance(values, Mapping)
-    named = {"density": values} if single else dict(values)
-    plains, vectors, recipe, extras, units = [], [], [], {}, {}
+    named: dict[str, _Quantity] = dict(values) if isinstance(values, Mapping) else {"density": values}
+    plains: list[xr.DataArray] = []
+    vectors: list[xr.DataArray] = []
+    recipe: list[tuple[int, int, int]] = []
+    # per name: (its extra dims, their sizes, their coordinates), and its units
+    extras: dict[str, tuple[list, dict, dict]] = {}
+    units: dict[str, str] = {}
     n_plain = n_vector = 0
 
     def variable(v):
@@ -380,7 +413,7 @@ def coarse_grain(
                   {"units": "1", "long_name": f"position along cell axis {a}, fraction of the cell"})
               for a, n in zip(axes, shape)}
     total = total.assign_coords(coords)
-    length_units = ds[position].attrs.get("units", "m")
+    length_units = pos.attrs.get("units", "m")
     said = "the voxel (bins)" if kernel == "heaviside" else "one voxel" if width is None else f"{width} {length_units}"
     attrs = {"kernel": kernel, "width": said,
              "bins": str(dict(zip(axes, shape))), "boundary": f"periodic axes (variable 'periodic') wrap; walls: {boundary}",
@@ -406,7 +439,7 @@ def coarse_grain(
 
 def branch_coarse_grain(
     ds: xr.Dataset,
-    values: xr.DataArray | str | Mapping | None = None,
+    values: xr.DataArray | str | Mapping[str, xr.DataArray | str | None] | None = None,
     *,
     nodes: int = 8,
     **grid,
@@ -425,7 +458,8 @@ def branch_coarse_grain(
     Parameters
     ----------
     ds : xarray.Dataset
-        Contacts with ``contact_point``, ``arm_p``, ``arm_q`` (and ``active``, a cell).
+        Contacts with ``arm_p``, ``arm_q``, ``contact_point`` (or ``position``: see
+        :func:`coarse_grain`), ``active`` and a cell.
     values
         As :func:`coarse_grain`.
     nodes : int
@@ -437,7 +471,8 @@ def branch_coarse_grain(
     -------
     As :func:`coarse_grain`, with attr ``branch`` saying how the line was integrated.
     """
-    require(ds, ["contact_point", "arm_p", "arm_q"], "the branch line of each contact")
+    require(ds, ["arm_p", "arm_q"], "the branch line of each contact")
+    contact = _points(ds, "contact_point")
     if int(nodes) < 1:
         raise ValueError(f"nodes must be at least 1, got {nodes!r}")
     lam, weight = np.polynomial.legendre.leggauss(int(nodes))
@@ -447,7 +482,7 @@ def branch_coarse_grain(
     if "q_is_wall" in ds.coords:  # a wall's reference point is not a particle centre
         arm_q = xr.where(ds["q_is_wall"], 0.0, arm_q)
     active = active_mask(ds).transpose("time", "contact")
-    point = ds["contact_point"] - (1 - node) * ds["arm_p"] - node * arm_q
+    point = contact - (1 - node) * ds["arm_p"] - node * arm_q
     point = point.where(active).transpose("time", "contact", "_node", "i")
     g = xr.DataArray(weight, dims="_node")
 
@@ -470,7 +505,7 @@ def branch_coarse_grain(
     for name in ("cell", "origin", "periodic"):
         if name in ds:
             flat[name] = ds[name]
-    flat["_point"].attrs = {"units": ds["contact_point"].attrs.get("units", "m")}
+    flat["_point"].attrs = {"units": contact.attrs.get("units", "m")}
     out = coarse_grain(flat, {k: flat[k] for k in named} if isinstance(values, Mapping) else flat["density"],
                        position="_point", dim="_branch", **grid)
     how = f"Gauss-Legendre, {int(nodes)} nodes along x_p .. x_p + l (l = arm_p - arm_q)"
@@ -568,7 +603,7 @@ def motion_fields(
     Parameters
     ----------
     out : xarray.Dataset
-        Output of :func:`fabric.decompose` with ``contact_point``; motions it lacks (e.g.
+        Output of :func:`fabric.decompose` with ``contact_point`` (or ``position``, ``arm_p``); motions it lacks (e.g.
         ``twisting`` in 2D) are skipped.
     motions : sequence of str
     **grid
@@ -611,7 +646,7 @@ def class_fractions(
     Parameters
     ----------
     out : xarray.Dataset
-        Output of :func:`fabric.decompose` with ``contact_point``.
+        Output of :func:`fabric.decompose` with ``contact_point`` (or ``position``, ``arm_p``).
     rolling : str
     classes : (time, contact) DataArray of int, optional
     grid : mapping, optional

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from .. import contacts
 from ..errors import YadeError
 from ..schema import ORIENTATION_CONVENTION, PARTICLES_OPTIONAL, QUATERNION
 from . import rigid_bodies
@@ -130,7 +131,7 @@ def as_bodies(ds: xr.Dataset, snapshots, clump_of: dict) -> xr.Dataset:
         kind = d["kind"][np.searchsorted(d["id"], clumps)]
         if (kind != _CLUMP_KIND).any():
             raise YadeError(f"{f}: clump ids {clumps[kind != _CLUMP_KIND][:10].tolist()} are no clump bodies")
-    state = {key: np.stack([s[yade] for s in states]) for key, yade in
+    state: dict[str, np.ndarray | None] = {key: np.stack([s[yade] for s in states]) for key, yade in
              (("position", "pos"), ("velocity", "vel"), ("spin", "angVel"))}
     state["orientation"] = np.stack([s["ori"] for s in states]) if all("ori" in s for s in states) else None
     # YADE does not wrap positions into the cell: a member and its clump are in one image
@@ -146,5 +147,5 @@ def as_bodies(ds: xr.Dataset, snapshots, clump_of: dict) -> xr.Dataset:
         {"source": "YADE clump body (state.pos, vel, angVel, ori)"})
 
 
-#: :func:`fabric.io.rigid_bodies.reference_offset`, importable from here as before
-reference_offset = rigid_bodies.reference_offset
+#: :func:`fabric.contacts.reference_offset`, importable from here as before
+reference_offset = contacts.reference_offset
