@@ -179,12 +179,10 @@ def writer_alone(directory: Path, work: Path) -> dict:
 
 
 _STAGES = r"""
-import collections, functools, json, sys, time, warnings
+import collections, functools, importlib, json, sys, time, warnings
 from pathlib import Path
 warnings.simplefilter("ignore")
 import pandas as pd
-import fabric.contacts as C
-import fabric.io.lammps as L
 from fabric.io import onepass
 from fabric.io.archive import to_archive
 spent = collections.Counter()
@@ -203,9 +201,23 @@ def timed(module, name, label):  # CPU seconds inside module.name, by label (inc
     setattr(module, name, outer)
 
 
-for module, name, label in ((L, "_read", "parse (read_dump)"), (L, "_lammps_frames", "frames (columns, checks)"),
-                            (L, "from_frames", "from_frames"), (C, "gather", "of which gather")):
-    timed(module, name, label)
+# Each stage is the first of its (module, name) spellings this checkout has, patched where it is
+# called from (a name imported by a module is that module's attribute): the io split of session 6
+# moved the parse from fabric.io.lammps._read to fabric.io.dump_series.read_files, from_frames to
+# fabric.io.dump_assembly, and later checkouts may move them again (a stage it lacks is left out).
+STAGES = (("parse (read_dump)", (("fabric.io.dump_series", "read_files"), ("fabric.io.lammps", "_read"))),
+          ("frames (columns, checks)", (("fabric.io.lammps", "_lammps_frames"),)),
+          ("from_frames", (("fabric.io.dump_assembly", "from_frames"), ("fabric.io.lammps", "from_frames"))),
+          ("of which gather", (("fabric.contacts", "gather"),)))
+for label, spellings in STAGES:
+    for module_name, name in spellings:
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError:
+            continue
+        if hasattr(module, name):
+            timed(module, name, label)
+            break
 spec = json.loads(sys.argv[1])
 job = onepass.Job("lammps", (spec["atoms"], spec["contacts"]), {"dt": spec["dt"]}, 64, {})
 if hasattr(onepass, "listed"):
@@ -275,7 +287,7 @@ def stages_report(rows, command, started, machine) -> str:
              "`onepass.read_range`, `summarise_block` and `to_archive` in one process, CPU seconds (best of the "
              "repeats; inclusive: `from_frames` holds `gather`), beside pandas.read_csv of the same files, for the "
              "code of each checkout, one after the other in this run.", "",
-             "| stage | " + " | ".join(Path(r["root"]).name for r in rows) + " |",
+             "| stage | " + " | ".join(Path(r["root"]).resolve().name for r in rows) + " |",
              "|---|" + "---|" * len(rows)]
     for name in names:
         lines.append(f"| {name} | " + " | ".join(f"{r['stages'].get(name, float('nan')):.3f}" for r in rows) + " |")
