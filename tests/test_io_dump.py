@@ -205,3 +205,57 @@ def test_a_gzip_series_read_on_several_threads_is_the_one_thread_dump(monkeypatc
     files = SERIES[::-1]  # named out of step order too
     monkeypatch.setattr(dump, "_MIN_TASK_BYTES", 0)
     _same(read_dump(files, threads=3), read_dump(files, threads=1))
+
+
+# ----------------------------------------------------------------------------- listing and digits
+
+
+_HEAD = b"ITEM: TIMESTEP\n160\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS pp pp pp\n0 1\n0 1\n0 1\nITEM: ATOMS id x\n"
+
+
+def _first_header_or_error(path, limit):
+    from fabric.io import dump_series
+
+    dump_series._first_header_of.cache_clear()
+    try:
+        return dump_series.first_header(str(path), limit)
+    except DumpError as err:
+        return str(err)
+
+
+@settings(max_examples=80, deadline=None)
+@given(lead=st.sampled_from([b"", b"ITEM: TIME\n0.5\n", b" " * 5000, b"\n" * 3, b"ITEM: UNITS\nsi\n" + b"#" * 4090 + b"\n"]),
+       step=st.sampled_from([b"160", b" 7 ", b"abc", b""]), rows=st.integers(0, 9000), cut=st.integers(0, 80000),
+       limit=st.sampled_from([1 << 20, 100, 5000]))
+def test_first_header_decides_on_a_few_kib_as_on_64(tmp_path_factory, lead, step, rows, cut, limit):
+    """first_header reads 4 KiB of a plain dump first (a series of thousands of files is listed
+    before any worker starts): the same step, ``ITEM: TIME`` flag, None or error message as with
+    the 64 KiB first read it had, wherever the file is cut."""
+    from fabric.io import dump_series
+
+    path = tmp_path_factory.mktemp("head") / "atoms.dump"
+    path.write_bytes((lead + _HEAD.replace(b"160", step) + b"1 0.5\n" * rows)[:cut])
+    small = _first_header_or_error(path, limit)
+    assert dump_series._FIRST_READ == 4096
+    try:
+        dump_series._FIRST_READ = 1 << 16  # the code path it had: 64 KiB first
+        assert _first_header_or_error(path, limit) == small
+    finally:
+        dump_series._FIRST_READ = 4096
+        dump_series._first_header_of.cache_clear()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1e300, 1e300).filter(lambda x: x != 0), min_size=1, max_size=30),  # %.1g keeps them finite
+       st.integers(1, 17))
+def test_printed_digits_counts_the_shortest_repr(values, printed):
+    """printed_digits counts each value's shortest round-trip digits (Python's repr) as
+    numpy's format_float_scientific(unique=True) does, for any float, printed with any digits."""
+    from fabric.io.dump_checks import printed_digits
+
+    values = np.array([float(f"%.{printed}g" % v) for v in values])
+    numpy_digits = max(len(np.format_float_scientific(x, unique=True, trim="-").split("e")[0].replace("-", "")
+                           .replace(".", "").lstrip("0")) for x in values)
+    assert printed_digits(values, least=1) == min(numpy_digits, 17)
+    assert printed_digits(values) == min(max(numpy_digits, 6), 17)
+    assert numpy_digits <= printed

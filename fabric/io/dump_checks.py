@@ -52,8 +52,10 @@ def printed_digits(values: np.ndarray, sample: int = 2000, least: int = 6) -> in
     if v.size == 0:
         return 17
     v = v[np.linspace(0, v.size - 1, min(sample, v.size)).astype(np.int64)]
-    digits = max(len(np.format_float_scientific(x, unique=True, trim="-").split("e")[0].replace("-", "")
-                     .replace(".", "").lstrip("0")) for x in v)
+    # Python's repr is the shortest string that reads back as the value (as numpy's
+    # format_float_scientific(unique=True), ~6x slower a value): its significant digits are
+    # those of the mantissa without sign, point, and the zeros either side
+    digits = max(len(repr(x).split("e")[0].replace("-", "").replace(".", "").strip("0")) for x in v.tolist())
     return min(max(digits, least), 17)
 
 

@@ -45,12 +45,19 @@ def _first_header_of(path: str, size: int, mtime_ns: int, limit: int) -> tuple[i
         f.seek(0)
         ended = True  # the text read is all there is
         if kind == "plain":
-            text = f.read(min(limit, 1 << 16))  # the header is the first lines: no need to read a whole file
-            ended = len(text) < min(limit, 1 << 16)
-            at = text.find(b"ITEM: TIMESTEP")
-            if not ended and (at < 0 or text.count(b"\n", at) < 2):
-                text += f.read(limit - len(text))
-                ended = len(text) < limit
+            # The header is the first lines: a small read holds it (a series of thousands of files
+            # is listed by its parent process before any worker starts: this is serial time).
+            # Where it may not (a blank start, no whole step line yet), the text read is 64 KiB
+            # (then up to ``limit``), as before the small read.
+            text = f.read(min(limit, _FIRST_READ))
+            ended = len(text) < min(limit, _FIRST_READ)
+            if not ended and not _step_decided(text):
+                text += f.read(min(limit, 1 << 16) - len(text))
+                ended = len(text) < min(limit, 1 << 16)
+                at = text.find(b"ITEM: TIMESTEP")
+                if not ended and (at < 0 or not _two_lines_after(text, at)):
+                    text += f.read(limit - len(text))
+                    ended = len(text) < limit
         else:
             d = {"gzip": lambda: zlib.decompressobj(wbits=31), "bz2": bz2.BZ2Decompressor,
                  "xz": lzma.LZMADecompressor}[kind]()
@@ -80,6 +87,30 @@ def _first_header_of(path: str, size: int, mtime_ns: int, limit: int) -> tuple[i
             return None
         raise DumpError(f"{path}: no 'ITEM: TIMESTEP' with a step in its first {len(text)} bytes") from None
     return step, b"ITEM: TIME\n" in text[:at]
+
+
+#: Bytes of a plain dump read first by :func:`first_header` (its header is ~300 bytes).
+_FIRST_READ = 4096
+
+
+def _two_lines_after(text: bytes, at: int) -> bool:
+    """At least two newlines in ``text`` from ``at`` on (found, not counted to the end)."""
+    first = text.find(b"\n", at)
+    return first >= 0 and text.find(b"\n", first + 1) >= 0
+
+
+def _step_decided(text: bytes) -> bool:
+    """What :func:`first_header` returns is decided by ``text`` alone, as by any longer
+    prefix of the file: its first 4096 bytes are not blank and it holds ``ITEM: TIMESTEP``
+    with the whole next line, an integer step."""
+    at = text.find(b"ITEM: TIMESTEP")
+    if at < 0 or not text[:4096].strip() or not _two_lines_after(text, at):
+        return False
+    try:
+        int(text[at:].split(b"\n", 2)[1])
+    except ValueError:
+        return False
+    return True
 
 
 @dataclasses.dataclass(frozen=True)
