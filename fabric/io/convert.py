@@ -57,7 +57,7 @@ from .archive import (ArchiveError, check_series, codec_of, open_archive, open_n
 from .join import replace_snapshot
 from .lammps import iter_lammps, iter_liggghts
 from .locking import archive_lock
-from .onepass import Job, RangeResult, default_workers, listed, part_range, plan, ranges_in_order
+from .onepass import Job, RangeResult, default_workers, listed, part_range, plan, process_pool, ranges_in_order
 from .parts import codec as parts_codec
 from .parts import commit_part, is_parts_archive, part_count, require_parts_archive
 from .parts import replace_snapshot as replace_parts_snapshot
@@ -260,9 +260,13 @@ def convert(
                                        f"{found['engine']} data")
         start = _resume_from(name, done)
 
+        n_bytes = sum(os.path.getsize(f) for f in files)
+        # the worker processes start while the series is listed and planned (their count
+        # capped by the ranges' below: one more idle worker at most costs its start)
+        asked = _workers(workers, scheduler, len(files), n_bytes)
+        pool = locks.enter_context(process_pool(asked)) if asked > 1 else None
         job = listed(Job(name, sources, dict(reader_options), int(block), summary_kwargs, archive=out is not None))
         ranges = plan(job, start)
-        n_bytes = sum(os.path.getsize(f) for f in files)
         n_workers = _workers(workers, scheduler, len(ranges), n_bytes)
         if n_workers != 1:
             _refuse_unpicklable(job)
@@ -274,9 +278,9 @@ def convert(
             shutil.rmtree(staging, ignore_errors=True)
             staging.mkdir()
             results = ranges_in_order(job, ranges, n_workers, scheduler, task=part_range,
-                                      task_args=(str(staging), {"chunks": chunks, "compression": codec}))
+                                      task_args=(str(staging), {"chunks": chunks, "compression": codec}), pool=pool)
         else:
-            results = ranges_in_order(job, ranges, n_workers, scheduler)
+            results = ranges_in_order(job, ranges, n_workers, scheduler, pool=pool)
         try:
             if as_parts:
                 _commit_parts(results, bar, out, summary, codec, done)

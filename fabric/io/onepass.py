@@ -28,8 +28,10 @@ archive would.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import multiprocessing
 import os
+import threading
 import warnings
 from collections import deque
 from collections.abc import Iterator, Mapping
@@ -41,7 +43,7 @@ import numpy as np
 import xarray as xr
 
 __all__ = ["Job", "Range", "RangeResult", "listed", "plan", "read_range", "convert_range", "write_range",
-           "part_range", "ranges_in_order", "summary_inputs", "summarise_block"]
+           "part_range", "process_pool", "ranges_in_order", "summary_inputs", "summarise_block"]
 
 
 @dataclass(frozen=True)
@@ -270,14 +272,44 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def process_pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
+    """``workers`` processes for :func:`ranges_in_order`, spawned by a forkserver (no
+    inherited state; it imports the conversion's modules once, before forking them),
+    starting now: a thread submits one :func:`_started` task a worker, so that the
+    forkserver's imports and the workers' start (seconds, a process's first submit waits
+    for them) run while this process lists and plans the series, which is serial time
+    too (seconds at thousands of files). The caller shuts the pool down."""
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if context.get_start_method() == "forkserver":
+        context.set_forkserver_preload(["fabric.io.onepass", "fabric.io.convert", "fabric.pipeline"])
+    pool = concurrent.futures.ProcessPoolExecutor(workers, mp_context=context)
+
+    def start():
+        try:
+            for _ in range(workers):
+                pool.submit(_started)
+        except RuntimeError:  # shut down before its processes started (an error while listing)
+            pass
+
+    threading.Thread(target=start, name="fabric-workers-start", daemon=True).start()
+    return pool
+
+
+def _started() -> None:
+    """A worker's first task: nothing (it makes the pool start its processes)."""
+
+
 def ranges_in_order(job: Job, ranges: list[Range], workers: int = 1, scheduler=None,
-                    in_flight: int | None = None, task=convert_range, task_args: tuple = ()) -> Iterator[RangeResult]:
+                    in_flight: int | None = None, task=convert_range, task_args: tuple = (),
+                    pool: concurrent.futures.Executor | None = None) -> Iterator[RangeResult]:
     """:func:`convert_range` of every range, yielded in order, warnings raised again.
 
-    ``workers`` processes (spawned by a forkserver: no inherited state), or this process
-    for 1; or the dask.distributed cluster at ``scheduler`` (an address or a Client). At
-    most ``in_flight`` ranges (default twice the workers) are submitted and not yet
-    consumed, which bounds the memory. ``task(job, range, *task_args)`` replaces
+    ``workers`` processes (spawned by a forkserver: no inherited state; ``pool``, a
+    :func:`process_pool` started before, is used as they are, and left running), or
+    this process for 1; or the dask.distributed cluster at ``scheduler`` (an address or
+    a Client). At most ``in_flight`` ranges (default twice the workers) are submitted and
+    not yet consumed, which bounds the memory. ``task(job, range, *task_args)`` replaces
     :func:`convert_range` (e.g. :func:`part_range`).
     """
     if scheduler is not None:
@@ -290,11 +322,9 @@ def ranges_in_order(job: Job, ranges: list[Range], workers: int = 1, scheduler=N
             _raise_again(result.caught)
             yield result
         return
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    if context.get_start_method() == "forkserver":
-        context.set_forkserver_preload(["fabric.io.onepass", "fabric.io.convert", "fabric.pipeline"])
-    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+    with contextlib.ExitStack() as own:
+        if pool is None:
+            pool = own.enter_context(process_pool(workers))
         yield from _bounded(lambda rng: pool.submit(task, job, rng, *task_args), ranges,
                             in_flight or 2 * workers, lambda f: f.result(), lambda f: f.cancel())
 
