@@ -139,7 +139,9 @@ def _write_manifest(directory: Path, manifest: dict) -> None:
     tmp = directory / f".{MANIFEST}.tmp-{os.getpid()}"
     try:
         with open(tmp, "w") as f:
-            json.dump(manifest, f, indent=1)
+            # compact, in one string: json's C encoder (with indent= it runs in Python, ~3x slower,
+            # and a conversion rewrites the manifest, which lists every snapshot, at each commit)
+            f.write(json.dumps(manifest))
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, directory / MANIFEST)
