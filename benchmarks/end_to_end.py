@@ -294,6 +294,11 @@ def stages_report(rows, command, started, machine) -> str:
     lines.append("| pandas.read_csv (same files) | " + " | ".join(f"{r['pandas']:.3f}" for r in rows) + " |")
     lines.append("| **x pandas.read_csv** (its seconds / the range's) | " + " | ".join(
         f"**{r['pandas'] / r['stages']['the range, end to end']:.2f}**" for r in rows) + " |")
+    # each checkout's pandas ran in its own process, minutes apart on a shared machine: against
+    # the fastest of them too, so that a slower pandas does not flatter one checkout
+    fastest = min(r["pandas"] for r in rows)
+    lines.append("| x the run's fastest pandas.read_csv | " + " | ".join(
+        f"{fastest / r['stages']['the range, end to end']:.2f}" for r in rows) + " |")
     return "\n".join(lines) + "\n"
 
 
