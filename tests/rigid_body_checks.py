@@ -66,3 +66,16 @@ def assert_only_table_1_dependent_motions_move(ds, seed: int, size: float) -> No
             assert change <= bound, (name, change / bound)
         else:
             assert change > 1e3 * bound, (name, change / bound)
+
+
+def lammps_member_offsets(ds, set_up: int, dt: float) -> np.ndarray:
+    """(time, particle, i): x_cm - x_member in the image LAMMPS placed the member in, with the
+    box of the step before (fix deform changes it at the end of a step, after the members moved),
+    at the run's set-up snapshot (step ``set_up``) with the dumped box; ``dt`` the time step [s]."""
+    centre = ds["clump_position"].sel(clump=ds["body"]).transpose("time", "particle", "i").values
+    raw = centre - ds["position"].transpose("time", "particle", "i").values
+    cell = ds["cell"].transpose("time", "i", "j").values
+    k = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), raw))
+    lag = (ds["step"].values != set_up)[:, None, None] * dt
+    before = cell - lag * ds["cell_rate"].transpose("time", "i", "j").values
+    return raw - np.einsum("tij,tpj->tpi", before, k)

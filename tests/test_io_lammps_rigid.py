@@ -27,7 +27,8 @@ from fabric.io import iter_lammps, read_lammps
 from fabric.io.convert import convert
 from fabric.io.dump import DumpError
 
-from .rigid_body_checks import EPS, assert_numba_equals_numpy, assert_only_table_1_dependent_motions_move, norm, relative_velocity
+from .rigid_body_checks import (EPS, assert_numba_equals_numpy, assert_only_table_1_dependent_motions_move, lammps_member_offsets,
+                                norm, relative_velocity)
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "lammps", "rigid")
 FILES = {k: os.path.join(DATA, f"{k}_*.dump.gz") for k in ("atoms", "pairs", "bodies")}
@@ -56,16 +57,7 @@ def plain():
 
 
 def _member_offsets(ds):
-    """(time, particle, i): x_cm - x_member in the image LAMMPS placed the member in, with the
-    box of the step before (fix deform changes it at the end of a step, after the members moved),
-    at the recorded run's set-up snapshot (step 10000, in.rigid) with the dumped box."""
-    centre = ds["clump_position"].sel(clump=ds["body"]).transpose("time", "particle", "i").values
-    raw = centre - ds["position"].transpose("time", "particle", "i").values
-    cell = ds["cell"].transpose("time", "i", "j").values
-    k = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), raw))
-    lag = (ds["step"].values != SET_UP)[:, None, None] * DT
-    before = cell - lag * ds["cell_rate"].transpose("time", "i", "j").values
-    return raw - np.einsum("tij,tpj->tpi", before, k)
+    return lammps_member_offsets(ds, SET_UP, DT)
 
 
 def _member_frame(ds):

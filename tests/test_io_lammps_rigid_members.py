@@ -25,7 +25,8 @@ from fabric.cli import main
 from fabric.checks import FabricWarning
 from fabric.io import iter_lammps, read_lammps
 from fabric.io.dump import DumpError
-from fabric.kinematics import move_reference
+
+from .rigid_body_checks import assert_only_table_1_dependent_motions_move, lammps_member_offsets
 
 HERE = os.path.join(os.path.dirname(__file__), "data", "lammps")
 DATA = os.path.join(HERE, "rigid_molecule")
@@ -35,8 +36,6 @@ SET_UP = 10000  # the recorded run's first step: its snapshot is written in the 
 POSITION_DIGIT = 1e-12  # m, below 0.01 m
 POSITION_UNIT = 1e-11  # m, the last digit of a position in [0.01 m, 0.011 m)
 PRINTED = 5e-10
-INDEPENDENT = ("deformation", "normal_deformation", "sliding", "rolling_1", "twisting", "rolling_3")
-DEPENDENT = ("rolling_2", "rigid_velocity", "rigid_spin")
 EPS = np.finfo(float).eps
 
 
@@ -66,14 +65,7 @@ def _fix_rigid_array():
 
 
 def _member_offsets(ds):
-    """x_cm - x_member in the image LAMMPS placed the member in (box of the step before; set-up: dumped)."""
-    centre = ds["clump_position"].sel(clump=ds["body"]).transpose("time", "particle", "i").values
-    raw = centre - ds["position"].transpose("time", "particle", "i").values
-    cell = ds["cell"].transpose("time", "i", "j").values
-    k = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), raw))
-    lag = (ds["step"].values != SET_UP)[:, None, None] * DT
-    before = cell - lag * ds["cell_rate"].transpose("time", "i", "j").values
-    return raw - np.einsum("tij,tpj->tpi", before, k)
+    return lammps_member_offsets(ds, SET_UP, DT)
 
 
 def _turned(ds):
@@ -161,21 +153,7 @@ def test_relative_velocity_at_the_contact_is_the_one_lammps_computes(rigid, plai
                                                                 HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), size=st.floats(1e-4, 1e-2))
 def test_only_type_2_rolling_and_the_rigid_motion_depend_on_the_reference_point(rigid, seed, size):
-    ds = rigid
-    offset = xr.DataArray(np.random.default_rng(seed).uniform(-size, size, (ds.sizes["time"], ds.sizes["clump"], 3)),
-                          dims=("time", "clump", "i"), coords={"clump": ds["clump"].values})
-    moved = ds.copy()
-    for s in ("p", "q"):
-        d = offset.sel(clump=ds[f"body_{s}"]).transpose(*ds[f"arm_{s}"].dims).values
-        arm, velocity = move_reference(ds[f"velocity_{s}"].values, ds[f"spin_{s}"].values, ds[f"arm_{s}"].values, d)
-        moved[f"arm_{s}"] = ds[f"arm_{s}"].copy(data=arm)
-        moved[f"velocity_{s}"] = ds[f"velocity_{s}"].copy(data=velocity)
-    a, b = fabric.decompose(ds, backend="numpy"), fabric.decompose(moved, backend="numpy")
-    reach = float(np.abs(ds["position"]).max()) + size
-    for name in INDEPENDENT + DEPENDENT:
-        bound = 64 * EPS * (float(np.abs(a[name]).max()) + float(np.abs(ds["spin"]).max()) * reach)
-        change = float(np.abs(b[name] - a[name]).max())
-        assert change <= bound if name in INDEPENDENT else change > 1e3 * bound, (name, change / bound)
+    assert_only_table_1_dependent_motions_move(rigid, seed, size)
 
 
 def test_configuration_increments_run_where_the_bodies_have_orientations(rigid):
