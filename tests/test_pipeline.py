@@ -264,6 +264,24 @@ def test_one_pass_kernels_match_numpy():
                                   np.where(active, np.sqrt(sq.sum(-1)), np.nan))
 
 
+@pytest.mark.parametrize("n", [0, 1, 7, 8, 9, 127, 128, 129, 136, 300, 1000, 4096, 4097, 70001])
+def test_the_second_pass_sums_in_numpys_order(n):
+    """The fused second pass's NaN-as-0 sum of a row is numpy.sum's of the NaN-zeroed row,
+    bit for bit (numpy's pairwise order: leaves of <= 128 values, 8 accumulators), for sizes
+    around each of its branches; wide-ranging magnitudes make another order show."""
+    from fabric.analyses import summary as _summary
+
+    rng = np.random.default_rng(n)
+    x = rng.standard_normal((3, n)) * np.exp(rng.uniform(-20, 20, (3, n)))
+    x[rng.uniform(size=x.shape) < 0.2] = np.nan
+    x[1, : min(n, 3)] = -0.0
+    want = np.sum(np.where(np.isnan(x), 0.0, x), axis=1)
+    got = np.array([_summary._pairwise_sum(row) for row in x])
+    np.testing.assert_array_equal(got.view(np.uint64), want.view(np.uint64))
+    if n > 128:  # (the check can fail: a plain left fold gives other bits here)
+        assert not np.array_equal(np.array([sum(np.nan_to_num(row), 0.0) for row in x]), want)
+
+
 def test_options_the_one_pass_does_not_cover_take_the_composed_path(hard_motions):
     from fabric.analyses import summary as _summary
 

@@ -118,7 +118,7 @@ import json
 from fabric import value_counts
 from fabric.analyses import coefficients, reductions, summary
 from fabric.io import dump_parse, dump_scan
-kernels = [dump_scan.skip_lines, summary._vector_norms, summary._class_counts, summary._ratio_counts,
+kernels = [dump_scan.skip_lines, summary._vector_norms, summary._second_pass,
            reductions._moments, reductions._moments2_self3, coefficients._weighted_sums,
            dump_parse._parse_block, value_counts.count]
 print(json.dumps({"registries": [m for m in ("numba.np.arraymath", "numba.np.linalg", "scipy.linalg") if m in sys.modules],
@@ -137,7 +137,7 @@ def test_a_new_process_loads_the_analysis_and_parser_kernels_without_the_registr
     child = json.loads(done.stdout.strip().splitlines()[-1])
     assert child["registries"] == []
     assert child["misses"] == 0
-    assert set(child["used"]) >= {"_vector_norms", "_class_counts", "_moments", "_moments2_self3",
+    assert set(child["used"]) >= {"_vector_norms", "_second_pass", "_moments", "_moments2_self3",
                                   "_weighted_sums", "skip_lines", "_parse_block", "count"}
     here, there = np.load(tmp_path / "here.npz"), np.load(tmp_path / "child.npz")
     assert sorted(here) == sorted(there)

@@ -31,6 +31,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import dask.array as dsa
+import numba
 import numpy as np
 import xarray as xr
 
@@ -94,48 +95,108 @@ def _norms(active: np.ndarray, v: np.ndarray, vector: bool, skipna: bool = False
 
 
 def _magnitudes_block(active, sliding, rolling, skipna_r):
-    """(2, t, c): ``|sliding|``, ``|rolling|`` where active, NaN elsewhere."""
+    """(2, t, c): ``|sliding|``, ``|rolling|`` where active, NaN elsewhere, each written
+    into its half of the block (no temporary)."""
+    active = np.ascontiguousarray(active)
     out = np.empty((2,) + active.shape)
-    out[0] = _norms(active, one_block(sliding), True)
-    out[1] = _norms(active, one_block(rolling), True, skipna_r)
+    for k, (v, skipna) in enumerate(((sliding, False), (rolling, skipna_r))):
+        _vector_norms(active, np.ascontiguousarray(one_block(v), dtype=np.float64), skipna, out[k])
     return out
 
 
+@numba.njit(nogil=True, cache=True, inline="always")
+def _leaf_sum(x, lo, n):
+    # numpy's pairwise_sum on a leaf (n <= 128): a left fold below 8 values, else 8
+    # accumulators combined as ((0+1)+(2+3))+((4+5)+(6+7)), then the rest; NaN as 0.
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += 0.0 if np.isnan(x[i]) else x[i]
+        return res
+    acc = np.empty(8)
+    for j in range(8):
+        acc[j] = 0.0 if np.isnan(x[lo + j]) else x[lo + j]
+    i = 8
+    while i < n - n % 8:
+        for j in range(8):
+            v = x[lo + i + j]
+            acc[j] += 0.0 if np.isnan(v) else v
+        i += 8
+    res = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+    for k in range(lo + i, lo + n):
+        res += 0.0 if np.isnan(x[k]) else x[k]
+    return res
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def _pairwise_sum(x):
+    # numpy.sum of a contiguous row with NaN as 0, bit for bit: numpy's pairwise_sum halves
+    # n > 128 at n2 = n // 2 rounded down to a multiple of 8 and adds left + right (here an
+    # explicit stack, post-order, for numba's cache); the reduction adds that to 0.0.
+    n_all = x.shape[0]
+    los, ns, states = np.empty(64, np.int64), np.empty(64, np.int64), np.empty(64, np.int64)
+    vals = np.empty(64)
+    sp, vp = 0, 0
+    los[0], ns[0], states[0] = 0, n_all, 0
+    while sp >= 0:
+        lo, n = los[sp], ns[sp]
+        if n <= 128:
+            vals[vp] = _leaf_sum(x, lo, n)
+            vp += 1
+            sp -= 1
+            continue
+        n2 = n // 2
+        n2 -= n2 % 8
+        if states[sp] == 0:
+            states[sp] = 1
+            sp += 1
+            los[sp], ns[sp], states[sp] = lo, n2, 0
+        elif states[sp] == 1:
+            states[sp] = 2
+            sp += 1
+            los[sp], ns[sp], states[sp] = lo + n2, n - n2, 0
+        else:
+            vp -= 1
+            vals[vp - 1] = vals[vp - 1] + vals[vp]
+            sp -= 1
+    return 0.0 + vals[0]
+
+
 @lazy(nogil=True)
-def _class_counts(s, r, cut, ratio, out):
-    # classify: rolling if |r| > ratio |s|, quiescent if both < cut, none if either is NaN
+def _second_pass(s, r, active, cut, ratio, edges, histogram, classes, count, sums, bins):
+    # Per snapshot of the block, in one read of |s| and |r| (t, c):
+    # classes: classify's counts -- rolling if |r| > ratio |s|, quiescent if both < cut,
+    #   none if either is NaN;
+    # count: active contacts;
+    # sums: |s| and |r| summed with NaN as 0 (DataArray.sum's nansum, numpy's order);
+    # bins (if histogram): ratio_distribution's bin of |r| / |s| (inf where s = 0 < r)
+    #   among the edges (searchsorted side="right"), the outer bins open-ended; contacts
+    #   with r = s = 0 or NaN are left out.
     t_n, c_n = s.shape
+    nb = edges.shape[0] - 1
     for t in range(t_n):
+        n_active = 0
         for c in range(c_n):
+            if active[t, c]:
+                n_active += 1
             sv, rv = s[t, c], r[t, c]
             if np.isnan(sv) or np.isnan(rv):
                 continue
             if rv < cut[t] and sv < cut[t]:
-                out[t, 2] += 1.0
+                classes[t, 2] += 1.0
             elif rv > ratio * sv:
-                out[t, 0] += 1.0
+                classes[t, 0] += 1.0
             else:
-                out[t, 1] += 1.0
-    return out
-
-
-@lazy(nogil=True)
-def _ratio_counts(s, r, edges, out):
-    # ratio_distribution: bin of |r| / |s| (inf where s = 0 < r) among the edges, the
-    # outer bins open-ended; contacts with r = s = 0 or NaN are left out
-    t_n, c_n = s.shape
-    nb = edges.shape[0] - 1
-    for t in range(t_n):
-        for c in range(c_n):
-            sv, rv = s[t, c], r[t, c]
-            if np.isnan(sv) or np.isnan(rv) or not (rv > 0 or sv > 0):
-                continue
-            q = rv / sv if sv > 0 else np.inf
-            k = 0
-            while k <= nb and edges[k] <= q:  # searchsorted(edges, q, side="right")
-                k += 1
-            out[t, min(max(k - 1, 0), nb - 1)] += 1.0
-    return out
+                classes[t, 1] += 1.0
+            if histogram and (rv > 0 or sv > 0):
+                q = rv / sv if sv > 0 else np.inf
+                k = 0
+                while k <= nb and edges[k] <= q:
+                    k += 1
+                bins[t, min(max(k - 1, 0), nb - 1)] += 1.0
+        count[t] = n_active
+        sums[t, 0] = _pairwise_sum(s[t])
+        sums[t, 1] = _pairwise_sum(r[t])
 
 
 def _row_medians(x: np.ndarray) -> np.ndarray:
@@ -179,21 +240,29 @@ def _sums_block(s, r, cut, active, *rest, ratio, edges, layout, fabric):
     fmask, normal, extras = (rest[0], rest[1], rest[2:]) if fabric else (None, None, rest)
     t = s.shape[0]
     s, r = np.ascontiguousarray(s), np.ascontiguousarray(r)
-    cols = []
     cut = np.ascontiguousarray(np.broadcast_to(cut, (t,)), dtype=np.float64)
+    edges = np.ascontiguousarray(edges, dtype=np.float64)
+    classes, count = np.zeros((t, len(rs.CLASSES))), np.empty((t, 1))
+    sums, bins = np.empty((t, 2)), np.zeros((t, len(edges) - 1))
+    histogram = any(kind == "ratio" for kind, _ in layout)
+    _second_pass(s, r, np.ascontiguousarray(active), cut, float(ratio), edges, histogram, classes, count[:, 0],
+                 sums, bins)
+    cols = []
     for kind, arg in layout:
         if kind == "classes":
-            cols.append(_class_counts(s, r, cut, float(ratio), np.zeros((t, len(rs.CLASSES)))))
+            cols.append(classes)
         elif kind == "count":
-            cols.append(np.sum(active, axis=1).astype(np.float64)[:, None])
+            cols.append(count)
         elif kind == "fabric":
             cols.append(masked_moments(fmask, normal))
         elif kind == "mean":
             source, index, vector, skipna = arg
-            mag = s if source == "s" else r if source == "r" else _norms(active, extras[index], vector, skipna)
-            cols.append(_nansum(mag)[:, None])
+            if source in ("s", "r"):
+                cols.append(sums[:, :1] if source == "s" else sums[:, 1:])
+            else:
+                cols.append(_nansum(_norms(active, extras[index], vector, skipna))[:, None])
         elif kind == "ratio":
-            cols.append(_ratio_counts(s, r, np.asarray(edges, np.float64), np.zeros((t, len(edges) - 1))))
+            cols.append(bins)
     return np.concatenate(cols, axis=1)
 
 
