@@ -105,26 +105,35 @@ def _magnitudes_block(active, sliding, rolling, skipna_r):
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
+def _zeroed(v):
+    return 0.0 if np.isnan(v) else v
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
 def _leaf_sum(x, lo, n):
     # numpy's pairwise_sum on a leaf (n <= 128): a left fold below 8 values, else 8
     # accumulators combined as ((0+1)+(2+3))+((4+5)+(6+7)), then the rest; NaN as 0.
     if n < 8:
         res = 0.0
         for i in range(lo, lo + n):
-            res += 0.0 if np.isnan(x[i]) else x[i]
+            res += _zeroed(x[i])
         return res
-    acc = np.empty(8)
-    for j in range(8):
-        acc[j] = 0.0 if np.isnan(x[lo + j]) else x[lo + j]
-    i = 8
-    while i < n - n % 8:
-        for j in range(8):
-            v = x[lo + i + j]
-            acc[j] += 0.0 if np.isnan(v) else v
+    a0, a1, a2, a3 = _zeroed(x[lo]), _zeroed(x[lo + 1]), _zeroed(x[lo + 2]), _zeroed(x[lo + 3])
+    a4, a5, a6, a7 = _zeroed(x[lo + 4]), _zeroed(x[lo + 5]), _zeroed(x[lo + 6]), _zeroed(x[lo + 7])
+    i, end = lo + 8, lo + n - n % 8
+    while i < end:
+        a0 += _zeroed(x[i])
+        a1 += _zeroed(x[i + 1])
+        a2 += _zeroed(x[i + 2])
+        a3 += _zeroed(x[i + 3])
+        a4 += _zeroed(x[i + 4])
+        a5 += _zeroed(x[i + 5])
+        a6 += _zeroed(x[i + 6])
+        a7 += _zeroed(x[i + 7])
         i += 8
-    res = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
-    for k in range(lo + i, lo + n):
-        res += 0.0 if np.isnan(x[k]) else x[k]
+    res = ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))
+    for k in range(i, lo + n):
+        res += _zeroed(x[k])
     return res
 
 
@@ -170,30 +179,35 @@ def _second_pass(s, r, active, cut, ratio, edges, histogram, classes, count, sum
     # count: active contacts;
     # sums: |s| and |r| summed with NaN as 0 (DataArray.sum's nansum, numpy's order);
     # bins (if histogram): ratio_distribution's bin of |r| / |s| (inf where s = 0 < r)
-    #   among the edges (searchsorted side="right"), the outer bins open-ended; contacts
-    #   with r = s = 0 or NaN are left out.
+    #   among the sorted edges (searchsorted side="right", a binary search), the outer
+    #   bins open-ended; contacts with r = s = 0 or NaN are left out.
     t_n, c_n = s.shape
     nb = edges.shape[0] - 1
     for t in range(t_n):
-        n_active = 0
+        n_active = n_rolling = n_sliding = n_quiescent = 0
+        ct = cut[t]
         for c in range(c_n):
-            if active[t, c]:
-                n_active += 1
+            n_active += active[t, c]
             sv, rv = s[t, c], r[t, c]
             if np.isnan(sv) or np.isnan(rv):
                 continue
-            if rv < cut[t] and sv < cut[t]:
-                classes[t, 2] += 1.0
+            if rv < ct and sv < ct:
+                n_quiescent += 1
             elif rv > ratio * sv:
-                classes[t, 0] += 1.0
+                n_rolling += 1
             else:
-                classes[t, 1] += 1.0
+                n_sliding += 1
             if histogram and (rv > 0 or sv > 0):
                 q = rv / sv if sv > 0 else np.inf
-                k = 0
-                while k <= nb and edges[k] <= q:
-                    k += 1
-                bins[t, min(max(k - 1, 0), nb - 1)] += 1.0
+                lo, hi = 0, nb + 1  # k = the number of edges <= q (sorted edges)
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if edges[mid] <= q:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                bins[t, min(max(lo - 1, 0), nb - 1)] += 1.0
+        classes[t, 0], classes[t, 1], classes[t, 2] = n_rolling, n_sliding, n_quiescent
         count[t] = n_active
         sums[t, 0] = _pairwise_sum(s[t])
         sums[t, 1] = _pairwise_sum(r[t])
