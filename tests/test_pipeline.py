@@ -242,7 +242,8 @@ def test_one_pass_summary_without_active_is_the_composed_one(planar):
 
 def test_one_pass_kernels_match_numpy():
     """The fused path's numba kernels against numpy's own: row medians (numpy.nanmedian, odd
-    and even counts, ties, NaN rows, the < 600 and >= 600 paths) and vector norms."""
+    and even counts, ties, NaN rows, the < 600 and >= 600 paths; of a whole array and of its
+    blocks along contacts) and vector norms."""
     from fabric.analyses import summary as _summary
 
     rng = np.random.default_rng(5)
@@ -254,6 +255,7 @@ def test_one_pass_kernels_match_numpy():
         with np.errstate(all="ignore"), pytest.warns(RuntimeWarning, match="All-NaN"):
             want = np.nanmedian(x, axis=1)
         np.testing.assert_array_equal(_summary._row_medians(x), want)
+        np.testing.assert_array_equal(_summary._row_medians(np.array_split(x, 3, axis=1)), want)  # as blocks
     v = rng.standard_normal((3, 50, 3)) * np.exp(rng.uniform(-30, 30, (3, 50, 3)))
     v[0, 0, 1] = np.nan
     active = rng.uniform(size=(3, 50)) < 0.8

@@ -213,33 +213,37 @@ def _second_pass(s, r, active, cut, ratio, edges, histogram, classes, count, sum
         sums[t, 1] = _pairwise_sum(r[t])
 
 
-def _row_medians(x: np.ndarray) -> np.ndarray:
-    """numpy.nanmedian of each row of ``x`` (t, c), NaN for a row without a number: the
+def _row_medians(x: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
+    """numpy.nanmedian of each row of ``x`` (t, c), or of the rows of blocks side by side
+    along ``c`` (a list: no concatenated copy), NaN for a row without a number: the
     middle order statistic, or the mean ``(lo + hi) / 2`` of the two middle ones, as
-    numpy.median. numpy, a row at a time: numba's ``np.partition`` lives in
-    ``numba.np.arraymath``, whose import (scipy.linalg with it) costs ~0.3 s of a new process."""
-    out = np.full(x.shape[0], np.nan)
-    for t, row in enumerate(x):
-        values = row[~np.isnan(row)]
+    numpy.median. The values' order does not matter (order statistics; magnitudes are never
+    -0). numpy, a row at a time: numba's ``np.partition`` lives in ``numba.np.arraymath``,
+    whose import (scipy.linalg with it) costs ~0.3 s of a new process."""
+    blocks = [x] if isinstance(x, np.ndarray) else list(x)
+    out = np.full(blocks[0].shape[0], np.nan)
+    for t in range(out.size):
+        rows = [b[t] for b in blocks]
+        values = rows[0][~np.isnan(rows[0])] if len(rows) == 1 else np.concatenate([r[~np.isnan(r)] for r in rows])
         n = values.size
         if n:
-            part = np.partition(values, n // 2)
-            hi = part[n // 2]
-            out[t] = hi if n % 2 else (part[: n // 2].max() + hi) / 2.0
+            values.partition(n // 2)  # (in place: ``values`` is a fresh array; np.partition copies it)
+            hi = values[n // 2]
+            out[t] = hi if n % 2 else (values[: n // 2].max() + hi) / 2.0
     return out
 
 
-def _row_medians_of_block(block: np.ndarray) -> np.ndarray:
+def _row_medians_of_blocks(blocks: list[np.ndarray]) -> np.ndarray:
     # A module-level function, not a lambda: a dask worker process looks it up by name.
-    return _row_medians(np.ascontiguousarray(block))
+    return _row_medians(blocks)
 
 
 def _median_rate(s: xr.DataArray) -> xr.DataArray:
     """``rolling_sliding``'s median sliding rate of each snapshot (NaN where none)."""
     if not isinstance(s.data, dsa.Array):
         return s[:, 0].copy(data=_row_medians(np.ascontiguousarray(s.data)))
-    whole = s.data.rechunk({1: -1})
-    data = whole.map_blocks(_row_medians_of_block, drop_axis=1, dtype=np.float64, meta=np.empty((0,)))
+    data = dsa.blockwise(_row_medians_of_blocks, "t", s.data, "tc", concatenate=False, dtype=np.float64,
+                         meta=np.empty((0,)))
     return s[:, 0].copy(data=data)
 
 
