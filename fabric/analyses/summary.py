@@ -12,16 +12,17 @@ functions per ``(time, contact)`` block (numba kernels and numpy), one task each
 2. the characteristic rate (the median ``|sliding|`` of each snapshot) over the first
    pass's output (the one step that needs a whole snapshot: one float per contact);
 3. :func:`_sums_block`: per-snapshot partial sums over the block's contacts (most from one
-   kernel, :func:`_second_pass`) -- class counts, active count, ``masked_moments`` of the normals, sums of motion magnitudes,
-   histogram counts -- packed in one array and added over the contact blocks.
+   kernel, :func:`_second_pass`) -- class counts, active count, ``masked_moments`` of the
+   normals, sums of motion magnitudes, histogram counts -- packed in one array and added
+   over the contact blocks.
 
 The operations, their order and the blocks are those of the composed path, so the results
 are identical bit for bit (``tests/test_pipeline.py`` checks it on numpy and dask input):
 elementwise values are the same IEEE operations in numpy's order (``(x^2 + y^2) + z^2``;
 order statistics for the median; counts are exact); every sum over contacts is, per block,
 ``numpy.sum`` of the same values or a kernel in its pairwise order (``_pairwise_sum``), and
-the blocks' partial sums are added by dask's tree in the same layout (each mean's partials along a contiguous axis, as ``DataArray.sum``
-does; the moments as ``contact_sum`` does). Options this path does not cover
+the blocks' partial sums are added by dask's tree in the same layout (each mean's partials
+along a contiguous axis, as ``DataArray.sum`` does; the moments as ``contact_sum`` does). Options this path does not cover
 (:func:`covers`) take the composed path.
 """
 
