@@ -22,7 +22,8 @@ elementwise values are the same IEEE operations in numpy's order (``(x^2 + y^2) 
 order statistics for the median; counts are exact); every sum over contacts is, per block,
 ``numpy.sum`` of the same values or a kernel in its pairwise order (``_pairwise_sum``), and
 the blocks' partial sums are added by dask's tree in the same layout (each mean's partials
-along a contiguous axis, as ``DataArray.sum`` does; the moments as ``contact_sum`` does). Options this path does not cover
+along a contiguous axis, as ``DataArray.sum`` does; the moments as ``contact_sum`` does).
+Options this path does not cover
 (:func:`covers`) take the composed path.
 """
 
