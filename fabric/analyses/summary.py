@@ -11,17 +11,19 @@ functions per ``(time, contact)`` block (numba kernels and numpy), one task each
    (NaN where inactive);
 2. the characteristic rate (the median ``|sliding|`` of each snapshot) over the first
    pass's output (the one step that needs a whole snapshot: one float per contact);
-3. :func:`_sums_block`: per-snapshot partial sums over the block's contacts -- class
-   counts, active count, ``masked_moments`` of the normals, sums of motion magnitudes,
-   histogram counts -- packed in one array and added over the contact blocks.
+3. :func:`_sums_block`: per-snapshot partial sums over the block's contacts (most from one
+   kernel, :func:`_second_pass`) -- class counts, active count, ``masked_moments`` of the
+   normals, sums of motion magnitudes, histogram counts -- packed in one array and added
+   over the contact blocks.
 
 The operations, their order and the blocks are those of the composed path, so the results
 are identical bit for bit (``tests/test_pipeline.py`` checks it on numpy and dask input):
 elementwise values are the same IEEE operations in numpy's order (``(x^2 + y^2) + z^2``;
-order statistics for the median; counts are exact); every sum over contacts is a per-block
-``numpy.sum`` of the same values, and the blocks' partial sums are added by dask's tree
-in the same layout (each mean's partials along a contiguous axis, as ``DataArray.sum``
-does; the moments as ``contact_sum`` does). Options this path does not cover
+order statistics for the median; counts are exact); every sum over contacts is, per block,
+``numpy.sum`` of the same values or a kernel in its pairwise order (``_pairwise_sum``), and
+the blocks' partial sums are added by dask's tree in the same layout (each mean's partials
+along a contiguous axis, as ``DataArray.sum`` does; the moments as ``contact_sum`` does).
+Options this path does not cover
 (:func:`covers`) take the composed path.
 """
 
@@ -31,6 +33,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import dask.array as dsa
+import numba
 import numpy as np
 import xarray as xr
 
@@ -94,77 +97,155 @@ def _norms(active: np.ndarray, v: np.ndarray, vector: bool, skipna: bool = False
 
 
 def _magnitudes_block(active, sliding, rolling, skipna_r):
-    """(2, t, c): ``|sliding|``, ``|rolling|`` where active, NaN elsewhere."""
+    """(2, t, c): ``|sliding|``, ``|rolling|`` where active, NaN elsewhere, each written
+    into its half of the block (no temporary)."""
+    active = np.ascontiguousarray(active)
     out = np.empty((2,) + active.shape)
-    out[0] = _norms(active, one_block(sliding), True)
-    out[1] = _norms(active, one_block(rolling), True, skipna_r)
+    for k, (v, skipna) in enumerate(((sliding, False), (rolling, skipna_r))):
+        _vector_norms(active, np.ascontiguousarray(one_block(v), dtype=np.float64), skipna, out[k])
     return out
 
 
-@lazy(nogil=True)
-def _class_counts(s, r, cut, ratio, out):
-    # classify: rolling if |r| > ratio |s|, quiescent if both < cut, none if either is NaN
-    t_n, c_n = s.shape
-    for t in range(t_n):
-        for c in range(c_n):
-            sv, rv = s[t, c], r[t, c]
-            if np.isnan(sv) or np.isnan(rv):
-                continue
-            if rv < cut[t] and sv < cut[t]:
-                out[t, 2] += 1.0
-            elif rv > ratio * sv:
-                out[t, 0] += 1.0
-            else:
-                out[t, 1] += 1.0
-    return out
+@numba.njit(nogil=True, cache=True, inline="always")
+def _zeroed(v):
+    return 0.0 if np.isnan(v) else v
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def _leaf_sum(x, lo, n):
+    # numpy's pairwise_sum on a leaf (n <= 128): a left fold below 8 values, else 8
+    # accumulators combined as ((0+1)+(2+3))+((4+5)+(6+7)), then the rest; NaN as 0.
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += _zeroed(x[i])
+        return res
+    a0, a1, a2, a3 = _zeroed(x[lo]), _zeroed(x[lo + 1]), _zeroed(x[lo + 2]), _zeroed(x[lo + 3])
+    a4, a5, a6, a7 = _zeroed(x[lo + 4]), _zeroed(x[lo + 5]), _zeroed(x[lo + 6]), _zeroed(x[lo + 7])
+    i, end = lo + 8, lo + n - n % 8
+    while i < end:
+        a0 += _zeroed(x[i])
+        a1 += _zeroed(x[i + 1])
+        a2 += _zeroed(x[i + 2])
+        a3 += _zeroed(x[i + 3])
+        a4 += _zeroed(x[i + 4])
+        a5 += _zeroed(x[i + 5])
+        a6 += _zeroed(x[i + 6])
+        a7 += _zeroed(x[i + 7])
+        i += 8
+    res = ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))
+    for k in range(i, lo + n):
+        res += _zeroed(x[k])
+    return res
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def _pairwise_sum(x):
+    # numpy.sum of a contiguous row with NaN as 0, bit for bit: numpy's pairwise_sum halves
+    # n > 128 at n2 = n // 2 rounded down to a multiple of 8 and adds left + right (here an
+    # explicit stack, post-order, for numba's cache); the reduction adds that to 0.0.
+    n_all = x.shape[0]
+    los, ns, states = np.empty(64, np.int64), np.empty(64, np.int64), np.empty(64, np.int64)
+    vals = np.empty(64)
+    sp, vp = 0, 0
+    los[0], ns[0], states[0] = 0, n_all, 0
+    while sp >= 0:
+        lo, n = los[sp], ns[sp]
+        if n <= 128:
+            vals[vp] = _leaf_sum(x, lo, n)
+            vp += 1
+            sp -= 1
+            continue
+        n2 = n // 2
+        n2 -= n2 % 8
+        if states[sp] == 0:
+            states[sp] = 1
+            sp += 1
+            los[sp], ns[sp], states[sp] = lo, n2, 0
+        elif states[sp] == 1:
+            states[sp] = 2
+            sp += 1
+            los[sp], ns[sp], states[sp] = lo + n2, n - n2, 0
+        else:
+            vp -= 1
+            vals[vp - 1] = vals[vp - 1] + vals[vp]
+            sp -= 1
+    return 0.0 + vals[0]
 
 
 @lazy(nogil=True)
-def _ratio_counts(s, r, edges, out):
-    # ratio_distribution: bin of |r| / |s| (inf where s = 0 < r) among the edges, the
-    # outer bins open-ended; contacts with r = s = 0 or NaN are left out
+def _second_pass(s, r, active, cut, ratio, edges, histogram, classes, count, sums, bins):
+    # Per snapshot of the block, in one read of |s| and |r| (t, c):
+    # classes: classify's counts -- rolling if |r| > ratio |s|, quiescent if both < cut,
+    #   none if either is NaN;
+    # count: active contacts;
+    # sums: |s| and |r| summed with NaN as 0 (DataArray.sum's nansum, numpy's order);
+    # bins (if histogram): ratio_distribution's bin of |r| / |s| (inf where s = 0 < r)
+    #   among the sorted edges (searchsorted side="right", a binary search), the outer
+    #   bins open-ended; contacts with r = s = 0 or NaN are left out.
     t_n, c_n = s.shape
     nb = edges.shape[0] - 1
     for t in range(t_n):
+        n_active = n_rolling = n_sliding = n_quiescent = 0
+        ct = cut[t]
         for c in range(c_n):
+            n_active += active[t, c]
             sv, rv = s[t, c], r[t, c]
-            if np.isnan(sv) or np.isnan(rv) or not (rv > 0 or sv > 0):
+            if np.isnan(sv) or np.isnan(rv):
                 continue
-            q = rv / sv if sv > 0 else np.inf
-            k = 0
-            while k <= nb and edges[k] <= q:  # searchsorted(edges, q, side="right")
-                k += 1
-            out[t, min(max(k - 1, 0), nb - 1)] += 1.0
-    return out
+            if rv < ct and sv < ct:
+                n_quiescent += 1
+            elif rv > ratio * sv:
+                n_rolling += 1
+            else:
+                n_sliding += 1
+            if histogram and (rv > 0 or sv > 0):
+                q = rv / sv if sv > 0 else np.inf
+                lo, hi = 0, nb + 1  # k = the number of edges <= q (sorted edges)
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if edges[mid] <= q:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                bins[t, min(max(lo - 1, 0), nb - 1)] += 1.0
+        classes[t, 0], classes[t, 1], classes[t, 2] = n_rolling, n_sliding, n_quiescent
+        count[t] = n_active
+        sums[t, 0] = _pairwise_sum(s[t])
+        sums[t, 1] = _pairwise_sum(r[t])
 
 
-def _row_medians(x: np.ndarray) -> np.ndarray:
-    """numpy.nanmedian of each row of ``x`` (t, c), NaN for a row without a number: the
+def _row_medians(x: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
+    """numpy.nanmedian of each row of ``x`` (t, c), or of the rows of blocks side by side
+    along ``c`` (a list: no concatenated copy), NaN for a row without a number: the
     middle order statistic, or the mean ``(lo + hi) / 2`` of the two middle ones, as
-    numpy.median. numpy, a row at a time: numba's ``np.partition`` lives in
-    ``numba.np.arraymath``, whose import (scipy.linalg with it) costs ~0.3 s of a new process."""
-    out = np.full(x.shape[0], np.nan)
-    for t, row in enumerate(x):
-        values = row[~np.isnan(row)]
+    numpy.median. The values' order does not matter (order statistics; magnitudes are never
+    -0). numpy, a row at a time: numba's ``np.partition`` lives in ``numba.np.arraymath``,
+    whose import (scipy.linalg with it) costs ~0.3 s of a new process."""
+    blocks = [x] if isinstance(x, np.ndarray) else list(x)
+    out = np.full(blocks[0].shape[0], np.nan)
+    for t in range(out.size):
+        rows = [b[t] for b in blocks]
+        values = rows[0][~np.isnan(rows[0])] if len(rows) == 1 else np.concatenate([r[~np.isnan(r)] for r in rows])
         n = values.size
         if n:
-            part = np.partition(values, n // 2)
-            hi = part[n // 2]
-            out[t] = hi if n % 2 else (part[: n // 2].max() + hi) / 2.0
+            values.partition(n // 2)  # (in place: ``values`` is a fresh array; np.partition copies it)
+            hi = values[n // 2]
+            out[t] = hi if n % 2 else (values[: n // 2].max() + hi) / 2.0
     return out
 
 
-def _row_medians_of_block(block: np.ndarray) -> np.ndarray:
+def _row_medians_of_blocks(blocks: list[np.ndarray]) -> np.ndarray:
     # A module-level function, not a lambda: a dask worker process looks it up by name.
-    return _row_medians(np.ascontiguousarray(block))
+    return _row_medians(blocks)
 
 
 def _median_rate(s: xr.DataArray) -> xr.DataArray:
     """``rolling_sliding``'s median sliding rate of each snapshot (NaN where none)."""
     if not isinstance(s.data, dsa.Array):
         return s[:, 0].copy(data=_row_medians(np.ascontiguousarray(s.data)))
-    whole = s.data.rechunk({1: -1})
-    data = whole.map_blocks(_row_medians_of_block, drop_axis=1, dtype=np.float64, meta=np.empty((0,)))
+    data = dsa.blockwise(_row_medians_of_blocks, "t", s.data, "tc", concatenate=False, dtype=np.float64,
+                         meta=np.empty((0,)))
     return s[:, 0].copy(data=data)
 
 
@@ -179,21 +260,29 @@ def _sums_block(s, r, cut, active, *rest, ratio, edges, layout, fabric):
     fmask, normal, extras = (rest[0], rest[1], rest[2:]) if fabric else (None, None, rest)
     t = s.shape[0]
     s, r = np.ascontiguousarray(s), np.ascontiguousarray(r)
-    cols = []
     cut = np.ascontiguousarray(np.broadcast_to(cut, (t,)), dtype=np.float64)
+    edges = np.ascontiguousarray(edges, dtype=np.float64)
+    classes, count = np.zeros((t, len(rs.CLASSES))), np.empty((t, 1))
+    sums, bins = np.empty((t, 2)), np.zeros((t, len(edges) - 1))
+    histogram = any(kind == "ratio" for kind, _ in layout)
+    _second_pass(s, r, np.ascontiguousarray(active), cut, float(ratio), edges, histogram, classes, count[:, 0],
+                 sums, bins)
+    cols = []
     for kind, arg in layout:
         if kind == "classes":
-            cols.append(_class_counts(s, r, cut, float(ratio), np.zeros((t, len(rs.CLASSES)))))
+            cols.append(classes)
         elif kind == "count":
-            cols.append(np.sum(active, axis=1).astype(np.float64)[:, None])
+            cols.append(count)
         elif kind == "fabric":
             cols.append(masked_moments(fmask, normal))
         elif kind == "mean":
             source, index, vector, skipna = arg
-            mag = s if source == "s" else r if source == "r" else _norms(active, extras[index], vector, skipna)
-            cols.append(_nansum(mag)[:, None])
+            if source in ("s", "r"):
+                cols.append(sums[:, :1] if source == "s" else sums[:, 1:])
+            else:
+                cols.append(_nansum(_norms(active, extras[index], vector, skipna))[:, None])
         elif kind == "ratio":
-            cols.append(_ratio_counts(s, r, np.asarray(edges, np.float64), np.zeros((t, len(edges) - 1))))
+            cols.append(bins)
     return np.concatenate(cols, axis=1)
 
 
