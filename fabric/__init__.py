@@ -13,8 +13,9 @@ rolling, and twisting) exactly as Kuhn & Bagi (2005) define them; lazily over da
 from . import data, errors, kinematics, schema
 from .accessor import FabricAccessor
 from .checks import validate
-from .errors import (ArchiveBusy, ArchiveError, BandError, ContractError, DumpError, DumpWarning, ExportError,  # noqa: F401
-                     FabricError, FabricWarning, FrameError, LogError, MercuryError, MissingVariable,  # noqa: F401
+from .errors import (ArchiveBusy, ArchiveError, BandError, CellRateWarning, ContractError, DumpError, DumpWarning, ExportError,  # noqa: F401
+                     FabricError, FabricWarning, FrameError, LogError, MercuryError, MergeableWarning,  # noqa: F401
+                     MissingVariable,  # noqa: F401
                      UnknownParticles, YadeError)  # noqa: F401  (exported: __all__ takes the classes of errors.__all__)
 from .decompose import ALL_MOTIONS, decompose
 from .engine_motions import engine_motions

@@ -20,7 +20,9 @@ always had (``ValueError`` for bad input, ``KeyError`` for a missing variable,
     └── BandError (ValueError)            a profile without exactly one shear band
 
     FabricWarning (UserWarning)           suspicious but computable data
-    └── DumpWarning                       a dump read with losses
+    ├── DumpWarning                       a dump read with losses
+    └── MergeableWarning                  carries its numbers: one per read, however cut
+        └── CellRateWarning               a cell rate differenced from a box whose rate changed
 
 The classes are defined here and re-exported where they were defined before
 (``fabric.checks.ContractError``, ``fabric.io.dump.DumpError``, ...).
@@ -28,7 +30,7 @@ The classes are defined here and re-exported where they were defined before
 
 from __future__ import annotations
 
-from collections.abc import Container, Hashable, Iterable
+from collections.abc import Container, Hashable, Iterable, Sequence
 
 __all__ = [
     "FabricError",
@@ -46,6 +48,8 @@ __all__ = [
     "BandError",
     "FabricWarning",
     "DumpWarning",
+    "MergeableWarning",
+    "CellRateWarning",
     "require_variables",
 ]
 
@@ -145,6 +149,75 @@ class FabricWarning(UserWarning):
 
 class DumpWarning(FabricWarning):
     """A dump was read with losses (e.g. an incomplete last snapshot was dropped)."""
+
+
+class MergeableWarning(FabricWarning):
+    """A warning that carries its numbers, so that the same warning from many pieces of one
+    read (the blocks and ranges of ``fabric convert``) is shown once, merged.
+
+    A subclass keeps its fields as attributes, builds its message from them, pickles
+    through them (``__reduce__``: it crosses a process pool and dask workers) and says
+    how several of its warnings become one (:meth:`merge`). Warnings merge when they have
+    the same class, the same origin (file and line) and the same :meth:`key`.
+    """
+
+    def key(self) -> tuple:
+        """What must agree between two warnings of this class for them to merge (default: nothing)."""
+        return ()
+
+    @classmethod
+    def merge(cls, warnings: Sequence[MergeableWarning]) -> MergeableWarning:
+        """One warning standing for ``warnings`` (in the order they were raised; deterministic)."""
+        raise NotImplementedError
+
+
+class CellRateWarning(MergeableWarning):
+    """The cell rate was estimated by central differences of the box history, but the box's
+    rate was not constant between snapshots (:func:`fabric.io.frames.three_point_rate`).
+
+    Parameters
+    ----------
+    source : str
+        The files read.
+    component : tuple of int
+        ``(r, c)``: the entry ``cell[r, c]`` whose one-sided differences changed most.
+    jump : float
+        By how much they changed [m/s]: the bound; the central difference's error there is
+        at least half of it.
+    time : float
+        The snapshot where they did [s].
+    scale : float
+        The largest one-sided rate of the cell in what was read [m/s].
+    count : int
+        How many warnings (blocks, ranges) this one stands for.
+    """
+
+    def __init__(self, source: str, component: tuple[int, int], jump: float, time: float, scale: float,
+                 count: int = 1):
+        self.source, self.component, self.jump, self.time = source, tuple(int(k) for k in component), float(jump), float(time)
+        self.scale, self.count = float(scale), int(count)
+        r, c = self.component
+        merged = f"; the worst of {self.count} blocks read that warned" if self.count > 1 else ""
+        super().__init__(
+            f"{source}: cell_rate estimated from differences of the box history, but the rate was not constant "
+            f"between snapshots (a servo-controlled box, or a box written with few digits): the one-sided "
+            f"differences of cell[{r},{c}] change by up to {self.jump:.3g} m/s at time {self.time!r} s "
+            f"({self.jump / self.scale:.2%} of the largest rate {self.scale:.3g} m/s{merged}). The image velocity of a "
+            f"contact across the boundary may then be off by {self.jump / 2:.3g} m/s or more per cell crossed. "
+            "Give the engine's rate: the log (log=), cell_rate= or erate=.")
+
+    def __reduce__(self):
+        return type(self), (self.source, self.component, self.jump, self.time, self.scale, self.count)
+
+    @classmethod
+    def merge(cls, warnings: Sequence[CellRateWarning]) -> CellRateWarning:
+        """The worst bound (the first of equal ones) with its place, time and files; the largest
+        rate of all; the count of all. One warning is returned as it is."""
+        if len(warnings) == 1:
+            return warnings[0]
+        worst = max(warnings, key=lambda w: w.jump)  # max keeps the first of equal ones
+        return cls(worst.source, worst.component, worst.jump, worst.time, max(w.scale for w in warnings),
+                   sum(w.count for w in warnings))
 
 
 #: What :func:`require_variables` suggests by default: the missing variables are motions.

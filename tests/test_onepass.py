@@ -10,6 +10,7 @@ ordering contacts by ``(p, q)`` where two conversions met the pairs in another o
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -17,9 +18,10 @@ import pytest
 import xarray as xr
 
 from fabric.cli import main
-from fabric.io import open_archive, read_lammps, read_yade, to_archive
+from fabric.io import iter_lammps, open_archive, read_lammps, read_yade, to_archive
 from fabric.io.archive import ArchiveError
 from fabric.io.convert import convert
+from fabric.errors import CellRateWarning, DumpWarning
 from fabric.io.onepass import Job, Range, convert_range, listed, plan, write_range
 from fabric.pipeline import summarize
 from fabric.testing import assert_summaries_agree
@@ -165,8 +167,80 @@ def test_write_range_writes_one_complete_part(tmp_path, one_shot):
 
 def test_a_range_returns_its_warnings():
     result = convert_range(Job("lammps", (ATOMS, PAIRS), LAMMPS, block=13), Range(None, None))
-    assert any("rate was not constant" in message for message, *_ in result.caught)
+    assert any("rate was not constant" in c.message for c in result.caught)
     assert [b.sizes["time"] for b in result.blocks] == [13]
+
+
+@pytest.fixture(scope="module")
+def truncated(tmp_path_factory):
+    """The servo series without its log and with its last atoms file cut mid-snapshot: a
+    DumpWarning beside the cell rate's warnings."""
+    import gzip
+    import shutil
+
+    d = tmp_path_factory.mktemp("truncated")
+    for f in [*SERVO.glob("atoms_*.dump.gz"), *SERVO.glob("pairs_*.dump.gz")]:
+        shutil.copy(f, d / f.name)
+    lines = gzip.open(SERVO / "atoms_1800.dump.gz", "rt").read().splitlines(keepends=True)
+    with gzip.open(d / "atoms_1800.dump.gz", "wt") as out:
+        out.writelines(lines[:len(lines) // 2])
+    return str(d / "atoms_*.dump.gz"), str(d / "pairs_*.dump.gz")
+
+
+def _caught(run):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        value = run()
+    return value, [w.message for w in caught]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_conversion_shows_the_cell_rate_warning_once(tmp_path, truncated, workers):
+    """Seven ranges of blocks of 2, each warning of its own differenced rate: the conversion
+    shows one CellRateWarning, whose bound is the largest of the ranges' (each range read
+    alone, in one block, gives its own), which is the whole series' read's; the other
+    warnings are those the listing and the ranges raise, in order, as before."""
+    atoms, pairs = truncated
+    job = Job("lammps", (atoms, pairs), LAMMPS, block=2)
+    listed_job, listing_warnings = _caught(lambda: listed(job))
+    ranges = plan(listed_job)
+    assert len(ranges) == 7
+    per_range, others = [], [(type(w), str(w)) for w in listing_warnings]
+    for rng in ranges:
+        _, got = _caught(lambda: list(iter_lammps(atoms, pairs, block=100, start_step=rng.start,
+                                                  stop_step=rng.stop, **LAMMPS)))
+        per_range += [w for w in got if isinstance(w, CellRateWarning)]  # one block: one warning at most
+        others += [(c.category, c.message) for c in convert_range(listed_job, rng).caught if c.warning is None]
+    _, whole_read = _caught(lambda: read_lammps(atoms, pairs, **LAMMPS))
+    [whole_rate] = [w for w in whole_read if isinstance(w, CellRateWarning)]
+
+    _, shown = _caught(lambda: convert("lammps", atoms, pairs, tmp_path / "a.nc", progress=False, block=2,
+                                        workers=workers, **LAMMPS))
+    [rate] = [w for w in shown if isinstance(w, CellRateWarning)]
+    assert len(per_range) == 6  # the last range (step 1800, truncated) holds no snapshot
+    worst = max(per_range, key=lambda w: w.jump)
+    assert rate.jump == worst.jump == whole_rate.jump  # bit for bit: the same three snapshots' differences
+    assert (rate.time, rate.component) == (worst.time, worst.component) == (whole_rate.time, whole_rate.component)
+    assert rate.count == 6  # the blocks that warned, one per range
+    assert f"up to {worst.jump:.3g} m/s at time {worst.time!r} s" in str(rate)
+    assert [(type(w), str(w)) for w in shown if not isinstance(w, CellRateWarning)] == others
+    assert [t for t, _ in others] == [DumpWarning] * 2 and "step 1800" in others[0][1]
+
+
+def test_a_cell_rate_warning_pickles_and_merges():
+    """It crosses processes with its numbers; the merge keeps the first of the largest bounds."""
+    import pickle
+
+    a = CellRateWarning("a", (0, 0), 2.0, 0.1, 4.0)
+    b = CellRateWarning("b", (1, 1), 3.0, 0.2, 5.0, count=2)
+    c = CellRateWarning("c", (2, 2), 3.0, 0.3, 10.0)
+    again = pickle.loads(pickle.dumps(b))
+    assert type(again) is CellRateWarning and str(again) == str(b) and vars(again) == vars(b)
+    merged = CellRateWarning.merge([a, b, c])
+    assert (merged.source, merged.component, merged.jump, merged.time, merged.scale, merged.count) == \
+        ("b", (1, 1), 3.0, 0.2, 10.0, 4)
+    assert "the worst of 4 blocks" in str(merged) and "blocks" not in str(a)
+    assert CellRateWarning.merge([a]) is a
 
 
 def test_a_listed_series_reads_as_its_patterns():

@@ -528,7 +528,8 @@ def three_point_rate(values: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 
 def _differenced_rate(cell, times, source):
-    """dH/dt by central differences, with a FabricWarning where the rate was not constant.
+    """dH/dt by central differences, with a :class:`~fabric.errors.CellRateWarning` where the
+    rate was not constant.
 
     The one-sided differences on either side of a snapshot agree when the rate is
     constant (a ``fix deform ... erate`` box, a fixed ``velGrad``); where they do not, the
@@ -553,15 +554,10 @@ def _differenced_rate(cell, times, source):
         t, r, c = np.unravel_index(int(np.argmax(jump)), jump.shape)
         import warnings
 
-        from ..checks import FabricWarning
+        from ..errors import CellRateWarning
 
-        warnings.warn(
-            f"{source}: cell_rate estimated from differences of the box history, but the rate was not constant "
-            f"between snapshots (a servo-controlled box, or a box written with few digits): the one-sided "
-            f"differences of cell[{r},{c}] change by up to {worst:.3g} m/s at time {float(times[t + 1])!r} s "
-            f"({worst / scale:.2%} of the largest rate {scale:.3g} m/s). The image velocity of a contact "
-            f"across the boundary may then be off by {worst / 2:.3g} m/s or more per cell crossed. Give the "
-            "engine's rate: the log (log=), cell_rate= or erate=.", FabricWarning, stacklevel=4)
+        # a CellRateWarning carries its numbers: a conversion's blocks and ranges show one, merged
+        warnings.warn(CellRateWarning(source, (r, c), worst, times[t + 1], scale), stacklevel=4)
     return rate
 
 

@@ -42,6 +42,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from .caught import raised_again, recorded
+
 __all__ = ["Job", "Range", "RangeResult", "listed", "plan", "read_range", "convert_range", "write_range",
            "part_range", "process_pool", "ranges_in_order", "summary_inputs", "summarise_block"]
 
@@ -198,7 +200,7 @@ def convert_range(job: Job, rng: Range) -> RangeResult:
                 result.summaries.append(summarise_block(block, job.summary))
             if job.archive:
                 result.blocks.append(block)
-    result.caught = [(str(w.message), w.category, w.filename, w.lineno) for w in caught]
+    result.caught = recorded(caught)
     return result
 
 
@@ -225,7 +227,8 @@ def write_range(job: Job, rng: Range, path: str | os.PathLike, summary_path: str
     from .archive import to_archive
 
     result = convert_range(job, rng)
-    _raise_again(result.caught)
+    with raised_again() as again:
+        again(result.caught)
     if not result.blocks:
         raise ValueError(f"range {rng} of the series holds no snapshot")
     part = to_archive(iter(result.blocks), path, **archive_options)
@@ -255,11 +258,6 @@ def part_range(job: Job, rng: Range, staging: str, archive_options: Mapping[str,
         result.part, result.part_snapshots = str(path), sum(b.sizes.get("time", 1) for b in result.blocks)
         result.blocks = []
     return result
-
-
-def _raise_again(caught) -> None:
-    for message, category, filename, lineno in caught:
-        warnings.warn_explicit(message, category, filename, lineno)
 
 
 # ----------------------------------------------------------------------------- many ranges
@@ -313,15 +311,21 @@ def ranges_in_order(job: Job, ranges: list[Range], workers: int = 1, scheduler=N
     not yet consumed, which bounds the memory. ``task(job, range, *task_args)`` replaces
     :func:`convert_range` (e.g. :func:`part_range`).
     """
+    with raised_again() as again:
+        for result in _results(job, ranges, workers, scheduler, in_flight, task, task_args, pool):
+            again(result.caught)
+            yield result
+            del result
+
+
+def _results(job, ranges, workers, scheduler, in_flight, task, task_args, pool):
     if scheduler is not None:
         yield from _on_cluster(job, ranges, scheduler, in_flight, task, task_args)
         return
     workers = max(1, min(int(workers), len(ranges)))
     if workers == 1:
         for rng in ranges:
-            result = task(job, rng, *task_args)
-            _raise_again(result.caught)
-            yield result
+            yield task(job, rng, *task_args)
         return
     with contextlib.ExitStack() as own:
         if pool is None:
@@ -357,7 +361,6 @@ def _bounded(submit, ranges, limit: int, result, cancel):
             nxt = next(todo, None)
             if nxt is not None:
                 pending.append(submit(nxt))
-            _raise_again(done.caught)
             yield done
             del done
     finally:
