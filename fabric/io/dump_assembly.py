@@ -40,9 +40,11 @@ def assemble(atom_dump, local, table, particles, *, engine, version, log, dt, ti
     steps = common_steps(atom_dump, local, strict)
     keep_a = np.isin(particles["step"].to_numpy(), steps)
     keep_c = np.isin(table["step"].to_numpy(), steps)
-    check_contact_ids(particles[keep_a], table, keep_c, local)
+    # the LIGGGHTS reader's table brings the particles' lookup, and engine_box checked the boxes
+    check_contact_ids(particles[keep_a], table, keep_c, local, table.attrs.get("particle_lookup"))
     check_duplicates(table, keep_c, local)
-    check_boxes(atom_dump, local, steps)
+    if table.attrs.get("liggghts_exact") is None:
+        check_boxes(atom_dump, local, steps)
     snaps = atom_dump.snapshots.set_index("step").loc[steps].reset_index()
     if dt is None and time is None and engine == "LAMMPS" and not np.isfinite(snaps["time"].to_numpy()).all():
         dt = log_timestep(log)
@@ -149,7 +151,7 @@ def _wall_rows(wall_table, particles, steps, to_time, strict):
         if msg:
             warnings.warn(msg + "; dropped them", DumpWarning, stacklevel=5)
     rows = wall_table[keep]
-    lookup = Lookup.of_particles(particles, rows["id1"])
+    lookup = Lookup.of_particles(particles, rows["id1"])  # once: for the radii below too
     bad = np.flatnonzero(lookup.at(rows["step"].to_numpy(), rows["id1"].to_numpy()) < 0)
     if bad.size:
         r = int(np.flatnonzero(keep)[bad[0]])
@@ -158,7 +160,7 @@ def _wall_rows(wall_table, particles, steps, to_time, strict):
     if has_axes(rows, "liggghts_torque_i_") and has_axes(rows, "force_tangential_"):
         # as for pairs (_liggghts_rolling_torque): LIGGGHTS's lever is R - delta/2 = (R + distance)/2,
         # e_n the wall normal toward the particle, F_t,i = -(tangential force on the wall)
-        lever = 0.5 * (radius_of(rows, particles, "id1") + rows["liggghts_wall_distance"].to_numpy())
+        lever = 0.5 * (radius_of(rows, particles, "id1", lookup) + rows["liggghts_wall_distance"].to_numpy())
         n = rows[[f"wall_normal_{a}" for a in AXES]].to_numpy()
         ft_wall = rows[[f"force_tangential_{a}" for a in AXES]].to_numpy()
         rolling_i = rows[[f"liggghts_torque_i_{a}" for a in AXES]].to_numpy() - lever[:, None] * np.cross(n, ft_wall)

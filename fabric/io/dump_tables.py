@@ -38,6 +38,11 @@ class Lookup:
     order: np.ndarray
     width: int
 
+    def __deepcopy__(self, memo):
+        # read-only, and it rides on the contact table's DataFrame.attrs, which pandas
+        # deep-copies at every operation on the table: one object, shared
+        return self
+
     @classmethod
     def of(cls, steps: np.ndarray, ids: np.ndarray, width: int) -> "Lookup":
         keys = steps.astype(np.int64) * width + ids.astype(np.int64)
@@ -56,9 +61,12 @@ class Lookup:
         return np.where(self.keys[at] == k, at, -1)
 
 
-def radius_of(table, particles, name):
-    """Radius of particle ``table[name]`` at each row's step (NaN for an unknown id)."""
-    at = Lookup.of_particles(particles, table[name]).at(table["step"].to_numpy(), table[name].to_numpy())
+def radius_of(table, particles, name, lookup: Lookup | None = None):
+    """Radius of particle ``table[name]`` at each row's step (NaN for an unknown id); ``lookup``:
+    the particles' (:meth:`Lookup.of_particles`, wide enough for these ids), if built already."""
+    if lookup is None:
+        lookup = Lookup.of_particles(particles, table[name])
+    at = lookup.at(table["step"].to_numpy(), table[name].to_numpy())
     return np.where(at >= 0, particles["radius"].to_numpy()[at], np.nan)
 
 
@@ -130,8 +138,11 @@ def _missing_columns(dump: Dump, row: int, used: Sequence[str]) -> None:
 
 
 def check_ids(frame, dump, names):
+    """The id columns ``names`` of ``frame`` as int64 (in place); DumpError naming the line of a non-integer."""
     for name in names:
         v = frame[name].to_numpy()
+        if v.dtype == np.int64:  # checked already (the LIGGGHTS reader's table reaches assemble so)
+            continue
         bad = v != np.round(v)
         if bad.any():
             row = int(np.argmax(bad))
@@ -158,8 +169,12 @@ def common_steps(atom_dump, local, strict):
     return common
 
 
-def check_contact_ids(particles, table, keep, local):
-    lookup = Lookup.of_particles(particles, table["id1"], table["id2"])
+def check_contact_ids(particles, table, keep, local, lookup: Lookup | None = None):
+    """DumpError naming the first row of ``table[keep]`` whose id1 or id2 the atoms lack at its
+    step; ``lookup``: the particles' (wide enough for both ids; it may hold more steps than
+    ``particles``, those of the rows not kept), if built already."""
+    if lookup is None:
+        lookup = Lookup.of_particles(particles, table["id1"], table["id2"])
     for name in ("id1", "id2"):
         bad = keep & (lookup.at(table["step"].to_numpy(), table[name].to_numpy()) < 0)
         if bad.any():

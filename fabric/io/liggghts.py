@@ -60,7 +60,7 @@ import xarray as xr
 from .dump import AXES, Dump, DumpError, read_dump
 from .dump_assembly import assemble, engine_attrs, engine_box, iter_dumps
 from .dump_series import local_header
-from .dump_tables import (USED_STEMS, check_finite, check_ids, has_axes, header_names,
+from .dump_tables import (USED_STEMS, Lookup, check_finite, check_ids, has_axes, header_names,
                           particle_frame, radius_of, stated_keywords, with_columns_source)
 from .dump_time import erate_constant
 from .frames import check_wall_policy
@@ -252,7 +252,9 @@ def _liggghts_frames(atom_dump: Dump, local: Dump, keywords, dt=None, density=No
     if rigid:  # fix multisphere bodies: the atoms' mol (fabric.io.lammps_rigid)
         members = membership(atom_dump)
         table = drop_internal(table, local, members)
-    exact = exact_images(table, particles, atom_dump, local, dt=dt, density=density)
+    # the particles' lookup, built once: for the images, the radii and assemble's id check
+    lookup = Lookup.of_particles(particles, table["id1"], table["id2"])
+    exact = exact_images(table, particles, atom_dump, local, dt=dt, density=density, lookup=lookup)
     # the branch to id2's touching image: the images with the box fitted to the pair dump's
     # own numbers (not the 6-digit BOX BOUNDS, one step late)
     table = table.assign(**{f"branch_{a}": exact.branch[:, k] for k, a in enumerate(AXES)})
@@ -262,9 +264,10 @@ def _liggghts_frames(atom_dump: Dump, local: Dump, keywords, dt=None, density=No
         table = table.assign(**{f"contact_point_{a}": table[f"cp_{a}"] for a in AXES})
     table = table.assign(**_liggghts_forces(table))
     if has_axes(table, "tq_i_") and has_axes(table, "force_tangential_"):
-        table = table.assign(**_liggghts_rolling_torque(table, particles))
+        table = table.assign(**_liggghts_rolling_torque(table, particles, lookup))
     described = f"compute pair/gran/local {' '.join(keywords)}: " + " ".join(n for n in names if n)
     table.attrs["liggghts_exact"] = exact
+    table.attrs["particle_lookup"] = lookup
     if members is not None:
         table.attrs["rigid_members"] = members
     return table, particles, described
@@ -402,7 +405,7 @@ def _liggghts_forces(table):
     return out
 
 
-def _liggghts_rolling_torque(table, particles):
+def _liggghts_rolling_torque(table, particles, lookup=None):
     """``torque_rolling`` on id2 from pair/gran/local ``torque``: the torque on i less its tangential part.
 
     LIGGGHTS 3.8 writes the contact's whole torque on i (``i_forces.delta_torque``, not the
@@ -414,7 +417,7 @@ def _liggghts_rolling_torque(table, particles):
     """
     b = table[[f"branch_{a}" for a in AXES]].to_numpy()  # id1 -> id2
     length = np.linalg.norm(b, axis=1)
-    r1, r2 = radius_of(table, particles, "id1"), radius_of(table, particles, "id2")
+    r1, r2 = radius_of(table, particles, "id1", lookup), radius_of(table, particles, "id2", lookup)
     lever = r1 - 0.5 * (r1 + r2 - length)  # R_i - delta/2
     ft2 = table[[f"force_tangential_{a}" for a in AXES]].to_numpy()  # on id2: F_t,i = -ft2, e_n = -b/|b|
     rolling_i = table[[f"tq_i_{a}" for a in AXES]].to_numpy() + lever[:, None] * np.cross(b / length[:, None], ft2)

@@ -261,7 +261,7 @@ def _vec(table, stem):
     return table[[f"{stem}{a}" for a in AXES]].to_numpy(dtype=np.float64)
 
 
-def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -> ExactImages:
+def exact_images(table, particles, atom_dump, local, *, dt=None, density=None, lookup=None) -> ExactImages:
     """The engine's periodic images, box and box rate of every snapshot of a pair/gran/local table.
 
     Parameters
@@ -279,6 +279,8 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
     density : float, optional
         Particle density [kg m-3] where the atoms dump has no ``mass`` column
         (m = 4/3 pi r^3 density, as LIGGGHTS's ``set density``).
+    lookup : fabric.io.dump_tables.Lookup, optional
+        The particles' lookup, wide enough for ``id1`` and ``id2``, if built already.
 
     Returns
     -------
@@ -293,7 +295,7 @@ def exact_images(table, particles, atom_dump, local, *, dt=None, density=None) -
         snapshots whose contacts cross the boundary with only the rounded box; overlaps
         that miss ``delta`` and normals that miss ``force_normal``, beyond the printed digits.
     """
-    rows = _Rows.of(table, particles, atom_dump, local)
+    rows = _Rows.of(table, particles, atom_dump, local, lookup)
     fit, how = _fit_box(rows, table) if rows.periodic.any() else (None, "not periodic")
     cell = rows.rounded if fit is None else fit.value
     branch = rows.xj + np.einsum("nij,nj->ni", cell[rows.snap], rows.image) - rows.xi
@@ -341,7 +343,7 @@ class _Rows:
     local_file: str
 
     @classmethod
-    def of(cls, table, particles, atom_dump, local):
+    def of(cls, table, particles, atom_dump, local, lookup=None):
         from .dump import cells
 
         snaps = atom_dump.snapshots
@@ -349,7 +351,8 @@ class _Rows:
         rounded = cells(snaps)
         periodic = snaps[[f"periodic_{a}" for a in AXES]].to_numpy(bool).all(axis=0)
         id1, id2, rstep = (table[c].to_numpy().astype(np.int64) for c in ("id1", "id2", "step"))
-        lookup = Lookup.of_particles(particles, id1, id2)
+        if lookup is None:
+            lookup = Lookup.of_particles(particles, id1, id2)
         at_i, at_j = lookup.at(rstep, id1), lookup.at(rstep, id2)
         snap = np.clip(np.searchsorted(steps, rstep), 0, len(steps) - 1)
         ok = (at_i >= 0) & (at_j >= 0) & (steps[snap] == rstep)  # others: reported by the reader
