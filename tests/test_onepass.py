@@ -194,13 +194,15 @@ def _caught(run):
     return value, [w.message for w in caught]
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_a_conversion_shows_the_cell_rate_warning_once(tmp_path, truncated, workers):
+@pytest.mark.parametrize("workers", [1, 2, "dask"])
+def test_a_conversion_shows_the_cell_rate_warning_once(tmp_path, truncated, workers, request):
     """Seven ranges of blocks of 2, each warning of its own differenced rate: the conversion
-    shows one CellRateWarning, whose bound is the largest of the ranges' (each range read
-    alone, in one block, gives its own), which is the whole series' read's; the other
-    warnings are those the listing and the ranges raise, in order, as before."""
+    (in this process, 2 worker processes, the session's dask.distributed cluster) shows one
+    CellRateWarning, whose bound is the largest of the ranges' (each range read alone, in
+    one block, gives its own), which is the whole series' read's; the other warnings are
+    those the listing and the ranges raise, in order, as before."""
     atoms, pairs = truncated
+    where = {"scheduler": request.getfixturevalue("dask_client")} if workers == "dask" else {"workers": workers}
     job = Job("lammps", (atoms, pairs), LAMMPS, block=2)
     listed_job, listing_warnings = _caught(lambda: listed(job))
     ranges = plan(listed_job)
@@ -215,7 +217,7 @@ def test_a_conversion_shows_the_cell_rate_warning_once(tmp_path, truncated, work
     [whole_rate] = [w for w in whole_read if isinstance(w, CellRateWarning)]
 
     _, shown = _caught(lambda: convert("lammps", atoms, pairs, tmp_path / "a.nc", progress=False, block=2,
-                                        workers=workers, **LAMMPS))
+                                        **where, **LAMMPS))
     [rate] = [w for w in shown if isinstance(w, CellRateWarning)]
     assert len(per_range) == 6  # the last range (step 1800, truncated) holds no snapshot
     worst = max(per_range, key=lambda w: w.jump)
@@ -270,6 +272,8 @@ def test_cli_one_pass_and_summary_alone(tmp_path, capsys, whole):
     err = capsys.readouterr().err
     assert f"{tmp_path / 'alone.nc'}: 13 new snapshots; 13 snapshots summarised" in err
     assert "1 worker" not in err and "in one process" in err
+    assert err.count("cell_rate estimated from differences") == 1  # 3 of the 4 blocks warned (the last holds step 1800 alone): one line
+    assert "the worst of 3 blocks read that warned" in err
     expected = _load(whole[1])
     xr.testing.assert_identical(_load(tmp_path / "alone.nc"), expected)  # the Python call's, with an archive
     assert main(argv + ["--no-archive", "-o", str(tmp_path / "x.nc")]) == 2
