@@ -433,6 +433,17 @@ def test_contacts_with_unknown_particle_ids_name_them_and_the_file(tmp_path, pla
         read_lammps(plain.lammps / "atoms_0.dump", bad, **TIME)
 
 
+def test_liggghts_contacts_with_unknown_particle_ids_name_them_and_the_file(tmp_path, plain):
+    """The LIGGGHTS read builds its particle lookup once (images, radii, this check): an id2
+    the atoms lack at the step is still the reader's error, naming the file and line."""
+    (_, _, _, _, rows), = _raw(plain.liggghts / "pairs_0.dump")
+    line = " ".join(rows[3])
+    bad = _edit(plain.liggghts / "pairs_0.dump", tmp_path / "pairs.dump",
+                [(line, " ".join([*rows[3][:13], "999", *rows[3][14:]]))])
+    with pytest.raises(DumpError, match=r"pairs\.dump:13: contacts name particle ids that the atoms dump does not have at their step: \[999\]"):
+        read_liggghts(plain.liggghts / "atoms_0.dump", bad, **LIG_TIME)
+
+
 def test_duplicate_contact_rows_are_an_error(tmp_path, plain):
     (_, count, _, _, rows), = _raw(plain.lammps / "pairs_0.dump")
     line = " ".join(rows[5])
