@@ -91,6 +91,12 @@ def particle_index(ds: xr.Dataset, ids: xr.DataArray) -> xr.DataArray:
     return xr.DataArray(found, dims=ids.dims)
 
 
+def cell_inverse(cell: xr.DataArray) -> xr.DataArray:
+    """``H^-1`` of each snapshot's cell matrix (dims ``(..., i, j)`` in and out) [1/m]; lazy on dask."""
+    return xr.apply_ufunc(np.linalg.inv, cell.transpose(..., "i", "j"), input_core_dims=[["i", "j"]],
+                          output_core_dims=[["i", "j"]], dask="parallelized", output_dtypes=[float])
+
+
 def nearest_image(offset: xr.DataArray, cell: xr.DataArray, periodic: xr.DataArray) -> xr.DataArray:
     """``offset - H k`` with ``k`` the integer image shift (periodic directions) that makes it shortest
     in the cell's fractional coordinates (offsets shorter than half the cell); lazy on dask.
@@ -109,9 +115,7 @@ def nearest_image(offset: xr.DataArray, cell: xr.DataArray, periodic: xr.DataArr
     xarray.DataArray
         ``offset`` moved by whole cells in the periodic directions.
     """
-    inverse = xr.apply_ufunc(np.linalg.inv, cell, input_core_dims=[["i", "j"]], output_core_dims=[["j", "i"]],
-                             dask="parallelized", output_dtypes=[float])
-    fraction = xr.dot(inverse, offset, dim="i").rename(j="i")
+    fraction = xr.dot(cell_inverse(cell), offset.rename(i="j"), dim="j")
     shift = xr.apply_ufunc(np.round, fraction, dask="allowed").where(periodic, 0.0)
     return offset - xr.dot(cell, shift.rename(i="j"), dim="j")
 

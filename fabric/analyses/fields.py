@@ -88,7 +88,7 @@ import dask.array as dsa
 import numpy as np
 import xarray as xr
 
-from ..contacts import contact_point
+from ..contacts import cell_inverse, contact_point
 from ..errors import ContractError
 from . import coarse_graining as cg
 from .common import active_mask, component_labels, norm, require
@@ -162,18 +162,12 @@ def _frame(ds: xr.Dataset, box, d: int):
     return cell, origin, periodic
 
 
-def _inverse(cell: xr.DataArray) -> xr.DataArray:
-    """``H^-1`` of each snapshot's cell (dims ``(..., i, j)``), lazy on dask."""
-    return xr.apply_ufunc(np.linalg.inv, cell.transpose(..., "i", "j"), input_core_dims=[["i", "j"]],
-                          output_core_dims=[["i", "j"]], dask="parallelized", output_dtypes=[float])
-
-
 def face_spacing(ds: xr.Dataset, box: Mapping[str, tuple[float, float]] | None = None) -> xr.DataArray:
     """Distance ``h_a = 1 / |row a of H^-1|`` [m] between the two faces of the cell (or ``box``)
     across each cell axis, dims ``(time, i)``; the voxel spacing of a grid of n bins is ``h_a / n``."""
     d = ds["contact_point"].sizes["i"] if "contact_point" in ds else ds.sizes["i"]
     cell, _, _ = _frame(ds, box, d)
-    hinv = _inverse(cell)
+    hinv = cell_inverse(cell)
     h = 1 / norm(hinv.rename(i="_row", j="i")).rename(_row="i")
     return h.assign_attrs(units="m", long_name="distance between the cell's faces across each cell axis")
 
@@ -513,7 +507,7 @@ def branch_coarse_grain(
 
 
 def _positions(cell, origin, axes, shape, units) -> dict:
-    hinv = _inverse(cell)
+    hinv = cell_inverse(cell)
     coords = {}
     for a, n in zip(axes, shape):
         row = hinv.isel(i=AXES.index(a), drop=True).rename(j="i")
