@@ -225,11 +225,8 @@ def _member_offsets(ds, body, member, owners, centre, dt, set_up=None):
     """(time, particle, i) [m]: each member's body's centre minus the member, in the image the
     member was placed in (:func:`placed_cells`)."""
     at = np.searchsorted(owners, np.where(member, body, owners[0]))
-    raw = centre[:, at] - ds["position"].transpose("time", "particle", "i").values
-    if "cell" in ds and "periodic" in ds and ds["periodic"].values.any():
-        cell = ds["cell"].transpose("time", "i", "j").values
-        shift = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), raw)) * ds["periodic"].values
-        raw = raw - np.einsum("tij,tpj->tpi", placed_cells(ds, dt, set_up), shift)
+    raw = rigid_members.in_placed_image(ds, centre[:, at] - ds["position"].transpose("time", "particle", "i").values,
+                                        placed_cells(ds, dt, set_up))
     return np.where(member[None, :, None], raw, 0.0)
 
 

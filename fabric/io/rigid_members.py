@@ -72,6 +72,18 @@ def member_weights(atom_dump: Dump) -> tuple[dict, str]:
     return dict(zip(pairs["id"].tolist(), pairs["w"].tolist())), what
 
 
+def in_placed_image(ds: xr.Dataset, relative: np.ndarray, placed: np.ndarray) -> np.ndarray:
+    """(time, n, i) [m]: ``relative`` (vectors between atoms as dumped, each atom wrapped into
+    the dumped box) less the whole cells that wrapped them, those cells taken of ``placed``,
+    the box LAMMPS placed the members with (:func:`fabric.io.lammps_rigid.placed_cells`):
+    the vectors in the image the engine placed the members in."""
+    if "cell" in ds and "periodic" in ds and ds["periodic"].values.any():
+        cell = ds["cell"].transpose("time", "i", "j").values
+        shift = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), relative)) * ds["periodic"].values
+        relative = relative - np.einsum("tij,tpj->tpi", placed, shift)
+    return relative
+
+
 def rebuild(ds: xr.Dataset, mol_of: dict, weights: tuple[dict, str], placed: np.ndarray,
             reference: np.ndarray | None = None) -> tuple[pd.DataFrame, np.ndarray]:
     """The bodies' state at every step of ``ds``, as :func:`fabric.io.lammps_rigid.read_bodies` gives it.
@@ -106,12 +118,7 @@ def rebuild(ds: xr.Dataset, mol_of: dict, weights: tuple[dict, str], placed: np.
     w = np.array([weights[0][int(i)] for i in ids[at]])
     mass = np.bincount(body, weights=w)
     x = ds["position"].transpose("time", "particle", "i").values
-    cell = ds["cell"].transpose("time", "i", "j").values
-    relative = x[:, at] - x[:, first]
-    if "periodic" in ds and ds["periodic"].values.any():
-        shift = np.round(np.einsum("tij,tpj->tpi", np.linalg.inv(cell), relative)) * ds["periodic"].values
-        relative = relative - np.einsum("tij,tpj->tpi", placed, shift)
-    unwrapped = x[:, first] + relative
+    unwrapped = x[:, first] + in_placed_image(ds, x[:, at] - x[:, first], placed)
 
     def mean(values):  # (time, member, i) -> (time, body, i), mass-weighted
         sums = np.zeros((len(mols), values.shape[0], 3))
