@@ -127,17 +127,18 @@ def as_bodies(ds: xr.Dataset, snapshots, clump_of: dict) -> xr.Dataset:
     body = np.array([clump_of.get(int(i), int(i)) for i in ids], dtype=np.int64)
     clumps = np.unique(body[body != ids])
     states = [_rows(f, d, clumps)[1] for f, d in snapshots]
-    for (f, d), s in zip(snapshots, states):
+    for f, d in snapshots:
         kind = d["kind"][np.searchsorted(d["id"], clumps)]
         if (kind != _CLUMP_KIND).any():
             raise YadeError(f"{f}: clump ids {clumps[kind != _CLUMP_KIND][:10].tolist()} are no clump bodies")
     state: dict[str, np.ndarray | None] = {key: np.stack([s[yade] for s in states]) for key, yade in
-             (("position", "pos"), ("velocity", "vel"), ("spin", "angVel"))}
+                                           (("position", "pos"), ("velocity", "vel"), ("spin", "angVel"))}
     state["orientation"] = np.stack([s["ori"] for s in states]) if all("ori" in s for s in states) else None
     # YADE does not wrap positions into the cell: a member and its clump are in one image
-    offset = np.stack([s["pos"][np.searchsorted(clumps, np.where(body != ids, body, clumps[0]))] for s in states])
-    offset = np.where((body != ids)[None, :, None], offset - ds["position"].transpose("time", "particle", "i").values,
-                      0.0)
+    member = body != ids
+    at = np.searchsorted(clumps, np.where(member, body, clumps[0]))
+    offset = np.where(member[None, :, None],
+                      state["position"][:, at] - ds["position"].transpose("time", "particle", "i").values, 0.0)
     return rigid_bodies.attach(
         ds, body, clumps, state, offset,
         f"{len(clumps)} YADE clumps as rigid bodies: arm_p, arm_q from the body's centre of mass "
