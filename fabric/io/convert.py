@@ -59,10 +59,10 @@ from .lammps import iter_lammps, iter_liggghts
 from .locking import archive_lock
 from .onepass import Job, RangeResult, default_workers, listed, part_range, plan, process_pool, ranges_in_order
 from .parts import codec as parts_codec
-from .rigid_members import is_members
 from .parts import commit_part, is_parts_archive, part_count, require_parts_archive
 from .parts import replace_snapshot as replace_parts_snapshot
 from .parts import create as create_parts
+from .rigid_members import is_members
 from .sources import expand
 from .yade import iter_yade
 

@@ -68,9 +68,9 @@ from .dump_tables import (USED_STEMS, check_finite, has_axes, header_names, part
 from .frames import check_wall_policy
 from .input_script import lammps_columns
 from .lammps_rigid import RIGID_COLUMNS, BlockBodies, as_bodies, drop_internal, membership, placed_cells, read_bodies
-from .rigid_members import is_members, member_weights, rebuild
 from .liggghts import (LIGGGHTS_GROUPS, LIGGGHTS_KEYWORDS, LIGGGHTS_NO_KEYWORDS, LIGGGHTS_WALL_GROUPS, iter_liggghts,
                        read_liggghts)
+from .rigid_members import is_members, member_weights, rebuild
 from .sources import Source
 
 __all__ = [
