@@ -16,6 +16,7 @@ import xarray as xr
 from scipy.spatial.transform import Rotation
 
 import fabric
+from fabric.checks import FabricWarning
 from fabric.io import read_liggghts
 
 from .rigid_body_checks import EPS, assert_numba_equals_numpy, norm, relative_velocity
@@ -106,3 +107,21 @@ def test_iter_liggghts_blocks_equal_read_liggghts(bodies):
         for name in ("arm_p", "velocity_q", "orientation", "clump_position", "clump_orientation"):
             np.testing.assert_array_equal(block[name].values, part[name].values, err_msg=name)
         np.testing.assert_array_equal(block["body_q"].values, part["body_q"].values)
+
+
+def test_a_contact_inside_one_body_is_dropped_with_a_warning_naming_fix_multisphere(tmp_path, bodies):
+    """Atoms 1 and 2 (both in mol 1) given a pair row (the first row's numbers) at the first step."""
+    for kind in ("atoms", "pairs", "bodies"):
+        lines = gzip.open(os.path.join(DATA, f"{kind}_25200.dump.gz"), "rt").read().splitlines()
+        if kind == "pairs":
+            at = lines.index(next(x for x in lines if x.startswith("ITEM: ENTRIES")))
+            lines[3] = str(int(lines[3]) + 1)
+            row = lines[at + 1].split()
+            lines.insert(at + 1, " ".join(row[:6] + ["1", "2"] + row[8:]))
+        with gzip.open(tmp_path / f"{kind}_25200.dump.gz", "wt") as f:
+            f.write("\n".join(lines) + "\n")
+    with pytest.warns(FabricWarning, match=r"1 contact\(s\) between members of one body \(fix multisphere\) dropped"):
+        ds = read_liggghts(str(tmp_path / "atoms_25200.dump.gz"), str(tmp_path / "pairs_25200.dump.gz"), log=LOG,
+                           dt=2e-6, cell_rate=np.zeros((3, 3)), bodies=str(tmp_path / "bodies_25200.dump.gz"))
+    assert not ((ds["p"] == 1) & (ds["q"] == 2)).any() and not ((ds["p"] == 2) & (ds["q"] == 1)).any()
+    assert ds.sizes["contact"] == int(bodies["active"].isel(time=0).sum())

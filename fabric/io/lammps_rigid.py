@@ -88,13 +88,21 @@ def membership(atom_dump: Dump) -> dict:
     return dict(zip(pairs["id"].to_numpy()[member].tolist(), pairs["mol"].to_numpy()[member].astype(int).tolist()))
 
 
-def drop_internal(table: pd.DataFrame, local: Dump, mol_of: dict) -> pd.DataFrame:
-    """The contact rows without those between two members of one body (warned)."""
+#: ``drop_internal``'s ``engine=``: why the engine makes no contact inside one body, and what makes the bodies
+INTERNAL_NOTES = {
+    "LAMMPS": ("neigh_modify exclude molecule/intra keeps LAMMPS from computing them", "body (fix rigid/small molecule)"),
+    "LIGGGHTS": ("LIGGGHTS writes none for its bodies: checked on tests/data/liggghts/multisphere",
+                 "body (fix multisphere)"),
+}
+
+
+def drop_internal(table: pd.DataFrame, local: Dump, mol_of: dict, engine: str = "LAMMPS") -> pd.DataFrame:
+    """The contact rows without those between two members of one body (warned, in the words of
+    ``engine``'s bodies: :data:`INTERNAL_NOTES`)."""
     inside = rigid_bodies.internal(table["id1"].to_numpy(), table["id2"].to_numpy(), mol_of)
     if inside.any():
-        rigid_bodies.warn_internal(describe(local.files), int(inside.sum()),
-                                   "neigh_modify exclude molecule/intra keeps LAMMPS from computing them", "contact",
-                                   "body (fix rigid/small molecule)")
+        note, body = INTERNAL_NOTES[engine]
+        rigid_bodies.warn_internal(describe(local.files), int(inside.sum()), note, "contact", body)
         table = table[~inside].reset_index(drop=True)
     return table
 

@@ -251,7 +251,7 @@ def _liggghts_frames(atom_dump: Dump, local: Dump, keywords, dt=None, density=No
     members = None
     if rigid:  # fix multisphere bodies: the atoms' mol (fabric.io.lammps_rigid)
         members = membership(atom_dump)
-        table = drop_internal(table, local, members)
+        table = drop_internal(table, local, members, "LIGGGHTS")
     # the particles' lookup, built once: for the images, the radii and assemble's id check
     lookup = Lookup.of_particles(particles, table["id1"], table["id2"])
     exact = exact_images(table, particles, atom_dump, local, dt=dt, density=density, lookup=lookup)
