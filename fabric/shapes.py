@@ -46,12 +46,13 @@ def _walls(ds: xr.Dataset):
     return ds["q_is_wall"] if "q_is_wall" in ds.coords and bool(ds["q_is_wall"].any()) else None
 
 
-def _indices(ds: xr.Dataset, wall) -> dict:
-    """Positions along ``particle`` of each contact's p and q (q's: p's for a wall, whose curvature is 0)."""
-    p, q = (xr.DataArray(np.asarray(ds[side].values), dims=ds[side].dims) for side in ("p", "q"))  # (read once)
-    if wall is not None:
-        q = q.where(~xr.DataArray(np.asarray(wall.values), dims=wall.dims), p)
-    return {"p": particle_index(ds, p).variable, "q": particle_index(ds, q).variable}
+def _indices(ds: xr.Dataset, wall, sides=("p", "q")) -> dict:
+    """Positions along ``particle`` of each contact's p and q, of ``sides`` (q's: p's for a wall,
+    whose curvature is 0)."""
+    ids = {side: xr.DataArray(np.asarray(ds[side].values), dims=ds[side].dims) for side in dict.fromkeys(("p", *sides))}  # (read once)
+    if "q" in ids and wall is not None:
+        ids["q"] = ids["q"].where(~xr.DataArray(np.asarray(wall.values), dims=wall.dims), ids["p"])
+    return {side: particle_index(ds, ids[side]).variable for side in sides}
 
 
 def _on_contacts(ds: xr.Dataset, side: str, index) -> tuple:
@@ -82,7 +83,7 @@ def contact_normals(ds: xr.Dataset) -> xr.DataArray:
     xarray.DataArray
         (time, contact, i): ``R grad F / |grad F|`` at ``arm_p`` (dimensionless).
     """
-    arm, shape, core = _on_contacts(ds, "p", _indices(ds, None)["p"])
+    arm, shape, core = _on_contacts(ds, "p", _indices(ds, None, sides=("p",))["p"])
     normal = xr.apply_ufunc(_normal, arm, *shape, input_core_dims=[["i"], *core], output_core_dims=[["i"]],
                             dask="parallelized", output_dtypes=[np.float64])
     dims = [d for d in ("time", "contact", "i") if d in normal.dims]
