@@ -227,9 +227,18 @@ def _dataset_value_problems(ds: xr.Dataset, planar: bool) -> list[str]:
     return problems + more + ([unit] if unit else []) + shape_problems(ds)
 
 
-#: The smallest value of each particle-shape variable, and what it means.
-_SHAPE_BOUNDS = {"semi_axes": (0.0, "positive semi-axes [m]"),
-                 "blockiness": (2.0, "blockiness n1, n2 >= 2 (LIGGGHTS' convex, smooth superquadrics)")}
+#: The smallest value of each particle-shape variable (semi-axes above it, blockiness at
+#: least it), and what it means.
+SHAPE_BOUNDS = {"semi_axes": (0.0, "positive semi-axes [m]"),
+                "blockiness": (2.0, "blockiness n1, n2 >= 2 (LIGGGHTS' convex, smooth superquadrics)")}
+
+
+def shape_out_of_bounds(name: str, values: np.ndarray) -> np.ndarray:
+    """Where ``values`` of the shape variable ``name`` break :data:`SHAPE_BOUNDS`: below
+    its bound (semi-axes: at it too) or inf; NaN is not flagged."""
+    low = SHAPE_BOUNDS[name][0]
+    with np.errstate(invalid="ignore"):
+        return (values <= low if low == 0 else values < low) | np.isinf(values)
 
 
 def shape_problems(ds: xr.Dataset) -> list[str]:
@@ -248,13 +257,12 @@ def shape_problems(ds: xr.Dataset) -> list[str]:
         many entries and the worst one's particle and time.
     """
     out = []
-    for name, (low, what) in _SHAPE_BOUNDS.items():
+    for name, (_, what) in SHAPE_BOUNDS.items():
         if name not in ds:
             continue
         a = ds[name]
         values = np.asarray(a.values, dtype=np.float64)
-        with np.errstate(invalid="ignore"):
-            bad = (values <= low if low == 0 else values < low) | np.isinf(values)
+        bad = shape_out_of_bounds(name, values)
         if not bad.any():
             continue
         worst = np.unravel_index(int(np.argmax(bad)), bad.shape)

@@ -70,7 +70,7 @@ import xarray as xr
 from .. import contacts as _contacts
 from .. import shapes as _shapes
 from ..errors import FrameError
-from ..checks import QUATERNION_TOLERANCE
+from ..checks import QUATERNION_TOLERANCE, shape_out_of_bounds
 from ..schema import (ANGLE_CONVENTION, BLOCKINESS, COMPONENTS_2D, COMPONENTS_3D, INPUTS, OPTIONAL,
                       ORIENTATION_CONVENTION, PARTICLES, PARTICLES_OPTIONAL, QUATERNION, SHAPE_DEFINITION, WALLS)
 
@@ -461,10 +461,10 @@ def _particle_shapes(particles, planar, arms, source) -> dict:
     if arms != "contact_point":
         raise FrameError(f"{source}: particles with semi-axes are no spheres: their contact point is not on the "
                          "line of centres; give the contact columns contact_point_x, ... and arms='contact_point'")
-    for name, low, what in (("semi_axes", 0.0, "positive finite semi-axes [m]"),
-                            ("blockiness", 2.0, "blockiness of at least 2 (convex, smooth)")):
+    for name, what in (("semi_axes", "positive finite semi-axes [m]"),
+                       ("blockiness", "blockiness of at least 2 (convex, smooth)")):
         values = out.get(name)
-        bad = None if values is None else ~(np.isfinite(values) & (values > low if low == 0 else values >= low))
+        bad = None if values is None else ~np.isfinite(values) | shape_out_of_bounds(name, values)
         if bad is not None and bad.any():
             k = int(np.argmax(bad.any(axis=-1)))
             raise FrameError(f"{source}: particle {particles['id'].iloc[k]} at time {float(particles['time'].iloc[k])!r}"
