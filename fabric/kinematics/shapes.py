@@ -175,12 +175,8 @@ def surface_normal(
 
     Parameters
     ----------
-    points : (..., 3) array
-        Lab-frame offsets from the particle's centre [m] (an arm ``r^p``).
-    semi_axes, blockiness
-        As for :func:`implicit_derivatives`.
-    orientation : (..., 4) array, optional
-        Unit quaternion (w, x, y, z), scalar first, body -> lab; None: the body frame is the lab's.
+    points, semi_axes, blockiness, orientation
+        As for :func:`curvature_tensor`.
 
     Returns
     -------
