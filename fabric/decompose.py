@@ -189,7 +189,7 @@ def decompose(
         if not is_lazy(ds[shape_variables(ds)]):  # (dask: the kernel refuses them when computed)
             problems = shape_problems(ds)
             if problems:
-                raise ContractError("dataset does not follow the data contract:\n  - " + "\n  - ".join(problems))
+                raise _contract_error(problems)
         # the curvature tensors at the contact points, then the general curvature path
         ds = ds.assign(contact_curvatures(ds))
         needed = [n for n in needed if n not in shape_variables(ds)] + list(GEOMETRIES["curvature"])
@@ -367,13 +367,18 @@ def _motions_of_chunk(inputs: dict, active, *, motions, planar, backend, geometr
 _SCREEN_MARGIN = 0.5
 
 
+def _contract_error(problems: list[str]) -> ContractError:
+    """The error naming every broken rule of ``problems``, one a line."""
+    return ContractError("dataset does not follow the data contract:\n  - " + "\n  - ".join(problems))
+
+
 def _checked(inputs: dict, active, *, planar, normalize, threads) -> dict[str, int]:
     """:func:`fabric.checks.check_values` of one chunk: raises ``ContractError`` naming
     every broken rule, else returns the NaN counts of the active contacts."""
     problems, nan = check_values(inputs, active=active, planar=planar, normalize=normalize,
                                  effective_radii=OVERLAP in inputs, threads=threads)
     if problems:
-        raise ContractError("dataset does not follow the data contract:\n  - " + "\n  - ".join(problems))
+        raise _contract_error(problems)
     return nan
 
 
