@@ -241,6 +241,13 @@ def shape_out_of_bounds(name: str, values: np.ndarray) -> np.ndarray:
         return (values <= low if low == 0 else values < low) | np.isinf(values)
 
 
+def _particle_at(a: xr.DataArray, index: tuple) -> str:
+    """``"time t, particle p"`` of the entry of particle variable ``a`` at ``index`` (its
+    coordinate values where labelled, else positions)."""
+    return ", ".join(f"{d} {a[d].values[k].item()!r}" if d in a.coords else f"{d} index {k}"
+                     for d, k in zip(a.dims, index) if d in ("time", "particle"))
+
+
 def shape_problems(ds: xr.Dataset) -> list[str]:
     """Messages for particle shapes that are no convex smooth bodies (``fabric.kinematics.shapes``).
 
@@ -266,10 +273,8 @@ def shape_problems(ds: xr.Dataset) -> list[str]:
         if not bad.any():
             continue
         worst = np.unravel_index(int(np.argmax(bad)), bad.shape)
-        at = ", ".join(f"{d} {a[d].values[k].item()!r}" if d in a.coords else f"{d} index {k}"
-                       for d, k in zip(a.dims, worst) if d in ("time", "particle"))
         out.append(f"variable {name!r}: {int(bad.sum())} of {bad.size} entries are not {what} (first: "
-                   f"{values[worst]!r} at {at})")
+                   f"{values[worst]!r} at {_particle_at(a, worst)})")
     return out
 
 
@@ -291,15 +296,13 @@ def orientation_problem(orientation: xr.DataArray) -> str | None:
     q = orientation.transpose(..., "quaternion")
     values = np.asarray(q.values)
     off = np.abs(np.sqrt(np.sum(values.astype(np.float64) ** 2, axis=-1)) - 1.0)
-    tolerance = QUATERNION_TOLERANCE
-    bad = off > tolerance  # (NaN compares False)
+    bad = off > QUATERNION_TOLERANCE  # (NaN compares False)
     if not bad.any():
         return None
-    worst = np.unravel_index(int(np.nanargmax(np.where(bad, off, -1.0))), off.shape)
-    at = ", ".join(f"{d} {q[d].values[k].item()!r}" if d in q.coords else f"{d} index {k}"
-                   for d, k in zip(q.dims[:-1], worst))
+    worst = np.unravel_index(int(np.argmax(np.where(bad, off, -1.0))), off.shape)
     return (f"variable 'orientation': {int(bad.sum())} of {bad.size} quaternions are not unit length (worst: "
-            f"| |q| - 1 | = {off[worst]:.3g} at {at}; tolerance {tolerance:g}); normalise them (q / |q|), or "
+            f"| |q| - 1 | = {off[worst]:.3g} at {_particle_at(q, worst)}; tolerance {QUATERNION_TOLERANCE:g}); "
+            "normalise them (q / |q|), or "
             "write them with 7 significant digits or more")
 
 
