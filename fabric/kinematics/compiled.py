@@ -63,12 +63,6 @@ def njit(signatures, **options):
     return decorate
 
 
-def ready(dispatcher, *arguments) -> None:
-    """:func:`load` the version of a lazily compiled ``dispatcher`` that ``arguments``
-    call (their numba types), before calling it."""
-    load(dispatcher, tuple(numba.typeof(a) for a in arguments))
-
-
 def lazy(**options):
     """``numba.njit(cache=True, **options)``, compiled lazily for the argument types it
     is called with, as numba does, except that a version in the disk cache is read by
