@@ -34,8 +34,8 @@ def _on_surface(direction, axes, n=None):
 
 
 @settings(deadline=None)  # (the first call imports scipy)
-@given(normals(), st.floats(-3.0, -1.0).map(lambda e: 10.0**e), quaternions, blockiness)
-def test_a_sphere_has_the_curvature_of_a_sphere(direction, radius, orientation, n):
+@given(normals(), st.floats(-3.0, -1.0).map(lambda e: 10.0**e), quaternions)
+def test_a_sphere_has_the_curvature_of_a_sphere(direction, radius, orientation):
     """a = b = c = R: K = (I - n n) / R and the normal is radial, for any orientation; a
     superquadric with n1 = n2 = 2 is the same ellipsoid."""
     axes = np.full(3, radius)
@@ -46,9 +46,8 @@ def test_a_sphere_has_the_curvature_of_a_sphere(direction, radius, orientation, 
         np.testing.assert_allclose(k, expected, rtol=0, atol=64 * EPS / radius)
         np.testing.assert_allclose(shapes.surface_normal(point, axes, orientation=orientation, **kw),
                                    direction, rtol=0, atol=64 * EPS)
-    # inside, at half the radius: the level surface through the point, a sphere of R/2
-    k = shapes.curvature_tensor(0.5 * point, axes, n, orientation)
-    if (n == 2.0).all():
+        # inside, at half the radius: the level surface through the point, a sphere of R/2
+        k = shapes.curvature_tensor(0.5 * point, axes, orientation=orientation, **kw)
         np.testing.assert_allclose(k, 2.0 * expected, rtol=0, atol=128 * EPS / radius)
 
 
