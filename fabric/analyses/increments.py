@@ -108,8 +108,8 @@ def _wall_travel(out: xr.Dataset, wall: xr.DataArray) -> xr.DataArray | None:
     else:
         return None
     (c0, c1), (v0, v1) = interval_ends(point.where(wall)), interval_ends(out["wall_velocity"].where(wall))
-    dt = interval_ends(out["time"].astype(float))
-    travel = (c1 - c0) - 0.5 * (v0 + v1) * (dt[1] - dt[0])
+    t0, t1 = interval_ends(out["time"].astype(float))
+    travel = (c1 - c0) - 0.5 * (v0 + v1) * (t1 - t0)
     if "cell" in out and "periodic" in out and bool(np.any(out["periodic"].values)):
         # minimum image in the periodic directions: k = round(H^-1 travel), travel - H k
         travel = nearest_image(travel, interval_ends(out["cell"])[1], out["periodic"])
