@@ -82,6 +82,7 @@ def test_yade_walls_one_step_increments_are_the_rates_yade_applied():
         assert (np.isfinite(c).all(-1) == persists).all()
         assert np.nanmax(np.abs(c)) > 1e3 * scale  # the wall contacts do move
         assert np.nanmax(np.abs(c - applied)) <= scale
+        assert np.nanmax(0.5 * change) > 2 * scale  # the trapezoid (off by half the change) would fail
     # The rotations are the spins times dt by construction; their split along the normal is
     # not: the kernel's midpoint normal (p's frame, back to the lab at p's midpoint) tilts
     # from the wall's fixed normal by at most theta^2 / 8 for a turn theta over the step, which
@@ -129,6 +130,7 @@ def test_liggghts_walls_one_step_increments_are_the_trapezoid_of_the_rates():
         assert (np.isfinite(c).all(-1) == persists).all()
         assert np.nanmax(np.abs(c)) > 1e3 * printed
         assert np.nanmax(np.abs(c - trapezoid)) <= printed
+        assert np.nanmax(0.5 * change) > 2 * printed  # the later rate times dt (off by half the change) would fail
 
 
 # ----------------------------------------------------------------------------- constructed
