@@ -15,7 +15,6 @@ import os
 
 import numpy as np
 import pandas as pd
-import pytest
 import xarray as xr
 from scipy.spatial.transform import Rotation
 
@@ -215,8 +214,7 @@ def test_a_turning_wall_is_nan():
     assert np.isfinite(inc["sliding_increment"].values[:, ~wall]).all()
 
 
-@pytest.mark.parametrize("planar", [False, True])
-def test_periodic_wrap_between_snapshots_is_not_travel(planar):
+def test_periodic_wrap_between_snapshots_is_not_travel():
     """A particle wrapped back into a periodic cell between the snapshots: its contact
     point jumps by the cell, which is not travel over the wall (the nearest image)."""
     particles, contacts = planar_frames(theta_p=[0.0, -0.8], x_p=[4.5, 5.5 - 10.0], wall_x=[0.0, 0.2])
