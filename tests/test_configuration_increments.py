@@ -226,10 +226,6 @@ def test_converge_to_the_integrated_rates_as_the_stride_shrinks(seed):
 
 
 # ----------------------------------------------------------------------------- in the plane
-def planar(v):
-    return np.asarray(v, float)
-
-
 def polar(angle):
     return np.array([np.cos(angle), np.sin(angle)])
 
