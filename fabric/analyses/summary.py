@@ -88,11 +88,13 @@ def _vector_norms(active, v, skipna, out):
     return out
 
 
-def _norms(active: np.ndarray, v: np.ndarray, vector: bool, skipna: bool = False) -> np.ndarray:
-    """(t, c) magnitudes of a motion where active (NaN elsewhere), as the composed path."""
+def _norms(active: np.ndarray, v: np.ndarray, vector: bool, skipna: bool = False,
+           out: np.ndarray | None = None) -> np.ndarray:
+    """(t, c) magnitudes of a motion where active (NaN elsewhere), as the composed path;
+    a vector's written into ``out`` where given."""
     if not vector:
         return np.where(active, np.abs(v), np.nan)
-    out = np.empty(active.shape)
+    out = np.empty(active.shape) if out is None else out
     return _vector_norms(np.ascontiguousarray(active), np.ascontiguousarray(v, dtype=np.float64), skipna, out)
 
 
@@ -102,7 +104,7 @@ def _magnitudes_block(active, sliding, rolling, skipna_r):
     active = np.ascontiguousarray(active)
     out = np.empty((2,) + active.shape)
     for k, (v, skipna) in enumerate(((sliding, False), (rolling, skipna_r))):
-        _vector_norms(active, np.ascontiguousarray(one_block(v), dtype=np.float64), skipna, out[k])
+        _norms(active, one_block(v), True, skipna, out=out[k])
     return out
 
 
