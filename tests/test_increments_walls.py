@@ -15,7 +15,6 @@ import os
 
 import numpy as np
 import pandas as pd
-import pytest
 import xarray as xr
 from scipy.spatial.transform import Rotation
 
@@ -82,6 +81,7 @@ def test_yade_walls_one_step_increments_are_the_rates_yade_applied():
         assert (np.isfinite(c).all(-1) == persists).all()
         assert np.nanmax(np.abs(c)) > 1e3 * scale  # the wall contacts do move
         assert np.nanmax(np.abs(c - applied)) <= scale
+        assert np.nanmax(0.5 * change) > 2 * scale  # the trapezoid (off by half the change) would fail
     # The rotations are the spins times dt by construction; their split along the normal is
     # not: the kernel's midpoint normal (p's frame, back to the lab at p's midpoint) tilts
     # from the wall's fixed normal by at most theta^2 / 8 for a turn theta over the step, which
@@ -129,6 +129,7 @@ def test_liggghts_walls_one_step_increments_are_the_trapezoid_of_the_rates():
         assert (np.isfinite(c).all(-1) == persists).all()
         assert np.nanmax(np.abs(c)) > 1e3 * printed
         assert np.nanmax(np.abs(c - trapezoid)) <= printed
+        assert np.nanmax(0.5 * change) > 2 * printed  # the later rate times dt (off by half the change) would fail
 
 
 # ----------------------------------------------------------------------------- constructed
@@ -213,8 +214,7 @@ def test_a_turning_wall_is_nan():
     assert np.isfinite(inc["sliding_increment"].values[:, ~wall]).all()
 
 
-@pytest.mark.parametrize("planar", [False, True])
-def test_periodic_wrap_between_snapshots_is_not_travel(planar):
+def test_periodic_wrap_between_snapshots_is_not_travel():
     """A particle wrapped back into a periodic cell between the snapshots: its contact
     point jumps by the cell, which is not travel over the wall (the nearest image)."""
     particles, contacts = planar_frames(theta_p=[0.0, -0.8], x_p=[4.5, 5.5 - 10.0], wall_x=[0.0, 0.2])
