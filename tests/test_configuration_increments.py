@@ -7,7 +7,7 @@ unit of 2.2e-16 of its largest term; 64 eps of the motion's scale bounds their s
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -92,10 +92,18 @@ def test_pure_sliding_along_a_great_circle_is_exact(o, alpha):
 
 @st.composite
 def intervals(draw):
-    """Any two configurations of a contact: orientations, normals and radii."""
-    return dict(rp0=draw(rotations()), rq0=draw(rotations()), n0=draw(normals()),
-                rp1=draw(rotations()), rq1=draw(rotations()), n1=draw(normals()),
-                a=draw(radii), b=draw(radii))
+    """Two configurations of a contact (orientations, normals and radii) inside the kernel's
+    domain (its docstring): the contact point travels less than half a great circle over p
+    (body-frame normals not opposite) and the relative rotation turns by less than half a turn;
+    at either limit the increment is undefined (a midpoint normal of zero length, a rotation
+    vector of length pi in either sense). Kept 0.05 pi inside both limits."""
+    c = dict(rp0=draw(rotations()), rq0=draw(rotations()), n0=draw(normals()),
+             rp1=draw(rotations()), rq1=draw(rotations()), n1=draw(normals()),
+             a=draw(radii), b=draw(radii))
+    nu0, nu1 = c["rp0"].inv().apply(c["n0"]), c["rp1"].inv().apply(c["n1"])
+    relative = (c["rp1"].inv() * c["rq1"]) * (c["rp0"].inv() * c["rq0"]).inv()  # M1 M0^T, M = R_p^T R_q
+    assume(np.arccos(np.clip(nu0 @ nu1, -1, 1)) < 0.95 * np.pi and relative.magnitude() < 0.95 * np.pi)
+    return c
 
 
 def invariants(inc, n_mid):
@@ -126,7 +134,11 @@ def increments_of(c):
 def test_objective_under_finite_rigid_motions_of_the_observer(c, q0, q1):
     """An observer rotated by Q0 at t0 and by another Q1 at t1 (translations do not enter:
     the increments read no position) sees the same twist, lengths and components along
-    the midpoint normal; one fixed rotation Q turns the vectors by Q."""
+    the midpoint normal; one fixed rotation Q turns the vectors by Q. Inside the kernel's domain
+    for both observers: p turns by less than half a turn between the snapshots (the midpoint
+    orientation that carries the vectors to the lab is undefined at half a turn)."""
+    for r0, r1 in ((c["rp0"], c["rp1"]), (q0 * c["rp0"], q1 * c["rp1"]), (q0 * c["rp0"], q0 * c["rp1"])):
+        assume((r0.inv() * r1).magnitude() < 0.95 * np.pi)
     base, seen = increments_of(c), increments_of(observed(c, q0, q1))
     scale = np.pi * (1 + c["a"] + c["b"]) ** 2
     assert np.allclose(invariants(seen, mid_normal(observed(c, q0, q1))), invariants(base, mid_normal(c)),
@@ -260,7 +272,11 @@ def test_planar_rolling_without_slip_and_pure_sliding_are_exact(alpha0, theta_p,
 def test_planar_objective_under_finite_rotations_of_the_observer(alpha0, alpha1, tp0, tq0, tp1, tq1, a, b, q0, q1):
     """An observer turned by q0 at t0 and q1 at t1 (translations do not enter) sees the same turn
     and the same arcs along the midpoint tangent, which turns with the observer's mean turn
-    (taken as q0 + wrap(q1 - q0) / 2, as the kernel takes the normal's)."""
+    (taken as q0 + wrap(q1 - q0) / 2, as the kernel takes the normal's). Inside the kernel's
+    domain for both observers: the normal turns by less than half a turn (the midpoint tangent of
+    two opposite normals is undefined)."""
+    for turn in (alpha1 - alpha0, alpha1 + q1 - alpha0 - q0):
+        assume(abs(np.angle(np.exp(1j * turn))) < 0.95 * np.pi)
     base = configuration_increments(tp0, tq0, polar(alpha0), tp1, tq1, polar(alpha1), a, b)
     seen = configuration_increments(tp0 + q0, tq0 + q0, polar(alpha0 + q0), tp1 + q1, tq1 + q1,
                                     polar(alpha1 + q1), a, b)
