@@ -93,16 +93,18 @@ def test_pure_sliding_along_a_great_circle_is_exact(o, alpha):
 @st.composite
 def intervals(draw):
     """Two configurations of a contact (orientations, normals and radii) inside the kernel's
-    domain (its docstring): the contact point travels less than half a great circle over p
-    (body-frame normals not opposite) and the relative rotation turns by less than half a turn;
+    domain (its docstring): the contact point travels less than half a great circle over p and
+    over q (body-frame normals not opposite) and the relative rotation turns by less than half a turn;
     at either limit the increment is undefined (a midpoint normal of zero length, a rotation
     vector of length pi in either sense). Kept 0.05 pi inside both limits."""
     c = dict(rp0=draw(rotations()), rq0=draw(rotations()), n0=draw(normals()),
              rp1=draw(rotations()), rq1=draw(rotations()), n1=draw(normals()),
              a=draw(radii), b=draw(radii))
-    nu0, nu1 = c["rp0"].inv().apply(c["n0"]), c["rp1"].inv().apply(c["n1"])
+    for r0, r1 in (("rp0", "rp1"), ("rq0", "rq1")):  # the contact point over p, over q
+        nu0, nu1 = c[r0].inv().apply(c["n0"]), c[r1].inv().apply(c["n1"])
+        assume(np.arccos(np.clip(nu0 @ nu1, -1, 1)) < 0.95 * np.pi)
     relative = (c["rp1"].inv() * c["rq1"]) * (c["rp0"].inv() * c["rq0"]).inv()  # M1 M0^T, M = R_p^T R_q
-    assume(np.arccos(np.clip(nu0 @ nu1, -1, 1)) < 0.95 * np.pi and relative.magnitude() < 0.95 * np.pi)
+    assume(relative.magnitude() < 0.95 * np.pi)
     return c
 
 
@@ -274,8 +276,10 @@ def test_planar_objective_under_finite_rotations_of_the_observer(alpha0, alpha1,
     and the same arcs along the midpoint tangent, which turns with the observer's mean turn
     (taken as q0 + wrap(q1 - q0) / 2, as the kernel takes the normal's). Inside the kernel's
     domain for both observers: the normal turns by less than half a turn (the midpoint tangent of
-    two opposite normals is undefined)."""
-    for turn in (alpha1 - alpha0, alpha1 + q1 - alpha0 - q0):
+    two opposite normals is undefined), and so do the contact point over each disk and q relative
+    to p (an arc or a turn of half a circle has either sense)."""
+    for turn in (alpha1 - alpha0, alpha1 + q1 - alpha0 - q0, (alpha1 - tp1) - (alpha0 - tp0),
+                 (alpha1 - tq1) - (alpha0 - tq0), (tq1 - tp1) - (tq0 - tp0)):
         assume(abs(np.angle(np.exp(1j * turn))) < 0.95 * np.pi)
     base = configuration_increments(tp0, tq0, polar(alpha0), tp1, tq1, polar(alpha1), a, b)
     seen = configuration_increments(tp0 + q0, tq0 + q0, polar(alpha0 + q0), tp1 + q1, tq1 + q1,
