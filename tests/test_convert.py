@@ -351,3 +351,49 @@ def test_checkpoints_space_out_as_the_archive_grows(tmp_path, monkeypatch):
             k += 1
         assert copied <= done / convert_module.CHECKPOINT_GROWTH + 8 * 1024  # 4 archives (+ the first steps)
     assert convert_module.checkpoint_after(10**6, None) == np.inf
+
+
+# ----------------------------------------------------------------------------- the default block
+
+
+def test_first_counts_of_compressed_dumps(tmp_path):
+    from fabric.io.block_size import first_count
+
+    assert first_count(str(LMP / "series/atoms_0.dump.gz")) == 150
+    assert first_count(str(LMP / "series/pairs_0.dump.gz")) == 410
+    (tmp_path / "header.dump").write_text("ITEM: TIMESTEP\n0\n")
+    assert first_count(str(tmp_path / "header.dump")) is None
+
+
+def test_default_block_from_the_first_snapshot(tmp_path, monkeypatch):
+    """About CONTACT_SNAPSHOTS contacts a block, counting at least 3 a particle (150 atoms,
+    410 entries: 450), between 1 and MOST snapshots."""
+    from fabric.io import block_size
+
+    atoms, pairs = [str(LMP / "series/atoms_0.dump.gz")], [str(LMP / "series/pairs_0.dump.gz")]
+    assert block_size.auto_block("lammps", atoms, pairs) == block_size.MOST
+    monkeypatch.setattr(block_size, "CONTACT_SNAPSHOTS", 4500)
+    assert block_size.auto_block("lammps", atoms, pairs) == 10
+    monkeypatch.setattr(block_size, "CONTACT_SNAPSHOTS", 100)
+    assert block_size.auto_block("lammps", atoms, pairs) == 1
+    empty = tmp_path / "pairs_0.dump"  # no contact yet: the particles count
+    empty.write_text("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ENTRIES\n0\nITEM: BOX BOUNDS pp pp pp\n"
+                     "0 1\n0 1\n0 1\nITEM: ENTRIES c_pair[1] c_pair[2]\n")
+    monkeypatch.setattr(block_size, "CONTACT_SNAPSHOTS", 4500)
+    assert block_size.auto_block("lammps", atoms, [str(empty)]) == 10
+    assert block_size.auto_block("yade", None, None) == block_size.YADE_BLOCK
+
+
+def test_convert_takes_the_default_block(tmp_path, one_shot, monkeypatch):
+    """block=None cuts the series as the explicit block auto_block gives (the same archive,
+    column order included), which equals the one-shot read."""
+    from fabric.io import block_size
+
+    monkeypatch.setattr(block_size, "CONTACT_SNAPSHOTS", 4500)  # 10 snapshots a block here
+    default = _convert("lammps", tmp_path / "default.nc")
+    explicit = _convert("lammps", tmp_path / "explicit.nc", block=10)
+    with open_archive(default) as a, open_archive(explicit) as b:
+        a, b = a.load(), b.load()
+    a.attrs.pop("history"), b.attrs.pop("history")
+    xr.testing.assert_identical(a, b)  # the column order differs at block=64: 404 of 463 columns
+    _assert_same(default, one_shot["lammps"], gradient=True)

@@ -6,7 +6,8 @@ import argparse
 import sys
 from typing import Any
 
-from ..io.convert import DEFAULT_BLOCK, DEFAULT_CHECKPOINT, archived_snapshots, convert
+from ..io.block_size import CONTACT_SNAPSHOTS, MOST, YADE_BLOCK
+from ..io.convert import DEFAULT_CHECKPOINT, archived_snapshots, convert
 from ..io.lammps_rigid import LIGGGHTS_BODY_COLUMNS, RIGID_COLUMNS
 from .failures import disk_full
 from .flags import classify_options, codec_arguments, codec_options, names, progress_option, rates, show_progress
@@ -108,8 +109,9 @@ def _output_options(p: argparse.ArgumentParser) -> None:
     s.add_argument("--no-fabric", dest="fabric", action="store_false", help="no contact-normal fabric tensor")
     p.add_argument("--append", action="store_true",
                    help="append to OUT.nc, skipping snapshots already in it (resume an interrupted conversion)")
-    p.add_argument("--block", type=int, default=DEFAULT_BLOCK,
-                   help=f"snapshots per block: the memory bound (default {DEFAULT_BLOCK})")
+    p.add_argument("--block", type=int, default=None,
+                   help=f"snapshots per block: the memory bound (default: about {CONTACT_SNAPSHOTS} contact-snapshots "
+                        f"a block from the first snapshot's counts, at most {MOST} snapshots; {YADE_BLOCK} for YADE)")
     p.add_argument("--checkpoint", type=int, default=DEFAULT_CHECKPOINT, metavar="N",
                    help=f"commit the archive every N snapshots, 0: only at the end (default {DEFAULT_CHECKPOINT})")
     codec_options(p)

@@ -40,6 +40,7 @@ Example::
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import shutil
 import sys
@@ -54,6 +55,7 @@ import xarray as xr
 from ..progress import on_terminal
 from .archive import (ArchiveError, check_series, codec_of, open_archive, open_netcdf,
                       refuse_input_as_output, refuse_other_codec, resolve_codec, to_archive)
+from .block_size import auto_block
 from .join import replace_snapshot
 from .lammps import iter_lammps, iter_liggghts
 from .locking import archive_lock
@@ -76,7 +78,8 @@ __all__ = ["ENGINES", "convert", "archived_snapshots"]
 #: engine name -> streaming reader (yields time blocks of the one-shot reader's dataset)
 ENGINES = {"lammps": iter_lammps, "liggghts": iter_liggghts, "yade": iter_yade}
 
-#: Default snapshots per block and per checkpoint.
+#: Snapshots per block where the series' counts cannot size it (the job's placeholder
+#: until :func:`~fabric.io.block_size.auto_block` has), and per checkpoint.
 DEFAULT_BLOCK = 64
 DEFAULT_CHECKPOINT = 1024
 #: Checkpoints at least this fraction of the archived snapshots apart.
@@ -104,7 +107,7 @@ def convert(
     contacts: Source | None = None,
     out: str | os.PathLike | None = None,
     *,
-    block: int = DEFAULT_BLOCK,
+    block: int | None = None,
     progress: bool = True,
     report: bool | None = None,
     mode: str = "w",
@@ -140,8 +143,13 @@ def convert(
         Write ``out`` as a parts archive (created if new; an existing one is appended to
         with ``mode="a"``): every worker compresses and writes its own ranges, each range
         one part committed in order, so writing runs on every core too.
-    block : int
+    block : int, optional
         Snapshots read, assembled and handed to the archive at a time: the memory bound.
+        Default: about :data:`~fabric.io.block_size.CONTACT_SNAPSHOTS` contact-snapshots a
+        block, from the first snapshot's counts, at most 256 snapshots
+        (:func:`~fabric.io.block_size.auto_block`; 64 for YADE). The archive and summary are
+        the same for any ``block`` but for the last bits of sums over a block's contacts and
+        the order of the ``contact`` columns.
     progress : bool
         Progress on stderr: on a terminal a bar (tqdm if installed), elsewhere a plain
         line every second.
@@ -224,7 +232,7 @@ def convert(
         raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
     if mode not in ("w", "a"):
         raise ValueError(f"mode must be 'w' or 'a', not {mode!r}")
-    if block is None or int(block) < 1:
+    if block is not None and int(block) < 1:
         raise ValueError(f"block must be at least 1 snapshot, not {block}")
     if out is None and summary is None:
         raise ValueError("out= is required: the archive to write (or summary= for the summary alone)")
@@ -269,7 +277,11 @@ def convert(
         # capped by the ranges' below: one more idle worker at most costs its start)
         asked = _workers(workers, scheduler, len(files), n_bytes)
         pool = locks.enter_context(process_pool(asked)) if asked > 1 else None
-        job = listed(Job(name, sources, dict(reader_options), int(block), summary_kwargs, archive=out is not None))
+        job = listed(Job(name, sources, dict(reader_options), int(block or DEFAULT_BLOCK), summary_kwargs,
+                         archive=out is not None))
+        if block is None:
+            firsts = [getattr(s, "files", None) for s in job.sources]  # the listed series (LAMMPS, LIGGGHTS)
+            job = dataclasses.replace(job, block=auto_block(name, firsts[0], firsts[-1]))
         ranges = plan(job, start)
         n_workers = _workers(workers, scheduler, len(ranges), n_bytes)
         if n_workers != 1:
