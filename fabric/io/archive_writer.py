@@ -151,7 +151,9 @@ class ArchiveWriter:
         self.chunk = {**DEFAULT_CHUNKS, **(chunks or {})}
         self.attrs, self.progress = dict(attrs or {}), progress
         self.layout: ArchiveLayout | None = None
-        self.buffer: list[tuple[np.ndarray, np.ndarray | None, xr.Dataset]] = []
+        #: pieces waiting for their chunk row: (snapshots, archive columns of their contacts,
+        #: numpy values of each timed variable: views into their block)
+        self.buffer: list[tuple[int, np.ndarray | None, dict[str, np.ndarray]]] = []
         self.n_buffered = self.written = 0
         self.last_in = None  # last incoming time, skipped or not
         self.static: dict[str, np.ndarray] = {}  # archived static values, read once
@@ -188,17 +190,35 @@ class ArchiveWriter:
 
     # -- driving --------------------------------------------------------------------
     def consume(self, source: xr.Dataset | Iterable[xr.Dataset]) -> None:
+        """Buffer and write every snapshot of ``source``.
+
+        Each block's variables are taken as numpy arrays once and its contacts matched to
+        columns once; its pieces are slices of those arrays (views), not of the dataset. A
+        piece ends at a time-chunk boundary; with nothing buffered, a block's whole chunk
+        rows go out as one piece (one write a variable for all of them): every chunk is still
+        written once, whole."""
         for k, block in enumerate(time_blocks(source, self)):
             if self.layout is None:
                 self._create(block)
             elif k == 0:
                 self._merge_attrs(block)
             block = self._new_times(block)
-            while block.sizes["time"]:
-                take = min(self.room(), block.sizes["time"])
-                self._buffer(block.isel(time=slice(0, take)))
-                block = block.isel(time=slice(take, None))
-                if self.room() == self.chunk["time"]:
+            n = block.sizes["time"]
+            if not n:
+                continue
+            cols = self._columns(block)
+            timed = {name: np.asarray(block.variables[name].values)
+                     for name, var in self.layout.variables.items() if var.timed}
+            start, step = 0, self.chunk["time"]
+            while start < n:
+                room = self.room()
+                take = min(room, n - start)
+                if not self.buffer and n - start > room:
+                    take = room + (n - start - room) // step * step
+                piece = slice(start, start + take)
+                self._buffer(take, cols, {name: values[piece] for name, values in timed.items()})
+                start += take
+                if self.room() == step:
                     self._flush()
 
     def finish(self, mode: str) -> int:
@@ -350,20 +370,27 @@ class ArchiveWriter:
                                "not in it: appended steps must be later")
         return present
 
-    def _buffer(self, block: xr.Dataset) -> None:
-        cols = None
-        if self.contacts is not None:
-            p, q = block["p"].values, block["q"].values
-            cols, new = self.contacts.columns(p, q)
-            if new.any():
-                start = self.contacts.size
-                self.contacts.add(p[new], q[new])
-                for name, var in self.layout.variables.items():
-                    if var.per_contact and not var.timed:
-                        values = block.variables[name].values[new]
-                        put_values(self.nc[name], (slice(start, start + len(values)),), values, var.dtype)
-        self.buffer.append((np.asarray(block["time"].values), cols, block))
-        self.n_buffered += block.sizes["time"]
+    def _columns(self, block: xr.Dataset) -> np.ndarray | None:
+        """The archive columns of the block's contacts; new pairs get new columns (their
+        static values written now). None without contacts."""
+        if self.contacts is None:
+            return None
+        p, q = block["p"].values, block["q"].values
+        cols, new = self.contacts.columns(p, q)
+        if new.any():
+            start = self.contacts.size
+            self.contacts.add(p[new], q[new])
+            for name, var in self.layout.variables.items():
+                if var.per_contact and not var.timed:
+                    values = block.variables[name].values[new]
+                    put_values(self.nc[name], (slice(start, start + len(values)),), values, var.dtype)
+        return cols
+
+    def _buffer(self, size: int, cols: np.ndarray | None, timed: dict[str, np.ndarray]) -> None:
+        """Hold ``size`` snapshots: the values of every timed variable, and the archive
+        columns of their contacts."""
+        self.buffer.append((size, cols, timed))
+        self.n_buffered += size
 
     def _flush(self) -> None:
         if not self.buffer:
@@ -373,17 +400,17 @@ class ArchiveWriter:
         for name, var in self.layout.variables.items():
             if not var.timed:
                 continue
-            parts = [blk.variables[name].values for _, _, blk in self.buffer]
+            parts = [timed[name] for _, _, timed in self.buffer]
             if var.per_contact:
                 values = self._scatter(parts, [c for _, c, _ in self.buffer], var, n_col)
                 region = (slice(t0, t1), slice(0, n_col))
             else:
-                values = np.concatenate(parts)
+                values = parts[0] if len(parts) == 1 else np.concatenate(parts)
                 region = (slice(t0, t1),)
             put_values(self.nc[name], region, values, var.dtype)
-        self.times = np.concatenate([self.times, *[t for t, _, _ in self.buffer]])
+        self.times = np.concatenate([self.times, *[timed["time"] for _, _, timed in self.buffer]])
         if self.steps is not None:
-            self.steps = np.concatenate([self.steps, *[blk["step"].values for _, _, blk in self.buffer]])
+            self.steps = np.concatenate([self.steps, *[timed["step"] for _, _, timed in self.buffer]])
         self.n_time, self.written = t1, self.written + self.n_buffered
         self.buffer, self.n_buffered = [], 0
         if self.progress:
@@ -391,7 +418,10 @@ class ArchiveWriter:
 
     @staticmethod
     def _scatter(parts, cols, var: ArchiveVariable, n_col: int) -> np.ndarray:
-        """Block values placed in their archive columns; fill where a pair is absent."""
+        """Block values placed in their archive columns; fill where a pair is absent. One
+        piece whose contacts are the archive's columns, in order, is its own placement."""
+        if len(parts) == 1 and len(cols[0]) == n_col and _in_order(cols[0]):
+            return parts[0]
         n_t = sum(len(p) for p in parts)
         out = np.full((n_t, n_col) + parts[0].shape[2:], fill_value(var.dtype, raw=True), var.dtype)
         row = 0
@@ -399,6 +429,11 @@ class ArchiveWriter:
             out[row : row + len(values), c] = values
             row += len(values)
         return out
+
+
+def _in_order(cols: np.ndarray) -> bool:
+    """Columns ``0, 1, ..., n - 1``."""
+    return bool(np.array_equal(cols, np.arange(len(cols))))
 
 
 #: HDF5 chunk cache of each variable while writing. The writer hands over whole time
