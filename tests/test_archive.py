@@ -176,6 +176,61 @@ def test_dataset_without_time_dim_is_one_snapshot(tmp_path):
     assert_same(out, ds)
 
 
+def blocks_across_chunks(sizes, seed=0):
+    """Blocks of ``sizes`` snapshots, each holding a random subset of the contacts in a
+    random order, and the history they make: columns in order of first appearance, the
+    file's fill (NaN, False, netCDF's int fill) where a pair is absent from its block."""
+    rng = np.random.default_rng(seed)
+    n_time, n_contact = sum(sizes), 9
+    ds = history(n_time=n_time, n_contact=n_contact, seed=seed)
+    ds = ds.assign_coords(step=("time", 10 * np.arange(n_time) + 5))
+    ds["n_hits"] = (("time", "contact"), rng.integers(0, 50, (n_time, n_contact)).astype("i4"))
+    ds["pressure"] = ("time", rng.normal(size=n_time))
+    starts = np.cumsum([0, *sizes])
+    # in turn: some pairs, all in another order, all in column order (written without a
+    # scatter), none
+    members, order = [], []
+    for k in range(len(sizes)):
+        kind = k % 4
+        m = rng.permutation(n_contact)[: 1 + n_contact // 2] if kind == 0 else rng.permutation(n_contact)
+        m = np.array(list(dict.fromkeys(order + m.tolist())) if kind == 2 else m if kind < 2 else [], int)
+        members.append(m)
+        order = list(dict.fromkeys(order + m.tolist()))
+    blocks = [ds.isel(time=slice(a, b), contact=m) for a, b, m in zip(starts[:-1], starts[1:], members)]
+    expected = ds.isel(contact=order).copy(deep=True)
+    fills = {"active": False, "n_hits": netCDF4.default_fillvals["i4"]}
+    for a, b, m in zip(starts[:-1], starts[1:], members):
+        absent = [k for k, c in enumerate(order) if c not in set(m.tolist())]
+        for name, var in expected.data_vars.items():
+            if "contact" in var.dims:
+                var[dict(time=slice(a, b), contact=absent)] = fills.get(name, np.nan)
+    return blocks, expected
+
+
+@pytest.mark.parametrize("sizes", [(5, 7, 16, 33, 3), (1, 3, 8, 2, 13)], ids=str)
+@pytest.mark.parametrize("calls", [1, 2], ids=["one_call", "appended"])
+def test_blocks_misaligned_with_the_time_chunks(tmp_path, sizes, calls):
+    """Blocks that start and end inside time chunks, span several, carry other contacts in
+    another order, and come in one call or in appends: the file holds what a write of the
+    whole history at once holds, value for value (bits: NaN and fill placement) and dtype."""
+    blocks, expected = blocks_across_chunks(sizes)
+    chunks = {"time": 4, "contact": 4}
+    path = tmp_path / "blocks.nc"
+    for k, run in enumerate(np.array_split(np.arange(len(blocks)), calls)):
+        to_archive(iter([blocks[i] for i in run]), path, mode="a" if k else "w", chunks=chunks)
+    whole = to_archive(expected, tmp_path / "whole.nc", chunks=chunks)
+    with open_archive(path) as got, open_archive(whole) as want:
+        got, want = got.load(), want.load()
+    assert len(got.attrs["history"].splitlines()) == calls
+    assert_same(got, expected)
+    for name, var in want.variables.items():
+        assert got[name].dtype == var.dtype and got[name].dims == var.dims, name
+        if var.dtype.kind != "U":
+            assert got[name].values.tobytes() == var.values.tobytes(), name
+    assert (expected["n_hits"] == netCDF4.default_fillvals["i4"]).any()  # absent pairs exercised
+    assert np.isnan(expected["normal"]).any() and not expected["active"].all()
+
+
 # --------------------------------------------------------------------------------------
 # Appending and resuming
 # --------------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ these; the format itself is described there.
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 from collections.abc import Mapping
@@ -335,6 +336,7 @@ def chunk_of(nc: netCDF4.Dataset, dim: str) -> int | None:
     return fallback
 
 
+@functools.cache  # metadata.version parses the metadata file (1-5 ms a call, once an archive written)
 def package_version() -> str:
     try:
         return metadata.version("granular-fabric")
