@@ -169,12 +169,23 @@ class ArchiveWriter:
                 var.set_var_chunk_cache(size=_WRITE_CACHE_BYTES)
         self.layout = ArchiveLayout.from_netcdf(nc)
         self.n_time = len(nc.dimensions["time"])
-        self.times = np.asarray(nc["time"][:])
+        # The times are read where they are needed (an archive without steps, a step
+        # archived already): matching by step needs only the last (reading a long time
+        # variable costs ~1 ms a 1000 snapshots, per append).
+        self._times = None
+        self.last_time = np.asarray(nc["time"][self.n_time - 1 :])[-1] if self.n_time else None
         self.steps = archived_steps(nc)
         self.chunk["time"] = chunk_of(nc, "time") or self.chunk["time"]
         self.contacts = None
         if "contact" in nc.dimensions:
             self.contacts = ContactIndex(np.asarray(nc["p"][:]), np.asarray(nc["q"][:]))
+
+    @property
+    def times(self) -> np.ndarray:
+        """The times archived and written so far (read from the file once, on first use)."""
+        if self._times is None:
+            self._times = np.asarray(self.nc["time"][: self.n_time])
+        return self._times
 
     def _keep_codec(self, asked: Codec | None, shown_as) -> None:
         """On append: the archive's own codec; one asked for must be the same (no mixing)."""
@@ -254,7 +265,7 @@ class ArchiveWriter:
         for name, var in layout.variables.items():
             if not var.timed and not var.per_contact:
                 put_values(nc[name], (), block.variables[name].values, var.dtype)
-        self.layout, self.n_time, self.times = layout, 0, np.empty(0)
+        self.layout, self.n_time, self._times, self.last_time = layout, 0, np.empty(0), None
         self.steps = np.empty(0, np.int64) if has_steps(layout) else None
         self.contacts = ContactIndex(np.empty(0), np.empty(0)) if "contact" in block.dims else None
 
@@ -339,10 +350,11 @@ class ArchiveWriter:
             present = self._archived_steps(np.asarray(block["step"].values), t)
         else:
             present = np.isin(t, self.times)
-        if len(self.times) and np.any(~present & (t <= self.times[-1])):
-            first = t[~present & (t <= self.times[-1])][0]
+        last = self.last_time
+        if last is not None and np.any(~present & (t <= last)):
+            first = t[~present & (t <= last)][0]
             raise ArchiveError(
-                f"snapshot time {first} is earlier than the archive's last time {self.times[-1]} "
+                f"snapshot time {first} is earlier than the archive's last time {last} "
                 "and not in the archive: appended times must be later"
             )
         return block.isel(time=np.flatnonzero(~present)) if present.any() else block
@@ -408,7 +420,9 @@ class ArchiveWriter:
                 values = parts[0] if len(parts) == 1 else np.concatenate(parts)
                 region = (slice(t0, t1),)
             put_values(self.nc[name], region, values, var.dtype)
-        self.times = np.concatenate([self.times, *[timed["time"] for _, _, timed in self.buffer]])
+        if self._times is not None:
+            self._times = np.concatenate([self._times, *[timed["time"] for _, _, timed in self.buffer]])
+        self.last_time = self.buffer[-1][2]["time"][-1]
         if self.steps is not None:
             self.steps = np.concatenate([self.steps, *[timed["step"] for _, _, timed in self.buffer]])
         self.n_time, self.written = t1, self.written + self.n_buffered
