@@ -3,7 +3,8 @@
 Run: ``python benchmarks/archive_write.py --base OLD_TREE [--series DIR] [--range 1]
 [--repeat 5] [--rounds 2] [--md]``, where ``OLD_TREE`` is a checkout of the code to compare
 with (e.g. ``git archive main | tar -x -C /tmp/base``). Writes
-``benchmarks/results/archive_write.md`` with ``--md``.
+``benchmarks/results/archive_write.md`` with ``--md`` (a section from the line
+``<!-- notes -->`` on is kept when it is rewritten).
 
 The input, prepared once in this process (with this tree's reader) and handed to both trees
 as the same pickle: range ``--range`` of the LAMMPS benchmark series (``--series``, dt 2e-6,
@@ -47,6 +48,7 @@ HERE = Path(__file__).resolve().parent
 TREE = HERE.parent
 RESULTS = HERE / "results" / "archive_write.md"
 N_APPENDS = 30
+NOTES = "<!-- notes -->"
 MEASURES = {"a": "(a) one 256-snapshot block to a new part", "b": f"(b) {N_APPENDS} summary appends",
             "c": "(c) part_range of one range"}
 
@@ -186,12 +188,13 @@ def main(argv=None) -> int:
     if args.md:
         command = "python benchmarks/archive_write.py " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
         when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+        notes = RESULTS.read_text().partition(NOTES)[2] if RESULTS.exists() else ""
         RESULTS.write_text(
             "# The archive writer's per-call costs, old tree against new\n\n"
             f"Command: `{command}`; {when}, {platform.node()}, {os.cpu_count()} cores (shared: load average "
             f"{min(loads):.1f}-{max(loads):.1f} during the run). Input: range {args.range} of `{args.series}` "
             f"(256 snapshots). CPU time of the process, best of {args.repeat} x {args.rounds} rounds, the trees "
-            "taking turns.\n\n" + table + "\n")
+            "taking turns.\n\n" + table + "\n" + (f"\n{NOTES}{notes}" if notes else ""))
     return 1 if any(diff.values()) else 0
 
 

@@ -187,7 +187,9 @@ def to_archive(
     line per call (UTC timestamp, what wrote it), and ``source`` from the attrs ``engine``
     and ``engine_version`` when the dataset has no ``source``. Variables get ``units`` and
     ``long_name`` from :mod:`fabric.schema` where they lack them.
-    Memory: one time block (``chunks["time"]`` snapshots) of every variable, plus HDF5's
+    Memory: one time block (``chunks["time"]`` snapshots) of every variable, or an incoming
+    block of snapshots as given, plus one variable of it placed in the archive's columns (a
+    copy, made only where its contacts are not the archive's columns in order), plus HDF5's
     chunk cache of 1 MiB a variable while writing.
     Crash safety: write to a temporary file, then atomic rename; appends are copy-on-write
     (see the module docstring for why not an in-file commit marker).
