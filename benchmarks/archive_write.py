@@ -56,11 +56,9 @@ MEASURES = {"a": "(a) one 256-snapshot block to a new part", "b": f"(b) {N_APPEN
 def prepare(series: Path, index: int, out: Path) -> dict:
     """Range ``index`` of the series: the job, the range, its block(s) and summaries."""
     sys.path.insert(0, str(TREE))
-    from fabric.io.convert import _summary_kwargs
     from fabric.io.onepass import Job, convert_range, listed, plan
 
-    job = listed(Job("lammps", (f"{series}/atoms_*.dump", f"{series}/pairs_*.dump"), {"dt": 2e-6}, 256,
-                     _summary_kwargs({})))
+    job = listed(Job("lammps", (f"{series}/atoms_*.dump", f"{series}/pairs_*.dump"), {"dt": 2e-6}, 256, {}))  # summary: the defaults
     ranges = plan(job)
     result = convert_range(job, ranges[index])
     data = {"job": job, "range": ranges[index], "blocks": result.blocks, "summaries": result.summaries,
