@@ -177,9 +177,10 @@ def test_dataset_without_time_dim_is_one_snapshot(tmp_path):
 
 
 def blocks_across_chunks(sizes, seed=0):
-    """Blocks of ``sizes`` snapshots, each holding a random subset of the contacts in a
-    random order, and the history they make: columns in order of first appearance, the
-    file's fill (NaN, False, netCDF's int fill) where a pair is absent from its block."""
+    """Blocks of ``sizes`` snapshots holding, in turn, half the pairs in a random order, all
+    in a random order, all in the archive's column order (written without a scatter) and
+    none; and the history they make: columns in order of first appearance, the file's fill
+    (NaN, False, netCDF's int fill) where a pair is absent from its block."""
     rng = np.random.default_rng(seed)
     n_time, n_contact = sum(sizes), 9
     ds = history(n_time=n_time, n_contact=n_contact, seed=seed)
@@ -187,15 +188,12 @@ def blocks_across_chunks(sizes, seed=0):
     ds["n_hits"] = (("time", "contact"), rng.integers(0, 50, (n_time, n_contact)).astype("i4"))
     ds["pressure"] = ("time", rng.normal(size=n_time))
     starts = np.cumsum([0, *sizes])
-    # in turn: some pairs, all in another order, all in column order (written without a
-    # scatter), none
-    members, order = [], []
+    members, order = [], []  # order: the archive's columns so far
     for k in range(len(sizes)):
-        kind = k % 4
-        m = rng.permutation(n_contact)[: 1 + n_contact // 2] if kind == 0 else rng.permutation(n_contact)
-        m = np.array(list(dict.fromkeys(order + m.tolist())) if kind == 2 else m if kind < 2 else [], int)
-        members.append(m)
-        order = list(dict.fromkeys(order + m.tolist()))
+        shuffled = rng.permutation(n_contact).tolist()
+        m = [shuffled[: 1 + n_contact // 2], shuffled, list(dict.fromkeys(order + shuffled)), []][k % 4]
+        members.append(np.array(m, int))
+        order = list(dict.fromkeys(order + m))
     blocks = [ds.isel(time=slice(a, b), contact=m) for a, b, m in zip(starts[:-1], starts[1:], members)]
     expected = ds.isel(contact=order).copy(deep=True)
     fills = {"active": False, "n_hits": netCDF4.default_fillvals["i4"]}
