@@ -530,7 +530,7 @@ def summary_variables(ds: xr.Dataset, motions: Iterable[str] | str | None = None
             if "contact_point" not in ds:
                 reads |= {"position", "arm_p", "clump_position"}  # fabric.contacts.contact_point
         return [v for v in ds.data_vars if v in reads]
-    return [v for v in ds.data_vars if "contact" in ds[v].dims and v in reads]
+    return [v for v in ds.data_vars if v in reads and "contact" in ds.variables[v].dims]
 
 
 def summary_dataset(
@@ -588,7 +588,7 @@ def summary_dataset(
                                 **classify_kwargs)
     else:
         res = _composed_summary(dec, rolling, shown, fabric, histograms, bins, classify_kwargs)
-    res = res.drop_vars([c for c in res.coords if "contact" in res[c].dims])
+    res = res.drop_vars([c for c in res.coords if "contact" in res.variables[c].dims])
     if classify_kwargs.get("increments") and "step" in ds.coords and ds["step"].dims == ("time",):
         res = _interval_steps(res, ds["step"])
     kind = increment_kind(ds, classify_kwargs.get("increments", False), rolling)

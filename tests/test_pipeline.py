@@ -240,6 +240,71 @@ def test_one_pass_summary_without_active_is_the_composed_one(planar):
         xr.testing.assert_identical(got, want)
 
 
+def _same_bits(got: xr.Dataset, want: xr.Dataset) -> None:
+    """assert_identical, and more: the variables in the same order, each one's bytes the same
+    (-0 against 0, NaN payloads)."""
+    xr.testing.assert_identical(got, want)
+    assert list(got.variables) == list(want.variables)
+    for name, var in want.variables.items():
+        assert got.variables[name].values.tobytes() == var.values.tobytes(), name
+
+
+def _planar_motions():
+    ds = random_contacts(10, 200, planar=True, seed=7)
+    ds["active"] = (("time", "contact"), np.random.default_rng(7).random((10, 200)) > 0.1)
+    for name, var in ds.data_vars.items():
+        if var.dims[:2] == ("time", "contact") and var.dtype.kind == "f":
+            ds[name] = var.where(ds["active"] if var.ndim == 2 else ds["active"].expand_dims(i=var["i"], axis=-1))
+    dec = fabric.decompose(ds, ["sliding", "rolling_3", "rolling_2"])
+    dec["sliding"][1, :30] = 0.0
+    return dec
+
+
+def _wall_motions():
+    from fabric.io import read_yade
+
+    here = os.path.join(os.path.dirname(__file__), "data", "yade", "walls", "walls_*.npz")
+    ds = read_yade(here).isel(time=slice(0, 8))
+    assert bool(ds["q_is_wall"].any())
+    return fabric.decompose(ds, ["sliding", "rolling_3", "rolling_2", "twisting"])
+
+
+_BLOCKS = {
+    "2D-sliding-only": (_planar_motions, {"motions": ["sliding"], "histograms": True, "bins": [0.0, 0.5, 2.0]}),
+    "2D-rolling_2": (_planar_motions, {"rolling": "rolling_2", "motions": ["sliding", "rolling_3"], "fabric": False}),
+    "walls": (_wall_motions, {"motions": ["sliding", "twisting", "rolling_2"], "histograms": True,
+                              "bins": [1e-2, 1.0, 1e2], "threshold": 0.2}),
+    "no-contacts": (lambda: _wall_motions().isel(contact=slice(0, 0)), {"histograms": True}),
+}
+
+
+@pytest.mark.parametrize("case", _BLOCKS)
+def test_the_numpy_and_dask_summaries_are_the_composed_one_bit_for_bit(case):
+    """The one-pass summary of an in-memory block (numpy throughout, the dataset built at
+    once) and of dask input (one finishing task per time chunk) have the composed path's
+    bytes, variables and attributes, in its order: 2D, walls, a subset of motions, custom
+    bins, no fabric, a history without contacts."""
+    make, options = _BLOCKS[case]
+    dec = make()
+    want = _composed(dec, **dict(options))
+    want = want.drop_vars([c for c in want.coords if "contact" in want[c].dims])
+    got = pipeline.summary_dataset(dec, **options)
+    got.attrs = want.attrs = {}
+    _same_bits(got, want)
+    if dec.sizes["contact"] == 0:
+        assert np.isnan(got["fraction"]).all() and (got["n_classified"] == 0).all()
+        return
+    lazy = dec.chunk({"time": 3, "contact": max(1, dec.sizes["contact"] // 3)})
+    got = pipeline.summary_dataset(lazy, **options)
+    finishing = {k for k in got.__dask_graph__() if isinstance(k, tuple) and k[0].startswith("finish_block-")}
+    assert len(finishing) == len(lazy.chunks["time"])  # one task per time chunk after the sums
+    want = _composed(lazy, **dict(options))
+    want = want.drop_vars([c for c in want.coords if "contact" in want[c].dims])
+    got, want = dask.compute(got, want)
+    got.attrs = want.attrs = {}
+    _same_bits(got, want)
+
+
 def test_one_pass_kernels_match_numpy():
     """The fused path's numba kernels against numpy's own: row medians (numpy.nanmedian, odd
     and even counts, ties, NaN rows, the < 600 and >= 600 paths; of a whole array and of its

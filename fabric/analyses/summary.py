@@ -39,7 +39,7 @@ import xarray as xr
 
 from . import rolling_sliding as rs
 from ..kinematics.compiled import lazy  # (numba's njit, its cached versions read without the registries)
-from .reductions import DIM, masked_moments, one_block, safe_divide
+from .reductions import DIM, masked_moments, one_block
 from .common import active_mask, component_labels
 from .tensors import KINDS, SATAKE
 
@@ -59,11 +59,12 @@ def covers(dec: xr.Dataset, rolling: str, shown: Sequence[str], classify_kwargs:
     if isinstance(rel, xr.DataArray):
         return False
     names = ["sliding", rolling, *[m for m in shown if m in dec]]
-    if any(n not in dec or dec[n].dtype != np.float64 for n in names):
+    variables = dec.variables  # (not dec[n]: a DataArray built per look)
+    if any(n not in dec or variables[n].dtype != np.float64 for n in names):
         return False
-    if any("i" not in dec[n].dims for n in ("sliding", rolling)):
+    if any("i" not in variables[n].dims for n in ("sliding", rolling)):
         return False
-    return all(dec[n].dims[:2] == ("time", DIM) for n in [*names, "active"] if n in dec) and "time" in dec.dims
+    return all(variables[n].dims[:2] == ("time", DIM) for n in [*names, "active"] if n in dec) and "time" in dec.dims
 
 
 @lazy(nogil=True)
@@ -325,11 +326,165 @@ def _added(partial, cols) -> np.ndarray:
     return partial[:, :, cols].sum(axis=1, dtype=np.float64)
 
 
+def _plan(dec: xr.Dataset, rolling: str, shown: Sequence[str], fabric: bool, histograms: bool, bins):
+    """The columns of the partial sums: ``layout`` (kind, argument), their ``spans`` and
+    total width, the other motions read (``extras``), the means reported, the edges."""
+    edges = np.logspace(-3, 3, 25) if bins is None else np.asarray(bins, float)
+    has_fabric = fabric and "normal" in dec
+    layout, extras = [("classes", None), ("count", None)], []
+    width = {"classes": len(rs.CLASSES), "count": 1, "mean": 1, "ratio": len(edges) - 1}
+    if has_fabric:
+        layout.append(("fabric", None))
+        width["fabric"] = 1 + dec.sizes["i"] ** 2
+    means = []
+    for m in shown:
+        if m not in dec:
+            continue  # twisting in 2D
+        v = dec[m]
+        if m == "sliding":
+            arg = ("s", None, None, None)
+        elif m == rolling:
+            arg = ("r", None, None, None)
+        else:
+            arg = ("x", len(extras), "i" in v.dims, m == "rolling_2")
+            extras.append(m)
+        layout.append(("mean", arg))
+        means.append(m)
+    if histograms:
+        layout.append(("ratio", None))
+    spans, start = [], 0
+    for kind, _ in layout:
+        spans.append((start, start + width[kind]))
+        start += width[kind]
+    return layout, spans, start, extras, means, edges, has_fabric
+
+
+def _totals(partial, spans, n_means: int, has_fabric: bool, histograms: bool) -> list:
+    """The sums over the contact blocks of the partials (numpy or dask), in the order
+    :func:`_finish` takes them: class counts, active count, the fabric's count and moments,
+    each mean's sum, the histogram's counts."""
+    out = [_added(partial, slice(*spans[0])), _added(partial, spans[1][0])]
+    k = 2
+    if has_fabric:
+        out.append(_added(partial, slice(*spans[k])))
+        k += 1
+    for _ in range(n_means):
+        out.append(_added(partial, spans[k][0]))
+        k += 1
+    if histograms:
+        out.append(_added(partial, slice(*spans[k])))
+    return out
+
+
+def _divided(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """``safe_divide(num, den)`` on arrays: NaN where ``den`` is 0, ``den`` broadcast over
+    the trailing dims of ``num`` (the same IEEE operations as the xarray path)."""
+    den = np.where(den != 0, den, np.nan)
+    return num / den.reshape(den.shape + (1,) * (num.ndim - den.ndim))
+
+
+def _finish(classes, count, *rest, d: int, n_means: int, has_fabric: bool, histograms: bool) -> list[np.ndarray]:
+    """The summary's variables from the sums over contacts (numpy, a time block; the totals
+    are integers in float64, exact in any order): fraction, n_classified, fabric_normal
+    (t, d, d) and n_contacts, each mean, ratio_fraction."""
+    total = np.sum(classes, axis=1)
+    out = [_divided(classes, total), total]
+    rest = list(rest)
+    if has_fabric:
+        packed = rest.pop(0)
+        n_c = packed[:, 0]
+        out += [_divided(packed[:, 1:].reshape(packed.shape[:1] + (d, d)), n_c), n_c]
+    present = np.where(count > 0, count, np.nan)
+    out += [rest.pop(0) / present for _ in range(n_means)]
+    if histograms:
+        counts = rest.pop(0)
+        out.append(_divided(counts, np.sum(counts, axis=1)))
+    return out
+
+
+def _finish_block(*blocks, widths, **kw) -> np.ndarray:
+    """:func:`_finish` of one time block, its results side by side (t, sum(widths))."""
+    res = _finish(*[one_block(b) for b in blocks], **kw)
+    return np.concatenate([r.reshape(r.shape[0], max(w, 1)) for r, w in zip(res, widths)], axis=1)
+
+
+def _finished_lazily(totals: list, widths: list[int], **kw) -> list:
+    """:func:`_finish` over dask totals: one task per time chunk, then a slice per
+    variable (instead of ~85 xarray operations, each a layer of the graph)."""
+    pool = iter("abcdefghijklmnopqrsuvwxy")
+    spec = []
+    for a in totals:
+        spec += [a, "t" + "".join(next(pool) for _ in range(a.ndim - 1))]
+    packed = dsa.blockwise(_finish_block, "tz", *spec, new_axes={"z": sum(max(w, 1) for w in widths)}, concatenate=False,
+                           dtype=np.float64, meta=np.empty((0, 0)), widths=widths, **kw)
+    out, lo = [], 0
+    for w in widths:
+        out.append(packed[:, lo] if w == 0 else packed[:, lo:lo + w])
+        lo += max(w, 1)
+    return out
+
+
 def one_pass(dec: xr.Dataset, *, rolling: str, shown: Sequence[str], fabric: bool, histograms: bool,
              bins, threshold: float = 0.1, relative_to="median_sliding", ratio: float = 1.0) -> xr.Dataset:
-    """The summary variables of :func:`fabric.pipeline.summary_dataset`, in two passes."""
-    active = active_mask(dec)
-    active = _ordered(active)
+    """The summary variables of :func:`fabric.pipeline.summary_dataset`, in two passes.
+
+    On numpy input every step is numpy and the dataset is built once at the end (the
+    summary of an in-memory block, as a conversion's workers make it, is then a few
+    kernels and no xarray arithmetic); on dask input the same steps are one graph:
+    blockwise passes, the sums over contact blocks, then one task per time chunk."""
+    layout, spans, n_cols, extras, means, edges, has_fabric = _plan(dec, rolling, shown, fabric, histograms, bins)
+    active = _ordered(active_mask(dec))
+    inputs = [active, dec["sliding"], dec[rolling], *([dec["normal"]] if has_fabric else []),
+              *(dec[m] for m in extras)]
+    eager = not any(isinstance(a.data, dsa.Array) for a in inputs)
+    d = dec.sizes["i"] if has_fabric else 0
+    kw = {"d": d, "n_means": len(means), "has_fabric": has_fabric, "histograms": histograms}
+    if eager:
+        partial, how = _eager_partials(inputs, rolling == "rolling_2", threshold, relative_to, ratio, edges, layout,
+                                       has_fabric)
+        totals = _totals(partial, spans, len(means), has_fabric, histograms)
+        values = _finish(*totals, **kw)
+    else:
+        partial, how = _lazy_partials(dec, active, rolling, threshold, relative_to, ratio, edges, layout,
+                                      has_fabric, extras, n_cols)
+        totals = _totals(partial, spans, len(means), has_fabric, histograms)
+        widths = [len(rs.CLASSES), 0, *([d * d, 0] if has_fabric else []), *[0] * len(means),
+                  *([len(edges) - 1] if histograms else [])]
+        values = _finished_lazily(totals, widths, **kw)
+        if has_fabric:
+            k = 2
+            values[k] = values[k].reshape((values[k].shape[0], d, d))
+    return _assembled(dec, active, values, rolling, means, edges, has_fabric, histograms, ratio, how)
+
+
+def _threshold_rule(threshold, relative_to) -> str:
+    if relative_to is None:
+        return f"absolute threshold {threshold} m s-1"
+    return f"threshold {threshold} x {relative_to if isinstance(relative_to, str) else 'given rate'}"
+
+
+def _eager_partials(inputs, skipna_r, threshold, relative_to, ratio, edges, layout, has_fabric):
+    """The (t, 1, K) partial sums of numpy inputs: the two passes on the whole arrays."""
+    arrays = [np.asarray(a.variable.transpose(*[x for x in ("time", DIM) if x in a.dims], ...).data)
+              for a in inputs]
+    active, sliding, roll = arrays[:3]
+    both = _magnitudes_block(active, sliding, roll, skipna_r=skipna_r)
+    s, r = both[0], both[1]
+    if relative_to is None:
+        cut = np.asarray(float(threshold))
+    elif isinstance(relative_to, str):
+        cut = threshold * _row_medians(np.ascontiguousarray(s))
+    else:
+        cut = threshold * np.asarray(float(relative_to))
+    rest = [active, arrays[3]] if has_fabric else []
+    extras = arrays[4:] if has_fabric else arrays[3:]
+    partial = _sums_block(s, r, cut, active, *rest, *extras, ratio=ratio, edges=edges, layout=layout,
+                          fabric=has_fabric)
+    return np.asarray(partial)[:, None, :], _threshold_rule(threshold, relative_to)
+
+
+def _lazy_partials(dec, active, rolling, threshold, relative_to, ratio, edges, layout, has_fabric, extras, n_cols):
+    """The (t, n_blocks, K) partial sums of dask inputs: one task per block and pass."""
     sliding, roll = dec["sliding"], dec[rolling]
     skipna_r = rolling == "rolling_2"
     # pass 1: magnitudes, (time, contact) each
@@ -346,94 +501,55 @@ def one_pass(dec: xr.Dataset, *, rolling: str, shown: Sequence[str], fabric: boo
     # the characteristic rate, as classify computes it
     if relative_to is None:
         cut = xr.DataArray(float(threshold))
-        how = f"absolute threshold {threshold} m s-1"
     else:
         char = _median_rate(s) if isinstance(relative_to, str) else xr.DataArray(float(relative_to))
         cut = threshold * char
-        how = f"threshold {threshold} x {relative_to if isinstance(relative_to, str) else 'given rate'}"
-    edges = np.logspace(-3, 3, 25) if bins is None else np.asarray(bins, float)
-    nb = len(edges) - 1
-    has_fabric = fabric and "normal" in dec
-    layout, extras, spans = [("classes", None), ("count", None)], [], {}
-    width = {"classes": len(rs.CLASSES), "count": 1, "mean": 1, "ratio": nb}
-    if has_fabric:
-        layout.append(("fabric", None))
-        width["fabric"] = 1 + dec.sizes["i"] ** 2
-    means = []
-    for m in shown:
-        if m not in dec:
-            continue  # twisting in 2D
-        v = dec[m]
-        if m == "sliding":
-            arg = ("s", None, None, None)
-        elif m == rolling:
-            arg = ("r", None, None, None)
-        else:
-            arg = ("x", len(extras), "i" in v.dims, m == "rolling_2")
-            extras.append(v)
-        layout.append(("mean", arg))
-        means.append(m)
-    if histograms:
-        layout.append(("ratio", None))
-    start = 0
-    for n, (kind, _) in enumerate(layout):
-        spans[n] = (start, start + width[kind])
-        start += width[kind]
     cut_arg = cut if "time" in cut.dims else cut.expand_dims(time=dec.sizes["time"]).assign_coords(time=dec["time"])
     if isinstance(cut_arg.data, np.ndarray) and isinstance(s.data, dsa.Array):
         cut_arg = cut_arg.chunk({"time": s.data.chunks[0]})
     partial = _blockwise_sums(
-        _sums_block, [s, r, cut_arg, active, *([active_mask(dec), dec["normal"]] if has_fabric else []), *extras],
-        start, ratio=ratio, edges=edges, layout=layout, fabric=has_fabric,
+        _sums_block, [s, r, cut_arg, active, *([active_mask(dec), dec["normal"]] if has_fabric else []),
+                      *(dec[m] for m in extras)],
+        n_cols, ratio=ratio, edges=edges, layout=layout, fabric=has_fabric,
     )
-    coords = {k: v for k, v in active.coords.items() if set(v.dims) <= {"time"}}
+    return partial, _threshold_rule(threshold, relative_to)
 
-    def over_time(data, dims=(), **more):
-        return xr.DataArray(data, dims=("time", *dims), coords={**coords, **more})
 
-    res = xr.Dataset()
-    lo, hi = spans[0]
-    sums = over_time(_added(partial, slice(lo, hi)), ("motion",))
-    total = sums.sum("motion")
-    frac = safe_divide(sums, total).assign_coords(motion=list(rs.CLASSES))
+def _assembled(dec, active, values, rolling, means, edges, has_fabric, histograms, ratio, how) -> xr.Dataset:
+    """The summary dataset of :func:`_finish`'s values (numpy or dask), built at once with
+    the coordinates and attributes of the composed path, in its order."""
+    coords = {k: v.variable for k, v in active.coords.items() if set(v.dims) <= {"time"}}
+    values = list(values)
     rule = f"rolling if |rolling| > {ratio} |sliding|, quiescent if both < c; {how}"
     definition = ("|rolling_3| (eq. 44)" if rolling == "rolling_3"
                   else "sqrt of the sum of squares of the finite rolling_2 components (eq. 43)")
-    res["fraction"] = frac.assign_attrs(
-        units="1", long_name="fraction of contacts", rule=rule, rolling_definition=definition,
-        over="instantaneous rates",
-        reference="Kuhn and Bagi (2004); Kuhn and Bagi (2005), eq. 33, 43-45; Iwashita and Oda (1998)")
-    res["n_classified"] = total.assign_attrs(units="1", long_name="number of classified contacts")
-    lo, _ = spans[1]
-    count = over_time(_added(partial, lo))
-    k = 2
+    out = dict(coords)
+    out["motion"] = xr.Variable("motion", np.asarray(list(rs.CLASSES)))
+    out["fraction"] = xr.Variable(("time", "motion"), values.pop(0), {
+        "units": "1", "long_name": "fraction of contacts", "rule": rule, "rolling_definition": definition,
+        "over": "instantaneous rates",
+        "reference": "Kuhn and Bagi (2004); Kuhn and Bagi (2005), eq. 33, 43-45; Iwashita and Oda (1998)"})
+    out["n_classified"] = xr.Variable("time", values.pop(0), {"units": "1", "long_name": "number of classified contacts"})
     if has_fabric:
-        lo, hi = spans[k]
-        k += 1
-        d = dec.sizes["i"]
-        packed = _added(partial, slice(lo, hi))
-        n_c = over_time(packed[:, 0])
-        labels = component_labels(dec, d)
-        total_f = over_time(packed[:, 1:].reshape(packed.shape[:1] + (d, d)), ("i", "j"))
-        F = safe_divide(total_f, n_c).assign_coords(i=labels, j=labels)
+        labels = np.asarray(component_labels(dec, dec.sizes["i"]))
+        out["i"], out["j"] = xr.Variable("i", labels), xr.Variable("j", labels)
         what, units, long_name = KINDS["normal"]
-        res["fabric_normal"] = F.assign_attrs(units=units, long_name=long_name, reference=SATAKE, kind="normal",
-                                              averaged=what, normalization="raw: (1/N_c) sum over active contacts")
-        res["n_contacts"] = n_c.assign_attrs(units="1", long_name="number of active contacts N_c")
+        out["fabric_normal"] = xr.Variable(("time", "i", "j"), values.pop(0), {
+            "units": units, "long_name": long_name, "reference": SATAKE, "kind": "normal", "averaged": what,
+            "normalization": "raw: (1/N_c) sum over active contacts"})
+        out["n_contacts"] = xr.Variable("time", values.pop(0),
+                                        {"units": "1", "long_name": "number of active contacts N_c"})
     for m in means:
-        lo, _ = spans[k]
-        k += 1
-        mean = over_time(_added(partial, lo)) / count.where(count > 0)
-        res[f"mean_{m}"] = mean.assign_attrs(
-            {**dec[m].attrs, "units": dec[m].attrs.get("units", ""),
-             "long_name": f"mean |{m}| over the active contacts", "reference": dec[m].attrs.get("reference", "")})
+        attrs = dec[m].attrs
+        out[f"mean_{m}"] = xr.Variable("time", values.pop(0), {
+            **attrs, "units": attrs.get("units", ""), "long_name": f"mean |{m}| over the active contacts",
+            "reference": attrs.get("reference", "")})
     if histograms:
-        lo, hi = spans[k]
-        counts = over_time(_added(partial, slice(lo, hi)), ("ratio",))
-        dist = safe_divide(counts, counts.sum("ratio"))
         centres = np.sqrt(edges[:-1] * edges[1:]) if edges[0] > 0 else 0.5 * (edges[:-1] + edges[1:])
-        dist = dist.assign_coords(ratio=("ratio", centres, {"long_name": "|rolling| / |sliding|", "units": "1"}),
-                                  ratio_lower=("ratio", edges[:-1]), ratio_upper=("ratio", edges[1:]))
-        res["ratio_fraction"] = dist.assign_attrs(units="1", long_name=f"fraction of contacts by |{rolling}| / |sliding|",
-                                                  rolling_definition=definition)
-    return res
+        out["ratio"] = xr.Variable("ratio", centres, {"long_name": "|rolling| / |sliding|", "units": "1"})
+        out["ratio_lower"], out["ratio_upper"] = xr.Variable("ratio", edges[:-1]), xr.Variable("ratio", edges[1:])
+        out["ratio_fraction"] = xr.Variable(("time", "ratio"), values.pop(0), {
+            "units": "1", "long_name": f"fraction of contacts by |{rolling}| / |sliding|",
+            "rolling_definition": definition})
+    names = [*coords, *(["ratio_lower", "ratio_upper"] if histograms else [])]
+    return xr.Dataset(out).set_coords([n for n in names if n not in out or out[n].dims != (n,)])
