@@ -7,14 +7,21 @@ quiescent fractions, the contact-normal fabric tensor, mean motion magnitudes an
 layer of dask tasks and a temporary array per block. Here the same numbers come from two
 functions per ``(time, contact)`` block (numba kernels and numpy), one task each:
 
-1. :func:`_magnitudes_block`: ``|sliding|`` and ``|rolling|`` [m s-1] of every contact
-   (NaN where inactive);
+1. :func:`_magnitudes_block` (a dask block: :func:`_magnitude_block` per motion):
+   ``|sliding|`` and ``|rolling|`` [m s-1] of every contact (NaN where inactive);
 2. the characteristic rate (the median ``|sliding|`` of each snapshot) over the first
    pass's output (the one step that needs a whole snapshot: one float per contact);
 3. :func:`_sums_block`: per-snapshot partial sums over the block's contacts (most from one
    kernel, :func:`_second_pass`) -- class counts, active count, ``masked_moments`` of the
    normals, sums of motion magnitudes, histogram counts -- packed in one array and added
-   over the contact blocks.
+   over the contact blocks;
+4. :func:`_finish`: fractions, fabric tensor, means and histogram from those totals
+   (numpy; on dask input one task per time chunk after dask's sums over the contact
+   blocks, which fix the bits, instead of ~85 xarray operations on (time, K) arrays).
+
+On numpy input (a block in memory, as a conversion's workers summarise it) every step is
+a plain call and the dataset is built once at the end (:func:`_assembled`): no xarray
+arithmetic, no graph.
 
 The operations, their order and the blocks are those of the composed path, so the results
 are identical bit for bit (``tests/test_pipeline.py`` checks it on numpy and dask input):
@@ -97,6 +104,11 @@ def _norms(active: np.ndarray, v: np.ndarray, vector: bool, skipna: bool = False
         return np.where(active, np.abs(v), np.nan)
     out = np.empty(active.shape) if out is None else out
     return _vector_norms(np.ascontiguousarray(active), np.ascontiguousarray(v, dtype=np.float64), skipna, out)
+
+
+def _magnitude_block(active, v, skipna):
+    """(t, c) ``|v|`` of a vector motion where active, NaN elsewhere (a dask block)."""
+    return _norms(np.ascontiguousarray(active), one_block(v), True, skipna)
 
 
 def _magnitudes_block(active, sliding, rolling, skipna_r):
@@ -490,10 +502,11 @@ def _lazy_partials(dec, active, rolling, threshold, relative_to, ratio, edges, l
     # pass 1: magnitudes, (time, contact) each
     args = [_ordered(a) for a in (active, sliding, roll)]
     if any(isinstance(a.data, dsa.Array) for a in args):
+        # one task per block and motion: a slice of a (2, t, c) block would be copied by dask
         arrays = [a.data.rechunk({2: -1}) if a.ndim == 3 else a.data for a in args]
-        both = dsa.blockwise(_magnitudes_block, "mtc", arrays[0], "tc", arrays[1], "tci", arrays[2], "tci",
-                             new_axes={"m": 2}, concatenate=False, dtype=np.float64, meta=np.empty((0, 0, 0)),
-                             skipna_r=skipna_r)
+        both = [dsa.blockwise(_magnitude_block, "tc", arrays[0], "tc", v, "tci", concatenate=False, dtype=np.float64,
+                              meta=np.empty((0, 0)), skipna=skipna)
+                for v, skipna in ((arrays[1], False), (arrays[2], skipna_r))]
     else:
         both = _magnitudes_block(*[np.asarray(a.data) for a in args], skipna_r=skipna_r)
     coords = {k: v for k, v in args[0].coords.items() if set(v.dims) <= {"time"}}
