@@ -36,6 +36,7 @@ Options this path does not cover
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -414,25 +415,28 @@ def _finish(classes, count, *rest, d: int, n_means: int, has_fabric: bool, histo
     return out
 
 
-def _finish_block(*blocks, widths, **kw) -> np.ndarray:
-    """:func:`_finish` of one time block, its results side by side (t, sum(widths))."""
+def _finish_block(*blocks, **kw) -> np.ndarray:
+    """:func:`_finish` of one time block, its results flattened side by side (t, K)."""
     res = _finish(*[one_block(b) for b in blocks], **kw)
-    return np.concatenate([r.reshape(r.shape[0], max(w, 1)) for r, w in zip(res, widths)], axis=1)
+    return np.concatenate([r.reshape(r.shape[0], -1) for r in res], axis=1)
 
 
-def _finished_lazily(totals: list, widths: list[int], **kw) -> list:
+def _finished_lazily(totals: list, shapes: list[tuple[int, ...]], **kw) -> list:
     """:func:`_finish` over dask totals: one task per time chunk, then a slice per
-    variable (instead of ~85 xarray operations, each a layer of the graph)."""
+    variable (instead of ~85 xarray operations, each a layer of the graph); ``shapes``:
+    each variable's shape after ``time``."""
     pool = iter("abcdefghijklmnopqrsuvwxy")
     spec = []
     for a in totals:
         spec += [a, "t" + "".join(next(pool) for _ in range(a.ndim - 1))]
-    packed = dsa.blockwise(_finish_block, "tz", *spec, new_axes={"z": sum(max(w, 1) for w in widths)}, concatenate=False,
-                           dtype=np.float64, meta=np.empty((0, 0)), widths=widths, **kw)
+    widths = [math.prod(shape) for shape in shapes]
+    packed = dsa.blockwise(_finish_block, "tz", *spec, new_axes={"z": sum(widths)}, concatenate=False,
+                           dtype=np.float64, meta=np.empty((0, 0)), **kw)
     out, lo = [], 0
-    for w in widths:
-        out.append(packed[:, lo] if w == 0 else packed[:, lo:lo + w])
-        lo += max(w, 1)
+    for shape, w in zip(shapes, widths):
+        column = packed[:, lo:lo + w]
+        out.append(column.reshape((column.shape[0], *shape)) if shape != (w,) else column)
+        lo += w
     return out
 
 
@@ -460,12 +464,9 @@ def one_pass(dec: xr.Dataset, *, rolling: str, shown: Sequence[str], fabric: boo
         partial, how = _lazy_partials(dec, active, rolling, threshold, relative_to, ratio, edges, layout,
                                       has_fabric, extras, n_cols)
         totals = _totals(partial, spans, len(means), has_fabric, histograms)
-        widths = [len(rs.CLASSES), 0, *([d * d, 0] if has_fabric else []), *[0] * len(means),
-                  *([len(edges) - 1] if histograms else [])]
-        values = _finished_lazily(totals, widths, **kw)
-        if has_fabric:
-            k = 2
-            values[k] = values[k].reshape((values[k].shape[0], d, d))
+        shapes = [(len(rs.CLASSES),), (), *([(d, d), ()] if has_fabric else []), *[()] * len(means),
+                  *([(len(edges) - 1,)] if histograms else [])]
+        values = _finished_lazily(totals, shapes, **kw)
     return _assembled(dec, active, values, rolling, means, edges, has_fabric, histograms, ratio, how)
 
 
