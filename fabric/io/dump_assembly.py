@@ -268,13 +268,25 @@ def iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_s
                        time_origin=time_origin, time=time, cell_rate=block_rate, erate=None,
                        erate_start=erate_start, planar=planar, arms=arms, strict=strict, described=described,
                        **walled)
-        ds = ds.isel(time=np.flatnonzero(np.isin(ds["step"].values, core)))
-        if ds.sizes["time"] == 0:
+        kept = np.flatnonzero(np.isin(ds["step"].values, core))
+        if kept.size == 0:
             continue
-        if "contact" in ds.dims:  # pairs seen only in the neighbour snapshots belong to other blocks
-            ds = ds.isel(contact=np.flatnonzero(ds["active"].values.any(axis=0)))
+        # one isel of both dims, by slices where the rows kept are consecutive (the core
+        # snapshots always are: numpy views, no copy; the pairs seen only in the neighbour
+        # snapshots belong to other blocks): each isel copied every variable of the block
+        index = {"time": _as_slice(kept)}
+        if "contact" in ds.dims:
+            index["contact"] = _as_slice(np.flatnonzero(ds["active"].values[kept].any(axis=0)))
+        ds = ds.isel(index)
         ds.attrs.update(attrs)
         yield engine_attrs(ds, table)
     if not found and start_step is None and stop_step is None:  # a range may hold nothing
         raise DumpError(f"no step is in both the atoms ({describe(atom_series.files)}) and the contacts "
                         f"({describe(local_series.files)})")
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` (sorted, distinct positions) as a slice where they are consecutive, else itself."""
+    if index.size and index[-1] - index[0] == index.size - 1:
+        return slice(int(index[0]), int(index[-1]) + 1)
+    return index
