@@ -188,6 +188,39 @@ def contact_point(ds: xr.Dataset) -> xr.DataArray:
         {**OPTIONAL["contact_point"].attrs(), "long_name": "contact point x^p + arm_p", "contact_point": how})
 
 
+def _at_contacts(variable: xr.Variable, index: xr.Variable, active) -> xr.Variable:
+    """``variable.isel(particle=index).where(active)``: a particle variable at each contact's
+    particle, NaN where the contact is inactive. In numpy for an in-memory float64 ``(time,
+    particle, ...)`` variable (the same values and attributes, one copy instead of xarray's
+    indexed copy and masked copy: most of the cost of gathering a block), else by xarray
+    (lazy stays lazy)."""
+    if (isinstance(active, xr.Variable) and type(variable.data) is np.ndarray and type(active.data) is np.ndarray
+            and type(index.data) is np.ndarray and variable.dtype == np.float64
+            and variable.dims[:2] == ("time", "particle") and active.dims == ("time", "contact")
+            and index.dims == ("contact",) and active.shape == (variable.shape[0], index.shape[0])):
+        values = np.take(variable.data, index.data, axis=1)
+        values[~active.data] = np.nan
+        return xr.Variable(("time", "contact", *variable.dims[2:]), values, dict(variable.attrs))
+    return variable.isel(particle=index).where(active)
+
+
+def _engine_where_given(engine: xr.Variable, active, computed: xr.Variable) -> xr.Variable:
+    """``xr.where(engine.notnull().all("i"), engine.where(active), computed)``: the engine's
+    vector where all its components are given (NaN there where inactive), else the computed
+    one; in numpy for in-memory float64 ``(time, contact, i)`` variables, else by xarray."""
+    dims = ("time", "contact", "i")
+    if (isinstance(active, xr.Variable) and all(type(v.data) is np.ndarray for v in (engine, active, computed))
+            and engine.dims == dims and computed.dims == dims and active.dims == dims[:2]
+            and engine.shape == computed.shape and active.shape == engine.shape[:2]
+            and engine.dtype == np.float64 and computed.dtype == np.float64):
+        given = ~np.isnan(engine.data).any(axis=-1)
+        values = computed.data.copy()
+        values[given & active.data] = engine.data[given & active.data]
+        values[given & ~active.data] = np.nan
+        return xr.Variable(dims, values, dict(engine.attrs))  # (xr.where keeps its x's)
+    return xr.where(engine.notnull().all("i"), engine.where(active), computed)
+
+
 def gather(
     ds: xr.Dataset,
     *,
@@ -252,7 +285,7 @@ def gather(
     active = variables["active"] if "active" in ds else True
 
     def on(name, index):
-        return variables[name].isel(particle=index).where(active)
+        return _at_contacts(variables[name], index, active)
 
     position_p, position_q = on("position", index_p), on("position", index_q)
     velocity_q = on("velocity", index_q)
@@ -273,7 +306,7 @@ def gather(
     engine_branch, branch = getattr(branch, "variable", branch), position_q - position_p
     if engine_branch is not None:
         # the engine's own branch vector: exact where positions and the cell are rounded
-        branch = xr.where(engine_branch.notnull().all("i"), engine_branch.where(active), branch)
+        branch = _engine_where_given(engine_branch, active, branch)
     length = np.sqrt((branch**2).sum("i", skipna=False))
     normal = branch / length
     radius_p, radius_q = on("radius", index_p), on("radius", index_q)

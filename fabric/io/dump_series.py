@@ -148,16 +148,14 @@ class DumpSeries:
         self.what, self.kind, self.strict, self.on_file, self.skip_bad = what, kind, strict, on_file, skip_bad
         if isinstance(source, Listing):  # listed once for the whole conversion (fabric.io.onepass)
             self.files, heads = list(source.files), list(source.heads)
+            # (the units too, once a process: every range of a conversion sorted the whole series)
+            self.firsts, self.units = _listing_units(source)
         else:
             self.files = [str(p) for p in expand(source, f"{what} dump files")]
             heads = self._first_headers()
+            self.firsts, self.units = _units(self.files, heads)
         self.heads = heads
         self.has_time = heads[0][1]
-        units: dict[int, list[str]] = {}
-        for f, (step, _) in sorted(zip(self.files, heads), key=lambda fh: fh[1][0]):  # stable: name order
-            units.setdefault(step, []).append(f)
-        self.firsts = np.array(sorted(units), dtype=np.int64)
-        self.units = [units[s] for s in self.firsts.tolist()]
         self.cache: list[tuple[int, int, Dump]] = []  # (first unit, unit after, dump)
 
     def _first_headers(self) -> list[tuple[int, bool]]:
@@ -278,6 +276,22 @@ class DumpSeries:
                 part = core[k:k + block]
                 first, last_row = max(part[0] - halo, 0), min(part[-1] + halo, len(steps) - 1)
                 yield _subset(window, int(steps[first]), int(steps[last_row])), steps[part]
+
+
+def _units(files, heads) -> tuple[np.ndarray, list[list[str]]]:
+    """The first steps of a series' units in order (read-only) and each unit's files (name order)."""
+    units: dict[int, list[str]] = {}
+    for f, (step, _) in sorted(zip(files, heads), key=lambda fh: fh[1][0]):  # stable: name order
+        units.setdefault(step, []).append(f)
+    firsts = np.array(sorted(units), dtype=np.int64)
+    firsts.setflags(write=False)
+    return firsts, [units[s] for s in firsts.tolist()]
+
+
+@functools.lru_cache(maxsize=8)
+def _listing_units(listing: Listing) -> tuple[np.ndarray, list[list[str]]]:
+    """:func:`_units` of a :class:`Listing`, remembered (the series' units are never changed)."""
+    return _units(listing.files, listing.heads)
 
 
 def _concat(dumps: list[Dump]) -> Dump:

@@ -162,7 +162,11 @@ def from_frames(
     t_index = np.searchsorted(times, particles["time"].to_numpy(dtype=np.float64))
     p_index = np.searchsorted(ids, particles["id"].to_numpy())
     flat = t_index * len(ids) + p_index
-    if len(np.unique(flat)) != len(flat):
+    # distinct (time, particle) cells counted on a mask of the grid the variables fill anyway
+    # (np.unique sorted or hashed them all: the largest cost of assembling a block)
+    seen = np.zeros(len(times) * len(ids), bool)
+    seen[flat] = True
+    if np.count_nonzero(seen) != len(flat):
         dup = particles[pd.Series(flat).duplicated().to_numpy()].iloc[0]
         raise FrameError(f"{source}: particle {dup['id']} appears twice at time {dup['time']}")
 
@@ -244,7 +248,9 @@ def from_frames(
         raise FrameError(f"{source}: a contact of particle {p[p == q][0]} with itself")
     pairs, column = _unique_pairs(p, q)
     cell_key = ct_index * len(pairs) + column
-    if len(np.unique(cell_key)) != len(cell_key):
+    active = np.zeros((len(times), len(pairs)), bool)
+    active[ct_index, column] = True
+    if np.count_nonzero(active) != len(cell_key):  # (distinct cells, as for the particles)
         k = pd.Series(cell_key).duplicated().to_numpy().nonzero()[0][0]
         raise FrameError(f"{source}: duplicate contact rows for the pair ({p[k]}, {q[k]}) at time {c_time[k]}")
     sign = np.where(swap, -1.0, 1.0)[:, None]
@@ -254,8 +260,6 @@ def from_frames(
         out[ct_index, column] = values
         return out
 
-    active = np.zeros((len(times), len(pairs)), bool)
-    active[ct_index, column] = True
     # the contact variables and coordinates, added to the dataset at once (each addition
     # aligns and copies the whole dataset: most of the time of a block of a few snapshots)
     new_coords = {"p": ("contact", pairs[:, 0]), "q": ("contact", pairs[:, 1])}
@@ -287,11 +291,9 @@ def from_frames(
         else:
             x1 = data["position"][ct_index, np.searchsorted(ids, p)]
             x2 = data["position"][ct_index, np.clip(np.searchsorted(ids, np.where(is_wall, p, q)), 0, len(ids) - 1)]
-            cell = new["cell"][1][ct_index]
             gap = x2 - x1
             target = np.zeros_like(gap) if engine_branch is None else np.nan_to_num(engine_branch)  # 0: minimum image
-            image = np.linalg.solve(cell, (target - gap)[..., None])[..., 0]
-            image = np.where(periodic, np.round(image), 0.0)
+            image = _whole_cells(new["cell"][1], ct_index, target - gap, periodic)
             image[is_wall] = 0.0  # a wall has no periodic image: it is met where it is
         new["image"] = (("time", "contact", "i"), contact_grid(image),
                         {"long_name": "cells added to q's position to reach the image touching p", "units": "1"})
@@ -694,6 +696,55 @@ def _box_variables(box, times, axes, source):
     return out, periodic, rate_source
 
 
+def _whole_cells(cells: np.ndarray, at: np.ndarray, vectors: np.ndarray, periodic: np.ndarray) -> np.ndarray:
+    """The whole cells ``k`` with ``H k = v`` for each vector: ``np.where(periodic,
+    np.round(np.linalg.solve(cells[at], vectors)), 0.0)``, exactly.
+
+    One inverse a snapshot instead of one LU solve a row (a 3x3 system per contact: most
+    of the cost of placing the images); the rounded result is the same wherever the two
+    differ by less than the distance to the nearest half-integer. Rows within ``1e-6 (1 +
+    |k|)`` of one in a periodic direction are solved one by one as before, and so is every
+    row where a cell is far from orthogonal (condition number >= 1e3: the inverse's error
+    grows with its square) or the result is not finite.
+
+    Parameters
+    ----------
+    cells : (n_snapshots, d, d) ndarray
+        ``H`` [m] of each snapshot.
+    at : (n,) int ndarray
+        The snapshot of each row.
+    vectors : (n, d) ndarray
+        ``v`` [m].
+    periodic : (d,) bool ndarray
+        Directions rounded (the others are 0).
+
+    Returns
+    -------
+    (n, d) ndarray
+        ``k`` (float, whole numbers; 0 in the directions that are not periodic).
+    """
+    def solved(rows):
+        return np.linalg.solve(cells[at[rows]], vectors[rows][..., None])[..., 0]
+
+    used = np.unique(at)
+    try:
+        inverse = np.zeros_like(cells)
+        inverse[used] = np.linalg.inv(cells[used])
+        conditioned = bool((np.linalg.cond(cells[used]) < 1e3).all())
+    except np.linalg.LinAlgError:  # (solve raises it, as before)
+        conditioned = False
+    if not conditioned:
+        return np.where(periodic, np.round(solved(slice(None))), 0.0)
+    k = np.einsum("nij,nj->ni", inverse[at], vectors)
+    if not np.isfinite(k).all():
+        return np.where(periodic, np.round(solved(slice(None))), 0.0)
+    near = (np.abs(k - np.floor(k) - 0.5) < 1e-6 * (1.0 + np.abs(k))) & periodic
+    rows = np.flatnonzero(near.any(axis=1))
+    if rows.size:
+        k[rows] = solved(rows)
+    return np.where(periodic, np.round(k), 0.0)
+
+
 def _unique_pairs(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``np.unique(np.stack([p, q], axis=1), axis=0, return_inverse=True)`` (rows sorted by p,
     then q), through one integer key where the ids allow it: the row-wise unique sorts
@@ -703,6 +754,13 @@ def _unique_pairs(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]
         span_p, span_q = int(p.max()) - p0 + 1, int(q.max()) - q0 + 1
         if span_p * span_q < 2**62:
             key = (p.astype(np.int64) - p0) * span_q + (q.astype(np.int64) - q0)
+            if span_p * span_q <= 8 * len(key) + (1 << 20):  # few possible keys: a mask of them, no sort
+                mark = np.zeros(span_p * span_q, bool)
+                mark[key] = True
+                keys = np.flatnonzero(mark)
+                column = (np.cumsum(mark) - 1)[key]
+                return np.stack([(keys // span_q + p0).astype(p.dtype), (keys % span_q + q0).astype(q.dtype)],
+                                axis=1), column
             _, first, column = np.unique(key, return_index=True, return_inverse=True)
             return np.stack([p[first], q[first]], axis=1), column.reshape(-1)
     pairs, column = np.unique(np.stack([p, q], axis=1), axis=0, return_inverse=True)
