@@ -274,9 +274,9 @@ def iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_s
         # one isel of both dims, by slices where the rows kept are consecutive (the core
         # snapshots always are: numpy views, no copy; the pairs seen only in the neighbour
         # snapshots belong to other blocks): each isel copied every variable of the block
-        index = {"time": _as_slice(kept)}
+        index = {"time": _as_slice(kept, ds.sizes["time"])}
         if "contact" in ds.dims:
-            index["contact"] = _as_slice(np.flatnonzero(ds["active"].values[kept].any(axis=0)))
+            index["contact"] = _as_slice(np.flatnonzero(ds["active"].values[kept].any(axis=0)), ds.sizes["contact"])
         ds = ds.isel(index)
         ds.attrs.update(attrs)
         yield engine_attrs(ds, table)
@@ -285,8 +285,10 @@ def iter_dumps(engine, frames, frame_options, atoms, contacts, *, block, start_s
                         f"({describe(local_series.files)})")
 
 
-def _as_slice(index: np.ndarray) -> slice | np.ndarray:
-    """``index`` (sorted, distinct positions) as a slice where they are consecutive, else itself."""
-    if index.size and index[-1] - index[0] == index.size - 1:
+def _as_slice(index: np.ndarray, length: int) -> slice | np.ndarray:
+    """``index`` (sorted, distinct positions along a dim of ``length``) as a slice where they
+    are consecutive and at least half of the dim (a view keeps the whole array alive: a block
+    of one snapshot read with its two neighbours is copied), else itself."""
+    if index.size and index[-1] - index[0] == index.size - 1 and 2 * index.size >= length:
         return slice(int(index[0]), int(index[-1]) + 1)
     return index
