@@ -37,14 +37,14 @@ RESULTS = HERE / "results" / "reader.md"
 
 _CHILD = r"""
 import json, os, pickle, sys, time, warnings
+import fabric
 from fabric.io import onepass
-from fabric.io.convert import _summary_kwargs
 
 spec = json.loads(sys.argv[1])
 warnings.simplefilter("ignore")
 series = spec["series"]
 job = onepass.listed(onepass.Job("lammps", (f"{series}/atoms_*.dump", f"{series}/pairs_*.dump"), {"dt": 2e-6},
-                                 spec["block"], _summary_kwargs({}), True))
+                                 spec["block"], {}, True))  # {}: the default summary
 ranges = onepass.plan(job)
 rng = ranges[len(ranges) // 2]
 options = {"chunks": None, "compression": None}
@@ -64,7 +64,8 @@ blocks = read()
 part()
 with open(spec["blocks"], "wb") as f:
     pickle.dump(blocks, f)
-print(json.dumps({"snapshots": sum(b.sizes["time"] for b in blocks), "blocks": len(blocks)}), flush=True)
+print(json.dumps({"snapshots": sum(b.sizes["time"] for b in blocks), "blocks": len(blocks),
+                  "fabric": os.path.dirname(fabric.__file__)}), flush=True)
 for line in sys.stdin:
     times = {}
     for name, call in (("read_range", read), ("part_range", part)):
@@ -90,9 +91,13 @@ def main(argv=None) -> None:
         for k, root in enumerate(args.roots):
             spec = {"series": args.series, "block": args.block, "work": work, "blocks": f"{work}/blocks{k}.pkl"}
             proc = subprocess.Popen([sys.executable, "-c", _CHILD, json.dumps(spec)], stdin=subprocess.PIPE,
-                                    stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(root)})
+                                    stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(root)},
+                                    cwd=work)  # (python -c puts its working directory first on sys.path)
             children.append((root, proc, spec))
         heads = [json.loads(proc.stdout.readline()) for _, proc, _ in children]
+        for (root, _, _), head in zip(children, heads):  # each checkout's own code
+            if Path(head["fabric"]).resolve() != (Path(root) / "fabric").resolve():
+                raise RuntimeError(f"{root}: the child imported fabric from {head['fabric']}")
         best = [{"read_range": float("inf"), "part_range": float("inf")} for _ in children]
         for _ in range(args.repeat):
             for k, (_, proc, _) in enumerate(children):
