@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fabric import contacts
-from fabric.io import frames
+from fabric.io import dump_checks, frames
 
 
 def _bits(a: np.ndarray) -> np.ndarray:
@@ -133,3 +133,24 @@ def test_the_fast_paths_stay_lazy_on_dask_input():
     out = contacts._engine_where_given(engine, active, computed)
     assert isinstance(out.data, da.Array)
     assert out.identical(xr.where(engine.notnull().all("i"), engine.where(active), computed))
+
+
+def _old_half_unit(values, digits):
+    a = np.abs(np.asarray(values, dtype=np.float64))
+    if digits >= 17:
+        return a * np.finfo(np.float64).eps / 2
+    exponent = np.floor(np.log10(np.where(a > 0, a, 1.0)))
+    return np.where(a > 0, 0.5 * 10.0 ** (exponent - digits + 1), 0.0)
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 2000), digits=st.integers(1, 17),
+       specials=st.lists(st.sampled_from([0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, 1.7e308]), max_size=4))
+def test_half_unit_looks_up_the_powers_numpy_raises(seed, n, digits, specials):
+    """The looked-up powers of ten are numpy's ``10.0 ** k``, bit for bit, over the whole float
+    range (subnormals to 1e308, zeros, NaN; inf takes the raising path)."""
+    rng = np.random.default_rng(seed)
+    values = np.concatenate([rng.normal(size=n) * 10.0 ** rng.uniform(-330, 308, n), specials])
+    with np.errstate(over="ignore"):
+        got, want = dump_checks.half_unit(values, digits), _old_half_unit(values, digits)
+    np.testing.assert_array_equal(_bits(got), _bits(want))

@@ -68,8 +68,20 @@ def half_unit(values: np.ndarray, digits: int) -> np.ndarray:
     a = np.abs(np.asarray(values, dtype=np.float64))
     if digits >= 17:
         return a * np.finfo(np.float64).eps / 2
-    exponent = np.floor(np.log10(np.where(a > 0, a, 1.0)))
-    return np.where(a > 0, 0.5 * 10.0 ** (exponent - digits + 1), 0.0)
+    exponent = np.floor(np.log10(np.where(a > 0, a, 1.0))) - digits + 1
+    if np.isfinite(exponent).all() and exponent.size and _POWERS_FROM <= exponent.min() and exponent.max() < -_POWERS_FROM:
+        # the powers of ten looked up, not raised (whole exponents: numpy's own 10.0 ** k, the same bits)
+        power = _POWERS[exponent.astype(np.intp) - _POWERS_FROM]
+    else:
+        power = 10.0 ** exponent
+    return np.where(a > 0, 0.5 * power, 0.0)
+
+
+#: ``10.0 ** k`` for the whole exponents ``k`` from ``_POWERS_FROM`` to ``-_POWERS_FROM - 1``, computed by
+#: the same numpy power as on an array of exponents (beyond 1e308: inf, never looked up).
+_POWERS_FROM = -400
+with np.errstate(over="ignore"):
+    _POWERS = 10.0 ** np.arange(float(_POWERS_FROM), float(-_POWERS_FROM))
 
 
 def warn_beyond_digits(bad: np.ndarray, excess: np.ndarray, where, steps, id1, id2, say, stacklevel: int) -> None:
