@@ -1,7 +1,8 @@
 """A new process is ready fast (issue 13): ``import fabric`` imports neither numba nor
 dask.array, netCDF4, scipy or matplotlib, and the first ``decompose`` loads its compiled
 kernels from numba's disk cache without numba's compiler start-up
-(``fabric.kinematics.compiled``), giving the bits numba's own loading gives.
+(``fabric.kinematics.compiled``), giving the bits numba's own loading gives; ``fabric
+convert``'s modules import nothing a plain conversion does not use (scipy.spatial, ...).
 
 One new process, because a new process is what is tested; no timing is asserted
 (``benchmarks/first_call.py`` measures).
@@ -25,6 +26,9 @@ from fabric.synthetic import random_contacts
 
 #: Not imported by ``import fabric`` (each costs 0.1-0.6 s of a new process).
 HEAVY = ("numba", "dask", "dask.array", "distributed", "scipy", "netCDF4", "matplotlib")
+#: Not imported by ``fabric convert``'s modules either: a plain conversion does not use them
+#: (rigid bodies rebuilt from their members import scipy.spatial when they are).
+NOT_CONVERTING = ("scipy.spatial", "scipy.optimize", "scipy.stats", "distributed", "matplotlib")
 
 CHILD = r"""
 import json, sys
@@ -37,8 +41,10 @@ ds = random_contacts(4, 500, seed=3)
 out = fabric.decompose(ds)
 np.savez(sys.argv[1], **{m: out[m].values for m in fabric.ALL_MOTIONS})
 kernel = fused.kernel(3, np.float64, fused.flags_of(fabric.ALL_MOTIONS, 3))
-print(json.dumps({"after_import": after_import,
-                  "registries": [m for m in ("numba.np.arraymath", "numba.np.linalg", "scipy.linalg") if m in sys.modules],
+registries = [m for m in ("numba.np.arraymath", "numba.np.linalg", "scipy.linalg") if m in sys.modules]
+import fabric.cli.convert  # the conversion's parent process: what `fabric convert` imports
+print(json.dumps({"after_import": after_import, "registries": registries,
+                  "convert_path": sorted(m for m in sys.argv[3].split(",") if m in sys.modules),
                   "hits": sum(kernel.stats.cache_hits.values()), "misses": sum(kernel.stats.cache_misses.values())}))
 """
 
@@ -56,12 +62,13 @@ def test_a_new_process_imports_little_and_loads_the_cached_kernels_as_numba_does
     assert sum(standard.stats.cache_hits.values()) == 1
 
     path = tmp_path / "motions.npz"
-    done = subprocess.run([sys.executable, "-c", CHILD, str(path), ",".join(HEAVY)], check=True,
+    done = subprocess.run([sys.executable, "-c", CHILD, str(path), ",".join(HEAVY), ",".join(NOT_CONVERTING)], check=True,
                           capture_output=True, text=True)
     child = json.loads(done.stdout.strip().splitlines()[-1])
     assert child["after_import"] == []
     assert child["registries"] == []  # the kernels came without numba's compiler start-up
     assert (child["hits"], child["misses"]) == (1, 0)
+    assert child["convert_path"] == []
 
     ds = random_contacts(4, 500, seed=3)
     n = ds.sizes["time"] * ds.sizes["contact"]

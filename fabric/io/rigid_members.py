@@ -31,7 +31,6 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import xarray as xr
-from scipy.spatial.transform import Rotation
 
 from .dump import AXES, Dump, DumpError
 
@@ -170,6 +169,8 @@ def _orientation(offset, reference, w, body, n_bodies):
     np.add.at(moments, body, w[:, None, None] * reference[:, :, None] * reference[:, None, :])
     spread = np.linalg.eigvalsh(moments)  # ascending
     line = spread[:, 1] < COLLINEAR * spread[:, 2]
+    from scipy.spatial.transform import Rotation  # here: a plain conversion never needs scipy (0.5 s to import)
+
     quaternion = Rotation.from_matrix(rotation.reshape(-1, 3, 3)).as_quat(scalar_first=True)
     quaternion = quaternion.reshape(n_bodies, offset.shape[0], 4).transpose(1, 0, 2)
     quaternion[:, line] = np.nan
