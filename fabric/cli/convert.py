@@ -111,7 +111,8 @@ def _output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--block", type=int, default=DEFAULT_BLOCK,
                    help=f"snapshots per block: the memory bound (default {DEFAULT_BLOCK})")
     p.add_argument("--checkpoint", type=int, default=DEFAULT_CHECKPOINT, metavar="N",
-                   help=f"commit the archive every N snapshots, 0: only at the end (default {DEFAULT_CHECKPOINT})")
+                   help=f"commit the archive (with --parts: the summary; each range is a part) every N snapshots, 0: only "
+                        f"at the end (default {DEFAULT_CHECKPOINT})")
     codec_options(p)
     p.add_argument("--arms", choices=("spheres", "contact_point"), default="spheres", help="see fabric.contacts.gather")
     p.add_argument("--strict", action="store_true", help="errors instead of warnings on incomplete or missing snapshots")

@@ -63,7 +63,7 @@ from .parts import commit_part, is_parts_archive, part_count, require_parts_arch
 from .parts import replace_snapshot as replace_parts_snapshot
 from .parts import create as create_parts
 from .rigid_members import is_members
-from .sources import expand
+from .sources import expand_names
 from .yade import iter_yade
 
 try:  # optional: a nicer progress bar where tqdm is installed (not a dependency)
@@ -154,7 +154,8 @@ def convert(
     checkpoint : int or None
         Commit the archive every this many snapshots, or every quarter of the archived
         snapshots once that is more (each commit after the first copies the archive: see
-        :func:`checkpoint_after`); None or 0: only at the end, all or nothing.
+        :func:`checkpoint_after`); None or 0: only at the end, all or nothing. A parts
+        archive commits each range as a part; its summary is appended on this schedule.
     chunks
         As for :func:`fabric.io.to_archive` (ignored on append).
     compression, level, shuffle, complevel
@@ -244,9 +245,10 @@ def convert(
                            "mode='a' / --append to add parts to it)")
     summary_kwargs = _summary_kwargs(summary_options) if summary is not None else None
 
-    files, sources = _sources(name, atoms, contacts, reader_options)
+    stats: dict[str, os.stat_result] = {}  # the series listed once: each file globbed and stat-ed here only
+    files, sources, reader_options = _sources(name, atoms, contacts, reader_options, stats)
     for path in outputs:
-        refuse_input_as_output(path, files)
+        _refuse_input_as_output(path, stats)
     if as_parts:
         create_parts(out)  # before the lock: its lock file is then inside the directory for every writer
     # One writer from reading what is archived to the last commit: a second conversion into
@@ -264,7 +266,7 @@ def convert(
                                        f"{found['engine']} data")
         start = _resume_from(name, done)
 
-        n_bytes = sum(os.path.getsize(f) for f in files)
+        n_bytes = sum(stats[f].st_size for f in files)
         # the worker processes start while the series is listed and planned (their count
         # capped by the ranges' below: one more idle worker at most costs its start)
         asked = _workers(workers, scheduler, len(files), n_bytes)
@@ -287,9 +289,9 @@ def convert(
             results = ranges_in_order(job, ranges, n_workers, scheduler, pool=pool)
         try:
             if as_parts:
-                _commit_parts(results, bar, out, summary, codec, done)
+                _commit_parts(results, bar, out, summary, codec, done, checkpoint, stats)
             else:
-                _write(_counted(results, bar), out, mode, checkpoint, chunks, codec,
+                _write(_counted(results, bar, stats), out, mode, checkpoint, chunks, codec,
                        archived=0 if done.get(out) is None else len(done[out]["time"]), summary=summary,
                        summarized=0 if done.get(summary) is None else len(done[summary]["time"]),
                        joins={p: found["time"][-1] for p, found in done.items()
@@ -356,8 +358,24 @@ def _workers(workers: int | None, scheduler, n_ranges: int, n_bytes: int) -> int
     return max(1, min(int(workers), n_ranges))
 
 
-def _sources(name, atoms, contacts, options) -> tuple[list[str], tuple]:
-    """The files (for the progress total) and the reader's positional arguments."""
+def _refuse_input_as_output(out: Path, stats: Mapping[str, os.stat_result]) -> None:
+    """:func:`fabric.io.archive.refuse_input_as_output` on the listed inputs, from their
+    ``stat`` results (one ``stat`` of the output, not another of every input): it is told
+    of the inputs that are the output's file, if any. Every input exists (it was listed), so
+    a missing output is none of them."""
+    try:
+        out_file = os.stat(out)
+    except OSError:
+        return
+    same = [f for f, st in stats.items() if os.path.samestat(out_file, st)]
+    if same:
+        refuse_input_as_output(out, same)
+
+
+def _sources(name, atoms, contacts, options, stats: dict | None = None) -> tuple[list[str], tuple, dict]:
+    """The files (for the progress total), the reader's positional arguments and its
+    options, their file arguments listed (:func:`fabric.io.sources.expand_names`, each
+    file's ``stat`` into ``stats``): the readers then take the lists, not the patterns."""
     if name == "yade":
         snapshots = options.pop("snapshots", None)
         if atoms is not None and snapshots is not None:
@@ -367,20 +385,23 @@ def _sources(name, atoms, contacts, options) -> tuple[list[str], tuple]:
             raise ValueError("convert yade needs the snapshot files: atoms= (or snapshots=) a pattern or list")
         if contacts is not None:
             raise ValueError("YADE snapshots hold the contacts: give atoms= (the snapshot files) and no contacts=")
-        return [str(f) for f in expand(paths, "YADE snapshots")], (paths,)
+        return expand_names(paths, "YADE snapshots", stats), (paths,), options
     if atoms is None or contacts is None:
         missing = " and ".join(w for w, v in (("atoms=", atoms), ("contacts=", contacts)) if v is None)
         raise ValueError(f"convert {name} needs {missing}: the particle (dump custom) and contact "
                          "(dump local) files, as paths, patterns or lists")
-    files = [str(f) for f in expand(atoms, "atoms dump files")] + [str(f) for f in expand(contacts, "contacts dump files")]
+    atoms, contacts = expand_names(atoms, "atoms dump files", stats), expand_names(contacts, "contacts dump files", stats)
+    files = atoms + contacts
+    options = dict(options)
     if options.get("wall_contacts") is not None:
         if name != "liggghts":
             raise ValueError(f"wall_contacts= is for LIGGGHTS (compute wall/gran/local); convert {name} has no "
                              "separate wall dumps")
-        files += [str(f) for f in expand(options["wall_contacts"], "wall contacts dump files")]
+        options["wall_contacts"] = expand_names(options["wall_contacts"], "wall contacts dump files", stats)
+        files += options["wall_contacts"]
     if options.get("bodies") is not None and not (name == "lammps" and is_members(options["bodies"])):
-        files += [str(f) for f in expand(options["bodies"], "bodies dump files")]
-    return files, (atoms, contacts)
+        files += expand_names(options["bodies"], "bodies dump files", stats)
+    return files, (atoms, contacts), options
 
 
 def archived_snapshots(path: str | os.PathLike) -> dict[str, Any] | None:
@@ -424,26 +445,46 @@ def _archived_parts(out: Path) -> dict[str, Any] | None:
 
 
 def _commit_parts(results: Iterator[RangeResult], bar: _Progress, out: Path, summary: Path | None, codec,
-                  done: Mapping[Path, dict | None]) -> None:
-    """Commit each range's part (:func:`fabric.io.parts.commit_part`) and append its summary,
-    in order. An append reads from the outputs' last snapshot again (:func:`_resume_from`):
-    snapshots an output holds are left out of what is added to it, and its last one (the
-    join, now read with its successor) replaces its stored self where it differs, so an
-    archive built in parts equals one built at once."""
+                  done: Mapping[Path, dict | None], checkpoint: int | None = DEFAULT_CHECKPOINT,
+                  stats: Mapping[str, os.stat_result] | None = None) -> None:
+    """Commit each range's part (:func:`fabric.io.parts.commit_part`), in order, and append
+    the summary on the checkpoint schedule (:func:`checkpoint_after`, as for a single file:
+    each append copies the summary, so once a range made the conversion quadratic in the
+    series' length). A summary behind the archive is a state an interruption may leave: the
+    resume reads from the earlier end (:func:`_resume_from`) and the parts' snapshots
+    already archived are left out (:func:`_joined`). An append reads from the outputs' last
+    snapshot again: snapshots an output holds are left out of what is added to it, and its
+    last one (the join, now read with its successor) replaces its stored self where it
+    differs, so an archive built in parts equals one built at once."""
     held = {path: found for path, found in done.items() if found is not None and len(found["time"])}
+    summarized = len(held[summary]["time"]) if summary in held else 0
+    pending: list[xr.Dataset] = []
+    seen: set[str] = set()
+
+    def flush() -> None:
+        nonlocal summarized
+        if pending:
+            to_archive(iter(pending), summary, mode="a" if summary.exists() else "w", compression=codec)
+            summarized += sum(b.sizes["time"] for b in pending)
+            pending.clear()
+
     for result in results:
+        _count_files(result, bar, seen, stats or {})  # (the bar and the closing report's MB/s: 0 here before)
         bar.snapshots(result.n_snapshots)
         if result.part is not None:
             part = _joined(Path(result.part), out, held.get(out))
             if part is not None:
-                commit_part(out, part)
+                commit_part(out, part, description=result.description if part == Path(result.part) else None)
         if summary is not None and result.summaries:
             blocks = list(result.summaries)
             if summary in held:
                 blocks = [_joined_block(b, summary, held[summary]) for b in blocks]
                 blocks = [b for b in blocks if b.sizes["time"]]
-            if blocks:
-                to_archive(iter(blocks), summary, mode="a" if summary.exists() else "w", compression=codec)
+            pending += blocks
+            if sum(b.sizes["time"] for b in pending) >= checkpoint_after(summarized, checkpoint):
+                flush()
+    if summary is not None:
+        flush()
 
 
 def _joined_block(block: xr.Dataset, path: Path, held: Mapping[str, Any]) -> xr.Dataset:
@@ -479,14 +520,22 @@ def _joined(part: Path, out: Path, held: Mapping[str, Any] | None) -> Path | Non
     return trimmed
 
 
-def _counted(results: Iterator[RangeResult], bar: _Progress) -> Iterator[tuple[xr.Dataset | None, xr.Dataset | None]]:
+def _count_files(result: RangeResult, bar: _Progress, seen: set, stats: Mapping[str, os.stat_result]) -> None:
+    """The bytes of the files ``result``'s range parsed, into the progress bar (sizes from
+    the listing's ``stats``); a neighbour file is parsed by two ranges: counted once."""
+    for f in result.files:
+        if f not in seen:
+            seen.add(f)
+            st = stats.get(f)
+            bar.update(st.st_size if st is not None else os.path.getsize(f))
+
+
+def _counted(results: Iterator[RangeResult], bar: _Progress,
+             stats: Mapping[str, os.stat_result]) -> Iterator[tuple[xr.Dataset | None, xr.Dataset | None]]:
     """``(block, its summary)`` of every range, in order; the progress bar follows."""
     seen = set()
     for result in results:
-        for f in result.files:  # a neighbour file is parsed by two ranges: counted once
-            if f not in seen:
-                seen.add(f)
-                bar.update(os.path.getsize(f))
+        _count_files(result, bar, seen, stats)
         bar.snapshots(result.n_snapshots)
         n = max(len(result.blocks), len(result.summaries))
         for k in range(n):

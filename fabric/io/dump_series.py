@@ -23,7 +23,7 @@ import pandas as pd
 from .damage import Damage, natural_key, settle
 from .dump import Dump, DumpError, DumpWarning, read_files, unique_names
 from .dump_text import COMPRESSION_MAGIC, CorruptStream, check_text, is_blank, open_stream
-from .sources import describe, expand
+from .sources import describe, expand_names
 
 
 def first_header(path: str, limit: int = 1 << 20) -> tuple[int, bool] | None:
@@ -149,7 +149,7 @@ class DumpSeries:
         if isinstance(source, Listing):  # listed once for the whole conversion (fabric.io.onepass)
             self.files, heads = list(source.files), list(source.heads)
         else:
-            self.files = [str(p) for p in expand(source, f"{what} dump files")]
+            self.files = expand_names(source, f"{what} dump files")
             heads = self._first_headers()
         self.heads = heads
         self.has_time = heads[0][1]
@@ -320,7 +320,7 @@ def local_header(source, what: str = "contacts") -> tuple[str, list[str]]:
     (damaged: the series' reader reports it by its policy) passes to the next, and no
     header at all gives no names."""
     files = (list(source.files) if isinstance(source, Listing)  # one conversion's ranges: listed once
-             else [str(f) for f in expand(source, f"{what} dump files")])
+             else expand_names(source, f"{what} dump files"))
     for file in files:
         try:
             with open_stream(file) as f:

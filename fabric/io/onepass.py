@@ -87,6 +87,8 @@ class RangeResult:
     #: The part file the worker wrote the blocks to (:func:`part_range`), with its snapshots.
     part: str | None = None
     part_snapshots: int = 0
+    #: Its :class:`fabric.io.parts.PartDescription`, read here: the committing process need not open it.
+    description: Any = None
 
     @property
     def n_snapshots(self) -> int:
@@ -245,16 +247,20 @@ def part_range(job: Job, rng: Range, staging: str, archive_options: Mapping[str,
     """:func:`convert_range`, with the blocks written by this process to one part file in
     ``staging`` (what :func:`fabric.io.parts.commit_part` takes) instead of sent back: the
     compression and the writing of each range run in its worker (every core), only the
-    path and the small summary return. The file is complete (written atomically by
-    :func:`fabric.io.to_archive`) or absent."""
+    path, the part's manifest entry and layout (:func:`fabric.io.parts.describe_part`, read
+    here so that the committing process does not open every part again) and the small
+    summary return. The file is complete (written atomically by :func:`fabric.io.to_archive`)
+    or absent."""
     import uuid
 
     from .archive import to_archive
+    from .parts import describe_part
 
     result = convert_range(job, rng)
     if result.blocks:
         path = Path(staging) / f"range-{os.getpid()}-{uuid.uuid4().hex}.nc"
         to_archive(iter(result.blocks), path, **archive_options)
+        result.description = describe_part(path)
         result.part, result.part_snapshots = str(path), sum(b.sizes.get("time", 1) for b in result.blocks)
         result.blocks = []
     return result

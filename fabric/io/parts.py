@@ -48,6 +48,7 @@ import json
 import os
 import shutil
 from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -62,8 +63,8 @@ from .archive import (SERIES_ATTRS, SERIES_VAR_ATTRS, ArchiveError, ArchiveLayou
                       check_series, codec_of, fill_value, open_netcdf, refuse_input_as_output, resolve_codec)
 from .locking import LOCK_TIMEOUT, archive_lock
 
-__all__ = ["MANIFEST", "PARTS_FORMAT", "create", "is_parts_archive", "commit_part", "append_part", "open_parts",
-           "pack"]
+__all__ = ["MANIFEST", "PARTS_FORMAT", "create", "is_parts_archive", "PartDescription", "describe_part",
+           "commit_part", "append_part", "open_parts", "pack"]
 
 #: The manifest's file name, and the format version it declares.
 MANIFEST = "fabric-parts.json"
@@ -207,6 +208,52 @@ def _describe_part(file: Path) -> tuple[dict, dict]:
     return entry, shared
 
 
+@dataclass(frozen=True)
+class PartDescription:
+    """What the manifest records of a finished part (:func:`describe_part`), read by the
+    process that wrote it, and the identity of the file it was read from.
+
+    A parallel conversion's workers describe the parts they write, so that the committing
+    process does not open each part again (~15-30 ms a part of netCDF4/HDF5 metadata, in the
+    one serial process): :func:`commit_part` takes the description where the file at hand is
+    still that file (same size, modification time [ns] and inode), and checks it against the
+    archive's layout and parts as it checks one it reads itself.
+    """
+
+    entry: dict
+    shared: dict
+    size: int
+    mtime_ns: int
+    inode: int
+
+    def describes(self, file: str | os.PathLike) -> bool:
+        """Whether ``file`` is the very file described (unchanged since)."""
+        try:
+            st = os.stat(file)
+        except OSError:
+            return False
+        return (st.st_size, st.st_mtime_ns, st.st_ino) == (self.size, self.mtime_ns, self.inode)
+
+
+def describe_part(file: str | os.PathLike) -> PartDescription:
+    """The manifest entry and layout of the finished archive ``file`` (closed, complete), for
+    :func:`commit_part` ``description=``.
+
+    Raises
+    ------
+    ArchiveError
+        If ``file`` is not a fabric archive or holds no snapshots (what :func:`commit_part`
+        raises for it).
+    """
+    file = Path(file)
+    before = os.stat(file)
+    entry, shared = _describe_part(file)
+    st = os.stat(file)
+    if (st.st_size, st.st_mtime_ns, st.st_ino) != (before.st_size, before.st_mtime_ns, before.st_ino):
+        raise ArchiveError(f"{file} changed while it was described: a finished part is written once, then committed")
+    return PartDescription(entry, shared, st.st_size, st.st_mtime_ns, st.st_ino)
+
+
 def _refuse_misfit(shared: dict, layout: dict, file, first) -> None:
     """ArchiveError where the part at ``file`` does not fit the archive's layout (that of
     its first part, ``first``), naming both."""
@@ -256,7 +303,7 @@ def _refuse_overlap(entry: dict, parts: list[dict], file, directory: Path) -> No
 
 
 def commit_part(directory: str | os.PathLike, finished_file: str | os.PathLike, *,
-                lock_timeout: float | None = LOCK_TIMEOUT) -> Path:
+                description: PartDescription | None = None, lock_timeout: float | None = LOCK_TIMEOUT) -> Path:
     """Move a finished single-file archive into a parts archive as one more part.
 
     Parameters
@@ -267,6 +314,10 @@ def commit_part(directory: str | os.PathLike, finished_file: str | os.PathLike, 
         A complete archive written by :func:`fabric.io.to_archive` (closed), holding a
         range of snapshots no part holds. It is moved (renamed where it is on the same
         file system, else copied and then removed): on success it is gone from where it was.
+    description : PartDescription, optional
+        The file's :func:`describe_part`, taken by the process that wrote it: used (not
+        read again from the file) where the file is unchanged since (size, modification
+        time, inode), else the file is read. The checks below are the same either way.
     lock_timeout : float or None
         Seconds to wait for another committer (:func:`~fabric.io.locking.archive_lock`).
 
@@ -298,7 +349,10 @@ def commit_part(directory: str | os.PathLike, finished_file: str | os.PathLike, 
     require_parts_archive(directory)
     with archive_lock(directory, lock_timeout):
         manifest = _read_manifest(directory)
-        entry, shared = _describe_part(file)
+        if description is not None and description.describes(file):
+            entry, shared = dict(description.entry), description.shared
+        else:
+            entry, shared = _describe_part(file)
         if manifest["layout"] is None:
             manifest["layout"] = shared
         else:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import glob
 import os
+import stat
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -16,21 +17,47 @@ def expand(paths: str | os.PathLike | Iterable[str | os.PathLike], what: str = "
 
     Raises FileNotFoundError naming the pattern when nothing matches.
     """
+    return [Path(name) for name in expand_names(paths, what)]
+
+
+def expand_names(paths: str | os.PathLike | Iterable[str | os.PathLike], what: str = "files",
+                 stats: dict[str, os.stat_result] | None = None) -> list[str]:
+    """:func:`expand`'s files as strings (a series of thousands of files is listed in the
+    serial part of a conversion: no ``Path`` a file), each ``stat``-ed once; ``stats``, if
+    given, receives each file's ``os.stat`` result (for its size, without a second call).
+
+    Raises FileNotFoundError naming the pattern when nothing matches.
+    """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
-    out: list[Path] = []
+    out: list[str] = []
     for item in paths:
         text = os.fspath(item)
         matches = sorted(glob.glob(text)) if glob.has_magic(text) else [text]
         if not matches:
             raise FileNotFoundError(f"no {what} match {text!r}")
         for m in matches:
-            if not os.path.isfile(m):
+            try:
+                st = os.stat(m)
+            except (OSError, ValueError):  # (what os.path.isfile says False for)
+                st = None
+            if st is None or not stat.S_ISREG(st.st_mode):
                 raise FileNotFoundError(f"{what}: {m!r} is not a file")
-            out.append(Path(m))
+            m = path_text(m)
+            if stats is not None:
+                stats[m] = st
+            out.append(m)
     if not out:
         raise FileNotFoundError(f"no {what} given")
     return out
+
+
+def path_text(name: str) -> str:
+    """``str(Path(name))`` (the spelling :func:`expand`'s paths have: no ``.`` components,
+    repeated or trailing slashes), without making a ``Path`` where it would not change."""
+    if "//" in name or "/./" in name or name.startswith("./") or name.endswith(("/", "/.")) or name in ("", "."):
+        return str(Path(name))
+    return name
 
 
 def describe(files) -> str:
