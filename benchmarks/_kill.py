@@ -71,6 +71,11 @@ def kinds(yade_only: bool = False) -> dict[str, Kind]:
                         ("a.nc", "s.nc"), tuple(steps), summaries=("s.nc",)),
         "parts": Kind("parts", ("convert", *series, "-o", "{work}/a.d", "--parts", *_workers(small, 2)),
                       ("a.d",), tuple(steps), parts=True),
+        # the summary on the checkpoint schedule, a part each range: a kill may fall between (the
+        # archive ahead of its summary); compared bit for bit (the resume reads the same blocks)
+        "parts_summary": Kind("parts_summary", ("convert", *series, "-o", "{work}/a.d", "--parts", "--summary",
+                                                "{work}/s.nc", *_option(small, "--checkpoint", 3)), ("a.d", "s.nc"),
+                              tuple(steps), parts=True),
         "decompose": Kind("decompose", ("decompose", "{input}", "-o", "{work}/d.nc", "--no-progress"), ("d.nc",),
                           atomic=True),
         "summarize": Kind("summarize", ("summarize", "{input}", "-o", "{work}/s.nc", "--no-progress"), ("s.nc",),
@@ -84,8 +89,13 @@ def kinds(yade_only: bool = False) -> dict[str, Kind]:
 
 def _workers(options: list[str], n: int) -> list[str]:
     """``options`` with ``--workers n``."""
-    i = options.index("--workers")
-    return [*options[:i + 1], str(n), *options[i + 2:]]
+    return _option(options, "--workers", n)
+
+
+def _option(options: list[str], flag: str, value) -> list[str]:
+    """``options`` with ``flag value``."""
+    i = options.index(flag)
+    return [*options[:i + 1], str(value), *options[i + 2:]]
 
 
 def _argv(kind: Kind, work: Path, source: Path) -> list[str]:

@@ -1,5 +1,6 @@
 """Issue 12's kill harness, short: one SIGKILL per command kind on the YADE servo fixture
-(a new archive, ``--append``, ``fabric summarize``; decompose writes its output as summarize does)
+(a new archive, ``--append``, ``fabric summarize``, a parts archive with its summary; decompose
+writes its output as summarize does)
 (``benchmarks/_kill.py``; ``benchmarks/kill_harness.py`` runs 50 on the LAMMPS and YADE
 fixtures, benchmarks/results/kill_harness.md). After each kill the outputs open and hold
 unique steps, a prefix of the series with what was archived before kept; the resume (the
@@ -31,12 +32,12 @@ def references(tmp_path_factory):
     root = tmp_path_factory.mktemp("clean")
     kinds = kill.kinds(yade_only=True)
     source = root / "convert" / "a.nc"
-    for name in ("convert", "append", "summarize"):
+    for name in ("convert", "append", "summarize", "parts_summary"):
         kill.clean(kinds[name], root / name, source, here=True)
     return root, source
 
 
-@pytest.mark.parametrize("name, delay", [("convert", 0.6), ("append", 0.4), ("summarize", 0.2)])
+@pytest.mark.parametrize("name, delay", [("convert", 0.6), ("append", 0.4), ("summarize", 0.2), ("parts_summary", 1.0)])
 def test_a_kill_loses_nothing_and_the_resume_equals_a_clean_run(tmp_path, references, name, delay):
     """Killed ``delay`` seconds after the command's first write (its start-up is seconds of
     imports: a kill then tests nothing)."""

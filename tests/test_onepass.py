@@ -10,6 +10,8 @@ ordering contacts by ``(p, q)`` where two conversions met the pairs in another o
 
 from __future__ import annotations
 
+import gzip
+import shutil
 import warnings
 from pathlib import Path
 
@@ -20,8 +22,8 @@ import xarray as xr
 from fabric.cli import main
 from fabric.io import iter_lammps, open_archive, read_lammps, read_yade, to_archive
 from fabric.io.archive import ArchiveError
-from fabric.io.convert import convert
-from fabric.errors import CellRateWarning, DumpWarning
+from fabric.io.convert import archived_snapshots, convert
+from fabric.errors import CellRateWarning, DumpError, DumpWarning
 from fabric.io.onepass import Job, Range, convert_range, listed, plan, write_range
 from fabric.pipeline import summarize
 from fabric.testing import assert_summaries_agree
@@ -342,3 +344,40 @@ def test_a_parts_archive_is_written_into_a_new_directory(tmp_path, whole):
         _lammps(tmp_path / "taken", parts=True)
     assert (tmp_path / "taken" / "notes.txt").read_text() == "mine"
     assert sorted(p.name for p in (tmp_path / "taken").iterdir()) == ["notes.txt"]
+
+
+def test_a_parts_conversion_stopped_between_a_part_and_the_summary_resumes_bit_for_bit(tmp_path):
+    """The summary of a parts conversion is appended on the checkpoint schedule, each range's
+    part as it comes: a conversion stopped between them leaves the archive ahead of its summary
+    (here a damaged file stops it, for real, in the range reading it). Repaired, --append reads
+    from the summary's end in the uninterrupted run's ranges (parts already archived left out):
+    archive and summary equal the uninterrupted run's bit for bit, column order included."""
+    series = tmp_path / "series"
+    series.mkdir()
+    for f in SERVO.glob("*_*.dump.gz"):
+        shutil.copy(f, series)
+    damaged = series / "pairs_1200.dump.gz"  # the 9th snapshot: read by the 4th range (its halo) and the 5th
+    good = damaged.read_bytes()
+    lines = gzip.decompress(good).decode().split("\n")
+    lines[10] = lines[10].replace(" ", " x", 1)
+    damaged.write_bytes(gzip.compress("\n".join(lines).encode()))
+    options = dict(parts=True, block=2, checkpoint=3, workers=1, summary_options=OPTIONS, progress=False, **LAMMPS)
+    atoms, pairs = str(series / "atoms_*.dump.gz"), str(series / "pairs_*.dump.gz")
+    out, summary = tmp_path / "a.d", tmp_path / "s.nc"
+    with pytest.raises(DumpError, match=r"pairs_1200\.dump\.gz:11: column 'c_prl\[2\]' holds 'x121'"):
+        convert("lammps", atoms, pairs, out, summary=summary, **options)
+    steps = _by_step(ATOMS)
+    held = [int(Path(f).name.split("_")[1].split(".")[0]) for f in steps]
+    assert archived_snapshots(out)["step"].tolist() == held[:6]  # three ranges of 2 committed as parts
+    assert archived_snapshots(summary)["step"].tolist() == held[:4]  # the summary at its checkpoint (4 >= 3)
+    damaged.write_bytes(good)
+    convert("lammps", atoms, pairs, out, summary=summary, mode="a", **options)
+    clean = tmp_path / "clean"
+    clean.mkdir()
+    convert("lammps", atoms, pairs, clean / "a.d", summary=clean / "s.nc", **options)
+    for got, expected in ((out, clean / "a.d"), (summary, clean / "s.nc")):
+        got, expected = _load(got, sort=False), _load(expected, sort=False)
+        xr.testing.assert_identical(got, expected)
+        for name, var in expected.variables.items():
+            if var.dtype.kind == "f":  # (assert_identical takes -0.0 for 0.0)
+                np.testing.assert_array_equal(got[name].values.view(np.uint64), var.values.view(np.uint64), name)

@@ -22,7 +22,7 @@ from fabric import pipeline
 from fabric.cli import main
 from fabric.io import open_archive, read_lammps, read_liggghts, to_archive
 from fabric.io.archive import ArchiveError
-from fabric.io.parts import MANIFEST, commit_part, create, pack
+from fabric.io.parts import MANIFEST, commit_part, create, describe_part, pack
 
 from . import raise_if_dask_computes
 
@@ -164,6 +164,38 @@ def test_commit_refuses_what_does_not_fit(lammps, tmp_path):
         assert file.exists(), name  # not moved
         assert _state(directory) == before, name
     assert loaded(directory).sizes["time"] == 8
+
+
+def test_a_writer_s_description_commits_as_reading_the_part_does(lammps, tmp_path):
+    """commit_part(description=describe_part(file)) (what a conversion's worker returns, so that
+    the committing process does not open each part) writes the manifest a read of the file
+    writes; a description of the file before it was replaced is not used; a described misfit
+    or overlap is refused as a read one is."""
+    read, given = tmp_path / "read", tmp_path / "given"
+    for directory, describe in ((read, False), (given, True)):
+        for k, (a, b) in enumerate([(0, 4), (4, 8)]):
+            file = to_archive(lammps[a:b], tmp_path / f"{directory.name}-{k}.nc")
+            commit_part(directory, file, description=describe_part(file) if describe else None)
+    assert (given / MANIFEST).read_text() == (read / MANIFEST).read_text()
+
+    file = to_archive(lammps[8:10], tmp_path / "replaced.nc")
+    stale = describe_part(file)
+    to_archive(lammps[10:12], file)  # replaced (atomically: another file at that path)
+    assert not stale.describes(file)
+    commit_part(given, file, description=stale)
+    expected = np.concatenate([s["time"].values for s in lammps[10:12]]).tolist()
+    assert json.loads((given / MANIFEST).read_text())["parts"][-1]["time"] == expected  # the file's, not the stale
+
+    before = _state(given)
+    for file, message in ((to_archive([s.assign_attrs(engine="LIGGGHTS") for s in lammps[8:10]], tmp_path / "e.nc"),
+                           r"e\.nc does not fit .*'engine' \(the engine\) differs"),
+                          (to_archive(lammps[2:3], tmp_path / "o.nc"), r"o\.nc overlaps part .*part-000001\.nc")):
+        description = describe_part(file)
+        assert description.describes(file)
+        with pytest.raises(ArchiveError, match=message):
+            commit_part(given, file, description=description)
+        assert file.exists()
+    assert _state(given) == before
 
 
 def test_a_killed_commit_or_worker_is_never_visible(lammps, tmp_path):

@@ -272,7 +272,7 @@ def convert(
         asked = _workers(workers, scheduler, len(files), n_bytes)
         pool = locks.enter_context(process_pool(asked)) if asked > 1 else None
         job = listed(Job(name, sources, dict(reader_options), int(block), summary_kwargs, archive=out is not None))
-        ranges = plan(job, start)
+        ranges = plan(job, start, aligned=as_parts)  # (parts: a resume reads an uninterrupted run's blocks)
         n_workers = _workers(workers, scheduler, len(ranges), n_bytes)
         if n_workers != 1:
             _refuse_unpicklable(job)

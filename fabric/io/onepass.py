@@ -121,12 +121,15 @@ def listed(job: Job) -> Job:
                                  listing(contacts, "ENTRIES", "contacts", strict, skip_bad)), options=options)
 
 
-def plan(job: Job, start: float | None = None) -> list[Range]:
+def plan(job: Job, start: float | None = None, aligned: bool = False) -> list[Range]:
     """The ranges of the series from ``start`` (a step, or a YADE time; None: the beginning).
 
     LAMMPS/LIGGGHTS: runs of whole files (those sharing a first step read together) of
-    about ``block`` snapshots (counted in the first file), the first one cut at ``start``.
-    YADE: runs of ``block`` snapshots. A series in one file is one range.
+    about ``block`` snapshots (counted in the first file), the first one cut at ``start``;
+    ``aligned``: not cut, the ranges from the one holding ``start`` on are those of the
+    whole series (a resumed conversion reads the blocks an uninterrupted one reads: the
+    same columns and summary bits; the snapshots before ``start`` in the first are read
+    again). YADE: runs of ``block`` snapshots. A series in one file is one range.
     """
     if job.engine == "yade":
         from .sources import expand
@@ -148,8 +151,10 @@ def plan(job: Job, start: float | None = None) -> list[Range]:
     per_unit = max(1, sum(read_text(f)[0].count(b"ITEM: TIMESTEP") for f in series.units[0]))
     step = max(1, int(job.block) // per_unit)
     u0 = 0 if start is None else max(int(np.searchsorted(firsts, start, side="right")) - 1, 0)
+    if aligned:
+        u0 -= u0 % step
     starts = [int(firsts[u]) for u in range(u0, len(firsts), step)]
-    if start is not None:
+    if start is not None and not aligned:
         starts[0] = max(starts[0], int(start))
     return [Range(a, b) for a, b in zip(starts, [*starts[1:], None])]
 
