@@ -633,8 +633,15 @@ def _summary(out: Path | None, summary: Path | None, before, bar: _Progress, sec
     rate = bar.done / 1e6 / seconds if seconds > 0 else float("nan")
     how = (f"on the cluster {scheduler}" if scheduler is not None
            else f"{workers} worker processes" if workers > 1 else "in one process")
+    attrs = None
     for path in (p for p in (out, summary) if p is not None):
-        after = archived_snapshots(path) or {"time": np.empty(0), "n_contact": 0}
+        if path == out and is_parts_archive(out) and part_count(out):  # opened once (every part) for both reports
+            with open_archive(out) as ds:
+                after = {"time": ds["time"].values if "time" in ds.dims else np.empty(0),
+                         "n_contact": ds.sizes.get("contact", 0)}
+                attrs = dict(ds.attrs)
+        else:
+            after = archived_snapshots(path) or {"time": np.empty(0), "n_contact": 0}
         old = 0 if before.get(path) is None else len(before[path]["time"])
         new = len(after["time"]) - old
         skipped = f", {bar.n_snapshots - new} already archived" if bar.n_snapshots > new else ""
@@ -643,7 +650,7 @@ def _summary(out: Path | None, summary: Path | None, before, bar: _Progress, sec
               file=sys.stderr)
     print(f"fabric convert: {bar.done / 1e6:.1f} MB read in {seconds:.1f} s ({rate:.1f} MB/s), {how}", file=sys.stderr)
     if out is not None:
-        for line in provenance(out):
+        for line in (provenance(out) if attrs is None else _provenance_lines(attrs)):
             print(f"fabric convert: {line}", file=sys.stderr)
 
 
@@ -661,6 +668,10 @@ def provenance(path) -> list[str]:
     else:
         with open_netcdf(Path(path), "r", shown_as=path) as nc:
             attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
+    return _provenance_lines(attrs)
+
+
+def _provenance_lines(attrs: Mapping[str, Any]) -> list[str]:
     names = [n for n in PROVENANCE if n in attrs]
     names += sorted(n for n in attrs if n.endswith("_source") and n not in names and n != "source")
     return [f"{n.replace('_source', '')}: {attrs[n]}" for n in names]
