@@ -63,7 +63,7 @@ from .parts import commit_part, is_parts_archive, part_count, require_parts_arch
 from .parts import replace_snapshot as replace_parts_snapshot
 from .parts import create as create_parts
 from .rigid_members import is_members
-from .sources import expand_names
+from .sources import Listed, expand_names
 from .yade import iter_yade
 
 try:  # optional: a nicer progress bar where tqdm is installed (not a dependency)
@@ -390,14 +390,16 @@ def _sources(name, atoms, contacts, options, stats: dict | None = None) -> tuple
         missing = " and ".join(w for w, v in (("atoms=", atoms), ("contacts=", contacts)) if v is None)
         raise ValueError(f"convert {name} needs {missing}: the particle (dump custom) and contact "
                          "(dump local) files, as paths, patterns or lists")
-    atoms, contacts = expand_names(atoms, "atoms dump files", stats), expand_names(contacts, "contacts dump files", stats)
-    files = atoms + contacts
+    atoms = Listed(expand_names(atoms, "atoms dump files", stats), stats)
+    contacts = Listed(expand_names(contacts, "contacts dump files", stats), stats)
+    files = [*atoms, *contacts]
     options = dict(options)
     if options.get("wall_contacts") is not None:
         if name != "liggghts":
             raise ValueError(f"wall_contacts= is for LIGGGHTS (compute wall/gran/local); convert {name} has no "
                              "separate wall dumps")
-        options["wall_contacts"] = expand_names(options["wall_contacts"], "wall contacts dump files", stats)
+        options["wall_contacts"] = Listed(expand_names(options["wall_contacts"], "wall contacts dump files", stats),
+                                          stats)
         files += options["wall_contacts"]
     if options.get("bodies") is not None and not (name == "lammps" and is_members(options["bodies"])):
         files += expand_names(options["bodies"], "bodies dump files", stats)

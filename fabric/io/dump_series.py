@@ -16,6 +16,7 @@ import functools
 import lzma
 import os
 import zlib
+from collections.abc import Mapping
 
 import numpy as np
 import pandas as pd
@@ -23,17 +24,18 @@ import pandas as pd
 from .damage import Damage, natural_key, settle
 from .dump import Dump, DumpError, DumpWarning, read_files, unique_names
 from .dump_text import COMPRESSION_MAGIC, CorruptStream, check_text, is_blank, open_stream
-from .sources import describe, expand_names
+from .sources import Listed, describe, expand_names
 
 
-def first_header(path: str, limit: int = 1 << 20) -> tuple[int, bool] | None:
+def first_header(path: str, limit: int = 1 << 20, stat: os.stat_result | None = None) -> tuple[int, bool] | None:
     """``(first TIMESTEP, has ITEM: TIME)`` of a dump, from its first bytes only; None
     where the file ends before its first step (empty, or cut inside its first header).
 
     Remembered per (path, size, modification time): the workers of a parallel conversion
     each open the series once per range (:mod:`fabric.io.onepass`), not once per file.
+    ``stat``: the file's ``os.stat`` result, where the caller listed it just before.
     """
-    st = os.stat(path)
+    st = os.stat(path) if stat is None else stat
     return _first_header_of(str(path), st.st_size, st.st_mtime_ns, limit)
 
 
@@ -150,7 +152,7 @@ class DumpSeries:
             self.files, heads = list(source.files), list(source.heads)
         else:
             self.files = expand_names(source, f"{what} dump files")
-            heads = self._first_headers()
+            heads = self._first_headers(source.stats if isinstance(source, Listed) else {})
         self.heads = heads
         self.has_time = heads[0][1]
         units: dict[int, list[str]] = {}
@@ -160,15 +162,15 @@ class DumpSeries:
         self.units = [units[s] for s in self.firsts.tolist()]
         self.cache: list[tuple[int, int, Dump]] = []  # (first unit, unit after, dump)
 
-    def _first_headers(self) -> list[tuple[int, bool]]:
-        """:func:`first_header` of every file; files without a first step (empty, cut
-        inside their first header) or corrupt from their first byte are left out per the
-        damage policy (:mod:`fabric.io.damage`)."""
+    def _first_headers(self, stats: Mapping[str, os.stat_result]) -> list[tuple[int, bool]]:
+        """:func:`first_header` of every file (``stats``: those listed with their ``stat``);
+        files without a first step (empty, cut inside their first header) or corrupt from
+        their first byte are left out per the damage policy (:mod:`fabric.io.damage`)."""
         heads, damages, kept = [], [], []
         last = max(self.files, key=natural_key)
         for f in self.files:
             try:
-                head = first_header(f)
+                head = first_header(f, stat=stats.get(f))
             except CorruptStream as err:
                 damages.append(Damage(f"{err}; the file is not read", cut=False, last=False))
                 continue

@@ -20,14 +20,30 @@ def expand(paths: str | os.PathLike | Iterable[str | os.PathLike], what: str = "
     return [Path(name) for name in expand_names(paths, what)]
 
 
+class Listed(tuple):
+    """Files :func:`expand_names` listed, with their ``stat`` results (``stats``: name ->
+    ``os.stat_result``): a source that is not globbed or ``stat``-ed again (a conversion lists
+    its series once, :func:`fabric.io.convert.convert`)."""
+
+    def __new__(cls, names: Iterable[str], stats: dict[str, os.stat_result]):
+        listed = super().__new__(cls, names)
+        listed.stats = stats
+        return listed
+
+
 def expand_names(paths: str | os.PathLike | Iterable[str | os.PathLike], what: str = "files",
                  stats: dict[str, os.stat_result] | None = None) -> list[str]:
     """:func:`expand`'s files as strings (a series of thousands of files is listed in the
     serial part of a conversion: no ``Path`` a file), each ``stat``-ed once; ``stats``, if
     given, receives each file's ``os.stat`` result (for its size, without a second call).
+    A :class:`Listed` source is returned as it is.
 
     Raises FileNotFoundError naming the pattern when nothing matches.
     """
+    if isinstance(paths, Listed):
+        if stats is not None:
+            stats.update((name, paths.stats[name]) for name in paths)
+        return list(paths)
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     out: list[str] = []
