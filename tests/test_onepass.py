@@ -307,13 +307,15 @@ def test_errors_before_parsing(tmp_path):
 # ----------------------------------------------------------------------------- parts archives
 
 
-def test_workers_write_their_own_parts(tmp_path, whole):
+def test_workers_write_their_own_parts(tmp_path, whole, capsys):
     """--parts with 2 workers: each worker compresses and writes its ranges as parts
     (blocks of 4: 4 parts), committed in order; opened, the directory is the single-file
     archive of the same blocks bit for bit, column order included, and so is its pack;
-    the summary is the same as the single file's."""
+    the summary is the same as the single file's; the report counts the bytes read."""
     out, summary = tmp_path / "history", tmp_path / "s.nc"
-    _lammps(out, parts=True, block=4, workers=2, summary=summary, summary_options=OPTIONS)
+    _lammps(out, parts=True, block=4, workers=2, summary=summary, summary_options=OPTIONS, report=True)
+    n_bytes = sum(f.stat().st_size for f in SERVO.glob("*_*.dump.gz"))
+    assert f"fabric convert: {n_bytes / 1e6:.1f} MB read in " in capsys.readouterr().err  # (0.0 MB on main)
     assert sorted(p.name for p in out.glob("part-*.nc")) == [f"part-{k:06d}.nc" for k in (1, 2, 3, 4)]
     assert not list((out / ".staging").iterdir())  # every range committed, nothing left behind
     expected = _load(whole[0], sort=False)
