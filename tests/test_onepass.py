@@ -247,6 +247,17 @@ def test_a_cell_rate_warning_pickles_and_merges():
     assert CellRateWarning.merge([a]) is a
 
 
+def test_an_aligned_plan_resumes_on_the_whole_series_ranges():
+    """``plan(job, start, aligned=True)`` (a --parts resume): the whole series' ranges from the
+    one holding ``start``, not ranges counted from ``start`` (which cut the series elsewhere)."""
+    job = listed(Job("lammps", (ATOMS, PAIRS), LAMMPS, block=4))
+    whole = plan(job)
+    assert [r.start for r in whole] == [0, 600, 1200, 1800]
+    assert plan(job, 750, aligned=True) == whole[1:]
+    assert plan(job, 600, aligned=True) == whole[1:]
+    assert [r.start for r in plan(job, 750)] == [750, 1350]
+
+
 def test_a_listed_series_reads_as_its_patterns():
     """``listed`` lists the dump series once for the whole conversion (each range globbed and
     stat-ed the whole series again: quadratic in its length); the listed job is picklable (it
