@@ -26,25 +26,26 @@ from fabric.synthetic import random_contacts
 
 #: Not imported by ``import fabric`` (each costs 0.1-0.6 s of a new process).
 HEAVY = ("numba", "dask", "dask.array", "distributed", "scipy", "netCDF4", "matplotlib")
-#: Not imported by ``fabric convert``'s modules either: a plain conversion does not use them
-#: (rigid bodies rebuilt from their members import scipy.spatial when they are).
-NOT_CONVERTING = ("scipy.spatial", "scipy.optimize", "scipy.stats", "distributed", "matplotlib")
+#: Not imported by ``fabric convert``'s modules either: a plain conversion's parent does not use
+#: them (rigid bodies rebuilt from their members import scipy.spatial, opening parts dask.array).
+NOT_CONVERTING = ("scipy.spatial", "scipy.optimize", "scipy.stats", "dask.array", "distributed", "matplotlib")
 
 CHILD = r"""
 import json, sys
 import numpy as np
 import fabric
 after_import = sorted(m for m in sys.argv[2].split(",") if m in sys.modules)
+import fabric.cli.convert  # the conversion's parent process: what `fabric convert` imports
+convert_path = sorted(m for m in sys.argv[3].split(",") if m in sys.modules)
 from fabric.kinematics import fused
 from fabric.synthetic import random_contacts
 ds = random_contacts(4, 500, seed=3)
 out = fabric.decompose(ds)
 np.savez(sys.argv[1], **{m: out[m].values for m in fabric.ALL_MOTIONS})
 kernel = fused.kernel(3, np.float64, fused.flags_of(fabric.ALL_MOTIONS, 3))
-registries = [m for m in ("numba.np.arraymath", "numba.np.linalg", "scipy.linalg") if m in sys.modules]
-import fabric.cli.convert  # the conversion's parent process: what `fabric convert` imports
-print(json.dumps({"after_import": after_import, "registries": registries,
-                  "convert_path": sorted(m for m in sys.argv[3].split(",") if m in sys.modules),
+print(json.dumps({"after_import": after_import,
+                  "registries": [m for m in ("numba.np.arraymath", "numba.np.linalg", "scipy.linalg") if m in sys.modules],
+                  "convert_path": convert_path,
                   "hits": sum(kernel.stats.cache_hits.values()), "misses": sum(kernel.stats.cache_misses.values())}))
 """
 

@@ -52,7 +52,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import dask.array as da
 import numpy as np
 from dask.base import tokenize
 from dask.highlevelgraph import HighLevelGraph
@@ -601,6 +600,8 @@ def open_parts(directory: str | os.PathLike, chunks: Mapping[str, int] | None = 
 
 
 def _combine(opened: list[xr.Dataset], chunks: Mapping[str, int] | None) -> xr.Dataset:
+    import dask.array as da  # here: committing parts (a conversion's parent) needs no dask.array
+
     first = opened[0]
     index = ContactIndex(np.empty(0), np.empty(0)) if "contact" in first.dims else None
     columns, new = [], []
@@ -647,6 +648,8 @@ def _combine(opened: list[xr.Dataset], chunks: Mapping[str, int] | None) -> xr.D
 
 
 def _dask(var: xr.Variable):
+    import dask.array as da
+
     return var.data if isinstance(var.data, da.Array) else da.from_array(var.values, chunks=-1)
 
 
@@ -656,6 +659,8 @@ def _aligned(var: xr.Variable, cols: np.ndarray, n_contact: int, chunk: int):
 
     One task per output chunk, reading only the part's chunks that hold its columns (dask's
     fancy indexing plus a rechunk built graphs 10x slower, which dominated the open)."""
+    import dask.array as da
+
     data = _dask(var)
     if any(len(c) > 1 for c in data.chunks[2:]):
         data = data.rechunk({axis: -1 for axis in range(2, data.ndim)})
