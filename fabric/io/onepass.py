@@ -87,6 +87,8 @@ class RangeResult:
     #: The part file the worker wrote the blocks to (:func:`part_range`), with its snapshots.
     part: str | None = None
     part_snapshots: int = 0
+    #: Its :class:`fabric.io.parts.PartDescription`, read here: the committing process need not open it.
+    description: Any = None
 
     @property
     def n_snapshots(self) -> int:
@@ -119,12 +121,15 @@ def listed(job: Job) -> Job:
                                  listing(contacts, "ENTRIES", "contacts", strict, skip_bad)), options=options)
 
 
-def plan(job: Job, start: float | None = None) -> list[Range]:
+def plan(job: Job, start: float | None = None, aligned: bool = False) -> list[Range]:
     """The ranges of the series from ``start`` (a step, or a YADE time; None: the beginning).
 
     LAMMPS/LIGGGHTS: runs of whole files (those sharing a first step read together) of
-    about ``block`` snapshots (counted in the first file), the first one cut at ``start``.
-    YADE: runs of ``block`` snapshots. A series in one file is one range.
+    about ``block`` snapshots (counted in the first file), the first one cut at ``start``;
+    ``aligned``: not cut, the ranges from the one holding ``start`` on are those of the
+    whole series (a resumed conversion reads the blocks an uninterrupted one reads: the
+    same columns and summary bits; the snapshots before ``start`` in the first are read
+    again). YADE: runs of ``block`` snapshots. A series in one file is one range.
     """
     if job.engine == "yade":
         from .sources import expand
@@ -146,8 +151,10 @@ def plan(job: Job, start: float | None = None) -> list[Range]:
     per_unit = max(1, sum(read_text(f)[0].count(b"ITEM: TIMESTEP") for f in series.units[0]))
     step = max(1, int(job.block) // per_unit)
     u0 = 0 if start is None else max(int(np.searchsorted(firsts, start, side="right")) - 1, 0)
+    if aligned:
+        u0 -= u0 % step
     starts = [int(firsts[u]) for u in range(u0, len(firsts), step)]
-    if start is not None:
+    if start is not None and not aligned:
         starts[0] = max(starts[0], int(start))
     return [Range(a, b) for a, b in zip(starts, [*starts[1:], None])]
 
@@ -245,16 +252,20 @@ def part_range(job: Job, rng: Range, staging: str, archive_options: Mapping[str,
     """:func:`convert_range`, with the blocks written by this process to one part file in
     ``staging`` (what :func:`fabric.io.parts.commit_part` takes) instead of sent back: the
     compression and the writing of each range run in its worker (every core), only the
-    path and the small summary return. The file is complete (written atomically by
-    :func:`fabric.io.to_archive`) or absent."""
+    path, the part's manifest entry and layout (:func:`fabric.io.parts.describe_part`, read
+    here so that the committing process does not open every part again) and the small
+    summary return. The file is complete (written atomically by :func:`fabric.io.to_archive`)
+    or absent."""
     import uuid
 
     from .archive import to_archive
+    from .parts import describe_part
 
     result = convert_range(job, rng)
     if result.blocks:
         path = Path(staging) / f"range-{os.getpid()}-{uuid.uuid4().hex}.nc"
         to_archive(iter(result.blocks), path, **archive_options)
+        result.description = describe_part(path)
         result.part, result.part_snapshots = str(path), sum(b.sizes.get("time", 1) for b in result.blocks)
         result.blocks = []
     return result
