@@ -516,7 +516,7 @@ def summary_variables(ds: xr.Dataset, motions: Iterable[str] | str | None = None
     contact point (or the positions and ``arm_p``) and the periodic cell; the only
     variables not over ``contact`` are these.
     """
-    from .analyses.increments import increment_kind
+    from .analyses.increments import increment_kind, variables_read as increment_reads
 
     needed = _summary_motions(ds, motions, rolling)
     present = {m for m in needed if m in ds}
@@ -524,11 +524,7 @@ def summary_variables(ds: xr.Dataset, motions: Iterable[str] | str | None = None
              | ({"normal", "active"} & set(ds.data_vars))
              | ({"radius_p", "radius_q"} & set(ds.data_vars) if rolling == "rolling_1" else set()))
     if increments and increment_kind(ds, increments, rolling) == "configuration":
-        reads |= {"orientation", "angle", "radius_p", "radius_q", "overlap"}
-        if "q_is_wall" in ds.coords:
-            reads |= {"wall_velocity", "wall_spin", "contact_point", "cell", "periodic"}
-            if "contact_point" not in ds:
-                reads |= {"position", "arm_p", "clump_position"}  # fabric.contacts.contact_point
+        reads |= increment_reads(ds)
         return [v for v in ds.data_vars if v in reads]
     return [v for v in ds.data_vars if v in reads and "contact" in ds.variables[v].dims]
 

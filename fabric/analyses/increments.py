@@ -73,6 +73,20 @@ def increment_kind(out: xr.Dataset, increments: bool | str, rolling: str = "roll
     return increments
 
 
+def variables_read(out: xr.Dataset) -> set[str]:
+    """The variables :func:`configuration_increments` may read of ``out``: the particles'
+    ``orientation`` (2D: ``angle``), the radii and ``overlap`` (besides ``normal`` and
+    ``active``), and on wall contacts (``q_is_wall``) the wall's ``wall_velocity`` and
+    ``wall_spin``, the periodic cell and the contact point (``contact_point``, or what
+    :func:`fabric.contacts.contact_point` makes it of)."""
+    reads = {"orientation", "angle", "radius_p", "radius_q", "overlap"}
+    if "q_is_wall" in out.coords:
+        reads |= {"wall_velocity", "wall_spin", "contact_point", "cell", "periodic"}
+        if "contact_point" not in out:
+            reads |= {"position", "arm_p", "clump_position"}
+    return reads
+
+
 def _at(orientation: xr.DataArray, index: xr.DataArray) -> xr.DataArray:
     return orientation.isel(particle=index).transpose("time", "contact", ...)
 
