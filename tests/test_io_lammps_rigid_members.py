@@ -26,7 +26,7 @@ from fabric.checks import FabricWarning
 from fabric.io import iter_lammps, read_lammps
 from fabric.io.dump import DumpError
 
-from .rigid_body_checks import assert_only_table_1_dependent_motions_move, lammps_member_offsets
+from .rigid_body_checks import EPS, assert_only_table_1_dependent_motions_move, lammps_member_offsets, relative_velocity
 
 HERE = os.path.join(os.path.dirname(__file__), "data", "lammps")
 DATA = os.path.join(HERE, "rigid_molecule")
@@ -36,7 +36,6 @@ SET_UP = 10000  # the recorded run's first step: its snapshot is written in the 
 POSITION_DIGIT = 1e-12  # m, below 0.01 m
 POSITION_UNIT = 1e-11  # m, the last digit of a position in [0.01 m, 0.011 m)
 PRINTED = 5e-10
-EPS = np.finfo(float).eps
 
 
 def _read(folder, **kw):
@@ -127,20 +126,15 @@ def test_centres_and_velocities_are_fix_rigid_own(rigid):
         assert np.abs(values[:, 3:]).max() > 1e-3
 
 
-def _relative_velocity(ds):
-    v = {k: ds[k].values for k in ("velocity_p", "spin_p", "arm_p", "velocity_q", "spin_q", "arm_q")}
-    return v["velocity_q"] + np.cross(v["spin_q"], v["arm_q"]) - v["velocity_p"] - np.cross(v["spin_p"], v["arm_p"])
-
-
 def test_relative_velocity_at_the_contact_is_the_one_lammps_computes(rigid, plain):
     """At the bodies' centres the relative velocity at the contact point is the member atoms'
     (their dumped v + omega x r, as the pair style sees them), and members move as v_cm + w x r."""
     active = rigid["active"].values
-    lammps = _relative_velocity(plain)
+    lammps = relative_velocity(plain)
     assert float(np.median(np.linalg.norm(lammps, axis=-1)[active])) > 1e-3
     spin = float(np.abs(rigid["spin"]).max())
     bound = 2 * (2 * POSITION_DIGIT * spin + PRINTED * (float(np.abs(rigid["velocity"]).max()) + spin * 2e-3))
-    assert np.linalg.norm(_relative_velocity(rigid) - lammps, axis=-1)[active].max() < bound
+    assert np.linalg.norm(relative_velocity(rigid) - lammps, axis=-1)[active].max() < bound
     # every member: v = v_cm + omega x (x_member - x_cm)
     offset = _member_offsets(rigid)
     vcm = rigid["clump_velocity"].sel(clump=rigid["body"]).transpose("time", "particle", "i").values
