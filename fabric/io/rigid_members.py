@@ -113,7 +113,8 @@ def rebuild(ds: xr.Dataset, mol_of: dict, weights: tuple[dict, str], placed: np.
     member = np.isin(ids, np.fromiter(mol_of, dtype=np.int64, count=len(mol_of)))
     at = np.flatnonzero(member)
     mols, body = np.unique([mol_of[int(i)] for i in ids[at]], return_inverse=True)
-    first = at[np.unique(body, return_index=True)[1]][body]  # each member's body's first member (particle index)
+    heads = at[np.unique(body, return_index=True)[1]]  # each body's first member (particle index)
+    first = heads[body]  # each member's body's first member
     w = np.array([weights[0][int(i)] for i in ids[at]])
     mass = np.bincount(body, weights=w)
     x = ds["position"].transpose("time", "particle", "i").values
@@ -127,7 +128,7 @@ def rebuild(ds: xr.Dataset, mol_of: dict, weights: tuple[dict, str], placed: np.
     centre = mean(unwrapped)
     velocity = mean(ds["velocity"].transpose("time", "particle", "i").values[:, at])
     omega = ds["spin"].transpose("time", "particle", "i").values
-    spin = omega[:, first[np.unique(body, return_index=True)[1]]]
+    spin = omega[:, heads]
     apart = np.abs(omega[:, at] - spin[:, body]).max(axis=-1)
     scale = np.abs(omega).max(axis=(1, 2), keepdims=True)[..., 0]
     if (apart > 1e-9 * scale).any():  # printed from one double: the same digits
