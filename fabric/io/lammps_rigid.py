@@ -232,10 +232,8 @@ def placed_cells(ds: xr.Dataset, dt: float | None, set_up: np.ndarray | None = N
 def _member_offsets(ds, body, member, owners, centre, dt, set_up=None):
     """(time, particle, i) [m]: each member's body's centre minus the member, in the image the
     member was placed in (:func:`placed_cells`)."""
-    at = np.searchsorted(owners, np.where(member, body, owners[0]))
-    raw = rigid_members.in_placed_image(ds, centre[:, at] - ds["position"].transpose("time", "particle", "i").values,
-                                        placed_cells(ds, dt, set_up))
-    return np.where(member[None, :, None], raw, 0.0)
+    return rigid_members.in_placed_image(ds, rigid_bodies.centre_offsets(ds, body, owners, member, centre),
+                                         placed_cells(ds, dt, set_up))
 
 
 class BlockBodies:

@@ -68,6 +68,16 @@ def warn_internal(path, n: int, engine_note: str, what: str = "contact", body: s
                   f"its members do not touch each other ({engine_note})", FabricWarning, stacklevel=outside_stacklevel())
 
 
+def centre_offsets(ds: xr.Dataset, body: np.ndarray, bodies: np.ndarray, member: np.ndarray,
+                   centre: np.ndarray) -> np.ndarray:
+    """(time, particle, i) [m]: each member's body's centre (``centre``: (time, clump, i), the
+    bodies ``bodies`` sorted) minus the member's ``position`` as the dataset holds it, 0 where
+    ``member`` is False (a free sphere). No periodic image is taken: the engine adapter does."""
+    at = np.searchsorted(bodies, np.where(member, body, bodies[0]))
+    return np.where(member[None, :, None], centre[:, at] - ds["position"].transpose("time", "particle", "i").values,
+                    0.0)
+
+
 def attach(ds: xr.Dataset, body: np.ndarray, bodies: np.ndarray, state: dict, offset: np.ndarray,
            description: str, body_attrs: dict | None = None) -> xr.Dataset:
     """``ds`` (spheres, contacts between spheres) with its contacts measured at rigid bodies.

@@ -135,10 +135,7 @@ def as_bodies(ds: xr.Dataset, snapshots, clump_of: dict) -> xr.Dataset:
                                            (("position", "pos"), ("velocity", "vel"), ("spin", "angVel"))}
     state["orientation"] = np.stack([s["ori"] for s in states]) if all("ori" in s for s in states) else None
     # YADE does not wrap positions into the cell: a member and its clump are in one image
-    member = body != ids
-    at = np.searchsorted(clumps, np.where(member, body, clumps[0]))
-    offset = np.where(member[None, :, None],
-                      state["position"][:, at] - ds["position"].transpose("time", "particle", "i").values, 0.0)
+    offset = rigid_bodies.centre_offsets(ds, body, clumps, body != ids, state["position"])
     return rigid_bodies.attach(
         ds, body, clumps, state, offset,
         f"{len(clumps)} YADE clumps as rigid bodies: arm_p, arm_q from the body's centre of mass "
