@@ -103,10 +103,10 @@ def _two_lines_after(text: bytes, at: int) -> bool:
 
 def _step_decided(text: bytes) -> bool:
     """What :func:`first_header` returns is decided by ``text`` alone, as by any longer
-    prefix of the file: its first 4096 bytes are not blank and it holds ``ITEM: TIMESTEP``
-    with the whole next line, an integer step."""
+    prefix of the file: it holds ``ITEM: TIMESTEP`` (so it is not blank) with the whole
+    next line, an integer step."""
     at = text.find(b"ITEM: TIMESTEP")
-    if at < 0 or not text[:4096].strip() or not _two_lines_after(text, at):
+    if at < 0 or not _two_lines_after(text, at):
         return False
     try:
         int(text[at:].split(b"\n", 2)[1])
