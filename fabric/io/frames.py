@@ -247,11 +247,10 @@ def from_frames(
     if ((p == q) & ~is_wall).any():
         raise FrameError(f"{source}: a contact of particle {p[p == q][0]} with itself")
     pairs, column = _unique_pairs(p, q)
-    cell_key = ct_index * len(pairs) + column
     active = np.zeros((len(times), len(pairs)), bool)
     active[ct_index, column] = True
-    if np.count_nonzero(active) != len(cell_key):  # (distinct cells, as for the particles)
-        k = pd.Series(cell_key).duplicated().to_numpy().nonzero()[0][0]
+    if np.count_nonzero(active) != len(column):  # (distinct cells, as for the particles)
+        k = pd.Series(ct_index * len(pairs) + column).duplicated().to_numpy().nonzero()[0][0]
         raise FrameError(f"{source}: duplicate contact rows for the pair ({p[k]}, {q[k]}) at time {c_time[k]}")
     sign = np.where(swap, -1.0, 1.0)[:, None]
 
