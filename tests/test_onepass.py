@@ -177,9 +177,6 @@ def test_a_range_returns_its_warnings():
 def truncated(tmp_path_factory):
     """The servo series without its log and with its last atoms file cut mid-snapshot: a
     DumpWarning beside the cell rate's warnings."""
-    import gzip
-    import shutil
-
     d = tmp_path_factory.mktemp("truncated")
     for f in [*SERVO.glob("atoms_*.dump.gz"), *SERVO.glob("pairs_*.dump.gz")]:
         shutil.copy(f, d / f.name)
@@ -196,15 +193,13 @@ def _caught(run):
     return value, [w.message for w in caught]
 
 
-@pytest.mark.parametrize("workers", [1, 2, "dask"])
-def test_a_conversion_shows_the_cell_rate_warning_once(tmp_path, truncated, workers, request):
-    """Seven ranges of blocks of 2, each warning of its own differenced rate: the conversion
-    (in this process, 2 worker processes, the session's dask.distributed cluster) shows one
-    CellRateWarning, whose bound is the largest of the ranges' (each range read alone, in
-    one block, gives its own), which is the whole series' read's; the other warnings are
-    those the listing and the ranges raise, in order, as before."""
+@pytest.fixture(scope="module")
+def range_warnings(truncated):
+    """What the conversion of ``truncated`` in blocks of 2 must show, found once (the same for
+    every way of running it): each range's CellRateWarning (the range read alone, in one
+    block), the other warnings of the listing and the ranges in order, and the whole read's
+    CellRateWarning."""
     atoms, pairs = truncated
-    where = {"scheduler": request.getfixturevalue("dask_client")} if workers == "dask" else {"workers": workers}
     job = Job("lammps", (atoms, pairs), LAMMPS, block=2)
     listed_job, listing_warnings = _caught(lambda: listed(job))
     ranges = plan(listed_job)
@@ -217,6 +212,19 @@ def test_a_conversion_shows_the_cell_rate_warning_once(tmp_path, truncated, work
         others += [(c.category, c.message) for c in convert_range(listed_job, rng).caught if c.warning is None]
     _, whole_read = _caught(lambda: read_lammps(atoms, pairs, **LAMMPS))
     [whole_rate] = [w for w in whole_read if isinstance(w, CellRateWarning)]
+    return per_range, others, whole_rate
+
+
+@pytest.mark.parametrize("workers", [1, 2, "dask"])
+def test_a_conversion_shows_the_cell_rate_warning_once(tmp_path, truncated, range_warnings, workers, request):
+    """Seven ranges of blocks of 2, each warning of its own differenced rate: the conversion
+    (in this process, 2 worker processes, the session's dask.distributed cluster) shows one
+    CellRateWarning, whose bound is the largest of the ranges' (each range read alone, in
+    one block, gives its own), which is the whole series' read's; the other warnings are
+    those the listing and the ranges raise, in order, as before."""
+    atoms, pairs = truncated
+    per_range, others, whole_rate = range_warnings
+    where = {"scheduler": request.getfixturevalue("dask_client")} if workers == "dask" else {"workers": workers}
 
     _, shown = _caught(lambda: convert("lammps", atoms, pairs, tmp_path / "a.nc", progress=False, block=2,
                                         **where, **LAMMPS))
