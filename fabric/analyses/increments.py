@@ -155,19 +155,22 @@ def configuration_increments(out: xr.Dataset) -> xr.Dataset:
     require(out, [orientation_name, *_NEEDS], "configuration increments" + (" in 2D" if planar else ""))
     if "time" not in out.dims or out.sizes["time"] < 2:
         raise ContractError("configuration increments need at least two snapshots along 'time'")
-    wall = out["q_is_wall"] if "q_is_wall" in out.coords else xr.zeros_like(out["p"], dtype=bool)
-    q_ids = out["q"].where(~wall, out["p"])  # (a wall's orientation replaces p's below)
+    # None without wall contacts: no masking passes over q's orientations and radii then
+    wall = out["q_is_wall"] if "q_is_wall" in out.coords and bool(out["q_is_wall"].any()) else None
+    q_ids = out["q"] if wall is None else out["q"].where(~wall, out["p"])  # (a wall's orientation replaces p's below)
     index_p, index_q = particle_index(out, out["p"]), particle_index(out, q_ids)
     orientation = out[orientation_name]
-    at_p = _at(orientation, index_p)
-    at_q = _wall_orientation(_at(orientation, index_q), out, wall).transpose(*at_p.dims)
-    radius_p, radius_q = out["radius_p"], out["radius_q"].where(~wall, np.inf)
+    at_p, at_q = _at(orientation, index_p), _at(orientation, index_q)
+    radius_p, radius_q = out["radius_p"], out["radius_q"]
+    if wall is not None:
+        at_q = _wall_orientation(at_q, out, wall).transpose(*at_p.dims)
+        radius_q = radius_q.where(~wall, np.inf)
     if "overlap" in out:
         radius_p, radius_q = contact_radii(radius_p, radius_q, out["overlap"])  # arithmetic: lazy stays lazy
     starts, ends = zip(*(interval_ends(a) for a in (at_p, at_q, out["normal"].transpose(..., "i"), radius_p,
                                                     radius_q)))
     radius_p, radius_q = (0.5 * (s + e) for s, e in zip(starts[3:], ends[3:]))
-    travel = _wall_travel(out, wall) if bool(wall.any()) else None
+    travel = None if wall is None else _wall_travel(out, wall)
     names = [name for name in INCREMENTS if not (planar and name == "twisting")]
     vector = {"rolling_3", "sliding"} | (set() if planar else {"rolling_1"})
 
