@@ -263,12 +263,10 @@ def _turned(state, turn):
     """The state as an observer turned by the quaternion ``turn`` sees it (orientations: turn * q)."""
     state = dict(state)
     r = shapes.rotation_matrices(turn)
-    w1, v1 = turn[0], turn[1:]
     for key in ("x_p", "x_q", "contact", "normal", "velocity_p", "velocity_q", "spin_p", "spin_q"):
         state[key] = r @ state[key]
     for side in "pq":
-        w2, v2 = state[f"q_{side}"][0], state[f"q_{side}"][1:]
-        state[f"q_{side}"] = np.concatenate([[w1 * w2 - v1 @ v2], w1 * v2 + w2 * v1 + np.cross(v1, v2)])
+        state[f"q_{side}"] = _quat_mul(turn, state[f"q_{side}"])
     return state
 
 
