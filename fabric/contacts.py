@@ -188,6 +188,14 @@ def contact_point(ds: xr.Dataset) -> xr.DataArray:
         {**OPTIONAL["contact_point"].attrs(), "long_name": "contact point x^p + arm_p", "contact_point": how})
 
 
+def contact_point_of(ds: xr.Dataset) -> xr.DataArray | None:
+    """``ds["contact_point"]`` where given, else :func:`contact_point` where ``position`` and
+    ``arm_p`` make it, else None."""
+    if "contact_point" in ds:
+        return ds["contact_point"]
+    return contact_point(ds) if "position" in ds and "arm_p" in ds else None
+
+
 def _at_contacts(variable: xr.Variable, index: xr.Variable, active) -> xr.Variable:
     """``variable.isel(particle=index).where(active)``: a particle variable at each contact's
     particle, NaN where the contact is inactive. In numpy for an in-memory float64 ``(time,

@@ -88,7 +88,7 @@ import dask.array as dsa
 import numpy as np
 import xarray as xr
 
-from ..contacts import cell_inverse, contact_point
+from ..contacts import cell_inverse, contact_point_of
 from ..errors import ContractError
 from . import coarse_graining as cg
 from .common import active_mask, component_labels, norm, require
@@ -220,8 +220,9 @@ _Quantity = xr.DataArray | str | tuple[xr.DataArray | str, xr.DataArray | str] |
 def _points(ds: xr.Dataset, position: str) -> xr.DataArray:
     """The positions of the points to coarse-grain: ``ds[position]``, or, for the contact point
     of a dataset without one, p's reference point plus ``arm_p`` (:func:`fabric.contacts.contact_point`)."""
-    if position == "contact_point" and position not in ds and "position" in ds and "arm_p" in ds:
-        return contact_point(ds)
+    point = contact_point_of(ds) if position == "contact_point" else None
+    if point is not None:
+        return point
     require(ds, [position], f"the positions of the points to coarse-grain ({position!r}"
             + (", or 'position' and 'arm_p' to make it)" if position == "contact_point" else ")"))
     return ds[position]

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..contacts import contact_point, nearest_image, particle_index
+from ..contacts import contact_point_of, nearest_image, particle_index
 from ..errors import ContractError
 from ..kinematics.increments import INCREMENTS
 from ..kinematics.increments import configuration_increments as increments_kernel
@@ -99,13 +99,8 @@ def _wall_travel(out: xr.Dataset, wall: xr.DataArray) -> xr.DataArray | None:
     (:func:`fabric.contacts.contact_point`). In periodic directions the displacement is taken to the
     nearest image (a particle wrapped into the cell between the snapshots).
     """
-    if "wall_velocity" not in out:
-        return None
-    if "contact_point" in out:
-        point = out["contact_point"]
-    elif "position" in out and "arm_p" in out:
-        point = contact_point(out)
-    else:
+    point = contact_point_of(out) if "wall_velocity" in out else None
+    if point is None:
         return None
     (c0, c1), (v0, v1) = interval_ends(point.where(wall)), interval_ends(out["wall_velocity"].where(wall))
     t0, t1 = interval_ends(out["time"].astype(float))
