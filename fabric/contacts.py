@@ -91,6 +91,21 @@ def particle_index(ds: xr.Dataset, ids: xr.DataArray) -> xr.DataArray:
     return xr.DataArray(found, dims=ids.dims)
 
 
+def wall_flags(ds: xr.Dataset) -> xr.DataArray | None:
+    """The coordinate ``q_is_wall`` where some contact's q is a flat wall, else None."""
+    return ds["q_is_wall"] if "q_is_wall" in ds.coords and bool(ds["q_is_wall"].any()) else None
+
+
+def contact_indices(ds: xr.Dataset, wall: xr.DataArray | None, sides=("p", "q")) -> dict[str, xr.Variable]:
+    """Positions along ``particle`` of each contact's p and q (:func:`particle_index`), of
+    ``sides``; q's is p's where ``wall`` (:func:`wall_flags`) marks q a wall."""
+    ids = {side: xr.DataArray(np.asarray(ds[side].values), dims=ds[side].dims)  # (read once)
+           for side in dict.fromkeys(("p", *sides))}
+    if "q" in ids and wall is not None:
+        ids["q"] = ids["q"].where(~xr.DataArray(np.asarray(wall.values), dims=wall.dims), ids["p"])
+    return {side: particle_index(ds, ids[side]).variable for side in sides}
+
+
 def cell_inverse(cell: xr.DataArray) -> xr.DataArray:
     """``H^-1`` of each snapshot's cell matrix (dims ``(..., i, j)`` in and out) [1/m]; lazy on dask."""
     return xr.apply_ufunc(np.linalg.inv, cell.transpose(..., "i", "j"), input_core_dims=[["i", "j"]],

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from .contacts import particle_index
+from .contacts import contact_indices, wall_flags
 from .errors import MissingVariable
 from .kinematics import shapes as kernels
 from .schema import GEOMETRIES, INPUTS, core_dims
@@ -40,19 +40,6 @@ def shape_variables(ds: xr.Dataset) -> list[str]:
 def _curvature(arm, axes, orientation, blockiness=None):
     with np.errstate(invalid="ignore", divide="ignore"):  # (NaN arms of inactive contacts)
         return kernels.curvature_tensor(arm, axes, blockiness, orientation)
-
-
-def _walls(ds: xr.Dataset):
-    return ds["q_is_wall"] if "q_is_wall" in ds.coords and bool(ds["q_is_wall"].any()) else None
-
-
-def _indices(ds: xr.Dataset, wall, sides=("p", "q")) -> dict:
-    """Positions along ``particle`` of each contact's p and q, of ``sides`` (q's: p's for a wall,
-    whose curvature is 0)."""
-    ids = {side: xr.DataArray(np.asarray(ds[side].values), dims=ds[side].dims) for side in dict.fromkeys(("p", *sides))}  # (read once)
-    if "q" in ids and wall is not None:
-        ids["q"] = ids["q"].where(~xr.DataArray(np.asarray(wall.values), dims=wall.dims), ids["p"])
-    return {side: particle_index(ds, ids[side]).variable for side in sides}
 
 
 def _on_contacts(ds: xr.Dataset, side: str, index) -> tuple:
@@ -83,7 +70,7 @@ def contact_normals(ds: xr.Dataset) -> xr.DataArray:
     xarray.DataArray
         (time, contact, i): ``R grad F / |grad F|`` at ``arm_p`` (dimensionless).
     """
-    arm, shape, core = _on_contacts(ds, "p", _indices(ds, None, sides=("p",))["p"])
+    arm, shape, core = _on_contacts(ds, "p", contact_indices(ds, None, sides=("p",))["p"])
     normal = xr.apply_ufunc(_normal, arm, *shape, input_core_dims=[["i"], *core], output_core_dims=[["i"]],
                             dask="parallelized", output_dtypes=[np.float64])
     dims = [d for d in ("time", "contact", "i") if d in normal.dims]
@@ -122,8 +109,8 @@ def contact_curvatures(ds: xr.Dataset) -> dict[str, xr.DataArray]:
         raise MissingVariable(
             f"curvatures from particle shapes need the variables {needed} and the coordinates p, q; missing: "
             f"{missing + [c for c in ('p', 'q') if c not in ds.coords]}", missing)
-    wall = _walls(ds)
-    indices = _indices(ds, wall)
+    wall = wall_flags(ds)
+    indices = contact_indices(ds, wall)
     out = {}
     for side in ("p", "q"):
         arm, shape, core = _on_contacts(ds, side, indices[side])

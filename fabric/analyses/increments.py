@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..contacts import contact_point_of, nearest_image, particle_index
+from ..contacts import contact_indices, contact_point_of, nearest_image, wall_flags
 from ..errors import ContractError
 from ..kinematics.increments import INCREMENTS
 from ..kinematics.increments import configuration_increments as increments_kernel
@@ -150,12 +150,10 @@ def configuration_increments(out: xr.Dataset) -> xr.Dataset:
     require(out, [orientation_name, *_NEEDS], "configuration increments" + (" in 2D" if planar else ""))
     if "time" not in out.dims or out.sizes["time"] < 2:
         raise ContractError("configuration increments need at least two snapshots along 'time'")
-    # None without wall contacts: no masking passes over q's orientations and radii then
-    wall = out["q_is_wall"] if "q_is_wall" in out.coords and bool(out["q_is_wall"].any()) else None
-    q_ids = out["q"] if wall is None else out["q"].where(~wall, out["p"])  # (a wall's orientation replaces p's below)
-    index_p, index_q = particle_index(out, out["p"]), particle_index(out, q_ids)
+    wall = wall_flags(out)  # None without wall contacts: no masking passes over q's orientations and radii then
+    indices = contact_indices(out, wall)  # (a wall's q is p: its own orientation replaces p's below)
     orientation = out[orientation_name]
-    at_p, at_q = _at(orientation, index_p), _at(orientation, index_q)
+    at_p, at_q = _at(orientation, indices["p"]), _at(orientation, indices["q"])
     radius_p, radius_q = out["radius_p"], out["radius_q"]
     if wall is not None:
         at_q = _wall_orientation(at_q, out, wall).transpose(*at_p.dims)
