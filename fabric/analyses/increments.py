@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..contacts import contact_point, nearest_image, particle_index
+from ..contacts import contact_indices, contact_point_of, nearest_image, wall_flags
 from ..errors import ContractError
 from ..kinematics.increments import INCREMENTS
 from ..kinematics.increments import configuration_increments as increments_kernel
@@ -113,13 +113,8 @@ def _wall_travel(out: xr.Dataset, wall: xr.DataArray) -> xr.DataArray | None:
     (:func:`fabric.contacts.contact_point`). In periodic directions the displacement is taken to the
     nearest image (a particle wrapped into the cell between the snapshots).
     """
-    if "wall_velocity" not in out:
-        return None
-    if "contact_point" in out:
-        point = out["contact_point"]
-    elif "position" in out and "arm_p" in out:
-        point = contact_point(out)
-    else:
+    point = contact_point_of(out) if "wall_velocity" in out else None
+    if point is None:
         return None
     (c0, c1), (v0, v1) = interval_ends(point.where(wall)), interval_ends(out["wall_velocity"].where(wall))
     t0, t1 = interval_ends(out["time"].astype(float))
@@ -169,19 +164,20 @@ def configuration_increments(out: xr.Dataset) -> xr.Dataset:
     require(out, [orientation_name, *_NEEDS], "configuration increments" + (" in 2D" if planar else ""))
     if "time" not in out.dims or out.sizes["time"] < 2:
         raise ContractError("configuration increments need at least two snapshots along 'time'")
-    wall = out["q_is_wall"] if "q_is_wall" in out.coords else xr.zeros_like(out["p"], dtype=bool)
-    q_ids = out["q"].where(~wall, out["p"])  # (a wall's orientation replaces p's below)
-    index_p, index_q = particle_index(out, out["p"]), particle_index(out, q_ids)
+    wall = wall_flags(out)  # None without wall contacts: no masking passes over q's orientations and radii then
+    indices = contact_indices(out, wall)  # (a wall's q is p: its own orientation replaces p's below)
     orientation = out[orientation_name]
-    at_p = _at(orientation, index_p)
-    at_q = _wall_orientation(_at(orientation, index_q), out, wall).transpose(*at_p.dims)
-    radius_p, radius_q = out["radius_p"], out["radius_q"].where(~wall, np.inf)
+    at_p, at_q = _at(orientation, indices["p"]), _at(orientation, indices["q"])
+    radius_p, radius_q = out["radius_p"], out["radius_q"]
+    if wall is not None:
+        at_q = _wall_orientation(at_q, out, wall).transpose(*at_p.dims)
+        radius_q = radius_q.where(~wall, np.inf)
     if "overlap" in out:
         radius_p, radius_q = contact_radii(radius_p, radius_q, out["overlap"])  # arithmetic: lazy stays lazy
     starts, ends = zip(*(interval_ends(a) for a in (at_p, at_q, out["normal"].transpose(..., "i"), radius_p,
                                                     radius_q)))
     radius_p, radius_q = (0.5 * (s + e) for s, e in zip(starts[3:], ends[3:]))
-    travel = _wall_travel(out, wall) if bool(wall.any()) else None
+    travel = None if wall is None else _wall_travel(out, wall)
     names = [name for name in INCREMENTS if not (planar and name == "twisting")]
     vector = {"rolling_3", "sliding"} | (set() if planar else {"rolling_1"})
 
